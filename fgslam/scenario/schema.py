@@ -1,0 +1,321 @@
+"""Typed schema of a scenario file (TOML), validated once at the edge.
+
+Every quantity carries its unit in its key. Angles may be written in degrees (``_deg``) or radians
+(``_rad``), times in nanoseconds (``_ns``) or seconds (``_s``), frequencies in ``_ghz``/``_mhz``/
+``_hz``; :mod:`fgslam.scenario.units` converts them to the SI/radian keys used below before
+validation. ``docs/scenarios.md`` documents every key.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, model_validator
+
+Vec = list[float]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+ItuMaterial = Literal[
+    "concrete",
+    "brick",
+    "plasterboard",
+    "wood",
+    "glass",
+    "ceiling_board",
+    "chipboard",
+    "floorboard",
+    "metal",
+]
+
+
+class MaterialCfg(Strict):
+    #: ITU-R P.2040 material whose permittivity follows the carrier frequency.
+    itu: ItuMaterial | None = None
+    #: Complex relative permittivity as [ε', ε''] with ε = ε' − jε'' (ε'' ≥ 0 for a lossy medium).
+    permittivity: tuple[PositiveFloat, NonNegativeFloat] | None = None
+    #: Fixed reflection loss per bounce [dB], used by the ``fixed`` reflection model.
+    loss_db: NonNegativeFloat | None = None
+
+    @model_validator(mode="after")
+    def _one_model(self) -> MaterialCfg:
+        if self.permittivity is None and self.loss_db is None and self.itu is None:
+            raise ValueError("a material needs 'itu', 'permittivity' or 'loss_db'")
+        if self.permittivity is not None and self.itu is not None:
+            raise ValueError("give 'itu' or 'permittivity', not both")
+        return self
+
+
+class RoomCfg(Strict):
+    #: Axis-aligned room: [x, y] in 2D, [x, y, z] in 3D, from ``origin_m``.
+    size_m: list[PositiveFloat] | None = None
+    origin_m: Vec | None = None
+    #: Any simple polygon footprint [[x, y], ...] instead of ``size_m`` (3D: with ``height_m``).
+    vertices_m: list[Vec] | None = None
+    height_m: PositiveFloat | None = None
+    material: str = "concrete"
+    floor_material: str | None = None
+    ceiling_material: str | None = None
+    floor: bool = True
+    ceiling: bool = True
+
+    @model_validator(mode="after")
+    def _shape(self) -> RoomCfg:
+        if (self.size_m is None) == (self.vertices_m is None):
+            raise ValueError("give exactly one of 'size_m' or 'vertices_m'")
+        return self
+
+
+class _ObstacleBase(Strict):
+    name: str
+    material: str = "concrete"
+
+
+class PolygonObstacle(_ObstacleBase):
+    """2D polygon (convex or concave); in 3D a vertical prism over it from z_min_m to z_max_m."""
+
+    kind: Literal["polygon"]
+    vertices_m: list[Vec]
+    z_min_m: float | None = None
+    z_max_m: float | None = None
+
+
+class RegularPolygonObstacle(_ObstacleBase):
+    """Regular polygon (triangle, square, hexagon, ...); in 3D a vertical prism."""
+
+    kind: Literal["regular_polygon"]
+    center_m: Vec
+    radius_m: PositiveFloat
+    sides: Annotated[int, Field(ge=3, le=64)]
+    rotation_rad: float = 0.0
+    z_min_m: float | None = None
+    z_max_m: float | None = None
+
+
+class BoxObstacle(_ObstacleBase):
+    """Axis-aligned box (a rectangle in 2D)."""
+
+    kind: Literal["box"]
+    min_m: Vec
+    max_m: Vec
+
+
+class WallObstacle(_ObstacleBase):
+    """A free-standing two-sided reflector: a segment [[x, y], [x, y]] in 2D, a planar polygon in 3D."""
+
+    kind: Literal["wall"]
+    vertices_m: list[Vec]
+
+
+class PolyhedronObstacle(_ObstacleBase):
+    """3D polyhedron given by its planar faces, each a list of [x, y, z] vertices."""
+
+    kind: Literal["polyhedron"]
+    faces_m: list[list[Vec]]
+
+
+ObstacleCfg = Annotated[
+    PolygonObstacle | RegularPolygonObstacle | BoxObstacle | WallObstacle | PolyhedronObstacle,
+    Field(discriminator="kind"),
+]
+
+
+class SceneCfg(Strict):
+    room: RoomCfg | None = None
+    obstacles: list[ObstacleCfg] = []
+
+
+class AnchorCfg(Strict):
+    id: Annotated[int, Field(ge=0)]
+    position_m: Vec
+    yaw_rad: float = 0.0
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+
+
+class AnchorLayoutCfg(Strict):
+    """Generated anchors: ``count`` anchors spread evenly along the room boundary, ``inset_m`` inside."""
+
+    kind: Literal["perimeter"] = "perimeter"
+    count: Annotated[int, Field(ge=1, le=1000)]
+    inset_m: PositiveFloat = 0.2
+    height_m: float | None = None  # 3D
+
+
+class _TrajBase(Strict):
+    #: Receiver heading: along the direction of motion, fixed, or random per snapshot.
+    orientation: Literal["along", "fixed", "random"] = "along"
+    yaw_rad: float = 0.0
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+
+
+class WaypointsTraj(_TrajBase):
+    kind: Literal["waypoints"]
+    waypoints_m: list[Vec]
+    speed_m_s: PositiveFloat
+    rate_hz: PositiveFloat
+    loop: bool = False
+
+
+class CircleTraj(_TrajBase):
+    kind: Literal["circle"]
+    center_m: Vec
+    radius_m: PositiveFloat
+    speed_m_s: PositiveFloat
+    rate_hz: PositiveFloat
+    laps: PositiveFloat = 1.0
+
+
+class LawnmowerTraj(_TrajBase):
+    kind: Literal["lawnmower"]
+    min_m: Vec
+    max_m: Vec
+    spacing_m: PositiveFloat
+    speed_m_s: PositiveFloat
+    rate_hz: PositiveFloat
+    z_m: float | None = None
+
+
+class RandomWalkTraj(_TrajBase):
+    kind: Literal["random_walk"]
+    start_m: Vec
+    steps: Annotated[int, Field(ge=1, le=10_000_000)]
+    step_std_m: PositiveFloat
+    rate_hz: PositiveFloat = 1.0
+    margin_m: NonNegativeFloat = 0.2
+
+
+class PointsTraj(_TrajBase):
+    kind: Literal["points"]
+    points_m: list[Vec]
+    rate_hz: PositiveFloat = 1.0
+
+
+class UniformTraj(_TrajBase):
+    """Independent receiver positions drawn uniformly in the free space (Monte-Carlo snapshots)."""
+
+    kind: Literal["uniform"]
+    count: Annotated[int, Field(ge=1, le=10_000_000)]
+    rate_hz: PositiveFloat = 1.0
+    margin_m: NonNegativeFloat = 0.2
+    z_m: float | None = None
+
+
+TrajectoryCfg = Annotated[
+    WaypointsTraj | CircleTraj | LawnmowerTraj | RandomWalkTraj | PointsTraj | UniformTraj,
+    Field(discriminator="kind"),
+]
+
+
+class PathLossCfg(Strict):
+    #: ``free_space``: Friis on the unfolded length; ``log_distance``: eq. 2.24 / 3.27.
+    model: Literal["free_space", "log_distance"] = "free_space"
+    exponent: PositiveFloat = 2.0
+    ref_power_dbm: float | None = None  # P0 at d0 (log_distance); default: free space at d0
+    ref_distance_m: PositiveFloat = 1.0
+
+
+class ReflectionCfg(Strict):
+    #: ``fresnel``: |Γ|² from the material's permittivity; ``fixed``: the material's loss_db.
+    model: Literal["fresnel", "fixed", "none"] = "fresnel"
+    polarization: Literal["te", "tm"] = "te"
+
+
+class PatternCfg(Strict):
+    #: ``gaussian``: exp(−θ²/2s²) in power (section 2.3.3.1); ``hpbw``: −12(θ/HPBW)² dB with a
+    #: floor (section 4.6.1); θ is the angle off the boresight, or off the LoS direction when
+    #: ``steer = "los"`` (the thesis' receiver array steered at θ0).
+    kind: Literal["isotropic", "gaussian", "hpbw"] = "isotropic"
+    s_rad: PositiveFloat = 0.1
+    hpbw_rad: PositiveFloat = 1.0471975511965976
+    floor_db: float = Field(default=-30.0, le=0.0)
+    steer: Literal["boresight", "los"] = "boresight"
+    gain_dbi: float = 0.0
+
+
+class ClockCfg(Strict):
+    """Receiver clock offset per snapshot: b_0 ~ N(0, initial_std_s²), b_k = b_(k-1) + N(0, rw²)."""
+
+    initial_std_s: NonNegativeFloat = 0.0
+    random_walk_std_s: NonNegativeFloat = 0.0
+
+
+class NoiseCfg(Strict):
+    aoa_std_rad: NonNegativeFloat = 0.0
+    aod_std_rad: NonNegativeFloat = 0.0
+    toa_std_s: NonNegativeFloat = 0.0
+    #: Log-normal shadowing of every path's power [dB] (eq. 2.24's n_i).
+    power_std_db: NonNegativeFloat = 0.0
+    #: Constant biases added to every path (section 5.2.4).
+    aoa_bias_rad: float = 0.0
+    toa_bias_s: float = 0.0
+    clock: ClockCfg | None = None
+
+
+class DetectionCfg(Strict):
+    #: False-alarm probability of eq. 4.2.
+    pfa: Annotated[float, Field(gt=0.0, lt=1.0)] = 1e-3
+    #: N_p of eq. 4.2.
+    n_samples: Annotated[int, Field(ge=1)] = 1
+    #: Overrides the threshold of eq. 4.2 when given [dBm]; "none" disables the threshold.
+    threshold_dbm: float | Literal["none"] | None = None
+    #: Probability that a path above the threshold is detected.
+    probability: Annotated[float, Field(ge=0.0, le=1.0)] = 1.0
+
+
+class ClutterCfg(Strict):
+    """False paths: Poisson number per anchor and snapshot, uniform in delay and direction."""
+
+    mean_per_anchor: NonNegativeFloat = 0.0
+    max_delay_s: PositiveFloat = 200e-9
+    power_span_db: PositiveFloat = 10.0
+
+
+MeasurementKind = Literal["toa", "aoa", "aod", "power"]
+
+
+class RadioCfg(Strict):
+    carrier_hz: PositiveFloat = 28e9
+    bandwidth_hz: PositiveFloat = 400e6
+    tx_power_dbm: float = 20.0
+    noise_figure_db: NonNegativeFloat = 7.0
+    path_loss: PathLossCfg = PathLossCfg()
+    reflection: ReflectionCfg = ReflectionCfg()
+    rx_pattern: PatternCfg = PatternCfg()
+    tx_pattern: PatternCfg = PatternCfg()
+    noise: NoiseCfg = NoiseCfg()
+    detection: DetectionCfg = DetectionCfg()
+    clutter: ClutterCfg = ClutterCfg()
+    #: Which quantities each path reports; the others are written as missing.
+    measure: list[MeasurementKind] = ["toa", "aoa", "aod", "power"]
+
+
+class OdometryCfg(Strict):
+    enabled: bool = False
+    position_std_m: NonNegativeFloat = 0.01
+    yaw_std_rad: NonNegativeFloat = 0.005
+
+
+class ScenarioCfg(Strict):
+    name: str
+    description: str = ""
+    dimension: Literal[2, 3]
+    seed: Annotated[int, Field(ge=0)] = 0
+    max_order: Annotated[int, Field(ge=0, le=3)] = 2
+    scene: SceneCfg
+    materials: dict[str, MaterialCfg] = {}
+    anchors: list[AnchorCfg] = []
+    anchor_layout: AnchorLayoutCfg | None = None
+    trajectory: TrajectoryCfg
+    radio: RadioCfg = RadioCfg()
+    odometry: OdometryCfg = OdometryCfg()
+
+    @model_validator(mode="after")
+    def _some_anchor(self) -> ScenarioCfg:
+        if not self.anchors and self.anchor_layout is None:
+            raise ValueError("the scenario needs 'anchors' or an 'anchor_layout'")
+        return self

@@ -1,0 +1,68 @@
+"""Unit suffixes of scenario keys: convert ``_deg``, ``_ns``, ``_ghz`` ... to the schema's SI keys."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from fgslam.errors import ScenarioError
+
+#: suffix -> (SI suffix, factor)
+_CONVERSIONS: dict[str, tuple[str, float]] = {
+    "_deg": ("_rad", math.pi / 180.0),
+    "_ns": ("_s", 1e-9),
+    "_us": ("_s", 1e-6),
+    "_ms": ("_s", 1e-3),
+    "_ghz": ("_hz", 1e9),
+    "_mhz": ("_hz", 1e6),
+    "_khz": ("_hz", 1e3),
+    "_cm": ("_m", 1e-2),
+    "_mm": ("_m", 1e-3),
+}
+
+
+def _scale(value: Any, factor: float) -> Any:
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int | float):
+        return value * factor
+    if isinstance(value, list):
+        return [_scale(v, factor) for v in value]
+    return value  # left for the schema to reject with the user's own value in the message
+
+
+def normalize_units(tree: Any, path: str = "") -> tuple[Any, dict[str, str]]:
+    """Rewrite unit-suffixed keys into SI keys, recursively.
+
+    Returns:
+        The converted tree and a map from SI key paths back to the keys the user wrote, so error
+        messages can name what is in the file.
+    """
+    renamed: dict[str, str] = {}
+    if isinstance(tree, list):
+        out_list = []
+        for i, item in enumerate(tree):
+            conv, ren = normalize_units(item, f"{path}[{i}]")
+            out_list.append(conv)
+            renamed.update(ren)
+        return out_list, renamed
+    if not isinstance(tree, dict):
+        return tree, renamed
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        new_key, new_value = key, value
+        for suffix, (si_suffix, factor) in _CONVERSIONS.items():
+            if isinstance(key, str) and key.endswith(suffix):
+                new_key = key[: -len(suffix)] + si_suffix
+                new_value = _scale(value, factor)
+                break
+        where = f"{path}.{new_key}" if path else new_key
+        if new_key in out:
+            user = f"{path}.{key}" if path else key
+            raise ScenarioError(f"{user}: given twice, in two units")
+        conv, ren = normalize_units(new_value, where)
+        out[new_key] = conv
+        renamed.update(ren)
+        if new_key != key:
+            renamed[where] = f"{path}.{key}" if path else key
+    return out, renamed

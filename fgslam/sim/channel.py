@@ -1,0 +1,355 @@
+"""Image-method mmWave channel simulator.
+
+For every anchor and every receiver pose, all specular paths up to the scenario's maximum order
+(line of sight, single and double bounces) are traced with occlusion checked on every leg
+(:mod:`fgslam.geometry.trace`). Each path yields AoA (receiver body frame), AoD (anchor frame), ToA
+and received power; noise, detection, missed detections and clutter are then applied, and the paths
+are delivered unlabeled in arbitrary order, with the labels kept apart as ground truth.
+
+The work is vectorized over snapshots: one pass per image source over all receiver positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.geometry.image_tree import build_image_tree
+from fgslam.geometry.trace import trace_image
+from fgslam.scenario.load import Scenario
+from fgslam.scenario.schema import PatternCfg
+from fgslam.sim.detection import detection_threshold_dbm, noise_floor_dbm, uniform_directions
+from fgslam.sim.power import fresnel_gain_db, path_gain_db, pattern_gain_db
+from fgslam.types import (
+    CLUTTER,
+    ChannelData,
+    GroundTruth,
+    NominalNoise,
+    Odometry,
+    PathLabels,
+    PathTable,
+    PlaneTable,
+    Trajectory,
+    VirtualAnchorTable,
+    rotation_from_ypr,
+    wrap_angle,
+)
+
+
+@dataclass
+class GeometricPaths:
+    """All noise-free specular paths of a scenario, before detection (``[P]`` arrays)."""
+
+    snapshot: np.ndarray  # [P] int
+    anchor: np.ndarray  # [P] anchor id
+    image: np.ndarray  # [P] row in the virtual-anchor table
+    order: np.ndarray  # [P]
+    faces: np.ndarray  # [P, 2] face ids, -1 padded
+    virtual_anchor_m: np.ndarray  # [P, D]
+    por_m: np.ndarray  # [P, 2, D] NaN padded
+    cos_incidence: np.ndarray  # [P, 2] NaN padded
+    virtual_anchors: VirtualAnchorTable
+
+
+def trace_scenario(scenario: Scenario, progress: bool = False) -> GeometricPaths:
+    """Every valid specular path for every (anchor, receiver pose), vectorized over poses."""
+    scene = scenario.scene
+    rx = scenario.trajectory.positions_m  # [K, D]
+    dim = scene.dimension
+    max_order = scenario.cfg.max_order
+    trees = [build_image_tree(a.id, a.position_m, scene.faces, max_order) for a in scene.anchors]
+    total = sum(len(t) for t in trees)
+    bar = tqdm(total=total, desc="tracing", unit="image", disable=not progress, leave=False)
+    chunks: dict[str, list[np.ndarray]] = {k: [] for k in ("snap", "img", "por", "cos")}
+    va_rows: dict[str, list] = {k: [] for k in ("anchor", "index", "order", "faces", "pos")}
+    for tree in trees:
+        index_in_anchor = 0
+        for node in tree:
+            bar.update(1)
+            traced = trace_image(node, rx, scene.faces)
+            if traced.receiver_rows.size == 0 and node.order > 0:
+                continue
+            row = len(va_rows["anchor"])
+            va_rows["anchor"].append(node.anchor_id)
+            va_rows["index"].append(index_in_anchor)
+            va_rows["order"].append(node.order)
+            va_rows["faces"].append(list(node.faces) + [-1] * (2 - node.order))
+            va_rows["pos"].append(node.position_m)
+            index_in_anchor += 1
+            n = traced.receiver_rows.size
+            por = np.full((n, 2, dim), np.nan)
+            cos = np.full((n, 2), np.nan)
+            por[:, : node.order] = traced.por_m[:, :2]
+            cos[:, : node.order] = traced.cos_incidence[:, :2]
+            chunks["snap"].append(traced.receiver_rows)
+            chunks["img"].append(np.full(n, row))
+            chunks["por"].append(por)
+            chunks["cos"].append(cos)
+    bar.close()
+    vat = VirtualAnchorTable(
+        anchor=np.asarray(va_rows["anchor"], dtype=np.int64),
+        index=np.asarray(va_rows["index"], dtype=np.int64),
+        order=np.asarray(va_rows["order"], dtype=np.int64),
+        faces=np.asarray(va_rows["faces"], dtype=np.int64).reshape(-1, 2),
+        position_m=np.asarray(va_rows["pos"], dtype=float).reshape(-1, dim),
+    )
+    if chunks["snap"]:
+        snap = np.concatenate(chunks["snap"])
+        img = np.concatenate(chunks["img"])
+        por = np.concatenate(chunks["por"])
+        cos = np.concatenate(chunks["cos"])
+    else:
+        snap = img = np.zeros(0, dtype=np.int64)
+        por, cos = np.zeros((0, 2, dim)), np.zeros((0, 2))
+    return GeometricPaths(
+        snapshot=snap.astype(np.int64),
+        anchor=vat.anchor[img],
+        image=img,
+        order=vat.order[img],
+        faces=vat.faces[img],
+        virtual_anchor_m=vat.position_m[img],
+        por_m=por,
+        cos_incidence=cos,
+        virtual_anchors=vat,
+    )
+
+
+def _az_el(direction_world: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth and elevation [rad] of unit world directions ``[P, D]`` in frames ``[P, D, D]``."""
+    local = np.einsum("pji,pj->pi", rotation, direction_world)  # R^T d
+    az = np.arctan2(local[:, 1], local[:, 0])
+    if direction_world.shape[1] == 2:
+        return az, np.zeros_like(az)
+    return az, np.arcsin(np.clip(local[:, 2], -1.0, 1.0))
+
+
+def _off_angle(direction_world: np.ndarray, reference_world: np.ndarray) -> np.ndarray:
+    cosang = np.einsum("pd,pd->p", direction_world, reference_world)
+    return np.arccos(np.clip(cosang, -1.0, 1.0))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _pattern(cfg: PatternCfg, direction: np.ndarray, boresight: np.ndarray, los: np.ndarray) -> np.ndarray:
+    reference = los if cfg.steer == "los" else boresight
+    return pattern_gain_db(_off_angle(direction, reference), cfg)
+
+
+@dataclass
+class NoiseFreePaths:
+    """Per-path noise-free observables and labels (``[P]`` arrays)."""
+
+    geo: GeometricPaths
+    toa_s: np.ndarray
+    aoa_az_rad: np.ndarray
+    aoa_el_rad: np.ndarray
+    aod_az_rad: np.ndarray
+    aod_el_rad: np.ndarray
+    power_dbm: np.ndarray
+
+
+def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
+    """Noise-free AoA, AoD, ToA and power of traced paths."""
+    cfg = scenario.cfg
+    scene = scenario.scene
+    traj = scenario.trajectory
+    dim = scene.dimension
+    rx = traj.positions_m[geo.snapshot]  # [P, D]
+    anchor_pos = np.stack([scene.anchor(int(a)).position_m for a in geo.anchor]) if len(geo.anchor) else np.zeros((0, dim))
+    r_rx = rotation_from_ypr(traj.ypr_rad[geo.snapshot])[:, :dim, :dim]  # [P, D, D]
+    r_tx = (
+        np.stack([scene.anchor(int(a)).rotation for a in geo.anchor])
+        if len(geo.anchor)
+        else np.zeros((0, dim, dim))
+    )
+    length = np.linalg.norm(geo.virtual_anchor_m - rx, axis=1)  # unfolded path length [m]
+    arrive = _unit(geo.virtual_anchor_m - rx)  # towards the last vertex before the receiver
+    first = np.where(
+        (geo.order > 0)[:, None], geo.por_m[:, 0], rx
+    )  # first vertex after the anchor
+    depart = _unit(first - anchor_pos)
+    aoa_az, aoa_el = _az_el(arrive, r_rx)
+    aod_az, aod_el = _az_el(depart, r_tx)
+    radio = cfg.radio
+    power = path_gain_db(length, radio.path_loss, radio.carrier_hz, radio.tx_power_dbm)
+    if radio.reflection.model != "none":
+        for j in range(2):
+            has = geo.order > j
+            if not np.any(has):
+                continue
+            mats = np.array([scene.faces.face(int(f)).material for f in geo.faces[has, j]])
+            loss = np.zeros(int(has.sum()))
+            for name in np.unique(mats):
+                sel = mats == name
+                m = scene.materials[str(name)]
+                if radio.reflection.model == "fresnel":
+                    assert m.permittivity is not None
+                    loss[sel] = fresnel_gain_db(
+                        geo.cos_incidence[has, j][sel], m.permittivity, radio.reflection.polarization
+                    )
+                else:
+                    assert m.loss_db is not None
+                    loss[sel] = -m.loss_db
+            power[has] += loss
+    los_rx = _unit(anchor_pos - rx)  # direction from receiver to anchor
+    boresight_rx = r_rx[:, :, 0]
+    boresight_tx = r_tx[:, :, 0]
+    power += _pattern(radio.rx_pattern, arrive, boresight_rx, los_rx)
+    power += _pattern(radio.tx_pattern, depart, boresight_tx, -los_rx)
+    return NoiseFreePaths(
+        geo, length / SPEED_OF_LIGHT_M_S, aoa_az, aoa_el, aod_az, aod_el, power
+    )
+
+
+def _clock_offsets(scenario: Scenario, rng: np.random.Generator) -> np.ndarray | None:
+    clock = scenario.cfg.radio.noise.clock
+    if clock is None:
+        return None
+    k = len(scenario.trajectory)
+    steps = rng.normal(0.0, clock.random_walk_std_s, k)
+    steps[0] = rng.normal(0.0, clock.initial_std_s)
+    return np.cumsum(steps)
+
+
+def _odometry(scenario: Scenario, rng: np.random.Generator) -> Odometry | None:
+    odo = scenario.cfg.odometry
+    traj = scenario.trajectory
+    if not odo.enabled or len(traj) < 2:
+        return None
+    dim = traj.dimension
+    rot = rotation_from_ypr(traj.ypr_rad[:-1])[:, :dim, :dim]
+    step = np.diff(traj.positions_m, axis=0)
+    delta = np.einsum("kji,kj->ki", rot, step) + rng.normal(0.0, odo.position_std_m, step.shape)
+    dyaw = wrap_angle(np.diff(traj.yaw_rad) + rng.normal(0.0, odo.yaw_std_rad, len(traj) - 1))
+    return Odometry(delta, dyaw, odo.position_std_m, odo.yaw_std_rad)
+
+
+def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, GroundTruth]:
+    """Simulate the channel measurements of a scenario.
+
+    Deterministic for the scenario's seed. Returns what an estimator may read and, separately,
+    the ground truth.
+    """
+    cfg = scenario.cfg
+    radio = cfg.radio
+    noise = radio.noise
+    dim = cfg.dimension
+    traj = scenario.trajectory
+    rng = np.random.default_rng([cfg.seed, 2])
+
+    geo = trace_scenario(scenario, progress)
+    clean = observe(scenario, geo)
+    p = len(geo.snapshot)
+    clock = _clock_offsets(scenario, rng)
+
+    # Measurement noise (sections 2.3, 3.2, 5.2.4): Gaussian angles, ToA and log-normal shadowing,
+    # plus constant biases and the receiver's clock offset.
+    toa = clean.toa_s + rng.normal(0.0, noise.toa_std_s, p) + noise.toa_bias_s
+    if clock is not None:
+        toa = toa + clock[geo.snapshot]
+    aoa_az = wrap_angle(clean.aoa_az_rad + rng.normal(0.0, noise.aoa_std_rad, p) + noise.aoa_bias_rad)
+    aod_az = wrap_angle(clean.aod_az_rad + rng.normal(0.0, noise.aod_std_rad, p))
+    aoa_el_noise = rng.normal(0.0, noise.aoa_std_rad, p)
+    aod_el_noise = rng.normal(0.0, noise.aod_std_rad, p)
+    if dim == 3:
+        aoa_el = np.clip(clean.aoa_el_rad + aoa_el_noise, -np.pi / 2, np.pi / 2)
+        aod_el = np.clip(clean.aod_el_rad + aod_el_noise, -np.pi / 2, np.pi / 2)
+    else:
+        aoa_el = aod_el = np.full(p, np.nan)
+    power = clean.power_dbm + rng.normal(0.0, noise.power_std_db, p)
+
+    # Detection: power threshold (eq. 4.2), then independent misses.
+    threshold = detection_threshold_dbm(radio)
+    detected = np.ones(p, dtype=bool) if threshold is None else power >= threshold
+    detected &= rng.random(p) < radio.detection.probability
+
+    # Clutter: Poisson count per anchor and snapshot, uniform in delay and direction.
+    k = len(traj)
+    n_anchor = len(scenario.scene.anchors)
+    lam = radio.clutter.mean_per_anchor
+    counts = rng.poisson(lam, (k, n_anchor)) if lam > 0 else np.zeros((k, n_anchor), dtype=int)
+    n_clutter = int(counts.sum())
+    c_snap = np.repeat(np.repeat(np.arange(k), n_anchor), counts.ravel())
+    anchor_ids = np.array([a.id for a in scenario.scene.anchors])
+    c_anchor = np.repeat(np.tile(anchor_ids, k), counts.ravel())
+    c_toa = rng.uniform(0.0, radio.clutter.max_delay_s, n_clutter)
+    c_aoa_az, c_aoa_el = uniform_directions(n_clutter, dim, rng)
+    c_aod_az, c_aod_el = uniform_directions(n_clutter, dim, rng)
+    base = threshold if threshold is not None else noise_floor_dbm(radio.bandwidth_hz, radio.noise_figure_db)
+    c_power = rng.uniform(base, base + radio.clutter.power_span_db, n_clutter)
+    if dim == 2:
+        c_aoa_el = c_aod_el = np.full(n_clutter, np.nan)
+
+    sel = np.nonzero(detected)[0]
+
+    def cat(real: np.ndarray, fake: np.ndarray) -> np.ndarray:
+        return np.concatenate([real[sel], fake])
+
+    snapshot = cat(geo.snapshot, c_snap)
+    # Deliver in arbitrary order: sort by snapshot, shuffled within each snapshot.
+    order = np.lexsort((rng.random(snapshot.shape[0]), snapshot))
+    measured = set(radio.measure)
+
+    def meas(kind: str, values: np.ndarray) -> np.ndarray:
+        return values[order] if kind in measured else np.full(order.shape[0], np.nan)
+
+    table = PathTable(
+        snapshot=snapshot[order].astype(np.int64),
+        anchor=cat(geo.anchor, c_anchor)[order].astype(np.int64),
+        toa_s=meas("toa", cat(toa, c_toa)),
+        aoa_az_rad=meas("aoa", cat(aoa_az, c_aoa_az)),
+        aoa_el_rad=meas("aoa", cat(aoa_el, c_aoa_el)),
+        aod_az_rad=meas("aod", cat(aod_az, c_aod_az)),
+        aod_el_rad=meas("aod", cat(aod_el, c_aod_el)),
+        power_dbm=meas("power", cat(power, c_power)),
+    )
+    nan_c = np.full(n_clutter, np.nan)
+    labels = PathLabels(
+        order=cat(geo.order, np.full(n_clutter, CLUTTER))[order].astype(np.int8),
+        faces=np.concatenate([geo.faces[sel], np.full((n_clutter, 2), -1)])[order],
+        virtual_anchor_m=np.concatenate([geo.virtual_anchor_m[sel], np.full((n_clutter, dim), np.nan)])[order],
+        por_m=np.concatenate([geo.por_m[sel], np.full((n_clutter, 2, dim), np.nan)])[order],
+        toa_s=cat(clean.toa_s, nan_c)[order],
+        aoa_az_rad=cat(clean.aoa_az_rad, nan_c)[order],
+        aoa_el_rad=cat(clean.aoa_el_rad if dim == 3 else np.full(p, np.nan), nan_c)[order],
+        aod_az_rad=cat(clean.aod_az_rad, nan_c)[order],
+        aod_el_rad=cat(clean.aod_el_rad if dim == 3 else np.full(p, np.nan), nan_c)[order],
+        power_dbm=cat(clean.power_dbm, nan_c)[order],
+    )
+    faces = scenario.scene.faces
+    planes = PlaneTable(faces.ids.copy(), faces.normals.copy(), faces.offsets.copy())
+    truth = GroundTruth(
+        trajectory=Trajectory(traj.times_s, traj.positions_m, traj.ypr_rad, clock),
+        labels=labels,
+        virtual_anchors=geo.virtual_anchors,
+        planes=planes,
+    )
+    nominal = NominalNoise(
+        toa_std_s=noise.toa_std_s if "toa" in measured else None,
+        aoa_std_rad=noise.aoa_std_rad if "aoa" in measured else None,
+        aod_std_rad=noise.aod_std_rad if "aod" in measured else None,
+        power_std_db=noise.power_std_db if "power" in measured else None,
+    )
+    data = ChannelData(
+        dimension=dim,
+        anchors=list(scenario.scene.anchors),
+        times_s=traj.times_s.copy(),
+        paths=table,
+        noise=nominal,
+        receiver_orientation="unknown",
+        clock="offset" if clock is not None else "synchronized",
+        odometry=_odometry(scenario, rng),
+        initial_position_m=traj.positions_m[0].copy(),
+        initial_position_std_m=0.0,
+        carrier_hz=radio.carrier_hz,
+        bandwidth_hz=radio.bandwidth_hz,
+        detection_probability=radio.detection.probability,
+        clutter_mean_per_anchor=lam,
+        name=cfg.name,
+    )
+    return data, truth

@@ -1,0 +1,1 @@
+"""Scenario files shipped with fgslam (package data: ``fgslam scenarios`` lists them)."""
