@@ -6,8 +6,9 @@ simulation or estimation.
 
 Angle conventions (``docs/data-format.md``): azimuth counter-clockwise from the x-axis, elevation up
 from the horizontal plane, both in radians; AoA in the receiver's body frame, AoD in the anchor's
-frame. Orientations are yaw, pitch, roll with rotation ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`` mapping
-body to world, the same convention as ``gtsam.Rot3.Ypr``.
+frame. Orientations are yaw, pitch, roll with rotation ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``
+mapping body to world, the same convention as ``gtsam.Rot3.Ypr``: with z up, a positive pitch
+tilts the boresight (body x-axis) down.
 """
 
 from __future__ import annotations
@@ -91,7 +92,7 @@ class Plane:
     offset_m: float
 
     def signed_distance(self, points_m: np.ndarray) -> np.ndarray:
-        """Signed distance of points ``[..., D]`` to the plane [m]; positive on the normal's side."""
+        """Signed distance [m] of points ``[..., D]``, positive on the normal's side."""
         return np.asarray(points_m) @ self.normal - self.offset_m
 
 
@@ -259,9 +260,7 @@ class PathLabels:
     power_dbm: np.ndarray  # [P] noise-free (before shadowing)
 
     def take(self, rows: np.ndarray | slice) -> PathLabels:
-        return PathLabels(
-            **{name: getattr(self, name)[rows] for name in self.__dataclass_fields__}
-        )
+        return PathLabels(**{name: getattr(self, name)[rows] for name in self.__dataclass_fields__})
 
 
 @dataclass

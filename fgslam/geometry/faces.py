@@ -155,7 +155,7 @@ def planar_polygon_face_3d(
     one_sided: bool,
     normal_hint: np.ndarray | None = None,
 ) -> Face:
-    """A planar polygon face in 3D; the normal follows the vertex order (right-hand rule) or the hint."""
+    """A planar polygon face in 3D; its normal follows the vertex order (right hand) or the hint."""
     v = np.asarray(vertices_m, dtype=float)
     if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3:
         raise GeometryError(f"{name}: a 3D face needs at least 3 vertices [x, y, z]")

@@ -2,7 +2,7 @@
 
 Order 0 is the anchor itself, order 1 its mirror across every face (the thesis' set V_1), order 2
 the mirror of each order-1 image across every other face (V_2), and so on (thesis section 2.3.1,
-eq. 4.8). Images whose source lies behind a one-sided face are pruned: no specular path can use them.
+eq. 4.8). Images whose source lies behind a one-sided face are pruned: no specular path uses them.
 """
 
 from __future__ import annotations

@@ -22,7 +22,9 @@ def segment_plane_crossing(
     """
     da = a_m @ normal - offset_m
     db = b_m @ normal - offset_m
-    crosses = ((da > PLANE_TOL_M) & (db < -PLANE_TOL_M)) | ((da < -PLANE_TOL_M) & (db > PLANE_TOL_M))
+    crosses = ((da > PLANE_TOL_M) & (db < -PLANE_TOL_M)) | (
+        (da < -PLANE_TOL_M) & (db > PLANE_TOL_M)
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(crosses, da / (da - db), 0.0)
     return crosses, a_m + t[:, None] * (b_m - a_m)
@@ -38,7 +40,9 @@ def occluded(a_m: np.ndarray, b_m: np.ndarray, faces: FaceSet) -> np.ndarray:
         return np.zeros(0, dtype=bool)
     da = a_m @ faces.normals.T - faces.offsets  # [N, F]
     db = b_m @ faces.normals.T - faces.offsets
-    crosses = ((da > PLANE_TOL_M) & (db < -PLANE_TOL_M)) | ((da < -PLANE_TOL_M) & (db > PLANE_TOL_M))
+    crosses = ((da > PLANE_TOL_M) & (db < -PLANE_TOL_M)) | (
+        (da < -PLANE_TOL_M) & (db > PLANE_TOL_M)
+    )
     seg, row = np.nonzero(crosses)
     if seg.size == 0:
         return np.zeros(n, dtype=bool)

@@ -52,14 +52,14 @@ def polygon_problem(vertices_m: np.ndarray) -> str | None:
     edges = np.roll(v, -1, axis=0) - v
     if np.any(np.linalg.norm(edges, axis=1) < 1e-9):
         return "two consecutive vertices coincide"
-    if abs(signed_area(v)) < 1e-12:
-        return "the polygon has zero area"
     for i in range(n):
         for j in range(i + 1, n):
             if j == i + 1 or (i == 0 and j == n - 1):
                 continue  # adjacent edges share a vertex
             if _segments_cross(v[i], v[(i + 1) % n], v[j], v[(j + 1) % n]):
                 return f"the polygon is self-intersecting (edges {i} and {j} cross)"
+    if abs(signed_area(v)) < 1e-12:
+        return "the polygon has zero area"
     return None
 
 

@@ -9,6 +9,7 @@ is blocked by any face.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +52,7 @@ def trace_image(node: ImageNode, receivers_m: np.ndarray, faces: FaceSet) -> Tra
     anchor = np.broadcast_to(node.chain_m[0], (rows.size, d))
     vertices = [anchor, *pors, receivers_m[rows]]  # polyline from anchor to receiver
     blocked = np.zeros(rows.size, dtype=bool)
-    for a, b in zip(vertices[:-1], vertices[1:], strict=True):
+    for a, b in itertools.pairwise(vertices):
         blocked |= occluded(a, b, faces)
     keep = ~blocked
     rows = rows[keep]

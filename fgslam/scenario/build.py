@@ -18,7 +18,7 @@ from fgslam.geometry.faces import (
     segment_face_2d,
 )
 from fgslam.geometry.polygon import polygon_problem, signed_area
-from fgslam.scenario import schema as S
+from fgslam.scenario import schema as S  # noqa: N812
 from fgslam.scenario.scene import ITU_MATERIALS, Material, Obstacle, Scene, itu_permittivity
 from fgslam.types import Anchor
 
@@ -60,9 +60,7 @@ def _room_faces(
         size = np.asarray(room.size_m, dtype=float)
         if size.shape != (dim,):
             raise ScenarioError(f"scene.room.size_m: expected {dim} values, got {size.shape[0]}")
-        origin = (
-            _vec(room.origin_m, dim, "scene.room.origin_m") if room.origin_m else np.zeros(dim)
-        )
+        origin = _vec(room.origin_m, dim, "scene.room.origin_m") if room.origin_m else np.zeros(dim)
         x0, y0 = origin[0], origin[1]
         x1, y1 = x0 + size[0], y0 + size[1]
         footprint = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
@@ -85,7 +83,13 @@ def _room_faces(
     else:
         assert z is not None
         faces = prism_faces_3d(
-            footprint, z[0], z[1], 0, room.material, "room", inward=True,
+            footprint,
+            z[0],
+            z[1],
+            0,
+            room.material,
+            "room",
+            inward=True,
             caps=(room.floor, room.ceiling),
         )
         # Floor and ceiling may have their own materials.
@@ -106,7 +110,9 @@ def _regular_polygon(center: np.ndarray, radius: float, sides: int, rot: float) 
     return center[:2] + radius * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
-def _obstacle_faces(obs: S.ObstacleCfg, dim: int, first_id: int, key: str) -> tuple[list[Face], bool]:
+def _obstacle_faces(
+    obs: S.ObstacleCfg, dim: int, first_id: int, key: str
+) -> tuple[list[Face], bool]:
     label = f"{key} ({obs.name})"
     try:
         if isinstance(obs, S.PolygonObstacle | S.RegularPolygonObstacle):
@@ -114,7 +120,9 @@ def _obstacle_faces(obs: S.ObstacleCfg, dim: int, first_id: int, key: str) -> tu
                 fp = _points(obs.vertices_m, 2, f"{key}.vertices_m")
             else:
                 fp = _regular_polygon(
-                    _vec(obs.center_m, dim, f"{key}.center_m"), obs.radius_m, obs.sides,
+                    _vec(obs.center_m, dim, f"{key}.center_m"),
+                    obs.radius_m,
+                    obs.sides,
                     obs.rotation_rad,
                 )
             if dim == 2:
@@ -148,7 +156,10 @@ def _obstacle_faces(obs: S.ObstacleCfg, dim: int, first_id: int, key: str) -> tu
                 raise ScenarioError(f"{key}.faces_m: a polyhedron needs at least 4 faces")
             faces = [
                 planar_polygon_face_3d(
-                    _points(fv, 3, f"{key}.faces_m[{i}]"), first_id + i, obs.material, obs.name,
+                    _points(fv, 3, f"{key}.faces_m[{i}]"),
+                    first_id + i,
+                    obs.material,
+                    obs.name,
                     False,
                 )
                 for i, fv in enumerate(obs.faces_m)
@@ -159,7 +170,9 @@ def _obstacle_faces(obs: S.ObstacleCfg, dim: int, first_id: int, key: str) -> tu
     raise ScenarioError(f"{label}: unknown obstacle kind")  # pragma: no cover - schema forbids it
 
 
-def _anchors(cfg: S.ScenarioCfg, footprint: np.ndarray | None, z: tuple[float, float] | None) -> list[Anchor]:
+def _anchors(
+    cfg: S.ScenarioCfg, footprint: np.ndarray | None, z: tuple[float, float] | None
+) -> list[Anchor]:
     dim = cfg.dimension
     anchors = [
         Anchor(
@@ -226,8 +239,10 @@ def build_scene(cfg: S.ScenarioCfg) -> Scene:
         raise ScenarioError("scene: the scene has no room and no obstacle, so nothing reflects")
     for f in faces:
         if f.material not in materials:
-            where = "scene.room.material" if f.object_name in ("room", "floor", "ceiling") else (
-                f"scene.obstacles ({f.object_name}).material"
+            where = (
+                "scene.room.material"
+                if f.object_name in ("room", "floor", "ceiling")
+                else (f"scene.obstacles ({f.object_name}).material")
             )
             known = ", ".join(sorted(materials))
             raise ScenarioError(f"{where}: unknown material '{f.material}' (known: {known})")
@@ -244,7 +259,11 @@ def build_scene(cfg: S.ScenarioCfg) -> Scene:
         key = f"anchors[{i}]" if i < len(cfg.anchors) else "anchor_layout"
         p = a.position_m[None]
         if not scene.inside_room(p)[0]:
-            raise ScenarioError(f"{key}.position_m: anchor {a.id} at {a.position_m.tolist()} is outside the room")
+            raise ScenarioError(
+                f"{key}.position_m: anchor {a.id} at {a.position_m.tolist()} is outside the room"
+            )
         if scene.inside_obstacle(p)[0]:
-            raise ScenarioError(f"{key}.position_m: anchor {a.id} at {a.position_m.tolist()} is inside an obstacle")
+            raise ScenarioError(
+                f"{key}.position_m: anchor {a.id} at {a.position_m.tolist()} is inside an obstacle"
+            )
     return scene

@@ -111,8 +111,17 @@ def _loc_to_key(loc: tuple[Any, ...], renamed: dict[str, str]) -> str:
         if isinstance(part, int):
             key += f"[{part}]"
         elif part in (
-            "polygon", "regular_polygon", "box", "wall", "polyhedron",
-            "waypoints", "circle", "lawnmower", "random_walk", "points", "uniform",
+            "polygon",
+            "regular_polygon",
+            "box",
+            "wall",
+            "polyhedron",
+            "waypoints",
+            "circle",
+            "lawnmower",
+            "random_walk",
+            "points",
+            "uniform",
         ) and key.endswith(("]", "trajectory")):
             continue  # pydantic's discriminator tag, not a key in the file
         else:
@@ -132,7 +141,9 @@ def _lookup(tree: Any, key: str) -> Any:
     return node
 
 
-def format_validation_error(exc: ValidationError, raw: dict[str, Any], renamed: dict[str, str]) -> str:
+def format_validation_error(
+    exc: ValidationError, raw: dict[str, Any], renamed: dict[str, str]
+) -> str:
     """The first problem of a pydantic error as ``key: what is wrong (got value)``."""
     err = exc.errors()[0]
     key = _loc_to_key(tuple(err["loc"]), renamed)
@@ -172,7 +183,7 @@ def parse_scenario(tree: dict[str, Any], source: str = "<scenario>") -> Scenario
 
 
 def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
-    """Load a shipped scenario by name or a TOML file by path, with optional ``KEY=VALUE`` overrides."""
+    """Load a shipped scenario by name or a TOML file by path, with ``KEY=VALUE`` overrides."""
     path = resolve_scenario_path(str(name_or_path))
     try:
         text = path.read_text(encoding="utf-8")

@@ -90,7 +90,7 @@ class Scene:
         return inside
 
     def is_free(self, points_m: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
-        """``[N]``: inside the room and outside every obstacle, ``margin_m`` away along each axis."""
+        """``[N]``: inside the room, outside every obstacle, ``margin_m`` clear along each axis."""
         pts = np.atleast_2d(np.asarray(points_m, dtype=float))
         offsets = [np.zeros(self.dimension)]
         if margin_m > 0:

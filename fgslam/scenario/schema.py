@@ -104,7 +104,7 @@ class BoxObstacle(_ObstacleBase):
 
 
 class WallObstacle(_ObstacleBase):
-    """A free-standing two-sided reflector: a segment [[x, y], [x, y]] in 2D, a planar polygon in 3D."""
+    """A free-standing two-sided reflector: a segment [[x, y], [x, y]] in 2D, a polygon in 3D."""
 
     kind: Literal["wall"]
     vertices_m: list[Vec]
@@ -137,7 +137,7 @@ class AnchorCfg(Strict):
 
 
 class AnchorLayoutCfg(Strict):
-    """Generated anchors: ``count`` anchors spread evenly along the room boundary, ``inset_m`` inside."""
+    """``count`` anchors spread evenly along the room boundary, ``inset_m`` inside it."""
 
     kind: Literal["perimeter"] = "perimeter"
     count: Annotated[int, Field(ge=1, le=1000)]

@@ -1,11 +1,11 @@
-"""Receiver trajectories from a scenario: waypoints, circle, lawnmower, random walk, points, uniform."""
+"""Receiver trajectories: waypoints, circle, lawnmower, random walk, points, uniform."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from fgslam.errors import ScenarioError
-from fgslam.scenario import schema as S
+from fgslam.scenario import schema as S  # noqa: N812
 from fgslam.scenario.scene import Scene
 from fgslam.types import Trajectory, wrap_angle
 
@@ -58,7 +58,9 @@ def _headings(positions: np.ndarray, cfg: S._TrajBase, rng: np.random.Generator)
     return ypr
 
 
-def _uniform(scene: Scene, count: int, margin: float, z: float | None, rng: np.random.Generator) -> np.ndarray:
+def _uniform(
+    scene: Scene, count: int, margin: float, z: float | None, rng: np.random.Generator
+) -> np.ndarray:
     lo, hi = scene.bounds_m()
     dim = scene.dimension
     out: list[np.ndarray] = []
@@ -98,7 +100,9 @@ def build_trajectory(cfg: S.TrajectoryCfg, scene: Scene, rng: np.random.Generato
     dim = scene.dimension
     rate = cfg.rate_hz
     if isinstance(cfg, S.WaypointsTraj):
-        pts = np.stack([_vec(p, dim, f"trajectory.waypoints_m[{i}]") for i, p in enumerate(cfg.waypoints_m)])
+        pts = np.stack(
+            [_vec(p, dim, f"trajectory.waypoints_m[{i}]") for i, p in enumerate(cfg.waypoints_m)]
+        )
         if pts.shape[0] < 2:
             raise ScenarioError("trajectory.waypoints_m: need at least 2 waypoints")
         if cfg.loop:
@@ -132,7 +136,13 @@ def build_trajectory(cfg: S.TrajectoryCfg, scene: Scene, rng: np.random.Generato
     elif isinstance(cfg, S.RandomWalkTraj):
         pos = _random_walk(scene, cfg, rng)
     elif isinstance(cfg, S.PointsTraj):
-        pos = np.stack([_vec(p, dim, f"trajectory.points_m[{i}]") for i, p in enumerate(cfg.points_m)]) if cfg.points_m else None
+        pos = (
+            np.stack(
+                [_vec(p, dim, f"trajectory.points_m[{i}]") for i, p in enumerate(cfg.points_m)]
+            )
+            if cfg.points_m
+            else None
+        )
         if pos is None:
             raise ScenarioError("trajectory.points_m: the list is empty")
     else:

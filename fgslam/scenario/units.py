@@ -1,4 +1,4 @@
-"""Unit suffixes of scenario keys: convert ``_deg``, ``_ns``, ``_ghz`` ... to the schema's SI keys."""
+"""Unit suffixes of scenario keys: ``_deg``, ``_ns``, ``_ghz`` ... become the schema's SI keys."""
 
 from __future__ import annotations
 

@@ -62,7 +62,14 @@ def trace_scenario(scenario: Scenario, progress: bool = False) -> GeometricPaths
     max_order = scenario.cfg.max_order
     trees = [build_image_tree(a.id, a.position_m, scene.faces, max_order) for a in scene.anchors]
     total = sum(len(t) for t in trees)
-    bar = tqdm(total=total, desc="tracing", unit="image", disable=not progress, leave=False)
+    bar = tqdm(
+        total=total,
+        desc="tracing",
+        unit="image",
+        disable=True if not progress else None,
+        leave=False,
+        delay=1.0,
+    )
     chunks: dict[str, list[np.ndarray]] = {k: [] for k in ("snap", "img", "por", "cos")}
     va_rows: dict[str, list] = {k: [] for k in ("anchor", "index", "order", "faces", "pos")}
     for tree in trees:
@@ -135,7 +142,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _pattern(cfg: PatternCfg, direction: np.ndarray, boresight: np.ndarray, los: np.ndarray) -> np.ndarray:
+def _pattern(
+    cfg: PatternCfg, direction: np.ndarray, boresight: np.ndarray, los: np.ndarray
+) -> np.ndarray:
     reference = los if cfg.steer == "los" else boresight
     return pattern_gain_db(_off_angle(direction, reference), cfg)
 
@@ -160,37 +169,40 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
     traj = scenario.trajectory
     dim = scene.dimension
     rx = traj.positions_m[geo.snapshot]  # [P, D]
-    anchor_pos = np.stack([scene.anchor(int(a)).position_m for a in geo.anchor]) if len(geo.anchor) else np.zeros((0, dim))
+    ids = np.array([a.id for a in scene.anchors])
+    row_of = np.searchsorted(ids, geo.anchor, sorter=np.argsort(ids))
+    row_of = np.argsort(ids)[row_of]  # anchor row of every path
+    anchor_pos = np.stack([a.position_m for a in scene.anchors])[row_of]  # [P, D]
+    r_tx = np.stack([a.rotation for a in scene.anchors])[row_of]  # [P, D, D]
     r_rx = rotation_from_ypr(traj.ypr_rad[geo.snapshot])[:, :dim, :dim]  # [P, D, D]
-    r_tx = (
-        np.stack([scene.anchor(int(a)).rotation for a in geo.anchor])
-        if len(geo.anchor)
-        else np.zeros((0, dim, dim))
-    )
     length = np.linalg.norm(geo.virtual_anchor_m - rx, axis=1)  # unfolded path length [m]
     arrive = _unit(geo.virtual_anchor_m - rx)  # towards the last vertex before the receiver
-    first = np.where(
-        (geo.order > 0)[:, None], geo.por_m[:, 0], rx
-    )  # first vertex after the anchor
+    first = np.where((geo.order > 0)[:, None], geo.por_m[:, 0], rx)  # first vertex after the anchor
     depart = _unit(first - anchor_pos)
     aoa_az, aoa_el = _az_el(arrive, r_rx)
     aod_az, aod_el = _az_el(depart, r_tx)
     radio = cfg.radio
     power = path_gain_db(length, radio.path_loss, radio.carrier_hz, radio.tx_power_dbm)
     if radio.reflection.model != "none":
+        material_names = sorted({f.material for f in scene.faces.faces})
+        face_material = np.array([material_names.index(f.material) for f in scene.faces.faces])
+        face_order = np.argsort(scene.faces.ids)
         for j in range(2):
             has = geo.order > j
             if not np.any(has):
                 continue
-            mats = np.array([scene.faces.face(int(f)).material for f in geo.faces[has, j]])
+            face_rows = np.searchsorted(scene.faces.ids, geo.faces[has, j], sorter=face_order)
+            mats = face_material[face_order[face_rows]]  # material index of every bounce
             loss = np.zeros(int(has.sum()))
-            for name in np.unique(mats):
-                sel = mats == name
-                m = scene.materials[str(name)]
+            for mi in np.unique(mats):
+                sel = mats == mi
+                m = scene.materials[material_names[mi]]
                 if radio.reflection.model == "fresnel":
                     assert m.permittivity is not None
                     loss[sel] = fresnel_gain_db(
-                        geo.cos_incidence[has, j][sel], m.permittivity, radio.reflection.polarization
+                        geo.cos_incidence[has, j][sel],
+                        m.permittivity,
+                        radio.reflection.polarization,
                     )
                 else:
                     assert m.loss_db is not None
@@ -201,9 +213,7 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
     boresight_tx = r_tx[:, :, 0]
     power += _pattern(radio.rx_pattern, arrive, boresight_rx, los_rx)
     power += _pattern(radio.tx_pattern, depart, boresight_tx, -los_rx)
-    return NoiseFreePaths(
-        geo, length / SPEED_OF_LIGHT_M_S, aoa_az, aoa_el, aod_az, aod_el, power
-    )
+    return NoiseFreePaths(geo, length / SPEED_OF_LIGHT_M_S, aoa_az, aoa_el, aod_az, aod_el, power)
 
 
 def _clock_offsets(scenario: Scenario, rng: np.random.Generator) -> np.ndarray | None:
@@ -252,7 +262,9 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     toa = clean.toa_s + rng.normal(0.0, noise.toa_std_s, p) + noise.toa_bias_s
     if clock is not None:
         toa = toa + clock[geo.snapshot]
-    aoa_az = wrap_angle(clean.aoa_az_rad + rng.normal(0.0, noise.aoa_std_rad, p) + noise.aoa_bias_rad)
+    aoa_az = wrap_angle(
+        clean.aoa_az_rad + rng.normal(0.0, noise.aoa_std_rad, p) + noise.aoa_bias_rad
+    )
     aod_az = wrap_angle(clean.aod_az_rad + rng.normal(0.0, noise.aod_std_rad, p))
     aoa_el_noise = rng.normal(0.0, noise.aoa_std_rad, p)
     aod_el_noise = rng.normal(0.0, noise.aod_std_rad, p)
@@ -280,7 +292,11 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     c_toa = rng.uniform(0.0, radio.clutter.max_delay_s, n_clutter)
     c_aoa_az, c_aoa_el = uniform_directions(n_clutter, dim, rng)
     c_aod_az, c_aod_el = uniform_directions(n_clutter, dim, rng)
-    base = threshold if threshold is not None else noise_floor_dbm(radio.bandwidth_hz, radio.noise_figure_db)
+    base = (
+        threshold
+        if threshold is not None
+        else noise_floor_dbm(radio.bandwidth_hz, radio.noise_figure_db)
+    )
     c_power = rng.uniform(base, base + radio.clutter.power_span_db, n_clutter)
     if dim == 2:
         c_aoa_el = c_aod_el = np.full(n_clutter, np.nan)
@@ -312,7 +328,9 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     labels = PathLabels(
         order=cat(geo.order, np.full(n_clutter, CLUTTER))[order].astype(np.int8),
         faces=np.concatenate([geo.faces[sel], np.full((n_clutter, 2), -1)])[order],
-        virtual_anchor_m=np.concatenate([geo.virtual_anchor_m[sel], np.full((n_clutter, dim), np.nan)])[order],
+        virtual_anchor_m=np.concatenate(
+            [geo.virtual_anchor_m[sel], np.full((n_clutter, dim), np.nan)]
+        )[order],
         por_m=np.concatenate([geo.por_m[sel], np.full((n_clutter, 2, dim), np.nan)])[order],
         toa_s=cat(clean.toa_s, nan_c)[order],
         aoa_az_rad=cat(clean.aoa_az_rad, nan_c)[order],

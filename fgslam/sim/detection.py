@@ -32,7 +32,9 @@ def detection_threshold_dbm(radio: RadioCfg) -> float | None:
     return noise_floor_dbm(radio.bandwidth_hz, radio.noise_figure_db) + 10.0 * np.log10(margin)
 
 
-def uniform_directions(n: int, dimension: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def uniform_directions(
+    n: int, dimension: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Azimuth and elevation [rad] of directions uniform on the circle (2D) or sphere (3D)."""
     az = rng.uniform(-np.pi, np.pi, n)
     el = np.arcsin(rng.uniform(-1.0, 1.0, n)) if dimension == 3 else np.zeros(n)

@@ -31,7 +31,9 @@ def path_gain_db(
     return p0 - 10.0 * cfg.exponent * np.log10(d / cfg.ref_distance_m)
 
 
-def fresnel_gain_db(cos_incidence: np.ndarray, permittivity: complex, polarization: str) -> np.ndarray:
+def fresnel_gain_db(
+    cos_incidence: np.ndarray, permittivity: complex, polarization: str
+) -> np.ndarray:
     """``|Γ|²`` [dB] of a smooth half-space at incidence angle θ (``cos θ`` given, ``[P]``).
 
     Γ_TE = (cos θ − √(ε − sin²θ)) / (cos θ + √(ε − sin²θ)),

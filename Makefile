@@ -1,0 +1,49 @@
+# Two commands on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+DEMO_OUT := fgslam-out/demo
+
+.PHONY: demo test lint format bench system-deps venv clean
+
+# open3d needs Debian's libusb-1.0-0 at import time; install it when we are root, else say how.
+system-deps:
+	@if ! (dpkg -s libusb-1.0-0 >/dev/null 2>&1 || /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'); then \
+	  if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	    echo "installing Debian's libusb-1.0-0 (needed by open3d)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null; \
+	  else \
+	    echo "open3d needs the system library libusb-1.0: run 'sudo apt-get install libusb-1.0-0' and retry"; \
+	    exit 1; \
+	  fi; \
+	fi
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "fgslam needs Python >= 3.11; set PYTHON=python3.11 (or newer)")'
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --disable-pip-version-check -e '.[dev]'
+	@touch $(STAMP)
+
+venv: system-deps $(STAMP)
+
+demo: venv
+	$(BIN)/fgslam run --out $(DEMO_OUT)
+
+test: venv
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest
+
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: venv
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+bench: venv
+	$(BIN)/python tools/bench_sim.py
+
+clean:
+	rm -rf $(VENV) fgslam-out .pytest_cache .ruff_cache *.egg-info

@@ -1,0 +1,215 @@
+"""The ``fgslam`` command line: parse arguments, call the library, print, exit.
+
+Exit codes: 0 success, 2 bad input or usage (one line on stderr, no traceback), 1 an internal error
+(a bug: the traceback is kept), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from fgslam import __version__
+from fgslam.errors import FgslamError
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+EPILOG_MAIN = """examples:
+  fgslam scenarios                       list the shipped scenarios
+  fgslam scenarios indoor-3d             describe one
+  fgslam simulate mosaic-room-2d --out data/mosaic
+  fgslam simulate my-room.toml --out data/my --set radio.noise.aoa_std_deg=2
+  fgslam run                             the main job on the default scenario
+  fgslam run data/mosaic                 the main job on a channel-data folder
+"""
+
+
+def _add_common_scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set radio.noise.toa_std_ns=0.2 (repeatable)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _load(args: argparse.Namespace, scenario: str):
+    from fgslam.scenario.load import load_scenario
+
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    return load_scenario(scenario, overrides)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from fgslam.scenario.load import load_scenario, shipped_scenarios
+
+    shipped = shipped_scenarios()
+    if args.name is None:
+        width = max(len(n) for n in shipped)
+        for name, path in shipped.items():
+            sc = load_scenario(path)
+            print(f"{name:<{width}}  {sc.cfg.dimension}D  {sc.cfg.description}")
+        return EXIT_OK
+    sc = load_scenario(args.name)
+    cfg, scene = sc.cfg, sc.scene
+    objects = sorted({f.object_name for f in scene.faces.faces})
+    print(f"{cfg.name}: {cfg.description}")
+    print(f"  file                {sc.source}")
+    print(f"  dimension           {cfg.dimension}D, max reflection order {cfg.max_order}")
+    print(f"  faces               {len(scene.faces)} ({', '.join(objects)})")
+    for a in scene.anchors:
+        print(f"  anchor {a.id:<12} {a.position_m.round(3).tolist()}")
+    print(
+        f"  trajectory          {cfg.trajectory.kind}, {len(sc.trajectory)} snapshots "
+        f"over {sc.trajectory.times_s[-1]:.1f} s"
+    )
+    r = cfg.radio
+    print(
+        f"  radio               {r.carrier_hz / 1e9:g} GHz, {r.bandwidth_hz / 1e6:g} MHz, "
+        f"{r.path_loss.model} path loss, {r.reflection.model} reflection"
+    )
+    print(f"  measures            {', '.join(r.measure)}")
+    return EXIT_OK
+
+
+def _write_outputs(out: Path, data, truth) -> None:
+    from fgslam.io import write_channel_data
+
+    write_channel_data(out, data, truth)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from fgslam.sim.channel import simulate
+    from fgslam.summary import format_summary, summarize_channel
+
+    t0 = time.perf_counter()
+    sc = _load(args, args.scenario)
+    data, truth = simulate(sc, progress=not args.quiet)
+    out = Path(args.out)
+    _write_outputs(out, data, truth)
+    print(f"simulated {sc.cfg.name} in {time.perf_counter() - t0:.2f} s")
+    print(format_summary(summarize_channel(data, truth)))
+    print(f"channel data written to {out}/ (header.json, paths.csv; ground truth in {out}/truth/)")
+    return EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from fgslam.io import read_data, read_truth
+    from fgslam.scenario.load import DEFAULT_SCENARIO
+    from fgslam.sim.channel import simulate
+    from fgslam.summary import format_summary, summarize_channel
+
+    t0 = time.perf_counter()
+    source = args.input or DEFAULT_SCENARIO
+    as_data = Path(source).is_dir()
+    if as_data:
+        if args.overrides or args.seed is not None:
+            raise FgslamError("--set and --seed apply to scenarios, not to a data folder")
+        data, truth = read_data(source), read_truth(source)
+        name = data.name or Path(source).name
+    else:
+        sc = _load(args, source)
+        data, truth = simulate(sc, progress=not args.quiet)
+        name = sc.cfg.name
+    out = Path(args.out) if args.out else Path("fgslam-out") / name
+    out.mkdir(parents=True, exist_ok=True)
+    if not as_data:
+        _write_outputs(out / "data", data, truth)
+    summary = summarize_channel(data, truth)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    what = f"data folder {source}" if as_data else f"scenario {name}"
+    print(f"fgslam run: {what} ({time.perf_counter() - t0:.2f} s)")
+    print(format_summary(summary))
+    print("  (no solver yet: this run simulates and summarizes; estimation comes with the backend)")
+    print(
+        f"outputs in {out}/: summary.json" + ("" if as_data else ", data/ (channel data and truth)")
+    )
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fgslam",
+        description="Factor-graph mmWave radio SLAM with virtual anchors.",
+        epilog=EPILOG_MAIN,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"fgslam {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser(
+        "scenarios",
+        help="list the shipped scenarios, or describe one",
+        epilog="examples:\n  fgslam scenarios\n  fgslam scenarios street-canyon-3d\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("name", nargs="?", help="a shipped scenario's name or a scenario file")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser(
+        "simulate",
+        help="simulate channel measurements of a scenario into a channel-data folder",
+        epilog=(
+            "examples:\n  fgslam simulate mosaic-room-2d --out data/mosaic\n"
+            "  fgslam simulate indoor-3d --out data/indoor --set radio.clutter.mean_per_anchor=1\n"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("scenario", help="a shipped scenario's name or a scenario .toml file")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    _add_common_scenario_args(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "run",
+        help="run the main job on a scenario or a channel-data folder (default scenario if none)",
+        epilog=(
+            "examples:\n  fgslam run\n  fgslam run indoor-3d --out results/indoor\n"
+            "  fgslam run data/mosaic\n  fgslam run /path/to/fgslam-bench-folder\n"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "input", nargs="?", help="scenario name, scenario .toml, or channel-data / benchmark folder"
+    )
+    p.add_argument("--out", help="output folder (default: fgslam-out/NAME)")
+    _add_common_scenario_args(p)
+    p.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.func(args))
+    except FgslamError as exc:
+        print(f"fgslam: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:  # an output folder that cannot be written, a disk that is full
+        print(f"fgslam: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("fgslam: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return EXIT_OK
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
