@@ -60,6 +60,18 @@ def rotation_from_ypr(ypr_rad: np.ndarray) -> np.ndarray:
     return R
 
 
+def planar_rotation(yaw_rad: np.ndarray) -> np.ndarray:
+    """2D body-to-world rotations of headings ``[...]`` [rad], shape ``[..., 2, 2]``."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+
+
+def rotation_in_dimension(ypr_rad: np.ndarray, dimension: int) -> np.ndarray:
+    """Body-to-world rotations ``[..., D, D]``: the yaw alone in 2D, yaw-pitch-roll in 3D."""
+    ypr = np.asarray(ypr_rad, dtype=float)
+    return planar_rotation(ypr[..., 0]) if dimension == 2 else rotation_from_ypr(ypr)
+
+
 def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
     """Wrap angles to ``[-pi, pi)``."""
     return (np.asarray(angle_rad) + np.pi) % (2.0 * np.pi) - np.pi
@@ -80,8 +92,7 @@ class Anchor:
     @property
     def rotation(self) -> np.ndarray:
         """Anchor-to-world rotation, ``[D, D]``."""
-        R = rotation_from_ypr(self.ypr_rad)
-        return R[:2, :2] if self.dimension == 2 else R
+        return rotation_in_dimension(self.ypr_rad, self.dimension)
 
 
 @dataclass(frozen=True)

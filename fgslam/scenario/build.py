@@ -174,6 +174,9 @@ def _anchors(
     cfg: S.ScenarioCfg, footprint: np.ndarray | None, z: tuple[float, float] | None
 ) -> list[Anchor]:
     dim = cfg.dimension
+    for i, a in enumerate(cfg.anchors):
+        if dim == 2 and (a.pitch_rad or a.roll_rad):
+            raise ScenarioError(f"anchors[{i}]: a 2D scene has only a yaw; remove pitch and roll")
     anchors = [
         Anchor(
             a.id,

@@ -305,7 +305,8 @@ class ScenarioCfg(Strict):
     description: str = ""
     dimension: Literal[2, 3]
     seed: Annotated[int, Field(ge=0)] = 0
-    max_order: Annotated[int, Field(ge=0, le=3)] = 2
+    #: The thesis' μ_max: paths of more than two bounces are below the noise at mmWave (2.3.2).
+    max_order: Annotated[int, Field(ge=0, le=2)] = 2
     scene: SceneCfg
     materials: dict[str, MaterialCfg] = {}
     anchors: list[AnchorCfg] = []

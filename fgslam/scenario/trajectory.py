@@ -99,6 +99,8 @@ def build_trajectory(cfg: S.TrajectoryCfg, scene: Scene, rng: np.random.Generato
     """Sample the receiver trajectory and check it stays in the free space."""
     dim = scene.dimension
     rate = cfg.rate_hz
+    if dim == 2 and (cfg.pitch_rad or cfg.roll_rad):
+        raise ScenarioError("trajectory: a 2D scene has only a yaw; remove pitch and roll")
     if isinstance(cfg, S.WaypointsTraj):
         pts = np.stack(
             [_vec(p, dim, f"trajectory.waypoints_m[{i}]") for i, p in enumerate(cfg.waypoints_m)]

@@ -34,7 +34,7 @@ from fgslam.types import (
     PlaneTable,
     Trajectory,
     VirtualAnchorTable,
-    rotation_from_ypr,
+    rotation_in_dimension,
     wrap_angle,
 )
 
@@ -174,7 +174,7 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
     row_of = np.argsort(ids)[row_of]  # anchor row of every path
     anchor_pos = np.stack([a.position_m for a in scene.anchors])[row_of]  # [P, D]
     r_tx = np.stack([a.rotation for a in scene.anchors])[row_of]  # [P, D, D]
-    r_rx = rotation_from_ypr(traj.ypr_rad[geo.snapshot])[:, :dim, :dim]  # [P, D, D]
+    r_rx = rotation_in_dimension(traj.ypr_rad[geo.snapshot], dim)  # [P, D, D]
     length = np.linalg.norm(geo.virtual_anchor_m - rx, axis=1)  # unfolded path length [m]
     arrive = _unit(geo.virtual_anchor_m - rx)  # towards the last vertex before the receiver
     first = np.where((geo.order > 0)[:, None], geo.por_m[:, 0], rx)  # first vertex after the anchor
@@ -232,7 +232,7 @@ def _odometry(scenario: Scenario, rng: np.random.Generator) -> Odometry | None:
     if not odo.enabled or len(traj) < 2:
         return None
     dim = traj.dimension
-    rot = rotation_from_ypr(traj.ypr_rad[:-1])[:, :dim, :dim]
+    rot = rotation_in_dimension(traj.ypr_rad[:-1], dim)
     step = np.diff(traj.positions_m, axis=0)
     delta = np.einsum("kji,kj->ki", rot, step) + rng.normal(0.0, odo.position_std_m, step.shape)
     dyaw = wrap_angle(np.diff(traj.yaw_rad) + rng.normal(0.0, odo.yaw_std_rad, len(traj) - 1))
