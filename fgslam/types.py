@@ -20,6 +20,7 @@ from typing import Literal
 import numpy as np
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import DataFormatError
 
 #: Path order label of a clutter (false) detection.
 CLUTTER: int = -1
@@ -209,7 +210,12 @@ class Odometry:
 
 @dataclass
 class ChannelData:
-    """Everything an estimator may read: anchors, snapshot times and the detected paths."""
+    """Everything an estimator may read: anchors, snapshot times and the detected paths.
+
+    ``receiver_orientation == "known"`` means the AoA is already given in the world frame (as in
+    ``fgslam-bench/1``); ``"unknown"`` means it is in the receiver's body frame and the heading is
+    to be estimated.
+    """
 
     dimension: int
     anchors: list[Anchor]
@@ -229,6 +235,14 @@ class ChannelData:
     _offsets: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        snap = self.paths.snapshot
+        if snap.size and (
+            np.any(np.diff(snap) < 0) or snap[0] < 0 or snap[-1] >= self.num_snapshots
+        ):
+            raise DataFormatError(
+                "paths must be sorted by snapshot, with indices in 0..K-1 "
+                f"(K = {self.num_snapshots})"
+            )
         # Row offsets of each snapshot: rows of snapshot k are offsets[k]:offsets[k+1].
         self._offsets = np.searchsorted(self.paths.snapshot, np.arange(self.num_snapshots + 1))
 
