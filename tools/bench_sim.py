@@ -61,6 +61,29 @@ def time_one(name: str, n: int, repeat: int) -> tuple[float, int]:
     return statistics.median(times), paths
 
 
+def time_io(n: int, repeat: int) -> tuple[int, float, float]:
+    """Write and read back the channel data of ``n`` mosaic-room snapshots."""
+    import tempfile
+
+    from fgslam.io import read_data, write_channel_data
+
+    sc = load_scenario(
+        "mosaic-room-2d",
+        [f'trajectory={{kind="uniform", count={n}}}', "radio.clutter.mean_per_anchor=1.0"],
+    )
+    data, truth = simulate(sc)
+    writes, reads = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            write_channel_data(tmp, data, truth)
+            writes.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            read_data(tmp)
+            reads.append(time.perf_counter() - t0)
+    return len(data.paths), statistics.median(writes), statistics.median(reads)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--snapshots", type=int, default=10_000)
@@ -78,6 +101,11 @@ def main() -> None:
             f"| {name} | {args.snapshots} | {paths} | {t:.2f} | {args.snapshots / t:,.0f} "
             f"| {t / t_small:.1f} |"
         )
+    rows, t_write, t_read = time_io(args.snapshots, args.repeat)
+    print()
+    print("| channel data (mosaic-room-2d) | path rows | write with truth [s] | read [s] |")
+    print("| --- | --- | --- | --- |")
+    print(f"| {args.snapshots} snapshots | {rows} | {t_write:.2f} | {t_read:.2f} |")
 
 
 if __name__ == "__main__":
