@@ -11,15 +11,10 @@ from pathlib import Path
 
 from fgslam.errors import DataFormatError
 from fgslam.io.bench import BENCH_FORMAT, SCENE_FILE, read_bench_data, read_bench_truth
-from fgslam.io.channel_format import (
-    FORMAT,
-    HEADER_FILE,
-    TRUTH_DIR,
-    PathLike,
-    read_channel_data,
-    read_ground_truth,
-    write_channel_data,
-)
+from fgslam.io.channel_format import read_channel_data, read_ground_truth, write_channel_data
+from fgslam.io.channel_header import FORMAT, HEADER_FILE
+from fgslam.io.files import PathLike, existing_folder
+from fgslam.io.truth_format import TRUTH_DIR
 from fgslam.types import ChannelData, GroundTruth
 
 __all__ = [
@@ -44,9 +39,7 @@ def detect_format(folder: PathLike) -> str:
     Raises:
         DataFormatError: no such folder, neither header file, or both.
     """
-    root = Path(folder)
-    if not root.is_dir():
-        raise DataFormatError(f"{root}: no such folder")
+    root = existing_folder(folder)
     has_header = (root / HEADER_FILE).is_file()
     has_scene = (root / SCENE_FILE).is_file()
     if has_header and has_scene:

@@ -32,21 +32,12 @@ import numpy as np
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import DataFormatError
-from fgslam.io.channel_format import (
-    AXES,
-    Column,
-    JsonObject,
-    PathLike,
-    check_anchor_ids,
-    check_format,
-    check_sequence,
-    read_csv_table,
-    read_json_object,
-    read_odometry_csv,
-    read_planes_csv,
-    read_virtual_anchors_csv,
-    validate_path_rows,
-)
+from fgslam.io.channel_format import read_odometry_csv
+from fgslam.io.csvio import Column, read_csv_table
+from fgslam.io.files import PathLike, existing_folder
+from fgslam.io.jsonio import JsonObject, check_anchor_ids, check_format, read_json_object
+from fgslam.io.truth_format import AXES, TRUTH_DIR, TRUTH_TRAJECTORY_FILE, assemble_ground_truth
+from fgslam.io.validate import check_sequence, path_columns, validate_path_rows
 from fgslam.types import (
     MEASUREMENT_COLUMNS,
     Anchor,
@@ -64,7 +55,6 @@ BENCH_FORMAT_FAMILY: str = "fgslam-bench/"
 SCENE_FILE = "scene.json"
 MEASUREMENTS_FILE = "measurements.csv"
 ODOMETRY_FILE = "odometry.csv"
-TRUTH_DIR = "truth"
 
 #: Measurement kinds of ``measurements.kinds`` and the columns each may fill (first: required).
 KIND_COLUMNS: dict[str, tuple[str, ...]] = {
@@ -174,23 +164,9 @@ class _Scene:
         return np.arange(self.steps) * self.step_period_s
 
 
-def _bench_folder(folder: PathLike) -> Path:
-    path = Path(folder)
-    if not path.is_dir():
-        raise DataFormatError(f"{path}: no such folder")
-    return path
-
-
 def _read_measurements(folder: Path, scene: _Scene) -> PathTable:
     path = folder / MEASUREMENTS_FILE
-    table = read_csv_table(
-        path,
-        [
-            Column("step", integer=True),
-            Column("anchor", integer=True),
-            *(Column(c, optional=True, cells_optional=True) for c in _BENCH_MEASUREMENT_COLUMNS),
-        ],
-    )
+    table = read_csv_table(path, path_columns("step", _BENCH_MEASUREMENT_COLUMNS))
     declared = {col for k in scene.kinds for col in KIND_COLUMNS[k]}
     for column in _BENCH_MEASUREMENT_COLUMNS:
         if column in table and column not in declared:
@@ -230,7 +206,7 @@ def read_bench_data(folder: PathLike) -> ChannelData:
     Raises:
         DataFormatError: any malformed file, with the file, line/key and problem in one line.
     """
-    root = _bench_folder(folder)
+    root = existing_folder(folder)
     scene = _Scene(root)
     paths = _read_measurements(root, scene)
     odometry = None
@@ -301,18 +277,8 @@ def read_bench_truth(folder: PathLike) -> GroundTruth:
     Raises:
         DataFormatError: a malformed file, or no ``truth/trajectory.csv``.
     """
-    root = _bench_folder(folder)
+    root = existing_folder(folder)
     scene = _Scene(root)
     truth = root / TRUTH_DIR
-    trajectory = _read_bench_trajectory(truth / "trajectory.csv", scene)
-    va_path, planes_path = truth / "virtual_anchors.csv", truth / "planes.csv"
-    return GroundTruth(
-        trajectory=trajectory,
-        labels=None,
-        virtual_anchors=(
-            read_virtual_anchors_csv(va_path, scene.dimension, scene.anchor_ids)
-            if va_path.exists()
-            else None
-        ),
-        planes=read_planes_csv(planes_path, scene.dimension) if planes_path.exists() else None,
-    )
+    trajectory = _read_bench_trajectory(truth / TRUTH_TRAJECTORY_FILE, scene)
+    return assemble_ground_truth(truth, trajectory, None, scene.dimension, scene.anchor_ids)
