@@ -10,10 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import BP_SLAM_DIR
 
 from fgslam.cli.main import EXIT_OK, EXIT_USAGE, main
 
-BENCH = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "bp-slam" / "seed1"
+BENCH = BP_SLAM_DIR / "seed1"
 FGSLAM = shutil.which("fgslam") or str(Path(sys.executable).with_name("fgslam"))
 
 

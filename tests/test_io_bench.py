@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import BP_SLAM_DIR
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import DataFormatError
@@ -26,7 +27,7 @@ from fgslam.io import (
 )
 from fgslam.types import MEASUREMENT_COLUMNS
 
-BENCH = Path("/work/shared/benchmarks/bp-slam")
+BENCH = BP_SLAM_DIR
 SEEDS = ["seed1", "seed2", "seed3"]
 
 pytestmark = pytest.mark.skipif(not BENCH.is_dir(), reason="shared benchmark folders not present")
