@@ -455,7 +455,7 @@ def _finish_scene(
             a["pitch_rad"] = float(rng.uniform(-0.6, 0.6))
             a["roll_rad"] = float(rng.uniform(-0.6, 0.6))
         anchors.append(a)
-    pitch, roll = (rng.uniform(-0.5, 0.5, 2) if dim == 3 else (0.0, 0.0))
+    pitch, roll = rng.uniform(-0.5, 0.5, 2) if dim == 3 else (0.0, 0.0)
     tree = _tree(
         dim, room, obstacles, anchors, pts[n_anchors:], pitch=float(pitch), roll=float(roll)
     )
@@ -463,7 +463,13 @@ def _finish_scene(
     assert np.all(scenario.scene.is_free(scenario.trajectory.positions_m))
     ref = RefFaces(faces)
     return RandomScene(
-        dim, tree, ref, scenario, _match_face_ids(ref, scenario), centre, obstacle_centres,
+        dim,
+        tree,
+        ref,
+        scenario,
+        _match_face_ids(ref, scenario),
+        centre,
+        obstacle_centres,
         np.array(two_sided),
     )
 
@@ -515,11 +521,18 @@ def _random_scene_3d(rng: np.random.Generator, open_top: bool) -> RandomScene:
             rot = float(rng.uniform(-np.pi, np.pi))
             ang = rot + 2.0 * np.pi * np.arange(sides) / sides
             fp = c + r * np.column_stack([np.cos(ang), np.sin(ang)])
-            obstacles.append({
-                "name": f"pillar{i}", "kind": "regular_polygon", "center_m": [*c, 0.0],
-                "radius_m": r, "sides": sides, "rotation_rad": rot,
-                "z_min_m": float(z0), "z_max_m": float(z1),
-            })
+            obstacles.append(
+                {
+                    "name": f"pillar{i}",
+                    "kind": "regular_polygon",
+                    "center_m": [*c, 0.0],
+                    "radius_m": r,
+                    "sides": sides,
+                    "rotation_rad": rot,
+                    "z_min_m": float(z0),
+                    "z_max_m": float(z1),
+                }
+            )
             fs = _prism_faces_3d(fp, z0, z1)
         else:
             phi = rng.uniform(0.35, np.pi / 2 - 0.35)
@@ -541,9 +554,7 @@ SCENES = [
     *[("box3d", s) for s in range(3)],
     ("box3d-open", 0),  # a room without ceiling
 ]
-over_scenes = pytest.mark.parametrize(
-    ("kind", "seed"), SCENES, ids=[f"{k}-{s}" for k, s in SCENES]
-)
+over_scenes = pytest.mark.parametrize(("kind", "seed"), SCENES, ids=[f"{k}-{s}" for k, s in SCENES])
 
 
 @functools.cache
@@ -820,7 +831,11 @@ def _los_rows(geo: GeometricPaths) -> np.ndarray:
 
 def test_single_bounces_in_a_rectangle_hit_the_textbook_points() -> None:
     tree = _tree(
-        2, {"size_m": [10.0, 6.0]}, [], [{"id": 0, "position_m": [2.0, 3.0]}], [[8.0, 3.0]],
+        2,
+        {"size_m": [10.0, 6.0]},
+        [],
+        [{"id": 0, "position_m": [2.0, 3.0]}],
+        [[8.0, 3.0]],
         max_order=1,
     )
     scen = parse_scenario(tree)
@@ -860,10 +875,20 @@ BLOCKERS = {
     ),
     "2d-hexagon": (
         2,
-        {"kind": "regular_polygon", "center_m": [5.0, 3.0], "radius_m": 0.5, "sides": 6,
-         "rotation_deg": 30.0},
-        {"kind": "regular_polygon", "center_m": [5.0, 1.5], "radius_m": 0.5, "sides": 6,
-         "rotation_deg": 30.0},
+        {
+            "kind": "regular_polygon",
+            "center_m": [5.0, 3.0],
+            "radius_m": 0.5,
+            "sides": 6,
+            "rotation_deg": 30.0,
+        },
+        {
+            "kind": "regular_polygon",
+            "center_m": [5.0, 1.5],
+            "radius_m": 0.5,
+            "sides": 6,
+            "rotation_deg": 30.0,
+        },
     ),
     "3d-box": (
         3,
@@ -877,10 +902,24 @@ BLOCKERS = {
     ),
     "3d-pillar": (
         3,
-        {"kind": "regular_polygon", "center_m": [5.0, 3.0, 0.0], "radius_m": 0.4, "sides": 5,
-         "rotation_rad": 0.3, "z_min_m": 0.5, "z_max_m": 2.5},
-        {"kind": "regular_polygon", "center_m": [5.0, 4.0, 0.0], "radius_m": 0.4, "sides": 5,
-         "rotation_rad": 0.3, "z_min_m": 0.5, "z_max_m": 2.5},
+        {
+            "kind": "regular_polygon",
+            "center_m": [5.0, 3.0, 0.0],
+            "radius_m": 0.4,
+            "sides": 5,
+            "rotation_rad": 0.3,
+            "z_min_m": 0.5,
+            "z_max_m": 2.5,
+        },
+        {
+            "kind": "regular_polygon",
+            "center_m": [5.0, 4.0, 0.0],
+            "radius_m": 0.4,
+            "sides": 5,
+            "rotation_rad": 0.3,
+            "z_min_m": 0.5,
+            "z_max_m": 2.5,
+        },
     ),
 }
 
@@ -915,8 +954,12 @@ def test_obstacle_blocks_only_the_reflection_whose_leg_it_crosses() -> None:
     box = {"name": "b", "kind": "box", "min_m": [3.3, 1.4], "max_m": [3.7, 1.8]}
     scen = parse_scenario(
         _tree(
-            2, {"size_m": [10.0, 6.0]}, [box], [{"id": 0, "position_m": [2.0, 3.0]}],
-            [[8.0, 3.0]], max_order=1,
+            2,
+            {"size_m": [10.0, 6.0]},
+            [box],
+            [{"id": 0, "position_m": [2.0, 3.0]}],
+            [[8.0, 3.0]],
+            max_order=1,
         )
     )
     geo = trace_scenario(scen)
@@ -932,8 +975,12 @@ def test_obstacle_blocks_only_the_reflection_whose_leg_it_crosses() -> None:
 def test_max_order_three_is_rejected_or_traced_exactly() -> None:
     """The schema accepts ``max_order = 3``; the simulator must then trace third-order paths."""
     tree = _tree(
-        2, {"size_m": [7.0, 5.0]}, [], [{"id": 0, "position_m": [1.3, 1.1]}],
-        [[5.2, 3.7], [2.4, 3.1]], max_order=3,
+        2,
+        {"size_m": [7.0, 5.0]},
+        [],
+        [{"id": 0, "position_m": [1.3, 1.1]}],
+        [[5.2, 3.7], [2.4, 3.1]],
+        max_order=3,
     )
     try:
         scen = parse_scenario(tree)
@@ -941,8 +988,16 @@ def test_max_order_three_is_rejected_or_traced_exactly() -> None:
         return  # rejecting the order up front is acceptable too
     geo = trace_scenario(scen)
     ref = RefFaces(_polygon_edges(np.array([[0, 0], [7, 0], [7, 5], [0, 5]], dtype=float)))
-    rs = RandomScene(2, tree, ref, scen, _match_face_ids(ref, scen), np.array([3.5, 2.5]), [],
-                     np.zeros(4, dtype=bool))
+    rs = RandomScene(
+        2,
+        tree,
+        ref,
+        scen,
+        _match_face_ids(ref, scen),
+        np.array([3.5, 2.5]),
+        [],
+        np.zeros(4, dtype=bool),
+    )
     brute = _brute_force(rs, 3)
     assert {len(p[2]) for p in brute.valid} == {0, 1, 2, 3}
     assert set(_traced_set(geo)) - brute.ambiguous == brute.valid
@@ -953,10 +1008,23 @@ def test_2d_angles_use_only_the_yaw() -> None:
     file must not change the in-plane AoA and AoD (or the file must be rejected)."""
 
     def angles(tilt: float) -> tuple[np.ndarray, np.ndarray] | None:
-        anchor = {"id": 0, "position_m": [2.0, 3.0], "yaw_rad": 0.5, "pitch_rad": tilt,
-                  "roll_rad": -tilt}
-        tree = _tree(2, {"size_m": [10.0, 6.0]}, [], [anchor], [[8.0, 3.5]], pitch=tilt,
-                     roll=0.5 * tilt, max_order=1)
+        anchor = {
+            "id": 0,
+            "position_m": [2.0, 3.0],
+            "yaw_rad": 0.5,
+            "pitch_rad": tilt,
+            "roll_rad": -tilt,
+        }
+        tree = _tree(
+            2,
+            {"size_m": [10.0, 6.0]},
+            [],
+            [anchor],
+            [[8.0, 3.5]],
+            pitch=tilt,
+            roll=0.5 * tilt,
+            max_order=1,
+        )
         try:
             scen = parse_scenario(tree)
         except ScenarioError:

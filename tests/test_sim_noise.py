@@ -250,8 +250,14 @@ def test_initial_clock_offset_has_the_configured_std_and_is_held_without_drift()
     noise = {"clock": {"initial_std_ns": CLOCK_INITIAL_NS}}
     first = []
     for seed in range(600):
-        tree = _tree(2, noise=noise, points=[[3.0, 2.0], [3.5, 2.0], [4.0, 2.2]], max_order=0,
-                     seed=seed, n_anchors=1)
+        tree = _tree(
+            2,
+            noise=noise,
+            points=[[3.0, 2.0], [3.5, 2.0], [4.0, 2.2]],
+            max_order=0,
+            seed=seed,
+            n_anchors=1,
+        )
         _, truth = simulate(parse_scenario(tree))
         offsets = truth.trajectory.clock_offset_s
         assert offsets is not None
@@ -300,8 +306,11 @@ def test_power_threshold_keeps_exactly_the_paths_above_it() -> None:
     scen = parse_scenario(_tree(2, count=200, detection={"threshold_dbm": threshold}))
     data, truth = simulate(scen)
     assert truth.labels is not None
-    expected = _keys(geo.snapshot[clean >= threshold], geo.anchor[clean >= threshold],
-                     geo.faces[clean >= threshold])
+    expected = _keys(
+        geo.snapshot[clean >= threshold],
+        geo.anchor[clean >= threshold],
+        geo.faces[clean >= threshold],
+    )
     assert _keys(data.paths.snapshot, data.paths.anchor, truth.labels.faces) == expected
 
 
@@ -330,7 +339,9 @@ NOISE_FLOOR_DBM = -174.0 + 10.0 * np.log10(1e9) + 7.0  # 1 GHz, NF 7 dB
 @functools.cache
 def _cluttered() -> tuple[Scenario, ChannelData, GroundTruth]:
     clutter = {
-        "mean_per_anchor": LAMBDA, "max_delay_ns": MAX_DELAY_NS, "power_span_db": POWER_SPAN_DB,
+        "mean_per_anchor": LAMBDA,
+        "max_delay_ns": MAX_DELAY_NS,
+        "power_span_db": POWER_SPAN_DB,
     }
     scen = parse_scenario(_tree(2, clutter=clutter, count=3000, max_order=0, n_anchors=2))
     data, truth = simulate(scen)
@@ -408,8 +419,14 @@ def _busy_tree(seed: int) -> dict:
     points = (np.array([1.5, 1.5]) + rng.uniform(0, 1, (60, 2)) * [9.0, 5.0]).tolist()
     points = [p for p in points if not (4.8 < p[0] < 6.2 and 2.8 < p[1] < 4.7)]
     noise = {**NOISE, "clock": {"initial_std_ns": 2.0, "random_walk_std_ns": 0.5}}
-    return _tree(2, noise=noise, detection={"probability": 0.8}, clutter={"mean_per_anchor": 0.7},
-                 points=points, seed=seed)
+    return _tree(
+        2,
+        noise=noise,
+        detection={"probability": 0.8},
+        clutter={"mean_per_anchor": 0.7},
+        points=points,
+        seed=seed,
+    )
 
 
 def test_same_seed_gives_bit_identical_results() -> None:
@@ -428,10 +445,16 @@ def test_another_seed_gives_other_noise_on_the_same_geometry() -> None:
     # Noise, clock, misses and clutter all differ ...
     assert len(da.paths) != len(db.paths) or not np.array_equal(da.paths.toa_s, db.paths.toa_s)
     assert not np.array_equal(ta.trajectory.clock_offset_s, tb.trajectory.clock_offset_s)
-    real_a = _keys(da.paths.snapshot[ta.labels.order >= 0], da.paths.anchor[ta.labels.order >= 0],
-                   ta.labels.faces[ta.labels.order >= 0])
-    real_b = _keys(db.paths.snapshot[tb.labels.order >= 0], db.paths.anchor[tb.labels.order >= 0],
-                   tb.labels.faces[tb.labels.order >= 0])
+    real_a = _keys(
+        da.paths.snapshot[ta.labels.order >= 0],
+        da.paths.anchor[ta.labels.order >= 0],
+        ta.labels.faces[ta.labels.order >= 0],
+    )
+    real_b = _keys(
+        db.paths.snapshot[tb.labels.order >= 0],
+        db.paths.anchor[tb.labels.order >= 0],
+        tb.labels.faces[tb.labels.order >= 0],
+    )
     assert real_a != real_b, "the same paths were missed under another seed"
     # ... while the noise-free value of every path that both deliver is the same.
     clean_a = _clean_toa(da, ta)
@@ -452,7 +475,10 @@ def _key_list(data: ChannelData, truth: GroundTruth) -> list[tuple[int, int, tup
     return [
         (int(s), int(a), tuple(int(f) for f in fr if f >= 0) if o >= 0 else (-1,))
         for s, a, fr, o in zip(
-            data.paths.snapshot, data.paths.anchor, truth.labels.faces, truth.labels.order,
+            data.paths.snapshot,
+            data.paths.anchor,
+            truth.labels.faces,
+            truth.labels.order,
             strict=True,
         )
     ]

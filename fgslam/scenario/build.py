@@ -18,7 +18,7 @@ from fgslam.geometry.faces import (
     segment_face_2d,
 )
 from fgslam.geometry.polygon import polygon_problem, signed_area
-from fgslam.scenario import schema as S  # noqa: N812
+from fgslam.scenario import schema as S
 from fgslam.scenario.scene import ITU_MATERIALS, Material, Obstacle, Scene, itu_permittivity
 from fgslam.types import Anchor
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fgslam.errors import ScenarioError
-from fgslam.scenario import schema as S  # noqa: N812
+from fgslam.scenario import schema as S
 from fgslam.scenario.scene import Scene
 from fgslam.types import Trajectory, wrap_angle
 

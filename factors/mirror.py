@@ -1,0 +1,383 @@
+"""Mirror factors: a virtual anchor (VA) is the image of its anchor across one or two walls.
+
+Thesis section 2.3.1 (2D) and eq. 4.8 (3D): ``x' = x − 2(n·x − d)·n``, ``M = I − 2nnᵀ``.
+
+Variables and their conventions:
+
+* 2D line: a Point2 ``[ψ, d]`` (rad, m) with unit normal ``n = (cos ψ, sin ψ)``; the line is
+  ``n·x = d``; tangent ``[δψ, δd]`` (additive).
+* 3D plane: a ``gtsam.OrientedPlane3`` (``n·x + d_g = 0``), so fgslam's ``d = −d_g``; tangent as
+  OrientedPlane3's: two coordinates in ``normal().basis()``, then the change of ``d_g``.
+* Anchor A and VA V: Pose2 / Pose3. A single-bounce VA (plane P) has position
+  ``v = mirror(t_A, P)`` and rotation ``R_V = M·R_A·F`` (``F = diag(1, −1)`` in 2D,
+  ``diag(1, 1, −1)`` in 3D), i.e. 2D heading ``h_V = 2ψ + π − yaw_A``. A double-bounce VA (first
+  ``P_a`` then ``P_b``) has ``v = mirror(mirror(t_A, P_a), P_b)`` and ``R_V = M_b·M_a·R_A``, i.e.
+  ``h_V = yaw_A + 2(ψ_b − ψ_a)``. With this the AoD ``d_A`` (anchor frame) of the path equals
+  ``F·b_V`` (single) or ``b_V`` (double), ``b_V`` the receiver's bearing in the VA frame
+  (see :func:`fgslam.factors.models.aod_3d`).
+
+Errors (unwhitened, zero iff the VA equals the predicted pose):
+
+* 2D, 3-dim: ``[v − v̂ (2, world frame, m), wrap(h_V − ĥ) (rad)]``.
+* 3D, 6-dim: ``[Log(R̂ᵀ·R_V) (3, rad), v − v̂ (3, world frame, m)]`` (rotation first, like the
+  Pose3 tangent).
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgslam.factors.lie import perp2, rot2, skew, wrap_angle
+
+__all__ = [
+    "FLIP_2D",
+    "FLIP_3D",
+    "double_reflect_heading_2d",
+    "double_reflect_pose_2d",
+    "double_reflect_pose_3d",
+    "double_reflect_rotation_3d",
+    "error_double_mirror_2d",
+    "error_double_mirror_3d",
+    "error_mirror_2d",
+    "error_mirror_3d",
+    "line_from_normal",
+    "line_normal",
+    "make_double_mirror_factor_2d",
+    "make_double_mirror_factor_3d",
+    "make_mirror_factor_2d",
+    "make_mirror_factor_3d",
+    "plane_from_normal",
+    "plane_normal_offset",
+    "reflect_heading_2d",
+    "reflect_point",
+    "reflect_point_jacobians",
+    "reflect_pose_2d",
+    "reflect_pose_3d",
+    "reflect_rotation_3d",
+    "reflection_matrix",
+]
+
+#: The flip that makes a mirrored 2D frame proper again: ``R_V = M·R_A·F``.
+FLIP_2D = np.diag([1.0, -1.0])
+#: The flip that makes a mirrored 3D frame proper again: ``R_V = M·R_A·F``.
+FLIP_3D = np.diag([1.0, 1.0, -1.0])
+
+
+# --------------------------------------------------------------------------- pure math
+
+
+def line_normal(psi_rad: np.ndarray | float) -> np.ndarray:
+    """Unit normals ``[..., 2]`` ``(cos ψ, sin ψ)`` of lines with normal angle ``ψ [...]`` [rad]."""
+    psi = np.asarray(psi_rad, dtype=float)
+    return np.stack([np.cos(psi), np.sin(psi)], axis=-1)
+
+
+def line_from_normal(normal: np.ndarray, offset_m: np.ndarray | float) -> np.ndarray:
+    """The line variable ``[..., 2]`` ``[ψ, d]`` of ``n·x = d`` (``n [..., 2]``, any length > 0)."""
+    n = np.asarray(normal, dtype=float)
+    norm = np.linalg.norm(n, axis=-1)
+    return np.stack([np.arctan2(n[..., 1], n[..., 0]), np.asarray(offset_m) / norm], axis=-1)
+
+
+def plane_normal_offset(plane: gtsam.OrientedPlane3) -> tuple[np.ndarray, float]:
+    """``(n [3], d [m])`` of an OrientedPlane3 in fgslam's convention ``n·x = d`` (``d = −d_g``)."""
+    return np.asarray(plane.normal().point3(), dtype=float), -float(plane.distance())
+
+
+def plane_from_normal(normal: np.ndarray, offset_m: float) -> gtsam.OrientedPlane3:
+    """The OrientedPlane3 of the plane ``n·x = d`` (``n [3]`` any length > 0, ``d`` [m])."""
+    n = np.asarray(normal, dtype=float)
+    norm = float(np.linalg.norm(n))
+    return gtsam.OrientedPlane3(gtsam.Unit3(n / norm), -float(offset_m) / norm)
+
+
+def reflection_matrix(normal: np.ndarray) -> np.ndarray:
+    """Householder matrices ``M = I − 2nnᵀ`` ``[..., D, D]`` of unit normals ``[..., D]``."""
+    n = np.asarray(normal, dtype=float)
+    return np.eye(n.shape[-1]) - 2.0 * n[..., :, None] * n[..., None, :]
+
+
+def reflect_point(x: np.ndarray, normal: np.ndarray, offset_m: np.ndarray | float) -> np.ndarray:
+    """Mirror points across planes/lines ``n·x = d``: ``x' = x − 2(n·x − d)·n``.
+
+    ``x [..., D]`` [m], ``normal [..., D]`` (unit), ``offset_m [...]`` [m], broadcast together;
+    returns ``[..., D]``. Thesis section 2.3.1 / eq. 4.8.
+    """
+    x = np.asarray(x, dtype=float)
+    n = np.asarray(normal, dtype=float)
+    s = np.sum(n * x, axis=-1) - np.asarray(offset_m, dtype=float)
+    return x - 2.0 * s[..., None] * n
+
+
+def reflect_point_jacobians(
+    x: np.ndarray, normal: np.ndarray, offset_m: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Jacobians of :func:`reflect_point`: ``∂x'/∂x``, ``∂x'/∂n`` (``[..., D, D]``), ``∂x'/∂d``.
+
+    ``∂x'/∂d`` is ``[..., D]``. ``∂x'/∂x = M``; ``∂x'/∂n = −2(n·xᵀ + (n·x − d)·I)`` (``n`` as a
+    free vector: chain with the normal's own parametrization); ``∂x'/∂d = 2n``.
+    """
+    x = np.asarray(x, dtype=float)
+    n = np.asarray(normal, dtype=float)
+    D = n.shape[-1]
+    s = np.sum(n * x, axis=-1) - np.asarray(offset_m, dtype=float)
+    J_n = -2.0 * (n[..., :, None] * x[..., None, :] + s[..., None, None] * np.eye(D))
+    return reflection_matrix(n), J_n, 2.0 * n
+
+
+def reflect_heading_2d(yaw_rad: np.ndarray | float, psi_rad: np.ndarray | float) -> np.ndarray:
+    """Heading [rad] of a single-bounce 2D VA: ``wrap(2ψ + π − yaw_A)`` (``R_V = M·R_A·F``)."""
+    return wrap_angle(2.0 * np.asarray(psi_rad) + np.pi - np.asarray(yaw_rad))
+
+
+def double_reflect_heading_2d(
+    yaw_rad: np.ndarray | float, psi_a_rad: np.ndarray | float, psi_b_rad: np.ndarray | float
+) -> np.ndarray:
+    """Heading [rad] of a double-bounce 2D VA (``a`` then ``b``): ``wrap(yaw_A + 2(ψ_b − ψ_a))``."""
+    return wrap_angle(np.asarray(yaw_rad) + 2.0 * (np.asarray(psi_b_rad) - np.asarray(psi_a_rad)))
+
+
+def reflect_rotation_3d(R_anchor: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Rotation ``[..., 3, 3]`` of a single-bounce 3D VA: ``M·R_A·F`` (proper)."""
+    return reflection_matrix(normal) @ np.asarray(R_anchor, dtype=float) @ FLIP_3D
+
+
+def double_reflect_rotation_3d(
+    R_anchor: np.ndarray, normal_a: np.ndarray, normal_b: np.ndarray
+) -> np.ndarray:
+    """Rotation ``[..., 3, 3]`` of a double-bounce 3D VA (``a`` then ``b``): ``M_b·M_a·R_A``."""
+    return reflection_matrix(normal_b) @ reflection_matrix(normal_a) @ np.asarray(R_anchor, float)
+
+
+def reflect_pose_2d(anchor: gtsam.Pose2, line: np.ndarray) -> gtsam.Pose2:
+    """The single-bounce VA of ``anchor`` across ``line = [ψ, d]`` (a prediction or an initial
+    value for the VA variable)."""
+    psi, d = float(line[0]), float(line[1])
+    v = reflect_point(np.asarray(anchor.translation()), line_normal(psi), d)
+    return gtsam.Pose2(v[0], v[1], float(reflect_heading_2d(anchor.theta(), psi)))
+
+
+def double_reflect_pose_2d(
+    anchor: gtsam.Pose2, line_a: np.ndarray, line_b: np.ndarray
+) -> gtsam.Pose2:
+    """The double-bounce VA of ``anchor``, first across ``line_a`` then ``line_b`` (``[ψ, d]``)."""
+    u = reflect_point(np.asarray(anchor.translation()), line_normal(line_a[0]), line_a[1])
+    v = reflect_point(u, line_normal(line_b[0]), line_b[1])
+    h = double_reflect_heading_2d(anchor.theta(), line_a[0], line_b[0])
+    return gtsam.Pose2(v[0], v[1], float(h))
+
+
+def reflect_pose_3d(anchor: gtsam.Pose3, plane: gtsam.OrientedPlane3) -> gtsam.Pose3:
+    """The single-bounce VA of ``anchor`` across ``plane`` (position and proper rotation)."""
+    n, d = plane_normal_offset(plane)
+    v = reflect_point(np.asarray(anchor.translation()), n, d)
+    R = reflect_rotation_3d(anchor.rotation().matrix(), n)
+    return gtsam.Pose3(gtsam.Rot3(R), v)
+
+
+def double_reflect_pose_3d(
+    anchor: gtsam.Pose3, plane_a: gtsam.OrientedPlane3, plane_b: gtsam.OrientedPlane3
+) -> gtsam.Pose3:
+    """The double-bounce VA of ``anchor``, first across ``plane_a`` then ``plane_b``."""
+    n_a, d_a = plane_normal_offset(plane_a)
+    n_b, d_b = plane_normal_offset(plane_b)
+    v = reflect_point(reflect_point(np.asarray(anchor.translation()), n_a, d_a), n_b, d_b)
+    R = double_reflect_rotation_3d(anchor.rotation().matrix(), n_a, n_b)
+    return gtsam.Pose3(gtsam.Rot3(R), v)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _line_jacobian(x: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """``∂ reflect(x, line)/∂[ψ, d]`` ``[2, 2]`` for a 2D point ``x`` and line ``[ψ, d]``."""
+    n = line_normal(line[0])
+    _, J_n, J_d = reflect_point_jacobians(x, n, line[1])
+    return np.column_stack([J_n @ perp2(n), J_d])
+
+
+def _plane_jacobian(x: np.ndarray, plane: gtsam.OrientedPlane3) -> np.ndarray:
+    """``∂ reflect(x, plane)/∂(OrientedPlane3 tangent)`` ``[3, 3]`` for a 3D point ``x``.
+
+    The normal moves as ``n + B·δ[:2]`` (``B = normal().basis()``) and ``d_g`` by ``δ[2]``, so
+    fgslam's ``d = −d_g`` by ``−δ[2]``.
+    """
+    n, d = plane_normal_offset(plane)
+    _, J_n, J_d = reflect_point_jacobians(x, n, d)
+    return np.column_stack([J_n @ plane.normal().basis(), -J_d])
+
+
+def _rotation_error(
+    R_hat: np.ndarray, R_V: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``e = Log(R̂ᵀR_V)``, ``E = R̂ᵀR_V`` and ``Jr⁻¹(e)`` (GTSAM's ``Rot3.LogmapDerivative``)."""
+    E = R_hat.T @ R_V
+    e = gtsam.Rot3.Logmap(gtsam.Rot3(E))
+    return e, E, gtsam.Rot3.LogmapDerivative(e)
+
+
+# --------------------------------------------------------------------------- 2D factors
+
+
+def error_mirror_2d(
+    this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None
+) -> np.ndarray:
+    """Single-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
+
+    Keys ``(V: Pose2, P: Point2 [ψ, d], A: Pose2)``; ``v̂ = mirror(t_A, P)``,
+    ``ĥ = 2ψ + π − yaw_A``.
+    """
+    kV, kP, kA = this.keys()
+    V, line, A = values.atPose2(kV), values.atPoint2(kP), values.atPose2(kA)
+    t_A = np.asarray(A.translation())
+    n = line_normal(line[0])
+    v_hat = reflect_point(t_A, n, line[1])
+    h_hat = reflect_heading_2d(A.theta(), line[0])
+    err = np.empty(3)
+    err[:2] = np.asarray(V.translation()) - v_hat
+    err[2] = wrap_angle(V.theta() - h_hat)
+    if jacobians is not None:
+        H_V = np.eye(3)
+        H_V[:2, :2] = rot2(V.theta())
+        H_P = np.zeros((3, 2))
+        H_P[:2, :] = -_line_jacobian(t_A, line)
+        H_P[2, 0] = -2.0
+        H_A = np.eye(3)
+        H_A[:2, :2] = -reflection_matrix(n) @ rot2(A.theta())
+        jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
+    return err
+
+
+def make_mirror_factor_2d(
+    va_key: int, line_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
+) -> gtsam.CustomFactor:
+    """Factor ``V = reflect(A, P)`` in 2D; keys ``(V, P, A)``; 3-dim noise (m, m, rad)."""
+    return gtsam.CustomFactor(noise, [va_key, line_key, anchor_key], error_mirror_2d)
+
+
+def error_double_mirror_2d(
+    this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None
+) -> np.ndarray:
+    """Double-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
+
+    Keys ``(V: Pose2, P_a: Point2, P_b: Point2, A: Pose2)`` (bounce off ``P_a`` first);
+    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``.
+    """
+    kV, ka, kb, kA = this.keys()
+    V, la, lb, A = values.atPose2(kV), values.atPoint2(ka), values.atPoint2(kb), values.atPose2(kA)
+    t_A = np.asarray(A.translation())
+    n_a, n_b = line_normal(la[0]), line_normal(lb[0])
+    u = reflect_point(t_A, n_a, la[1])
+    v_hat = reflect_point(u, n_b, lb[1])
+    h_hat = double_reflect_heading_2d(A.theta(), la[0], lb[0])
+    err = np.empty(3)
+    err[:2] = np.asarray(V.translation()) - v_hat
+    err[2] = wrap_angle(V.theta() - h_hat)
+    if jacobians is not None:
+        M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
+        H_V = np.eye(3)
+        H_V[:2, :2] = rot2(V.theta())
+        H_a = np.zeros((3, 2))
+        H_a[:2, :] = -M_b @ _line_jacobian(t_A, la)
+        H_a[2, 0] = 2.0
+        H_b = np.zeros((3, 2))
+        H_b[:2, :] = -_line_jacobian(u, lb)
+        H_b[2, 0] = -2.0
+        H_A = -np.eye(3)
+        H_A[:2, :2] = -M_b @ M_a @ rot2(A.theta())
+        jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H_V, H_a, H_b, H_A
+    return err
+
+
+def make_double_mirror_factor_2d(
+    va_key: int, line_a_key: int, line_b_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
+) -> gtsam.CustomFactor:
+    """Factor ``V = reflect(reflect(A, P_a), P_b)`` in 2D; keys ``(V, P_a, P_b, A)``; 3-dim."""
+    keys = [va_key, line_a_key, line_b_key, anchor_key]
+    return gtsam.CustomFactor(noise, keys, error_double_mirror_2d)
+
+
+# --------------------------------------------------------------------------- 3D factors
+
+
+def error_mirror_3d(
+    this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None
+) -> np.ndarray:
+    """Single-bounce mirror error ``[Log(R̂ᵀR_V) (rad), v − v̂ (m)]`` (6,).
+
+    Keys ``(V: Pose3, P: OrientedPlane3, A: Pose3)``; ``v̂ = mirror(t_A, P)``, ``R̂ = M·R_A·F``.
+    """
+    kV, kP, kA = this.keys()
+    V, plane, A = values.atPose3(kV), values.atOrientedPlane3(kP), values.atPose3(kA)
+    n, d = plane_normal_offset(plane)
+    R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
+    R_V = V.rotation().matrix()
+    R_hat = reflect_rotation_3d(R_A, n)
+    e_R, E, Jinv = _rotation_error(R_hat, R_V)
+    err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(t_A, n, d)])
+    if jacobians is not None:
+        H_V = np.zeros((6, 6))
+        H_V[:3, :3] = Jinv
+        H_V[3:, 3:] = R_V
+        H_P = np.zeros((6, 3))
+        H_P[:3, :2] = -2.0 * Jinv @ E.T @ FLIP_3D @ R_A.T @ skew(n) @ plane.normal().basis()
+        H_P[3:, :] = -_plane_jacobian(t_A, plane)
+        H_A = np.zeros((6, 6))
+        H_A[:3, :3] = Jinv @ E.T @ FLIP_3D
+        H_A[3:, 3:] = -reflection_matrix(n) @ R_A
+        jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
+    return err
+
+
+def make_mirror_factor_3d(
+    va_key: int, plane_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
+) -> gtsam.CustomFactor:
+    """Factor ``V = reflect(A, P)`` in 3D; keys ``(V, P, A)``; 6-dim noise (rad ×3, m ×3)."""
+    return gtsam.CustomFactor(noise, [va_key, plane_key, anchor_key], error_mirror_3d)
+
+
+def error_double_mirror_3d(
+    this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None
+) -> np.ndarray:
+    """Double-bounce mirror error ``[Log(R̂ᵀR_V) (rad), v − v̂ (m)]`` (6,).
+
+    Keys ``(V: Pose3, P_a: OrientedPlane3, P_b: OrientedPlane3, A: Pose3)`` (``P_a`` first);
+    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``R̂ = M_b·M_a·R_A``.
+    """
+    kV, ka, kb, kA = this.keys()
+    V, A = values.atPose3(kV), values.atPose3(kA)
+    pa, pb = values.atOrientedPlane3(ka), values.atOrientedPlane3(kb)
+    n_a, d_a = plane_normal_offset(pa)
+    n_b, d_b = plane_normal_offset(pb)
+    R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
+    R_V = V.rotation().matrix()
+    M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
+    R_hat = M_b @ M_a @ R_A
+    e_R, E, Jinv = _rotation_error(R_hat, R_V)
+    u = reflect_point(t_A, n_a, d_a)
+    err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(u, n_b, d_b)])
+    if jacobians is not None:
+        JE = Jinv @ E.T
+        H_V = np.zeros((6, 6))
+        H_V[:3, :3] = Jinv
+        H_V[3:, 3:] = R_V
+        H_a = np.zeros((6, 3))
+        H_a[:3, :2] = 2.0 * JE @ R_A.T @ skew(n_a) @ pa.normal().basis()
+        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, pa)
+        H_b = np.zeros((6, 3))
+        H_b[:3, :2] = -2.0 * JE @ R_A.T @ M_a @ skew(n_b) @ pb.normal().basis()
+        H_b[3:, :] = -_plane_jacobian(u, pb)
+        H_A = np.zeros((6, 6))
+        H_A[:3, :3] = -JE
+        H_A[3:, 3:] = -M_b @ M_a @ R_A
+        jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H_V, H_a, H_b, H_A
+    return err
+
+
+def make_double_mirror_factor_3d(
+    va_key: int, plane_a_key: int, plane_b_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
+) -> gtsam.CustomFactor:
+    """Factor ``V = reflect(reflect(A, P_a), P_b)`` in 3D; keys ``(V, P_a, P_b, A)``; 6-dim."""
+    keys = [va_key, plane_a_key, plane_b_key, anchor_key]
+    return gtsam.CustomFactor(noise, keys, error_double_mirror_3d)

@@ -1,0 +1,1 @@
+"""Evaluation against ground truth: trajectory, map and consistency metrics."""

@@ -1,0 +1,1 @@
+"""The factor-graph backend: keys, options, graph builder, batch and iSAM2 backends."""

@@ -1,0 +1,545 @@
+"""The graph builder: variables, keys, noise and factors, one snapshot at a time.
+
+Per path (the hot path) only GTSAM's built-in C++ factors are used, so linearization costs the same
+however large the graph grows:
+
+- AoA + range (ToA): ``BearingRangeFactorPose2/3`` from the receiver pose ``X(k)`` to the virtual
+  anchor ``V(j)`` (or the anchor ``A(i)`` for the line of sight);
+- AoA alone: ``BearingFactorPose2`` (3D: ``BearingRangeFactorPose3`` with an uninformative range);
+- range alone: ``RangeFactorPose2/3``;
+- AoD: a bearing factor from the virtual anchor's pose to the receiver. A virtual anchor carries the
+  mirrored anchor frame as its orientation (``fgslam.factors.mirror``), so the AoD measured in the
+  anchor frame is a bearing seen from ``V(j)``.
+
+Python custom factors are used only where their number stays small — the mirror factor of each
+virtual anchor, which ties it to its plane(s) so that all anchors' reflections off one wall share
+one plane variable — and for the optional models that have no built-in counterpart (range with a
+clock offset, TDoA, RSS), documented as slower in BENCHMARKS.md.
+
+Initialization follows the thesis' geometry: the receiver from the LoS path (eq. 5.1, with the AoD
+giving the direction), a virtual anchor from the localized pose, the AoA and the ToA (eq. 5.4), a
+plane as the perpendicular bisector of anchor and virtual anchor (eq. 3.41); a double-bounce
+virtual anchor waits until both of its planes exist and then starts at their double reflection.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import FgslamError
+from fgslam.factors import mirror as mirror_factors
+from fgslam.factors import priors, ranging, rss
+from fgslam.factors.models import unit3_bearing_covariance
+from fgslam.graph import keys as K
+from fgslam.graph.association import Association
+from fgslam.graph.options import GraphOptions
+from fgslam.graph.values import (
+    Pose,
+    bisector_plane,
+    direction_from_angles,
+    make_plane,
+    make_pose,
+    pose_position,
+    pose_rotation,
+)
+from fgslam.types import ChannelData, PlaneTable
+
+#: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
+MIN_RANGES: int = 8
+MIN_SPREAD_M: float = 0.02
+
+#: Range standard deviation [m] that makes a range row carry no information.
+UNINFORMATIVE_RANGE_STD_M: float = 1e6
+
+Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
+
+
+@dataclass
+class LandmarkState:
+    key: int
+    anchor_id: int
+    faces: tuple[int, ...]
+
+
+@dataclass
+class SnapshotFactors:
+    """What one snapshot adds to the graph."""
+
+    graph: gtsam.NonlinearFactorGraph
+    values: gtsam.Values
+    used_rows: list[int]
+    skipped_rows: list[int]
+
+
+Estimate = Callable[[int], object | None]
+
+
+class GraphBuilder:
+    """Turns channel data and an association into GTSAM factors and initial values."""
+
+    def __init__(
+        self,
+        data: ChannelData,
+        association: Association,
+        options: GraphOptions,
+        known_planes: PlaneTable | None = None,
+    ) -> None:
+        if options.known_map and known_planes is None:
+            raise FgslamError("known-map localization needs the planes (a map or ground truth)")
+        if len(association.order) != len(data.paths):
+            raise FgslamError("the association does not match the data's paths row for row")
+        self.data = data
+        self.assoc = association
+        self.opt = options
+        self.dim = data.dimension
+        self.known_planes = known_planes
+        self.landmarks: dict[Landmark, LandmarkState] = {}
+        self.plane_keys: dict[int, int] = {}
+        self._next_va = 0
+        self._pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
+        self._anchor_pose = {
+            a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
+        }
+        noise = data.noise
+        o = options
+        self.sigma_aoa = max(noise.aoa_std_rad or 0.0, o.min_angle_std_rad)
+        self.sigma_aod = max(noise.aod_std_rad or 0.0, o.min_angle_std_rad)
+        self.sigma_range = max((noise.toa_std_s or 0.0) * SPEED_OF_LIGHT_M_S, o.min_range_std_m)
+        self.sigma_power = max(noise.power_std_db or 0.0, o.min_power_std_db)
+        kinds = set(data.paths.measured_kinds())
+        self.has_aoa = o.use_aoa and "aoa_az_rad" in kinds
+        self.has_aod = o.use_aod and "aod_az_rad" in kinds
+        self.has_range = o.use_range and "toa_s" in kinds
+        self.has_rss = o.use_rss and "power_dbm" in kinds
+        self.clock = data.clock == "offset" and self.has_range and not o.use_tdoa
+        if not (self.has_aoa or self.has_range):
+            raise FgslamError(
+                "the data measures neither AoA nor ToA/range: nothing to localize with"
+            )
+        self.pose_dim = 3 if self.dim == 2 else 6
+
+    # ----------------------------------------------------------------------------- noise models
+    def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
+        if self.opt.robust == "none":
+            return model
+        est = gtsam.noiseModel.mEstimator
+        m = (
+            est.Huber.Create(self.opt.robust_k)
+            if self.opt.robust == "huber"
+            else est.Cauchy.Create(self.opt.robust_k)
+        )
+        return gtsam.noiseModel.Robust.Create(m, model)
+
+    def _pose_sigmas(self, pos: float, rot: float) -> gtsam.noiseModel.Base:
+        if self.dim == 2:
+            return gtsam.noiseModel.Diagonal.Sigmas(np.array([pos, pos, rot]))
+        return gtsam.noiseModel.Diagonal.Sigmas(np.array([rot, rot, rot, pos, pos, pos]))
+
+    # ----------------------------------------------------------------------------- fixed part
+    def initial_factors(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        """Anchors (known: tight priors), the known map's planes, the RSS parameters."""
+        g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        tight = self._pose_sigmas(1e-6, 1e-6)
+        for aid, pose in self._anchor_pose.items():
+            v.insert(K.A(aid), pose)
+            g.add(self._prior(K.A(aid), pose, tight))
+        if self.opt.known_map and self.known_planes is not None:
+            kp = self.known_planes
+            for i in range(len(kp)):
+                fid = int(kp.id[i])
+                value = make_plane(kp.normal[i], float(kp.offset_m[i]), self.dim)
+                key = K.P(fid)
+                self.plane_keys[fid] = key
+                v.insert(key, value)
+                g.add(self._plane_prior(key, value, 1e-6, 1e-6))
+        if self.has_rss:
+            q0 = np.array([-40.0, 2.0, 6.0])
+            v.insert(K.Q(0), q0)
+            g.add(
+                gtsam.PriorFactorPoint3(
+                    K.Q(0), q0, gtsam.noiseModel.Diagonal.Sigmas(np.array([30.0, 2.0, 10.0]))
+                )
+            )
+        return g, v
+
+    def _prior(self, key: int, pose: Pose, model: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
+        if self.dim == 2:
+            return gtsam.PriorFactorPose2(key, pose, model)
+        return gtsam.PriorFactorPose3(key, pose, model)
+
+    def _plane_prior(self, key: int, value, std_offset: float, std_angle: float):
+        if self.dim == 2:
+            return gtsam.PriorFactorPoint2(
+                key, value, gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_offset]))
+            )
+        return priors.make_plane_prior_factor(
+            key,
+            value,
+            gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_angle, std_offset])),
+        )
+
+    # ----------------------------------------------------------------------------- per snapshot
+    def snapshot_factors(self, k: int, estimate: Estimate) -> SnapshotFactors:
+        """Factors and new variables of snapshot ``k``; ``estimate(key)`` gives current values."""
+        g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        data = self.data
+        rows = range(data.rows_of(k).start, data.rows_of(k).stop)
+        pose = self._initial_pose(k, rows, estimate)
+        x = K.X(k)
+        v.insert(x, pose)
+        self._motion_factors(k, g, v, pose, estimate)
+        used, skipped = [], []
+        for r in rows:
+            lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
+            if lm is None or len(lm[1]) > self.opt.max_order:
+                skipped.append(r)
+                continue
+            target = self._landmark_key(lm, x, pose, r, g, v, estimate)
+            if target is None:
+                skipped.append(r)
+                continue
+            self._path_factors(r, x, target, len(lm[1]), k, g)
+            used.append(r)
+        return SnapshotFactors(g, v, used, skipped)
+
+    def _initial_pose(self, k: int, rows: range, estimate: Estimate) -> Pose:
+        data = self.data
+        prev = estimate(K.X(k - 1)) if k > 0 else None
+        if prev is not None and data.odometry is not None:
+            o = data.odometry
+            if self.dim == 2:
+                guess = prev.compose(
+                    gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1])
+                )
+            else:
+                step = gtsam.Pose3(
+                    gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1]
+                )
+                guess = prev.compose(step)
+        elif prev is not None:
+            guess = prev
+        else:
+            start = (
+                data.initial_position_m
+                if data.initial_position_m is not None
+                else np.zeros(self.dim)
+            )
+            guess = make_pose(start, np.zeros(3), self.dim)
+        # The LoS path localizes the receiver on its own (eq. 5.1), the AoD giving the direction.
+        for r in rows:
+            lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
+            if lm is None or lm[1] != ():
+                continue
+            p = data.paths
+            rng = p.range_m[r]
+            if not (np.isfinite(rng) and np.isfinite(p.aod_az_rad[r])):
+                continue
+            if self.clock:
+                b = estimate(K.B(k - 1)) if k > 0 else None
+                rng = rng - (float(b) if b is not None else 0.0)
+            anchor = self._anchor_pose[lm[0]]
+            d_anchor = direction_from_angles(p.aod_az_rad[r], _el(p.aod_el_rad[r]), self.dim)
+            pos = pose_position(anchor) + rng * (pose_rotation(anchor) @ d_anchor)
+            yaw = 0.0
+            to_anchor = pose_position(anchor) - pos
+            if np.isfinite(p.aoa_az_rad[r]):
+                yaw = float(np.arctan2(to_anchor[1], to_anchor[0]) - p.aoa_az_rad[r])
+            elif prev is not None:
+                yaw = float(_yaw(guess))
+            return make_pose(pos, np.array([yaw, 0.0, 0.0]), self.dim)
+        return guess
+
+    def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
+        data = self.data
+        x = K.X(k)
+        if k == 0:
+            std = data.initial_position_std_m
+            if data.initial_position_m is not None:
+                std = max(std or 0.0, 1e-3)
+                model = gtsam.noiseModel.Isotropic.Sigma(self.dim, std)
+                if self.dim == 2:
+                    g.add(gtsam.PoseTranslationPrior2D(x, data.initial_position_m, model))
+                else:
+                    g.add(gtsam.PoseTranslationPrior3D(x, data.initial_position_m, model))
+            # A weak prior keeps the very first pose regular whatever the data.
+            g.add(self._prior(x, pose, self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)))
+        else:
+            if data.odometry is not None:
+                o = data.odometry
+                if self.dim == 2:
+                    delta = gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1])
+                    model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
+                    g.add(gtsam.BetweenFactorPose2(K.X(k - 1), x, delta, model))
+                else:
+                    delta = gtsam.Pose3(
+                        gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1]
+                    )
+                    model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
+                    g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, delta, model))
+            else:
+                model = self._pose_sigmas(self.opt.motion_std_m, self.opt.motion_std_rad)
+                if self.dim == 2:
+                    g.add(gtsam.BetweenFactorPose2(K.X(k - 1), x, gtsam.Pose2(), model))
+                else:
+                    g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, gtsam.Pose3(), model))
+        if self.clock:
+            b = K.B(k)
+            prev = estimate(K.B(k - 1)) if k > 0 else None
+            v.insert(b, float(prev) if prev is not None else 0.0)
+            if k == 0:
+                g.add(
+                    gtsam.PriorFactorDouble(
+                        b, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, self.opt.clock_prior_std_m)
+                    )
+                )
+            else:
+                g.add(
+                    gtsam.BetweenFactorDouble(
+                        K.B(k - 1),
+                        b,
+                        0.0,
+                        gtsam.noiseModel.Isotropic.Sigma(1, self.opt.clock_walk_std_m),
+                    )
+                )
+
+    # ----------------------------------------------------------------------------- landmarks
+    def _landmark_key(self, lm: Landmark, x: int, pose: Pose, r: int, g, v, estimate) -> int | None:
+        """The key a path's factors attach to, creating the landmark when it is new."""
+        anchor_id, faces = lm
+        if not faces:
+            return K.A(anchor_id)
+        state = self.landmarks.get(lm)
+        if state is not None:
+            return state.key
+        if len(faces) == 2:
+            return self._double_bounce(lm, g, v, estimate)
+        init = self._va_from_path(pose, r)
+        if init is not None:
+            return self._single_bounce(lm, init, g, v, estimate)
+        return self._from_ranges(lm, x, pose, r, g, v, estimate)
+
+    def _from_ranges(self, lm: Landmark, x: int, pose: Pose, r: int, g, v, estimate) -> int | None:
+        """Range-only data: multilaterate a virtual anchor once enough snapshots have seen it.
+
+        The ranges from ``MIN_RANGES`` poses that span a non-degenerate area are solved by linear
+        least squares on differences of squared ranges (as in eqs. 2.26–2.28); the waiting
+        measurements then join the graph.
+        """
+        p = self.data.paths
+        if not np.isfinite(p.toa_s[r]):
+            return None
+        pending = self._pending.setdefault(lm, [])
+        pending.append((x, r, pose_position(pose)))
+        if len(pending) < MIN_RANGES:
+            return None
+        pos = np.stack([q for _, _, q in pending])
+        spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False)
+        if spread[min(self.dim, len(spread)) - 1] < MIN_SPREAD_M * np.sqrt(len(pending)):
+            if len(pending) > 4 * MIN_RANGES:
+                pending.pop(0)
+            return None
+        rng = np.array([p.range_m[rr] for _, rr, _ in pending])
+        # |q_i - v|² = ρ_i²  →  2 (q_i - q_0)·v = |q_i|² - |q_0|² - ρ_i² + ρ_0²
+        A = 2.0 * (pos[1:] - pos[0])
+        b = (pos[1:] ** 2).sum(1) - (pos[0] ** 2).sum() - rng[1:] ** 2 + rng[0] ** 2
+        va_pos = np.linalg.lstsq(A, b, rcond=None)[0]
+        if not np.all(np.isfinite(va_pos)):
+            return None
+        key = self._single_bounce(lm, va_pos, g, v, estimate)
+        for xk, rr, _ in pending[:-1]:  # the current row gets its factors from the caller
+            order = len(lm[1])
+            self._path_factors(rr, xk, key, order, K.index_of(xk), g)
+        del self._pending[lm]
+        return key
+
+    def _va_from_path(self, pose: Pose, r: int) -> np.ndarray | None:
+        """Virtual anchor position from a localized pose, the AoA and the ToA (eq. 5.4)."""
+        p = self.data.paths
+        if not (np.isfinite(p.aoa_az_rad[r]) and np.isfinite(p.toa_s[r])):
+            return None
+        d_body = direction_from_angles(p.aoa_az_rad[r], _el(p.aoa_el_rad[r]), self.dim)
+        return pose_position(pose) + p.range_m[r] * (pose_rotation(pose) @ d_body)
+
+    def _plane_value(self, fid: int, v: gtsam.Values, estimate: Estimate):
+        key = self.plane_keys.get(fid)
+        if key is None:
+            return None
+        if v.exists(key):
+            return v.atPoint2(key) if self.dim == 2 else v.atOrientedPlane3(key)
+        return estimate(key)
+
+    def _new_va_key(self, lm: Landmark) -> int:
+        key = K.V(self._next_va)
+        self._next_va += 1
+        self.landmarks[lm] = LandmarkState(key, lm[0], lm[1])
+        return key
+
+    def _single_bounce(self, lm: Landmark, va_pos: np.ndarray, g, v, estimate) -> int:
+        anchor_id, (fid,) = lm
+        anchor = self._anchor_pose[anchor_id]
+        plane = self._plane_value(fid, v, estimate)
+        if plane is None:
+            n, d = bisector_plane(pose_position(anchor), va_pos)
+            plane = make_plane(n, d, self.dim)
+            pkey = K.P(fid)
+            self.plane_keys[fid] = pkey
+            v.insert(pkey, plane)
+            g.add(
+                self._plane_prior(
+                    pkey, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
+                )
+            )
+        key = self._new_va_key(lm)
+        va = _reflect(anchor, plane, self.dim)
+        v.insert(key, va)
+        g.add(self._mirror_factor(key, [self.plane_keys[fid]], anchor_id))
+        g.add(
+            self._prior(
+                key,
+                va,
+                self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad),
+            )
+        )
+        return key
+
+    def _double_bounce(self, lm: Landmark, g, v, estimate) -> int | None:
+        anchor_id, (fa, fb) = lm
+        pa, pb = self._plane_value(fa, v, estimate), self._plane_value(fb, v, estimate)
+        if pa is None or pb is None:
+            return None  # waits until both planes are in the graph
+        anchor = self._anchor_pose[anchor_id]
+        key = self._new_va_key(lm)
+        va = _double_reflect(anchor, pa, pb, self.dim)
+        v.insert(key, va)
+        g.add(self._mirror_factor(key, [self.plane_keys[fa], self.plane_keys[fb]], anchor_id))
+        g.add(
+            self._prior(
+                key,
+                va,
+                self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad),
+            )
+        )
+        return key
+
+    def _mirror_factor(self, va_key: int, plane_keys: list[int], anchor_id: int):
+        # The mirror relation is exact geometry; a small σ keeps it a soft but stiff constraint.
+        sigma = 1e-4
+        if self.dim == 2:
+            model = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
+            if len(plane_keys) == 1:
+                return mirror_factors.make_mirror_factor_2d(
+                    va_key, plane_keys[0], K.A(anchor_id), model
+                )
+            return mirror_factors.make_double_mirror_factor_2d(
+                va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
+            )
+        model = gtsam.noiseModel.Isotropic.Sigma(6, sigma)
+        if len(plane_keys) == 1:
+            return mirror_factors.make_mirror_factor_3d(
+                va_key, plane_keys[0], K.A(anchor_id), model
+            )
+        return mirror_factors.make_double_mirror_factor_3d(
+            va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
+        )
+
+    # ----------------------------------------------------------------------------- path factors
+    def _path_factors(self, r: int, x: int, target: int, order: int, k: int, g) -> None:
+        p = self.data.paths
+        has_aoa = self.has_aoa and np.isfinite(p.aoa_az_rad[r])
+        has_range = self.has_range and np.isfinite(p.toa_s[r])
+        has_aod = self.has_aod and np.isfinite(p.aod_az_rad[r])
+        rng = float(p.range_m[r]) if has_range else 0.0
+        plain_range = has_range and not self.clock
+        if self.dim == 2:
+            if has_aoa and plain_range:
+                model = gtsam.noiseModel.Diagonal.Sigmas(
+                    np.array([self.sigma_aoa, self.sigma_range])
+                )
+                g.add(
+                    gtsam.BearingRangeFactorPose2(
+                        x, target, gtsam.Rot2(p.aoa_az_rad[r]), rng, self._robust(model)
+                    )
+                )
+            elif has_aoa:
+                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_aoa)
+                g.add(
+                    gtsam.BearingFactorPose2(
+                        x, target, gtsam.Rot2(p.aoa_az_rad[r]), self._robust(model)
+                    )
+                )
+            elif plain_range:
+                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_range)
+                g.add(gtsam.RangeFactorPose2(x, target, rng, self._robust(model)))
+            if has_aod:
+                # Single-bounce virtual anchors carry a flipped frame: the AoD changes sign.
+                aod = -p.aod_az_rad[r] if order == 1 else p.aod_az_rad[r]
+                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_aod)
+                g.add(gtsam.BearingFactorPose2(target, x, gtsam.Rot2(aod), self._robust(model)))
+        else:
+            if has_aoa:
+                az, el = p.aoa_az_rad[r], _el(p.aoa_el_rad[r])
+                cov = np.zeros((3, 3))
+                cov[:2, :2] = unit3_bearing_covariance(az, el, self.sigma_aoa, self.sigma_aoa)
+                cov[2, 2] = self.sigma_range**2 if plain_range else UNINFORMATIVE_RANGE_STD_M**2
+                model = gtsam.noiseModel.Gaussian.Covariance(cov)
+                measured = gtsam.Unit3(direction_from_angles(az, el, 3))
+                g.add(
+                    gtsam.BearingRangeFactorPose3(
+                        x, target, measured, rng if plain_range else 1.0, self._robust(model)
+                    )
+                )
+            elif plain_range:
+                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_range)
+                g.add(gtsam.RangeFactorPose3(x, target, rng, self._robust(model)))
+            if has_aod:
+                az, el = p.aod_az_rad[r], _el(p.aod_el_rad[r])
+                d = direction_from_angles(az, el, 3)
+                if order == 1:
+                    d = d * np.array([1.0, 1.0, -1.0])
+                    el = -el
+                cov = np.zeros((3, 3))
+                cov[:2, :2] = unit3_bearing_covariance(az, el, self.sigma_aod, self.sigma_aod)
+                cov[2, 2] = UNINFORMATIVE_RANGE_STD_M**2
+                model = gtsam.noiseModel.Gaussian.Covariance(cov)
+                g.add(
+                    gtsam.BearingRangeFactorPose3(
+                        target, x, gtsam.Unit3(d), 1.0, self._robust(model)
+                    )
+                )
+        if has_range and self.clock:
+            model = self._robust(gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_range))
+            g.add(ranging.make_range_clock_factor(x, target, K.B(k), rng, model, self.dim))
+        if self.has_rss and np.isfinite(p.power_dbm[r]):
+            model = self._robust(gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_power))
+            g.add(
+                rss.make_rss_factor(
+                    x, target, K.Q(0), float(p.power_dbm[r]), order, model, self.dim
+                )
+            )
+
+
+def _el(value: float) -> float:
+    return float(value) if np.isfinite(value) else 0.0
+
+
+def _yaw(pose: Pose) -> float:
+    if isinstance(pose, gtsam.Pose2):
+        return pose.theta()
+    return float(pose.rotation().yaw())
+
+
+def _reflect(anchor: Pose, plane, dim: int) -> Pose:
+    if dim == 2:
+        return mirror_factors.reflect_pose_2d(anchor, plane)
+    return mirror_factors.reflect_pose_3d(anchor, plane)
+
+
+def _double_reflect(anchor: Pose, plane_a, plane_b, dim: int) -> Pose:
+    if dim == 2:
+        return mirror_factors.double_reflect_pose_2d(anchor, plane_a, plane_b)
+    return mirror_factors.double_reflect_pose_3d(anchor, plane_a, plane_b)

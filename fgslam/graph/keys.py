@@ -1,0 +1,23 @@
+"""The one place variable keys come from.
+
+``X(k)`` receiver pose at snapshot k, ``B(k)`` receiver clock offset [m] at snapshot k, ``A(i)``
+anchor (transmitter) pose of anchor id i, ``V(j)`` virtual anchor j, ``P(m)`` reflecting plane m,
+``Q(0)`` the RSS model parameters [P0_dbm, η, loss_db].
+"""
+
+from __future__ import annotations
+
+import gtsam
+from gtsam.symbol_shorthand import A, B, P, Q, V, X
+
+__all__ = ["A", "B", "P", "Q", "V", "X", "index_of", "kind_of"]
+
+
+def kind_of(key: int) -> str:
+    """The variable kind of a key: ``"X"``, ``"B"``, ``"A"``, ``"V"``, ``"P"`` or ``"Q"``."""
+    return chr(gtsam.Symbol(key).chr()).upper()
+
+
+def index_of(key: int) -> int:
+    """The index of a key (snapshot, anchor id, virtual-anchor number or face id)."""
+    return int(gtsam.Symbol(key).index())

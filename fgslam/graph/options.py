@@ -1,0 +1,61 @@
+"""Settings of the factor-graph backend, validated once."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from fgslam.errors import FgslamError
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """How the graph is built and solved.
+
+    Noise floors keep noise-free data solvable: a measurement stated with σ = 0 is given the floor.
+    """
+
+    solver: Literal["isam2", "batch"] = "isam2"
+    #: Planes given (known map localization) instead of estimated.
+    known_map: bool = False
+    #: Use these measured quantities when the data has them.
+    use_aoa: bool = True
+    use_aod: bool = True
+    use_range: bool = True
+    use_rss: bool = False
+    #: Ranges of NLoS paths as TDoA relative to the snapshot's LoS path (removes the clock offset).
+    use_tdoa: bool = False
+    max_order: int = 2
+    #: Robust loss on per-path factors.
+    robust: Literal["none", "huber", "cauchy"] = "none"
+    robust_k: float = 1.345
+    #: Random-walk motion prior between consecutive poses when there is no odometry.
+    motion_std_m: float = 1.0
+    motion_std_rad: float = 1.0
+    #: Clock offset random walk [m] (c·Δb) and initial prior [m].
+    clock_walk_std_m: float = 0.3
+    clock_prior_std_m: float = 3.0
+    #: Floors for stated measurement noise.
+    min_angle_std_rad: float = 1e-3
+    min_range_std_m: float = 1e-3
+    min_power_std_db: float = 0.1
+    #: iSAM2 relinearization.
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+    #: Batch Levenberg–Marquardt.
+    max_iterations: int = 100
+    relative_error_tol: float = 1e-10
+    #: Weak priors that keep a landmark seen once from making the system singular [m], [rad].
+    landmark_prior_std_m: float = 100.0
+    landmark_prior_std_rad: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.solver not in ("isam2", "batch"):
+            raise FgslamError(f"solver must be 'isam2' or 'batch', not {self.solver!r}")
+        if self.robust not in ("none", "huber", "cauchy"):
+            raise FgslamError(f"robust must be 'none', 'huber' or 'cauchy', not {self.robust!r}")
+        if not 0 <= self.max_order <= 2:
+            raise FgslamError("max_order must be 0, 1 or 2")
+        for name in ("motion_std_m", "motion_std_rad", "clock_walk_std_m", "robust_k"):
+            if not getattr(self, name) > 0:
+                raise FgslamError(f"{name} must be positive")

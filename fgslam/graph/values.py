@@ -1,0 +1,86 @@
+"""Conversions between fgslam's plain arrays and GTSAM's variable types, in 2D and 3D.
+
+The one place where fgslam's plane convention (n·x = d) meets GTSAM's OrientedPlane3
+(n·x + d_g = 0), and where a 2D line is stored as a Point2 ``[ψ, d]`` with n = (cos ψ, sin ψ).
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgslam.factors import mirror
+from fgslam.types import rotation_from_ypr
+
+Pose = gtsam.Pose2 | gtsam.Pose3
+PlaneValue = np.ndarray | gtsam.OrientedPlane3
+
+
+def make_pose(position_m: np.ndarray, ypr_rad: np.ndarray, dimension: int) -> Pose:
+    """A Pose2 (yaw only) or Pose3 from a position and yaw, pitch, roll."""
+    if dimension == 2:
+        return gtsam.Pose2(float(position_m[0]), float(position_m[1]), float(ypr_rad[0]))
+    return gtsam.Pose3(
+        gtsam.Rot3(rotation_from_ypr(np.asarray(ypr_rad))), np.asarray(position_m, float)
+    )
+
+
+def pose_position(pose: Pose) -> np.ndarray:
+    """Translation of a pose, ``[D]``."""
+    if isinstance(pose, gtsam.Pose2):
+        return np.array([pose.x(), pose.y()])
+    return np.asarray(pose.translation(), dtype=float)
+
+
+def pose_rotation(pose: Pose) -> np.ndarray:
+    """Rotation matrix of a pose, ``[D, D]``."""
+    if isinstance(pose, gtsam.Pose2):
+        return pose.rotation().matrix()
+    return pose.rotation().matrix()
+
+
+def pose_ypr(pose: Pose) -> np.ndarray:
+    """Yaw, pitch, roll of a pose [rad], ``[3]``."""
+    if isinstance(pose, gtsam.Pose2):
+        return np.array([pose.theta(), 0.0, 0.0])
+    return np.asarray(pose.rotation().ypr(), dtype=float)
+
+
+def make_plane(normal: np.ndarray, offset_m: float, dimension: int) -> PlaneValue:
+    """A 2D line ``[ψ, d]`` or an OrientedPlane3 for the plane n·x = d."""
+    if dimension == 2:
+        return mirror.line_from_normal(normal, offset_m)
+    return mirror.plane_from_normal(normal, offset_m)
+
+
+def plane_normal_offset(value: PlaneValue) -> tuple[np.ndarray, float]:
+    """Unit normal and offset (n·x = d) of a plane variable."""
+    if isinstance(value, gtsam.OrientedPlane3):
+        return mirror.plane_normal_offset(value)
+    return mirror.line_normal(value[0]), float(value[1])
+
+
+def bisector_plane(anchor_m: np.ndarray, virtual_anchor_m: np.ndarray) -> tuple[np.ndarray, float]:
+    """The plane of which ``virtual_anchor_m`` is the mirror of ``anchor_m`` (thesis eq. 3.41).
+
+    The perpendicular bisector of the anchor–virtual anchor segment, its normal towards the anchor.
+    """
+    diff = np.asarray(anchor_m, float) - np.asarray(virtual_anchor_m, float)
+    n = diff / np.linalg.norm(diff)
+    return n, float(n @ (np.asarray(anchor_m) + np.asarray(virtual_anchor_m)) / 2.0)
+
+
+def get_pose(values: gtsam.Values, key: int, dimension: int) -> Pose:
+    return values.atPose2(key) if dimension == 2 else values.atPose3(key)
+
+
+def get_plane(values: gtsam.Values, key: int, dimension: int) -> PlaneValue:
+    return values.atPoint2(key) if dimension == 2 else values.atOrientedPlane3(key)
+
+
+def direction_from_angles(az_rad: float, el_rad: float, dimension: int) -> np.ndarray:
+    """Unit direction ``[D]`` of an azimuth (and elevation in 3D)."""
+    if dimension == 2:
+        return np.array([np.cos(az_rad), np.sin(az_rad)])
+    ce = np.cos(el_rad)
+    return np.array([ce * np.cos(az_rad), ce * np.sin(az_rad), np.sin(el_rad)])

@@ -1,0 +1,90 @@
+"""The pipeline step, as in the thesis' chain: predict, associate, add factors, update, log.
+
+``Pipeline.step(snapshot)`` is the whole online loop; ``run`` feeds every snapshot and returns the
+solve. Association is given (simulator labels or benchmark truth) in this version; the front end
+that estimates it plugs in here.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from fgslam.graph.association import Association
+from fgslam.graph.backend import SolveResult, get_backend
+from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.options import GraphOptions
+from fgslam.types import ChannelData, PlaneTable, Snapshot
+
+
+class Sink(Protocol):
+    """Where a run is logged (rerun, or nothing)."""
+
+    def log(self, snapshot: Snapshot, pipeline: Pipeline) -> None: ...
+
+
+class NullSink:
+    """Logs nothing: the pipeline never branches on whether a viewer is attached."""
+
+    def log(self, snapshot: Snapshot, pipeline: Pipeline) -> None:
+        return None
+
+
+class Pipeline:
+    """Online SLAM over a stream of snapshots."""
+
+    def __init__(
+        self,
+        data: ChannelData,
+        association: Association,
+        options: GraphOptions,
+        known_planes: PlaneTable | None = None,
+        sink: Sink | None = None,
+    ) -> None:
+        self.data = data
+        self.association = association
+        self.builder = GraphBuilder(data, association, options, known_planes)
+        self.backend = get_backend(self.builder)
+        self.sink = sink or NullSink()
+        self.step_times_s = np.zeros(data.num_snapshots)
+
+    def step(self, snapshot: Snapshot) -> None:
+        t0 = time.perf_counter()
+        # Predict, associate and add factors: the builder predicts the pose from the previous
+        # estimate (and odometry), takes the given association, and creates or extends landmarks.
+        # Update: one iSAM2 step (the batch backend solves at the end).
+        self.backend.step(snapshot.index)
+        self.step_times_s[snapshot.index] = time.perf_counter() - t0
+        # Log.
+        self.sink.log(snapshot, self)
+
+    def run(self, progress: bool = False, marginals: bool = True) -> SolveResult:
+        t0 = time.perf_counter()
+        bar = tqdm(
+            total=self.data.num_snapshots,
+            desc=self.backend.name,
+            unit="snapshot",
+            disable=True if not progress else None,
+            leave=False,
+            delay=1.0,
+        )
+        for snapshot in self.data.snapshots():
+            self.step(snapshot)
+            bar.update(1)
+        bar.close()
+        return self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+
+
+def solve(
+    data: ChannelData,
+    association: Association,
+    options: GraphOptions,
+    known_planes: PlaneTable | None = None,
+    progress: bool = False,
+    marginals: bool = True,
+) -> SolveResult:
+    """Run the pipeline over all snapshots with the solver ``options`` choose."""
+    return Pipeline(data, association, options, known_planes).run(progress, marginals)
