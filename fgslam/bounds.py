@@ -117,8 +117,20 @@ def scenario_bound(
     gauss = replace(options, robust="none")
     builder = GraphBuilder(data, association, gauss, known_planes)
     graph, values = builder.initial_factors()
+    dim = builder.dim
+
+    def estimate(key: int):
+        # Build the graph as the solver would, but from true poses, so that the structure
+        # (which landmarks exist, from when) does not depend on one estimate's luck.
+        c, i = K.kind_of(key), K.index_of(key)
+        if c == "X" and values.exists(key):
+            return make_pose(
+                truth.trajectory.positions_m[i], np.nan_to_num(truth.trajectory.ypr_rad[i]), dim
+            )
+        return value_of(values, key, dim)
+
     for k in range(data.num_snapshots):
-        sf = builder.snapshot_factors(k, lambda key: value_of(values, key, builder.dim))
+        sf = builder.snapshot_factors(k, estimate)
         graph.push_back(sf.graph)
         values.insert(sf.values)
     at_truth = truth_values(builder, values, truth)

@@ -119,13 +119,12 @@ def evaluate(result: SolveResult, truth: GroundTruth, bound: Bound | None = None
                 n_true, d_true = -n_true, -d_true
             angle = float(np.degrees(np.arccos(np.clip(n_est @ n_true, -1.0, 1.0))))
             pe = PlaneError(fid, angle, d_est - d_true)
-            if bound is not None:
-                cov = bound.covariance(key)
-                pe.offset_bound_m = float(np.sqrt(cov[-1, -1]))
+            if bound is not None and bound.truth.exists(key):
+                pe.offset_bound_m = float(np.sqrt(bound.covariance(key)[-1, -1]))
             m.planes.append(pe)
     va_err = []
     for state in result.builder.landmarks.values():
-        if bound is None or not result.values.exists(state.key):
+        if bound is None or not bound.truth.exists(state.key):
             continue
         est_p = pose_position(
             result.values.atPose2(state.key) if dim == 2 else result.values.atPose3(state.key)

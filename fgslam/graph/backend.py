@@ -146,19 +146,31 @@ class Isam2Backend:
 
 
 class BatchBackend:
-    """The whole graph, solved once by Levenberg–Marquardt."""
+    """The whole graph, solved once by Levenberg–Marquardt.
+
+    Initial values come from the geometry of each snapshot (the LoS path with its AoD and ToA fixes
+    the receiver). Data without AoD or ToA gives no such fix, so there an incremental iSAM2 pass
+    provides the initial values instead, and Levenberg–Marquardt polishes the whole graph.
+    """
 
     name = "batch"
 
     def __init__(self, builder: GraphBuilder) -> None:
         self.builder = builder
-        self.graph, self.values = builder.initial_factors()
+        self._incremental = (
+            Isam2Backend(builder) if not (builder.has_aod and builder.has_range) else None
+        )
+        if self._incremental is None:
+            self.graph, self.values = builder.initial_factors()
         self.used = self.skipped = 0
 
     def estimate(self, key: int):
         return value_of(self.values, key, self.builder.dim)
 
     def step(self, k: int) -> None:
+        if self._incremental is not None:
+            self._incremental.step(k)
+            return
         sf = self.builder.snapshot_factors(k, self.estimate)
         self.graph.push_back(sf.graph)
         self.values.insert(sf.values)
@@ -167,6 +179,10 @@ class BatchBackend:
 
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
         t0 = time.perf_counter()
+        if self._incremental is not None:
+            inc = self._incremental
+            self.graph, self.values = inc.graph, inc.isam.calculateBestEstimate()
+            self.used, self.skipped = inc.used, inc.skipped
         opt = self.builder.opt
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(opt.max_iterations)

@@ -102,6 +102,8 @@ class GraphBuilder:
         self.plane_keys: dict[int, int] = {}
         self._next_va = 0
         self._pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
+        #: Every path that entered the graph: (snapshot, row of data.paths, landmark).
+        self.observations: list[tuple[int, int, Landmark]] = []
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
         }
@@ -204,6 +206,7 @@ class GraphBuilder:
                 skipped.append(r)
                 continue
             self._path_factors(r, x, target, len(lm[1]), k, g)
+            self.observations.append((k, r, lm))
             used.append(r)
         return SnapshotFactors(g, v, used, skipped)
 
@@ -230,29 +233,28 @@ class GraphBuilder:
                 else np.zeros(self.dim)
             )
             guess = make_pose(start, np.zeros(3), self.dim)
-        # The LoS path localizes the receiver on its own (eq. 5.1), the AoD giving the direction.
+        # The LoS path localizes the receiver on its own (eq. 5.1), the AoD giving the direction;
+        # its AoA then gives the heading.
+        position = pose_position(guess)
+        yaw = _yaw(guess)
+        p = data.paths
         for r in rows:
-            lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
+            lm = self.assoc.landmark(r, int(p.anchor[r]))
             if lm is None or lm[1] != ():
                 continue
-            p = data.paths
-            rng = p.range_m[r]
-            if not (np.isfinite(rng) and np.isfinite(p.aod_az_rad[r])):
-                continue
-            if self.clock:
-                b = estimate(K.B(k - 1)) if k > 0 else None
-                rng = rng - (float(b) if b is not None else 0.0)
             anchor = self._anchor_pose[lm[0]]
-            d_anchor = direction_from_angles(p.aod_az_rad[r], _el(p.aod_el_rad[r]), self.dim)
-            pos = pose_position(anchor) + rng * (pose_rotation(anchor) @ d_anchor)
-            yaw = 0.0
-            to_anchor = pose_position(anchor) - pos
+            rng = p.range_m[r]
+            if np.isfinite(rng) and np.isfinite(p.aod_az_rad[r]):
+                if self.clock:
+                    b = estimate(K.B(k - 1)) if k > 0 else None
+                    rng = rng - (float(b) if b is not None else 0.0)
+                d_anchor = direction_from_angles(p.aod_az_rad[r], _el(p.aod_el_rad[r]), self.dim)
+                position = pose_position(anchor) + rng * (pose_rotation(anchor) @ d_anchor)
             if np.isfinite(p.aoa_az_rad[r]):
+                to_anchor = pose_position(anchor) - position
                 yaw = float(np.arctan2(to_anchor[1], to_anchor[0]) - p.aoa_az_rad[r])
-            elif prev is not None:
-                yaw = float(_yaw(guess))
-            return make_pose(pos, np.array([yaw, 0.0, 0.0]), self.dim)
-        return guess
+            break
+        return make_pose(position, np.array([yaw, 0.0, 0.0]), self.dim)
 
     def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
         data = self.data
@@ -354,6 +356,7 @@ class GraphBuilder:
         for xk, rr, _ in pending[:-1]:  # the current row gets its factors from the caller
             order = len(lm[1])
             self._path_factors(rr, xk, key, order, K.index_of(xk), g)
+            self.observations.append((K.index_of(xk), rr, lm))
         del self._pending[lm]
         return key
 
@@ -428,7 +431,7 @@ class GraphBuilder:
 
     def _mirror_factor(self, va_key: int, plane_keys: list[int], anchor_id: int):
         # The mirror relation is exact geometry; a small σ keeps it a soft but stiff constraint.
-        sigma = 1e-4
+        sigma = 1e-3
         if self.dim == 2:
             model = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
             if len(plane_keys) == 1:
