@@ -13,34 +13,16 @@ tracing, observables, noise, detection, clutter (mean 1 per snapshot), shuffling
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
-import numpy as np
+from tools_common import machine
 
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 
 SCENARIOS = ("mosaic-room-2d", "mobile-room-2d", "indoor-3d", "street-canyon-3d")
 Z_M = {"indoor-3d": 1.2, "street-canyon-3d": 1.5}
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown cpu"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    import os
-
-    return (
-        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
-    )
 
 
 def time_one(name: str, n: int, repeat: int) -> tuple[float, int]:

@@ -1,0 +1,117 @@
+"""Benchmark: speed and memory of the factor-graph backend (iSAM2 and batch LM).
+
+Usage:
+    python tools/bench_backend.py [--snapshots 1000] [--dims 2 3] [--solvers isam2 batch]
+
+Each configuration runs in its own subprocess (so peak resident memory is that run's own) on one
+core (OMP/OpenBLAS threads = 1). 2D: the MOSAIC room with two anchors (about 18 paths per
+snapshot, single and double bounce); 3D: the indoor room. The trajectory is the scenario's loop
+sampled to N and 2N snapshots; the ratio time(2N) / time(N) shows the growth (2.0 = linear).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+CONFIGS = {
+    2: ("mosaic-room-2d", ["anchor_layout.count=1"]),
+    3: ("indoor-3d", []),
+}
+LOOP_SNAPSHOTS = {2: 101, 3: 70}  # snapshots of one loop at the scenario's own rate
+
+
+def child(dim: int, snapshots: int, solver: str) -> dict:
+    import resource
+    import time
+
+    import numpy as np
+
+    from fgslam.graph.association import association_from_labels
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import solve
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    name, overrides = CONFIGS[dim]
+    sc0 = load_scenario(name, overrides)
+    rate = sc0.cfg.trajectory.rate_hz * snapshots / LOOP_SNAPSHOTS[dim]
+    loops = 1.0
+    sc = load_scenario(name, [*overrides, f"trajectory.rate_hz={rate}"])
+    data, truth = simulate(sc)
+    assoc = association_from_labels(truth)
+    t0 = time.perf_counter()
+    res = solve(data, assoc, GraphOptions(solver=solver), marginals=False)
+    total = time.perf_counter() - t0
+    steps = res.step_times_s
+    return {
+        "dim": dim,
+        "solver": solver,
+        "snapshots": data.num_snapshots,
+        "paths_per_snapshot": len(data.paths) / data.num_snapshots,
+        "virtual_anchors": len(res.builder.landmarks),
+        "total_s": total,
+        "median_step_ms": float(np.median(steps) * 1e3),
+        "last_100_median_step_ms": float(np.median(steps[-100:]) * 1e3),
+        "snapshots_per_s_median": float(1.0 / np.median(steps)) if np.median(steps) > 0 else None,
+        "solve_s": total - float(steps.sum()) if solver == "batch" else None,
+        "iterations": res.iterations,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "loops": loops,
+    }
+
+
+def run(dim: int, snapshots: int, solver: str) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", str(dim), str(snapshots), solver],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--snapshots", type=int, default=1000)
+    ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
+    ap.add_argument("--solvers", nargs="+", default=["isam2", "batch"])
+    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(child(int(args.child[0]), int(args.child[1]), args.child[2])))
+        return
+    from tools_common import machine
+
+    print(f"machine: {machine()}")
+    print(
+        f"command: python tools/bench_backend.py --snapshots {args.snapshots} "
+        f"--dims {' '.join(map(str, args.dims))} --solvers {' '.join(args.solvers)}"
+    )
+    print()
+    print(
+        "| dim | solver | snapshots | paths/snapshot | VAs | total [s] | median step [ms] | "
+        "snapshots/s (median) | last-100 median step [ms] | LM solve [s] | peak RSS [MB] | "
+        "time(2N)/time(N) |"
+    )
+    print("| --- " * 12 + "|")
+    for dim in args.dims:
+        for solver in args.solvers:
+            a = run(dim, args.snapshots, solver)
+            b = run(dim, 2 * args.snapshots, solver)
+            solve_s = f"{a['solve_s']:.2f}" if a["solve_s"] is not None else "-"
+            print(
+                f"| {dim}D | {solver} | {a['snapshots']} | {a['paths_per_snapshot']:.1f} | "
+                f"{a['virtual_anchors']} | {a['total_s']:.2f} | {a['median_step_ms']:.2f} | "
+                f"{a['snapshots_per_s_median']:.0f} | {a['last_100_median_step_ms']:.2f} | "
+                f"{solve_s} | {a['peak_rss_mb']:.0f} | {b['total_s'] / a['total_s']:.2f} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
