@@ -231,6 +231,8 @@ class ChannelData:
     bandwidth_hz: float | None = None
     detection_probability: float | None = None
     clutter_mean_per_anchor: float | None = None
+    #: Nominal receiver speed [m per snapshot] when no odometry is given (benchmark data).
+    nominal_speed_m_per_step: float | None = None
     name: str = ""
     _offsets: np.ndarray = field(init=False, repr=False)
 

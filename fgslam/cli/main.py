@@ -7,7 +7,6 @@ Exit codes: 0 success, 2 bad input or usage (one line on stderr, no traceback), 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -107,9 +106,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from fgslam.io import read_data, read_truth
+    from fgslam.run import RunConfig, run_slam
     from fgslam.scenario.load import DEFAULT_SCENARIO
     from fgslam.sim.channel import simulate
-    from fgslam.summary import format_summary, summarize_channel
 
     t0 = time.perf_counter()
     source = args.input or DEFAULT_SCENARIO
@@ -127,15 +126,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if not as_data:
         _write_outputs(out / "data", data, truth)
-    summary = summarize_channel(data, truth)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    what = f"data folder {source}" if as_data else f"scenario {name}"
-    print(f"fgslam run: {what} ({time.perf_counter() - t0:.2f} s)")
-    print(format_summary(summary))
-    print("  (no solver yet: this run simulates and summarizes; estimation comes with the backend)")
-    print(
-        f"outputs in {out}/: summary.json" + ("" if as_data else ", data/ (channel data and truth)")
+    config = RunConfig(
+        solver=args.solver,
+        known_map=args.known_map,
+        max_order=args.max_order,
+        robust=args.robust,
+        bound=not args.no_bound,
     )
+    report = run_slam(data, truth, config, out, progress=not args.quiet)
+    what = f"data folder {source}" if as_data else f"scenario {name}"
+    print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
+    print(report.table)
+    written = ", ".join(sorted(p.name for p in report.files.values()))
+    print(f"outputs in {out}/: {written}" + ("" if as_data else ", data/ (channel data and truth)"))
     return EXIT_OK
 
 
@@ -176,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
         "run",
         help="run the main job on a scenario or a channel-data folder (default scenario if none)",
         epilog=(
-            "examples:\n  fgslam run\n  fgslam run indoor-3d --out results/indoor\n"
+            "examples:\n  fgslam run\n  fgslam run indoor-3d --out results/indoor --solver batch\n"
+            "  fgslam run mosaic-room-2d --known-map\n"
             "  fgslam run data/mosaic\n  fgslam run /path/to/fgslam-bench-folder\n"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -185,6 +189,33 @@ def build_parser() -> argparse.ArgumentParser:
         "input", nargs="?", help="scenario name, scenario .toml, or channel-data / benchmark folder"
     )
     p.add_argument("--out", help="output folder (default: fgslam-out/NAME)")
+    p.add_argument(
+        "--solver",
+        choices=["isam2", "batch"],
+        default="isam2",
+        help="iSAM2 online (one update per snapshot) or batch Levenberg-Marquardt (default isam2)",
+    )
+    p.add_argument(
+        "--known-map",
+        action="store_true",
+        help="localize in the true map (planes given) instead of estimating it",
+    )
+    p.add_argument(
+        "--max-order",
+        type=int,
+        choices=[0, 1, 2],
+        default=2,
+        help="highest reflection order to use (default 2)",
+    )
+    p.add_argument(
+        "--robust",
+        choices=["none", "huber", "cauchy"],
+        default="none",
+        help="robust loss on per-path factors (default none)",
+    )
+    p.add_argument(
+        "--no-bound", action="store_true", help="skip the Cramer-Rao bound (faster on long runs)"
+    )
     _add_common_scenario_args(p)
     p.set_defaults(func=cmd_run)
     return parser

@@ -51,7 +51,8 @@ from fgslam.types import ChannelData, PlaneTable
 
 #: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
 MIN_RANGES: int = 8
-MIN_SPREAD_M: float = 0.02
+MIN_SPREAD_M: float = 0.25
+MAX_PENDING: int = 400
 
 #: Range standard deviation [m] that makes a range row carry no information.
 UNINFORMATIVE_RANGE_STD_M: float = 1e6
@@ -124,6 +125,8 @@ class GraphBuilder:
                 "the data measures neither AoA nor ToA/range: nothing to localize with"
             )
         self.pose_dim = 3 if self.dim == 2 else 6
+        speed = data.nominal_speed_m_per_step
+        self.motion_std_m = o.motion_std_m or (2.0 * speed if speed else 1.0)
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
@@ -284,7 +287,7 @@ class GraphBuilder:
                     model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
                     g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, delta, model))
             else:
-                model = self._pose_sigmas(self.opt.motion_std_m, self.opt.motion_std_rad)
+                model = self._pose_sigmas(self.motion_std_m, self.opt.motion_std_rad)
                 if self.dim == 2:
                     g.add(gtsam.BetweenFactorPose2(K.X(k - 1), x, gtsam.Pose2(), model))
                 else:
@@ -340,17 +343,15 @@ class GraphBuilder:
         if len(pending) < MIN_RANGES:
             return None
         pos = np.stack([q for _, _, q in pending])
-        spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False)
-        if spread[min(self.dim, len(spread)) - 1] < MIN_SPREAD_M * np.sqrt(len(pending)):
-            if len(pending) > 4 * MIN_RANGES:
+        # The poses must span an area (a volume in 3D): RMS extent in the thinnest direction.
+        spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) / np.sqrt(len(pending))
+        if len(spread) < self.dim or spread[self.dim - 1] < MIN_SPREAD_M:
+            if len(pending) > MAX_PENDING:
                 pending.pop(0)
             return None
         rng = np.array([p.range_m[rr] for _, rr, _ in pending])
-        # |q_i - v|² = ρ_i²  →  2 (q_i - q_0)·v = |q_i|² - |q_0|² - ρ_i² + ρ_0²
-        A = 2.0 * (pos[1:] - pos[0])
-        b = (pos[1:] ** 2).sum(1) - (pos[0] ** 2).sum() - rng[1:] ** 2 + rng[0] ** 2
-        va_pos = np.linalg.lstsq(A, b, rcond=None)[0]
-        if not np.all(np.isfinite(va_pos)):
+        va_pos = multilaterate(pos, rng)
+        if va_pos is None:
             return None
         key = self._single_bounce(lm, va_pos, g, v, estimate)
         for xk, rr, _ in pending[:-1]:  # the current row gets its factors from the caller
@@ -524,6 +525,32 @@ class GraphBuilder:
                     x, target, K.Q(0), float(p.power_dbm[r]), order, model, self.dim
                 )
             )
+
+
+def multilaterate(
+    positions_m: np.ndarray, ranges_m: np.ndarray, iterations: int = 10
+) -> np.ndarray | None:
+    """The point at ranges ``[N]`` from positions ``[N, D]``: linear least squares on differences
+    of squared ranges (as in eqs. 2.26–2.28), refined by Gauss–Newton on the ranges themselves."""
+    A = 2.0 * (positions_m[1:] - positions_m[0])
+    b = (
+        (positions_m[1:] ** 2).sum(1)
+        - (positions_m[0] ** 2).sum()
+        - ranges_m[1:] ** 2
+        + ranges_m[0] ** 2
+    )
+    v = np.linalg.lstsq(A, b, rcond=None)[0]
+    for _ in range(iterations):
+        diff = v - positions_m
+        dist = np.linalg.norm(diff, axis=1)
+        if np.any(dist < 1e-9):
+            break
+        J = diff / dist[:, None]
+        step = np.linalg.lstsq(J, ranges_m - dist, rcond=None)[0]
+        v = v + step
+        if np.linalg.norm(step) < 1e-9:
+            break
+    return v if np.all(np.isfinite(v)) else None
 
 
 def _el(value: float) -> float:

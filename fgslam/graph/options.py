@@ -29,8 +29,9 @@ class GraphOptions:
     #: Robust loss on per-path factors.
     robust: Literal["none", "huber", "cauchy"] = "none"
     robust_k: float = 1.345
-    #: Random-walk motion prior between consecutive poses when there is no odometry.
-    motion_std_m: float = 1.0
+    #: Random-walk motion prior between consecutive poses when there is no odometry [m per
+    #: snapshot]; None: twice the data's nominal speed when it states one, else 1 m.
+    motion_std_m: float | None = None
     motion_std_rad: float = 1.0
     #: Clock offset random walk [m] (c·Δb) and initial prior [m].
     clock_walk_std_m: float = 0.3
@@ -56,6 +57,8 @@ class GraphOptions:
             raise FgslamError(f"robust must be 'none', 'huber' or 'cauchy', not {self.robust!r}")
         if not 0 <= self.max_order <= 2:
             raise FgslamError("max_order must be 0, 1 or 2")
-        for name in ("motion_std_m", "motion_std_rad", "clock_walk_std_m", "robust_k"):
+        if self.motion_std_m is not None and not self.motion_std_m > 0:
+            raise FgslamError("motion_std_m must be positive")
+        for name in ("motion_std_rad", "clock_walk_std_m", "robust_k"):
             if not getattr(self, name) > 0:
                 raise FgslamError(f"{name} must be positive")

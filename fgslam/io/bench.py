@@ -11,8 +11,10 @@ ground truth in ``truth/``. :func:`read_bench_data` turns the first three into t
 * ``receiver.orientation`` / ``receiver.clock`` default to ``"unknown"`` / ``"synchronized"``;
   with ``"known"`` the AoA columns are in the world frame, as the bench format states.
 * ``clutter.mean_per_anchor_per_step`` becomes ``clutter_mean_per_anchor``.
-* Not carried into ``ChannelData`` (it has no field for them): ``clutter.range_max_m``,
-  ``motion.nominal_speed_m_per_step`` and ``power_reference`` (a ``"relative"`` power is kept in
+* ``motion.nominal_speed_m_per_step`` becomes ``nominal_speed_m_per_step`` (the scale of the
+  random-walk motion prior when there is no odometry).
+* Not carried into ``ChannelData`` (it has no field for them): ``clutter.range_max_m`` and
+  ``power_reference`` (a ``"relative"`` power is kept in
   the ``power_dbm`` column as given).
 * Odometry (an fgslam choice; FORMAT.md only says none is given unless ``odometry.csv`` exists):
   ``odometry.csv`` has columns ``step,dx_m,dy_m(,dz_m),dyaw_rad``, one row per ``step = 0 ..
@@ -148,8 +150,11 @@ class _Scene:
         self.carrier_hz = s.number("carrier_hz", required=False, positive=True)
         self.bandwidth_hz = s.number("bandwidth_hz", required=False, positive=True)
         motion = s.obj("motion", required=False)
+        self.nominal_speed = None
         if motion is not None:
-            motion.number("nominal_speed_m_per_step", required=False, minimum=0.0)
+            self.nominal_speed = motion.number(
+                "nominal_speed_m_per_step", required=False, minimum=0.0
+            )
         self.odometry = s.obj("odometry", required=False)
         if self.odometry is not None:
             self.odometry.number("position_std_m", minimum=0.0)
@@ -242,6 +247,7 @@ def read_bench_data(folder: PathLike) -> ChannelData:
         bandwidth_hz=scene.bandwidth_hz,
         detection_probability=scene.detection_probability,
         clutter_mean_per_anchor=scene.clutter_mean,
+        nominal_speed_m_per_step=scene.nominal_speed,
         name=scene.name,
     )
 

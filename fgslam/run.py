@@ -1,0 +1,92 @@
+"""The main job as a library function: solve, bound, evaluate, write (what ``fgslam run`` calls)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from fgslam.bounds import scenario_bound
+from fgslam.errors import FgslamError
+from fgslam.eval.metrics import evaluate
+from fgslam.graph.association import (
+    Association,
+    association_from_labels,
+    association_from_truth_geometry,
+)
+from fgslam.graph.backend import SolveResult
+from fgslam.graph.options import GraphOptions
+from fgslam.pipeline import solve
+from fgslam.results import format_table, json_safe, write_results
+from fgslam.summary import summarize_channel
+from fgslam.types import ChannelData, GroundTruth
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    solver: Literal["isam2", "batch"] = "isam2"
+    known_map: bool = False
+    max_order: int = 2
+    robust: Literal["none", "huber", "cauchy"] = "none"
+    #: Compute the Cramér–Rao bound (needs the ground truth).
+    bound: bool = True
+
+
+@dataclass
+class RunReport:
+    result: SolveResult
+    metrics: dict | None
+    table: str
+    files: dict[str, Path]
+
+
+def given_association(data: ChannelData, truth: GroundTruth | None) -> Association:
+    """The path-to-landmark association this version uses: the simulator's labels, or, for
+    unlabeled benchmark data, the oracle from the true geometry."""
+    if truth is not None and truth.labels is not None:
+        return association_from_labels(truth)
+    if truth is not None and truth.virtual_anchors is not None:
+        return association_from_truth_geometry(data, truth)
+    raise FgslamError(
+        "this data has no path labels and no ground truth to associate its paths with; "
+        "the association is taken from the truth in this version (truth/paths.csv, or "
+        "truth/virtual_anchors.csv for benchmark folders)"
+    )
+
+
+def run_slam(
+    data: ChannelData,
+    truth: GroundTruth | None,
+    config: RunConfig,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+) -> RunReport:
+    """Solve the SLAM problem of ``data``; with truth, evaluate against it and the bound."""
+    options = GraphOptions(
+        solver=config.solver,
+        known_map=config.known_map,
+        max_order=config.max_order,
+        robust=config.robust,
+    )
+    association = given_association(data, truth)
+    known_planes = truth.planes if (config.known_map and truth is not None) else None
+    if config.known_map and known_planes is None:
+        raise FgslamError("--known-map needs the true planes (truth/planes.csv)")
+    result = solve(data, association, options, known_planes, progress=progress)
+    metrics = None
+    if truth is not None:
+        bound = None
+        if config.bound and truth.planes is not None:
+            bound = scenario_bound(data, association, options, truth, known_planes)
+        metrics = evaluate(result, truth, bound).to_dict()
+        metrics["solver"] = result.solver
+        metrics["total_time_s"] = result.total_time_s
+    files: dict[str, Path] = {}
+    if out_dir is not None:
+        files = write_results(out_dir, result, metrics)
+        summary = summarize_channel(data, truth)
+        path = Path(out_dir) / "summary.json"
+        path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+        files["summary.json"] = path
+    return RunReport(result, metrics, format_table(metrics, result), files)
