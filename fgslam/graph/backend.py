@@ -89,9 +89,13 @@ class Isam2Backend:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(opt.relinearize_threshold)
         params.relinearizeSkip = opt.relinearize_skip
+        if not builder.has_aoa:
+            # Range-only graphs are poorly conditioned until virtual anchors appear (a rotation
+            # about the anchor is held only by the motion prior): QR is more robust than Cholesky.
+            params.setFactorization("QR")
         self.isam = gtsam.ISAM2(params)
         graph, values = builder.initial_factors()
-        self.isam.update(graph, values)
+        self._update(graph, values)
         self.graph = gtsam.NonlinearFactorGraph()
         self.graph.push_back(graph)
         n = builder.data.num_snapshots
@@ -119,16 +123,42 @@ class Isam2Backend:
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
 
+    def _update(self, graph=None, values=None) -> None:
+        try:
+            if graph is None:
+                # Relinearize everything: below the threshold iSAM2 would keep old linearizations.
+                params = gtsam.ISAM2UpdateParams()
+                params.force_relinearize = True
+                self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+            else:
+                self.isam.update(graph, values)
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise FgslamError(f"iSAM2 update failed: {first}") from None
+
     def step(self, k: int) -> None:
         sf = self.builder.snapshot_factors(k, self.estimate)
-        self.isam.update(sf.graph, sf.values)
+        self._update(sf.graph, sf.values)
         self.graph.push_back(sf.graph)
         self.online[k] = pose_position(self.estimate(K.X(k)))
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
 
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
-        values = self.isam.calculateBestEstimate()
+        # One update per snapshot leaves the newest poses one Gauss-Newton step from their guess
+        # when a snapshot could not fix the receiver geometrically: iterate to convergence.
+        t0 = time.perf_counter()
+        previous = self.isam.calculateBestEstimate()
+        for _ in range(self.builder.opt.final_iterations):
+            self._update()
+            values = self.isam.calculateBestEstimate()
+            delta = previous.localCoordinates(values).vector()
+            moved = float(np.max(np.abs(delta))) if delta.size else 0.0
+            previous = values
+            if moved < 1e-7:
+                break
+        values = previous
+        total += time.perf_counter() - t0
         cov = self.isam.marginalCovariance if marginals else None
         return SolveResult(
             self.name,

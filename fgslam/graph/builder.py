@@ -94,6 +94,26 @@ class GraphBuilder:
             raise FgslamError("known-map localization needs the planes (a map or ground truth)")
         if len(association.order) != len(data.paths):
             raise FgslamError("the association does not match the data's paths row for row")
+        known = {a.id for a in data.anchors}
+        unknown = set(np.unique(data.paths.anchor).tolist()) - known
+        if unknown:
+            raise FgslamError(
+                f"paths refer to anchor ids {sorted(unknown)} that the data does not define"
+            )
+        order = association.order
+        for j in range(2):
+            bad = (order > j) & (association.faces[:, j] < 0)
+            if np.any(bad):
+                raise FgslamError(
+                    f"the association gives path row {int(np.argmax(bad))} a reflection of order "
+                    f"{int(order[np.argmax(bad)])} without its face id"
+                )
+        if options.known_map and known_planes is not None:
+            missing = set(np.unique(association.faces[association.faces >= 0]).tolist()) - set(
+                known_planes.id.tolist()
+            )
+            if missing:
+                raise FgslamError(f"the known map has no plane with face id(s) {sorted(missing)}")
         self.data = data
         self.assoc = association
         self.opt = options
@@ -247,13 +267,13 @@ class GraphBuilder:
                 continue
             anchor = self._anchor_pose[lm[0]]
             rng = p.range_m[r]
-            if np.isfinite(rng) and np.isfinite(p.aod_az_rad[r]):
+            if np.isfinite(rng) and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r]):
                 if self.clock:
                     b = estimate(K.B(k - 1)) if k > 0 else None
                     rng = rng - (float(b) if b is not None else 0.0)
                 d_anchor = direction_from_angles(p.aod_az_rad[r], _el(p.aod_el_rad[r]), self.dim)
                 position = pose_position(anchor) + rng * (pose_rotation(anchor) @ d_anchor)
-            if np.isfinite(p.aoa_az_rad[r]):
+            if self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r]):
                 to_anchor = pose_position(anchor) - position
                 yaw = float(np.arctan2(to_anchor[1], to_anchor[0]) - p.aoa_az_rad[r])
             break
@@ -324,7 +344,8 @@ class GraphBuilder:
         if len(faces) == 2:
             return self._double_bounce(lm, g, v, estimate)
         init = self._va_from_path(pose, r)
-        if init is not None:
+        if init is not None or self._plane_value(faces[0], v, estimate) is not None:
+            # A plane already in the graph gives the virtual anchor whatever the path measured.
             return self._single_bounce(lm, init, g, v, estimate)
         return self._from_ranges(lm, x, pose, r, g, v, estimate)
 
@@ -364,7 +385,7 @@ class GraphBuilder:
     def _va_from_path(self, pose: Pose, r: int) -> np.ndarray | None:
         """Virtual anchor position from a localized pose, the AoA and the ToA (eq. 5.4)."""
         p = self.data.paths
-        if not (np.isfinite(p.aoa_az_rad[r]) and np.isfinite(p.toa_s[r])):
+        if not (self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r]) and np.isfinite(p.toa_s[r])):
             return None
         d_body = direction_from_angles(p.aoa_az_rad[r], _el(p.aoa_el_rad[r]), self.dim)
         return pose_position(pose) + p.range_m[r] * (pose_rotation(pose) @ d_body)
@@ -383,11 +404,12 @@ class GraphBuilder:
         self.landmarks[lm] = LandmarkState(key, lm[0], lm[1])
         return key
 
-    def _single_bounce(self, lm: Landmark, va_pos: np.ndarray, g, v, estimate) -> int:
+    def _single_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int:
         anchor_id, (fid,) = lm
         anchor = self._anchor_pose[anchor_id]
         plane = self._plane_value(fid, v, estimate)
         if plane is None:
+            assert va_pos is not None
             n, d = bisector_plane(pose_position(anchor), va_pos)
             plane = make_plane(n, d, self.dim)
             pkey = K.P(fid)
@@ -451,12 +473,16 @@ class GraphBuilder:
             va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
         )
 
+    def _angle_ok(self, az: float, el: float) -> bool:
+        """A direction is usable: its azimuth, and in 3D its elevation too, were measured."""
+        return bool(np.isfinite(az) and (self.dim == 2 or np.isfinite(el)))
+
     # ----------------------------------------------------------------------------- path factors
     def _path_factors(self, r: int, x: int, target: int, order: int, k: int, g) -> None:
         p = self.data.paths
-        has_aoa = self.has_aoa and np.isfinite(p.aoa_az_rad[r])
+        has_aoa = self.has_aoa and self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r])
         has_range = self.has_range and np.isfinite(p.toa_s[r])
-        has_aod = self.has_aod and np.isfinite(p.aod_az_rad[r])
+        has_aod = self.has_aod and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r])
         rng = float(p.range_m[r]) if has_range else 0.0
         plain_range = has_range and not self.clock
         if self.dim == 2:

@@ -43,6 +43,8 @@ class GraphOptions:
     #: iSAM2 relinearization.
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
+    #: Extra iSAM2 iterations (without new factors) at the end of a run, until nothing moves.
+    final_iterations: int = 20
     #: Batch Levenberg–Marquardt.
     max_iterations: int = 100
     relative_error_tol: float = 1e-10
