@@ -63,6 +63,8 @@ class Pipeline:
 
     def run(self, progress: bool = False, marginals: bool = True) -> SolveResult:
         t0 = time.perf_counter()
+        # A windowed iSAM2 keeps the covariance of each pose leaving it only when asked to.
+        self.backend.marginals_wanted = marginals
         bar = tqdm(
             total=self.data.num_snapshots,
             desc=self.backend.name,

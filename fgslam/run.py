@@ -31,6 +31,8 @@ class RunConfig:
     robust: Literal["none", "huber", "cauchy"] = "none"
     #: Compute the Cramér–Rao bound (needs the ground truth).
     bound: bool = True
+    #: iSAM2 window [snapshots]; None smooths the whole trajectory.
+    isam2_window: int | None = 200
 
 
 @dataclass
@@ -68,6 +70,7 @@ def run_slam(
         known_map=config.known_map,
         max_order=config.max_order,
         robust=config.robust,
+        isam2_window=config.isam2_window,
     )
     association = given_association(data, truth)
     known_planes = truth.planes if (config.known_map and truth is not None) else None

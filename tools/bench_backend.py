@@ -5,7 +5,9 @@ Usage:
 
 Each configuration runs in its own subprocess (so peak resident memory is that run's own) on one
 core (OMP/OpenBLAS threads = 1). 2D: the MOSAIC room with two anchors (about 18 paths per
-snapshot, single and double bounce); 3D: the indoor room. The trajectory is the scenario's loop
+snapshot, single and double bounce); 3D: the indoor room. ``isam2`` is the default iSAM2 with
+its 200-snapshot window (fixed-lag, poses leave the Bayes tree 100 at a time); ``isam2-full``
+smooths the whole trajectory. The trajectory is the scenario's loop
 sampled to N and 2N snapshots; the ratio time(2N) / time(N) shows the growth (2.0 = linear).
 """
 
@@ -44,7 +46,12 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
     data, truth = simulate(sc)
     assoc = association_from_labels(truth)
     t0 = time.perf_counter()
-    res = solve(data, assoc, GraphOptions(solver=solver), marginals=False)
+    options = (
+        GraphOptions(solver="isam2", isam2_window=None)
+        if solver == "isam2-full"
+        else GraphOptions(solver=solver)
+    )
+    res = solve(data, assoc, options, marginals=False)
     total = time.perf_counter() - t0
     steps = res.step_times_s
     return {
@@ -80,7 +87,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--snapshots", type=int, default=1000)
     ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
-    ap.add_argument("--solvers", nargs="+", default=["isam2", "batch"])
+    ap.add_argument("--solvers", nargs="+", default=["isam2", "isam2-full", "batch"])
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:

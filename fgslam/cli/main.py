@@ -131,6 +131,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         known_map=args.known_map,
         max_order=args.max_order,
         robust=args.robust,
+        isam2_window=args.isam2_window or None,
         bound=not args.no_bound,
     )
     report = run_slam(data, truth, config, out, progress=not args.quiet)
@@ -212,6 +213,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["none", "huber", "cauchy"],
         default="none",
         help="robust loss on per-path factors (default none)",
+    )
+    p.add_argument(
+        "--isam2-window",
+        type=int,
+        default=200,
+        metavar="N",
+        help="iSAM2 keeps the last N snapshots' poses in its tree (constant time per update); "
+        "0 smooths the whole trajectory (default 200)",
     )
     p.add_argument(
         "--no-bound", action="store_true", help="skip the Cramer-Rao bound (faster on long runs)"

@@ -79,11 +79,18 @@ class SolveResult:
 
 
 class Isam2Backend:
-    """iSAM2, one update per snapshot."""
+    """iSAM2, one update per snapshot.
+
+    With ``options.isam2_window = W`` the poses older than W snapshots leave the Bayes tree, W/2
+    at a time, through GTSAM's ``IncrementalFixedLagSmoother``: their information stays in the map
+    as a marginal factor and their estimate is the one they had when they left. Every pose sees the
+    same few dozen virtual anchors, so full iSAM2 spends time per update that grows with the number
+    of poses (BENCHMARKS.md); the window keeps it constant. ``None`` smooths the whole trajectory.
+    """
 
     name = "isam2"
 
-    def __init__(self, builder: GraphBuilder) -> None:
+    def __init__(self, builder: GraphBuilder, windowed: bool = True) -> None:
         self.builder = builder
         opt = builder.opt
         params = gtsam.ISAM2Params()
@@ -93,14 +100,28 @@ class Isam2Backend:
             # Range-only graphs are poorly conditioned until virtual anchors appear (a rotation
             # about the anchor is held only by the motion prior): QR is more robust than Cholesky.
             params.setFactorization("QR")
-        self.isam = gtsam.ISAM2(params)
+        self.window = opt.isam2_window if windowed else None
+        self.chunk = max(1, (self.window or 0) // 2)
+        self._smoother = (
+            gtsam.IncrementalFixedLagSmoother(float(self.window), params) if self.window else None
+        )
+        self._isam = None if self._smoother else gtsam.ISAM2(params)
+        self._landmark_keys: set[int] = set()
+        self._time = 0.0
+        n = builder.data.num_snapshots
+        #: Estimates and covariances of poses that left the window, by snapshot.
+        self._left: dict[int, tuple[object, np.ndarray | None]] = {}
+        self.marginals_wanted = True
         graph, values = builder.initial_factors()
         self._update(graph, values)
         self.graph = gtsam.NonlinearFactorGraph()
         self.graph.push_back(graph)
-        n = builder.data.num_snapshots
         self.online = np.zeros((n, builder.dim))
         self.used = self.skipped = 0
+
+    @property
+    def isam(self) -> gtsam.ISAM2:
+        return self._smoother.getISAM2() if self._smoother is not None else self._isam
 
     def estimate(self, key: int):
         """Current estimate of one variable (None when not in the graph)."""
@@ -123,20 +144,59 @@ class Isam2Backend:
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
 
+    def _timestamps(self, values: gtsam.Values) -> dict[int, float]:
+        """Landmarks are always current; poses carry the start of their chunk, so they leave the
+        window a chunk at a time."""
+        stamps = {}
+        for key in values.keys():
+            c = K.kind_of(key)
+            if c in "XB":
+                stamps[key] = float((K.index_of(key) // self.chunk) * self.chunk)
+            else:
+                self._landmark_keys.add(key)
+        for key in self._landmark_keys:
+            stamps[key] = self._time
+        return stamps
+
     def _update(self, graph=None, values=None) -> None:
         try:
-            if graph is None:
+            if self._smoother is not None:
+                graph = graph if graph is not None else gtsam.NonlinearFactorGraph()
+                values = values if values is not None else gtsam.Values()
+                self._smoother.update(graph, values, self._timestamps(values))
+            elif graph is None:
                 # Relinearize everything: below the threshold iSAM2 would keep old linearizations.
                 params = gtsam.ISAM2UpdateParams()
                 params.force_relinearize = True
-                self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+                self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
             else:
-                self.isam.update(graph, values)
+                self._isam.update(graph, values)
         except RuntimeError as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise FgslamError(f"iSAM2 update failed: {first}") from None
 
+    def _record_leaving(self, k: int) -> None:
+        """Keep the estimates of the chunk of poses that the update at step ``k`` marginalizes."""
+        start = k - self.window - 1
+        if start < 0 or start % self.chunk:
+            return
+        for i in range(start, min(start + self.chunk, k)):
+            key = K.X(i)
+            if not self.isam.valueExists(key):
+                continue
+            cov = None
+            if self.marginals_wanted:
+                try:
+                    cov = self.isam.marginalCovariance(key)
+                except RuntimeError:
+                    cov = None
+            self._left[i] = (self.estimate(key), cov)
+        self.builder.retired_before = start + self.chunk
+
     def step(self, k: int) -> None:
+        self._time = float(k)
+        if self._smoother is not None:
+            self._record_leaving(k)
         sf = self.builder.snapshot_factors(k, self.estimate)
         self._update(sf.graph, sf.values)
         self.graph.push_back(sf.graph)
@@ -157,9 +217,24 @@ class Isam2Backend:
             previous = values
             if moved < 1e-7:
                 break
-        values = previous
+        values = gtsam.Values(previous)
+        covariances = {}
+        for i, (pose, cov) in self._left.items():
+            if not values.exists(K.X(i)):
+                values.insert(K.X(i), pose)
+                covariances[K.X(i)] = cov
         total += time.perf_counter() - t0
-        cov = self.isam.marginalCovariance if marginals else None
+        cov_fn = None
+        if marginals:
+            isam = self.isam
+
+            def cov_fn(key: int) -> np.ndarray:
+                if key in covariances:
+                    if covariances[key] is None:
+                        raise RuntimeError("no covariance kept for this pose")
+                    return covariances[key]
+                return isam.marginalCovariance(key)
+
         return SolveResult(
             self.name,
             values,
@@ -171,7 +246,7 @@ class Isam2Backend:
             0,
             self.used,
             self.skipped,
-            cov,
+            cov_fn,
         )
 
 
@@ -184,11 +259,14 @@ class BatchBackend:
     """
 
     name = "batch"
+    marginals_wanted = True
 
     def __init__(self, builder: GraphBuilder) -> None:
         self.builder = builder
         self._incremental = (
-            Isam2Backend(builder) if not (builder.has_aod and builder.has_range) else None
+            Isam2Backend(builder, windowed=False)
+            if not (builder.has_aod and builder.has_range)
+            else None
         )
         if self._incremental is None:
             self.graph, self.values = builder.initial_factors()

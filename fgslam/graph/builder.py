@@ -51,7 +51,7 @@ from fgslam.types import ChannelData, PlaneTable
 
 #: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
 MIN_RANGES: int = 8
-MIN_SPREAD_M: float = 0.25
+MIN_SPREAD_M: float = 0.15
 MAX_PENDING: int = 400
 
 #: Range standard deviation [m] that makes a range row carry no information.
@@ -123,6 +123,9 @@ class GraphBuilder:
         self.plane_keys: dict[int, int] = {}
         self._next_va = 0
         self._pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
+        #: Poses of snapshots before this have left the solver (a windowed iSAM2): no new
+        #: factor may touch them.
+        self.retired_before = 0
         #: Every path that entered the graph: (snapshot, row of data.paths, landmark).
         self.observations: list[tuple[int, int, Landmark]] = []
         self._anchor_pose = {
@@ -361,6 +364,8 @@ class GraphBuilder:
             return None
         pending = self._pending.setdefault(lm, [])
         pending.append((x, r, pose_position(pose)))
+        while pending and K.index_of(pending[0][0]) < self.retired_before:
+            pending.pop(0)
         if len(pending) < MIN_RANGES:
             return None
         pos = np.stack([q for _, _, q in pending])

@@ -43,6 +43,9 @@ class GraphOptions:
     #: iSAM2 relinearization.
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
+    #: iSAM2 window [snapshots]: poses older than this leave the Bayes tree (fixed-lag smoothing,
+    #: constant time per update); None smooths the whole trajectory.
+    isam2_window: int | None = 200
     #: Extra iSAM2 iterations (without new factors) at the end of a run, until nothing moves.
     final_iterations: int = 20
     #: Batch Levenberg–Marquardt.
@@ -59,6 +62,8 @@ class GraphOptions:
             raise FgslamError(f"robust must be 'none', 'huber' or 'cauchy', not {self.robust!r}")
         if not 0 <= self.max_order <= 2:
             raise FgslamError("max_order must be 0, 1 or 2")
+        if self.isam2_window is not None and self.isam2_window < 2:
+            raise FgslamError("isam2_window must be at least 2 snapshots")
         if self.motion_std_m is not None and not self.motion_std_m > 0:
             raise FgslamError("motion_std_m must be positive")
         for name in ("motion_std_rad", "clock_walk_std_m", "robust_k"):

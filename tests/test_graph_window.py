@@ -1,0 +1,51 @@
+"""iSAM2 with a window: poses leave the Bayes tree, the estimate stays that of full smoothing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fgslam.errors import FgslamError
+from fgslam.graph import keys as K
+from fgslam.graph.association import association_from_labels
+from fgslam.graph.options import GraphOptions
+from fgslam.pipeline import solve
+from fgslam.scenario import load_scenario
+from fgslam.sim import simulate
+
+
+@pytest.fixture(scope="module")
+def long_run():
+    data, truth = simulate(load_scenario("mosaic-room-2d", ["trajectory.rate_hz=2.0"]))
+    return data, truth, association_from_labels(truth)
+
+
+def test_windowed_isam2_keeps_every_pose_and_matches_full_smoothing(long_run) -> None:
+    data, truth, assoc = long_run
+    assert data.num_snapshots > 150
+    windowed = solve(data, assoc, GraphOptions(solver="isam2", isam2_window=40))
+    full = solve(data, assoc, GraphOptions(solver="isam2", isam2_window=None))
+    assert windowed.builder.opt.isam2_window == 40
+    pw, pf = windowed.positions_m(), full.positions_m()
+    assert pw.shape == pf.shape == truth.trajectory.positions_m.shape
+    err_w = np.sqrt(np.mean(np.sum((pw - truth.trajectory.positions_m) ** 2, axis=1)))
+    err_f = np.sqrt(np.mean(np.sum((pf - truth.trajectory.positions_m) ** 2, axis=1)))
+    # Poses that left early were estimated with less of the map's future data: a little worse.
+    assert err_w < 1.2 * err_f
+    # The online estimates are the same process in both (the window only drops old poses).
+    np.testing.assert_allclose(windowed.online_positions_m[:40], full.online_positions_m[:40])
+
+
+def test_poses_that_left_the_window_keep_a_covariance(long_run) -> None:
+    data, _, assoc = long_run
+    res = solve(data, assoc, GraphOptions(solver="isam2", isam2_window=40))
+    early = res.covariance(K.X(3))
+    late = res.covariance(K.X(data.num_snapshots - 1))
+    for cov in (early, late):
+        assert cov is not None and cov.shape == (3, 3)
+        assert np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_a_window_of_less_than_two_snapshots_is_refused() -> None:
+    with pytest.raises(FgslamError, match="isam2_window"):
+        GraphOptions(isam2_window=1)
