@@ -91,13 +91,6 @@ MODES = [
     ("3d-clock-offset", "indoor-3d", [SHORT_3D, CLOCK], BOTH),
 ]
 
-#: Known bug, left open on the backend issue: without AoD, iSAM2's final Gauss-Newton iterations
-#: stop at a higher graph error than Levenberg-Marquardt on the same graph (20.8 against 18.5 on
-#: the noise-free 2D case), leaving poses up to ~1 mm off. Strict, so the fix is noticed.
-ISAM2_NO_AOD = pytest.mark.xfail(
-    strict=True, reason="iSAM2 stalls above the LM optimum without AoD (known bug)"
-)
-
 CASES = [
     pytest.param(
         name,
@@ -105,9 +98,6 @@ CASES = [
         mode == "known-map",
         solver,
         id=f"{mid}-{mode}-{solver}",
-        marks=[ISAM2_NO_AOD]
-        if (mid, mode, solver) == ("2d-aoa-toa-no-aod", "slam", "isam2")
-        else [],
     )
     for mid, name, overrides, modes in MODES
     for mode in modes
@@ -286,10 +276,7 @@ AGREEMENT = [
 
 @pytest.mark.parametrize(
     ("name", "overrides", "known_map"),
-    [
-        pytest.param(*a[1:], id=a[0], marks=[ISAM2_NO_AOD] if a[0] == "2d-aoa-toa-slam" else [])
-        for a in AGREEMENT
-    ],
+    [pytest.param(*a[1:], id=a[0]) for a in AGREEMENT],
 )
 def test_batch_and_isam2_agree_on_noisy_data(name, overrides, known_map):
     data, truth = simulated(name, tuple(overrides))

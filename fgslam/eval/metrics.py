@@ -42,6 +42,7 @@ class Metrics:
     online_rmse_m: float
     position_errors_m: np.ndarray  # [K]
     crlb_rmse_m: float | None = None  # sqrt(mean trace of the position bounds)
+    crlb_position_std_m: np.ndarray | None = None  # [K] sqrt(trace) of each pose's bound
     rmse_over_crlb: float | None = None
     nees_mean: float | None = None
     nees_interval: tuple[float, float] | None = None
@@ -60,6 +61,17 @@ class Metrics:
             "nees_mean": self.nees_mean,
             "nees_95_interval": list(self.nees_interval) if self.nees_interval else None,
             "virtual_anchor_rmse_m": self.virtual_anchor_rmse_m,
+            # Per receiver position: the error, its bound (root of the trace of the position
+            # block of the CRLB) and their ratio.
+            "position_error_m": self.position_errors_m.tolist(),
+            "position_crlb_std_m": (
+                self.crlb_position_std_m.tolist() if self.crlb_position_std_m is not None else None
+            ),
+            "position_error_over_crlb": (
+                (self.position_errors_m / self.crlb_position_std_m).tolist()
+                if self.crlb_position_std_m is not None
+                else None
+            ),
             "planes": [
                 {
                     "id": p.face_id,
@@ -95,6 +107,7 @@ def evaluate(result: SolveResult, truth: GroundTruth, bound: Bound | None = None
     if bound is not None:
         traces = np.array([np.trace(bound.position_covariance(k)) for k in range(n)])
         m.crlb_rmse_m = float(np.sqrt(np.mean(traces)))
+        m.crlb_position_std_m = np.sqrt(traces)
         m.rmse_over_crlb = m.ate_rmse_m / m.crlb_rmse_m if m.crlb_rmse_m > 0 else None
     nees = []
     for k in range(n):

@@ -217,6 +217,11 @@ class Isam2Backend:
             previous = values
             if moved < 1e-7:
                 break
+        if not self._left and self.builder.opt.final_polish:
+            # iSAM2's Gauss-Newton can stall above the optimum on poorly conditioned graphs (no
+            # AoD: seen at 20.8 against 18.5 on a noise-free case); while the whole trajectory is
+            # still in the tree, a Levenberg-Marquardt pass over the same graph finishes the job.
+            previous = _polish(self.graph, previous, self.builder.opt)
         values = gtsam.Values(previous)
         covariances = {}
         for i, (pose, cov) in self._left.items():
@@ -318,6 +323,18 @@ class BatchBackend:
         )
         res.online_positions_m = res.positions_m()
         return res
+
+
+def _polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gtsam.Values:
+    """A few Levenberg-Marquardt iterations; the input back if they do not lower the error."""
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(opt.max_iterations)
+    params.setRelativeErrorTol(opt.relative_error_tol)
+    try:
+        polished = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    except RuntimeError:
+        return values
+    return polished if graph.error(polished) <= graph.error(values) else values
 
 
 def get_backend(builder: GraphBuilder) -> Isam2Backend | BatchBackend:

@@ -123,6 +123,7 @@ class GraphBuilder:
         self.plane_keys: dict[int, int] = {}
         self._next_va = 0
         self._pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
+        self._los_range: dict[int, float] = {}
         #: Poses of snapshots before this have left the solver (a windowed iSAM2): no new
         #: factor may touch them.
         self.retired_before = 0
@@ -172,10 +173,14 @@ class GraphBuilder:
     def initial_factors(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         """Anchors (known: tight priors), the known map's planes, the RSS parameters."""
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        tight = self._pose_sigmas(1e-6, 1e-6)
+        # Anchors are known to ``anchor_position_std_m`` (tight by default; larger values estimate
+        # them, the data's positions serving as the prior mean); their orientation likewise.
+        prior = self._pose_sigmas(
+            self.opt.anchor_position_std_m, self.opt.anchor_orientation_std_rad
+        )
         for aid, pose in self._anchor_pose.items():
             v.insert(K.A(aid), pose)
-            g.add(self._prior(K.A(aid), pose, tight))
+            g.add(self._prior(K.A(aid), pose, prior))
         if self.opt.known_map and self.known_planes is not None:
             kp = self.known_planes
             for i in range(len(kp)):
@@ -222,6 +227,7 @@ class GraphBuilder:
         v.insert(x, pose)
         self._motion_factors(k, g, v, pose, estimate)
         used, skipped = [], []
+        self._los_range = self._los_ranges(rows) if self.opt.use_tdoa else {}
         for r in rows:
             lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
             if lm is None or len(lm[1]) > self.opt.max_order:
@@ -478,6 +484,16 @@ class GraphBuilder:
             va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
         )
 
+    def _los_ranges(self, rows: range) -> dict[int, float]:
+        """Range [m] of each anchor's LoS path in the snapshot (the TDoA reference)."""
+        out = {}
+        p = self.data.paths
+        for r in rows:
+            lm = self.assoc.landmark(r, int(p.anchor[r]))
+            if lm is not None and lm[1] == () and np.isfinite(p.toa_s[r]):
+                out[lm[0]] = float(p.range_m[r])
+        return out
+
     def _angle_ok(self, az: float, el: float) -> bool:
         """A direction is usable: its azimuth, and in 3D its elevation too, were measured."""
         return bool(np.isfinite(az) and (self.dim == 2 or np.isfinite(el)))
@@ -489,7 +505,8 @@ class GraphBuilder:
         has_range = self.has_range and np.isfinite(p.toa_s[r])
         has_aod = self.has_aod and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r])
         rng = float(p.range_m[r]) if has_range else 0.0
-        plain_range = has_range and not self.clock
+        # With TDoA, ranges enter only as differences to the snapshot's LoS range (section 2.3.5).
+        plain_range = has_range and not self.clock and not self.opt.use_tdoa
         if self.dim == 2:
             if has_aoa and plain_range:
                 model = gtsam.noiseModel.Diagonal.Sigmas(
@@ -544,6 +561,19 @@ class GraphBuilder:
                 g.add(
                     gtsam.BearingRangeFactorPose3(
                         target, x, gtsam.Unit3(d), 1.0, self._robust(model)
+                    )
+                )
+        if has_range and self.opt.use_tdoa and order > 0:
+            anchor_id = int(p.anchor[r])
+            if anchor_id in self._los_range:
+                # Two ranges with σ each: the difference has σ√2 (the shared LoS term correlates
+                # the differences of one snapshot; that correlation is neglected).
+                model = self._robust(
+                    gtsam.noiseModel.Isotropic.Sigma(1, np.sqrt(2) * self.sigma_range)
+                )
+                g.add(
+                    ranging.make_tdoa_factor(
+                        x, target, K.A(anchor_id), rng - self._los_range[anchor_id], model, self.dim
                     )
                 )
         if has_range and self.clock:

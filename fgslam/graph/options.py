@@ -26,6 +26,9 @@ class GraphOptions:
     #: Ranges of NLoS paths as TDoA relative to the snapshot's LoS path (removes the clock offset).
     use_tdoa: bool = False
     max_order: int = 2
+    #: How well the anchors' stated poses are known; larger values make them estimated variables.
+    anchor_position_std_m: float = 1e-6
+    anchor_orientation_std_rad: float = 1e-6
     #: Robust loss on per-path factors.
     robust: Literal["none", "huber", "cauchy"] = "none"
     robust_k: float = 1.345
@@ -48,6 +51,9 @@ class GraphOptions:
     isam2_window: int | None = 200
     #: Extra iSAM2 iterations (without new factors) at the end of a run, until nothing moves.
     final_iterations: int = 20
+    #: Finish a full-trajectory iSAM2 run with a Levenberg–Marquardt pass over the whole graph
+    #: (online estimates are untouched; windowed runs with retired poses skip it).
+    final_polish: bool = True
     #: Batch Levenberg–Marquardt.
     max_iterations: int = 100
     relative_error_tol: float = 1e-10
