@@ -39,6 +39,8 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
     from fgslam.sim import simulate
 
     name, overrides = CONFIGS[dim]
+    if dim == 2:
+        overrides = [f"anchor_layout.count={os.environ.get('FGSLAM_BENCH_EXTRA_ANCHORS', '1')}"]
     sc0 = load_scenario(name, overrides)
     rate = sc0.cfg.trajectory.rate_hz * snapshots / LOOP_SNAPSHOTS[dim]
     loops = 1.0
@@ -71,8 +73,14 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
     }
 
 
-def run(dim: int, snapshots: int, solver: str) -> dict:
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+def run(dim: int, snapshots: int, solver: str, extra_anchors: int = 1) -> dict:
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS="1",
+        OPENBLAS_NUM_THREADS="1",
+        MKL_NUM_THREADS="1",
+        FGSLAM_BENCH_EXTRA_ANCHORS=str(extra_anchors),
+    )
     out = subprocess.run(
         [sys.executable, __file__, "--child", str(dim), str(snapshots), solver],
         capture_output=True,
@@ -88,6 +96,12 @@ def main() -> None:
     ap.add_argument("--snapshots", type=int, default=1000)
     ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
     ap.add_argument("--solvers", nargs="+", default=["isam2", "isam2-full", "batch"])
+    ap.add_argument(
+        "--extra-anchors-2d",
+        type=int,
+        default=1,
+        help="anchors added along the walls of the 2D room (default 1: two anchors)",
+    )
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -109,8 +123,8 @@ def main() -> None:
     print("| --- " * 12 + "|")
     for dim in args.dims:
         for solver in args.solvers:
-            a = run(dim, args.snapshots, solver)
-            b = run(dim, 2 * args.snapshots, solver)
+            a = run(dim, args.snapshots, solver, args.extra_anchors_2d)
+            b = run(dim, 2 * args.snapshots, solver, args.extra_anchors_2d)
             solve_s = f"{a['solve_s']:.2f}" if a["solve_s"] is not None else "-"
             print(
                 f"| {dim}D | {solver} | {a['snapshots']} | {a['paths_per_snapshot']:.1f} | "
