@@ -296,10 +296,14 @@ class BatchBackend:
             inc = self._incremental
             self.graph, self.values = inc.graph, inc.isam.calculateBestEstimate()
             self.used, self.skipped = inc.used, inc.skipped
+        opt = self.builder.opt
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(opt.max_iterations)
+        params.setRelativeErrorTol(opt.relative_error_tol)
+        params.setAbsoluteErrorTol(1e-12)
+        optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.values, params)
         try:
-            values, iterations = solve_lm(
-                self.graph, self.values, self.builder.opt, self.builder.dim
-            )
+            values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
         cov = gtsam.Marginals(self.graph, values).marginalCovariance if marginals else None
@@ -312,64 +316,13 @@ class BatchBackend:
             np.zeros(0),
             step_times,
             total,
-            iterations,
+            optimizer.iterations(),
             self.used,
             self.skipped,
             cov,
         )
         res.online_positions_m = res.positions_m()
         return res
-
-
-def _lm(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> tuple[gtsam.Values, int]:
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(opt.max_iterations)
-    params.setRelativeErrorTol(opt.relative_error_tol)
-    params.setAbsoluteErrorTol(1e-12)
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    return optimizer.optimize(), optimizer.iterations()
-
-
-def solve_lm(
-    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt, dimension: int
-) -> tuple[gtsam.Values, int]:
-    """Levenberg-Marquardt with the Python factors frozen at their linearization.
-
-    A ``CustomFactor`` calls back into Python with a copy of the whole ``Values`` at every
-    linearization and error evaluation, so inside LM its cost grows with the graph. Here each one
-    is replaced by its linearization (a ``LinearContainerFactor``, all C++), LM runs, the Python
-    factors are linearized again at the result, and so on until the estimate stops moving — the
-    fixed point is the optimum of the true graph, since there the frozen factors have the true
-    gradient. Returns the estimate and the total number of LM iterations.
-    """
-    builtin = gtsam.NonlinearFactorGraph()
-    custom = []
-    for i in range(graph.size()):
-        f = graph.at(i)
-        if f is None:
-            continue
-        if isinstance(f, gtsam.CustomFactor):
-            custom.append(f)
-        else:
-            builtin.add(f)
-    if not custom:
-        return _lm(graph, values, opt)
-    total = 0
-    for _ in range(opt.max_relinearizations):
-        frozen = gtsam.NonlinearFactorGraph()
-        frozen.push_back(builtin)
-        for f in custom:
-            at = gtsam.Values()
-            for key in f.keys():
-                at.insert(key, value_of(values, key, dimension))
-            frozen.add(gtsam.LinearContainerFactor(f.linearize(values), at))
-        new, iterations = _lm(frozen, values, opt)
-        total += iterations
-        delta = values.localCoordinates(new).vector()
-        values = new
-        if delta.size == 0 or float(np.max(np.abs(delta))) < opt.relinearization_tol:
-            break
-    return values, total
 
 
 def _polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gtsam.Values:

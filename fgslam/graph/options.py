@@ -56,9 +56,6 @@ class GraphOptions:
     final_polish: bool = True
     #: Batch Levenberg–Marquardt.
     max_iterations: int = 100
-    #: Outer loops of the batch solve that relinearize the Python factors, and when to stop.
-    max_relinearizations: int = 10
-    relinearization_tol: float = 1e-7
     relative_error_tol: float = 1e-10
     #: Weak priors that keep a landmark seen once from making the system singular [m], [rad].
     landmark_prior_std_m: float = 100.0
