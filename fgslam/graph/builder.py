@@ -431,18 +431,7 @@ class GraphBuilder:
                     pkey, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
                 )
             )
-        key = self._new_va_key(lm)
-        va = _reflect(anchor, plane, self.dim)
-        v.insert(key, va)
-        g.add(self._mirror_factor(key, [self.plane_keys[fid]], anchor_id))
-        g.add(
-            self._prior(
-                key,
-                va,
-                self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad),
-            )
-        )
-        return key
+        return self._add_virtual_anchor(lm, _reflect(anchor, plane, self.dim), [fid], g, v)
 
     def _double_bounce(self, lm: Landmark, g, v, estimate) -> int | None:
         anchor_id, (fa, fb) = lm
@@ -450,17 +439,17 @@ class GraphBuilder:
         if pa is None or pb is None:
             return None  # waits until both planes are in the graph
         anchor = self._anchor_pose[anchor_id]
-        key = self._new_va_key(lm)
-        va = _double_reflect(anchor, pa, pb, self.dim)
-        v.insert(key, va)
-        g.add(self._mirror_factor(key, [self.plane_keys[fa], self.plane_keys[fb]], anchor_id))
-        g.add(
-            self._prior(
-                key,
-                va,
-                self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad),
-            )
+        return self._add_virtual_anchor(
+            lm, _double_reflect(anchor, pa, pb, self.dim), [fa, fb], g, v
         )
+
+    def _add_virtual_anchor(self, lm: Landmark, va: Pose, faces: list[int], g, v) -> int:
+        """A new virtual-anchor variable, tied to its planes, with a weak prior."""
+        key = self._new_va_key(lm)
+        v.insert(key, va)
+        g.add(self._mirror_factor(key, [self.plane_keys[f] for f in faces], lm[0]))
+        weak = self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad)
+        g.add(self._prior(key, va, weak))
         return key
 
     def _mirror_factor(self, va_key: int, plane_keys: list[int], anchor_id: int):
