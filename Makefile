@@ -43,7 +43,11 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 bench: venv
-	$(BIN)/python tools/bench_sim.py
+	cd tools && ../$(BIN)/python bench_sim.py
+	cd tools && ../$(BIN)/python bench_backend.py
+	cd tools && ../$(BIN)/python bench_backend.py --dims 2 --extra-anchors-2d 2
+	cd tools && ../$(BIN)/python bench_accuracy.py --runs 100
+	cd tools && ../$(BIN)/python bench_accuracy.py --runs 30 --scenario indoor-3d
 
 clean:
 	rm -rf $(VENV) fgslam-out .pytest_cache .ruff_cache *.egg-info
