@@ -115,6 +115,8 @@ class GraphBuilder:
             if missing:
                 raise FgslamError(f"the known map has no plane with face id(s) {sorted(missing)}")
         self.data = data
+        #: c·ToA of every path [m], computed once (``PathTable.range_m`` is a whole-array product).
+        self._range_m = data.paths.range_m
         self.assoc = association
         self.opt = options
         self.dim = data.dimension
@@ -275,7 +277,7 @@ class GraphBuilder:
             if lm is None or lm[1] != ():
                 continue
             anchor = self._anchor_pose[lm[0]]
-            rng = p.range_m[r]
+            rng = self._range_m[r]
             if np.isfinite(rng) and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r]):
                 if self.clock:
                     b = estimate(K.B(k - 1)) if k > 0 else None
@@ -381,7 +383,7 @@ class GraphBuilder:
             if len(pending) > MAX_PENDING:
                 pending.pop(0)
             return None
-        rng = np.array([p.range_m[rr] for _, rr, _ in pending])
+        rng = np.array([self._range_m[rr] for _, rr, _ in pending])
         va_pos = multilaterate(pos, rng)
         if va_pos is None:
             return None
@@ -399,7 +401,7 @@ class GraphBuilder:
         if not (self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r]) and np.isfinite(p.toa_s[r])):
             return None
         d_body = direction_from_angles(p.aoa_az_rad[r], _el(p.aoa_el_rad[r]), self.dim)
-        return pose_position(pose) + p.range_m[r] * (pose_rotation(pose) @ d_body)
+        return pose_position(pose) + self._range_m[r] * (pose_rotation(pose) @ d_body)
 
     def _plane_value(self, fid: int, v: gtsam.Values, estimate: Estimate):
         key = self.plane_keys.get(fid)
@@ -480,7 +482,7 @@ class GraphBuilder:
         for r in rows:
             lm = self.assoc.landmark(r, int(p.anchor[r]))
             if lm is not None and lm[1] == () and np.isfinite(p.toa_s[r]):
-                out[lm[0]] = float(p.range_m[r])
+                out[lm[0]] = float(self._range_m[r])
         return out
 
     def _angle_ok(self, az: float, el: float) -> bool:
@@ -493,7 +495,7 @@ class GraphBuilder:
         has_aoa = self.has_aoa and self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r])
         has_range = self.has_range and np.isfinite(p.toa_s[r])
         has_aod = self.has_aod and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r])
-        rng = float(p.range_m[r]) if has_range else 0.0
+        rng = float(self._range_m[r]) if has_range else 0.0
         # With TDoA, ranges enter only as differences to the snapshot's LoS range (section 2.3.5).
         plain_range = has_range and not self.clock and not self.opt.use_tdoa
         if self.dim == 2:
