@@ -14,14 +14,10 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from fgslam.types import wrap_angle  # noqa: F401  (re-exported: one implementation)
+
 #: A batch of 3D poses: either ``(R [..., 3, 3], t [..., 3])`` or homogeneous ``[..., 4, 4]``.
 Pose3Batch = tuple[np.ndarray, np.ndarray] | np.ndarray
-
-
-def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray:
-    """Wrap angles [rad] to ``[-π, π)``; any shape."""
-    a = np.asarray(angle_rad, dtype=float)
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def rot2(theta_rad: np.ndarray | float) -> np.ndarray:

@@ -16,7 +16,7 @@ from scipy.stats import chi2
 from fgslam.bounds import Bound, position_block
 from fgslam.graph import keys as K
 from fgslam.graph.backend import SolveResult
-from fgslam.graph.values import plane_normal_offset, pose_position
+from fgslam.graph.values import get_plane, plane_normal_offset, pose_position
 from fgslam.types import GroundTruth
 
 
@@ -125,7 +125,7 @@ def evaluate(result: SolveResult, truth: GroundTruth, bound: Bound | None = None
             rows = np.nonzero(truth.planes.id == fid)[0]
             if rows.size == 0 or not result.values.exists(key):
                 continue
-            value = result.values.atPoint2(key) if dim == 2 else result.values.atOrientedPlane3(key)
+            value = get_plane(result.values, key, dim)
             n_est, d_est = plane_normal_offset(value)
             n_true, d_true = truth.planes.normal[rows[0]], float(truth.planes.offset_m[rows[0]])
             if n_est @ n_true < 0:

@@ -17,7 +17,7 @@ import numpy as np
 from fgslam.errors import FgslamError
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.values import get_pose, pose_position, pose_ypr
+from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
 
 def value_of(values: gtsam.Values, key: int, dimension: int):
@@ -28,7 +28,7 @@ def value_of(values: gtsam.Values, key: int, dimension: int):
     if c in "XAV":
         return get_pose(values, key, dimension)
     if c == "P":
-        return values.atPoint2(key) if dimension == 2 else values.atOrientedPlane3(key)
+        return get_plane(values, key, dimension)
     if c == "B":
         return values.atDouble(key)
     return values.atPoint3(key)

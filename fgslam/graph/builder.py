@@ -42,6 +42,7 @@ from fgslam.graph.values import (
     Pose,
     bisector_plane,
     direction_from_angles,
+    get_plane,
     make_plane,
     make_pose,
     pose_position,
@@ -150,7 +151,6 @@ class GraphBuilder:
             raise FgslamError(
                 "the data measures neither AoA nor ToA/range: nothing to localize with"
             )
-        self.pose_dim = 3 if self.dim == 2 else 6
         speed = data.nominal_speed_m_per_step
         self.motion_std_m = o.motion_std_m or (2.0 * speed if speed else 1.0)
 
@@ -408,7 +408,7 @@ class GraphBuilder:
         if key is None:
             return None
         if v.exists(key):
-            return v.atPoint2(key) if self.dim == 2 else v.atOrientedPlane3(key)
+            return get_plane(v, key, self.dim)
         return estimate(key)
 
     def _new_va_key(self, lm: Landmark) -> int:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fgslam.factors import mirror
+from fgslam.factors import mirror, models
 from fgslam.types import rotation_from_ypr
 
 Pose = gtsam.Pose2 | gtsam.Pose3
@@ -34,8 +34,6 @@ def pose_position(pose: Pose) -> np.ndarray:
 
 def pose_rotation(pose: Pose) -> np.ndarray:
     """Rotation matrix of a pose, ``[D, D]``."""
-    if isinstance(pose, gtsam.Pose2):
-        return pose.rotation().matrix()
     return pose.rotation().matrix()
 
 
@@ -82,5 +80,4 @@ def direction_from_angles(az_rad: float, el_rad: float, dimension: int) -> np.nd
     """Unit direction ``[D]`` of an azimuth (and elevation in 3D)."""
     if dimension == 2:
         return np.array([np.cos(az_rad), np.sin(az_rad)])
-    ce = np.cos(el_rad)
-    return np.array([ce * np.cos(az_rad), ce * np.sin(az_rad), np.sin(el_rad)])
+    return models.direction_from_azel(az_rad, el_rad)
