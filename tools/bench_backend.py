@@ -9,6 +9,8 @@ snapshot, single and double bounce); 3D: the indoor room. ``isam2`` is the defau
 its 200-snapshot window (fixed-lag, poses leave the Bayes tree 100 at a time); ``isam2-full``
 smooths the whole trajectory. The trajectory is the scenario's loop
 sampled to N and 2N snapshots; the ratio time(2N) / time(N) shows the growth (2.0 = linear).
+Each configuration runs ``--repeat`` times (default 3) and the fastest run is reported: the
+machines are shared, and the minimum is the least disturbed measurement of the same work.
 """
 
 from __future__ import annotations
@@ -73,7 +75,13 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
     }
 
 
-def run(dim: int, snapshots: int, solver: str, extra_anchors: int = 1) -> dict:
+def run(dim: int, snapshots: int, solver: str, extra_anchors: int = 1, repeat: int = 1) -> dict:
+    """The fastest of ``repeat`` runs of one configuration, each in a fresh subprocess."""
+    runs = [_run_once(dim, snapshots, solver, extra_anchors) for _ in range(max(1, repeat))]
+    return min(runs, key=lambda r: r["total_s"])
+
+
+def _run_once(dim: int, snapshots: int, solver: str, extra_anchors: int) -> dict:
     env = dict(
         os.environ,
         OMP_NUM_THREADS="1",
@@ -102,6 +110,7 @@ def main() -> None:
         default=1,
         help="anchors added along the walls of the 2D room (default 1: two anchors)",
     )
+    ap.add_argument("--repeat", type=int, default=3, help="runs per configuration (fastest kept)")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -113,6 +122,8 @@ def main() -> None:
     print(
         f"command: python tools/bench_backend.py --snapshots {args.snapshots} "
         f"--dims {' '.join(map(str, args.dims))} --solvers {' '.join(args.solvers)}"
+        + (f" --extra-anchors-2d {args.extra_anchors_2d}" if args.extra_anchors_2d != 1 else "")
+        + f" --repeat {args.repeat}"
     )
     print()
     print(
@@ -123,8 +134,8 @@ def main() -> None:
     print("| --- " * 12 + "|")
     for dim in args.dims:
         for solver in args.solvers:
-            a = run(dim, args.snapshots, solver, args.extra_anchors_2d)
-            b = run(dim, 2 * args.snapshots, solver, args.extra_anchors_2d)
+            a = run(dim, args.snapshots, solver, args.extra_anchors_2d, args.repeat)
+            b = run(dim, 2 * args.snapshots, solver, args.extra_anchors_2d, args.repeat)
             solve_s = f"{a['solve_s']:.2f}" if a["solve_s"] is not None else "-"
             print(
                 f"| {dim}D | {solver} | {a['snapshots']} | {a['paths_per_snapshot']:.1f} | "

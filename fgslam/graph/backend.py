@@ -19,6 +19,10 @@ from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
+#: Anchors given at least this well [m] count as known when the batch solver re-initializes
+#: the map.
+ANCHOR_KNOWN_STD_M: float = 1e-3
+
 
 def value_of(values: gtsam.Values, key: int, dimension: int):
     """A variable of any fgslam kind out of a Values (None when absent)."""
@@ -296,6 +300,11 @@ class BatchBackend:
             inc = self._incremental
             self.graph, self.values = inc.graph, inc.isam.calculateBestEstimate()
             self.used, self.skipped = inc.used, inc.skipped
+        elif self.builder.opt.anchor_position_std_m <= ANCHOR_KNOWN_STD_M:
+            # The map re-initialized from all paths takes anchors at their given positions; with
+            # anchors to estimate, the online initialization stays (their errors would go into
+            # every plane).
+            self.values = self.builder.refine_landmarks(self.values)
         opt = self.builder.opt
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(opt.max_iterations)

@@ -34,7 +34,7 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import mirror as mirror_factors
 from fgslam.factors import priors, ranging, rss
-from fgslam.factors.models import unit3_bearing_covariance
+from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
 from fgslam.graph.options import GraphOptions
@@ -43,12 +43,13 @@ from fgslam.graph.values import (
     bisector_plane,
     direction_from_angles,
     get_plane,
+    get_pose,
     make_plane,
     make_pose,
     pose_position,
     pose_rotation,
 )
-from fgslam.types import ChannelData, PlaneTable
+from fgslam.types import ChannelData, PlaneTable, wrap_angle
 
 #: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
 MIN_RANGES: int = 8
@@ -343,6 +344,84 @@ class GraphBuilder:
                     )
                 )
 
+    # ----------------------------------------------------------------------------- batch init
+    def refine_landmarks(self, values: gtsam.Values) -> gtsam.Values:
+        """Re-initialize the map from every observation, for a solver that has all the data.
+
+        Online, a landmark starts from the one path that first saw it; a plane is then the
+        bisector of anchor and that one virtual-anchor estimate (eq. 3.41), whose normal error is
+        the virtual anchor's error over the anchor–virtual anchor distance — tens of degrees for an
+        anchor near a wall. Here each virtual anchor's position is the mean of its paths' eq. 5.4
+        estimates (pose + AoA + ToA, poses as initialized), each plane the bisector fitted to all
+        its first-order virtual anchors (normal along the sum of the anchor–virtual anchor
+        vectors, offset the mean of their midpoints), and every virtual anchor is then put back on
+        its planes' reflection (a second-order one keeps its own mean position). Planes of a known
+        map and landmarks without AoA + ToA keep their values. Returns a new ``Values``.
+        """
+        out = gtsam.Values(values)
+        mean = self._mean_path_virtual_anchors(out)
+        if not self.opt.known_map:
+            pairs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+            for (anchor_id, faces), va in mean.items():
+                if len(faces) == 1:
+                    a = pose_position(self._anchor_pose[anchor_id])
+                    pairs.setdefault(faces[0], []).append((a, va))
+            for fid, ab in pairs.items():
+                key = self.plane_keys.get(fid)
+                direction = sum(a - va for a, va in ab)
+                norm = float(np.linalg.norm(direction))
+                if key is None or not out.exists(key) or not norm > 1e-9:
+                    continue
+                n = direction / norm
+                d = float(np.mean([n @ (a + va) / 2.0 for a, va in ab]))
+                plane = make_plane(n, d, self.dim)
+                if self.dim == 2:
+                    # The line angle is a plain number to GTSAM (its weak prior too): stay on
+                    # the old value's branch.
+                    psi = float(out.atPoint2(key)[0])
+                    plane = np.array([psi + wrap_angle(plane[0] - psi), plane[1]])
+                out.update(key, plane)
+        for lm, state in self.landmarks.items():
+            planes = [get_plane(out, self.plane_keys[f], self.dim) for f in lm[1]]
+            anchor = self._anchor_pose[lm[0]]
+            if len(planes) == 1:
+                va = _reflect(anchor, planes[0], self.dim)
+            else:
+                va = _double_reflect(anchor, planes[0], planes[1], self.dim)
+                if lm in mean:
+                    va = _with_position(va, mean[lm])
+            out.update(state.key, va)
+        return out
+
+    def _mean_path_virtual_anchors(self, values: gtsam.Values) -> dict[Landmark, np.ndarray]:
+        """Per reflected landmark, the mean over its paths of the eq. 5.4 position ``[D]``."""
+        obs = [(k, r, lm) for k, r, lm in self.observations if lm[1] and values.exists(K.X(k))]
+        if not obs:
+            return {}
+        ks = np.array([o[0] for o in obs])
+        rs = np.array([o[1] for o in obs])
+        lms = list(dict.fromkeys(o[2] for o in obs))
+        index = {lm: i for i, lm in enumerate(lms)}
+        li = np.array([index[o[2]] for o in obs])
+        snaps = np.unique(ks)
+        poses = [get_pose(values, K.X(int(k)), self.dim) for k in snaps]
+        position = np.stack([pose_position(q) for q in poses])[np.searchsorted(snaps, ks)]
+        rotation = np.stack([pose_rotation(q) for q in poses])[np.searchsorted(snaps, ks)]
+        p = self.data.paths
+        az, el, rng = p.aoa_az_rad[rs], p.aoa_el_rad[rs], self._range_m[rs]
+        ok = np.isfinite(az) & np.isfinite(rng)
+        if self.dim == 2:
+            d_body = np.stack([np.cos(az), np.sin(az)], axis=-1)
+        else:
+            ok &= np.isfinite(el)
+            d_body = direction_from_azel(az, el)
+        va = position + rng[:, None] * np.einsum("nij,nj->ni", rotation, d_body)
+        sums = np.zeros((len(lms), self.dim))
+        counts = np.zeros(len(lms))
+        np.add.at(sums, li[ok], va[ok])
+        np.add.at(counts, li[ok], 1.0)
+        return {lm: sums[i] / counts[i] for i, lm in enumerate(lms) if counts[i] > 0}
+
     # ----------------------------------------------------------------------------- landmarks
     def _landmark_key(self, lm: Landmark, x: int, pose: Pose, r: int, g, v, estimate) -> int | None:
         """The key a path's factors attach to, creating the landmark when it is new."""
@@ -352,9 +431,9 @@ class GraphBuilder:
         state = self.landmarks.get(lm)
         if state is not None:
             return state.key
-        if len(faces) == 2:
-            return self._double_bounce(lm, g, v, estimate)
         init = self._va_from_path(pose, r)
+        if len(faces) == 2:
+            return self._double_bounce(lm, init, g, v, estimate)
         if init is not None or self._plane_value(faces[0], v, estimate) is not None:
             # A plane already in the graph gives the virtual anchor whatever the path measured.
             return self._single_bounce(lm, init, g, v, estimate)
@@ -435,15 +514,22 @@ class GraphBuilder:
             )
         return self._add_virtual_anchor(lm, _reflect(anchor, plane, self.dim), [fid], g, v)
 
-    def _double_bounce(self, lm: Landmark, g, v, estimate) -> int | None:
+    def _double_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int | None:
+        """A second-order virtual anchor off two planes already in the graph.
+
+        Its orientation is the anchor's reflected twice by the current planes; its position is the
+        path's own (pose + AoA + ToA) when the path has them: planes known from a few snapshots have
+        normal errors that two reflections carry metres away (seen: initial errors 400× the
+        converged one on a 2,000-snapshot run, costing Levenberg–Marquardt two extra iterations).
+        """
         anchor_id, (fa, fb) = lm
         pa, pb = self._plane_value(fa, v, estimate), self._plane_value(fb, v, estimate)
         if pa is None or pb is None:
             return None  # waits until both planes are in the graph
-        anchor = self._anchor_pose[anchor_id]
-        return self._add_virtual_anchor(
-            lm, _double_reflect(anchor, pa, pb, self.dim), [fa, fb], g, v
-        )
+        va = _double_reflect(self._anchor_pose[anchor_id], pa, pb, self.dim)
+        if va_pos is not None:
+            va = _with_position(va, va_pos)
+        return self._add_virtual_anchor(lm, va, [fa, fb], g, v)
 
     def _add_virtual_anchor(self, lm: Landmark, va: Pose, faces: list[int], g, v) -> int:
         """A new virtual-anchor variable, tied to its planes, with a weak prior."""
@@ -613,6 +699,12 @@ def _yaw(pose: Pose) -> float:
     if isinstance(pose, gtsam.Pose2):
         return pose.theta()
     return float(pose.rotation().yaw())
+
+
+def _with_position(pose: Pose, position_m: np.ndarray) -> Pose:
+    if isinstance(pose, gtsam.Pose2):
+        return gtsam.Pose2(float(position_m[0]), float(position_m[1]), pose.theta())
+    return gtsam.Pose3(pose.rotation(), np.asarray(position_m, dtype=float))
 
 
 def _reflect(anchor: Pose, plane, dim: int) -> Pose:
