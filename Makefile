@@ -28,7 +28,7 @@ $(STAMP): pyproject.toml
 venv: system-deps $(STAMP)
 
 demo: venv
-	$(BIN)/fgslam run --out $(DEMO_OUT)
+	$(BIN)/fgslam run --out $(DEMO_OUT) --save $(DEMO_OUT)/run.rrd
 
 test: venv
 	$(BIN)/ruff check .
@@ -48,6 +48,7 @@ bench: venv
 	cd tools && ../$(BIN)/python bench_backend.py --dims 2 --extra-anchors-2d 2
 	cd tools && ../$(BIN)/python bench_accuracy.py --runs 100
 	cd tools && ../$(BIN)/python bench_accuracy.py --runs 30 --scenario indoor-3d
+	cd tools && ../$(BIN)/python bench_rerun.py
 
 clean:
 	rm -rf $(VENV) fgslam-out .pytest_cache .ruff_cache *.egg-info

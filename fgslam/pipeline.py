@@ -8,7 +8,7 @@ that estimates it plugs in here.
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from tqdm import tqdm
@@ -21,15 +21,20 @@ from fgslam.types import ChannelData, PlaneTable, Snapshot
 
 
 class Sink(Protocol):
-    """Where a run is logged (rerun, or nothing)."""
+    """Where a run is logged (rerun, or nothing): each step, then the final result."""
 
     def log(self, snapshot: Snapshot, pipeline: Pipeline) -> None: ...
+
+    def finish(self, result: SolveResult, metrics: dict[str, Any] | None) -> None: ...
 
 
 class NullSink:
     """Logs nothing: the pipeline never branches on whether a viewer is attached."""
 
     def log(self, snapshot: Snapshot, pipeline: Pipeline) -> None:
+        return None
+
+    def finish(self, result: SolveResult, metrics: dict[str, Any] | None) -> None:
         return None
 
 
@@ -87,6 +92,7 @@ def solve(
     known_planes: PlaneTable | None = None,
     progress: bool = False,
     marginals: bool = True,
+    sink: Sink | None = None,
 ) -> SolveResult:
     """Run the pipeline over all snapshots with the solver ``options`` choose."""
-    return Pipeline(data, association, options, known_planes).run(progress, marginals)
+    return Pipeline(data, association, options, known_planes, sink).run(progress, marginals)

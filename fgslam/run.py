@@ -17,7 +17,7 @@ from fgslam.graph.association import (
 )
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.options import GraphOptions
-from fgslam.pipeline import solve
+from fgslam.pipeline import Sink, solve
 from fgslam.results import format_table, json_safe, write_results
 from fgslam.summary import summarize_channel
 from fgslam.types import ChannelData, GroundTruth
@@ -33,6 +33,8 @@ class RunConfig:
     bound: bool = True
     #: iSAM2 window [snapshots]; None smooths the whole trajectory.
     isam2_window: int | None = 200
+    #: Write the report figures (PNG, matplotlib) beside the results.
+    plots: bool = True
 
 
 @dataclass
@@ -63,8 +65,13 @@ def run_slam(
     config: RunConfig,
     out_dir: str | Path | None = None,
     progress: bool = False,
+    sink: Sink | None = None,
 ) -> RunReport:
-    """Solve the SLAM problem of ``data``; with truth, evaluate against it and the bound."""
+    """Solve the SLAM problem of ``data``; with truth, evaluate against it and the bound.
+
+    ``sink`` receives every step and the final result (``fgslam.recording.RerunSink`` streams
+    them to rerun). With ``config.plots`` the report figures go into ``out_dir`` too.
+    """
     options = GraphOptions(
         solver=config.solver,
         known_map=config.known_map,
@@ -76,7 +83,7 @@ def run_slam(
     known_planes = truth.planes if (config.known_map and truth is not None) else None
     if config.known_map and known_planes is None:
         raise FgslamError("--known-map needs the true planes (truth/planes.csv)")
-    result = solve(data, association, options, known_planes, progress=progress)
+    result = solve(data, association, options, known_planes, progress=progress, sink=sink)
     metrics = None
     if truth is not None:
         bound = None
@@ -85,6 +92,8 @@ def run_slam(
         metrics = evaluate(result, truth, bound).to_dict()
         metrics["solver"] = result.solver
         metrics["total_time_s"] = result.total_time_s
+    if sink is not None:
+        sink.finish(result, metrics)
     files: dict[str, Path] = {}
     if out_dir is not None:
         files = write_results(out_dir, result, metrics)
@@ -92,4 +101,8 @@ def run_slam(
         path = Path(out_dir) / "summary.json"
         path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
         files["summary.json"] = path
+        if config.plots:
+            from fgslam.plots import write_run_plots
+
+            files.update(write_run_plots(out_dir, result, truth, metrics))
     return RunReport(result, metrics, format_table(metrics, result), files)

@@ -26,6 +26,8 @@ EPILOG_MAIN = """examples:
   fgslam simulate my-room.toml --out data/my --set radio.noise.aoa_std_deg=2
   fgslam run                             the main job on the default scenario
   fgslam run data/mosaic                 the main job on a channel-data folder
+  fgslam run --save run.rrd              ... and record it for rerun
+  fgslam review run.rrd                  what a recording holds
 """
 
 
@@ -133,13 +135,41 @@ def cmd_run(args: argparse.Namespace) -> int:
         robust=args.robust,
         isam2_window=args.isam2_window or None,
         bound=not args.no_bound,
+        plots=not args.no_plots,
     )
-    report = run_slam(data, truth, config, out, progress=not args.quiet)
+    sink = rec = None
+    if _rerun_wanted(args):
+        from fgslam import recording
+
+        rec = recording.start(args, data.dimension)
+        sink = recording.RerunSink(rec, data, truth, None if as_data else sc.scene)
+    report = run_slam(data, truth, config, out, progress=not args.quiet, sink=sink)
     what = f"data folder {source}" if as_data else f"scenario {name}"
     print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
     print(report.table)
     written = ", ".join(sorted(p.name for p in report.files.values()))
     print(f"outputs in {out}/: {written}" + ("" if as_data else ", data/ (channel data and truth)"))
+    if rec is not None:
+        if args.save:
+            print(f"rerun recording in {args.save} (fgslam review {args.save}; rerun {args.save})")
+        if args.serve:
+            print("serving the recording to the web viewer; Ctrl-C to stop")
+        recording.stop(args, rec)
+    return EXIT_OK
+
+
+def _rerun_wanted(args: argparse.Namespace) -> bool:
+    """``--rerun``, or any of rerun's own output flags, asks for a recording."""
+    return bool(args.rerun or args.save or args.connect or args.serve or args.headless)
+
+
+def cmd_review(args: argparse.Namespace) -> int:
+    from fgslam.recording import format_review, open_in_viewer, read_recording
+
+    review = read_recording(args.recording)
+    print(format_review(review, max_events=args.events))
+    if args.open:
+        open_in_viewer(args.recording)
     return EXIT_OK
 
 
@@ -225,9 +255,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-bound", action="store_true", help="skip the Cramer-Rao bound (faster on long runs)"
     )
+    p.add_argument("--no-plots", action="store_true", help="do not write the report figures (PNG)")
     _add_common_scenario_args(p)
+    _add_rerun_args(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "review",
+        help="print what a rerun recording (.rrd) holds: entities, steps, metrics, events",
+        epilog="examples:\n  fgslam review fgslam-out/demo/run.rrd\n"
+        "  fgslam review run.rrd --open\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("recording", help="a .rrd file written by fgslam run --save")
+    p.add_argument("--open", action="store_true", help="also open it in the rerun viewer")
+    p.add_argument(
+        "--events", type=int, default=20, metavar="N", help="events to print (default 20)"
+    )
+    p.set_defaults(func=cmd_review)
     return parser
+
+
+def _add_rerun_args(p: argparse.ArgumentParser) -> None:
+    """rerun's own flags, added without importing rerun until a recording is asked for."""
+    g = p.add_argument_group("rerun (live and recorded inspection)")
+    g.add_argument(
+        "--rerun",
+        action="store_true",
+        help="stream the run to rerun; alone it spawns a viewer",
+    )
+    g.add_argument("--headless", action="store_true", help="record without a viewer")
+    g.add_argument("--connect", action="store_true", help="connect to a running viewer")
+    g.add_argument("--serve", action="store_true", help="serve a web viewer")
+    g.add_argument("--url", help="the viewer URL to --connect to")
+    g.add_argument("--save", metavar="FILE.rrd", help="save the recording to FILE.rrd")
+    # rerun's --stdout is left out: the run's own report goes to stdout.
+    p.set_defaults(stdout=False)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -241,14 +304,15 @@ def main(argv: list[str] | None = None) -> int:
     except FgslamError as exc:
         print(f"fgslam: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # output piped into head: stop quietly
+        sys.stderr.close()
+        return EXIT_OK
     except OSError as exc:  # an output folder that cannot be written, a disk that is full
         print(f"fgslam: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("fgslam: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except BrokenPipeError:
-        return EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -122,6 +122,8 @@ class Isam2Backend:
         self.graph.push_back(graph)
         self.online = np.zeros((n, builder.dim))
         self.used = self.skipped = 0
+        #: The last snapshot's factors (what a viewer shows of the step).
+        self.last_factors = None
 
     @property
     def isam(self) -> gtsam.ISAM2:
@@ -207,6 +209,27 @@ class Isam2Backend:
         self.online[k] = pose_position(self.estimate(K.X(k)))
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
+        self.last_factors = sf
+
+    def snapshot_chi2_per_dof(self) -> float:
+        """χ²/dof of the last snapshot's factors at the current estimate (NaN without any).
+
+        The factor graph's counterpart of a filter's normalized innovation: about 1 when the
+        snapshot agrees with the rest of the graph and its noise model. It evaluates only the new
+        factors, at the current estimates of their variables.
+        """
+        sf = self.last_factors
+        if sf is None or sf.graph.size() == 0:
+            return float("nan")
+        values = gtsam.Values()
+        for key in sf.graph.keyVector():
+            if not values.exists(key):
+                value = self.estimate(key)
+                if value is None:
+                    return float("nan")
+                values.insert(key, value)
+        dof = sum(sf.graph.at(i).dim() for i in range(sf.graph.size()))
+        return 2.0 * sf.graph.error(values) / dof if dof else float("nan")
 
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
         # One update per snapshot leaves the newest poses one Gauss-Newton step from their guess
@@ -280,15 +303,24 @@ class BatchBackend:
         if self._incremental is None:
             self.graph, self.values = builder.initial_factors()
         self.used = self.skipped = 0
+        self._last_factors = None
 
     def estimate(self, key: int):
         return value_of(self.values, key, self.builder.dim)
+
+    @property
+    def last_factors(self):
+        """The last snapshot's factors."""
+        if self._incremental is not None:
+            return self._incremental.last_factors
+        return self._last_factors
 
     def step(self, k: int) -> None:
         if self._incremental is not None:
             self._incremental.step(k)
             return
         sf = self.builder.snapshot_factors(k, self.estimate)
+        self._last_factors = sf
         self.graph.push_back(sf.graph)
         self.values.insert(sf.values)
         self.used += len(sf.used_rows)

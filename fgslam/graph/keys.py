@@ -10,7 +10,7 @@ from __future__ import annotations
 import gtsam
 from gtsam.symbol_shorthand import A, B, P, Q, V, X
 
-__all__ = ["A", "B", "P", "Q", "V", "X", "index_of", "kind_of"]
+__all__ = ["A", "B", "P", "Q", "V", "X", "index_of", "kind_of", "label"]
 
 
 def kind_of(key: int) -> str:
@@ -21,3 +21,8 @@ def kind_of(key: int) -> str:
 def index_of(key: int) -> int:
     """The index of a key (snapshot, anchor id, virtual-anchor number or face id)."""
     return int(gtsam.Symbol(key).index())
+
+
+def label(key: int) -> str:
+    """A key as people read it: ``"V3"``, ``"X120"``, ``"P2"``."""
+    return f"{kind_of(key)}{index_of(key)}"

@@ -1,0 +1,743 @@
+"""Everything fgslam sends to or reads from rerun: the live sink, the blueprint and the review.
+
+This is the only module that imports rerun, and it is imported only when a run asks for a
+recording (``fgslam run --rerun``) or a recording is reviewed (``fgslam review``): ``import fgslam``
+never loads rerun. The pipeline logs through :class:`fgslam.pipeline.Sink`; without a viewer it
+uses the do-nothing ``NullSink``, so the estimates are the same with and without a recording.
+
+Conventions (rerun's examples): entity paths are the constants below; 2D scenes are drawn in the
+z = 0 plane of a right-handed, z-up 3D view; geometry that never changes is logged ``static`` once;
+per-step series (errors, residuals, landmark counts, step times) are buffered and sent with
+``send_columns`` every ``FLUSH_EVERY`` steps, so a live viewer sees them grow at little cost.
+Timelines: ``step`` (the snapshot index) and ``time`` (the snapshot time, a duration in seconds).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from fgslam.errors import FgslamError
+from fgslam.graph import keys as K
+from fgslam.graph.values import (
+    direction_from_angles,
+    plane_normal_offset,
+    pose_position,
+    pose_rotation,
+)
+
+if TYPE_CHECKING:
+    from fgslam.graph.backend import SolveResult
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario.scene import Scene
+    from fgslam.types import ChannelData, GroundTruth, Snapshot
+
+APPLICATION_ID = "fgslam"
+
+# --------------------------------------------------------------------------- entity paths
+WORLD = "world"
+SCENE_WALLS = "world/scene/walls"
+SCENE_ANCHORS = "world/scene/anchors"
+TRUE_TRAJECTORY = "world/truth/trajectory"
+TRUE_RECEIVER = "world/truth/receiver"
+TRUE_VIRTUAL_ANCHORS = "world/truth/virtual_anchors"
+TRUE_PATHS = "world/truth/paths"
+RECEIVER = "world/estimate/receiver"
+RECEIVER_COVARIANCE = "world/estimate/receiver/covariance"
+ONLINE_TRACK = "world/estimate/online_track"
+SMOOTHED_TRACK = "world/estimate/smoothed_track"
+PATHS = "world/paths"
+VIRTUAL_ANCHORS = "world/map/virtual_anchors"
+VIRTUAL_ANCHOR_COVARIANCES = "world/map/virtual_anchors/covariance"
+PLANES = "world/map/planes"
+POINTS_OF_REFLECTION = "world/map/points_of_reflection"
+EVENTS = "events"
+SUMMARY = "summary/metrics"
+SERIES = "series"
+#: Per-step series, each at ``series/<name>``.
+SERIES_NAMES = (
+    "online_error_m",
+    "online_rmse_m",
+    "residual_chi2_per_dof",
+    "landmarks",
+    "planes",
+    "step_time_ms",
+)
+
+#: Path classes, the colour of their rays, and the association order they stand for.
+PATH_CLASSES: dict[str, tuple[int, int, int]] = {
+    "los": (46, 160, 67),
+    "first_order": (31, 119, 180),
+    "second_order": (255, 127, 14),
+    "clutter": (214, 39, 40),
+    "unassociated": (150, 150, 150),
+}
+#: Ray length [m] when a path has an angle but no ToA.
+RAY_LENGTH_WITHOUT_TOA_M = 3.0
+#: Series are sent every this many steps (and at the end).
+FLUSH_EVERY = 50
+#: The map (virtual anchors, planes, points of reflection) is re-logged every this many steps.
+MAP_EVERY = 10
+#: Covariance contours are drawn at this many standard deviations.
+N_SIGMA = 2.0
+
+_TRUTH_COLOR = (120, 120, 120)
+_ESTIMATE_COLOR = (31, 119, 180)
+_MAP_COLOR = (148, 103, 189)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _xyz(points_m: np.ndarray) -> np.ndarray:
+    """Points ``[N, D]`` as ``[N, 3]`` (2D drawn at z = 0)."""
+    p = np.atleast_2d(np.asarray(points_m, dtype=float))
+    if p.shape[1] == 3:
+        return p
+    return np.column_stack([p, np.zeros(len(p))])
+
+
+def ellipse_2d(center_m: np.ndarray, cov_m2: np.ndarray, n_sigma: float = N_SIGMA) -> np.ndarray:
+    """The ``n_sigma`` contour ``[65, 2]`` of a 2D Gaussian (closed polyline)."""
+    w, V = np.linalg.eigh(0.5 * (cov_m2 + cov_m2.T))
+    t = np.linspace(0.0, 2.0 * np.pi, 65)
+    circle = np.stack([np.cos(t), np.sin(t)], axis=1)
+    return np.asarray(center_m) + n_sigma * (circle * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+
+
+def ellipsoid_3d(cov_m2: np.ndarray, n_sigma: float = N_SIGMA) -> tuple[np.ndarray, np.ndarray]:
+    """Half sizes ``[3]`` and rotation quaternion ``[4]`` (x, y, z, w) of a 3D covariance."""
+    from scipy.spatial.transform import Rotation
+
+    w, V = np.linalg.eigh(0.5 * (cov_m2 + cov_m2.T))
+    if np.linalg.det(V) < 0:
+        V[:, 2] = -V[:, 2]
+    return n_sigma * np.sqrt(np.clip(w, 0.0, None)), Rotation.from_matrix(V).as_quat()
+
+
+def path_class(order: int, used: bool) -> str:
+    """The ray class of a path from its association order and whether the graph used it."""
+    if order < 0:
+        return "clutter"
+    if not used:
+        return "unassociated"
+    return ("los", "first_order", "second_order")[min(order, 2)]
+
+
+def blueprint(dimension: int) -> rrb.Blueprint:
+    """The default layout: the world view, the series beside it, the event log under them."""
+    world = rrb.Spatial3DView(name="world (2D, z = 0)" if dimension == 2 else "world", origin=WORLD)
+    series = rrb.Vertical(
+        rrb.TimeSeriesView(
+            name="receiver error [m]",
+            contents=[f"{SERIES}/online_error_m", f"{SERIES}/online_rmse_m"],
+        ),
+        rrb.TimeSeriesView(name="residual χ²/dof", contents=[f"{SERIES}/residual_chi2_per_dof"]),
+        rrb.TimeSeriesView(name="landmarks", contents=[f"{SERIES}/landmarks", f"{SERIES}/planes"]),
+        rrb.TimeSeriesView(name="step time [ms]", contents=[f"{SERIES}/step_time_ms"]),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(world, rrb.TextLogView(name="events", origin=EVENTS), row_shares=[4, 1]),
+            series,
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+# --------------------------------------------------------------------------- the sink
+
+
+@dataclass
+class _SeriesBuffer:
+    steps: list[int] = field(default_factory=list)
+    times_s: list[float] = field(default_factory=list)
+    values: dict[str, list[float]] = field(default_factory=lambda: {n: [] for n in SERIES_NAMES})
+
+
+class RerunSink:
+    """Streams a run to a rerun recording, step by step (``Pipeline`` calls :meth:`log`).
+
+    Per step: the receiver estimate and its covariance contour (ellipse in 2D, ellipsoid in 3D),
+    the true receiver, every path as a ray from the estimated receiver (along the AoA, as long as
+    c·ToA, so a reflected ray ends at its virtual anchor), coloured by class, and the true path
+    polylines; every ``MAP_EVERY`` steps the virtual anchors, the planes over the span of their
+    points of reflection so far, and that cloud; an event line for every new landmark. At the
+    end (:meth:`finish`) the smoothed trajectory, the final map with marginal covariances, the
+    metrics as a JSON document.
+    """
+
+    def __init__(
+        self,
+        recording: rr.RecordingStream,
+        data: ChannelData,
+        truth: GroundTruth | None = None,
+        scene: Scene | None = None,
+        covariance: bool = True,
+    ) -> None:
+        self.rec = recording
+        self.data = data
+        self.truth = truth
+        self.dim = data.dimension
+        self.covariance = covariance
+        self._series = _SeriesBuffer()
+        self._known_landmarks: set[int] = set()
+        self._known_planes: set[int] = set()
+        self._online = np.full((data.num_snapshots, self.dim), np.nan)
+        self._sq_error_sum = 0.0
+        self._error_count = 0
+        self._por_points: list[np.ndarray] = []
+        self._por_planes: list[int] = []
+        self._por_done = 0  # observations whose PoR has been computed
+        self._log_static(scene)
+
+    # ----------------------------------------------------------------- static scene and truth
+    def _log_static(self, scene: Scene | None) -> None:
+        rec = self.rec
+        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        anchors = np.stack([a.position_m for a in self.data.anchors])
+        rec.log(
+            SCENE_ANCHORS,
+            rr.Points3D(
+                _xyz(anchors),
+                radii=0.12,
+                colors=(0, 0, 0),
+                labels=[f"anchor {a.id}" for a in self.data.anchors],
+            ),
+            static=True,
+        )
+        if scene is not None:
+            strips = []
+            for f in scene.faces.faces:
+                v = _xyz(f.vertices_m)
+                strips.append(v if self.dim == 2 else np.vstack([v, v[:1]]))
+            rec.log(
+                SCENE_WALLS,
+                rr.LineStrips3D(strips, colors=(60, 60, 60), radii=0.02),
+                static=True,
+            )
+        truth = self.truth
+        if truth is not None:
+            rec.log(
+                TRUE_TRAJECTORY,
+                rr.LineStrips3D(
+                    [_xyz(truth.trajectory.positions_m)], colors=_TRUTH_COLOR, radii=0.01
+                ),
+                static=True,
+            )
+            if truth.virtual_anchors is not None and len(truth.virtual_anchors):
+                vat = truth.virtual_anchors
+                keep = vat.order > 0
+                rec.log(
+                    TRUE_VIRTUAL_ANCHORS,
+                    rr.Points3D(_xyz(vat.position_m[keep]), colors=_TRUTH_COLOR, radii=0.06),
+                    static=True,
+                )
+
+    # ----------------------------------------------------------------- per step
+    def log(self, snapshot: Snapshot, pipeline: Pipeline) -> None:
+        k = snapshot.index
+        rec = self.rec
+        rec.set_time("step", sequence=k)
+        rec.set_time("time", duration=float(snapshot.time_s))
+        backend, builder = pipeline.backend, pipeline.builder
+        pose = backend.estimate(K.X(k))
+        position = pose_position(pose) if pose is not None else None
+        if position is not None:
+            self._online[k] = position
+            rec.log(RECEIVER, rr.Points3D(_xyz(position), colors=_ESTIMATE_COLOR, radii=0.08))
+            self._log_receiver_covariance(backend, k, position, pose)
+        if self.truth is not None:
+            true_pos = self.truth.trajectory.positions_m[k]
+            rec.log(TRUE_RECEIVER, rr.Points3D(_xyz(true_pos), colors=_TRUTH_COLOR, radii=0.06))
+            self._log_true_paths(k)
+        if pose is not None:
+            self._log_rays(k, pipeline, pose)
+        self._log_events(k, builder)
+        self._record_series(k, snapshot.time_s, pipeline, position)
+        if (k + 1) % MAP_EVERY == 0:
+            self._log_map(pipeline)
+        if (k + 1) % FLUSH_EVERY == 0:
+            self._flush_series()
+
+    def _log_receiver_covariance(self, backend, k: int, position, pose) -> None:
+        if not self.covariance or not hasattr(backend, "isam"):
+            return
+        try:
+            cov = backend.isam.marginalCovariance(K.X(k))
+        except RuntimeError:
+            return
+        R = pose_rotation(pose)
+        block = cov[:2, :2] if self.dim == 2 else cov[3:, 3:]
+        world = R @ block @ R.T
+        self._log_covariance(RECEIVER_COVARIANCE, position, world, _ESTIMATE_COLOR)
+
+    def _log_covariance(self, entity: str, center, cov, color, static: bool = False) -> None:
+        if not np.all(np.isfinite(cov)):
+            return
+        if self.dim == 2:
+            strip = _xyz(ellipse_2d(center, cov))
+            self.rec.log(entity, rr.LineStrips3D([strip], colors=color, radii=0.01), static=static)
+        else:
+            half, quat = ellipsoid_3d(cov)
+            self.rec.log(
+                entity,
+                rr.Ellipsoids3D(
+                    centers=[center],
+                    half_sizes=[half],
+                    quaternions=[rr.Quaternion(xyzw=quat)],
+                    colors=color,
+                    fill_mode="MajorWireframe",
+                ),
+                static=static,
+            )
+
+    def _log_true_paths(self, k: int) -> None:
+        labels = self.truth.labels if self.truth is not None else None
+        if labels is None:
+            return
+        rows = self.data.rows_of(k)
+        order = labels.order[rows]
+        receiver = self.truth.trajectory.positions_m[k]
+        strips = []
+        anchor = self.data.paths.anchor[rows]
+        anchor_pos = {a.id: a.position_m for a in self.data.anchors}
+        por = labels.por_m[rows]
+        for i in range(len(order)):
+            if order[i] < 0:
+                continue
+            pts = [anchor_pos[int(anchor[i])], *por[i, : int(order[i])], receiver]
+            strips.append(_xyz(np.stack(pts)))
+        self.rec.log(TRUE_PATHS, rr.LineStrips3D(strips, colors=_TRUTH_COLOR, radii=0.005))
+
+    def _log_rays(self, k: int, pipeline: Pipeline, pose) -> None:
+        p = self.data.paths
+        rows = self.data.rows_of(k)
+        if rows.stop == rows.start or not np.any(np.isfinite(p.aoa_az_rad[rows])):
+            return
+        sf = getattr(pipeline.backend, "last_factors", None)
+        used = set(sf.used_rows) if sf is not None else set()
+        origin = pose_position(pose)
+        R = pose_rotation(pose)
+        strips, colors, classes = [], [], []
+        order = pipeline.association.order
+        for r in range(rows.start, rows.stop):
+            az, el = p.aoa_az_rad[r], p.aoa_el_rad[r]
+            if not np.isfinite(az) or (self.dim == 3 and not np.isfinite(el)):
+                continue
+            d = R @ direction_from_angles(az, el if np.isfinite(el) else 0.0, self.dim)
+            rng = float(p.toa_s[r]) * 299_792_458.0 if np.isfinite(p.toa_s[r]) else np.nan
+            length = rng if np.isfinite(rng) and rng > 0 else RAY_LENGTH_WITHOUT_TOA_M
+            strips.append(_xyz(np.stack([origin, origin + length * d])))
+            cls = path_class(int(order[r]), r in used)
+            colors.append(PATH_CLASSES[cls])
+            classes.append(cls)
+        if strips:
+            self.rec.log(PATHS, rr.LineStrips3D(strips, colors=colors, radii=0.008, labels=classes))
+
+    def _log_events(self, k: int, builder) -> None:
+        for lm, state in builder.landmarks.items():
+            if state.key in self._known_landmarks:
+                continue
+            self._known_landmarks.add(state.key)
+            anchor_id, faces = lm
+            order = "first" if len(faces) == 1 else "second"
+            self.rec.log(
+                EVENTS,
+                rr.TextLog(
+                    f"step {k}: new {order}-order virtual anchor {K.label(state.key)} "
+                    f"(anchor {anchor_id}, faces {list(faces)})",
+                    level="INFO",
+                ),
+            )
+        for fid in builder.plane_keys:
+            if fid not in self._known_planes:
+                self._known_planes.add(fid)
+                self.rec.log(EVENTS, rr.TextLog(f"step {k}: new plane {fid}", level="INFO"))
+
+    def _record_series(self, k: int, time_s: float, pipeline: Pipeline, position) -> None:
+        s = self._series
+        s.steps.append(k)
+        s.times_s.append(float(time_s))
+        err = np.nan
+        if position is not None and self.truth is not None:
+            err = float(np.linalg.norm(position - self.truth.trajectory.positions_m[k]))
+            self._sq_error_sum += err**2
+            self._error_count += 1
+        rmse = np.sqrt(self._sq_error_sum / self._error_count) if self._error_count else np.nan
+        v = s.values
+        v["online_error_m"].append(err)
+        v["online_rmse_m"].append(float(rmse))
+        chi2 = getattr(pipeline.backend, "snapshot_chi2_per_dof", None)
+        v["residual_chi2_per_dof"].append(float(chi2()) if chi2 is not None else np.nan)
+        v["landmarks"].append(float(len(pipeline.builder.landmarks)))
+        v["planes"].append(float(len(pipeline.builder.plane_keys)))
+        v["step_time_ms"].append(float(pipeline.step_times_s[k] * 1e3))
+
+    def _flush_series(self) -> None:
+        s = self._series
+        if not s.steps:
+            return
+        index = [
+            rr.TimeColumn("step", sequence=np.asarray(s.steps)),
+            rr.TimeColumn("time", duration=np.asarray(s.times_s)),
+        ]
+        for name, values in s.values.items():
+            self.rec.send_columns(
+                f"{SERIES}/{name}",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
+            )
+        self._series = _SeriesBuffer()
+
+    # ----------------------------------------------------------------- the map
+    def _log_map(self, pipeline: Pipeline, static: bool = False) -> None:
+        backend, builder = pipeline.backend, pipeline.builder
+        vas, labels = [], []
+        for state in builder.landmarks.values():
+            v = backend.estimate(state.key)
+            if v is None:
+                continue
+            vas.append(pose_position(v))
+            labels.append(K.label(state.key))
+        if vas:
+            self.rec.log(
+                VIRTUAL_ANCHORS,
+                rr.Points3D(_xyz(np.stack(vas)), colors=_MAP_COLOR, radii=0.07, labels=labels),
+                static=static,
+            )
+        planes = {}
+        for fid, key in builder.plane_keys.items():
+            value = backend.estimate(key)
+            if value is not None:
+                planes[fid] = plane_normal_offset(value)
+        self._update_points_of_reflection(pipeline, planes)
+        self._log_planes(planes, static)
+
+    def _update_points_of_reflection(self, pipeline: Pipeline, planes: dict) -> None:
+        """PoRs of the single-bounce paths seen since the last map update (online estimates)."""
+        from fgslam.extents import segment_plane_point
+
+        builder, backend = pipeline.builder, pipeline.backend
+        obs = builder.observations
+        for k, _r, lm in obs[self._por_done :]:
+            faces = lm[1]
+            state = builder.landmarks.get(lm)
+            if len(faces) != 1 or state is None or faces[0] not in planes:
+                continue
+            x = self._online[k]
+            v = backend.estimate(state.key)
+            if v is None or not np.all(np.isfinite(x)):
+                continue
+            n, d = planes[faces[0]]
+            point = segment_plane_point(x, pose_position(v), n, d)
+            if point is not None:
+                self._por_points.append(point)
+                self._por_planes.append(faces[0])
+        self._por_done = len(obs)
+
+    def _log_planes(self, planes: dict, static: bool) -> None:
+        if not self._por_points:
+            return
+        pts = np.stack(self._por_points)
+        ids = np.asarray(self._por_planes)
+        self.rec.log(
+            POINTS_OF_REFLECTION,
+            rr.Points3D(_xyz(pts), class_ids=ids, radii=0.03),
+            static=static,
+        )
+        strips, labels = [], []
+        for fid, (n, d) in planes.items():
+            mine = pts[ids == fid]
+            if len(mine) == 0:
+                continue
+            strips.append(_plane_outline(mine, n, d, self.dim))
+            labels.append(f"plane {fid}")
+        if strips:
+            self.rec.log(
+                PLANES,
+                rr.LineStrips3D(strips, colors=_MAP_COLOR, radii=0.03, labels=labels),
+                static=static,
+            )
+
+    # ----------------------------------------------------------------- the end
+    def finish(self, result: SolveResult, metrics: dict[str, Any] | None) -> None:
+        """The final estimate: smoothed trajectory, map with covariances, metrics; flushes."""
+        self._flush_series()
+        last = self.data.num_snapshots - 1
+        self.rec.set_time("step", sequence=max(last, 0))
+        self.rec.set_time("time", duration=float(self.data.times_s[-1]) if last >= 0 else 0.0)
+        positions = result.positions_m()
+        self.rec.log(
+            SMOOTHED_TRACK,
+            rr.LineStrips3D([_xyz(positions)], colors=_ESTIMATE_COLOR, radii=0.015),
+        )
+        self.rec.log(
+            ONLINE_TRACK,
+            rr.LineStrips3D([_xyz(result.online_positions_m)], colors=(23, 190, 207), radii=0.01),
+        )
+        self._log_final_map(result)
+        text = json.dumps(_json_safe(metrics or {}), indent=2)
+        self.rec.log(SUMMARY, rr.TextDocument(text, media_type="text/plain"), static=True)
+        ate = (metrics or {}).get("ate_rmse_m")
+        summary = f"final: ATE {ate:.4f} m" if ate is not None else "final: no ground truth"
+
+        self.rec.log(EVENTS, rr.TextLog(summary, level="INFO"))
+        self.rec.flush()
+
+    def _log_final_map(self, result: SolveResult) -> None:
+        from fgslam.extents import estimated_planes, plane_extents, points_of_reflection
+
+        b = result.builder
+        vas, labels = [], []
+        for state in b.landmarks.values():
+            if not result.values.exists(state.key):
+                continue
+            pose = (
+                result.values.atPose2(state.key)
+                if self.dim == 2
+                else result.values.atPose3(state.key)
+            )
+            p = pose_position(pose)
+            vas.append(p)
+            labels.append(K.label(state.key))
+            cov = result.covariance(state.key)
+            if cov is not None:
+                R = pose_rotation(pose)
+                block = cov[:2, :2] if self.dim == 2 else cov[3:, 3:]
+                self._log_covariance(
+                    f"{VIRTUAL_ANCHOR_COVARIANCES}/{K.label(state.key)}",
+                    p,
+                    R @ block @ R.T,
+                    _MAP_COLOR,
+                )
+        if vas:
+            self.rec.log(
+                VIRTUAL_ANCHORS,
+                rr.Points3D(_xyz(np.stack(vas)), colors=_MAP_COLOR, radii=0.07, labels=labels),
+            )
+        planes = estimated_planes(result)
+        por = points_of_reflection(result, planes)
+        if len(por.point_m):
+            self.rec.log(
+                POINTS_OF_REFLECTION,
+                rr.Points3D(_xyz(por.point_m), class_ids=por.plane_id, radii=0.03),
+            )
+        if self.dim == 2:
+            extents = plane_extents(result, por, planes)
+            strips = [_xyz(np.stack(e)) for e in extents.values() if len(e) == 2]
+            labels = [f"plane {fid}" for fid, e in extents.items() if len(e) == 2]
+        else:
+            strips, labels = [], []
+            for fid, plane in planes.items():
+                pts = por.of_plane(fid)
+                if len(pts):
+                    strips.append(_plane_outline(pts, plane.normal, plane.offset_m, 3))
+                    labels.append(f"plane {fid}")
+        if strips:
+            self.rec.log(
+                PLANES, rr.LineStrips3D(strips, colors=_MAP_COLOR, radii=0.03, labels=labels)
+            )
+
+
+def _plane_outline(points_m: np.ndarray, normal: np.ndarray, offset_m: float, dim: int):
+    """The span of PoRs on their plane: a segment (2D) or the convex outline (3D), ``[N, 3]``."""
+    if dim == 2:
+        t = np.array([-normal[1], normal[0]])
+        s = points_m @ t
+        foot = offset_m * np.asarray(normal)
+        return _xyz(np.stack([foot + s.min() * t, foot + s.max() * t]))
+    from fgslam.extents import _outline_2d
+
+    n = np.asarray(normal, float)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1)
+    B = np.column_stack([e1, np.cross(n, e1)])
+    origin = offset_m * n
+    ring = _outline_2d((points_m - origin) @ B)
+    outline = origin + ring @ B.T
+    return np.vstack([outline, outline[:1]]) if len(outline) > 2 else outline
+
+
+def _json_safe(obj: Any) -> Any:
+    from fgslam.results import json_safe
+
+    return json_safe(obj)
+
+
+# --------------------------------------------------------------------------- setup
+
+
+def start(args, dimension: int) -> rr.RecordingStream:
+    """A recording set up from rerun's flags, with fgslam's default blueprint."""
+    try:
+        return rr.script_setup(args, APPLICATION_ID, default_blueprint=blueprint(dimension))
+    except Exception as exc:  # a viewer that cannot be spawned, an address that does not answer
+        raise FgslamError(f"rerun could not start: {str(exc).splitlines()[0]}") from None
+
+
+def stop(args, recording: rr.RecordingStream) -> None:
+    """Flush the recording, then rerun's teardown (``--serve`` keeps serving until Ctrl-C)."""
+    recording.flush()
+    rr.script_teardown(args)
+
+
+def file_recording(path: str | Path, dimension: int) -> rr.RecordingStream:
+    """A recording that streams into the ``.rrd`` file ``path``, with the default blueprint."""
+    rec = rr.RecordingStream(APPLICATION_ID)
+    try:
+        rec.save(str(path), default_blueprint=blueprint(dimension))
+    except Exception as exc:
+        raise FgslamError(f"{path}: cannot write the recording ({exc})") from None
+    return rec
+
+
+# --------------------------------------------------------------------------- review
+
+
+@dataclass
+class EntitySummary:
+    path: str
+    rows: int
+    static: bool
+    components: list[str]
+
+
+@dataclass
+class Review:
+    """What a recording holds."""
+
+    path: Path
+    entities: dict[str, EntitySummary]
+    steps: list[int]
+    events: list[tuple[int | None, str]]
+    metrics: dict[str, Any] | None
+    series: dict[str, np.ndarray]  # name -> [steps] values, in step order
+
+    @property
+    def num_steps(self) -> int:
+        return len(self.steps)
+
+
+def read_recording(path: str | Path) -> Review:
+    """Read an ``.rrd`` back with ``rerun.chunk.RrdReader``: entities, steps, events, metrics."""
+    import warnings
+
+    import rerun.chunk as rc
+
+    path = Path(path)
+    if not path.is_file():
+        raise FgslamError(f"{path}: no such recording")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            chunks = list(rc.RrdReader(str(path)).stream().to_chunks())
+    except (RuntimeError, ValueError, OSError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FgslamError(f"{path}: not a readable rerun recording ({first})") from None
+    entities: dict[str, EntitySummary] = {}
+    steps: set[int] = set()
+    events: list[tuple[int | None, str]] = []
+    metrics = None
+    series_parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for chunk in chunks:
+        name = chunk.entity_path
+        if name.startswith("/__"):
+            continue
+        batch = chunk.to_record_batch()
+        columns = [c for c in batch.schema.names if ":" in c]
+        e = entities.setdefault(name, EntitySummary(name, 0, chunk.is_static, []))
+        e.rows += chunk.num_rows
+        e.components = sorted(set(e.components) | set(columns))
+        step = batch.column("step").to_pylist() if "step" in batch.schema.names else None
+        if step is not None:
+            steps.update(int(s) for s in step if s is not None)
+        if name == f"/{EVENTS}" and "TextLog:text" in batch.schema.names:
+            texts = batch.column("TextLog:text").to_pylist()
+            for i, t in enumerate(texts):
+                events.append((step[i] if step else None, " ".join(t or [])))
+        if name == f"/{SUMMARY}" and "TextDocument:text" in batch.schema.names:
+            text = batch.column("TextDocument:text").to_pylist()[-1]
+            try:
+                metrics = json.loads(" ".join(text or []))
+            except json.JSONDecodeError:
+                metrics = None
+        if name.startswith(f"/{SERIES}/") and "Scalars:scalars" in batch.schema.names and step:
+            vals = [v[0] if v else np.nan for v in batch.column("Scalars:scalars").to_pylist()]
+            series_parts.setdefault(name[len(SERIES) + 2 :], []).append(
+                (np.asarray(step), np.asarray(vals, dtype=float))
+            )
+    if not entities:
+        raise FgslamError(f"{path}: the recording holds no entities")
+    series = {}
+    for n, parts in series_parts.items():
+        s = np.concatenate([p[0] for p in parts])
+        v = np.concatenate([p[1] for p in parts])
+        order = np.argsort(s, kind="stable")
+        series[n] = v[order]
+    events.sort(key=lambda ev: -1 if ev[0] is None else ev[0])
+    return Review(path, entities, sorted(steps), events, metrics, series)
+
+
+def format_review(review: Review, max_events: int = 20) -> str:
+    """A short text report of a recording."""
+    lines = [f"recording {review.path}"]
+    if review.steps:
+        lines.append(f"  steps        {review.num_steps} ({review.steps[0]}..{review.steps[-1]})")
+    else:
+        lines.append("  steps        none (static only)")
+    lines.append(f"  entities     {len(review.entities)}")
+    width = max(len(p) for p in review.entities)
+    for p, e in sorted(review.entities.items()):
+        kind = "static" if e.static else f"{e.rows} rows"
+        comps = ", ".join(c.split(":")[0] for c in e.components[:1])
+        lines.append(f"    {p:<{width}}  {kind:<10} {comps}")
+    if review.metrics:
+        m = review.metrics
+        lines.append("  final metrics")
+        for key in (
+            "solver",
+            "ate_rmse_m",
+            "online_rmse_m",
+            "rmse_over_crlb",
+            "nees_mean",
+            "plane_offset_rmse_m",
+            "plane_normal_max_error_deg",
+            "total_time_s",
+        ):
+            if m.get(key) is not None:
+                val = m[key]
+                lines.append(
+                    f"    {key:<27} {val:.4g}" if isinstance(val, float) else f"    {key:<27} {val}"
+                )
+    lines.append(f"  events       {len(review.events)}")
+    shown = (
+        review.events
+        if len(review.events) <= max_events
+        else ([*review.events[: max_events // 2], (None, "…"), *review.events[-max_events // 2 :]])
+    )
+    for _, text in shown:
+        lines.append(f"    {text}")
+    return "\n".join(lines)
+
+
+def open_in_viewer(path: str | Path) -> None:
+    """Open a recording in the rerun viewer (spawns ``rerun FILE``)."""
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("rerun")
+    cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
+    try:
+        subprocess.Popen(cmd)
+    except OSError as exc:
+        raise FgslamError(f"could not start the rerun viewer: {exc}") from None
