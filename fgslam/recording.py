@@ -57,6 +57,8 @@ VIRTUAL_ANCHORS = "world/map/virtual_anchors"
 VIRTUAL_ANCHOR_COVARIANCES = "world/map/virtual_anchors/covariance"
 PLANES = "world/map/planes"
 POINTS_OF_REFLECTION = "world/map/points_of_reflection"
+#: Other estimators run on the same data (filters in compare mode), each at ``world/compare/NAME``.
+COMPARE = "world/compare"
 EVENTS = "events"
 SUMMARY = "summary/metrics"
 SERIES = "series"
@@ -396,6 +398,31 @@ class RerunSink:
                 columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
             )
         self._series = _SeriesBuffer()
+
+    # ----------------------------------------------------------------- other estimators, events
+    def log_estimate(
+        self,
+        name: str,
+        step: int,
+        position_m: np.ndarray,
+        covariance_m2: np.ndarray | None = None,
+    ) -> None:
+        """Another estimator's receiver position (and world-frame covariance ``[D, D]``) at a
+        step, beside the factor graph's: ``world/compare/NAME`` and its ``/covariance``."""
+        if not name.replace("_", "").replace("-", "").isalnum():
+            raise FgslamError(f"estimator name {name!r}: use letters, digits, - and _")
+        self.rec.set_time("step", sequence=int(step))
+        self.rec.set_time("time", duration=float(self.data.times_s[step]))
+        entity = f"{COMPARE}/{name}"
+        p = np.asarray(position_m, dtype=float)
+        self.rec.log(entity, rr.Points3D(_xyz(p), radii=0.07, labels=[name]))
+        if covariance_m2 is not None:
+            self._log_covariance(f"{entity}/covariance", p, np.asarray(covariance_m2), (0, 0, 0))
+
+    def event(self, step: int, text: str, level: str = "INFO") -> None:
+        """One line in the event log (``level``: rerun's TextLog levels, e.g. INFO, WARN)."""
+        self.rec.set_time("step", sequence=int(step))
+        self.rec.log(EVENTS, rr.TextLog(text, level=level))
 
     # ----------------------------------------------------------------- the map
     def _log_map(self, pipeline: Pipeline, static: bool = False) -> None:

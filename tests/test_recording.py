@@ -183,3 +183,20 @@ def test_cli_review_of_a_bad_file_is_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("fgslam: error:") and "x.rrd" in err[0]
     assert main(["review", str(tmp_path / "missing.rrd")]) == EXIT_USAGE
+
+
+def test_other_estimators_and_events_are_recorded(tmp_path: Path) -> None:
+    data, truth = simulate(load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=3.0"]))
+    path = tmp_path / "cmp.rrd"
+    rec = R.file_recording(path, 2)
+    sink = R.RerunSink(rec, data, truth)
+    for k in range(3):
+        sink.log_estimate("ekf", k, truth.trajectory.positions_m[k], 0.01 * np.eye(2))
+    sink.event(2, "wall 3 confirmed")
+    with pytest.raises(FgslamError, match="estimator name"):
+        sink.log_estimate("a/b", 0, np.zeros(2))
+    rec.flush()
+    review = R.read_recording(path)
+    assert review.entities[f"/{R.COMPARE}/ekf"].rows == 3
+    assert f"/{R.COMPARE}/ekf/covariance" in review.entities
+    assert (2, "wall 3 confirmed") in review.events
