@@ -69,7 +69,7 @@ def run_slam(
 ) -> RunReport:
     """Solve the SLAM problem of ``data``; with truth, evaluate against it and the bound.
 
-    ``sink`` receives every step and the final result (``fgslam.recording.RerunSink`` streams
+    ``sink`` receives every step and the final result (``fgslam.viz.recording.RerunSink`` streams
     them to rerun). With ``config.plots`` the report figures go into ``out_dir`` too.
     """
     options = GraphOptions(
@@ -102,7 +102,7 @@ def run_slam(
         path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
         files["summary.json"] = path
         if config.plots:
-            from fgslam.plots import write_run_plots
+            from fgslam.viz.plots import write_run_plots
 
             files.update(write_run_plots(out_dir, result, truth, metrics))
     return RunReport(result, metrics, format_table(metrics, result), files)

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from fgslam.plots import write_run_plots
 from fgslam.run import RunConfig, run_slam
 from fgslam.scenario import load_scenario
 from fgslam.sim import simulate
+from fgslam.viz.plots import write_run_plots
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

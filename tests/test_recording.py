@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fgslam import recording as R
 from fgslam.cli.main import EXIT_OK, EXIT_USAGE, main
 from fgslam.errors import FgslamError
 from fgslam.graph.association import association_from_labels
@@ -18,6 +17,7 @@ from fgslam.pipeline import solve
 from fgslam.run import RunConfig, run_slam
 from fgslam.scenario import load_scenario
 from fgslam.sim import simulate
+from fgslam.viz import recording as R
 
 SHORT_2D = ["trajectory.speed_m_s=1.5"]
 
@@ -137,7 +137,8 @@ def test_path_classes() -> None:
 
 def test_import_fgslam_does_not_import_rerun() -> None:
     code = (
-        "import sys, fgslam, fgslam.run, fgslam.pipeline, fgslam.cli.main, fgslam.results; "
+        "import sys, fgslam, fgslam.run, fgslam.pipeline, fgslam.cli.main, fgslam.results, "
+        "fgslam.viz; "
         "print('rerun' in sys.modules, 'matplotlib' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -139,7 +139,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     sink = rec = None
     if _rerun_wanted(args):
-        from fgslam import recording
+        from fgslam.viz import recording
 
         rec = recording.start(args, data.dimension)
         sink = recording.RerunSink(rec, data, truth, None if as_data else sc.scene)
@@ -164,7 +164,7 @@ def _rerun_wanted(args: argparse.Namespace) -> bool:
 
 
 def cmd_review(args: argparse.Namespace) -> int:
-    from fgslam.recording import format_review, open_in_viewer, read_recording
+    from fgslam.viz.recording import format_review, open_in_viewer, read_recording
 
     review = read_recording(args.recording)
     print(format_review(review, max_events=args.events))
