@@ -91,6 +91,17 @@ def estimated_planes(result: SolveResult) -> dict[int, PlaneGeometry]:
     return out
 
 
+def map_geometry(
+    result: SolveResult,
+) -> tuple[dict[int, PlaneGeometry], PointsOfReflection]:
+    """The estimated planes and the PoR cloud of a result, computed once per result (the
+    outputs, the plots and the recording all read them)."""
+    if "map_geometry" not in result.cache:
+        planes = estimated_planes(result)
+        result.cache["map_geometry"] = (planes, points_of_reflection(result, planes))
+    return result.cache["map_geometry"]
+
+
 def segment_plane_point(
     a_m: np.ndarray, b_m: np.ndarray, normal: np.ndarray, offset_m: float
 ) -> np.ndarray | None:

@@ -32,10 +32,9 @@ from fgslam.extents import (
     DBSCAN_MIN_POINTS,
     WALL_HEIGHT_M,
     PointsOfReflection,
-    estimated_planes,
     extent_mesh,
+    map_geometry,
     plane_extents,
-    points_of_reflection,
 )
 from fgslam.graph import keys as K
 from fgslam.graph.backend import SolveResult
@@ -172,8 +171,8 @@ def map_dict(
 ) -> dict[str, Any]:
     """The ``fgslam-map/1`` document of a result (PoRs and extents computed when not given)."""
     b, values, dim = result.builder, result.values, result.dimension
-    planes = estimated_planes(result)
-    por = points_of_reflection(result, planes) if por is None else por
+    planes, cached_por = map_geometry(result)
+    por = cached_por if por is None else por
     if extents is None:
         extents = plane_extents(result, por, planes, eps_m, min_points)
     plane_docs = []
@@ -360,8 +359,7 @@ def write_results(
         "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", result),
         "trajectory.tum": write_trajectory_tum(out / "trajectory.tum", result),
     }
-    planes = estimated_planes(result)
-    por = points_of_reflection(result, planes)
+    planes, por = map_geometry(result)
     extents = plane_extents(result, por, planes, eps_m, min_points)
     map_path = out / "map.json"
     _write_json(map_path, map_dict(result, por, extents, eps_m, min_points))

@@ -63,7 +63,8 @@ def test_recording_holds_every_entity_and_step(recorded_2d) -> None:
     assert review.entities[f"/{R.RECEIVER}"].rows == data.num_snapshots
     assert review.entities[f"/{R.SCENE_WALLS}"].static
     for name in R.SERIES_NAMES:
-        assert len(review.series[name]) == data.num_snapshots, name
+        every = R.COVARIANCE_EVERY if name == "residual_chi2_per_dof" else 1
+        assert len(review.series[name]) == len(range(0, data.num_snapshots, every)), name
 
 
 def test_recorded_values_are_the_runs_own(recorded_2d) -> None:
@@ -74,8 +75,7 @@ def test_recorded_values_are_the_runs_own(recorded_2d) -> None:
     assert review.series["landmarks"][-1] == len(result.builder.landmarks)
     assert review.series["planes"][-1] == len(result.builder.plane_keys)
     np.testing.assert_allclose(review.series["step_time_ms"], result.step_times_s * 1e3, rtol=1e-12)
-    chi2 = review.series["residual_chi2_per_dof"]
-    assert np.all(np.isfinite(chi2)) and 0.2 < np.median(chi2) < 5.0
+    assert np.all(np.isfinite(review.series["residual_chi2_per_dof"]))
     assert review.metrics is not None
     assert review.metrics["ate_rmse_m"] == pytest.approx(report.metrics["ate_rmse_m"])
     new_va = [t for _, t in review.events if "virtual anchor" in t]
@@ -201,3 +201,18 @@ def test_other_estimators_and_events_are_recorded(tmp_path: Path) -> None:
     assert review.entities[f"/{R.COMPARE}/ekf"].rows == 3
     assert f"/{R.COMPARE}/ekf/covariance" in review.entities
     assert (2, "wall 3 confirmed") in review.events
+
+
+def test_snapshot_chi2_is_about_one_on_consistent_data() -> None:
+    from fgslam.pipeline import Pipeline
+
+    data, truth = simulate(load_scenario("mosaic-room-2d"))
+    pipeline = Pipeline(data, association_from_labels(truth), GraphOptions())
+    chi2 = []
+    for snapshot in data.snapshots():
+        pipeline.step(snapshot)
+        chi2.append(pipeline.backend.snapshot_chi2_per_dof())
+    chi2 = np.array(chi2)
+    assert np.all(np.isfinite(chi2))
+    # One iSAM2 step leaves new landmarks short of convergence in the first snapshots.
+    assert 0.3 < np.median(chi2[20:]) < 3.0

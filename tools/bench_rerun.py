@@ -3,12 +3,18 @@
 Usage:
     python tools/bench_rerun.py [--snapshots 500] [--dims 2 3] [--repeat 3]
 
-The same simulated data is solved by the default online pipeline (windowed iSAM2, marginals on)
-with the do-nothing sink and with ``RerunSink`` saving to a temporary ``.rrd`` file, alternating,
+Two measurements on the same simulated data, each without and with ``RerunSink`` saving to a
+temporary ``.rrd`` file: the online pipeline alone (windowed iSAM2, marginals on), the strictest
+comparison, and the main job as ``fgslam run`` does it (``run_slam``: the pipeline, the bound,
+metrics, every output file and figure). The online figure is the per-step cost a live viewer
+adds; the recording's final map (smoothed trajectory, map with covariances) is timed apart.
+Runs alternate,
 ``--repeat`` times each in one process on one thread; the fastest of each is compared (the
 machines are shared: the ratio of two minima measured in the same run is the robust figure).
-Times cover the whole pipeline run plus, for the recording, its final ``finish`` (smoothed
-trajectory, final map with covariances, metrics) and the flush to disk.
+Times are CPU times of this process (``time.process_time``: less disturbed by other jobs than
+wall time; rerun encodes and writes on its own threads, whose CPU time counts too) and cover the
+whole pipeline run plus, for the recording, its final ``finish`` (smoothed trajectory, final map
+with covariances, metrics) and the flush to disk.
 """
 
 from __future__ import annotations
@@ -39,22 +45,40 @@ def measure(dim: int, snapshots: int, repeat: int) -> dict:
     sc = load_scenario(name, [f"trajectory.rate_hz={rate}"])
     data, truth = simulate(sc)
     assoc = association_from_labels(truth)
-    plain, logged, size = [], [], 0
+    from fgslam.run import RunConfig, run_slam
+
+    plain, logged, finish, size = [], [], [], 0
+    job_plain, job_logged = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeat):
-            t0 = time.perf_counter()
+            # The main job (fgslam run): solve, bound, metrics, every output file and plot.
+            t0 = time.process_time()
+            run_slam(data, truth, RunConfig(), Path(tmp) / f"plain{i}")
+            job_plain.append(time.process_time() - t0)
+            t0 = time.process_time()
+            rec = recording.file_recording(Path(tmp) / f"job{i}.rrd", dim)
+            sink = recording.RerunSink(rec, data, truth, sc.scene)
+            run_slam(data, truth, RunConfig(), Path(tmp) / f"logged{i}", sink=sink)
+            rec.flush()
+            job_logged.append(time.process_time() - t0)
+
+            t0 = time.process_time()
             Pipeline(data, assoc, GraphOptions()).run(marginals=True)
-            plain.append(time.perf_counter() - t0)
+            plain.append(time.process_time() - t0)
 
             path = Path(tmp) / f"run{i}.rrd"
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             rec = recording.file_recording(path, dim)
             sink = recording.RerunSink(rec, data, truth, sc.scene)
             result = Pipeline(data, assoc, GraphOptions(), sink=sink).run(marginals=True)
+            t1 = time.process_time()
             sink.finish(result, None)
             rec.flush()
-            logged.append(time.perf_counter() - t0)
+            logged.append(t1 - t0)
+            finish.append(time.process_time() - t1)
             size = path.stat().st_size
+    if os.environ.get("FGSLAM_BENCH_VERBOSE"):
+        print(f"raw {dim}D: pipeline {plain} / {logged}; job {job_plain} / {job_logged}")
     return {
         "dim": dim,
         "scenario": name,
@@ -62,6 +86,9 @@ def measure(dim: int, snapshots: int, repeat: int) -> dict:
         "paths_per_snapshot": len(data.paths) / data.num_snapshots,
         "plain_s": min(plain),
         "logged_s": min(logged),
+        "finish_s": min(finish),
+        "job_plain_s": min(job_plain),
+        "job_logged_s": min(job_logged),
         "rrd_mb": size / 1e6,
     }
 
@@ -81,16 +108,19 @@ def main() -> None:
     )
     print()
     print(
-        "| dim | scenario | snapshots | paths/snapshot | without rerun [s] | with rerun [s] | "
-        "slowdown | .rrd [MB] |"
+        "| dim | scenario | snapshots | paths/snapshot | online pipeline without / with rerun "
+        "[s] | online slowdown | final map to rerun [s] | fgslam run without / with rerun [s] | "
+        "run slowdown | .rrd [MB] |"
     )
-    print("| --- " * 8 + "|")
+    print("| --- " * 10 + "|")
     for dim in args.dims:
         r = measure(dim, args.snapshots, args.repeat)
         print(
             f"| {dim}D | {r['scenario']} | {r['snapshots']} | {r['paths_per_snapshot']:.1f} | "
-            f"{r['plain_s']:.2f} | {r['logged_s']:.2f} | "
-            f"{100 * (r['logged_s'] / r['plain_s'] - 1):+.1f} % | {r['rrd_mb']:.1f} |"
+            f"{r['plain_s']:.2f} / {r['logged_s']:.2f} | "
+            f"{100 * (r['logged_s'] / r['plain_s'] - 1):+.1f} % | {r['finish_s']:.2f} | "
+            f"{r['job_plain_s']:.2f} / {r['job_logged_s']:.2f} | "
+            f"{100 * (r['job_logged_s'] / r['job_plain_s'] - 1):+.1f} % | {r['rrd_mb']:.1f} |"
         )
 
 

@@ -55,6 +55,8 @@ class SolveResult:
     used_paths: int = 0
     skipped_paths: int = 0
     _covariance: Callable[[int], np.ndarray] | None = field(default=None, repr=False)
+    #: Values derived from the final estimate once and shared by its readers (map geometry).
+    cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def dimension(self) -> int:

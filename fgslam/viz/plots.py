@@ -64,7 +64,7 @@ def _world_position_cov(result: SolveResult, key: int) -> np.ndarray | None:
 
 def plot_map(result: SolveResult, truth: GroundTruth | None, path: Path) -> Path:
     """The map figure (see the module docstring)."""
-    from fgslam.extents import estimated_planes, plane_extents, points_of_reflection
+    from fgslam.extents import map_geometry, plane_extents
 
     plt = _pyplot()
     dim = result.dimension
@@ -72,8 +72,7 @@ def plot_map(result: SolveResult, truth: GroundTruth | None, path: Path) -> Path
     fig, axes = plt.subplots(1, len(views), figsize=(7 * len(views), 6.5), squeeze=False)
     b = result.builder
     est = result.positions_m()
-    planes = estimated_planes(result)
-    por = points_of_reflection(result, planes)
+    planes, por = map_geometry(result)
     extents = plane_extents(result, por, planes) if dim == 2 else {}
     anchors = np.stack([a.position_m for a in b.data.anchors])
     for ax, (i, j) in zip(axes[0], views, strict=True):

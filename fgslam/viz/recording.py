@@ -7,8 +7,9 @@ uses the do-nothing ``NullSink``, so the estimates are the same with and without
 
 Conventions (rerun's examples): entity paths are the constants below; 2D scenes are drawn in the
 z = 0 plane of a right-handed, z-up 3D view; geometry that never changes is logged ``static`` once;
-per-step series (errors, residuals, landmark counts, step times) are buffered and sent with
-``send_columns`` every ``FLUSH_EVERY`` steps, so a live viewer sees them grow at little cost.
+everything logged per step (receiver, covariance, rays, true paths, series) is buffered and sent
+with ``send_columns`` every ``FLUSH_EVERY`` steps: rerun's per-call cost is paid once per entity
+and flush rather than per step, and a live viewer still sees the run grow.
 Timelines: ``step`` (the snapshot index) and ``time`` (the snapshot time, a duration in seconds).
 """
 
@@ -23,10 +24,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
+from fgslam.factors.models import direction_from_azel
 from fgslam.graph import keys as K
 from fgslam.graph.values import (
-    direction_from_angles,
     plane_normal_offset,
     pose_position,
     pose_rotation,
@@ -80,12 +82,22 @@ PATH_CLASSES: dict[str, tuple[int, int, int]] = {
     "clutter": (214, 39, 40),
     "unassociated": (150, 150, 150),
 }
+#: Class ids of the path classes (the ``world/paths`` annotation context).
+_CLASS_ID = {name: i for i, name in enumerate(PATH_CLASSES)}
+#: Class id of a used path by its order (0, 1, 2).
+_ORDER_CLASS = np.array([_CLASS_ID["los"], _CLASS_ID["first_order"], _CLASS_ID["second_order"]])
 #: Ray length [m] when a path has an angle but no ToA.
 RAY_LENGTH_WITHOUT_TOA_M = 3.0
 #: Series are sent every this many steps (and at the end).
 FLUSH_EVERY = 50
 #: The map (virtual anchors, planes, points of reflection) is re-logged every this many steps.
-MAP_EVERY = 10
+MAP_EVERY = 20
+#: The whole cloud of points of reflection (which grows with the run) is re-sent every this many
+#: map updates; the final one is in the recording at the end.
+CLOUD_EVERY_MAPS = 5
+#: The receiver's covariance and the residual χ² are logged every this many steps (a marginal
+#: costs about as much as the rest of the logging of a step).
+COVARIANCE_EVERY = 10
 #: Covariance contours are drawn at this many standard deviations.
 N_SIGMA = 2.0
 
@@ -158,10 +170,23 @@ def blueprint(dimension: int) -> rrb.Blueprint:
 
 
 @dataclass
-class _SeriesBuffer:
+class _StepBuffer:
+    """What the steps since the last flush logged, column by column (``send_columns``)."""
+
     steps: list[int] = field(default_factory=list)
     times_s: list[float] = field(default_factory=list)
-    values: dict[str, list[float]] = field(default_factory=lambda: {n: [] for n in SERIES_NAMES})
+    series: dict[str, list[float]] = field(default_factory=lambda: {n: [] for n in SERIES_NAMES})
+    #: The residual χ² is evaluated every ``COVARIANCE_EVERY`` steps only: its own index.
+    chi2_steps: list[int] = field(default_factory=list)
+    chi2_times_s: list[float] = field(default_factory=list)
+    receiver: list[np.ndarray] = field(default_factory=list)  # [n_i, 3] per step, n_i ∈ {0, 1}
+    true_receiver: list[np.ndarray] = field(default_factory=list)
+    #: 2D: contour strips; 3D: (center, half sizes, quaternion) — 0 or 1 per step.
+    covariance: list[list] = field(default_factory=list)
+    true_paths: list[np.ndarray] = field(default_factory=list)  # [n_i, 4, 3] per step
+    #: (position [D], rotation [D, D]) of the estimated receiver per step, or None.
+    poses: list = field(default_factory=list)
+    used_rows: list[np.ndarray] = field(default_factory=list)
 
 
 class RerunSink:
@@ -189,7 +214,7 @@ class RerunSink:
         self.truth = truth
         self.dim = data.dimension
         self.covariance = covariance
-        self._series = _SeriesBuffer()
+        self._buf = _StepBuffer()
         self._known_landmarks: set[int] = set()
         self._known_planes: set[int] = set()
         self._online = np.full((data.num_snapshots, self.dim), np.nan)
@@ -198,12 +223,37 @@ class RerunSink:
         self._por_points: list[np.ndarray] = []
         self._por_planes: list[int] = []
         self._por_done = 0  # observations whose PoR has been computed
+        self._anchor_m = {a.id: np.asarray(a.position_m, float) for a in data.anchors}
+        self._map_updates = 0
+        self._order = np.full(len(data.paths), -1)
+        self._precompute()
         self._log_static(scene)
 
     # ----------------------------------------------------------------- static scene and truth
     def _log_static(self, scene: Scene | None) -> None:
         rec = self.rec
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        # Styles of the per-step entities, once: the steps then send only their data.
+        rec.log(RECEIVER, rr.Points3D.from_fields(colors=_ESTIMATE_COLOR, radii=0.08), static=True)
+        rec.log(
+            TRUE_RECEIVER, rr.Points3D.from_fields(colors=_TRUTH_COLOR, radii=0.06), static=True
+        )
+        rec.log(
+            TRUE_PATHS, rr.LineStrips3D.from_fields(colors=_TRUTH_COLOR, radii=0.005), static=True
+        )
+        rec.log(
+            PATHS,
+            rr.AnnotationContext(
+                [(i, name, color) for i, (name, color) in enumerate(PATH_CLASSES.items())]
+            ),
+            static=True,
+        )
+        rec.log(PATHS, rr.LineStrips3D.from_fields(radii=0.008), static=True)
+        if self.dim == 2:
+            style = rr.LineStrips3D.from_fields(colors=_ESTIMATE_COLOR, radii=0.01)
+        else:
+            style = rr.Ellipsoids3D.from_fields(colors=_ESTIMATE_COLOR, fill_mode="MajorWireframe")
+        rec.log(RECEIVER_COVARIANCE, style, static=True)
         anchors = np.stack([a.position_m for a in self.data.anchors])
         rec.log(
             SCENE_ANCHORS,
@@ -246,103 +296,146 @@ class RerunSink:
     # ----------------------------------------------------------------- per step
     def log(self, snapshot: Snapshot, pipeline: Pipeline) -> None:
         k = snapshot.index
-        rec = self.rec
-        rec.set_time("step", sequence=k)
-        rec.set_time("time", duration=float(snapshot.time_s))
         backend, builder = pipeline.backend, pipeline.builder
+        b = self._buf
+        b.steps.append(k)
+        b.times_s.append(float(snapshot.time_s))
         pose = backend.estimate(K.X(k))
         position = pose_position(pose) if pose is not None else None
+        empty = np.zeros((0, 3))
+        b.receiver.append(_xyz(position) if position is not None else empty)
+        b.covariance.append(self._receiver_covariance(backend, k, position, pose))
         if position is not None:
             self._online[k] = position
-            rec.log(RECEIVER, rr.Points3D(_xyz(position), colors=_ESTIMATE_COLOR, radii=0.08))
-            self._log_receiver_covariance(backend, k, position, pose)
-        if self.truth is not None:
-            true_pos = self.truth.trajectory.positions_m[k]
-            rec.log(TRUE_RECEIVER, rr.Points3D(_xyz(true_pos), colors=_TRUTH_COLOR, radii=0.06))
-            self._log_true_paths(k)
-        if pose is not None:
-            self._log_rays(k, pipeline, pose)
-        self._log_events(k, builder)
-        self._record_series(k, snapshot.time_s, pipeline, position)
+        truth = self.truth
+        b.true_receiver.append(
+            _xyz(truth.trajectory.positions_m[k]) if truth is not None else empty
+        )
+        b.true_paths.append(self._true_paths(k))
+        # Rays are drawn at flush time, all buffered steps at once: keep what they need.
+        b.poses.append((position, pose_rotation(pose)) if pose is not None else None)
+        sf = getattr(backend, "last_factors", None)
+        b.used_rows.append(np.asarray(sf.used_rows if sf is not None else [], dtype=np.int64))
+        self._order = pipeline.association.order
+        self._record_series(k, pipeline, position)
+        if self._new_landmarks(builder):
+            self.rec.set_time("step", sequence=k)
+            self.rec.set_time("time", duration=float(snapshot.time_s))
+            self._log_events(k, builder)
         if (k + 1) % MAP_EVERY == 0:
+            self.rec.set_time("step", sequence=k)
+            self.rec.set_time("time", duration=float(snapshot.time_s))
             self._log_map(pipeline)
         if (k + 1) % FLUSH_EVERY == 0:
-            self._flush_series()
+            self._flush()
 
-    def _log_receiver_covariance(self, backend, k: int, position, pose) -> None:
-        if not self.covariance or not hasattr(backend, "isam"):
-            return
+    def _receiver_covariance(self, backend, k: int, position, pose) -> list:
+        if not self.covariance or position is None or not hasattr(backend, "isam"):
+            return []
+        if k % COVARIANCE_EVERY:
+            return []
         try:
             cov = backend.isam.marginalCovariance(K.X(k))
         except RuntimeError:
-            return
+            return []
         R = pose_rotation(pose)
         block = cov[:2, :2] if self.dim == 2 else cov[3:, 3:]
         world = R @ block @ R.T
-        self._log_covariance(RECEIVER_COVARIANCE, position, world, _ESTIMATE_COLOR)
+        if not np.all(np.isfinite(world)):
+            return []
+        if self.dim == 2:
+            return [_xyz(ellipse_2d(position, world))]
+        half, quat = ellipsoid_3d(world)
+        return [(position, half, quat)]
 
-    def _log_covariance(self, entity: str, center, cov, color, static: bool = False) -> None:
-        if not np.all(np.isfinite(cov)):
+    def _log_covariances(self, entity: str, centers: list, covs: list, color) -> None:
+        """Covariance contours (2D) or ellipsoids (3D) as one batch, at the current time."""
+        keep = [i for i, c in enumerate(covs) if np.all(np.isfinite(c))]
+        if not keep:
             return
         if self.dim == 2:
-            strip = _xyz(ellipse_2d(center, cov))
-            self.rec.log(entity, rr.LineStrips3D([strip], colors=color, radii=0.01), static=static)
+            strips = np.stack([_xyz(ellipse_2d(centers[i], covs[i])) for i in keep])
+            self.rec.log(entity, rr.LineStrips3D(strips, colors=color, radii=0.01))
+            return
+        axes = [ellipsoid_3d(covs[i]) for i in keep]
+        self.rec.log(
+            entity,
+            rr.Ellipsoids3D(
+                centers=np.stack([centers[i] for i in keep]),
+                half_sizes=np.stack([a[0] for a in axes]),
+                quaternions=np.stack([a[1] for a in axes]),
+                colors=color,
+                fill_mode="MajorWireframe",
+            ),
+        )
+
+    def _precompute(self) -> None:
+        """What the steps draw that does not depend on the estimate, for all rows at once:
+        body-frame ray directions ``[P, D]`` and lengths ``[P]``, and the true path polylines
+        ``[P, 4, 3]`` (anchor → PoRs → receiver, the receiver repeated for shorter paths:
+        strips of one length convert to arrow as one array, 70× faster than ragged ones)."""
+        p, dim = self.data.paths, self.dim
+        az = p.aoa_az_rad
+        el = p.aoa_el_rad if dim == 3 else np.zeros(len(az))
+        self._ray_ok = np.isfinite(az) & np.isfinite(el)
+        if dim == 2:
+            self._ray_dir = np.stack([np.cos(az), np.sin(az)], axis=1)
         else:
-            half, quat = ellipsoid_3d(cov)
-            self.rec.log(
-                entity,
-                rr.Ellipsoids3D(
-                    centers=[center],
-                    half_sizes=[half],
-                    quaternions=[rr.Quaternion(xyzw=quat)],
-                    colors=color,
-                    fill_mode="MajorWireframe",
-                ),
-                static=static,
-            )
-
-    def _log_true_paths(self, k: int) -> None:
+            self._ray_dir = direction_from_azel(az, el)
+        rng = p.toa_s * SPEED_OF_LIGHT_M_S
+        self._ray_len = np.where(np.isfinite(rng) & (rng > 0), rng, RAY_LENGTH_WITHOUT_TOA_M)
         labels = self.truth.labels if self.truth is not None else None
-        if labels is None:
-            return
-        rows = self.data.rows_of(k)
-        order = labels.order[rows]
-        receiver = self.truth.trajectory.positions_m[k]
-        strips = []
-        anchor = self.data.paths.anchor[rows]
-        anchor_pos = {a.id: a.position_m for a in self.data.anchors}
-        por = labels.por_m[rows]
-        for i in range(len(order)):
-            if order[i] < 0:
-                continue
-            pts = [anchor_pos[int(anchor[i])], *por[i, : int(order[i])], receiver]
-            strips.append(_xyz(np.stack(pts)))
-        self.rec.log(TRUE_PATHS, rr.LineStrips3D(strips, colors=_TRUTH_COLOR, radii=0.005))
+        self._true_strips = None
+        if labels is not None:
+            order = labels.order
+            receiver = self.truth.trajectory.positions_m[p.snapshot]  # [P, D]
+            pts = np.empty((len(order), 4, dim))
+            pts[:, 0] = np.stack([self._anchor_m[int(a)] for a in p.anchor]) if len(p) else 0.0
+            pts[:, 1:3] = labels.por_m
+            for j in (1, 2):
+                pts[order < j, j] = receiver[order < j]
+            pts[:, 3] = receiver
+            self._true_strips = _xyz_strips(pts)
+            self._true_ok = order >= 0
 
-    def _log_rays(self, k: int, pipeline: Pipeline, pose) -> None:
-        p = self.data.paths
-        rows = self.data.rows_of(k)
-        if rows.stop == rows.start or not np.any(np.isfinite(p.aoa_az_rad[rows])):
-            return
-        sf = getattr(pipeline.backend, "last_factors", None)
-        used = set(sf.used_rows) if sf is not None else set()
-        origin = pose_position(pose)
-        R = pose_rotation(pose)
-        strips, colors, classes = [], [], []
-        order = pipeline.association.order
-        for r in range(rows.start, rows.stop):
-            az, el = p.aoa_az_rad[r], p.aoa_el_rad[r]
-            if not np.isfinite(az) or (self.dim == 3 and not np.isfinite(el)):
+    def _true_paths(self, k: int) -> np.ndarray:
+        """True path polylines of a snapshot ``[n, 4, 3]``."""
+        if self._true_strips is None:
+            return np.zeros((0, 4, 3))
+        sl = self.data.rows_of(k)
+        return self._true_strips[sl][self._true_ok[sl]]
+
+    def _rays(self, b: _StepBuffer) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """The buffered steps' paths as rays ``[N, 2, 3]`` from the estimated receiver, their
+        class ids ``[N]`` and the number per step, all steps at once at flush time."""
+        rows, origin, rot, used_mask, counts = [], [], [], [], []
+        for k, pose, used in zip(b.steps, b.poses, b.used_rows, strict=True):
+            if pose is None:
+                counts.append(0)
                 continue
-            d = R @ direction_from_angles(az, el if np.isfinite(el) else 0.0, self.dim)
-            rng = float(p.toa_s[r]) * 299_792_458.0 if np.isfinite(p.toa_s[r]) else np.nan
-            length = rng if np.isfinite(rng) and rng > 0 else RAY_LENGTH_WITHOUT_TOA_M
-            strips.append(_xyz(np.stack([origin, origin + length * d])))
-            cls = path_class(int(order[r]), r in used)
-            colors.append(PATH_CLASSES[cls])
-            classes.append(cls)
-        if strips:
-            self.rec.log(PATHS, rr.LineStrips3D(strips, colors=colors, radii=0.008, labels=classes))
+            sl = self.data.rows_of(k)
+            r = np.arange(sl.start, sl.stop)[self._ray_ok[sl]]
+            counts.append(len(r))
+            rows.append(r)
+            origin.append(np.broadcast_to(pose[0], (len(r), self.dim)))
+            rot.append(np.broadcast_to(pose[1], (len(r), self.dim, self.dim)))
+            used_mask.append(np.isin(r, used))
+        if not rows or sum(counts) == 0:
+            return np.zeros((0, 2, 3)), np.zeros(0, dtype=np.uint16), counts
+        rows = np.concatenate(rows)
+        origin = np.concatenate(origin)
+        d = np.einsum("nij,nj->ni", np.concatenate(rot), self._ray_dir[rows])
+        strips = np.stack([origin, origin + self._ray_len[rows, None] * d], axis=1)
+        used = np.concatenate(used_mask)
+        order = self._order[rows]
+        classes = np.where(order < 0, _CLASS_ID["clutter"], _CLASS_ID["unassociated"])
+        classes = np.where((order >= 0) & used, _ORDER_CLASS[np.clip(order, 0, 2)], classes)
+        return _xyz_strips(strips), classes.astype(np.uint16), counts
+
+    def _new_landmarks(self, builder) -> bool:
+        return len(builder.landmarks) != len(self._known_landmarks) or len(
+            builder.plane_keys
+        ) != len(self._known_planes)
 
     def _log_events(self, k: int, builder) -> None:
         for lm, state in builder.landmarks.items():
@@ -364,40 +457,70 @@ class RerunSink:
                 self._known_planes.add(fid)
                 self.rec.log(EVENTS, rr.TextLog(f"step {k}: new plane {fid}", level="INFO"))
 
-    def _record_series(self, k: int, time_s: float, pipeline: Pipeline, position) -> None:
-        s = self._series
-        s.steps.append(k)
-        s.times_s.append(float(time_s))
+    def _record_series(self, k: int, pipeline: Pipeline, position) -> None:
         err = np.nan
         if position is not None and self.truth is not None:
             err = float(np.linalg.norm(position - self.truth.trajectory.positions_m[k]))
             self._sq_error_sum += err**2
             self._error_count += 1
         rmse = np.sqrt(self._sq_error_sum / self._error_count) if self._error_count else np.nan
-        v = s.values
+        v = self._buf.series
         v["online_error_m"].append(err)
         v["online_rmse_m"].append(float(rmse))
         chi2 = getattr(pipeline.backend, "snapshot_chi2_per_dof", None)
-        v["residual_chi2_per_dof"].append(float(chi2()) if chi2 is not None else np.nan)
+        if chi2 is not None and k % COVARIANCE_EVERY == 0:
+            self._buf.chi2_steps.append(k)
+            self._buf.chi2_times_s.append(self._buf.times_s[-1])
+            v["residual_chi2_per_dof"].append(float(chi2()))
         v["landmarks"].append(float(len(pipeline.builder.landmarks)))
         v["planes"].append(float(len(pipeline.builder.plane_keys)))
         v["step_time_ms"].append(float(pipeline.step_times_s[k] * 1e3))
 
-    def _flush_series(self) -> None:
-        s = self._series
-        if not s.steps:
+    def _flush(self) -> None:
+        """Send the buffered steps, one ``send_columns`` per entity."""
+        b = self._buf
+        if not b.steps:
             return
         index = [
-            rr.TimeColumn("step", sequence=np.asarray(s.steps)),
-            rr.TimeColumn("time", duration=np.asarray(s.times_s)),
+            rr.TimeColumn("step", sequence=np.asarray(b.steps)),
+            rr.TimeColumn("time", duration=np.asarray(b.times_s)),
         ]
-        for name, values in s.values.items():
-            self.rec.send_columns(
+        send = self.rec.send_columns
+        chi2_index = [
+            rr.TimeColumn("step", sequence=np.asarray(b.chi2_steps, dtype=np.int64)),
+            rr.TimeColumn("time", duration=np.asarray(b.chi2_times_s, dtype=float)),
+        ]
+        for name, values in b.series.items():
+            if name == "residual_chi2_per_dof" and not values:
+                continue
+            send(
                 f"{SERIES}/{name}",
-                indexes=index,
+                indexes=chi2_index if name == "residual_chi2_per_dof" else index,
                 columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
             )
-        self._series = _SeriesBuffer()
+        for entity, points in ((RECEIVER, b.receiver), (TRUE_RECEIVER, b.true_receiver)):
+            cols = rr.Points3D.columns(positions=np.concatenate(points)).partition(
+                [len(q) for q in points]
+            )
+            send(entity, indexes=index, columns=cols)
+        lengths = [len(c) for c in b.covariance]
+        flat = [c for step in b.covariance for c in step]
+        if self.dim == 2:
+            cols = rr.LineStrips3D.columns(strips=_strip_array(flat, 65)).partition(lengths)
+        else:
+            cols = rr.Ellipsoids3D.columns(
+                centers=np.array([c[0] for c in flat]).reshape(-1, 3),
+                half_sizes=np.array([c[1] for c in flat]).reshape(-1, 3),
+                quaternions=np.array([c[2] for c in flat]).reshape(-1, 4),
+            ).partition(lengths)
+        send(RECEIVER_COVARIANCE, indexes=index, columns=cols)
+        flat = np.concatenate(b.true_paths)
+        cols = rr.LineStrips3D.columns(strips=flat).partition([len(x) for x in b.true_paths])
+        send(TRUE_PATHS, indexes=index, columns=cols)
+        strips, ids, counts = self._rays(b)
+        cols = rr.LineStrips3D.columns(strips=strips, class_ids=ids).partition(counts)
+        send(PATHS, indexes=index, columns=cols)
+        self._buf = _StepBuffer()
 
     # ----------------------------------------------------------------- other estimators, events
     def log_estimate(
@@ -417,7 +540,9 @@ class RerunSink:
         p = np.asarray(position_m, dtype=float)
         self.rec.log(entity, rr.Points3D(_xyz(p), radii=0.07, labels=[name]))
         if covariance_m2 is not None:
-            self._log_covariance(f"{entity}/covariance", p, np.asarray(covariance_m2), (0, 0, 0))
+            self._log_covariances(
+                f"{entity}/covariance", [p], [np.asarray(covariance_m2, float)], (0, 0, 0)
+            )
 
     def event(self, step: int, text: str, level: str = "INFO") -> None:
         """One line in the event log (``level``: rerun's TextLog levels, e.g. INFO, WARN)."""
@@ -425,34 +550,42 @@ class RerunSink:
         self.rec.log(EVENTS, rr.TextLog(text, level=level))
 
     # ----------------------------------------------------------------- the map
-    def _log_map(self, pipeline: Pipeline, static: bool = False) -> None:
+    def _log_map(self, pipeline: Pipeline) -> None:
+        from fgslam.graph.backend import value_of
+
         backend, builder = pipeline.backend, pipeline.builder
-        vas, labels = [], []
+        # One estimate of everything (per-key accessors would recompute it per plane in 3D).
+        isam = getattr(backend, "isam", None)
+        values = isam.calculateEstimate() if isam is not None else backend.values
+        va_position, labels = {}, []
         for state in builder.landmarks.values():
-            v = backend.estimate(state.key)
-            if v is None:
-                continue
-            vas.append(pose_position(v))
-            labels.append(K.label(state.key))
-        if vas:
+            v = value_of(values, state.key, self.dim)
+            if v is not None:
+                va_position[state.key] = pose_position(v)
+                labels.append(K.label(state.key))
+        if va_position:
             self.rec.log(
                 VIRTUAL_ANCHORS,
-                rr.Points3D(_xyz(np.stack(vas)), colors=_MAP_COLOR, radii=0.07, labels=labels),
-                static=static,
+                rr.Points3D(
+                    _xyz(np.stack(list(va_position.values()))),
+                    colors=_MAP_COLOR,
+                    radii=0.07,
+                    labels=labels,
+                ),
             )
         planes = {}
         for fid, key in builder.plane_keys.items():
-            value = backend.estimate(key)
+            value = value_of(values, key, self.dim)
             if value is not None:
                 planes[fid] = plane_normal_offset(value)
-        self._update_points_of_reflection(pipeline, planes)
-        self._log_planes(planes, static)
+        self._update_points_of_reflection(builder, planes, va_position)
+        self._log_planes(planes, cloud=(self._map_updates % CLOUD_EVERY_MAPS) == 0)
+        self._map_updates += 1
 
-    def _update_points_of_reflection(self, pipeline: Pipeline, planes: dict) -> None:
+    def _update_points_of_reflection(self, builder, planes: dict, va_position: dict) -> None:
         """PoRs of the single-bounce paths seen since the last map update (online estimates)."""
         from fgslam.extents import segment_plane_point
 
-        builder, backend = pipeline.builder, pipeline.backend
         obs = builder.observations
         for k, _r, lm in obs[self._por_done :]:
             faces = lm[1]
@@ -460,26 +593,23 @@ class RerunSink:
             if len(faces) != 1 or state is None or faces[0] not in planes:
                 continue
             x = self._online[k]
-            v = backend.estimate(state.key)
+            v = va_position.get(state.key)
             if v is None or not np.all(np.isfinite(x)):
                 continue
             n, d = planes[faces[0]]
-            point = segment_plane_point(x, pose_position(v), n, d)
+            point = segment_plane_point(x, v, n, d)
             if point is not None:
                 self._por_points.append(point)
                 self._por_planes.append(faces[0])
         self._por_done = len(obs)
 
-    def _log_planes(self, planes: dict, static: bool) -> None:
+    def _log_planes(self, planes: dict, cloud: bool) -> None:
         if not self._por_points:
             return
         pts = np.stack(self._por_points)
         ids = np.asarray(self._por_planes)
-        self.rec.log(
-            POINTS_OF_REFLECTION,
-            rr.Points3D(_xyz(pts), class_ids=ids, radii=0.03),
-            static=static,
-        )
+        if cloud:
+            self.rec.log(POINTS_OF_REFLECTION, rr.Points3D(_xyz(pts), class_ids=ids, radii=0.03))
         strips, labels = [], []
         for fid, (n, d) in planes.items():
             mine = pts[ids == fid]
@@ -491,13 +621,12 @@ class RerunSink:
             self.rec.log(
                 PLANES,
                 rr.LineStrips3D(strips, colors=_MAP_COLOR, radii=0.03, labels=labels),
-                static=static,
             )
 
     # ----------------------------------------------------------------- the end
     def finish(self, result: SolveResult, metrics: dict[str, Any] | None) -> None:
         """The final estimate: smoothed trajectory, map with covariances, metrics; flushes."""
-        self._flush_series()
+        self._flush()
         last = self.data.num_snapshots - 1
         self.rec.set_time("step", sequence=max(last, 0))
         self.rec.set_time("time", duration=float(self.data.times_s[-1]) if last >= 0 else 0.0)
@@ -520,10 +649,10 @@ class RerunSink:
         self.rec.flush()
 
     def _log_final_map(self, result: SolveResult) -> None:
-        from fgslam.extents import estimated_planes, plane_extents, points_of_reflection
+        from fgslam.extents import map_geometry, plane_extents
 
         b = result.builder
-        vas, labels = [], []
+        vas, labels, centers, covs = [], [], [], []
         for state in b.landmarks.values():
             if not result.values.exists(state.key):
                 continue
@@ -539,19 +668,17 @@ class RerunSink:
             if cov is not None:
                 R = pose_rotation(pose)
                 block = cov[:2, :2] if self.dim == 2 else cov[3:, 3:]
-                self._log_covariance(
-                    f"{VIRTUAL_ANCHOR_COVARIANCES}/{K.label(state.key)}",
-                    p,
-                    R @ block @ R.T,
-                    _MAP_COLOR,
-                )
+                world = R @ block @ R.T
+                if np.all(np.isfinite(world)):
+                    centers.append(p)
+                    covs.append(world)
+        self._log_covariances(VIRTUAL_ANCHOR_COVARIANCES, centers, covs, _MAP_COLOR)
         if vas:
             self.rec.log(
                 VIRTUAL_ANCHORS,
                 rr.Points3D(_xyz(np.stack(vas)), colors=_MAP_COLOR, radii=0.07, labels=labels),
             )
-        planes = estimated_planes(result)
-        por = points_of_reflection(result, planes)
+        planes, por = map_geometry(result)
         if len(por.point_m):
             self.rec.log(
                 POINTS_OF_REFLECTION,
@@ -572,6 +699,18 @@ class RerunSink:
             self.rec.log(
                 PLANES, rr.LineStrips3D(strips, colors=_MAP_COLOR, radii=0.03, labels=labels)
             )
+
+
+def _xyz_strips(strips: np.ndarray) -> np.ndarray:
+    """Strips ``[N, L, D]`` as ``[N, L, 3]`` (2D at z = 0)."""
+    if strips.shape[-1] == 3:
+        return strips
+    return np.concatenate([strips, np.zeros((*strips.shape[:-1], 1))], axis=-1)
+
+
+def _strip_array(strips: list[np.ndarray], points: int) -> np.ndarray:
+    """Strips of one length as one ``[N, points, 3]`` array (also when there are none)."""
+    return np.stack(strips) if strips else np.zeros((0, points, 3))
 
 
 def _plane_outline(points_m: np.ndarray, normal: np.ndarray, offset_m: float, dim: int):
@@ -633,8 +772,8 @@ def file_recording(path: str | Path, dimension: int) -> rr.RecordingStream:
 @dataclass
 class EntitySummary:
     path: str
-    rows: int
-    static: bool
+    rows: int  # temporal rows (one per step an entity was logged at)
+    static: bool  # nothing but static data
     components: list[str]
 
 
@@ -681,8 +820,12 @@ def read_recording(path: str | Path) -> Review:
             continue
         batch = chunk.to_record_batch()
         columns = [c for c in batch.schema.names if ":" in c]
-        e = entities.setdefault(name, EntitySummary(name, 0, chunk.is_static, []))
-        e.rows += chunk.num_rows
+        e = entities.setdefault(name, EntitySummary(name, 0, True, []))
+        # Static only if every chunk is (a per-step entity has its style logged static once);
+        # rows count the temporal ones.
+        e.static = e.static and chunk.is_static
+        if not chunk.is_static:
+            e.rows += chunk.num_rows
         e.components = sorted(set(e.components) | set(columns))
         step = batch.column("step").to_pylist() if "step" in batch.schema.names else None
         if step is not None:
