@@ -13,6 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
+from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
 from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
@@ -44,22 +45,30 @@ class Pipeline:
     def __init__(
         self,
         data: ChannelData,
-        association: Association,
+        association: Association | None,
         options: GraphOptions,
         known_planes: PlaneTable | None = None,
         sink: Sink | None = None,
+        frontend: FrontEndOptions | None = None,
     ) -> None:
+        """``association=None``: the paths are unlabeled and the front end associates them
+        online (with ``frontend`` options); otherwise the given association is used."""
         self.data = data
-        self.association = association
-        self.builder = GraphBuilder(data, association, options, known_planes)
+        self.association = (
+            association if association is not None else empty_association(len(data.paths))
+        )
+        self.builder = GraphBuilder(data, self.association, options, known_planes)
+        self.frontend = FrontEnd(self.builder, frontend) if association is None else None
         self.backend = get_backend(self.builder)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)
 
     def step(self, snapshot: Snapshot) -> None:
         t0 = time.perf_counter()
-        # Predict, associate and add factors: the builder predicts the pose from the previous
-        # estimate (and odometry), takes the given association, and creates or extends landmarks.
+        # Predict and associate: the front end labels the snapshot's paths (or they came
+        # labelled). Add factors: the builder initializes the pose and new landmarks.
+        if self.frontend is not None:
+            self.frontend.associate(snapshot.index, self.backend)
         # Update: one iSAM2 step (the batch backend solves at the end).
         self.backend.step(snapshot.index)
         self.step_times_s[snapshot.index] = time.perf_counter() - t0
@@ -87,12 +96,15 @@ class Pipeline:
 
 def solve(
     data: ChannelData,
-    association: Association,
+    association: Association | None,
     options: GraphOptions,
     known_planes: PlaneTable | None = None,
     progress: bool = False,
     marginals: bool = True,
     sink: Sink | None = None,
+    frontend: FrontEndOptions | None = None,
 ) -> SolveResult:
-    """Run the pipeline over all snapshots with the solver ``options`` choose."""
-    return Pipeline(data, association, options, known_planes, sink).run(progress, marginals)
+    """Run the pipeline over all snapshots with the solver ``options`` choose
+    (``association=None``: the front end associates the unlabeled paths)."""
+    pipeline = Pipeline(data, association, options, known_planes, sink, frontend)
+    return pipeline.run(progress, marginals)

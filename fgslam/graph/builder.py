@@ -42,12 +42,14 @@ from fgslam.graph.values import (
     Pose,
     bisector_plane,
     direction_from_angles,
+    double_reflect_anchor,
     get_plane,
     get_pose,
     make_plane,
     make_pose,
     pose_position,
     pose_rotation,
+    reflect_anchor,
 )
 from fgslam.types import ChannelData, PlaneTable, wrap_angle
 
@@ -133,6 +135,10 @@ class GraphBuilder:
         self.retired_before = 0
         #: Every path that entered the graph: (snapshot, row of data.paths, landmark).
         self.observations: list[tuple[int, int, Landmark]] = []
+        #: Initial values a front end may supply: a pose per snapshot, a position per new
+        #: landmark (used once, when the landmark is created).
+        self.pose_hints: dict[int, Pose] = {}
+        self.landmark_hints: dict[Landmark, np.ndarray] = {}
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
         }
@@ -246,6 +252,9 @@ class GraphBuilder:
         return SnapshotFactors(g, v, used, skipped)
 
     def _initial_pose(self, k: int, rows: range, estimate: Estimate) -> Pose:
+        hint = self.pose_hints.pop(k, None)
+        if hint is not None:
+            return hint
         data = self.data
         prev = estimate(K.X(k - 1)) if k > 0 else None
         if prev is not None and data.odometry is not None:
@@ -385,9 +394,9 @@ class GraphBuilder:
             planes = [get_plane(out, self.plane_keys[f], self.dim) for f in lm[1]]
             anchor = self._anchor_pose[lm[0]]
             if len(planes) == 1:
-                va = _reflect(anchor, planes[0], self.dim)
+                va = reflect_anchor(anchor, planes[0], self.dim)
             else:
-                va = _double_reflect(anchor, planes[0], planes[1], self.dim)
+                va = double_reflect_anchor(anchor, planes[0], planes[1], self.dim)
                 if lm in mean:
                     va = _with_position(va, mean[lm])
             out.update(state.key, va)
@@ -431,7 +440,9 @@ class GraphBuilder:
         state = self.landmarks.get(lm)
         if state is not None:
             return state.key
-        init = self._va_from_path(pose, r)
+        init = self.landmark_hints.pop(lm, None)
+        if init is None:
+            init = self._va_from_path(pose, r)
         if len(faces) == 2:
             return self._double_bounce(lm, init, g, v, estimate)
         if init is not None or self._plane_value(faces[0], v, estimate) is not None:
@@ -512,7 +523,7 @@ class GraphBuilder:
                     pkey, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
                 )
             )
-        return self._add_virtual_anchor(lm, _reflect(anchor, plane, self.dim), [fid], g, v)
+        return self._add_virtual_anchor(lm, reflect_anchor(anchor, plane, self.dim), [fid], g, v)
 
     def _double_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int | None:
         """A second-order virtual anchor off two planes already in the graph.
@@ -526,7 +537,7 @@ class GraphBuilder:
         pa, pb = self._plane_value(fa, v, estimate), self._plane_value(fb, v, estimate)
         if pa is None or pb is None:
             return None  # waits until both planes are in the graph
-        va = _double_reflect(self._anchor_pose[anchor_id], pa, pb, self.dim)
+        va = double_reflect_anchor(self._anchor_pose[anchor_id], pa, pb, self.dim)
         if va_pos is not None:
             va = _with_position(va, va_pos)
         return self._add_virtual_anchor(lm, va, [fa, fb], g, v)
@@ -705,15 +716,3 @@ def _with_position(pose: Pose, position_m: np.ndarray) -> Pose:
     if isinstance(pose, gtsam.Pose2):
         return gtsam.Pose2(float(position_m[0]), float(position_m[1]), pose.theta())
     return gtsam.Pose3(pose.rotation(), np.asarray(position_m, dtype=float))
-
-
-def _reflect(anchor: Pose, plane, dim: int) -> Pose:
-    if dim == 2:
-        return mirror_factors.reflect_pose_2d(anchor, plane)
-    return mirror_factors.reflect_pose_3d(anchor, plane)
-
-
-def _double_reflect(anchor: Pose, plane_a, plane_b, dim: int) -> Pose:
-    if dim == 2:
-        return mirror_factors.double_reflect_pose_2d(anchor, plane_a, plane_b)
-    return mirror_factors.double_reflect_pose_3d(anchor, plane_a, plane_b)

@@ -81,3 +81,19 @@ def direction_from_angles(az_rad: float, el_rad: float, dimension: int) -> np.nd
     if dimension == 2:
         return np.array([np.cos(az_rad), np.sin(az_rad)])
     return models.direction_from_azel(az_rad, el_rad)
+
+
+def reflect_anchor(anchor: Pose, plane: PlaneValue, dimension: int) -> Pose:
+    """The first-order virtual anchor (mirrored pose) of an anchor pose across a plane."""
+    if dimension == 2:
+        return mirror.reflect_pose_2d(anchor, plane)
+    return mirror.reflect_pose_3d(anchor, plane)
+
+
+def double_reflect_anchor(
+    anchor: Pose, plane_a: PlaneValue, plane_b: PlaneValue, dimension: int
+) -> Pose:
+    """The second-order virtual anchor of an anchor pose: across ``plane_a``, then ``plane_b``."""
+    if dimension == 2:
+        return mirror.double_reflect_pose_2d(anchor, plane_a, plane_b)
+    return mirror.double_reflect_pose_3d(anchor, plane_a, plane_b)

@@ -1,0 +1,86 @@
+"""How well an estimated association matches the simulator's labels.
+
+Estimated walls carry the front end's own face ids, so they are first mapped to true faces: each
+estimated face goes to the true face most of its first-order paths (of any anchor) bounced off.
+A path then counts as correctly associated when its estimated landmark, with faces mapped, is its
+true landmark (same anchor, same faces in order; the LoS as the LoS); a clutter path is correct
+when left unassociated.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from fgslam.graph.association import Association
+from fgslam.types import PathLabels
+
+
+@dataclass
+class AssociationScore:
+    #: Of the paths the front end associated, the fraction associated with their true landmark.
+    precision: float
+    #: Of the paths that came from a landmark (not clutter), the fraction associated correctly.
+    recall: float
+    associated: int
+    correct: int
+    true_paths: int
+    clutter_associated: int
+    #: Estimated face id -> true face id (-1: no first-order path to tell).
+    face_map: dict[int, int]
+
+    def to_dict(self) -> dict:
+        return {
+            "association_precision": self.precision,
+            "association_recall": self.recall,
+            "associated_paths": self.associated,
+            "correctly_associated_paths": self.correct,
+            "true_paths": self.true_paths,
+            "clutter_paths_associated": self.clutter_associated,
+        }
+
+
+def face_mapping(estimated: Association, labels: PathLabels) -> dict[int, int]:
+    """Estimated face id → true face id: by majority of the first-order paths, and for a face
+    no first-order path used, of the bounces at the same place of second-order paths."""
+    first: dict[int, Counter] = {}
+    second: dict[int, Counter] = {}
+    same_order = (estimated.order == labels.order) & (estimated.order >= 1)
+    for i in np.flatnonzero(same_order):
+        o = int(estimated.order[i])
+        for j in range(o):
+            votes = first if o == 1 else second
+            votes.setdefault(int(estimated.faces[i, j]), Counter())[int(labels.faces[i, j])] += 1
+    out = {f: c.most_common(1)[0][0] for f, c in second.items()}
+    out.update({f: c.most_common(1)[0][0] for f, c in first.items()})
+    for f in np.unique(estimated.faces[estimated.faces >= 0]):
+        out.setdefault(int(f), -1)
+    return out
+
+
+def score_association(estimated: Association, labels: PathLabels) -> AssociationScore:
+    """Precision and recall of ``estimated`` against the simulator's ``labels`` (row-aligned)."""
+    fmap = face_mapping(estimated, labels)
+    eo, to = estimated.order, labels.order.astype(np.int64)
+    mapped = np.vectorize(lambda f: fmap.get(int(f), -2) if f >= 0 else -1, otypes=[np.int64])(
+        estimated.faces
+    )
+    same_faces = np.ones(len(eo), dtype=bool)
+    for j in range(2):
+        use = eo > j
+        same_faces &= ~use | (mapped[:, j] == labels.faces[:, j])
+    associated = eo >= 0
+    correct = associated & (eo == to) & same_faces
+    true_paths = to >= 0
+    n_assoc = int(associated.sum())
+    return AssociationScore(
+        precision=float(correct.sum() / n_assoc) if n_assoc else float("nan"),
+        recall=float(correct[true_paths].sum() / true_paths.sum()) if true_paths.any() else 1.0,
+        associated=n_assoc,
+        correct=int(correct.sum()),
+        true_paths=int(true_paths.sum()),
+        clutter_associated=int((associated & ~true_paths).sum()),
+        face_map=fmap,
+    )

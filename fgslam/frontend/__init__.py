@@ -1,0 +1,5 @@
+"""The front end: data association and the landmark life cycle for unlabeled paths."""
+
+from fgslam.frontend.frontend import FrontEnd, FrontEndOptions, FrontEndStats, empty_association
+
+__all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]

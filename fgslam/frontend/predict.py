@@ -1,0 +1,125 @@
+"""Predicted measurements of candidate landmarks, their Jacobians, and path measurement vectors.
+
+A candidate is an (image of an) anchor that a path may come from: the anchor itself (LoS), a
+virtual anchor in the graph, or one the current planes predict (a first-order image of a plane
+another anchor found, a second-order image of a pair of planes). Its predicted measurement at a
+receiver pose is what GTSAM's built-in factors measure (``fgslam.factors.models``, one
+implementation shared with the factors and the bound):
+
+- 2D: ``z = [AoA az, range, AoD az]`` (m = 3);
+- 3D: ``z = [AoA az, AoA el, range, AoD az, AoD el]`` (m = 5).
+
+Jacobians are w.r.t. the receiver pose tangent (Pose2 ``[dx, dy, dθ]`` body, Pose3 ``[ω, v]``)
+and the candidate's pose tangent (a virtual anchor is a pose with the mirrored anchor frame).
+A path row's measurement vector has NaN where a quantity was not measured; residuals wrap angles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.factors import models
+from fgslam.factors.lie import point_jacobian_to_pose2, point_jacobian_to_pose3, wrap_angle
+from fgslam.types import PathTable
+
+
+def measurement_dim(dim: int) -> int:
+    return 3 if dim == 2 else 5
+
+
+def angle_mask(dim: int) -> np.ndarray:
+    """``[m]``: which components of ``z`` are angles (wrapped in residuals)."""
+    return np.array([True, False, True]) if dim == 2 else np.array([True, True, False, True, True])
+
+
+@dataclass
+class Candidates:
+    """``C`` candidate landmarks of one anchor set, as arrays.
+
+    ``position_m [C, D]`` and ``rotation [C, D, D]`` of each (virtual) anchor pose, ``order [C]``
+    (0 LoS, 1, 2), ``anchor [C]`` anchor id, ``faces [C, 2]`` (-1 padded), ``cov [C, n, n]`` the
+    candidate pose's tangent covariance (n = 3 or 6), ``in_graph [C]`` whether it is a variable
+    already (else a prediction of the planes).
+    """
+
+    position_m: np.ndarray
+    rotation: np.ndarray
+    order: np.ndarray
+    anchor: np.ndarray
+    faces: np.ndarray
+    cov: np.ndarray
+    in_graph: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.order.shape[0])
+
+    def landmark(self, c: int) -> tuple[int, tuple[int, ...]]:
+        o = int(self.order[c])
+        return int(self.anchor[c]), tuple(int(f) for f in self.faces[c, :o])
+
+
+def _pose2_array(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    theta = np.arctan2(rotation[..., 1, 0], rotation[..., 0, 0])
+    return np.concatenate([position, theta[..., None]], axis=-1)
+
+
+def predict(
+    rx_position_m: np.ndarray, rx_rotation: np.ndarray, cand: Candidates
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predicted ``z [C, m]``, ``H_rx [C, m, n]`` (receiver tangent) and ``H_c [C, m, n]``
+    (candidate tangent) of every candidate seen from one receiver pose."""
+    dim = rx_position_m.shape[-1]
+    C = len(cand)
+    if dim == 2:
+        rx = np.broadcast_to(_pose2_array(rx_position_m, rx_rotation), (C, 3))
+        va = _pose2_array(cand.position_m, cand.rotation)
+        az, Hx_az, Hp_az = models.aoa_2d(rx, cand.position_m)
+        rng, Hx_r, Hp_r = models.range_2d(rx, cand.position_m)
+        aod, Hv_aod, Hx_aod_point = models.aod_2d(va, rx[:, :2], cand.order)
+        theta_rx = rx[:, 2]
+        Hc_az = point_jacobian_to_pose2(Hp_az, va[:, 2])
+        Hc_r = point_jacobian_to_pose2(Hp_r, va[:, 2])
+        Hx_aod = point_jacobian_to_pose2(Hx_aod_point, theta_rx)
+        z = np.stack([az, rng, aod], axis=-1)
+        H_rx = np.concatenate([Hx_az, Hx_r, Hx_aod], axis=-2)
+        H_c = np.concatenate([Hc_az, Hc_r, Hv_aod], axis=-2)
+        return z, H_rx, H_c
+    R_rx = np.broadcast_to(rx_rotation, (C, 3, 3))
+    t_rx = np.broadcast_to(rx_position_m, (C, 3))
+    azel, Hx_a, Hp_a = models.aoa_3d((R_rx, t_rx), cand.position_m)
+    rng, Hx_r, Hp_r = models.range_3d((R_rx, t_rx), cand.position_m)
+    aod, Hv_d, Hx_d_point = models.aod_3d((cand.rotation, cand.position_m), t_rx, cand.order)
+    Hc_a = point_jacobian_to_pose3(Hp_a, cand.rotation)
+    Hc_r = point_jacobian_to_pose3(Hp_r, cand.rotation)
+    Hx_d = point_jacobian_to_pose3(Hx_d_point, R_rx)
+    z = np.concatenate([azel, rng[:, None], aod], axis=-1)
+    H_rx = np.concatenate([Hx_a, Hx_r, Hx_d], axis=-2)
+    H_c = np.concatenate([Hc_a, Hc_r, Hv_d], axis=-2)
+    return z, H_rx, H_c
+
+
+def path_measurements(paths: PathTable, rows: np.ndarray, dim: int) -> np.ndarray:
+    """Measurement vectors ``[P, m]`` of path rows (NaN where not measured)."""
+    rng = paths.toa_s[rows] * SPEED_OF_LIGHT_M_S
+    if dim == 2:
+        return np.stack([paths.aoa_az_rad[rows], rng, paths.aod_az_rad[rows]], axis=-1)
+    return np.stack(
+        [
+            paths.aoa_az_rad[rows],
+            paths.aoa_el_rad[rows],
+            rng,
+            paths.aod_az_rad[rows],
+            paths.aod_el_rad[rows],
+        ],
+        axis=-1,
+    )
+
+
+def residuals(z_meas: np.ndarray, z_pred: np.ndarray, dim: int) -> np.ndarray:
+    """``z_meas − z_pred`` with angles wrapped, broadcast (NaN stays NaN)."""
+    e = np.asarray(z_meas, float) - np.asarray(z_pred, float)
+    ang = angle_mask(dim)
+    return np.where(ang, wrap_angle(e), e)

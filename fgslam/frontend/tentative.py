@@ -1,0 +1,101 @@
+"""Tentative virtual anchors: unexplained paths waiting to be confirmed as a new wall.
+
+A path no landmark explains gives, from the localized receiver, its AoA and its ToA, a
+virtual-anchor position (thesis eq. 5.4) with a covariance from the angle and range noise and the
+receiver's own uncertainty. Positions of the same anchor that agree (χ² gate) are fused into one
+tentative (information-weighted mean). A tentative seen in ``confirm_hits`` snapshots within
+``confirm_window`` is confirmed; one not seen for ``confirm_window`` snapshots is dropped, so a
+phantom repeated in a few snapshots, or scattered clutter, never becomes a wall.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+
+@dataclass(eq=False)
+class Tentative:
+    anchor_id: int
+    mean_m: np.ndarray  # [D]
+    info: np.ndarray  # [D, D] information (inverse covariance) of the mean
+    first_seen: int
+    last_seen: int
+    hits: int = 1
+    #: (snapshot, path row) of every path fused into it.
+    rows: list[tuple[int, int]] = field(default_factory=list)
+    #: Receiver positions [m] of those paths (to check they lie on the anchor's side of the wall).
+    receivers_m: list[np.ndarray] = field(default_factory=list)
+
+    @property
+    def cov(self) -> np.ndarray:
+        return np.linalg.inv(self.info)
+
+
+class TentativeSet:
+    """All tentatives, per anchor."""
+
+    def __init__(self, confirm_hits: int, confirm_window: int, gate_probability: float) -> None:
+        self.confirm_hits = confirm_hits
+        self.confirm_window = confirm_window
+        self.items: list[Tentative] = []
+        self._gate_probability = gate_probability
+
+    def update(
+        self,
+        k: int,
+        anchor_id: int,
+        points_m: np.ndarray,
+        covs: np.ndarray,
+        rows: np.ndarray,
+        receiver_m: np.ndarray,
+    ) -> list[Tentative]:
+        """Fuse this snapshot's unexplained virtual-anchor points ``[N, D]`` (covariances
+        ``[N, D, D]``, path rows ``[N]``) of one anchor; returns the tentatives confirmed now
+        (removed from the set)."""
+        mine = [t for t in self.items if t.anchor_id == anchor_id]
+        n = len(points_m)
+        matched = np.full(n, -1)
+        if mine and n:
+            dim = points_m.shape[1]
+            gate = chi2.ppf(self._gate_probability, dim)
+            cost = np.full((n, len(mine)), 1e12)
+            for j, t in enumerate(mine):
+                S = covs + t.cov[None]
+                e = points_m - t.mean_m[None]
+                d2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(S), e)
+                cost[:, j] = np.where(d2 <= gate, d2, 1e12)
+            r_idx, c_idx = linear_sum_assignment(cost)
+            for r, c in zip(r_idx, c_idx, strict=True):
+                if cost[r, c] < 1e12:
+                    matched[r] = c
+        confirmed = []
+        for i in range(n):
+            info_i = np.linalg.inv(covs[i])
+            if matched[i] >= 0:
+                t = mine[matched[i]]
+                info = t.info + info_i
+                t.mean_m = np.linalg.solve(info, t.info @ t.mean_m + info_i @ points_m[i])
+                t.info = info
+                if t.last_seen != k:
+                    t.hits += 1
+                t.last_seen = k
+            else:
+                t = Tentative(anchor_id, points_m[i].copy(), info_i, k, k)
+                self.items.append(t)
+            t.rows.append((k, int(rows[i])))
+            t.receivers_m.append(np.asarray(receiver_m, float).copy())
+            if t.hits >= self.confirm_hits and all(t is not c for c in confirmed):
+                confirmed.append(t)
+        self.items = [t for t in self.items if all(t is not c for c in confirmed)]
+        return confirmed
+
+    def prune(self, k: int) -> int:
+        """Drop tentatives unseen for a whole window; returns how many were dropped."""
+        keep = [t for t in self.items if k - t.last_seen < self.confirm_window]
+        dropped = len(self.items) - len(keep)
+        self.items = keep
+        return dropped

@@ -1,0 +1,114 @@
+"""The front end on unlabeled paths: assignment, tentatives, scores, robustness."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fgslam.eval.association import score_association
+from fgslam.frontend import FrontEndOptions
+from fgslam.frontend.assign import INFEASIBLE, assign, pair_costs
+from fgslam.frontend.tentative import TentativeSet
+from fgslam.graph.association import association_from_labels
+from fgslam.graph.options import GraphOptions
+from fgslam.pipeline import Pipeline
+from fgslam.scenario import load_scenario
+from fgslam.sim import simulate
+from fgslam.types import ChannelData
+
+SHORT = ["trajectory.speed_m_s=1.5"]
+
+
+def test_assignment_is_the_global_optimum_and_respects_the_gate() -> None:
+    cost = np.array([[1.0, 2.0, INFEASIBLE], [1.5, 10.0, INFEASIBLE], [INFEASIBLE] * 3])
+    out = assign(cost, np.full(3, 100.0))
+    # Greedy would give path 0 candidate 0 (1.0) and path 1 candidate 1 (10.0): 11.0 in all;
+    # the optimum is 2.0 + 1.5.
+    assert out.tolist() == [1, 0, -1]
+    # Leaving a path unexplained is cheaper than a pair dearer than that.
+    assert assign(np.array([[5.0]]), np.array([4.0])).tolist() == [-1]
+
+
+def test_pair_costs_are_mahalanobis_distances_with_wrapped_angles() -> None:
+    z_meas = np.array([[np.pi - 0.01, 5.0, np.nan]])  # the AoD was not measured
+    z_pred = np.array([[-np.pi + 0.01, 5.3, 0.0]])
+    H = np.zeros((1, 3, 3))
+    R = np.array([0.01**2, 0.1**2, 0.01**2])
+    cost, d2, gate = pair_costs(z_meas, z_pred, H, H, np.eye(3), np.zeros((1, 3, 3)), R, 2, 0.9999)
+    expected = (0.02 / 0.01) ** 2 + (0.3 / 0.1) ** 2
+    assert d2[0, 0] == pytest.approx(expected)
+    assert gate[0] > expected and cost[0, 0] < INFEASIBLE
+    _, _, gate_tight = pair_costs(z_meas, z_pred, H, H, np.eye(3), np.zeros((1, 3, 3)), R, 2, 0.9)
+    cost_tight, _, _ = pair_costs(z_meas, z_pred, H, H, np.eye(3), np.zeros((1, 3, 3)), R, 2, 0.9)
+    assert gate_tight[0] < expected and cost_tight[0, 0] == INFEASIBLE
+
+
+def test_a_phantom_seen_twice_is_not_confirmed_and_is_dropped() -> None:
+    ts = TentativeSet(confirm_hits=3, confirm_window=4, gate_probability=0.999)
+    cov = np.eye(2)[None] * 0.01
+    for k in (0, 1):
+        assert ts.update(k, 0, np.array([[3.0, 4.0]]), cov, np.array([k]), np.zeros(2)) == []
+    assert len(ts.items) == 1
+    assert ts.prune(10) == 1 and ts.items == []
+    # The same point three times is confirmed, with the mean of what was fused.
+    for k in (0, 1):
+        ts.update(k, 0, np.array([[3.0, 4.0 + 0.01 * k]]), cov, np.array([k]), np.zeros(2))
+    confirmed = ts.update(2, 0, np.array([[3.0, 4.02]]), cov, np.array([2]), np.zeros(2))
+    assert len(confirmed) == 1 and confirmed[0].hits == 3
+    np.testing.assert_allclose(confirmed[0].mean_m, [3.0, 4.01])
+    # Another anchor's point never fuses with this anchor's tentative.
+    ts.update(0, 0, np.array([[1.0, 1.0]]), cov, np.array([0]), np.zeros(2))
+    ts.update(1, 1, np.array([[1.0, 1.0]]), cov, np.array([1]), np.zeros(2))
+    assert sorted(t.anchor_id for t in ts.items) == [0, 1]
+
+
+def test_labels_score_perfectly() -> None:
+    _, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
+    score = score_association(association_from_labels(truth), truth.labels)
+    assert score.precision == 1.0 and score.recall == 1.0
+
+
+def test_the_front_end_runs_on_unlabeled_data_deterministically() -> None:
+    data, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
+    runs = []
+    for _ in range(2):
+        p = Pipeline(data, None, GraphOptions())
+        res = p.run(marginals=False)
+        runs.append((p.association.order.copy(), res.positions_m()))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    score = score_association(p.association, truth.labels)
+    # The LoS of every snapshot is found (it localizes the receiver).
+    los = truth.labels.order == 0
+    assert np.mean(p.association.order[los] == 0) > 0.9
+    assert score.associated > 0
+
+
+def _drop_rows(data: ChannelData, truth, keep: np.ndarray):
+    paths = data.paths.take(np.flatnonzero(keep))
+    labels = truth.labels.take(np.flatnonzero(keep))
+    return dataclasses.replace(data, paths=paths), dataclasses.replace(truth, labels=labels)
+
+
+def test_empty_and_all_clutter_snapshots_do_not_break_it() -> None:
+    sc = load_scenario("mosaic-room-2d", [*SHORT, "radio.clutter.mean_per_anchor=2"])
+    data, truth = simulate(sc)
+    snap = data.paths.snapshot
+    keep = (snap != 5) & ((snap != 8) | (truth.labels.order < 0))  # 5 empty, 8 only clutter
+    data, truth = _drop_rows(data, truth, keep)
+    assert data.rows_of(5).stop == data.rows_of(5).start
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    assert np.all(np.isfinite(res.positions_m()))
+    assert len(p.frontend.stats.landmarks) == data.num_snapshots
+
+
+def test_front_end_options_are_checked() -> None:
+    from fgslam.errors import FgslamError
+
+    with pytest.raises(FgslamError, match="gate_probability"):
+        FrontEndOptions(gate_probability=1.5)
+    with pytest.raises(FgslamError, match="confirm"):
+        FrontEndOptions(confirm_hits=0)
