@@ -91,7 +91,7 @@ RAY_LENGTH_WITHOUT_TOA_M = 3.0
 #: Series are sent every this many steps (and at the end).
 FLUSH_EVERY = 50
 #: The map (virtual anchors, planes, points of reflection) is re-logged every this many steps.
-MAP_EVERY = 20
+MAP_EVERY = 25
 #: The whole cloud of points of reflection (which grows with the run) is re-sent every this many
 #: map updates; the final one is in the recording at the end.
 CLOUD_EVERY_MAPS = 5
@@ -186,7 +186,6 @@ class _StepBuffer:
     true_paths: list[np.ndarray] = field(default_factory=list)  # [n_i, 4, 3] per step
     #: (position [D], rotation [D, D]) of the estimated receiver per step, or None.
     poses: list = field(default_factory=list)
-    used_rows: list[np.ndarray] = field(default_factory=list)
 
 
 class RerunSink:
@@ -226,6 +225,7 @@ class RerunSink:
         self._anchor_m = {a.id: np.asarray(a.position_m, float) for a in data.anchors}
         self._map_updates = 0
         self._order = np.full(len(data.paths), -1)
+        self._used = np.zeros(len(data.paths), dtype=bool)
         self._precompute()
         self._log_static(scene)
 
@@ -315,7 +315,8 @@ class RerunSink:
         # Rays are drawn at flush time, all buffered steps at once: keep what they need.
         b.poses.append((position, pose_rotation(pose)) if pose is not None else None)
         sf = getattr(backend, "last_factors", None)
-        b.used_rows.append(np.asarray(sf.used_rows if sf is not None else [], dtype=np.int64))
+        if sf is not None and sf.used_rows:
+            self._used[np.asarray(sf.used_rows)] = True
         self._order = pipeline.association.order
         self._record_series(k, pipeline, position)
         if self._new_landmarks(builder):
@@ -408,26 +409,28 @@ class RerunSink:
     def _rays(self, b: _StepBuffer) -> tuple[np.ndarray, np.ndarray, list[int]]:
         """The buffered steps' paths as rays ``[N, 2, 3]`` from the estimated receiver, their
         class ids ``[N]`` and the number per step, all steps at once at flush time."""
-        rows, origin, rot, used_mask, counts = [], [], [], [], []
-        for k, pose, used in zip(b.steps, b.poses, b.used_rows, strict=True):
-            if pose is None:
-                counts.append(0)
-                continue
-            sl = self.data.rows_of(k)
-            r = np.arange(sl.start, sl.stop)[self._ray_ok[sl]]
+        steps = np.asarray(b.steps)
+        has_pose = np.array([q is not None for q in b.poses])
+        starts = [(self.data.rows_of(int(k)).start, self.data.rows_of(int(k)).stop) for k in steps]
+        counts = []
+        rows_all, which = [], []
+        for i, (a, z) in enumerate(starts):
+            r = np.arange(a, z)[self._ray_ok[a:z]] if has_pose[i] else np.zeros(0, dtype=int)
             counts.append(len(r))
-            rows.append(r)
-            origin.append(np.broadcast_to(pose[0], (len(r), self.dim)))
-            rot.append(np.broadcast_to(pose[1], (len(r), self.dim, self.dim)))
-            used_mask.append(np.isin(r, used))
-        if not rows or sum(counts) == 0:
+            rows_all.append(r)
+            which.append(np.full(len(r), i))
+        rows = np.concatenate(rows_all) if rows_all else np.zeros(0, dtype=int)
+        if rows.size == 0:
             return np.zeros((0, 2, 3)), np.zeros(0, dtype=np.uint16), counts
-        rows = np.concatenate(rows)
-        origin = np.concatenate(origin)
-        d = np.einsum("nij,nj->ni", np.concatenate(rot), self._ray_dir[rows])
-        strips = np.stack([origin, origin + self._ray_len[rows, None] * d], axis=1)
-        used = np.concatenate(used_mask)
+        which = np.concatenate(which)
+        eye = np.eye(self.dim)
+        origin = np.stack([q[0] if q is not None else np.zeros(self.dim) for q in b.poses])
+        rot = np.stack([q[1] if q is not None else eye for q in b.poses])
+        o = origin[which]
+        d = np.einsum("nij,nj->ni", rot[which], self._ray_dir[rows])
+        strips = np.stack([o, o + self._ray_len[rows, None] * d], axis=1)
         order = self._order[rows]
+        used = self._used[rows]
         classes = np.where(order < 0, _CLASS_ID["clutter"], _CLASS_ID["unassociated"])
         classes = np.where((order >= 0) & used, _ORDER_CLASS[np.clip(order, 0, 2)], classes)
         return _xyz_strips(strips), classes.astype(np.uint16), counts
