@@ -138,6 +138,7 @@ class GraphBuilder:
         #: Initial values a front end may supply: a pose per snapshot, a position per new
         #: landmark (used once, when the landmark is created).
         self.pose_hints: dict[int, Pose] = {}
+        self._bearing_cov: dict[str, np.ndarray] | None = None
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
@@ -582,6 +583,24 @@ class GraphBuilder:
                 out[lm[0]] = float(self._range_m[r])
         return out
 
+    def _bearing_covariances(self) -> dict[str, np.ndarray]:
+        """3D: every path's AoA and AoD covariance ``[P, 2, 2]`` in its Unit3's basis, computed
+        for all rows at once on first use (per path it was most of the cost of building a 3D
+        graph); ``aod_flipped`` is the AoD seen from a single-bounce VA (elevation negated)."""
+        if self._bearing_cov is None:
+            p = self.data.paths
+            aoa_el = np.nan_to_num(p.aoa_el_rad, nan=0.0)
+            aod_el = np.nan_to_num(p.aod_el_rad, nan=0.0)
+            aoa_az = np.nan_to_num(p.aoa_az_rad, nan=0.0)
+            aod_az = np.nan_to_num(p.aod_az_rad, nan=0.0)
+            sa, sd = self.sigma_aoa, self.sigma_aod
+            self._bearing_cov = {
+                "aoa": unit3_bearing_covariance(aoa_az, aoa_el, sa, sa),
+                "aod": unit3_bearing_covariance(aod_az, aod_el, sd, sd),
+                "aod_flipped": unit3_bearing_covariance(aod_az, -aod_el, sd, sd),
+            }
+        return self._bearing_cov
+
     def _angle_ok(self, az: float, el: float) -> bool:
         """A direction is usable: its azimuth, and in 3D its elevation too, were measured."""
         return bool(np.isfinite(az) and (self.dim == 2 or np.isfinite(el)))
@@ -621,10 +640,11 @@ class GraphBuilder:
                 model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_aod)
                 g.add(gtsam.BearingFactorPose2(target, x, gtsam.Rot2(aod), self._robust(model)))
         else:
+            bearing_cov = self._bearing_covariances()
             if has_aoa:
                 az, el = p.aoa_az_rad[r], _el(p.aoa_el_rad[r])
                 cov = np.zeros((3, 3))
-                cov[:2, :2] = unit3_bearing_covariance(az, el, self.sigma_aoa, self.sigma_aoa)
+                cov[:2, :2] = bearing_cov["aoa"][r]
                 cov[2, 2] = self.sigma_range**2 if plain_range else UNINFORMATIVE_RANGE_STD_M**2
                 model = gtsam.noiseModel.Gaussian.Covariance(cov)
                 measured = gtsam.Unit3(direction_from_angles(az, el, 3))
@@ -639,11 +659,11 @@ class GraphBuilder:
             if has_aod:
                 az, el = p.aod_az_rad[r], _el(p.aod_el_rad[r])
                 d = direction_from_angles(az, el, 3)
-                if order == 1:
+                flipped = order == 1
+                if flipped:
                     d = d * np.array([1.0, 1.0, -1.0])
-                    el = -el
                 cov = np.zeros((3, 3))
-                cov[:2, :2] = unit3_bearing_covariance(az, el, self.sigma_aod, self.sigma_aod)
+                cov[:2, :2] = bearing_cov["aod_flipped" if flipped else "aod"][r]
                 cov[2, 2] = UNINFORMATIVE_RANGE_STD_M**2
                 model = gtsam.noiseModel.Gaussian.Covariance(cov)
                 g.add(
