@@ -3,8 +3,8 @@
 Estimated walls carry the front end's own face ids, so they are first mapped to true faces: each
 estimated face goes to the true face most of its first-order paths (of any anchor) bounced off.
 A path then counts as correctly associated when its estimated landmark, with faces mapped, is its
-true landmark (same anchor, same faces in order; the LoS as the LoS); a clutter path is correct
-when left unassociated.
+true landmark (same anchor, same faces in order — or in reverse order, which for walls at right
+angles is the same image; the LoS as the LoS); a clutter path is correct when left unassociated.
 """
 
 from __future__ import annotations
@@ -71,6 +71,11 @@ def score_association(estimated: Association, labels: PathLabels) -> Association
     for j in range(2):
         use = eo > j
         same_faces &= ~use | (mapped[:, j] == labels.faces[:, j])
+    # Two walls at right angles give one second-order image in either order: the same landmark.
+    swapped = (
+        (eo == 2) & (mapped[:, 0] == labels.faces[:, 1]) & (mapped[:, 1] == labels.faces[:, 0])
+    )
+    same_faces |= swapped & (to == 2)
     associated = eo >= 0
     correct = associated & (eo == to) & same_faces
     true_paths = to >= 0

@@ -54,6 +54,10 @@ from fgslam.graph.values import (
     reflect_anchor,
 )
 
+#: Candidates of one anchor closer than this [m] are one image (two walls at right angles give
+#: the same second-order image in either order): the first one stands for both.
+SAME_IMAGE_M = 1e-3
+
 
 @dataclass(frozen=True)
 class FrontEndOptions:
@@ -167,6 +171,8 @@ class FrontEnd:
             # No LoS explained: the prediction may be far off (a fast receiver, a long gap).
             # The thesis' rule — the earliest path of an anchor is its LoS — localizes afresh;
             # it is kept when it explains more paths.
+            # Known weakness: under a blocked LoS the earliest path is a reflection, and taking
+            # it for the LoS moves the receiver metres (seen on mosaic-room-2d, seed 1).
             fresh_pose, fresh_P = self._los_pose(rows, Z)
             if fresh_pose is not None:
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, cand, extra)
@@ -324,7 +330,7 @@ class FrontEnd:
                         continue
                     va = double_reflect_anchor(apose, pa, pb, dim)
                     add(va, 2, aid, (fa, fb), pred_cov, False)
-        return Candidates(
+        cand = Candidates(
             np.array(pos),
             np.array(rot),
             np.array(order),
@@ -333,6 +339,7 @@ class FrontEnd:
             np.array(cov),
             np.array(in_graph),
         )
+        return _unique_images(cand)
 
     def _degenerate(self, plane_a, plane_b) -> bool:
         """Two estimates of (nearly) one wall: no path bounces between them."""
@@ -545,6 +552,31 @@ class FrontEnd:
         fid = self._next_face
         self._next_face += 1
         return fid
+
+
+def _unique_images(cand: Candidates) -> Candidates:
+    """Drop candidates that repeat an earlier one's image (same anchor, same position);
+    candidates in the graph come before predicted ones of the same anchor, so they are kept."""
+    n = len(cand)
+    if n == 0:
+        return cand
+    d = np.linalg.norm(cand.position_m[:, None, :] - cand.position_m[None, :, :], axis=-1)
+    same = (d < SAME_IMAGE_M) & (cand.anchor[:, None] == cand.anchor[None, :])
+    # An in-graph candidate wins over a predicted one; otherwise the first one listed.
+    kept: list[int] = []
+    for i in np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n)):
+        if not kept or not same[i, kept].any():
+            kept.append(int(i))
+    idx = np.sort(np.array(kept))
+    return Candidates(
+        cand.position_m[idx],
+        cand.rotation[idx],
+        cand.order[idx],
+        cand.anchor[idx],
+        cand.faces[idx],
+        cand.cov[idx],
+        cand.in_graph[idx],
+    )
 
 
 __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]
