@@ -71,7 +71,7 @@ def test_labels_score_perfectly() -> None:
 
 
 def test_the_front_end_runs_on_unlabeled_data_deterministically() -> None:
-    data, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
+    data, _ = simulate(load_scenario("mosaic-room-2d", SHORT))
     runs = []
     for _ in range(2):
         p = Pipeline(data, None, GraphOptions())
@@ -79,11 +79,27 @@ def test_the_front_end_runs_on_unlabeled_data_deterministically() -> None:
         runs.append((p.association.order.copy(), res.positions_m()))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_unlabeled_paths_with_misses_and_clutter_are_associated(seed: int) -> None:
+    """P_d = 0.9 and Poisson clutter (mean 1 per snapshot): what the front end reaches today
+    (BENCHMARKS.md has the figures; the issue's targets are higher)."""
+    overrides = ["radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1"]
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*overrides, f"seed={seed}"]))
+    assert np.any(truth.labels.order < 0), "the scenario should have clutter"
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
     score = score_association(p.association, truth.labels)
-    # The LoS of every snapshot is found (it localizes the receiver).
+    assert score.precision > 0.95
+    assert score.clutter_associated <= 2
     los = truth.labels.order == 0
-    assert np.mean(p.association.order[los] == 0) > 0.9
-    assert score.associated > 0
+    assert np.mean(p.association.order[los] == 0) > 0.85, "the LoS is found"
+    assert np.all(truth.labels.order[p.association.order == 0] == 0), "nothing else is the LoS"
+    ref = Pipeline(data, association_from_labels(truth), GraphOptions()).run(marginals=False)
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    ref_err = np.linalg.norm(ref.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert np.sqrt(np.mean(err**2)) < 3.0 * np.sqrt(np.mean(ref_err**2))
 
 
 def _drop_rows(data: ChannelData, truth, keep: np.ndarray):

@@ -35,6 +35,7 @@ import gtsam
 import numpy as np
 from scipy.stats import chi2
 
+from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import assign, pair_costs
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
@@ -53,7 +54,14 @@ from fgslam.graph.values import (
     pose_rotation,
     reflect_anchor,
 )
+from fgslam.types import wrap_angle
 
+#: After this many consecutive snapshots of which the prediction explains nothing, the
+#: receiver is localized afresh from the earliest path of each anchor (taken for its LoS).
+LOST_AFTER = 3
+#: Without a LoS in the prediction's explanation, a fix from the earliest paths replaces it
+#: only if it explains more than this many paths more.
+REDETECT_MARGIN = 1
 #: Candidates of one anchor closer than this [m] are one image (two walls at right angles give
 #: the same second-order image in either order): the first one stands for both.
 SAME_IMAGE_M = 1e-3
@@ -76,6 +84,14 @@ class FrontEndOptions:
     #: A new wall within this angle [deg] and offset [m] of an existing one is that wall.
     plane_match_deg: float = 3.0
     plane_match_m: float = 0.25
+    #: The LoS power test: a LoS may be this many σ weaker than the anchor's LoS so far,
+    #: once this many LoS paths were seen.
+    los_power_sigmas: float = 2.5
+    los_power_samples: int = 5
+    #: Floors of the position [m] and heading [rad] uncertainty a constant-velocity prediction
+    #: adds per snapshot.
+    min_motion_std_m: float = 0.1
+    min_turn_std_rad: float = 0.15
     #: A wall predicts images no path has shown yet once this many paths used it.
     establish_hits: int = 5
     #: Assign, re-estimate the pose, assign again: this many rounds.
@@ -95,6 +111,7 @@ class FrontEndStats:
     confirmed: int = 0
     dropped_tentatives: int = 0
     rejected_wrong_side: int = 0
+    rejected_not_single: int = 0
     #: (snapshot, text) of everything worth a line in a log.
     events: list[tuple[int, str]] = field(default_factory=list)
     #: Landmarks per snapshot: in the graph, tentative.
@@ -134,6 +151,10 @@ class FrontEnd:
         self._batch_planes: dict = {}
         #: Paths explained by each wall (first or second order), to tell established walls.
         self._support: dict[int, int] = {}
+        self._lost = 0  # consecutive snapshots the prediction explained nothing of
+        self._rows = np.zeros(0, dtype=np.int64)
+        #: Per anchor, P + 20 log10(d) [dB] of its LoS paths so far (the LoS power model).
+        self._los_offsets: dict[int, list[float]] = {}
         self._anchor_m = {a.id: np.asarray(a.position_m, float) for a in self.data.anchors}
         n = 3 if self.dim == 2 else 6
         self._n = n
@@ -153,6 +174,7 @@ class FrontEnd:
         data = self.data
         sl = data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
+        self._rows = rows
         self._refresh_covariances(k, backend)
         if rows.size == 0:
             self._record(k)
@@ -166,18 +188,27 @@ class FrontEnd:
         anchors = data.paths.anchor[rows]
         cand = self._candidates(backend)
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
+        pred_pose, pred_P = pose, P
         choice, pose, P = self._rounds(pose, P, Z, anchors, usable, cand, extra)
-        if not np.any(cand.order[choice[choice >= 0]] == 0):
-            # No LoS explained: the prediction may be far off (a fast receiver, a long gap).
-            # The thesis' rule — the earliest path of an anchor is its LoS — localizes afresh;
-            # it is kept when it explains more paths.
-            # Known weakness: under a blocked LoS the earliest path is a reflection, and taking
-            # it for the LoS moves the receiver metres (seen on mosaic-room-2d, seed 1).
+        self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
+        no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
+        if self._lost >= LOST_AFTER or no_los:
+            # The prediction has explained nothing for a while: it is lost. The thesis' rule —
+            # the earliest path of an anchor is its LoS — localizes afresh, kept when it
+            # explains more paths. Not sooner: under a blocked LoS the earliest path is a
+            # reflection, and taking it for the LoS moved the receiver metres (seen on
+            # mosaic-room-2d, seed 1).
             fresh_pose, fresh_P = self._los_pose(rows, Z)
-            if fresh_pose is not None:
+            if fresh_pose is not None and (
+                self._lost >= LOST_AFTER or self._plausible(pred_pose, pred_P, fresh_pose)
+            ):
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, cand, extra)
-                if np.sum(alt[0] >= 0) > np.sum(choice >= 0):
+                # Lost: any better explanation wins. Merely no LoS (blocked, or a prediction
+                # drifted off): the fresh fix must explain clearly more paths.
+                margin = 0 if self._lost >= LOST_AFTER else REDETECT_MARGIN
+                if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + margin:
                     choice, pose, P = alt
+                    self._lost = 0
         for i, c in enumerate(choice):
             r = rows[i]
             if c < 0:
@@ -187,6 +218,10 @@ class FrontEnd:
             self.assoc.faces[r] = cand.faces[c]
             for f in cand.faces[c, :o]:
                 self._support[int(f)] = self._support.get(int(f), 0) + 1
+            if o == 0:
+                off = self._los_offset_db(int(r))
+                if np.isfinite(off):
+                    self._los_offsets.setdefault(int(cand.anchor[c]), []).append(off)
         self.builder.pose_hints[k] = pose
         self._spawn(k, rows, Z, choice, anchors, pose, P)
         self.stats.dropped_tentatives += self.tentatives.prune(k)
@@ -213,7 +248,20 @@ class FrontEnd:
                 )
             q_pos, q_rot = o.position_std_m, o.yaw_std_rad
         else:
+            # Constant velocity from the last two estimates (a fast receiver would otherwise
+            # leave its gates behind); the motion noise stays the backend's random walk.
             q_pos, q_rot = b.motion_std_m, b.opt.motion_std_rad
+            before = backend.estimate(K.X(k - 2)) if k > 1 else None
+            if before is not None:
+                velocity = pose_position(prev) - pose_position(before)
+                turn = float(wrap_angle(_ypr(prev)[0] - _ypr(before)[0]))
+                ypr = _ypr(prev)
+                ypr[0] += turn
+                pose = make_pose(pose_position(prev) + velocity, ypr, self.dim)
+                # A constant-velocity guess errs by about one step's motion (and turn) at a
+                # corner: that, not the backend's deliberately loose random walk, sizes the gate.
+                q_pos = min(q_pos, float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m)
+                q_rot = min(q_rot, abs(turn) + self.opt.min_turn_std_rad)
         P = self._pose_cov(backend, K.X(k - 1))
         Q = (
             np.diag([q_pos**2, q_pos**2, q_rot**2])
@@ -241,7 +289,7 @@ class FrontEnd:
                 continue
             i = mine[int(np.nanargmin(rng))]
             r = rows[i]
-            if not np.isfinite(p.aod_az_rad[r]):
+            if not np.isfinite(p.aod_az_rad[r]) or not self._los_power_ok(int(r)):
                 continue
             anchor = self._anchor_pose[int(aid)]
             el = p.aod_el_rad[r] if np.isfinite(p.aod_el_rad[r]) else 0.0
@@ -363,11 +411,94 @@ class FrontEnd:
     # ----------------------------------------------------------------- assignment
     def _rounds(self, pose, P, Z, anchors, usable, cand: Candidates, extra):
         """Assign, re-estimate the pose from the assigned paths, assign again."""
+        # First the LoS alone: under the prediction's loose pose (its heading is a 1 rad random
+        # walk) every path gates with many candidates, and a global assignment then trades
+        # pairs by their log-determinants; the LoS — per anchor, the path nearest its
+        # prediction — fixes the pose first (seen: all eight paths of a snapshot permuted).
+        # The LoS is looked for with the heading as loose as the backend's motion model (a
+        # receiver may turn a corner between snapshots): the earliest-path and power tests,
+        # not the heading, keep reflections out, and the LoS AoA then fixes the heading.
+        loose = P.copy()
+        yaw = 2 if self.dim == 2 else slice(0, 3)
+        loose[yaw, yaw] = np.maximum(loose[yaw, yaw], self.builder.opt.motion_std_rad**2)
+        los = self._los_choice(pose, loose, Z, anchors, usable, cand)
+        if np.any(los >= 0):
+            pose, P = self._refine_pose(pose, loose, Z, los, cand)
         choice = np.full(len(Z), -1)
         for _ in range(max(1, self.opt.rounds)):
             choice = self._assign(pose, P, Z, anchors, usable, cand, extra)
             pose, P = self._refine_pose(pose, P, Z, choice, cand)
         return choice, pose, P
+
+    def _plausible(self, predicted, P, fix) -> bool:
+        """Is a fresh fix within the prediction's χ² gate (position only)? A reflection taken
+        for the LoS puts the receiver in the mirror world, metres from where it can be."""
+        R = pose_rotation(predicted)
+        block = P[:2, :2] if self.dim == 2 else P[3:, 3:]
+        cov = R @ block @ R.T
+        e = pose_position(fix) - pose_position(predicted)
+        return float(e @ np.linalg.solve(cov, e)) <= chi2.ppf(self.opt.gate_probability, self.dim)
+
+    def _los_offset_db(self, r: int) -> float:
+        """Received power plus free-space spreading, ``P + 20·log10(d)`` [dB]: about constant
+        over the LoS paths of one anchor (the anchor's EIRP less constants), several dB lower
+        for a reflection (its reflection loss)."""
+        p = self.data.paths
+        d = p.toa_s[r] * SPEED_OF_LIGHT_M_S
+        if not (np.isfinite(p.power_dbm[r]) and np.isfinite(d) and d > 0):
+            return float("nan")
+        return float(p.power_dbm[r] + 20.0 * np.log10(d))
+
+    def _los_power_ok(self, r: int) -> bool:
+        """Is path ``r`` as strong as this anchor's LoS paths so far (thesis ch. 3–4: the LoS
+        is tested against the power model)? One-sided: a LoS is not weaker than the model by
+        more than ``los_power_sigmas`` σ; with fewer than ``los_power_samples`` LoS seen, yes."""
+        aid = int(self.data.paths.anchor[r])
+        seen = self._los_offsets.get(aid, [])
+        off = self._los_offset_db(r)
+        if len(seen) < self.opt.los_power_samples or not np.isfinite(off):
+            return True
+        floor = self.data.noise.power_std_db or 1.0
+        std = max(float(np.std(seen)), floor)
+        return off >= float(np.mean(seen)) - self.opt.los_power_sigmas * std
+
+    def _los_like(self, Z, anchors, usable) -> np.ndarray:
+        """``[P]``: paths that may be their anchor's LoS — no reflection is shorter than the
+        LoS, and no LoS much weaker than the anchor's LoS so far (:meth:`_los_power_ok`)."""
+        rng = Z[:, 1 if self.dim == 2 else 2]
+        out = np.zeros(len(Z), dtype=bool)
+        for aid in np.unique(anchors):
+            mine = (anchors == aid) & usable & np.isfinite(rng)
+            if not mine.any():
+                continue
+            earliest = rng[mine].min()
+            ok = mine & (rng <= earliest + 3 * self.builder.sigma_range)
+            out |= ok
+        for i in np.flatnonzero(out):
+            out[i] = self._los_power_ok(int(self._rows[i]))
+        # A path without a range cannot be ruled out by it.
+        out |= (
+            usable
+            & ~np.isfinite(rng)
+            & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        )
+        return out
+
+    def _los_choice(self, pose, P, Z, anchors, usable, cand: Candidates) -> np.ndarray:
+        """Per anchor, the gated path nearest (Mahalanobis) to its LoS prediction."""
+        idx = np.flatnonzero(cand.order == 0)
+        sub = _subset(cand, idx)
+        z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), sub)
+        _, d2, gate = pair_costs(
+            Z, z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
+        )
+        out = np.full(len(Z), -1)
+        like = self._los_like(Z, anchors, usable)
+        for j, c in enumerate(idx):
+            d = np.where((anchors == cand.anchor[c]) & like & (d2[:, j] <= gate), d2[:, j], np.inf)
+            if np.isfinite(d).any():
+                out[int(np.argmin(d))] = c
+        return out
 
     def _assign(self, pose, P, Z, anchors, usable, cand: Candidates, extra) -> np.ndarray:
         z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
@@ -377,6 +508,9 @@ class FrontEnd:
         # A path comes from its own anchor's images only.
         cost[anchors[:, None] != cand.anchor[None, :]] = 1e12
         cost[~usable] = 1e12
+        # Only a LoS-like path may be the LoS: its anchor's earliest, and as strong as its LoS.
+        los_cols = np.flatnonzero(cand.order == 0)
+        cost[np.ix_(~self._los_like(Z, anchors, usable), los_cols)] = 1e12
         return assign(cost, np.full(len(Z), 1e9))
 
     def _refine_pose(self, pose, P, Z, choice, cand: Candidates):
@@ -384,26 +518,22 @@ class FrontEnd:
         idx = np.flatnonzero(choice >= 0)
         if idx.size == 0:
             return pose, P
-        sub = Candidates(
-            cand.position_m[choice[idx]],
-            cand.rotation[choice[idx]],
-            cand.order[choice[idx]],
-            cand.anchor[choice[idx]],
-            cand.faces[choice[idx]],
-            cand.cov[choice[idx]],
-            cand.in_graph[choice[idx]],
-        )
+        sub = _subset(cand, choice[idx])
         z = Z[idx]
         prior_info = np.linalg.inv(P)
         x = pose
-        sigma = np.sqrt(self._R)
         for _ in range(3):
-            z_pred, H_rx, _ = predict(pose_position(x), pose_rotation(x), sub)
-            e = residuals(z, z_pred, self.dim) / sigma  # whitened, NaN where not measured
-            H = H_rx / sigma[None, :, None]
+            z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
+            e = residuals(z, z_pred, self.dim)
             ok = np.isfinite(e)
-            e = np.where(ok, e, 0.0)
-            H = np.where(ok[..., None], H, 0.0)
+            # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
+            # predicted image is known to decimetres, not to the measurement's precision);
+            # unmeasured quantities get no weight.
+            S = np.einsum("pij,pjk,plk->pil", H_c, sub.cov, H_c) + np.diag(self._R)[None]
+            S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(S.shape[-1])[None])
+            L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
+            e = np.einsum("pij,pj->pi", L_inv, np.where(ok, e, 0.0))
+            H = np.einsum("pij,pjk->pik", L_inv, np.where(ok[..., None], H_rx, 0.0))
             w = self.opt.huber_k / np.maximum(np.abs(e), self.opt.huber_k)
             A = np.einsum("pmi,pm,pmj->ij", H, w, H) + prior_info
             d_prior = pose.localCoordinates(x)
@@ -427,7 +557,7 @@ class FrontEnd:
         confirmed: list[Tentative] = []
         for aid in np.unique(anchors):
             sel = np.flatnonzero((choice < 0) & (anchors == aid))
-            pts, covs, rr = [], [], []
+            pts, covs, rr, deps = [], [], [], []
             for i in sel:
                 r = rows[i]
                 rng = Z[i, rng_col]
@@ -446,10 +576,11 @@ class FrontEnd:
                     + (rng**2) * P[2, 2] * across * (self.dim == 2)
                 )
                 rr.append(r)
+                deps.append(self._departure(int(aid), r))
             if not pts:
                 continue
             confirmed += self.tentatives.update(
-                k, int(aid), np.array(pts), np.array(covs), np.array(rr), x
+                k, int(aid), np.array(pts), np.array(covs), np.array(rr), x, np.array(deps)
             )
         # Nearest images first: a first-order virtual anchor is closer to its anchor than the
         # second-order ones of the same wall, which its plane may then explain.
@@ -457,6 +588,37 @@ class FrontEnd:
         confirmed.sort(key=lambda t: float(np.linalg.norm(t.mean_m - self._anchor_m[t.anchor_id])))
         for t in confirmed:
             self._confirm(k, t)
+
+    def _departure(self, anchor_id: int, r: int) -> np.ndarray:
+        """World-frame departure direction ``[D]`` of a path from its AoD (NaN without one)."""
+        p = self.data.paths
+        az, el = p.aod_az_rad[r], p.aod_el_rad[r] if self.dim == 3 else 0.0
+        if not (np.isfinite(az) and np.isfinite(el)):
+            return np.full(self.dim, np.nan)
+        R = pose_rotation(self._anchor_pose[anchor_id])
+        return R @ direction_from_angles(az, el, self.dim)
+
+    def _single_bounce_consistent(self, t: Tentative, n: np.ndarray, d: float) -> bool:
+        """Do the paths leave the anchor towards where a wall ``n·x = d`` would reflect them?
+
+        For a first-order image, each path's point of reflection is where the segment from its
+        receiver to the virtual anchor crosses the wall, and the path departs the anchor towards
+        it. A higher-order image taken for a first-order one departs elsewhere."""
+        from fgslam.extents import segment_plane_point
+
+        anchor = self._anchor_m[t.anchor_id]
+        limit = max(5.0 * self.builder.sigma_aod, np.radians(3.0))
+        for x, dep in zip(t.receivers_m, t.departures, strict=True):
+            if not np.all(np.isfinite(dep)):
+                continue
+            por = segment_plane_point(x, t.mean_m, n, d)
+            if por is None:
+                return False
+            u = por - anchor
+            norm = np.linalg.norm(u)
+            if norm == 0 or np.arccos(np.clip(u @ dep / norm, -1.0, 1.0)) > limit:
+                return False
+        return True
 
     def _explained_twice(self, t: Tentative) -> tuple[int, int] | None:
         """The pair of known planes whose double reflection of the anchor is this tentative."""
@@ -506,6 +668,12 @@ class FrontEnd:
         anchor = self._anchor_m[t.anchor_id]
         n, d = bisector_plane(anchor, t.mean_m)
         receivers = np.stack(t.receivers_m)
+        if not self._single_bounce_consistent(t, n, d):
+            self.stats.rejected_not_single += 1
+            self.stats.events.append(
+                (k, f"step {k}: anchor {t.anchor_id}: an image whose AoD rules out one bounce")
+            )
+            return
         if np.any(receivers @ n - d <= 0.0):
             self.stats.rejected_wrong_side += 1
             self.stats.events.append(
@@ -567,7 +735,11 @@ def _unique_images(cand: Candidates) -> Candidates:
     for i in np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n)):
         if not kept or not same[i, kept].any():
             kept.append(int(i))
-    idx = np.sort(np.array(kept))
+    return _subset(cand, np.sort(np.array(kept)))
+
+
+def _subset(cand: Candidates, idx: np.ndarray) -> Candidates:
+    """The candidates at ``idx`` (in that order)."""
     return Candidates(
         cand.position_m[idx],
         cand.rotation[idx],
@@ -580,3 +752,10 @@ def _unique_images(cand: Candidates) -> Candidates:
 
 
 __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]
+
+
+def _ypr(pose) -> np.ndarray:
+    """Yaw, pitch, roll [rad] ``[3]`` of a Pose2 or Pose3."""
+    if isinstance(pose, gtsam.Pose2):
+        return np.array([pose.theta(), 0.0, 0.0])
+    return np.asarray(pose.rotation().ypr(), dtype=float)

@@ -29,6 +29,8 @@ class Tentative:
     rows: list[tuple[int, int]] = field(default_factory=list)
     #: Receiver positions [m] of those paths (to check they lie on the anchor's side of the wall).
     receivers_m: list[np.ndarray] = field(default_factory=list)
+    #: World-frame departure directions [D] (from the AoD) of those paths, NaN when unmeasured.
+    departures: list[np.ndarray] = field(default_factory=list)
 
     @property
     def cov(self) -> np.ndarray:
@@ -38,8 +40,18 @@ class Tentative:
 class TentativeSet:
     """All tentatives, per anchor."""
 
-    def __init__(self, confirm_hits: int, confirm_window: int, gate_probability: float) -> None:
+    def __init__(
+        self,
+        confirm_hits: int,
+        confirm_window: int,
+        gate_probability: float,
+        max_turn_rad: float = np.radians(10.0),
+    ) -> None:
         self.confirm_hits = confirm_hits
+        #: Largest change of the departure direction between a tentative's last path and a new
+        #: one: images a few decimetres apart (an anchor in a corner) leave the anchor in very
+        #: different directions, which the positions alone cannot tell at a distance.
+        self.max_turn_rad = max_turn_rad
         self.confirm_window = confirm_window
         self.items: list[Tentative] = []
         self._gate_probability = gate_probability
@@ -52,12 +64,15 @@ class TentativeSet:
         covs: np.ndarray,
         rows: np.ndarray,
         receiver_m: np.ndarray,
+        departures: np.ndarray | None = None,
     ) -> list[Tentative]:
         """Fuse this snapshot's unexplained virtual-anchor points ``[N, D]`` (covariances
-        ``[N, D, D]``, path rows ``[N]``) of one anchor; returns the tentatives confirmed now
-        (removed from the set)."""
+        ``[N, D, D]``, path rows ``[N]``, departure directions ``[N, D]`` or NaN) of one anchor;
+        returns the tentatives confirmed now (removed from the set)."""
         mine = [t for t in self.items if t.anchor_id == anchor_id]
         n = len(points_m)
+        if departures is None:
+            departures = np.full(points_m.shape, np.nan)
         matched = np.full(n, -1)
         if mine and n:
             dim = points_m.shape[1]
@@ -67,7 +82,13 @@ class TentativeSet:
                 S = covs + t.cov[None]
                 e = points_m - t.mean_m[None]
                 d2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(S), e)
-                cost[:, j] = np.where(d2 <= gate, d2, 1e12)
+                ok = d2 <= gate
+                last = t.departures[-1] if t.departures else None
+                if last is not None and np.all(np.isfinite(last)):
+                    cos = np.clip(departures @ last, -1.0, 1.0)
+                    turn = np.where(np.isfinite(cos), np.arccos(cos), 0.0)
+                    ok &= turn <= self.max_turn_rad
+                cost[:, j] = np.where(ok, d2, 1e12)
             r_idx, c_idx = linear_sum_assignment(cost)
             for r, c in zip(r_idx, c_idx, strict=True):
                 if cost[r, c] < 1e12:
@@ -88,6 +109,7 @@ class TentativeSet:
                 self.items.append(t)
             t.rows.append((k, int(rows[i])))
             t.receivers_m.append(np.asarray(receiver_m, float).copy())
+            t.departures.append(np.asarray(departures[i], float).copy())
             if t.hits >= self.confirm_hits and all(t is not c for c in confirmed):
                 confirmed.append(t)
         self.items = [t for t in self.items if all(t is not c for c in confirmed)]
