@@ -49,6 +49,7 @@ bench: venv
 	cd tools && ../$(BIN)/python bench_accuracy.py --runs 100
 	cd tools && ../$(BIN)/python bench_accuracy.py --runs 30 --scenario indoor-3d
 	cd tools && ../$(BIN)/python bench_rerun.py
+	cd tools && ../$(BIN)/python bench_frontend.py
 
 clean:
 	rm -rf $(VENV) fgslam-out .pytest_cache .ruff_cache *.egg-info

@@ -335,6 +335,10 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     add("plane max normal error", "plane_normal_max_error_deg", "{:.3g}°")
     rows.append(("virtual anchors", str(len(result.builder.landmarks))))
     add("virtual anchor RMSE", "virtual_anchor_rmse_m", "{:.4g} m")
+    add("association precision", "association_precision", "{:.3f}")
+    add("association recall", "association_recall", "{:.3f}")
+    add("wall precision", "wall_precision", "{:.3f}")
+    add("wall recall", "wall_recall", "{:.3f}")
     width = max(len(label) for label, _ in rows)
     return "\n".join(f"  {label:<{width}}  {value}" for label, value in rows)
 

@@ -9,6 +9,7 @@ from typing import Literal
 
 from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
+from fgslam.eval.association import score_association, wall_detection
 from fgslam.eval.metrics import evaluate
 from fgslam.graph.association import (
     Association,
@@ -35,6 +36,9 @@ class RunConfig:
     isam2_window: int | None = 200
     #: Write the report figures (PNG, matplotlib) beside the results.
     plots: bool = True
+    #: Where the path-to-landmark association comes from: the ground truth (simulator labels
+    #: or, for benchmark folders, the true geometry), or the front end on the unlabeled paths.
+    association: Literal["truth", "frontend"] = "truth"
 
 
 @dataclass
@@ -79,19 +83,31 @@ def run_slam(
         robust=config.robust,
         isam2_window=config.isam2_window,
     )
-    association = given_association(data, truth)
+    frontend = config.association == "frontend"
+    if frontend and config.known_map:
+        raise FgslamError("--known-map takes the true planes, whose ids the front end does not use")
+    association = None if frontend else given_association(data, truth)
     known_planes = truth.planes if (config.known_map and truth is not None) else None
     if config.known_map and known_planes is None:
         raise FgslamError("--known-map needs the true planes (truth/planes.csv)")
     result = solve(data, association, options, known_planes, progress=progress, sink=sink)
     metrics = None
     if truth is not None:
-        bound = None
+        bound, face_map, score = None, None, None
+        if frontend and truth.labels is not None:
+            score = score_association(result.builder.assoc, truth.labels)
+            face_map = score.face_map
         if config.bound and truth.planes is not None:
-            bound = scenario_bound(data, association, options, truth, known_planes)
-        metrics = evaluate(result, truth, bound).to_dict()
+            # The bound assumes the true association (what a perfect front end would give).
+            true_assoc = given_association(data, truth) if frontend else association
+            bound = scenario_bound(data, true_assoc, options, truth, known_planes)
+        metrics = evaluate(result, truth, bound, face_map).to_dict()
         metrics["solver"] = result.solver
+        metrics["association"] = config.association
         metrics["total_time_s"] = result.total_time_s
+        if score is not None:
+            metrics.update(score.to_dict())
+            metrics.update(wall_detection(result, truth, face_map))
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

@@ -128,3 +128,38 @@ def test_front_end_options_are_checked() -> None:
         FrontEndOptions(gate_probability=1.5)
     with pytest.raises(FgslamError, match="confirm"):
         FrontEndOptions(confirm_hits=0)
+
+
+def test_fgslam_run_with_the_front_end_reports_association_scores(tmp_path) -> None:
+    import json
+
+    from fgslam.cli.main import EXIT_OK, main
+
+    out = tmp_path / "fe"
+    args = ["run", "--association", "frontend", "--out", str(out), "--quiet", "--no-plots"]
+    assert main([*args, "--set", "radio.clutter.mean_per_anchor=1"]) == EXIT_OK
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["association"] == "frontend"
+    assert m["association_precision"] > 0.9 and 0.0 < m["association_recall"] <= 1.0
+    assert m["wall_precision"] > 0.8 and m["walls_seen_first_order"] > 0
+    # Planes are compared with the true faces they map to: errors of real walls, not of ids.
+    assert m["plane_normal_max_error_deg"] < 5.0
+
+
+def test_the_front_end_needs_angles_and_ranges() -> None:
+    from fgslam.errors import FgslamError
+
+    sc = load_scenario("mosaic-room-2d", [*SHORT, 'radio.measure=["toa"]'])
+    data, _ = simulate(sc)
+    with pytest.raises(FgslamError, match="AoA and ToA"):
+        Pipeline(data, None, GraphOptions())
+
+
+def test_the_front_end_runs_in_3d() -> None:
+    sc = load_scenario("indoor-3d", ["trajectory.speed_m_s=2.0", "radio.clutter.mean_per_anchor=1"])
+    data, truth = simulate(sc)
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    assert np.all(np.isfinite(res.positions_m()))
+    score = score_association(p.association, truth.labels)
+    assert score.precision > 0.8

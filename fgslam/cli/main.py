@@ -136,6 +136,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         isam2_window=args.isam2_window or None,
         bound=not args.no_bound,
         plots=not args.no_plots,
+        association=args.association,
     )
     sink = rec = None
     if _rerun_wanted(args):
@@ -251,6 +252,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="iSAM2 keeps the last N snapshots' poses in its tree (constant time per update); "
         "0 smooths the whole trajectory (default 200)",
+    )
+    p.add_argument(
+        "--association",
+        choices=["truth", "frontend"],
+        default="truth",
+        help="path-to-landmark association: from the ground truth (default; the simulator's "
+        "labels) or estimated online by the front end from the unlabeled paths "
+        "(needs AoA and ToA; in development, see BENCHMARKS.md)",
     )
     p.add_argument(
         "--no-bound", action="store_true", help="skip the Cramer-Rao bound (faster on long runs)"

@@ -89,3 +89,26 @@ def score_association(estimated: Association, labels: PathLabels) -> Association
         clutter_associated=int((associated & ~true_paths).sum()),
         face_map=fmap,
     )
+
+
+def wall_detection(result, truth, face_map: dict[int, int]) -> dict:
+    """Walls found: precision and recall of the estimated planes against the true faces that
+    reflected a first-order path (a face seen only inside second-order paths cannot be told
+    apart from the images it makes). An estimated plane is a true detection when it maps to
+    such a face not already claimed by another estimated plane."""
+    labels = truth.labels
+    seen = set(np.unique(labels.faces[labels.order == 1, 0]).tolist())
+    claimed: set[int] = set()
+    hits = 0
+    for fid in result.builder.plane_keys:
+        f = face_map.get(fid, -1)
+        if f in seen and f not in claimed:
+            claimed.add(f)
+            hits += 1
+    n_est = len(result.builder.plane_keys)
+    return {
+        "walls_estimated": n_est,
+        "walls_seen_first_order": len(seen),
+        "wall_precision": hits / n_est if n_est else float("nan"),
+        "wall_recall": hits / len(seen) if seen else float("nan"),
+    }

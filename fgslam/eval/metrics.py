@@ -91,8 +91,18 @@ class Metrics:
         return out
 
 
-def evaluate(result: SolveResult, truth: GroundTruth, bound: Bound | None = None) -> Metrics:
-    """Compare an estimate with the truth (and the bound, when given)."""
+def evaluate(
+    result: SolveResult,
+    truth: GroundTruth,
+    bound: Bound | None = None,
+    face_map: dict[int, int] | None = None,
+) -> Metrics:
+    """Compare an estimate with the truth (and the bound, when given).
+
+    ``face_map`` (estimated face id → true face id, from :func:`fgslam.eval.association
+    .face_mapping`) is for a map the front end built with its own face ids: planes are then
+    compared with the true face they map to, and only the pose part of the bound is used (the
+    bound's graph, built from the true association, has other landmark keys)."""
     dim = result.dimension
     true_pos = truth.trajectory.positions_m
     est = result.positions_m()
@@ -122,7 +132,8 @@ def evaluate(result: SolveResult, truth: GroundTruth, bound: Bound | None = None
         m.nees_interval = (float(lo), float(hi))
     if truth.planes is not None:
         for fid, key in sorted(result.builder.plane_keys.items()):
-            rows = np.nonzero(truth.planes.id == fid)[0]
+            true_fid = fid if face_map is None else face_map.get(fid, -1)
+            rows = np.nonzero(truth.planes.id == true_fid)[0]
             if rows.size == 0 or not result.values.exists(key):
                 continue
             value = get_plane(result.values, key, dim)
@@ -132,12 +143,12 @@ def evaluate(result: SolveResult, truth: GroundTruth, bound: Bound | None = None
                 n_true, d_true = -n_true, -d_true
             angle = float(np.degrees(np.arccos(np.clip(n_est @ n_true, -1.0, 1.0))))
             pe = PlaneError(fid, angle, d_est - d_true)
-            if bound is not None and bound.truth.exists(key):
+            if bound is not None and face_map is None and bound.truth.exists(key):
                 pe.offset_bound_m = float(np.sqrt(bound.covariance(key)[-1, -1]))
             m.planes.append(pe)
     va_err = []
     for state in result.builder.landmarks.values():
-        if bound is None or not bound.truth.exists(state.key):
+        if bound is None or face_map is not None or not bound.truth.exists(state.key):
             continue
         est_p = pose_position(
             result.values.atPose2(state.key) if dim == 2 else result.values.atPose3(state.key)

@@ -419,8 +419,8 @@ class FrontEnd:
         # receiver may turn a corner between snapshots): the earliest-path and power tests,
         # not the heading, keep reflections out, and the LoS AoA then fixes the heading.
         loose = P.copy()
-        yaw = 2 if self.dim == 2 else slice(0, 3)
-        loose[yaw, yaw] = np.maximum(loose[yaw, yaw], self.builder.opt.motion_std_rad**2)
+        # The heading is tangent coordinate 2 of both Pose2 [x, y, θ] and Pose3 [ω, v].
+        loose[2, 2] = max(loose[2, 2], self.builder.opt.motion_std_rad**2)
         los = self._los_choice(pose, loose, Z, anchors, usable, cand)
         if np.any(los >= 0):
             pose, P = self._refine_pose(pose, loose, Z, los, cand)
@@ -520,7 +520,10 @@ class FrontEnd:
             return pose, P
         sub = _subset(cand, choice[idx])
         z = Z[idx]
-        prior_info = np.linalg.inv(P)
+        try:
+            prior_info = np.linalg.inv(P)
+        except np.linalg.LinAlgError:
+            return pose, P
         x = pose
         for _ in range(3):
             z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
