@@ -335,6 +335,7 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     add("plane max normal error", "plane_normal_max_error_deg", "{:.3g}°")
     rows.append(("virtual anchors", str(len(result.builder.landmarks))))
     add("virtual anchor RMSE", "virtual_anchor_rmse_m", "{:.4g} m")
+    add("virtual anchor OSPA", "virtual_anchor_ospa_m", "{:.4g} m (c = 1 m)")
     add("association precision", "association_precision", "{:.3f}")
     add("association recall", "association_recall", "{:.3f}")
     add("wall precision", "wall_precision", "{:.3f}")

@@ -9,7 +9,7 @@ from typing import Literal
 
 from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
-from fgslam.eval.association import score_association, wall_detection
+from fgslam.eval.association import map_ospa, score_association, wall_detection
 from fgslam.eval.metrics import evaluate
 from fgslam.graph.association import (
     Association,
@@ -108,6 +108,7 @@ def run_slam(
         if score is not None:
             metrics.update(score.to_dict())
             metrics.update(wall_detection(result, truth, face_map))
+        metrics.update(map_ospa(result, truth))
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

@@ -112,3 +112,55 @@ def wall_detection(result, truth, face_map: dict[int, int]) -> dict:
         "wall_precision": hits / n_est if n_est else float("nan"),
         "wall_recall": hits / len(seen) if seen else float("nan"),
     }
+
+
+def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
+    """OSPA and GOSPA (cut-off ``cutoff_m``, order 1) of the final virtual anchors against the
+    true images that some path came from, and of the planes — each as its foot point ``d·n``,
+    the point of the plane nearest the origin — against the true faces that reflected a
+    first-order path. Face ids are not used: these compare the maps as sets."""
+    from fgslam.eval.ospa import gospa, ospa
+    from fgslam.graph.values import get_plane, get_pose, plane_normal_offset, pose_position
+
+    labels, dim, values = truth.labels, result.dimension, result.values
+    out: dict = {}
+    if labels is None:
+        return out
+    seen = labels.order >= 1
+    # One true image per (anchor, faces) that some path came from.
+    first: dict = {}
+    anchors = result.builder.data.paths.anchor[seen]
+    for a, faces, o, v in zip(
+        anchors, labels.faces[seen], labels.order[seen], labels.virtual_anchor_m[seen], strict=True
+    ):
+        first.setdefault((int(a), tuple(int(f) for f in faces[:o])), v)
+    true_va = np.array(list(first.values())).reshape(-1, dim)
+    est_va = np.array(
+        [
+            pose_position(get_pose(values, s.key, dim))
+            for s in result.builder.landmarks.values()
+            if values.exists(s.key)
+        ]
+    ).reshape(-1, dim)
+    g = gospa(est_va, true_va, cutoff_m)
+    out["virtual_anchor_ospa_m"] = ospa(est_va, true_va, cutoff_m)
+    out["virtual_anchor_gospa_m"] = g.distance_m
+    out["virtual_anchors_missed"] = g.missed
+    out["virtual_anchors_false"] = g.false
+    if truth.planes is not None:
+        faces_seen = set(np.unique(labels.faces[labels.order == 1, 0]).tolist())
+        tp = [
+            truth.planes.offset_m[i] * truth.planes.normal[i]
+            for i in range(len(truth.planes))
+            if int(truth.planes.id[i]) in faces_seen
+        ]
+        ep = []
+        for key in result.builder.plane_keys.values():
+            if values.exists(key):
+                n, d = plane_normal_offset(get_plane(values, key, dim))
+                ep.append(d * n)
+        tp_a = np.array(tp).reshape(-1, dim)
+        ep_a = np.array(ep).reshape(-1, dim)
+        out["plane_ospa_m"] = ospa(ep_a, tp_a, cutoff_m)
+        out["plane_gospa_m"] = gospa(ep_a, tp_a, cutoff_m).distance_m
+    return out

@@ -54,9 +54,12 @@ class GraphOptions:
     #: Finish a full-trajectory iSAM2 run with a Levenberg–Marquardt pass over the whole graph
     #: (online estimates are untouched; windowed runs with retired poses skip it).
     final_polish: bool = True
-    #: Batch Levenberg–Marquardt.
+    #: Batch Levenberg–Marquardt. The relative tolerance stops it once an iteration lowers the
+    #: error by less than this fraction; 1e-10 sat below the arithmetic's noise on 2,000 3D
+    #: snapshots, where LM then spent 14 rejected damping trials (4.2 s against 1.3 s) for a χ²
+    #: change of 0.008 (BENCHMARKS.md).
     max_iterations: int = 100
-    relative_error_tol: float = 1e-10
+    relative_error_tol: float = 1e-8
     #: Weak priors that keep a landmark seen once from making the system singular [m], [rad].
     landmark_prior_std_m: float = 100.0
     landmark_prior_std_rad: float = 3.0
