@@ -116,7 +116,7 @@ def main() -> None:
     if args.child:
         print(json.dumps(child(int(args.child[0]), int(args.child[1]), args.child[2])))
         return
-    from tools_common import machine
+    from tools_common import machine, print_table_header
 
     print(f"machine: {machine()}")
     print(
@@ -126,12 +126,22 @@ def main() -> None:
         + f" --repeat {args.repeat}"
     )
     print()
-    print(
-        "| dim | solver | snapshots | paths/snapshot | VAs | total [s] | median step [ms] | "
-        "snapshots/s (median) | last-100 median step [ms] | LM solve [s] | peak RSS [MB] | "
-        "time(2N)/time(N) |"
+    print_table_header(
+        [
+            "dim",
+            "solver",
+            "snapshots",
+            "paths/snapshot",
+            "VAs",
+            "total [s]",
+            "median step [ms]",
+            "snapshots/s (median)",
+            "last-100 median step [ms]",
+            "LM solve [s]",
+            "peak RSS [MB]",
+            "time(2N)/time(N)",
+        ]
     )
-    print("| --- " * 12 + "|")
     for dim in args.dims:
         for solver in args.solvers:
             a = run(dim, args.snapshots, solver, args.extra_anchors_2d, args.repeat)

@@ -73,7 +73,7 @@ def main() -> None:
     ap.add_argument("--scenarios", nargs="+", default=["mosaic-room-2d", "indoor-3d"])
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS))
     args = ap.parse_args()
-    from tools_common import machine
+    from tools_common import machine, print_table_header
 
     print(f"machine: {machine()}")
     print(
@@ -81,12 +81,21 @@ def main() -> None:
         f"--scenarios {' '.join(args.scenarios)} --configs {' '.join(args.configs)}"
     )
     print()
-    print(
-        "| scenario | config | seeds | assoc. precision | assoc. recall | wall precision | "
-        "wall recall | ATE front end [m] | ATE labels [m] | ATE ratio (median, worst) | "
-        "median step [ms] |"
+    print_table_header(
+        [
+            "scenario",
+            "config",
+            "seeds",
+            "assoc. precision",
+            "assoc. recall",
+            "wall precision",
+            "wall recall",
+            "ATE front end [m]",
+            "ATE labels [m]",
+            "ATE ratio (median, worst)",
+            "median step [ms]",
+        ]
     )
-    print("| --- " * 11 + "|")
     for scenario in args.scenarios:
         for config in args.configs:
             rows = [run_one(scenario, CONFIGS[config], s) for s in range(1, args.seeds + 1)]

@@ -21,3 +21,9 @@ def machine() -> str:
     return (
         f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
     )
+
+
+def print_table_header(columns: list[str]) -> None:
+    """A Markdown table's header and separator rows."""
+    print("| " + " | ".join(columns) + " |")
+    print("| --- " * len(columns) + "|")

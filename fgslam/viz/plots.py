@@ -178,15 +178,10 @@ def plot_errors(
     ax.plot(steps, smoothed, color="tab:blue", lw=1.0, label="smoothed")
     if bound is not None:
         ax.plot(steps, bound, "--", color="k", lw=0.8, label="√CRLB")
-    ax.set_xlabel("snapshot")
-    ax.set_ylabel("position error [m]")
     ax.set_yscale("log")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    files["error_over_time.png"] = out_dir / "error_over_time.png"
-    fig.savefig(files["error_over_time.png"], dpi=_DPI)
-    plt.close(fig)
+    files["error_over_time.png"] = _finish(
+        plt, fig, ax, "snapshot", "position error [m]", out_dir / "error_over_time.png"
+    )
 
     fig, ax = plt.subplots(figsize=(5, 4))
     for err, label, color in ((online, "online", "tab:cyan"), (smoothed, "smoothed", "tab:blue")):
@@ -196,16 +191,23 @@ def plot_errors(
     if bound is not None and np.any(np.isfinite(bound)):
         e = np.sort(bound[np.isfinite(bound)])
         ax.step(e, np.arange(1, e.size + 1) / e.size, "--", where="post", color="k", label="√CRLB")
-    ax.set_xlabel("position error [m]")
-    ax.set_ylabel("fraction of snapshots")
     ax.set_xscale("log")
+    files["error_cdf.png"] = _finish(
+        plt, fig, ax, "position error [m]", "fraction of snapshots", out_dir / "error_cdf.png"
+    )
+    return files
+
+
+def _finish(plt, fig, ax, xlabel: str, ylabel: str, path: Path) -> Path:
+    """Labels, grid and legend of an error figure; saved to ``path`` and closed."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    files["error_cdf.png"] = out_dir / "error_cdf.png"
-    fig.savefig(files["error_cdf.png"], dpi=_DPI)
+    fig.savefig(path, dpi=_DPI)
     plt.close(fig)
-    return files
+    return path
 
 
 def write_run_plots(
