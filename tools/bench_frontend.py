@@ -75,6 +75,8 @@ def main() -> None:
     args = ap.parse_args()
     from tools_common import machine, print_table_header
 
+    from fgslam.errors import FgslamError
+
     print(f"machine: {machine()}")
     print(
         f"command: python tools/bench_frontend.py --seeds {args.seeds} "
@@ -85,7 +87,7 @@ def main() -> None:
         [
             "scenario",
             "config",
-            "seeds",
+            "seeds run",
             "assoc. precision",
             "assoc. recall",
             "wall precision",
@@ -98,14 +100,23 @@ def main() -> None:
     )
     for scenario in args.scenarios:
         for config in args.configs:
-            rows = [run_one(scenario, CONFIGS[config], s) for s in range(1, args.seeds + 1)]
+            rows, failed = [], 0
+            for seed in range(1, args.seeds + 1):
+                try:
+                    rows.append(run_one(scenario, CONFIGS[config], seed))
+                except FgslamError:  # a run whose solver gave up counts as a failure
+                    failed += 1
+            if not rows:
+                print(f"| {scenario} | {config} | 0 of {args.seeds} ran |" + " - |" * 8)
+                continue
 
             def mean(key, rows=rows):
                 return float(np.nanmean([r[key] for r in rows]))
 
             ratios = [r["ate"] / r["ate_labels"] for r in rows]
             print(
-                f"| {scenario} | {config} | {len(rows)} | {mean('precision'):.3f} | "
+                f"| {scenario} | {config} | {len(rows)} of {len(rows) + failed} | "
+                f"{mean('precision'):.3f} | "
                 f"{mean('recall'):.3f} | {mean('wall_precision'):.2f} | "
                 f"{mean('wall_recall'):.2f} | {np.median([r['ate'] for r in rows]):.3f} | "
                 f"{np.median([r['ate_labels'] for r in rows]):.3f} | "

@@ -92,6 +92,9 @@ class FrontEndOptions:
     #: adds per snapshot.
     min_motion_std_m: float = 0.1
     min_turn_std_rad: float = 0.15
+    #: Give the backend the constant-velocity step as its motion prior (instead of its loose
+    #: random walk), so that a snapshot with one or two paths cannot drag the receiver away.
+    motion_prior: bool = True
     #: A wall predicts images no path has shown yet once this many paths used it.
     establish_hits: int = 5
     #: Assign, re-estimate the pose, assign again: this many rounds.
@@ -153,8 +156,11 @@ class FrontEnd:
         self._support: dict[int, int] = {}
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
         self._rows = np.zeros(0, dtype=np.int64)
-        #: Per anchor, P + 20 log10(d) [dB] of its LoS paths so far (the LoS power model).
-        self._los_offsets: dict[int, list[float]] = {}
+        self._like_rows: np.ndarray | None = None
+        self._like = np.zeros(0, dtype=bool)
+        #: Per anchor, count, sum and sum of squares of P + 20 log10(d) [dB] of its LoS paths
+        #: so far (the LoS power model).
+        self._los_offsets: dict[int, tuple[int, float, float]] = {}
         self._anchor_m = {a.id: np.asarray(a.position_m, float) for a in self.data.anchors}
         n = 3 if self.dim == 2 else 6
         self._n = n
@@ -221,7 +227,8 @@ class FrontEnd:
             if o == 0:
                 off = self._los_offset_db(int(r))
                 if np.isfinite(off):
-                    self._los_offsets.setdefault(int(cand.anchor[c]), []).append(off)
+                    n, total, squares = self._los_offsets.get(int(cand.anchor[c]), (0, 0.0, 0.0))
+                    self._los_offsets[int(cand.anchor[c])] = (n + 1, total + off, squares + off**2)
         self.builder.pose_hints[k] = pose
         self._spawn(k, rows, Z, choice, anchors, pose, P)
         self.stats.dropped_tentatives += self.tentatives.prune(k)
@@ -252,8 +259,21 @@ class FrontEnd:
             # leave its gates behind); the motion noise stays the backend's random walk.
             q_pos, q_rot = b.motion_std_m, b.opt.motion_std_rad
             before = backend.estimate(K.X(k - 2)) if k > 1 else None
+            velocity = None
             if before is not None:
-                velocity = pose_position(prev) - pose_position(before)
+                # The median of the last (up to three) steps, so that one bad estimate does not
+                # carry on as a velocity; none beyond the backend's plausible step.
+                steps = [pose_position(prev) - pose_position(before)]
+                for j in (3, 4):
+                    if k - j < 0:
+                        break
+                    a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
+                    if a is not None and c is not None:
+                        steps.append(pose_position(a) - pose_position(c))
+                velocity = np.median(np.stack(steps), axis=0)
+                if not np.linalg.norm(velocity) <= b.motion_std_m:
+                    velocity = None
+            if velocity is not None:
                 turn = float(wrap_angle(_ypr(prev)[0] - _ypr(before)[0]))
                 ypr = _ypr(prev)
                 ypr[0] += turn
@@ -262,6 +282,8 @@ class FrontEnd:
                 # corner: that, not the backend's deliberately loose random walk, sizes the gate.
                 q_pos = min(q_pos, float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m)
                 q_rot = min(q_rot, abs(turn) + self.opt.min_turn_std_rad)
+                if self.opt.motion_prior:
+                    b.motion_hints[k] = (prev.between(pose), q_pos, q_rot)
         P = self._pose_cov(backend, K.X(k - 1))
         Q = (
             np.diag([q_pos**2, q_pos**2, q_rot**2])
@@ -423,7 +445,11 @@ class FrontEnd:
         loose[2, 2] = max(loose[2, 2], self.builder.opt.motion_std_rad**2)
         los = self._los_choice(pose, loose, Z, anchors, usable, cand)
         if np.any(los >= 0):
-            pose, P = self._refine_pose(pose, loose, Z, los, cand)
+            fixed, fixed_P = self._refine_pose(pose, loose, Z, los, cand)
+            # A reflection grazing its wall leaves the anchor almost towards the receiver and
+            # may pass for the LoS; the fix it gives is then metres from the prediction.
+            if self._plausible(pose, P, fixed):
+                pose, P = fixed, fixed_P
         choice = np.full(len(Z), -1)
         for _ in range(max(1, self.opt.rounds)):
             choice = self._assign(pose, P, Z, anchors, usable, cand, extra)
@@ -454,34 +480,33 @@ class FrontEnd:
         is tested against the power model)? One-sided: a LoS is not weaker than the model by
         more than ``los_power_sigmas`` σ; with fewer than ``los_power_samples`` LoS seen, yes."""
         aid = int(self.data.paths.anchor[r])
-        seen = self._los_offsets.get(aid, [])
+        n, total, squares = self._los_offsets.get(aid, (0, 0.0, 0.0))
         off = self._los_offset_db(r)
-        if len(seen) < self.opt.los_power_samples or not np.isfinite(off):
+        if n < self.opt.los_power_samples or not np.isfinite(off):
             return True
+        mean = total / n
         floor = self.data.noise.power_std_db or 1.0
-        std = max(float(np.std(seen)), floor)
-        return off >= float(np.mean(seen)) - self.opt.los_power_sigmas * std
+        std = max(float(np.sqrt(max(squares / n - mean**2, 0.0))), floor)
+        return off >= mean - self.opt.los_power_sigmas * std
+
+    def _los_like_cached(self, Z, anchors, usable) -> np.ndarray:
+        """:meth:`_los_like` once per snapshot (it depends on the paths only)."""
+        if self._like_rows is not self._rows:
+            self._like = self._los_like(Z, anchors, usable)
+            self._like_rows = self._rows
+        return self._like
 
     def _los_like(self, Z, anchors, usable) -> np.ndarray:
-        """``[P]``: paths that may be their anchor's LoS — no reflection is shorter than the
-        LoS, and no LoS much weaker than the anchor's LoS so far (:meth:`_los_power_ok`)."""
+        """``[P]``: paths that may be their anchor's LoS — as strong as its LoS so far
+        (:meth:`_los_power_ok`), and the earliest of those (no reflection is shorter than the
+        LoS; a clutter detection may be, but one too weak for a LoS does not count)."""
         rng = Z[:, 1 if self.dim == 2 else 2]
-        out = np.zeros(len(Z), dtype=bool)
+        strong = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        out = strong & ~np.isfinite(rng)  # without a range, the power test alone decides
         for aid in np.unique(anchors):
-            mine = (anchors == aid) & usable & np.isfinite(rng)
-            if not mine.any():
-                continue
-            earliest = rng[mine].min()
-            ok = mine & (rng <= earliest + 3 * self.builder.sigma_range)
-            out |= ok
-        for i in np.flatnonzero(out):
-            out[i] = self._los_power_ok(int(self._rows[i]))
-        # A path without a range cannot be ruled out by it.
-        out |= (
-            usable
-            & ~np.isfinite(rng)
-            & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
-        )
+            mine = (anchors == aid) & strong & np.isfinite(rng)
+            if mine.any():
+                out |= mine & (rng <= rng[mine].min() + 3 * self.builder.sigma_range)
         return out
 
     def _los_choice(self, pose, P, Z, anchors, usable, cand: Candidates) -> np.ndarray:
@@ -493,7 +518,7 @@ class FrontEnd:
             Z, z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
         )
         out = np.full(len(Z), -1)
-        like = self._los_like(Z, anchors, usable)
+        like = self._los_like_cached(Z, anchors, usable)
         for j, c in enumerate(idx):
             d = np.where((anchors == cand.anchor[c]) & like & (d2[:, j] <= gate), d2[:, j], np.inf)
             if np.isfinite(d).any():
@@ -510,7 +535,7 @@ class FrontEnd:
         cost[~usable] = 1e12
         # Only a LoS-like path may be the LoS: its anchor's earliest, and as strong as its LoS.
         los_cols = np.flatnonzero(cand.order == 0)
-        cost[np.ix_(~self._los_like(Z, anchors, usable), los_cols)] = 1e12
+        cost[np.ix_(~self._los_like_cached(Z, anchors, usable), los_cols)] = 1e12
         return assign(cost, np.full(len(Z), 1e9))
 
     def _refine_pose(self, pose, P, Z, choice, cand: Candidates):
@@ -546,7 +571,7 @@ class FrontEnd:
             except np.linalg.LinAlgError:
                 return pose, P
             x = x.retract(delta)
-            if np.max(np.abs(delta)) < 1e-9:
+            if np.max(np.abs(delta)) < 1e-6:
                 break
         return x, np.linalg.inv(A)
 

@@ -140,6 +140,9 @@ class GraphBuilder:
         self.pose_hints: dict[int, Pose] = {}
         self._bearing_cov: dict[str, np.ndarray] | None = None
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
+        #: A front end's motion prior per snapshot: (step from the previous pose, position std
+        #: [m], rotation std [rad]), used instead of the random walk when there is no odometry.
+        self.motion_hints: dict[int, tuple[Pose, float, float]] = {}
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
         }
@@ -328,6 +331,13 @@ class GraphBuilder:
                     )
                     model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
                     g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, delta, model))
+            elif k in self.motion_hints:
+                # A front end's motion model (constant velocity): the step it predicted, with
+                # its uncertainty.
+                delta, pos_std, rot_std = self.motion_hints.pop(k)
+                model = self._pose_sigmas(pos_std, rot_std)
+                between = gtsam.BetweenFactorPose2 if self.dim == 2 else gtsam.BetweenFactorPose3
+                g.add(between(K.X(k - 1), x, delta, model))
             else:
                 model = self._pose_sigmas(self.motion_std_m, self.opt.motion_std_rad)
                 if self.dim == 2:
