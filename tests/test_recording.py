@@ -216,3 +216,16 @@ def test_snapshot_chi2_is_about_one_on_consistent_data() -> None:
     assert np.all(np.isfinite(chi2))
     # One iSAM2 step leaves new landmarks short of convergence in the first snapshots.
     assert 0.3 < np.median(chi2[20:]) < 3.0
+
+
+def test_a_batch_run_on_range_only_data_is_recorded(tmp_path: Path) -> None:
+    sc = load_scenario("mosaic-room-2d", [*SHORT_2D, 'radio.measure=["toa"]'])
+    data, truth = simulate(sc)
+    path = tmp_path / "batch.rrd"
+    rec = R.file_recording(path, 2)
+    sink = R.RerunSink(rec, data, truth, sc.scene)
+    run_slam(data, truth, RunConfig(solver="batch", plots=False, bound=False), sink=sink)
+    rec.flush()
+    review = R.read_recording(path)
+    assert review.steps == list(range(data.num_snapshots))
+    assert f"/{R.VIRTUAL_ANCHORS}" in review.entities

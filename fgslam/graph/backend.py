@@ -152,6 +152,10 @@ class Isam2Backend:
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
 
+    def current_values(self) -> gtsam.Values:
+        """The whole current estimate (of the variables still in the tree)."""
+        return self.isam.calculateEstimate()
+
     def _timestamps(self, values: gtsam.Values) -> dict[int, float]:
         """Landmarks are always current; poses carry the start of their chunk, so they leave the
         window a chunk at a time."""
@@ -308,7 +312,16 @@ class BatchBackend:
         self._last_factors = None
 
     def estimate(self, key: int):
+        if self._incremental is not None:
+            return self._incremental.estimate(key)
         return value_of(self.values, key, self.builder.dim)
+
+    def current_values(self) -> gtsam.Values:
+        """The whole current estimate: the initial values until the solve at the end (or the
+        iSAM2 pass that initializes data without AoD or ToA)."""
+        if self._incremental is not None:
+            return self._incremental.current_values()
+        return self.values
 
     @property
     def last_factors(self):

@@ -558,8 +558,7 @@ class RerunSink:
 
         backend, builder = pipeline.backend, pipeline.builder
         # One estimate of everything (per-key accessors would recompute it per plane in 3D).
-        isam = getattr(backend, "isam", None)
-        values = isam.calculateEstimate() if isam is not None else backend.values
+        values = backend.current_values()
         va_position, labels = {}, []
         for state in builder.landmarks.values():
             v = value_of(values, state.key, self.dim)
