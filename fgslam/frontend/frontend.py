@@ -56,6 +56,10 @@ from fgslam.graph.values import (
 )
 from fgslam.types import wrap_angle
 
+#: Gauss–Newton iterations of the per-snapshot pose re-estimate, and the step [m, rad] at which
+#: it stops early (the start is the prediction or the previous round's pose).
+REFINE_ITERATIONS = 2
+REFINE_CONVERGED = 1e-4
 #: After this many consecutive snapshots of which the prediction explains nothing, the
 #: receiver is localized afresh from the earliest path of each anchor (taken for its LoS).
 LOST_AFTER = 3
@@ -550,7 +554,7 @@ class FrontEnd:
         except np.linalg.LinAlgError:
             return pose, P
         x = pose
-        for _ in range(3):
+        for _ in range(REFINE_ITERATIONS):
             z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
             e = residuals(z, z_pred, self.dim)
             ok = np.isfinite(e)
@@ -571,7 +575,7 @@ class FrontEnd:
             except np.linalg.LinAlgError:
                 return pose, P
             x = x.retract(delta)
-            if np.max(np.abs(delta)) < 1e-6:
+            if np.max(np.abs(delta)) < REFINE_CONVERGED:
                 break
         return x, np.linalg.inv(A)
 
