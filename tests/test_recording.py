@@ -128,11 +128,10 @@ def test_ellipsoid_axes_and_rotation_reproduce_the_covariance() -> None:
 
 
 def test_path_classes() -> None:
-    assert R.path_class(-1, False) == "clutter"
-    assert R.path_class(0, True) == "los"
-    assert R.path_class(1, True) == "first_order"
-    assert R.path_class(2, True) == "second_order"
-    assert R.path_class(2, False) == "unassociated"
+    order = np.array([-1, 0, 1, 2, 2, -1])
+    used = np.array([False, True, True, True, False, True])
+    names = [list(R.PATH_CLASSES)[i] for i in R.path_class_ids(order, used)]
+    assert names == ["clutter", "los", "first_order", "second_order", "unassociated", "clutter"]
 
 
 def test_import_fgslam_does_not_import_rerun() -> None:

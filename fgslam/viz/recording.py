@@ -135,13 +135,12 @@ def ellipsoid_3d(cov_m2: np.ndarray, n_sigma: float = N_SIGMA) -> tuple[np.ndarr
     return n_sigma * np.sqrt(np.clip(w, 0.0, None)), Rotation.from_matrix(V).as_quat()
 
 
-def path_class(order: int, used: bool) -> str:
-    """The ray class of a path from its association order and whether the graph used it."""
-    if order < 0:
-        return "clutter"
-    if not used:
-        return "unassociated"
-    return ("los", "first_order", "second_order")[min(order, 2)]
+def path_class_ids(order: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """Class ids ``[N]`` (indices into ``PATH_CLASSES``) of paths from their association order
+    ``[N]`` (-1 clutter) and whether the graph used them ``[N]``."""
+    order = np.asarray(order)
+    ids = np.where(order < 0, _CLASS_ID["clutter"], _CLASS_ID["unassociated"])
+    return np.where((order >= 0) & np.asarray(used), _ORDER_CLASS[np.clip(order, 0, 2)], ids)
 
 
 def blueprint(dimension: int) -> rrb.Blueprint:
@@ -431,8 +430,7 @@ class RerunSink:
         strips = np.stack([o, o + self._ray_len[rows, None] * d], axis=1)
         order = self._order[rows]
         used = self._used[rows]
-        classes = np.where(order < 0, _CLASS_ID["clutter"], _CLASS_ID["unassociated"])
-        classes = np.where((order >= 0) & used, _ORDER_CLASS[np.clip(order, 0, 2)], classes)
+        classes = path_class_ids(order, used)
         return _xyz_strips(strips), classes.astype(np.uint16), counts
 
     def _new_landmarks(self, builder) -> bool:
