@@ -1,30 +1,33 @@
 """The front end: unlabeled paths of a snapshot → landmarks of the graph, online.
 
-Per snapshot (``FrontEnd.associate``), before the backend's update:
+Per snapshot (``FrontEnd.associate``), before the backend's update (docs/architecture.md has
+the same list with what each step defends against):
 
-1. **Predict** the receiver pose from the previous estimate (and odometry), with the previous
-   pose's marginal covariance plus the motion noise. With no previous estimate, the earliest path
-   of each anchor is taken as its LoS (the thesis' ch. 3–4 rule) and localizes the receiver.
+1. **Predict** the receiver pose: constant velocity (median of the last three steps; odometry
+   when the data has it), with the previous pose's marginal plus one step's motion and turn. That
+   step is also the backend's motion factor for the snapshot. With no previous estimate, the
+   earliest path of each anchor is taken as its LoS (the thesis' ch. 3–4 rule).
 2. **Candidates**: per anchor its LoS, every virtual anchor in the graph, and the images the
-   current planes predict but no path has shown yet — first order off a plane another anchor
-   found, second order off every ordered pair of planes — so a second-order path is explained by
-   existing planes before it may spawn anything new.
-3. **Gate and assign** (``fgslam.frontend.assign``): Mahalanobis gating with the innovation
-   covariance ``H_rx P_rx H_rxᵀ + H_c P_c H_cᵀ + R`` (landmark marginals refreshed every
-   ``covariance_every`` snapshots), then one global assignment (Hungarian) per snapshot. The
-   receiver pose is re-estimated from the assigned paths (Gauss–Newton with the prediction as a
-   prior and Huber weights) and the gating and assignment repeated with the sharper pose: the
-   pose's uncertainty is common to all paths of a snapshot, and removing it first keeps one
-   path's ambiguity from depending on another's.
-4. **Life cycle**: paths left unexplained become tentative virtual anchors
+   established walls predict but no path has shown yet — first order off a wall another anchor
+   found, second order off every ordered pair — so a second-order path is explained by existing
+   walls before it may spawn anything new; one candidate per distinct image.
+3. **LoS first**: per anchor, the gated path nearest its LoS prediction, if it is the anchor's
+   earliest strong path and as strong as its LoS so far; the fix it gives (if within the
+   prediction's gate) sharpens the pose before the rest is assigned.
+4. **Gate and assign** (``fgslam.frontend.assign``): χ² gating with the innovation covariance
+   ``H_rx P_rx H_rxᵀ + H_c P_c H_cᵀ + R`` (landmark marginals refreshed every
+   ``covariance_every`` snapshots), one global assignment (Hungarian) per snapshot, the pose
+   re-estimated from the assigned paths (Gauss–Newton, the prediction as a prior, Huber
+   weights), and assigned again. When lost, the LoS is re-detected from the earliest paths.
+5. **Life cycle**: paths left unexplained become tentative virtual anchors
    (``fgslam.frontend.tentative``); a confirmed one becomes a first-order landmark off the wall
-   that is the perpendicular bisector of anchor and virtual anchor (eq. 3.41), the wall of another
-   anchor when one matches (so all anchors' reflections off one wall share one plane), after a
-   check that every receiver that saw it lies on the anchor's side of that wall.
+   that is the perpendicular bisector of anchor and virtual anchor (eq. 3.41) — the wall of
+   another anchor when one matches — unless two known walls explain it as a second-order image,
+   its paths' AoD disagrees with one bounce off that wall, or a receiver is behind it.
 
 The association is written into the builder's :class:`~fgslam.graph.association.Association`
 row by row, so the backend is the same whether labels or the front end decide. The builder also
-receives the re-estimated pose as its initial value.
+receives the re-estimated pose and the new landmarks' fused positions as initial values.
 """
 
 from __future__ import annotations
@@ -203,11 +206,11 @@ class FrontEnd:
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
         if self._lost >= LOST_AFTER or no_los:
-            # The prediction has explained nothing for a while: it is lost. The thesis' rule —
-            # the earliest path of an anchor is its LoS — localizes afresh, kept when it
-            # explains more paths. Not sooner: under a blocked LoS the earliest path is a
-            # reflection, and taking it for the LoS moved the receiver metres (seen on
-            # mosaic-room-2d, seed 1).
+            # Lost (nothing explained for a while), or no LoS explained: the thesis' rule — the
+            # earliest path of an anchor is its LoS — localizes afresh, kept when it explains
+            # more paths. Without being lost, only a fix within the prediction's gate: under a
+            # blocked LoS the earliest path is a reflection, and taking it for the LoS moved the
+            # receiver metres (seen on mosaic-room-2d, seed 1).
             fresh_pose, fresh_P = self._los_pose(rows, Z)
             if fresh_pose is not None and (
                 self._lost >= LOST_AFTER or self._plausible(pred_pose, pred_P, fresh_pose)
