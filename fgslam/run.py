@@ -95,7 +95,7 @@ def run_slam(
     if truth is not None:
         bound, face_map, score = None, None, None
         if frontend and truth.labels is not None:
-            score = score_association(result.builder.assoc, truth.labels)
+            score = score_association(result.builder.assoc, truth.labels, truth.planes)
             face_map = score.face_map
         if config.bound and truth.planes is not None:
             # The bound assumes the true association (what a perfect front end would give).

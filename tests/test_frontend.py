@@ -66,8 +66,25 @@ def test_a_phantom_seen_twice_is_not_confirmed_and_is_dropped() -> None:
 
 def test_labels_score_perfectly() -> None:
     _, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
-    score = score_association(association_from_labels(truth), truth.labels)
-    assert score.precision == 1.0 and score.recall == 1.0
+    for planes in (None, truth.planes):
+        score = score_association(association_from_labels(truth), truth.labels, planes)
+        assert score.precision == 1.0 and score.recall == 1.0
+
+
+def test_coplanar_faces_count_as_one_wall() -> None:
+    from fgslam.eval.association import coplanar_faces
+
+    _, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
+    canon = coplanar_faces(truth.planes)
+    # mosaic-room-2d has two faces in one plane: 4 and 7.
+    assert canon[7] == canon[4] == 4
+    assert sum(canon[f] == f for f in canon) == len(canon) - 1
+    # Paths off face 7 labelled with face 4's id are then correct.
+    labels = truth.labels
+    assoc = association_from_labels(truth)
+    assoc.faces[assoc.faces == 7] = 4
+    assert score_association(assoc, labels, truth.planes).precision == 1.0
+    assert score_association(assoc, labels).precision < 1.0
 
 
 def test_the_front_end_runs_on_unlabeled_data_deterministically() -> None:
@@ -90,7 +107,7 @@ def test_unlabeled_paths_with_misses_and_clutter_are_associated(seed: int) -> No
     assert np.any(truth.labels.order < 0), "the scenario should have clutter"
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
-    score = score_association(p.association, truth.labels)
+    score = score_association(p.association, truth.labels, truth.planes)
     assert score.precision > 0.95
     assert score.clutter_associated <= 2
     los = truth.labels.order == 0
@@ -161,5 +178,5 @@ def test_the_front_end_runs_in_3d() -> None:
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     assert np.all(np.isfinite(res.positions_m()))
-    score = score_association(p.association, truth.labels)
+    score = score_association(p.association, truth.labels, truth.planes)
     assert score.precision > 0.8

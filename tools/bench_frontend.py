@@ -45,7 +45,7 @@ def run_one(scenario: str, overrides: list[str], seed: int) -> dict:
     res = p.run(marginals=False)
     elapsed = time.perf_counter() - t0
     ref = Pipeline(data, association_from_labels(truth), GraphOptions()).run(marginals=False)
-    score = score_association(p.association, truth.labels)
+    score = score_association(p.association, truth.labels, truth.planes)
     walls = wall_detection(res, truth, score.face_map)
     true_pos = truth.trajectory.positions_m
 

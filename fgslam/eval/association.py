@@ -9,13 +9,14 @@ angles is the same image; the LoS as the LoS); a clutter path is correct when le
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
 from fgslam.graph.association import Association
-from fgslam.types import PathLabels
+from fgslam.types import PathLabels, PlaneTable
 
 
 @dataclass
@@ -60,8 +61,39 @@ def face_mapping(estimated: Association, labels: PathLabels) -> dict[int, int]:
     return out
 
 
-def score_association(estimated: Association, labels: PathLabels) -> AssociationScore:
-    """Precision and recall of ``estimated`` against the simulator's ``labels`` (row-aligned)."""
+def coplanar_faces(planes: PlaneTable, angle_deg: float = 0.5, offset_m: float = 0.01) -> dict:
+    """True face id → the smallest id of the faces in the same plane: faces of one plane (an
+    obstacle side flush with a wall) mirror the anchor to the same image, so no estimator can
+    tell their paths apart; scores count them as one wall."""
+    out = {int(f): int(f) for f in planes.id}
+    for i in range(len(planes.id)):
+        for j in range(i):
+            n1, d1 = planes.normal[i], planes.offset_m[i]
+            n2, d2 = planes.normal[j], planes.offset_m[j]
+            if n1 @ n2 < 0:
+                n2, d2 = -n2, -d2
+            ang = np.degrees(np.arccos(np.clip(n1 @ n2, -1.0, 1.0)))
+            if ang <= angle_deg and abs(d1 - d2) <= offset_m:
+                out[int(planes.id[i])] = min(out[int(planes.id[i])], out[int(planes.id[j])])
+    return out
+
+
+def _canonical(labels: PathLabels, planes: PlaneTable | None) -> PathLabels:
+    if planes is None:
+        return labels
+    canon = coplanar_faces(planes)
+    faces = np.vectorize(lambda f: canon.get(int(f), int(f)) if f >= 0 else -1, otypes=[np.int64])(
+        labels.faces
+    )
+    return dataclasses.replace(labels, faces=faces)
+
+
+def score_association(
+    estimated: Association, labels: PathLabels, planes: PlaneTable | None = None
+) -> AssociationScore:
+    """Precision and recall of ``estimated`` against the simulator's ``labels`` (row-aligned);
+    with the true ``planes``, coplanar faces count as one (:func:`coplanar_faces`)."""
+    labels = _canonical(labels, planes)
     fmap = face_mapping(estimated, labels)
     eo, to = estimated.order, labels.order.astype(np.int64)
     mapped = np.vectorize(lambda f: fmap.get(int(f), -2) if f >= 0 else -1, otypes=[np.int64])(
@@ -91,12 +123,13 @@ def score_association(estimated: Association, labels: PathLabels) -> Association
     )
 
 
-def wall_detection(result, truth, face_map: dict[int, int]) -> dict:
+def wall_detection(result, truth, face_map: dict[int, int], coplanar: bool = True) -> dict:
     """Walls found: precision and recall of the estimated planes against the true faces that
     reflected a first-order path (a face seen only inside second-order paths cannot be told
-    apart from the images it makes). An estimated plane is a true detection when it maps to
-    such a face not already claimed by another estimated plane."""
-    labels = truth.labels
+    apart from the images it makes; coplanar faces count as one wall). An estimated plane is a
+    true detection when it maps to such a face not already claimed by another estimated plane.
+    ``face_map`` must come from :func:`score_association` with the same planes."""
+    labels = _canonical(truth.labels, truth.planes if coplanar else None)
     seen = set(np.unique(labels.faces[labels.order == 1, 0]).tolist())
     claimed: set[int] = set()
     hits = 0
