@@ -108,7 +108,7 @@ def test_unlabeled_paths_with_misses_and_clutter_are_associated(seed: int) -> No
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
-    assert score.precision > 0.95
+    assert score.precision > 0.98
     assert score.clutter_associated <= 2
     los = truth.labels.order == 0
     assert np.mean(p.association.order[los] == 0) > 0.85, "the LoS is found"
