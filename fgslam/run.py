@@ -9,7 +9,12 @@ from typing import Literal
 
 from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
-from fgslam.eval.association import map_ospa, score_association, wall_detection
+from fgslam.eval.association import (
+    landmarks_over_time,
+    map_ospa,
+    score_association,
+    wall_detection,
+)
 from fgslam.eval.metrics import evaluate
 from fgslam.graph.association import (
     Association,
@@ -109,6 +114,7 @@ def run_slam(
             metrics.update(score.to_dict())
             metrics.update(wall_detection(result, truth, face_map))
         metrics.update(map_ospa(result, truth))
+        metrics["landmarks_over_time"] = landmarks_over_time(result).tolist()
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

@@ -180,3 +180,46 @@ def test_the_front_end_runs_in_3d() -> None:
     assert np.all(np.isfinite(res.positions_m()))
     score = score_association(p.association, truth.labels, truth.planes)
     assert score.precision > 0.8
+
+
+def test_association_is_exact_on_noise_free_data_with_clutter() -> None:
+    noise_free = [
+        "radio.noise.aoa_std_deg=0",
+        "radio.noise.aod_std_deg=0",
+        "radio.noise.toa_std_ns=0",
+        "radio.noise.power_std_db=0",
+        "radio.clutter.mean_per_anchor=1",
+    ]
+    data, truth = simulate(load_scenario("mosaic-room-2d", noise_free))
+    assert np.any(truth.labels.order < 0)
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    score = score_association(p.association, truth.labels, truth.planes)
+    assert score.precision == 1.0 and score.clutter_associated == 0
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert err.max() < 1e-3
+
+
+def test_a_wall_that_appears_late_is_found() -> None:
+    from fgslam.eval.association import coplanar_faces, landmarks_over_time
+
+    overrides = ["radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1", "seed=1"]
+    data, truth = simulate(load_scenario("mosaic-room-2d", overrides))
+    canon = coplanar_faces(truth.planes)
+    first = truth.labels.order == 1
+    faces = np.array([canon[int(f)] for f in truth.labels.faces[first, 0]])
+    snaps = data.paths.snapshot[first]
+    # The wall first seen last, among those seen in at least 4 first-order paths (wall 10,
+    # first seen at snapshot 62 of 101).
+    late = max(
+        (f for f in np.unique(faces) if np.sum(faces == f) >= 4),
+        key=lambda f: snaps[faces == f].min(),
+    )
+    assert snaps[faces == late].min() > data.num_snapshots // 3, "the scenario has a late wall"
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    score = score_association(p.association, truth.labels, truth.planes)
+    assert late in score.face_map.values()
+    counts = landmarks_over_time(res)
+    assert counts[-1] == len(res.builder.landmarks) and np.all(np.diff(counts) >= 0)
+    assert counts[data.num_snapshots // 3] < counts[-1], "the map grows as walls come into view"

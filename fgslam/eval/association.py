@@ -197,3 +197,14 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
         out["plane_ospa_m"] = ospa(ep_a, tp_a, cutoff_m)
         out["plane_gospa_m"] = gospa(ep_a, tp_a, cutoff_m).distance_m
     return out
+
+
+def landmarks_over_time(result) -> np.ndarray:
+    """Virtual anchors in the graph after each snapshot ``[K]`` (the map growing as walls come
+    into view)."""
+    n = result.builder.data.num_snapshots
+    created = np.array(
+        [s.first_snapshot for s in result.builder.landmarks.values() if s.first_snapshot >= 0],
+        dtype=np.int64,
+    )
+    return np.cumsum(np.bincount(created, minlength=n)[:n])

@@ -69,6 +69,8 @@ class LandmarkState:
     key: int
     anchor_id: int
     faces: tuple[int, ...]
+    #: The snapshot whose paths created it.
+    first_snapshot: int = -1
 
 
 @dataclass
@@ -139,6 +141,7 @@ class GraphBuilder:
         #: landmark (used once, when the landmark is created).
         self.pose_hints: dict[int, Pose] = {}
         self._bearing_cov: dict[str, np.ndarray] | None = None
+        self._snapshot = -1
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
         #: A front end's motion prior per snapshot: (step from the previous pose, position std
         #: [m], rotation std [rad]), used instead of the random walk when there is no odometry.
@@ -233,6 +236,7 @@ class GraphBuilder:
     def snapshot_factors(self, k: int, estimate: Estimate) -> SnapshotFactors:
         """Factors and new variables of snapshot ``k``; ``estimate(key)`` gives current values."""
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        self._snapshot = k
         data = self.data
         rows = range(data.rows_of(k).start, data.rows_of(k).stop)
         pose = self._initial_pose(k, rows, estimate)
@@ -515,7 +519,7 @@ class GraphBuilder:
     def _new_va_key(self, lm: Landmark) -> int:
         key = K.V(self._next_va)
         self._next_va += 1
-        self.landmarks[lm] = LandmarkState(key, lm[0], lm[1])
+        self.landmarks[lm] = LandmarkState(key, lm[0], lm[1], self._snapshot)
         return key
 
     def _single_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int:
