@@ -26,10 +26,6 @@ from fgslam.factors.lie import point_jacobian_to_pose2, point_jacobian_to_pose3,
 from fgslam.types import PathTable
 
 
-def measurement_dim(dim: int) -> int:
-    return 3 if dim == 2 else 5
-
-
 def angle_mask(dim: int) -> np.ndarray:
     """``[m]``: which components of ``z`` are angles (wrapped in residuals)."""
     return np.array([True, False, True]) if dim == 2 else np.array([True, True, False, True, True])
@@ -55,10 +51,6 @@ class Candidates:
 
     def __len__(self) -> int:
         return int(self.order.shape[0])
-
-    def landmark(self, c: int) -> tuple[int, tuple[int, ...]]:
-        o = int(self.order[c])
-        return int(self.anchor[c]), tuple(int(f) for f in self.faces[c, :o])
 
 
 def _pose2_array(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:

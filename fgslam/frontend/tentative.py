@@ -22,7 +22,6 @@ class Tentative:
     anchor_id: int
     mean_m: np.ndarray  # [D]
     info: np.ndarray  # [D, D] information (inverse covariance) of the mean
-    first_seen: int
     last_seen: int
     hits: int = 1
     #: (snapshot, path row) of every path fused into it.
@@ -105,7 +104,7 @@ class TentativeSet:
                     t.hits += 1
                 t.last_seen = k
             else:
-                t = Tentative(anchor_id, points_m[i].copy(), info_i, k, k)
+                t = Tentative(anchor_id, points_m[i].copy(), info_i, k)
                 self.items.append(t)
             t.rows.append((k, int(rows[i])))
             t.receivers_m.append(np.asarray(receiver_m, float).copy())
