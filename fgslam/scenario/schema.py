@@ -244,6 +244,21 @@ class ClockCfg(Strict):
     random_walk_std_s: NonNegativeFloat = 0.0
 
 
+class NoiseDistributionCfg(Strict):
+    """The law of a noise draw whose standard deviation a ``*_std`` key states.
+
+    ``gaussian``; ``student_t`` with ``dof`` degrees of freedom, scaled to that standard deviation;
+    ``mixture``: Gaussian with that standard deviation, but with probability
+    ``outlier_probability`` Gaussian with ``outlier_scale`` times it (contaminated measurements,
+    thesis section 5.3). The estimators are told only the stated standard deviation.
+    """
+
+    kind: Literal["gaussian", "student_t", "mixture"] = "gaussian"
+    dof: Annotated[float, Field(gt=2.0)] = 3.0
+    outlier_probability: Annotated[float, Field(ge=0.0, le=1.0)] = 0.1
+    outlier_scale: PositiveFloat = 10.0
+
+
 class NoiseCfg(Strict):
     aoa_std_rad: NonNegativeFloat = 0.0
     aod_std_rad: NonNegativeFloat = 0.0
@@ -254,6 +269,8 @@ class NoiseCfg(Strict):
     aoa_bias_rad: float = 0.0
     toa_bias_s: float = 0.0
     clock: ClockCfg | None = None
+    #: The law of the angle and ToA noise (power shadowing stays log-normal).
+    distribution: NoiseDistributionCfg = NoiseDistributionCfg()
 
 
 class DetectionCfg(Strict):
@@ -298,6 +315,8 @@ class OdometryCfg(Strict):
     enabled: bool = False
     position_std_m: NonNegativeFloat = 0.01
     yaw_std_rad: NonNegativeFloat = 0.005
+    #: The law of the odometry noise (the filters' process noise).
+    distribution: NoiseDistributionCfg = NoiseDistributionCfg()
 
 
 class ScenarioCfg(Strict):

@@ -22,6 +22,7 @@ from fgslam.geometry.trace import trace_image
 from fgslam.scenario.load import Scenario
 from fgslam.scenario.schema import PatternCfg
 from fgslam.sim.detection import detection_threshold_dbm, noise_floor_dbm, uniform_directions
+from fgslam.sim.noise import draw_noise
 from fgslam.sim.power import fresnel_gain_db, path_gain_db, pattern_gain_db
 from fgslam.types import (
     CLUTTER,
@@ -234,8 +235,11 @@ def _odometry(scenario: Scenario, rng: np.random.Generator) -> Odometry | None:
     dim = traj.dimension
     rot = rotation_in_dimension(traj.ypr_rad[:-1], dim)
     step = np.diff(traj.positions_m, axis=0)
-    delta = np.einsum("kji,kj->ki", rot, step) + rng.normal(0.0, odo.position_std_m, step.shape)
-    dyaw = wrap_angle(np.diff(traj.yaw_rad) + rng.normal(0.0, odo.yaw_std_rad, len(traj) - 1))
+    law = odo.distribution
+    delta = np.einsum("kji,kj->ki", rot, step) + draw_noise(
+        rng, odo.position_std_m, step.shape, law
+    )
+    dyaw = wrap_angle(np.diff(traj.yaw_rad) + draw_noise(rng, odo.yaw_std_rad, len(traj) - 1, law))
     return Odometry(delta, dyaw, odo.position_std_m, odo.yaw_std_rad)
 
 
@@ -259,15 +263,16 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
 
     # Measurement noise (sections 2.3, 3.2, 5.2.4): Gaussian angles, ToA and log-normal shadowing,
     # plus constant biases and the receiver's clock offset.
-    toa = clean.toa_s + rng.normal(0.0, noise.toa_std_s, p) + noise.toa_bias_s
+    law = noise.distribution
+    toa = clean.toa_s + draw_noise(rng, noise.toa_std_s, p, law) + noise.toa_bias_s
     if clock is not None:
         toa = toa + clock[geo.snapshot]
     aoa_az = wrap_angle(
-        clean.aoa_az_rad + rng.normal(0.0, noise.aoa_std_rad, p) + noise.aoa_bias_rad
+        clean.aoa_az_rad + draw_noise(rng, noise.aoa_std_rad, p, law) + noise.aoa_bias_rad
     )
-    aod_az = wrap_angle(clean.aod_az_rad + rng.normal(0.0, noise.aod_std_rad, p))
-    aoa_el_noise = rng.normal(0.0, noise.aoa_std_rad, p)
-    aod_el_noise = rng.normal(0.0, noise.aod_std_rad, p)
+    aod_az = wrap_angle(clean.aod_az_rad + draw_noise(rng, noise.aod_std_rad, p, law))
+    aoa_el_noise = draw_noise(rng, noise.aoa_std_rad, p, law)
+    aod_el_noise = draw_noise(rng, noise.aod_std_rad, p, law)
     if dim == 3:
         aoa_el = np.clip(clean.aoa_el_rad + aoa_el_noise, -np.pi / 2, np.pi / 2)
         aod_el = np.clip(clean.aod_el_rad + aod_el_noise, -np.pi / 2, np.pi / 2)
