@@ -222,7 +222,9 @@ class Isam2Backend:
 
         The factor graph's counterpart of a filter's normalized innovation: about 1 when the
         snapshot agrees with the rest of the graph and its noise model. It evaluates only the new
-        factors, at the current estimates of their variables.
+        factors, at the current estimates of their variables, and leaves out the mirror factors:
+        they are stiff geometric constraints, whose residual right after a new virtual anchor
+        joins is one update's convergence, not a measurement's misfit.
         """
         sf = self.last_factors
         if sf is None or sf.graph.size() == 0:
@@ -234,8 +236,15 @@ class Isam2Backend:
                 if value is None:
                     return float("nan")
                 values.insert(key, value)
-        dof = sum(sf.graph.at(i).dim() for i in range(sf.graph.size()))
-        return 2.0 * sf.graph.error(values) / dof if dof else float("nan")
+        skip = set(sf.constraints)
+        chi2 = dof = 0.0
+        for i in range(sf.graph.size()):
+            if i in skip:
+                continue
+            f = sf.graph.at(i)
+            chi2 += 2.0 * f.error(values)
+            dof += f.dim()
+        return chi2 / dof if dof else float("nan")
 
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
         # One update per snapshot leaves the newest poses one Gauss-Newton step from their guess

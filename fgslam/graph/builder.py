@@ -25,7 +25,7 @@ virtual anchor waits until both of its planes exist and then starts at their dou
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -81,6 +81,8 @@ class SnapshotFactors:
     values: gtsam.Values
     used_rows: list[int]
     skipped_rows: list[int]
+    #: Indices in ``graph`` of geometric constraints (mirror factors), not measurements.
+    constraints: list[int] = field(default_factory=list)
 
 
 Estimate = Callable[[int], object | None]
@@ -128,6 +130,7 @@ class GraphBuilder:
         self.dim = data.dimension
         self.known_planes = known_planes
         self.landmarks: dict[Landmark, LandmarkState] = {}
+        self._constraint_factors: list[int] = []
         self.plane_keys: dict[int, int] = {}
         self._next_va = 0
         self._pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
@@ -257,7 +260,8 @@ class GraphBuilder:
             self._path_factors(r, x, target, len(lm[1]), k, g)
             self.observations.append((k, r, lm))
             used.append(r)
-        return SnapshotFactors(g, v, used, skipped)
+        constraints, self._constraint_factors = self._constraint_factors, []
+        return SnapshotFactors(g, v, used, skipped, constraints)
 
     def _initial_pose(self, k: int, rows: range, estimate: Estimate) -> Pose:
         hint = self.pose_hints.pop(k, None)
@@ -561,6 +565,7 @@ class GraphBuilder:
         """A new virtual-anchor variable, tied to its planes, with a weak prior."""
         key = self._new_va_key(lm)
         v.insert(key, va)
+        self._constraint_factors.append(g.size())
         g.add(self._mirror_factor(key, [self.plane_keys[f] for f in faces], lm[0]))
         weak = self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad)
         g.add(self._prior(key, va, weak))
@@ -625,6 +630,7 @@ class GraphBuilder:
         has_aoa = self.has_aoa and self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r])
         has_range = self.has_range and np.isfinite(p.toa_s[r])
         has_aod = self.has_aod and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r])
+        has_aod = has_aod and (order == 0 or not self.opt.aod_los_only)
         rng = float(self._range_m[r]) if has_range else 0.0
         # With TDoA, ranges enter only as differences to the snapshot's LoS range (section 2.3.5).
         plain_range = has_range and not self.clock and not self.opt.use_tdoa

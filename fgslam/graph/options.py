@@ -23,6 +23,9 @@ class GraphOptions:
     use_aod: bool = True
     use_range: bool = True
     use_rss: bool = False
+    #: Use the AoD of line-of-sight paths only (the measurements the recursive filters model, so
+    #: that ``fgslam compare`` gives every method the same rows).
+    aod_los_only: bool = False
     #: Ranges of NLoS paths as TDoA relative to the snapshot's LoS path (removes the clock offset).
     use_tdoa: bool = False
     max_order: int = 2
