@@ -1,0 +1,168 @@
+"""The thesis' geometric points of reflection and its EKF on them (sections 5.2.1–5.2.5).
+
+Angles here are world-frame directions, as in the thesis (the receiver's orientation known):
+``θ0`` the direction from the transmitter to the receiver (eq. 5.1) and ``θi`` the AoA of the
+i-th ray, the direction from the receiver towards its virtual anchor (eq. 5.4).
+
+Deviations from the text, each evident from its own derivation:
+
+* eq. 5.19's denominator misses a factor 2 on its ``tan θi`` term: from ``|pS − pT| = |pS − pV|``
+  with ``pS = pR + t·(cos θi, sin θi)``, ``t = (ρi² − ρ0²) / (2(ρi + ρ0 cos(θi − θ0)))`` and
+  ``d = t cos θi`` is
+  ``(ρi² − ρ0²) / (2[(ρ0 cos θ0 + ρi cos θi) + tan θi (ρ0 sin θ0 + ρi sin θi)])``.
+  The point is computed as ``pR + t·(cos θi, sin θi)`` (the same point, without eq. 5.18's
+  singularity at θi = ±90°);
+* eq. 5.13 (ToA error on the receiver) reads ``[sin θ0, cos θ0]``; differentiating eq. 5.1 gives
+  ``[cos θ0, sin θ0]`` (as the text itself has in the proof of eq. 5.17);
+* the EKF's observation model (eq. 5.17) computes ``d`` from the very measurements that give the
+  receiver fix, so every PoR observation ``pS_i − d_i·[1, tan θi]`` is the LoS fix of eq. 5.1 again:
+  stacking them would count one fix N + 1 times (with a singular innovation covariance). The
+  filter therefore updates ``pR`` with the fix once, with the covariance of eqs. 5.10/5.13, and
+  derives every PoR from the filtered receiver by eq. 5.22. Its ``iterations`` are iterated-EKF
+  relinearizations; the model being linear in ``pR``, they change nothing (the reproduction
+  report shows the 1- and 10-iteration curves coincide, unlike figs. 5.9–5.10).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import FgslamError
+from fgslam.filters.kalman import ExtendedKalmanFilter
+
+
+def receiver_from_los(pT: np.ndarray, theta0_rad: np.ndarray, rho0_m: np.ndarray) -> np.ndarray:
+    """Eq. 5.1: ``pR = pT + ρ0 (cos θ0, sin θ0)``; ``pT [..., 2]``, angles and ranges ``[...]``."""
+    th = np.asarray(theta0_rad, float)
+    return np.asarray(pT, float) + np.asarray(rho0_m, float)[..., None] * np.stack(
+        [np.cos(th), np.sin(th)], axis=-1
+    )
+
+
+def virtual_anchor_from_ray(pR: np.ndarray, theta_rad: np.ndarray, rho_m: np.ndarray) -> np.ndarray:
+    """Eq. 5.4: ``pV = pR + ρi (cos θi, sin θi)``."""
+    return receiver_from_los(pR, theta_rad, rho_m)
+
+
+def por_distance(theta0, rho0, theta_i, rho_i) -> np.ndarray:
+    """Eq. 5.19 (with its factor 2 restored): the x offset ``d`` of the PoR from the receiver."""
+    th0, r0, thi, ri = (np.asarray(a, float) for a in (theta0, rho0, theta_i, rho_i))
+    den = 2.0 * (
+        (r0 * np.cos(th0) + ri * np.cos(thi)) + np.tan(thi) * (r0 * np.sin(th0) + ri * np.sin(thi))
+    )
+    return (ri**2 - r0**2) / den
+
+
+def por_offset(theta0, rho0, theta_i, rho_i) -> np.ndarray:
+    """``pS − pR`` ``[..., 2]`` (eqs. 5.18–5.19 in the form ``t·(cos θi, sin θi)``)."""
+    th0, r0, thi, ri = (np.asarray(a, float) for a in (theta0, rho0, theta_i, rho_i))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ri**2 - r0**2) / (2.0 * (ri + r0 * np.cos(thi - th0)))
+    return t[..., None] * np.stack([np.cos(thi), np.sin(thi)], axis=-1)
+
+
+def por_geometric(pT, theta0, rho0, theta_i, rho_i) -> np.ndarray:
+    """The PoR ``[..., 2]`` of one snapshot's LoS and i-th ray (eqs. 5.1, 5.4, 3.44, 5.18)."""
+    return receiver_from_los(pT, theta0, rho0) + por_offset(theta0, rho0, theta_i, rho_i)
+
+
+def receiver_error_aoa(theta0, rho0, eps_theta) -> np.ndarray:
+    """Eq. 5.10: ``ΔpR = ε_θ ρ0 (−sin θ0, cos θ0)`` ``[..., 2]``."""
+    th = np.asarray(theta0, float)
+    return (np.asarray(eps_theta, float) * np.asarray(rho0, float))[..., None] * np.stack(
+        [-np.sin(th), np.cos(th)], axis=-1
+    )
+
+
+def receiver_error_toa(theta0, eps_t_s) -> np.ndarray:
+    """Eq. 5.13 (sin/cos as eq. 5.1 implies): ``ΔpR = c ε_t (cos θ0, sin θ0)``."""
+    th = np.asarray(theta0, float)
+    return (SPEED_OF_LIGHT_M_S * np.asarray(eps_t_s, float))[..., None] * np.stack(
+        [np.cos(th), np.sin(th)], axis=-1
+    )
+
+
+def por_error(pT, pR, pV, dpR, dpV, dw) -> np.ndarray:
+    """Eq. 5.6: first-order error ``ΔpS`` ``[..., 2]`` of the PoR from the errors of ``pR``,
+    ``pV`` and ``w = pV − pR`` (eqs. 5.7–5.9), e.g. those of eqs. 5.10–5.15.
+
+    The text's ``inv(diag(n·w))`` is the scalar ``1/(n·w)``; derived again from
+    ``n·(pS − (pT + pV)/2) = 0`` with ``pS = pR + s·w``: ``Δs = (n·(ΔpV/2 − ΔpR) + q·Δn − s n·Δw)
+    / (n·w)`` with ``Δn = −ΔpV``, and ``ΔpS = ΔpR + Δs·w + s·Δw``.
+    """
+    pT, pR, pV = (np.asarray(a, float) for a in (pT, pR, pV))
+    dpR, dpV, dw = (np.asarray(a, float) for a in (dpR, dpV, dw))
+    q = (pT + pV) / 2.0 - pR  # eq. 5.7
+    n = pT - pV  # eq. 5.8
+    w = pV - pR  # eq. 5.9
+    nw = np.sum(n * w, axis=-1)
+    s = np.sum(n * q, axis=-1) / nw
+    ds = (
+        np.sum(n * (dpV / 2.0 - dpR), axis=-1)
+        + np.sum(q * -dpV, axis=-1)
+        - s * np.sum(n * dw, axis=-1)
+        - s * np.sum(-dpV * w, axis=-1)
+    ) / nw
+    return dpR + ds[..., None] * w + s[..., None] * dw
+
+
+@dataclass
+class PorTrack:
+    """EKF-PoR output: the filtered receiver and the PoR of every ray."""
+
+    receiver_m: np.ndarray  # [K, 2] filtered
+    receiver_raw_m: np.ndarray  # [K, 2] eq. 5.1 fixes
+    por_m: np.ndarray  # [P, 2] from the filtered receiver (eq. 5.22)
+    por_raw_m: np.ndarray  # [P, 2] geometric (eqs. 5.1, 5.4, 5.18)
+
+
+def track_pors(
+    pT: np.ndarray,
+    theta0_rad: np.ndarray,
+    rho0_m: np.ndarray,
+    ray_snapshot: np.ndarray,
+    theta_rad: np.ndarray,
+    rho_m: np.ndarray,
+    sigma_theta_rad: float,
+    sigma_rho_m: float,
+    process_std_m: float,
+    iterations: int = 1,
+) -> PorTrack:
+    """The thesis' EKF tracking the PoRs of a moving receiver (eqs. 5.16–5.22).
+
+    ``theta0_rad``, ``rho0_m`` ``[K]``: each snapshot's LoS (NaN where there is none: the filter
+    only predicts); ``ray_snapshot``, ``theta_rad``, ``rho_m`` ``[P]``: the single-bounce rays.
+    ``f`` is the random walk of eq. 5.17 with ``Q = process_std_m² I``; the fix's covariance is
+    that of eqs. 5.10 and 5.13 with the stated σ.
+    """
+    pT = np.asarray(pT, float)
+    K = len(theta0_rad)
+    raw = receiver_from_los(pT, theta0_rad, rho0_m)
+    if not np.any(np.isfinite(raw[:, 0])):
+        raise FgslamError("the EKF on points of reflection needs line-of-sight snapshots")
+    first = int(np.argmax(np.isfinite(raw[:, 0])))
+    ekf: ExtendedKalmanFilter | None = None
+    out = np.full((K, 2), np.nan)
+    Q = np.eye(2) * process_std_m**2
+    for k in range(first, K):
+        th, r = theta0_rad[k], rho0_m[k]
+        if np.isfinite(raw[k, 0]):
+            a = receiver_error_aoa(th, r, 1.0)  # per unit ε_θ
+            t = receiver_error_toa(th, 1.0 / SPEED_OF_LIGHT_M_S)  # per metre of range
+            Rk = sigma_theta_rad**2 * np.outer(a, a) + sigma_rho_m**2 * np.outer(t, t)
+            Rk += np.eye(2) * 1e-12
+        if ekf is None:
+            ekf = ExtendedKalmanFilter(raw[k], Rk)
+        else:
+            ekf.predict(lambda x: x, np.eye(2), Q)
+            if np.isfinite(raw[k, 0]):
+                ekf.update(raw[k], lambda x: (x, np.eye(2)), Rk, iterations=iterations)
+        out[k] = ekf.x
+    snap = np.asarray(ray_snapshot, int)
+    offset = por_offset(theta0_rad[snap], rho0_m[snap], theta_rad, rho_m)
+    return PorTrack(
+        receiver_m=out, receiver_raw_m=raw, por_m=out[snap] + offset, por_raw_m=raw[snap] + offset
+    )
