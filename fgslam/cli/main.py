@@ -28,6 +28,7 @@ EPILOG_MAIN = """examples:
   fgslam run data/mosaic                 the main job on a channel-data folder
   fgslam run --save run.rrd              ... and record it for rerun
   fgslam review run.rrd                  what a recording holds
+  fgslam compare                         iSAM2, batch, EKF, UKF, UKF-PDF side by side
 """
 
 
@@ -159,6 +160,67 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _load_input(args: argparse.Namespace):
+    """Channel data and truth from a data folder, or simulated from a scenario."""
+    from fgslam.io import read_data, read_truth
+    from fgslam.scenario.load import DEFAULT_SCENARIO
+    from fgslam.sim.channel import simulate
+
+    source = args.input or DEFAULT_SCENARIO
+    if Path(source).is_dir():
+        if args.overrides or args.seed is not None:
+            raise FgslamError("--set and --seed apply to scenarios, not to a data folder")
+        data = read_data(source)
+        return data, read_truth(source), data.name or Path(source).name, True
+    sc = _load(args, source)
+    data, truth = simulate(sc, progress=not args.quiet)
+    return data, truth, sc.cfg.name, False
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from fgslam.compare import METHODS, compare, format_comparison, sweep, write_comparison
+    from fgslam.run import given_association
+
+    t0 = time.perf_counter()
+    methods = args.methods.split(",") if args.methods else list(METHODS)
+    data, truth, name, as_data = _load_input(args)
+    out = Path(args.out) if args.out else Path("fgslam-out") / f"compare-{name}"
+    association = given_association(data, truth)
+    result = compare(data, association, truth, methods)
+    files = write_comparison(out, result, truth)
+    print(f"fgslam compare: {name}, {data.num_snapshots} snapshots, same association and rows")
+    print(format_comparison(result.metrics))
+    if args.sweep:
+        if as_data:
+            raise FgslamError("--sweep re-simulates: it needs a scenario, not a data folder")
+        from fgslam.viz.compare_plots import plot_sweep
+
+        for key, values in _sweeps(args.sweep):
+            res = sweep(args.input or name, key, values, methods, args.overrides)
+            for metric, curves in res.curves.items():
+                path = out / f"sweep_{key.split('.')[-1]}_{metric}.png"
+                files[path.name] = plot_sweep(values, curves, key, metric, path)
+            for m, st in res.statuses.items():
+                for v, status in zip(values, st, strict=True):
+                    if status != "ok":
+                        print(f"  {m} at {key}={v:g}: {status}")
+    written = ", ".join(sorted(files))
+    print(f"outputs in {out}/: {written} ({time.perf_counter() - t0:.1f} s)")
+    return EXIT_OK
+
+
+#: ``--sweep`` presets: the thesis' σ grids of figs. 5.8–5.13.
+SWEEPS = {
+    "toa": ("radio.noise.toa_std_ns", (0.5, 2.0, 4.0, 8.0)),
+    "aoa": ("radio.noise.aoa_std_deg", (1.0, 5.0, 15.0, 25.0)),
+}
+
+
+def _sweeps(which: str) -> list[tuple[str, tuple[float, ...]]]:
+    names = ["toa", "aoa"] if which == "both" else [which]
+    return [SWEEPS[n] for n in names]
+
+
 def _rerun_wanted(args: argparse.Namespace) -> bool:
     """``--rerun``, or any of rerun's own output flags, asks for a recording."""
     return bool(args.rerun or args.save or args.connect or args.serve or args.headless)
@@ -268,6 +330,30 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common_scenario_args(p)
     _add_rerun_args(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "compare",
+        help="iSAM2, batch, EKF, UKF and UKF-PDF on the same measurements: table and figures",
+        epilog=(
+            "examples:\n  fgslam compare                          the default scenario\n"
+            "  fgslam compare mobile-room-2d --set radio.noise.distribution.kind=mixture\n"
+            "  fgslam compare data/mosaic --methods isam2,ekf\n"
+            "  fgslam compare mobile-room-2d --sweep toa   MSE versus σ_ToA (figs. 5.9-5.10)\n"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("input", nargs="?", help="a scenario (name or .toml) or a channel-data folder")
+    p.add_argument("--out", help="output folder (default: fgslam-out/compare-NAME)")
+    p.add_argument(
+        "--methods", help="comma-separated subset of isam2,batch,ekf,ukf,ukf-pdf (default: all)"
+    )
+    p.add_argument(
+        "--sweep",
+        choices=["toa", "aoa", "both"],
+        help="also re-simulate at σ_ToA 0.5/2/4/8 ns or σ_AoA 1/5/15/25° and plot MSE versus σ",
+    )
+    _add_common_scenario_args(p)
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser(
         "review",
