@@ -61,9 +61,10 @@ class StateLayout:
         if self.dim == 2:
             out[..., 2] = wrap_angle(out[..., 2])
         else:
-            xb, db = np.broadcast_arrays(x[..., 3:6], dx[..., 3:6])
-            shape = xb.shape
-            R = Rotation.from_rotvec(xb.reshape(-1, 3)) * Rotation.from_rotvec(db.reshape(-1, 3))
+            shape = np.broadcast_shapes(x[..., 3:6].shape, dx[..., 3:6].shape)
+            xb = np.broadcast_to(x[..., 3:6], shape).reshape(-1, 3).copy()
+            db = np.broadcast_to(dx[..., 3:6], shape).reshape(-1, 3).copy()
+            R = Rotation.from_rotvec(xb) * Rotation.from_rotvec(db)
             out[..., 3:6] = R.as_rotvec().reshape(shape)
         return out
 
@@ -73,11 +74,10 @@ class StateLayout:
         if self.dim == 2:
             out[..., 2] = wrap_angle(out[..., 2])
         else:
-            xa, xb = np.broadcast_arrays(x[..., 3:6], x0[..., 3:6])
-            shape = xa.shape
-            rel = Rotation.from_rotvec(xb.reshape(-1, 3)).inv() * Rotation.from_rotvec(
-                xa.reshape(-1, 3)
-            )
+            shape = np.broadcast_shapes(x[..., 3:6].shape, x0[..., 3:6].shape)
+            xa = np.broadcast_to(x[..., 3:6], shape).reshape(-1, 3).copy()
+            xb = np.broadcast_to(x0[..., 3:6], shape).reshape(-1, 3).copy()
+            rel = Rotation.from_rotvec(xb).inv() * Rotation.from_rotvec(xa)
             out[..., 3:6] = rel.as_rotvec().reshape(shape)
         return out
 
