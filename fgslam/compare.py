@@ -53,7 +53,7 @@ class MethodRun:
     peak_memory_mb: float
     diverged_at: int | None = None
     diverged_reason: str = ""
-    #: Filter innovations (snapshot, channel, value) and, for UKF-PDF, the entropy per step.
+    #: Filter innovations (snapshot, channel, y, applied y + v_pdf) and UKF-PDF's entropy per step.
     innovations: np.ndarray | None = None
     entropy: np.ndarray | None = None
     error: str = ""
@@ -271,6 +271,20 @@ def por_from_virtual_anchor(anchor_m: np.ndarray, va_m: np.ndarray, rx_m: np.nda
     return rx_m + t[..., None] * w
 
 
+def por_inside(
+    por_m: np.ndarray, true_por_m: np.ndarray, margin_m: float = 1.0
+) -> tuple[np.ndarray, int]:
+    """Which PoR estimates ``[Q, D]`` count: finite and within ``margin_m`` of the box of the true
+    PoRs (the walls). The intersection of eq. 3.44 is ill-conditioned when the receiver, the anchor
+    and the virtual anchor are nearly aligned, and a few such points hundreds of metres away would
+    decide a mean square error alone; they are excluded and counted instead."""
+    lo = np.nanmin(true_por_m, axis=0) - margin_m
+    hi = np.nanmax(true_por_m, axis=0) + margin_m
+    finite = np.all(np.isfinite(por_m), axis=1)
+    inside = finite & np.all((por_m >= lo) & (por_m <= hi), axis=1)
+    return inside, int(np.sum(finite & ~inside))
+
+
 def evaluate_run(
     run: MethodRun, data: ChannelData, association: Association, truth: GroundTruth | None
 ) -> dict[str, Any]:
@@ -314,11 +328,11 @@ def evaluate_run(
     if truth.labels is not None:
         rows, por = points_of_reflection(data, association, run.positions_final_m, run.landmarks)
         true_por = truth.labels.por_m[rows, 0]
-        err = np.linalg.norm(por - true_por, axis=1)
-        ok = np.isfinite(err)
+        ok, outside = por_inside(por, true_por)
         if np.any(ok):
-            out["por_mse_m2"] = float(np.mean(err[ok] ** 2))
+            out["por_mse_m2"] = float(np.mean(np.sum((por[ok] - true_por[ok]) ** 2, axis=1)))
             out["por_count"] = int(ok.sum())
+            out["por_outside"] = int(outside)
     return out
 
 

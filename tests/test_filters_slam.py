@@ -149,3 +149,14 @@ def test_empty_and_clutter_only_snapshots_only_predict(mobile):
     assert not r.diverged and np.isnan(r.nis[50]) and np.isfinite(r.nis[51])
     # Prediction only: its covariance grows.
     assert np.trace(r.position_cov[50]) > np.trace(r.position_cov[49])
+
+
+def test_the_mec_network_learns_to_cancel_inlier_innovations(mobile_mixture):
+    """Why UKF-PDF loses here (REPRODUCTION.md, fig. 5.14): the entropy of v = I + f(I) is
+    minimized by f(I) = −I, and the network learns nearly that for innovations within 1σ."""
+    data, _, assoc = mobile_mixture
+    f = SlamFilter(data, assoc, FilterOptions(method="ukf-pdf"))
+    f.run()
+    net = f.shaper.networks[AOA]
+    x = np.array([0.5, 1.0]) * net.scale
+    assert np.all(net(x) / x < -0.7)

@@ -221,6 +221,28 @@ def _sweeps(which: str) -> list[tuple[str, tuple[float, ...]]]:
     return [SWEEPS[n] for n in names]
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from fgslam.reproduce import available, reproduce
+
+    if args.list:
+        for number, title in available().items():
+            print(f"{number:>6}  {title}")
+        return EXIT_OK
+    out = Path(args.out)
+    command = "fgslam reproduce " + " ".join([*args.figures, "--out", str(out)])
+    if args.quick:
+        command += " --quick"
+    rows, times = reproduce(
+        args.figures, out, progress=not args.quiet, quick=args.quick, command=command
+    )
+    for r in rows:
+        print(f"fig. {r.figure}: {r.ours}")
+    print(
+        f"{len(times)} figure(s) in {sum(times.values()):.1f} s; report: {out / 'REPRODUCTION.md'}"
+    )
+    return EXIT_OK
+
+
 def _rerun_wanted(args: argparse.Namespace) -> bool:
     """``--rerun``, or any of rerun's own output flags, asks for a recording."""
     return bool(args.rerun or args.save or args.connect or args.serve or args.headless)
@@ -354,6 +376,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_common_scenario_args(p)
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser(
+        "reproduce",
+        help="regenerate the thesis' simulation figures (PNG + CSV) and REPRODUCTION.md",
+        epilog=(
+            "examples:\n  fgslam reproduce --out reproduction        every figure\n"
+            "  fgslam reproduce 5.9 5.14 --out repro      two of them\n"
+            "  fgslam reproduce --list\n"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("figures", nargs="*", metavar="FIGURE", help="thesis figure numbers, e.g. 5.9")
+    p.add_argument("--out", default="reproduction", help="output folder (default: reproduction)")
+    p.add_argument("--list", action="store_true", help="list the figures that can be reproduced")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--quick", action="store_true", help="a fast look: 100 receiver positions instead of 500"
+    )
+    p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser(
         "review",

@@ -63,6 +63,8 @@ class _GaussianFilter:
         self.boxplus = boxplus or _add
         self.boxminus = boxminus or _sub
         self.y = np.zeros(0)
+        #: The innovation the gain was applied to: ``y`` plus a correction (the PDF filter's).
+        self.v = np.zeros(0)
         self.S = np.zeros((0, 0))
         self.K = np.zeros((n, 0))
         self.nis = 0.0
@@ -83,11 +85,14 @@ class _GaussianFilter:
         self.x = np.concatenate([self.x, x_new])
         self.P = P
 
-    def _finish_update(self, y: Vec, S: np.ndarray, K: np.ndarray, dx: Vec) -> None:
-        """Gain applied: ``x ⊞ dx``, Joseph-free ``P − K S Kᵀ``, innovation statistics."""
+    def _finish_update(
+        self, y: Vec, S: np.ndarray, K: np.ndarray, dx: Vec, v: Vec | None = None
+    ) -> None:
+        """Gain applied: ``x ⊞ dx``, ``P − K S Kᵀ``, innovation statistics (of ``y``)."""
         self.x = self.boxplus(self.x, dx)
         self.P = _symmetrize(self.P - K @ S @ K.T)
         self.y, self.S, self.K = y, S, K
+        self.v = y if v is None else v
         try:
             L = np.linalg.cholesky(S)
         except np.linalg.LinAlgError as exc:
@@ -227,4 +232,4 @@ class UnscentedKalmanFilter(_GaussianFilter):
         K = np.linalg.solve(S, Pxz.T).T
         y = res(z, z_mean)
         v = y if correction is None else y + correction(y)
-        self._finish_update(y, S, K, K @ v)
+        self._finish_update(y, S, K, K @ v, v)

@@ -103,8 +103,9 @@ class FilterResult:
     nis_dof: np.ndarray  # [K] int
     log_likelihood: np.ndarray  # [K]
     step_times_s: np.ndarray  # [K]
-    #: Every innovation row: snapshot, channel (AOA/RANGE/AOD), value (UKF/EKF innovation).
-    innovations: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: Every innovation row: snapshot, channel (AOA/RANGE/AOD), the filter's innovation ``y``,
+    #: and the innovation its gain was applied to (``y + v_pdf`` for UKF-PDF, eq. 5.34; else y).
+    innovations: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     #: Rényi quadratic entropy (eq. 5.32) of each channel's window of pseudo innovations per
     #: step, in units of its warm-up standard deviation (UKF-PDF only), [K, 3] by AOA/RANGE/AOD.
     entropy: np.ndarray | None = None
@@ -198,7 +199,9 @@ class SlamFilter:
             if meas is not None and meas.size:
                 res.nis[k], res.nis_dof[k] = kf.nis, meas.size
                 res.log_likelihood[k] = kf.log_likelihood
-                innovations.append(np.column_stack([np.full(meas.size, k), meas.channel, kf.y]))
+                innovations.append(
+                    np.column_stack([np.full(meas.size, k), meas.channel, kf.y, kf.v])
+                )
                 recent.append((kf.nis, meas.size))
                 recent = recent[-self.opt.divergence_window :]
                 if len(recent) == self.opt.divergence_window:

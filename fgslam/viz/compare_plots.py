@@ -34,8 +34,11 @@ def plot_error_over_time(runs: Sequence[MethodRun], truth: GroundTruth, path: Pa
     return _finish(plt, fig, ax, "snapshot", "online position error [m]", path)
 
 
-def plot_innovations(runs: Sequence[MethodRun], path: Path, channel: int = RANGE) -> Path:
-    """Fig. 5.14's style: one channel's innovations over time, per filter."""
+def plot_innovations(
+    runs: Sequence[MethodRun], path: Path, channel: int = RANGE, column: int = 2
+) -> Path:
+    """Fig. 5.14's style: one channel's innovations over time, per filter (``column`` 2: the
+    filter's innovation y; 3: the innovation its gain was applied to, y + v_pdf)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     for run in runs:
@@ -43,7 +46,7 @@ def plot_innovations(runs: Sequence[MethodRun], path: Path, channel: int = RANGE
         if inn is None or not len(inn):
             continue
         sel = inn[:, 1] == channel
-        ax.plot(inn[sel, 0], inn[sel, 2], ".", ms=1.5, label=run.name)
+        ax.plot(inn[sel, 0], inn[sel, column], ".", ms=1.5, label=run.name)
     ax.legend(markerscale=6)
     unit = CHANNEL_UNITS[channel]
     return _finish(
@@ -52,13 +55,17 @@ def plot_innovations(runs: Sequence[MethodRun], path: Path, channel: int = RANGE
 
 
 def plot_innovation_pdfs(
-    runs: Sequence[MethodRun], path: Path, channel: int = RANGE, bandwidth: float | None = None
+    runs: Sequence[MethodRun],
+    path: Path,
+    channel: int = RANGE,
+    bandwidth: float | None = None,
+    column: int = 2,
 ) -> Path:
     """Fig. 5.15's style: Parzen estimate (eq. 5.23) of one channel's innovation PDF per filter."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     samples = [
-        (r.name, r.innovations[r.innovations[:, 1] == channel, 2])
+        (r.name, r.innovations[r.innovations[:, 1] == channel, column])
         for r in runs
         if r.innovations is not None and len(r.innovations)
     ]

@@ -1,0 +1,332 @@
+"""Chapter 5's filter figures: PoR error versus σ_ToA and σ_AoA with and without the EKF (figs.
+5.8–5.13), and the UKF-based PDF filter under non-Gaussian noise (figs. 5.14–5.16).
+
+The scene is ``mobile-room-2d`` (the thesis' 10 × 10 m room, one transmitter, 500 receiver
+positions; our simulator stands in for its ray tracer). Beside the thesis' own methods — the
+geometric PoR of one snapshot ("without EKF") and its EKF on the PoRs (eqs. 5.16–5.22) — every
+figure carries fgslam's EKF-SLAM, UKF-SLAM and iSAM2 on the same measurements.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgslam.compare import MethodRun, compare, por_inside
+from fgslam.filters.measure import RANGE
+from fgslam.filters.por import track_pors
+from fgslam.filters.rays import world_rays
+from fgslam.reproduce import Context, Row, figure, write_csv
+from fgslam.run import given_association
+from fgslam.scenario.load import load_scenario
+from fgslam.sim.channel import simulate
+from fgslam.viz import compare_plots
+
+SCENARIO = "mobile-room-2d"
+TOA_NS = (0.5, 2.0, 4.0, 8.0)
+AOA_DEG = (1.0, 5.0, 15.0, 25.0)
+#: The EKF-PoR iteration counts of figs. 5.9/5.10 (ToA) and 5.12/5.13 (AoA).
+ITERATIONS = (1, 5, 10)
+SLAM_METHODS = ("isam2", "ekf", "ukf")
+QUICK = ("trajectory.laps=0.2",)  # 100 positions instead of 500 (tests)
+
+
+def _overrides(ctx: Context, *extra: str) -> list[str]:
+    return [*(QUICK if ctx.quick else ()), *extra]
+
+
+def _sweep_point(ctx: Context, key: str, value: float) -> dict[str, float]:
+    """PoR MSE [m²] of every method at one σ."""
+    data, truth = simulate(load_scenario(SCENARIO, _overrides(ctx, f"{key}={value}")))
+    assoc = given_association(data, truth)
+    rays = world_rays(data, assoc, truth.trajectory.ypr_rad[:, 0])
+    pT = data.anchors[0].position_m
+    sig_th = data.noise.aoa_std_rad or 1e-3
+    sig_rho = (data.noise.toa_std_s or 0.0) * 299_792_458.0
+    step = (
+        np.median(np.linalg.norm(data.odometry.delta_position_m, axis=1)) if data.odometry else 0.05
+    )
+    true = truth.labels.por_m[rays.rows, 0]
+    out: dict[str, float] = {}
+
+    def mse(est: np.ndarray) -> float:
+        ok, _ = por_inside(est, true)
+        return float(np.mean(np.sum((est[ok] - true[ok]) ** 2, axis=1)))
+
+    for it in ITERATIONS:
+        track = track_pors(
+            pT, rays.theta0_rad, rays.rho0_m, rays.snapshot, rays.theta_rad, rays.rho_m,
+            sig_th, max(sig_rho, 1e-3), 2.0 * step, iterations=it,
+        )  # fmt: skip
+        out[f"EKF-PoR ({it} it.)"] = mse(track.por_m)
+        out["without EKF"] = mse(track.por_raw_m)
+    result = compare(data, assoc, truth, list(SLAM_METHODS))
+    for m in SLAM_METHODS:
+        met = result.metrics[m]
+        out[f"{m} (fgslam)"] = (
+            float(met.get("por_mse_m2", np.nan)) if met["status"] == "ok" else np.nan
+        )
+    return out
+
+
+def _sweep(ctx: Context, which: str) -> tuple[tuple[float, ...], dict[str, list[float]]]:
+    key, values = (
+        ("radio.noise.toa_std_ns", TOA_NS)
+        if which == "toa"
+        else ("radio.noise.aoa_std_deg", AOA_DEG)
+    )
+
+    def compute():
+        curves: dict[str, list[float]] = {}
+        for v in values:
+            ctx.progress(f"{key}={v:g}")
+            for name, value in _sweep_point(ctx, key, v).items():
+                curves.setdefault(name, []).append(value)
+        return values, curves
+
+    return ctx.cached(f"sweep-{which}", compute)
+
+
+def _sweep_figure(ctx: Context, number: str, which: str, iterations: int) -> list[Row]:
+    values, curves = _sweep(ctx, which)
+    shown = {
+        k: v
+        for k, v in curves.items()
+        if not k.startswith("EKF-PoR") or k == f"EKF-PoR ({iterations} it.)"
+    }
+    x = list(values) if which == "toa" else [np.deg2rad(v) for v in values]
+    xlabel = "σ of ToA [ns]" if which == "toa" else "σ of AoA [rad]"
+    name = f"fig_{number.replace('.', '_')}"
+    compare_plots.plot_sweep(
+        x, shown, xlabel, "PoR MSE [m²]", ctx.out / f"{name}.png",
+        title=f"fig. {number}: EKF with {iterations} iteration(s)",
+    )  # fmt: skip
+    write_csv(
+        ctx.out / f"{name}.csv",
+        ["sigma", *shown],
+        [[xv, *(shown[k][i] for k in shown)] for i, xv in enumerate(x)],
+    )
+    raw, ekf = curves["without EKF"], curves[f"EKF-PoR ({iterations} it.)"]
+    ours = curves["isam2 (fgslam)"]
+    unit = "ns" if which == "toa" else "°"
+    gain = ", ".join(
+        f"{v:g} {unit}: {r:.3g} → {e:.3g}" for v, r, e in zip(values, raw, ekf, strict=True)
+    )
+    isam = ", ".join(f"{v:g} {unit}: {o:.2g}" for v, o in zip(values, ours, strict=True))
+    best_gain = max(r / e for r, e in zip(raw, ekf, strict=True) if e > 0)
+    same = np.allclose(curves["EKF-PoR (1 it.)"], ekf, equal_nan=True)
+    return [
+        Row(
+            f"{number} (MSE vs σ_{'ToA' if which == 'toa' else 'AoA'}, EKF {iterations} it.)",
+            "the EKF improves the mapping and 'can even reach few cm even with high "
+            + ("ToA" if which == "toa" else "AoA")
+            + " bias'",
+            f"PoR MSE [m²] without → with the thesis' EKF: {gain}; fgslam iSAM2: {isam}",
+            f"the thesis' EKF smooths only the receiver fix; each PoR keeps its own ray's error "
+            f"(eq. 5.22): its MSE falls by {best_gain:.2f}× at best"
+            + (
+                "; iterations change nothing (its model is linear in pR)"
+                if same and iterations > 1
+                else ""
+            )
+            + ". Smoothing the virtual anchors (iSAM2) is what lowers the PoR error",
+        )
+    ]
+
+
+@figure("5.8", "RMSE of the points of reflection versus σ_t and σ_θ, with and without EKF")
+def fig_5_8(ctx: Context) -> list[Row]:
+    plt = compare_plots._pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    rows_csv = []
+    summary = []
+    for ax, which in zip(axes, ("toa", "aoa"), strict=True):
+        values, curves = _sweep(ctx, which)
+        for name in ("without EKF", "EKF-PoR (1 it.)", "isam2 (fgslam)"):
+            rmse = np.sqrt(curves[name])
+            ax.plot(values, rmse, "o-", label=name)
+            rows_csv += [[which, v, name, r] for v, r in zip(values, rmse, strict=True)]
+        ax.set_xlabel("σ_t [ns]" if which == "toa" else "σ_θ [°]")
+        ax.set_ylabel("PoR RMSE [m]")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+        summary.append(
+            f"{'σ_t' if which == 'toa' else 'σ_θ'} {values[0]:g}→{values[-1]:g}: "
+            f"{np.sqrt(curves['without EKF'][0]):.2f}→{np.sqrt(curves['without EKF'][-1]):.2f} m "
+            f"without, {np.sqrt(curves['EKF-PoR (1 it.)'][0]):.2f}→"
+            f"{np.sqrt(curves['EKF-PoR (1 it.)'][-1]):.2f} m with EKF"
+        )
+    fig.tight_layout()
+    fig.savefig(ctx.out / "fig_5_8.png", dpi=120)
+    plt.close(fig)
+    write_csv(ctx.out / "fig_5_8.csv", ["sweep", "sigma", "method", "rmse_m"], rows_csv)
+    return [
+        Row(
+            "5.8 (PoR RMSE vs σ_t, σ_θ)",
+            "RMSE of the CoRP is lower with EKF than without, for every σ",
+            "; ".join(summary),
+            "see figs. 5.9–5.13",
+        )
+    ]
+
+
+@figure("5.9", "PoR MSE versus σ of ToA, EKF with 1 iteration")
+def fig_5_9(ctx: Context) -> list[Row]:
+    return _sweep_figure(ctx, "5.9", "toa", 1)
+
+
+@figure("5.10", "PoR MSE versus σ of ToA, EKF with 10 iterations")
+def fig_5_10(ctx: Context) -> list[Row]:
+    return _sweep_figure(ctx, "5.10", "toa", 10)
+
+
+@figure("5.12", "PoR MSE versus σ of AoA, EKF with 1 iteration")
+def fig_5_12(ctx: Context) -> list[Row]:
+    return _sweep_figure(ctx, "5.12", "aoa", 1)
+
+
+@figure("5.13", "PoR MSE versus σ of AoA, EKF with 5 iterations")
+def fig_5_13(ctx: Context) -> list[Row]:
+    return _sweep_figure(ctx, "5.13", "aoa", 5)
+
+
+# --------------------------------------------------------------------------- UKF-PDF
+
+
+NOISE_LAWS = ("gaussian", "student_t", "mixture")
+
+
+def _law_runs(ctx: Context, law: str) -> tuple[list[MethodRun], dict, object]:
+    def compute():
+        ctx.progress(f"{law} noise")
+        over = _overrides(
+            ctx, f"radio.noise.distribution.kind={law}", f"odometry.distribution.kind={law}"
+        )
+        data, truth = simulate(load_scenario(SCENARIO, over))
+        assoc = given_association(data, truth)
+        result = compare(data, assoc, truth, ["ekf", "ukf", "ukf-pdf"])
+        return result.runs, result.metrics, (data, truth, assoc)
+
+    return ctx.cached(f"law-{law}", compute)
+
+
+@figure("5.14", "Output error (innovation) over k, UKF and UKF-PDF, non-Gaussian noise")
+def fig_5_14(ctx: Context) -> list[Row]:
+    runs, _, _ = _law_runs(ctx, "mixture")
+    pick = [r for r in runs if r.name in ("ukf", "ukf-pdf") and r.innovations is not None]
+    compare_plots.plot_innovations(pick, ctx.out / "fig_5_14.png", RANGE, column=3)
+    rows, summary, med = [], [], {}
+    for r in pick:
+        inn = r.innovations[r.innovations[:, 1] == RANGE]
+        rows += [[r.name, int(k), float(v)] for k, v in zip(inn[:, 0], inn[:, 3], strict=True)]
+        late = inn[inn[:, 0] >= inn[:, 0].max() / 2, 3]
+        med[r.name] = float(np.median(np.abs(late)))
+        summary.append(f"{r.name} median |v| {med[r.name]:.3f} m")
+    holds = med.get("ukf-pdf", np.inf) < 0.8 * med.get("ukf", 0.0)
+    write_csv(ctx.out / "fig_5_14.csv", ["method", "k", "range_innovation_m"], rows)
+    return [
+        Row(
+            "5.14 (innovation over k)",
+            "with the PDF filter the innovation is 'greatly decreased' after about 150 steps",
+            "second half, range channel: " + "; ".join(summary),
+            ("holds, but trivially: " if holds else "does not hold: ")
+            + "the entropy of v = I + Wᵀ Φ(I) is minimized by Wᵀ Φ(I) = −I, and the network "
+            "learns that for inlier-size innovations (tests/test_filters_slam.py measures it), "
+            "so the gain moves the state less"
+            + ("" if holds else ", the estimate lags, and later innovations grow"),
+        )
+    ]
+
+
+@figure("5.15", "Probability density of the innovation with UKF and UKF-PDF")
+def fig_5_15(ctx: Context) -> list[Row]:
+    runs, _, _ = _law_runs(ctx, "mixture")
+    pick = [r for r in runs if r.name in ("ukf", "ukf-pdf") and r.innovations is not None]
+    compare_plots.plot_innovation_pdfs(pick, ctx.out / "fig_5_15.png", RANGE, column=3)
+    rows, summary, iqr = [], [], {}
+    from fgslam.filters.mec import parzen_density
+
+    for r in pick:
+        s = r.innovations[r.innovations[:, 1] == RANGE, 3]
+        grid = np.linspace(-1.0, 1.0, 201)
+        bw = 1.06 * float(np.std(s)) * len(s) ** -0.2
+        dens = parzen_density(grid, s, bw)
+        rows += [[r.name, float(g), float(d)] for g, d in zip(grid, dens, strict=True)]
+        q1, q3 = np.percentile(s, [25, 75])
+        iqr[r.name] = float(q3 - q1)
+        summary.append(
+            f"{r.name} std {np.std(s):.3f} m, interquartile range {iqr[r.name]:.3f} m, "
+            f"kurtosis {_kurtosis(s):.1f}"
+        )
+    write_csv(ctx.out / "fig_5_15.csv", ["method", "innovation_m", "density"], rows)
+    return [
+        Row(
+            "5.15 (innovation PDF)",
+            "under the PDF filter the innovation density is shaped into a Gaussian-like one",
+            "range channel: " + "; ".join(summary) + " (a Gaussian has kurtosis 3)",
+            "the shaped innovation's core is "
+            + ("narrower" if iqr.get("ukf-pdf", np.inf) < iqr.get("ukf", 0.0) else "not narrower")
+            + " than the UKF's and its tails stay heavy (kurtosis above 3): the odd network is "
+            "zero beyond its centres, so outliers pass unchanged",
+        )
+    ]
+
+
+def _kurtosis(s: np.ndarray) -> float:
+    s = s - s.mean()
+    return float(np.mean(s**4) / np.mean(s**2) ** 2)
+
+
+@figure("5.16", "PoR estimates with EKF and with the UKF-based PDF filter")
+def fig_5_16(ctx: Context) -> list[Row]:
+    from fgslam.compare import points_of_reflection
+
+    runs, _, (data, truth, assoc) = _law_runs(ctx, "mixture")
+    plt = compare_plots._pyplot()
+    fig, ax = plt.subplots(figsize=(6, 6))
+    rows_csv = []
+    for r in runs:
+        if r.name not in ("ekf", "ukf-pdf") or not r.ok:
+            continue
+        rows, por = points_of_reflection(data, assoc, r.positions_final_m, r.landmarks)
+        ax.plot(por[:, 0], por[:, 1], ".", ms=2, label=r.name)
+        rows_csv += [[r.name, int(i), *p] for i, p in zip(rows, por, strict=True)]
+    true = truth.labels.por_m[assoc.order == 1, 0]
+    ax.plot(true[:, 0], true[:, 1], "k.", ms=1, label="true PoR")
+    ax.set_aspect("equal")
+    ax.legend()
+    compare_plots._finish(plt, fig, ax, "x [m]", "y [m]", ctx.out / "fig_5_16.png")
+    write_csv(ctx.out / "fig_5_16.csv", ["method", "path_row", "x_m", "y_m"], rows_csv)
+    table, wins, losses = [], [], []
+    for law in NOISE_LAWS:
+        _, met, _ = _law_runs(ctx, law)
+        a, b = met["ekf"].get("por_mse_m2"), met["ukf-pdf"].get("por_mse_m2")
+        if a is not None and b is not None:
+            (wins if b < a else losses).append(f"{law} ({b / a:.2g}× the EKF's MSE)")
+        cells = []
+        for m in ("ekf", "ukf", "ukf-pdf"):
+            v = met[m].get("por_mse_m2") if met[m]["status"] == "ok" else None
+            cells.append(f"{m} {v:.2e}" if v is not None else f"{m} diverged")
+        table.append(f"{law}: " + ", ".join(cells))
+    law_rows = []
+    for law in NOISE_LAWS:
+        met = _law_runs(ctx, law)[1]
+        for m in ("ekf", "ukf", "ukf-pdf"):
+            mm = met[m]
+            law_rows.append(
+                [law, m, mm.get("por_mse_m2", np.nan), mm.get("ate_final_m", np.nan), mm["status"]]
+            )
+    write_csv(
+        ctx.out / "fig_5_16_laws.csv", ["law", "method", "por_mse_m2", "ate_m", "status"], law_rows
+    )
+    return [
+        Row(
+            "5.16 (PoR, EKF vs UKF-PDF)",
+            "the UKF-based PDF filter estimates the PoRs better than the EKF (non-Gaussian noise)",
+            "PoR MSE [m²] — " + "; ".join(table),
+            ("holds under " + ", ".join(wins) if wins else "holds under no noise law tried")
+            + ("; fails under " + ", ".join(losses) if losses else "")
+            + ". With the thesis' settings the network cancels much of each inlier innovation "
+            "(fig. 5.14), so measurements move the state less",
+        )
+    ]

@@ -1,0 +1,42 @@
+"""``fgslam reproduce``: figures, CSVs and the report, and clear errors for unknown figures."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from fgslam.cli.main import EXIT_OK, EXIT_USAGE, main
+
+
+def test_reproduce_writes_pngs_csvs_and_the_report(tmp_path: Path, capsys):
+    out = tmp_path / "repro"
+    assert (
+        main(["reproduce", "5.9", "5.10", "5.14", "--out", str(out), "--quick", "--quiet"])
+        == EXIT_OK
+    )
+    for n in ("5_9", "5_10", "5_14"):
+        assert (out / f"fig_{n}.png").stat().st_size > 0
+    with open(out / "fig_5_9.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert set(rows[0][:3]) == {"sigma", "without EKF", "EKF-PoR (1 it.)"}
+    assert [float(r[0]) for r in rows[1:]] == [0.5, 2.0, 4.0, 8.0]
+    report = (out / "REPRODUCTION.md").read_text()
+    assert "| 5.9 (MSE vs σ_ToA" in report and "machine:" in report and "--quick" in report
+    # The sweep behind 5.9 and 5.10 is computed once: 5.10 reuses it.
+    assert "fig. 5.10" in capsys.readouterr().out
+
+
+def test_reproduce_lists_and_rejects(tmp_path: Path, capsys):
+    assert main(["reproduce", "--list"]) == EXIT_OK
+    assert "5.16" in capsys.readouterr().out
+    assert main(["reproduce", "9.99", "--out", str(tmp_path / "x")]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "9.99" in err and "available" in err
+
+
+@pytest.mark.parametrize("number", ["5.8", "5.15", "5.16"])
+def test_every_chapter5_figure_runs(number, tmp_path: Path):
+    assert main(["reproduce", number, "--out", str(tmp_path), "--quick", "--quiet"]) == EXIT_OK
+    assert any(tmp_path.glob("fig_*.png"))
