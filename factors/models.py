@@ -51,6 +51,20 @@ __all__ = [
 # --------------------------------------------------------------------------- directions
 
 
+def _row_times(v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``vᵀM`` for vectors ``[..., i]`` and matrices ``[..., i, j]`` (broadcast) → ``[..., j]``.
+
+    ``matmul`` rather than ``einsum``: with broadcast leading axes (one receiver rotation for
+    many paths) it is several times faster, and the filters call it once per sigma point.
+    """
+    return (v[..., None, :] @ M)[..., 0, :]
+
+
+def _times_column(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``M v`` for matrices ``[..., i, j]`` and vectors ``[..., j]`` (broadcast) → ``[..., i]``."""
+    return (M @ v[..., :, None])[..., 0]
+
+
 def direction_from_azel(az_rad: np.ndarray | float, el_rad: np.ndarray | float) -> np.ndarray:
     """Unit vectors ``[..., 3]`` of azimuths/elevations ``[...]`` [rad]."""
     az, el = np.broadcast_arrays(np.asarray(az_rad, float), np.asarray(el_rad, float))
@@ -149,7 +163,7 @@ def range_2d(poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     poses = np.asarray(poses, dtype=float)
     p = np.asarray(points, dtype=float)
     r, u = distance_direction(poses[..., :2], p)
-    uR = np.einsum("...i,...ij->...j", u, rot2(poses[..., 2]))
+    uR = _row_times(u, rot2(poses[..., 2]))
     H_pose = np.concatenate([-uR, np.zeros((*r.shape, 1))], axis=-1)[..., None, :]
     return r, H_pose, u[..., None, :]
 
@@ -163,7 +177,7 @@ def range_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     R, t = split_pose3(poses)
     p = np.asarray(points, dtype=float)
     r, u = distance_direction(t, p)
-    uR = np.einsum("...i,...ij->...j", u, R)
+    uR = _row_times(u, R)
     H_pose = np.concatenate([np.zeros(uR.shape), -uR], axis=-1)[..., None, :]
     return r, H_pose, u[..., None, :]
 
@@ -182,13 +196,13 @@ def aoa_2d(poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
     poses = np.asarray(poses, dtype=float)
     p = np.asarray(points, dtype=float)
     Rt = np.swapaxes(rot2(poses[..., 2]), -1, -2)
-    b = np.einsum("...ij,...j->...i", Rt, p - poses[..., :2])
+    b = _times_column(Rt, p - poses[..., :2])
     rho2 = np.sum(b**2, axis=-1)
     rho2 = np.where(rho2 > 0.0, rho2, 1.0)
     g = np.stack([-b[..., 1], b[..., 0]], axis=-1) / rho2[..., None]
     az = wrap_angle(np.arctan2(b[..., 1], b[..., 0]))
     H_pose = np.concatenate([-g, -np.ones((*az.shape, 1))], axis=-1)[..., None, :]
-    H_point = np.einsum("...i,...ij->...j", g, Rt)[..., None, :]
+    H_point = _row_times(g, Rt)[..., None, :]
     return az, H_pose, H_point
 
 
@@ -218,7 +232,7 @@ def aoa_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
     R, t = split_pose3(poses)
     p = np.asarray(points, dtype=float)
     Rt = np.swapaxes(R, -1, -2)
-    b = np.einsum("...ij,...j->...i", Rt, p - t)
+    b = _times_column(Rt, p - t)
     azel, G = _azel_of_body(b)
     H_pose = np.concatenate([G @ skew(b), -G], axis=-1)
     H_point = G @ Rt

@@ -65,7 +65,8 @@ class SnapshotMeasurements:
         pts = np.where((tgt >= 0)[None, :, None], X[:, cols], self.anchor_m[None])  # [s, P, D]
         t = X[:, None, :D]  # [s, 1, D]
         if D == 2:
-            poses = np.broadcast_to(X[:, None, :3], (s, P, 3))
+            # The models broadcast: one rotation per state, not per state and path.
+            poses = X[:, None, :3]
             ang, Hp_a, Hq_a = models.aoa_2d(poses, pts)  # [s,P], [s,P,1,3], [s,P,1,2]
             ang = ang[..., None]
             rng, _, Hq_r = models.range_2d(poses, pts)
