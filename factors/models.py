@@ -153,8 +153,11 @@ def distance_direction(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.nda
     return r, u
 
 
-def range_2d(poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def range_2d(poses: np.ndarray, points: np.ndarray, jacobians: bool = True) -> tuple:
     """Range [m] from 2D poses to points, as ``gtsam.Pose2.range(point)``.
+
+    Every model here takes ``jacobians=False`` to return ``None`` for its Jacobians (the UKF
+    evaluates models at dozens of sigma points and needs none).
 
     ``poses [..., 3]``, ``points [..., 2]`` → ``r [...]``, ``H_pose [..., 1, 3]``,
     ``H_point [..., 1, 2]``. ``r = |p − t|``; with ``u = (p − t)/r``: ``H_point = uᵀ``,
@@ -163,12 +166,14 @@ def range_2d(poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     poses = np.asarray(poses, dtype=float)
     p = np.asarray(points, dtype=float)
     r, u = distance_direction(poses[..., :2], p)
+    if not jacobians:
+        return r, None, None
     uR = _row_times(u, rot2(poses[..., 2]))
     H_pose = np.concatenate([-uR, np.zeros((*r.shape, 1))], axis=-1)[..., None, :]
     return r, H_pose, u[..., None, :]
 
 
-def range_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def range_3d(poses: Pose3Batch, points: np.ndarray, jacobians: bool = True) -> tuple:
     """Range [m] from 3D poses to points, as ``gtsam.Pose3.range(point)``.
 
     ``poses`` a Pose3 batch, ``points [..., 3]`` → ``r [...]``, ``H_pose [..., 1, 6]``,
@@ -177,6 +182,8 @@ def range_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     R, t = split_pose3(poses)
     p = np.asarray(points, dtype=float)
     r, u = distance_direction(t, p)
+    if not jacobians:
+        return r, None, None
     uR = _row_times(u, R)
     H_pose = np.concatenate([np.zeros(uR.shape), -uR], axis=-1)[..., None, :]
     return r, H_pose, u[..., None, :]
@@ -185,7 +192,7 @@ def range_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndar
 # --------------------------------------------------------------------------- AoA
 
 
-def aoa_2d(poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def aoa_2d(poses: np.ndarray, points: np.ndarray, jacobians: bool = True) -> tuple:
     """Azimuth [rad] of points in the body frame of 2D poses, as ``gtsam.Pose2.bearing(point)``.
 
     ``poses [..., 3]``, ``points [..., 2]`` → ``az [...]`` in ``[-π, π)``, ``H_pose [..., 1, 3]``,
@@ -197,6 +204,8 @@ def aoa_2d(poses: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
     p = np.asarray(points, dtype=float)
     Rt = np.swapaxes(rot2(poses[..., 2]), -1, -2)
     b = _times_column(Rt, p - poses[..., :2])
+    if not jacobians:
+        return wrap_angle(np.arctan2(b[..., 1], b[..., 0])), None, None
     rho2 = np.sum(b**2, axis=-1)
     rho2 = np.where(rho2 > 0.0, rho2, 1.0)
     g = np.stack([-b[..., 1], b[..., 0]], axis=-1) / rho2[..., None]
@@ -220,7 +229,7 @@ def _azel_of_body(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return azel, np.stack([G_az, G_el], axis=-2)
 
 
-def aoa_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def aoa_3d(poses: Pose3Batch, points: np.ndarray, jacobians: bool = True) -> tuple:
     """Azimuth and elevation [rad] of points in the body frame of 3D poses.
 
     ``poses`` a Pose3 batch, ``points [..., 3]`` → ``azel [..., 2]``, ``H_pose [..., 2, 6]``,
@@ -233,6 +242,13 @@ def aoa_3d(poses: Pose3Batch, points: np.ndarray) -> tuple[np.ndarray, np.ndarra
     p = np.asarray(points, dtype=float)
     Rt = np.swapaxes(R, -1, -2)
     b = _times_column(Rt, p - t)
+    if not jacobians:
+        rho = np.hypot(b[..., 0], b[..., 1])
+        return (
+            np.stack([np.arctan2(b[..., 1], b[..., 0]), np.arctan2(b[..., 2], rho)], -1),
+            None,
+            None,
+        )
     azel, G = _azel_of_body(b)
     H_pose = np.concatenate([G @ skew(b), -G], axis=-1)
     H_point = G @ Rt
@@ -248,8 +264,8 @@ def _flip_sign(order: np.ndarray | int) -> np.ndarray:
 
 
 def aod_2d(
-    va_poses: np.ndarray, rx_points: np.ndarray, order: np.ndarray | int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    va_poses: np.ndarray, rx_points: np.ndarray, order: np.ndarray | int, jacobians: bool = True
+) -> tuple:
     """AoD azimuth [rad] in the anchor frame of the path from an (image of an) anchor to receivers.
 
     ``va_poses [..., 3]`` (the anchor itself for ``order`` 0, else its virtual anchor as built by
@@ -260,14 +276,16 @@ def aod_2d(
     receiver's bearing in the VA frame: so ``az = ±aoa_2d(va, rx)`` (``−`` for a single bounce).
     """
     s = _flip_sign(order)
-    az, H_va, H_rx = aoa_2d(va_poses, rx_points)
+    az, H_va, H_rx = aoa_2d(va_poses, rx_points, jacobians)
+    if not jacobians:
+        return wrap_angle(s * az), None, None
     sg = s[..., None, None]
     return wrap_angle(s * az), sg * H_va, sg * H_rx
 
 
 def aod_3d(
-    va_poses: Pose3Batch, rx_points: np.ndarray, order: np.ndarray | int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    va_poses: Pose3Batch, rx_points: np.ndarray, order: np.ndarray | int, jacobians: bool = True
+) -> tuple:
     """AoD ``(az, el)`` [rad] in the anchor frame of the path from an (image of an) anchor.
 
     ``va_poses`` a Pose3 batch (the anchor for ``order`` 0, else its VA as built by
@@ -278,8 +296,10 @@ def aod_3d(
     azimuth and the elevation is negated for a single bounce.
     """
     s = _flip_sign(order)
-    azel, H_va, H_rx = aoa_3d(va_poses, rx_points)
+    azel, H_va, H_rx = aoa_3d(va_poses, rx_points, jacobians)
     sign = np.stack([np.ones_like(s), s], axis=-1)
+    if not jacobians:
+        return azel * sign, None, None
     return azel * sign, H_va * sign[..., :, None], H_rx * sign[..., :, None]
 
 

@@ -186,17 +186,20 @@ class UnscentedKalmanFilter(_GaussianFilter):
             raise FgslamError("UKF alpha must be positive")
         self.alpha, self.beta, self.kappa = alpha, beta, kappa
 
-    def sigma_offsets(self) -> tuple[np.ndarray, Vec, Vec]:
-        """Tangent offsets ``δ [2n+1, n]`` (the first is zero) and the two weight vectors."""
-        n = self.dim
-        wm, wc, c = merwe_weights(n, self.alpha, self.beta, self.kappa)
+    def sigma_offsets(self, active: np.ndarray | None = None) -> tuple[np.ndarray, Vec, Vec]:
+        """Tangent offsets ``δ [2a+1, n]`` (the first is zero) and the two weight vectors; with
+        ``active`` (indices of ``a`` tangent coordinates) only those coordinates are spread."""
+        P = self.P if active is None else self.P[np.ix_(active, active)]
+        a = P.shape[0]
+        wm, wc, c = merwe_weights(a, self.alpha, self.beta, self.kappa)
         try:
-            L = np.linalg.cholesky(c * self.P)
+            L = np.linalg.cholesky(c * P)
         except np.linalg.LinAlgError as exc:
             raise FilterDivergedError("state covariance is not positive definite") from exc
-        d = np.zeros((2 * n + 1, n))
-        d[1 : n + 1] = L.T
-        d[n + 1 :] = -L.T
+        d = np.zeros((2 * a + 1, self.dim))
+        cols = slice(None) if active is None else active
+        d[1 : a + 1, cols] = L.T
+        d[a + 1 :, cols] = -L.T
         return d, wm, wc
 
     def predict(self, f: Callable[[np.ndarray], np.ndarray], Q: np.ndarray) -> None:
@@ -218,17 +221,28 @@ class UnscentedKalmanFilter(_GaussianFilter):
         R: np.ndarray,
         residual_z: Residual | None = None,
         correction: Callable[[Vec], Vec] | None = None,
+        active: np.ndarray | None = None,
     ) -> None:
         """Unscented measurement update; ``correction(y) -> extra innovation`` (the PDF filter's
-        ``v_pdf``, eq. 5.34) is added to the innovation before the gain is applied."""
+        ``v_pdf``, eq. 5.34) is added to the innovation before the gain is applied.
+
+        ``active``: the tangent coordinates ``h`` depends on (a SLAM update sees the pose and a
+        few landmarks). Sigma points then spread those only, and the rest of the state follows by
+        the linear regression ``P_xa P_aa⁻¹ P_az`` — the same Gaussian update at a fraction of the
+        sigma points (exact on linear models; tested against the full set).
+        """
         res = residual_z or _sub
-        d, wm, wc = self.sigma_offsets()
+        d, wm, wc = self.sigma_offsets(active)
         Z = h(self.boxplus(self.x[None, :], d))  # [s, m]
         dz = res(Z, Z[0][None, :])
         z_mean = Z[0] + wm @ dz
         dz = dz - wm @ dz
         S = _symmetrize((wc[:, None] * dz).T @ dz + R)
-        Pxz = (wc[:, None] * d).T @ dz  # [n, m]; the offsets are zero-mean by symmetry
+        if active is None:
+            Pxz = (wc[:, None] * d).T @ dz  # [n, m]; the offsets are zero-mean by symmetry
+        else:
+            Paz = (wc[:, None] * d[:, active]).T @ dz  # [a, m]
+            Pxz = self.P[:, active] @ np.linalg.solve(self.P[np.ix_(active, active)], Paz)
         K = np.linalg.solve(S, Pxz.T).T
         y = res(z, z_mean)
         v = y if correction is None else y + correction(y)

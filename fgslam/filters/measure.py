@@ -67,15 +67,17 @@ class SnapshotMeasurements:
         if D == 2:
             # The models broadcast: one rotation per state, not per state and path.
             poses = X[:, None, :3]
-            ang, Hp_a, Hq_a = models.aoa_2d(poses, pts)  # [s,P], [s,P,1,3], [s,P,1,2]
+            ang, Hp_a, Hq_a = models.aoa_2d(poses, pts, jacobian)  # [s,P], [s,P,1,3], [s,P,1,2]
             ang = ang[..., None]
-            rng, _, Hq_r = models.range_2d(poses, pts)
+            rng, _, Hq_r = models.range_2d(poses, pts, jacobian)
         else:
             R = lay.rotation(X)[:, None]  # [s, 1, 3, 3]
             Rb = np.broadcast_to(R, (s, P, 3, 3))
             tb = np.broadcast_to(t, (s, P, 3))
-            ang, Hp_a, Hq_a = models.aoa_3d((Rb, tb), pts)  # [s,P,2], [s,P,2,6], [s,P,2,3]
-            rng, _, Hq_r = models.range_3d((Rb, tb), pts)
+            ang, Hp_a, Hq_a = models.aoa_3d(
+                (Rb, tb), pts, jacobian
+            )  # [s,P,2], [s,P,2,6], [s,P,2,3]
+            rng, _, Hq_r = models.range_3d((Rb, tb), pts, jacobian)
         na = ang.shape[-1]  # 1 (az) or 2 (az, el)
         ia, ir, id_ = self.aoa_paths, self.range_paths, self.aod_paths
         parts = [ang[:, ia, c] for c in range(na)]
@@ -85,10 +87,12 @@ class SnapshotMeasurements:
             if D == 2:
                 yaw = np.arctan2(self.anchor_rot[id_, 1, 0], self.anchor_rot[id_, 0, 0])
                 apose = np.concatenate([self.anchor_m[id_], yaw[:, None]], axis=-1)
-                aod, _, Hrx = models.aod_2d(apose, rx, 0)
+                aod, _, Hrx = models.aod_2d(apose, rx, 0, jacobian)
                 aod = aod[..., None]
             else:
-                aod, _, Hrx = models.aod_3d((self.anchor_rot[id_], self.anchor_m[id_]), rx, 0)
+                aod, _, Hrx = models.aod_3d(
+                    (self.anchor_rot[id_], self.anchor_m[id_]), rx, 0, jacobian
+                )
             parts.extend(aod[..., c] for c in range(aod.shape[-1]))
         Z = np.concatenate(parts, axis=1)
         if not jacobian:

@@ -426,8 +426,18 @@ class SlamFilter:
         correction = None
         if self.shaper is not None:
             correction = self.shaper.correction(meas.channel)
+        D, lay = self.dim, self.layout
+        seen = np.unique(meas.target[meas.target >= 0])
+        active = np.concatenate(
+            [np.arange(lay.base_size), (seen[:, None] + np.arange(D)).ravel()]
+        ).astype(np.int64)
         kf.update(
-            meas.z, lambda X: meas.evaluate(X)[0], meas.R, meas.residual, correction=correction
+            meas.z,
+            lambda X: meas.evaluate(X)[0],
+            meas.R,
+            meas.residual,
+            correction=correction,
+            active=active,
         )
         if self.shaper is not None:
             self.shaper.learn(meas.channel, kf.y)
