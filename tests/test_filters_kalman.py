@@ -175,3 +175,20 @@ def test_a_covariance_that_is_not_positive_definite_is_reported():
     ekf = ExtendedKalmanFilter(np.array([np.nan, 0.0]), np.eye(2))
     with pytest.raises(FilterDivergedError):
         ekf.check()
+
+
+def test_ukf_update_on_the_active_coordinates_equals_the_full_update_on_a_linear_model():
+    rng = np.random.default_rng(7)
+    n = 9
+    A = rng.normal(size=(n, n))
+    P = A @ A.T + np.eye(n)
+    x = rng.normal(size=n)
+    H = np.zeros((2, n))
+    H[:, [0, 1, 5]] = rng.normal(size=(2, 3))  # the measurement sees three coordinates
+    R = np.eye(2) * 0.1
+    z = rng.normal(size=2)
+    full, part = UnscentedKalmanFilter(x, P), UnscentedKalmanFilter(x, P)
+    full.update(z, lambda X: X @ H.T, R)
+    part.update(z, lambda X: X @ H.T, R, active=np.array([0, 1, 5]))
+    assert np.allclose(full.x, part.x) and np.allclose(full.P, part.P)
+    assert full.nis == pytest.approx(part.nis)
