@@ -160,3 +160,20 @@ def test_the_mec_network_learns_to_cancel_inlier_innovations(mobile_mixture):
     net = f.shaper.networks[AOA]
     x = np.array([0.5, 1.0]) * net.scale
     assert np.all(net(x) / x < -0.7)
+
+
+def test_filters_estimate_a_receiver_clock_offset():
+    data, truth, assoc = _sim(
+        "mobile-room-2d",
+        "radio.noise.clock.initial_std_ns=3",
+        "radio.noise.clock.random_walk_std_ns=0.05",
+        "trajectory.laps=0.4",
+    )
+    assert data.clock == "offset"
+    for method in ("ekf", "ukf"):
+        f = SlamFilter(data, assoc, FilterOptions(method=method))
+        r = f.run()
+        assert not r.diverged, r.diverged_reason
+        assert _ate(r.positions_m, truth) < 0.1
+        b_true = truth.trajectory.clock_offset_s[-1] * 299_792_458.0
+        assert abs(f.kf.x[f.layout.clock_index] - b_true) < 0.1
