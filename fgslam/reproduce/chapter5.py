@@ -15,11 +15,51 @@ from fgslam.compare import MethodRun, compare, por_inside
 from fgslam.filters.measure import RANGE
 from fgslam.filters.por import track_pors
 from fgslam.filters.rays import world_rays
-from fgslam.reproduce import Context, Row, figure, write_csv
+from fgslam.reproduce import DEVIATIONS, Context, Row, figure, write_csv
 from fgslam.run import given_association
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 from fgslam.viz import compare_plots
+
+DEVIATIONS += [
+    (
+        "eq. 5.19",
+        "the denominator misses a factor 2 on its tan θi term; the PoR is computed as "
+        "pR + t·(cos θi, sin θi) with t = (ρi² − ρ0²)/(2(ρi + ρ0 cos(θi − θ0))), the same point "
+        "without eq. 5.18's singularity at θi = ±90° (`fgslam.filters.por`)",
+    ),
+    (
+        "eq. 5.13",
+        "[sin θ0, cos θ0] should be [cos θ0, sin θ0], as differentiating eq. 5.1 gives and as the "
+        "proof of eq. 5.17 has it",
+    ),
+    (
+        "eq. 5.6",
+        "inv(diag(n·w)) is the scalar 1/(n·w); the error model is re-derived from the bisector "
+        "condition and tested against finite differences",
+    ),
+    (
+        "eqs. 5.16–5.17",
+        "every PoR observation minus its offset d·[1, tan θi] is the LoS fix of eq. 5.1 again; the "
+        "EKF uses the fix once (stacking it N + 1 times makes the innovation covariance singular) "
+        "and derives each PoR from the filtered receiver by eq. 5.22. 'Iterations' are read as "
+        "iterated-EKF relinearizations, which do nothing on this linear model",
+    ),
+    (
+        "eqs. 5.34–5.51",
+        "one scalar RBF network per measurement channel (AoA, range, AoD) rather than one "
+        "network over a fixed-size innovation vector (a SLAM snapshot's rows vary); exact "
+        "oddness (centres ±cᵢ, weights ±wᵢ) for eq. 5.40; centres over ±3 warm-up standard "
+        "deviations; the weight step uses ∇ψ/ψ (the entropy gradient) so that μ = 0.2 does "
+        "not depend on the kernel's normalization",
+    ),
+    (
+        "section 5.4",
+        "the thesis' ray tracer is replaced by fgslam's image-method simulator on the same "
+        "scene (scenarios/mobile-room-2d.toml); its 'bias' with standard deviation σ is read as "
+        "zero-mean noise of that σ",
+    ),
+]
 
 SCENARIO = "mobile-room-2d"
 TOA_NS = (0.5, 2.0, 4.0, 8.0)
