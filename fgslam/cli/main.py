@@ -107,24 +107,30 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _load_input(args: argparse.Namespace):
+    """``(data, truth, name, scenario)`` from a channel-data folder (``scenario`` None) or
+    simulated from a scenario (the default one when no input is given)."""
     from fgslam.io import read_data, read_truth
-    from fgslam.run import RunConfig, run_slam
     from fgslam.scenario.load import DEFAULT_SCENARIO
     from fgslam.sim.channel import simulate
 
-    t0 = time.perf_counter()
     source = args.input or DEFAULT_SCENARIO
-    as_data = Path(source).is_dir()
-    if as_data:
+    if Path(source).is_dir():
         if args.overrides or args.seed is not None:
             raise FgslamError("--set and --seed apply to scenarios, not to a data folder")
-        data, truth = read_data(source), read_truth(source)
-        name = data.name or Path(source).name
-    else:
-        sc = _load(args, source)
-        data, truth = simulate(sc, progress=not args.quiet)
-        name = sc.cfg.name
+        data = read_data(source)
+        return data, read_truth(source), data.name or Path(source).name, None
+    sc = _load(args, source)
+    data, truth = simulate(sc, progress=not args.quiet)
+    return data, truth, sc.cfg.name, sc
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from fgslam.run import RunConfig, run_slam
+
+    t0 = time.perf_counter()
+    data, truth, name, sc = _load_input(args)
+    as_data = sc is None
     out = Path(args.out) if args.out else Path("fgslam-out") / name
     out.mkdir(parents=True, exist_ok=True)
     if not as_data:
@@ -146,7 +152,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         rec = recording.start(args, data.dimension)
         sink = recording.RerunSink(rec, data, truth, None if as_data else sc.scene)
     report = run_slam(data, truth, config, out, progress=not args.quiet, sink=sink)
-    what = f"data folder {source}" if as_data else f"scenario {name}"
+    what = f"data folder {args.input}" if as_data else f"scenario {name}"
     print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
     print(report.table)
     written = ", ".join(sorted(p.name for p in report.files.values()))
@@ -160,30 +166,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _load_input(args: argparse.Namespace):
-    """Channel data and truth from a data folder, or simulated from a scenario."""
-    from fgslam.io import read_data, read_truth
-    from fgslam.scenario.load import DEFAULT_SCENARIO
-    from fgslam.sim.channel import simulate
-
-    source = args.input or DEFAULT_SCENARIO
-    if Path(source).is_dir():
-        if args.overrides or args.seed is not None:
-            raise FgslamError("--set and --seed apply to scenarios, not to a data folder")
-        data = read_data(source)
-        return data, read_truth(source), data.name or Path(source).name, True
-    sc = _load(args, source)
-    data, truth = simulate(sc, progress=not args.quiet)
-    return data, truth, sc.cfg.name, False
-
-
 def cmd_compare(args: argparse.Namespace) -> int:
     from fgslam.compare import METHODS, compare, format_comparison, sweep, write_comparison
     from fgslam.run import given_association
 
     t0 = time.perf_counter()
     methods = args.methods.split(",") if args.methods else list(METHODS)
-    data, truth, name, as_data = _load_input(args)
+    data, truth, name, sc = _load_input(args)
+    as_data = sc is None
     out = Path(args.out) if args.out else Path("fgslam-out") / f"compare-{name}"
     association = given_association(data, truth)
     result = compare(data, association, truth, methods)

@@ -177,7 +177,7 @@ class UnscentedKalmanFilter(_GaussianFilter):
         P: np.ndarray,
         boxplus: BoxPlus | None = None,
         boxminus: BoxMinus | None = None,
-        alpha: float = 0.5,
+        alpha: float = 0.1,
         beta: float = 2.0,
         kappa: float = 0.0,
     ) -> None:
