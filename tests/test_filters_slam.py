@@ -177,3 +177,12 @@ def test_filters_estimate_a_receiver_clock_offset():
         assert _ate(r.positions_m, truth) < 0.1
         b_true = truth.trajectory.clock_offset_s[-1] * 299_792_458.0
         assert abs(f.kf.x[f.layout.clock_index] - b_true) < 0.1
+
+
+def test_per_step_nees_matches_the_comparison_figure(mobile):
+    data, truth, assoc = mobile
+    r = run_filter(data, assoc, FilterOptions())
+    nees = r.nees(truth.trajectory.positions_m)
+    assert nees.shape == (data.num_snapshots,) and np.all(np.isfinite(nees))
+    m = compare(data, assoc, truth, ["ekf"]).metrics["ekf"]
+    assert np.mean(nees) / 2 == pytest.approx(m["nees_per_dim"])

@@ -117,6 +117,17 @@ class FilterResult:
     def diverged(self) -> bool:
         return self.diverged_at is not None
 
+    def nees(self, true_positions_m: np.ndarray) -> np.ndarray:
+        """Position NEES of every step's estimate, ``[K]`` (NaN after a divergence): about D
+        on average for a consistent filter."""
+        e = self.positions_m - true_positions_m
+        out = np.full(len(e), np.nan)
+        ok = np.all(np.isfinite(e), axis=1)
+        out[ok] = np.einsum(
+            "ki,ki->k", e[ok], np.linalg.solve(self.position_cov[ok], e[ok][..., None])[..., 0]
+        )
+        return out
+
 
 class SlamFilter:
     """A recursive SLAM filter over one data set and association."""
