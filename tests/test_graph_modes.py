@@ -257,7 +257,8 @@ def test_range_only_two_anchor_slam_recovers_noise_free_bp_slam_geometry(solver)
     data, assoc, truth = noise_free_bp_slam(stride=2)
     assert data.paths.measured_kinds() == ["toa_s"]
     assert len(data.anchors) == 2
-    result = solve(data, assoc, GraphOptions(solver=solver))
+    # Exact recovery: no constant-velocity prior, which (rightly) rounds the trajectory's corners.
+    result = solve(data, assoc, GraphOptions(solver=solver, constant_velocity_std_m=None))
     # Virtual anchors were multilaterated from the ranges and joined the graph.
     assert len(result.builder.landmarks) >= 4
     errors = np.linalg.norm(result.positions_m() - truth.trajectory.positions_m, axis=1)

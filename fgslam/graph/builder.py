@@ -33,6 +33,7 @@ import numpy as np
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import mirror as mirror_factors
+from fgslam.factors import motion as motion_factors
 from fgslam.factors import priors, ranging, rss
 from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
@@ -57,6 +58,10 @@ from fgslam.types import ChannelData, PlaneTable, wrap_angle
 MIN_RANGES: int = 8
 MIN_SPREAD_M: float = 0.15
 MAX_PENDING: int = 400
+
+#: The "auto" constant-velocity prior: σ of the velocity change per step, as a fraction of the
+#: data's nominal speed per step.
+CV_FRACTION_OF_SPEED: float = 0.05
 
 #: Range standard deviation [m] that makes a range row carry no information.
 UNINFORMATIVE_RANGE_STD_M: float = 1e6
@@ -170,6 +175,10 @@ class GraphBuilder:
             )
         speed = data.nominal_speed_m_per_step
         self.motion_std_m = o.motion_std_m or (2.0 * speed if speed else 1.0)
+        cv = o.constant_velocity_std_m
+        self.constant_velocity_std_m = (
+            (CV_FRACTION_OF_SPEED * speed if speed else None) if cv == "auto" else cv
+        )
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
@@ -352,6 +361,13 @@ class GraphBuilder:
                     g.add(gtsam.BetweenFactorPose2(K.X(k - 1), x, gtsam.Pose2(), model))
                 else:
                     g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, gtsam.Pose3(), model))
+            cv = self.constant_velocity_std_m
+            if cv is not None and data.odometry is None and k >= 2:
+                g.add(
+                    motion_factors.make_constant_velocity_factor(
+                        (K.X(k - 2), K.X(k - 1), x), cv, self.dim
+                    )
+                )
         if self.clock:
             b = K.B(k)
             prev = estimate(K.B(k - 1)) if k > 0 else None

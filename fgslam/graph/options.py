@@ -39,6 +39,12 @@ class GraphOptions:
     #: snapshot]; None: twice the data's nominal speed when it states one, else 1 m.
     motion_std_m: float | None = None
     motion_std_rad: float = 1.0
+    #: Without odometry, also a constant-velocity prior on every three consecutive positions
+    #: (``fgslam.factors.motion``) with this σ of the velocity change per step [m]; None: off;
+    #: "auto": 5 % of the data's nominal speed per step when it states one (a moving receiver),
+    #: else off. On bp-slam (0.03 m per step) it took the online RMSE with the true association
+    #: from 0.116 to 0.035 m (BENCHMARKS.md).
+    constant_velocity_std_m: float | Literal["auto"] | None = "auto"
     #: Clock offset random walk [m] (c·Δb) and initial prior [m].
     clock_walk_std_m: float = 0.3
     clock_prior_std_m: float = 3.0
@@ -76,6 +82,9 @@ class GraphOptions:
             raise FgslamError("max_order must be 0, 1 or 2")
         if self.isam2_window is not None and self.isam2_window < 2:
             raise FgslamError("isam2_window must be at least 2 snapshots")
+        cv = self.constant_velocity_std_m
+        if cv is not None and cv != "auto" and not (isinstance(cv, float | int) and cv > 0):
+            raise FgslamError("constant_velocity_std_m must be positive, 'auto' or None")
         if self.motion_std_m is not None and not self.motion_std_m > 0:
             raise FgslamError("motion_std_m must be positive")
         for name in ("motion_std_rad", "clock_walk_std_m", "robust_k"):

@@ -1,0 +1,58 @@
+"""Benchmark: the bp-slam range-only sequences with the association given (the truth's oracle).
+
+Usage:
+    python tools/bench_bpslam.py [--shared ../shared]
+
+Per sequence, windowed iSAM2 (the default) with and without the constant-velocity prior: online
+RMSE (each step's estimate at that step, as the reference reports it), smoothed RMSE, and the time
+per step (whole run / steps). RMSE over steps 1–899, as in the benchmark's README.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def main() -> None:
+    import numpy as np
+    from tools_common import machine, print_table_header
+
+    from fgslam.graph.options import GraphOptions
+    from fgslam.io import read_data, read_truth
+    from fgslam.pipeline import solve
+    from fgslam.run import given_association
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared"))
+    args = ap.parse_args()
+    root = Path(args.shared) / "benchmarks" / "bp-slam"
+    print(f"machine: {machine()}")
+    print_table_header(
+        ["sequence", "motion prior", "online RMSE [m]", "smoothed RMSE [m]", "ms per step"]
+    )
+    for seq in ("seed1", "seed2", "seed3"):
+        data, truth = read_data(root / seq), read_truth(root / seq)
+        assoc = given_association(data, truth)
+        true_pos = truth.trajectory.positions_m
+        for label, cv in (("random walk", None), ("+ constant velocity (auto)", "auto")):
+            t0 = time.perf_counter()
+            r = solve(data, assoc, GraphOptions(constant_velocity_std_m=cv), marginals=False)
+            dt = time.perf_counter() - t0
+
+            def rmse(p, true_pos=true_pos):
+                return float(np.sqrt(np.mean(np.sum((p[1:] - true_pos[1:]) ** 2, axis=1))))
+
+            print(
+                f"| {seq} | {label} | {rmse(r.online_positions_m):.4f} | "
+                f"{rmse(r.positions_m()):.4f} | {1e3 * dt / data.num_snapshots:.1f} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
