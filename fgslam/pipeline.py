@@ -14,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
+from fgslam.frontend.range_only import RangeOnlyFrontEnd
 from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
@@ -58,7 +59,15 @@ class Pipeline:
             association if association is not None else empty_association(len(data.paths))
         )
         self.builder = GraphBuilder(data, self.association, options, known_planes)
-        self.frontend = FrontEnd(self.builder, frontend) if association is None else None
+        self.frontend: FrontEnd | RangeOnlyFrontEnd | None = None
+        if association is None:
+            # Ranges alone: the range-only front end (no angles to place a virtual anchor from
+            # one path).
+            self.frontend = (
+                FrontEnd(self.builder, frontend)
+                if self.builder.has_aoa
+                else RangeOnlyFrontEnd(self.builder)
+            )
         self.backend = get_backend(self.builder)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)

@@ -1,11 +1,13 @@
-"""Benchmark: the bp-slam range-only sequences with the association given (the truth's oracle).
+"""Benchmark: the bp-slam range-only sequences, association given (the truth's oracle) or not.
 
 Usage:
     python tools/bench_bpslam.py [--shared ../shared]
 
-Per sequence, windowed iSAM2 (the default) with and without the constant-velocity prior: online
-RMSE (each step's estimate at that step, as the reference reports it), smoothed RMSE, and the time
-per step (whole run / steps). RMSE over steps 1–899, as in the benchmark's README.
+Per sequence, windowed iSAM2 (the default): with the given association, with and without the
+constant-velocity prior; and on the unlabeled ranges (with their clutter) through the range-only
+front end. Online RMSE (each step's estimate at that step, as the reference reports it), smoothed
+RMSE, the virtual anchors' OSPA (cut-off 1 m) against the truth, their number (the truth has 9),
+and the time per step (whole run / steps). RMSE over steps 1–899, as in the benchmark's README.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ def main() -> None:
     import numpy as np
     from tools_common import machine, print_table_header
 
+    from fgslam.eval.association import map_ospa
     from fgslam.graph.options import GraphOptions
     from fgslam.io import read_data, read_truth
     from fgslam.pipeline import solve
@@ -34,23 +37,34 @@ def main() -> None:
     root = Path(args.shared) / "benchmarks" / "bp-slam"
     print(f"machine: {machine()}")
     print_table_header(
-        ["sequence", "motion prior", "online RMSE [m]", "smoothed RMSE [m]", "ms per step"]
-    )
+        [
+            "sequence", "association", "motion prior", "online RMSE [m]", "smoothed RMSE [m]",
+            "VA OSPA [m]", "virtual anchors", "ms per step",
+        ]
+    )  # fmt: skip
     for seq in ("seed1", "seed2", "seed3"):
         data, truth = read_data(root / seq), read_truth(root / seq)
         assoc = given_association(data, truth)
         true_pos = truth.trajectory.positions_m
-        for label, cv in (("random walk", None), ("+ constant velocity (auto)", "auto")):
+        runs = (
+            ("given", "random walk", None),
+            ("given", "+ constant velocity (auto)", "auto"),
+            ("range-only front end", "+ constant velocity (auto)", "auto"),
+        )
+        for source, label, cv in runs:
             t0 = time.perf_counter()
-            r = solve(data, assoc, GraphOptions(constant_velocity_std_m=cv), marginals=False)
+            given = assoc if source == "given" else None
+            r = solve(data, given, GraphOptions(constant_velocity_std_m=cv), marginals=False)
             dt = time.perf_counter() - t0
+            ospa = map_ospa(r, truth).get("virtual_anchor_ospa_m", float("nan"))
 
             def rmse(p, true_pos=true_pos):
                 return float(np.sqrt(np.mean(np.sum((p[1:] - true_pos[1:]) ** 2, axis=1))))
 
             print(
-                f"| {seq} | {label} | {rmse(r.online_positions_m):.4f} | "
-                f"{rmse(r.positions_m()):.4f} | {1e3 * dt / data.num_snapshots:.1f} |"
+                f"| {seq} | {source} | {label} | {rmse(r.online_positions_m):.4f} | "
+                f"{rmse(r.positions_m()):.4f} | {ospa:.3f} | "
+                f"{len(r.builder.landmarks)} | {1e3 * dt / data.num_snapshots:.1f} |"
             )
 
 

@@ -158,16 +158,25 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
     labels, dim, values = truth.labels, result.dimension, result.values
     out: dict = {}
     if labels is None:
-        return out
-    seen = labels.order >= 1
-    # One true image per (anchor, faces) that some path came from.
-    first: dict = {}
-    anchors = result.builder.data.paths.anchor[seen]
-    for a, faces, o, v in zip(
-        anchors, labels.faces[seen], labels.order[seen], labels.virtual_anchor_m[seen], strict=True
-    ):
-        first.setdefault((int(a), tuple(int(f) for f in faces[:o])), v)
-    true_va = np.array(list(first.values())).reshape(-1, dim)
+        vat = truth.virtual_anchors
+        if vat is None:
+            return out
+        # Benchmark truth: its virtual anchors (the images its paths come from).
+        true_va = vat.position_m[vat.index != 0].reshape(-1, dim)
+    else:
+        seen = labels.order >= 1
+        # One true image per (anchor, faces) that some path came from.
+        first: dict = {}
+        anchors = result.builder.data.paths.anchor[seen]
+        for a, faces, o, v in zip(
+            anchors,
+            labels.faces[seen],
+            labels.order[seen],
+            labels.virtual_anchor_m[seen],
+            strict=True,
+        ):
+            first.setdefault((int(a), tuple(int(f) for f in faces[:o])), v)
+        true_va = np.array(list(first.values())).reshape(-1, dim)
     est_va = np.array(
         [
             pose_position(get_pose(values, s.key, dim))
@@ -180,7 +189,7 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
     out["virtual_anchor_gospa_m"] = g.distance_m
     out["virtual_anchors_missed"] = g.missed
     out["virtual_anchors_false"] = g.false
-    if truth.planes is not None:
+    if truth.planes is not None and labels is not None:
         faces_seen = set(np.unique(labels.faces[labels.order == 1, 0]).tolist())
         tp = [
             truth.planes.offset_m[i] * truth.planes.normal[i]

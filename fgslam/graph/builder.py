@@ -151,6 +151,9 @@ class GraphBuilder:
         self._bearing_cov: dict[str, np.ndarray] | None = None
         self._snapshot = -1
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
+        #: Earlier rows ``(snapshot, row)`` of a landmark a front end recognized late: their
+        #: factors join once the landmark exists, for poses still in the backend's window.
+        self.backfill: dict[Landmark, list[tuple[int, int]]] = {}
         #: A front end's motion prior per snapshot: (step from the previous pose, position std
         #: [m], rotation std [rad]), used instead of the random walk when there is no odometry.
         self.motion_hints: dict[int, tuple[Pose, float, float]] = {}
@@ -269,6 +272,12 @@ class GraphBuilder:
             self._path_factors(r, x, target, len(lm[1]), k, g)
             self.observations.append((k, r, lm))
             used.append(r)
+        for lm in [lm for lm in self.backfill if lm in self.landmarks]:
+            key = self.landmarks[lm].key
+            for s, r in self.backfill.pop(lm):
+                if s >= self.retired_before:
+                    self._path_factors(r, K.X(s), key, len(lm[1]), s, g)
+                    self.observations.append((s, r, lm))
         constraints, self._constraint_factors = self._constraint_factors, []
         return SnapshotFactors(g, v, used, skipped, constraints)
 

@@ -1,0 +1,405 @@
+"""The front end for range-only data (ranges per anchor, no angles), as in the bp-slam benchmark.
+
+Per snapshot (``RangeOnlyFrontEnd.associate``):
+
+1. **Predict** the receiver position: constant velocity from the backend's last two estimates
+   (the start position when the data states one), given to the builder as the pose's start.
+2. **Candidates** per anchor: the anchor itself (LoS), its virtual anchors in the graph, and its
+   first-order images off every wall in the graph that it has not shown yet (another anchor
+   found the wall) — so a wall found through one anchor explains the other's paths at once.
+3. **Gate and assign**: per anchor, the normalized range residual against every candidate, with
+   σ² = σ_range² + σ_prediction² + σ_candidate², gated at ``gate_sigma``; one path per candidate
+   and one candidate per path by the Hungarian method (``fgslam.frontend.assign``), leaving a
+   path unexplained costing the gate. Clutter is what stays unexplained.
+4. **Birth**: unexplained ranges of the last ``birth_window`` snapshots are kept per anchor.
+   Every ``birth_every`` snapshots a RANSAC over them looks for a point whose distance to many
+   past receiver positions matches their ranges (circle intersections of two samples from
+   receivers ``min_baseline_m`` apart, support counted in distinct snapshots). A point supported
+   by ``min_support`` snapshots, clearly more than its mirror image across the receivers' path
+   (which ranges alone cannot tell apart from a straight path), and present in the current
+   snapshot becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
+   the matching wall of another anchor, the point is the builder's start, and its supporting rows
+   still in the backend's window are added as factors (``GraphBuilder.backfill``).
+
+Only first-order images are born (the bp-slam scene has no others); second-order ones of known
+walls would be candidates in step 2 but are not enumerated yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fgslam.errors import FgslamError
+from fgslam.frontend.assign import assign
+from fgslam.frontend.frontend import FrontEndStats
+from fgslam.graph import keys as K
+from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.values import (
+    bisector_plane,
+    make_plane,
+    make_pose,
+    plane_normal_offset,
+    pose_position,
+    reflect_anchor,
+)
+
+INFEASIBLE = 1e12
+
+
+@dataclass(frozen=True)
+class RangeOnlyOptions:
+    gate_sigma: float = 3.0
+    #: σ of the constant-velocity position prediction [m] (floor).
+    prediction_std_m: float = 0.05
+    #: σ assumed for a virtual anchor's position in the gate [m].
+    landmark_std_m: float = 0.05
+    birth_window: int = 300
+    birth_every: int = 5
+    min_support: int = 25
+    min_baseline_m: float = 0.3
+    ransac_iterations: int = 300
+    #: Distinct points (best supported first) tested against their mirror images per attempt.
+    max_hypotheses: int = 8
+    #: When the receivers are in front of both a point's wall and its mirror image's, the
+    #: point's support must exceed the mirror's by this factor, from receivers spread at least
+    #: ``min_spread_m`` (RMS) across their main direction.
+    mirror_margin: float = 1.3
+    min_spread_m: float = 0.1
+    #: ... and must come for at least this fraction from the last ``recent_window`` snapshots.
+    recent_window: int = 50
+    recent_fraction: float = 0.6
+    #: A born point this close to an existing candidate is that candidate [m].
+    duplicate_m: float = 0.5
+    #: A wall predicts another anchor's image only once its first virtual anchor has been in the
+    #: graph this many snapshots (a young wall's angle error, mirrored to a far anchor, put an
+    #: image metres off on bp-slam seed1), with this σ for the image [m].
+    established_after: int = 100
+    predicted_image_std_m: float = 0.3
+    #: ... and joins the graph once it explained a path in ``image_hits`` of the last
+    #: ``image_window`` snapshots (an image the wall's extent hides from that anchor draws only
+    #: clutter).
+    image_hits: int = 15
+    image_window: int = 20
+    plane_match_deg: float = 5.0
+    plane_match_m: float = 0.3
+    seed: int = 0
+
+
+@dataclass
+class _Buffer:
+    snapshot: list[int] = field(default_factory=list)
+    position: list[np.ndarray] = field(default_factory=list)
+    range_m: list[float] = field(default_factory=list)
+    row: list[int] = field(default_factory=list)
+
+    def prune(self, oldest: int) -> None:
+        keep = [i for i, s in enumerate(self.snapshot) if s >= oldest]
+        for name in ("snapshot", "position", "range_m", "row"):
+            setattr(self, name, [getattr(self, name)[i] for i in keep])
+
+    def drop_rows(self, rows: set[int]) -> None:
+        keep = [i for i, r in enumerate(self.row) if r not in rows]
+        for name in ("snapshot", "position", "range_m", "row"):
+            setattr(self, name, [getattr(self, name)[i] for i in keep])
+
+
+class RangeOnlyFrontEnd:
+    """Data association and virtual-anchor birth from ranges alone (see the module docstring)."""
+
+    def __init__(self, builder: GraphBuilder, options: RangeOnlyOptions | None = None) -> None:
+        if not builder.has_range:
+            raise FgslamError("the range-only front end needs ToA (ranges) per path")
+        self.builder = builder
+        self.data = builder.data
+        self.opt = options or RangeOnlyOptions()
+        self.dim = builder.dim
+        self.assoc = builder.assoc
+        self.stats = FrontEndStats()
+        self._anchor_m = {a.id: np.asarray(a.position_m, float) for a in self.data.anchors}
+        self._anchor_pose = {
+            a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in self.data.anchors
+        }
+        self._buffers = {a.id: _Buffer() for a in self.data.anchors}
+        self._range = self.data.paths.range_m
+        self._next_face = 0
+        self._new_planes: dict[int, object] = {}
+        self._image_hits: dict[tuple[int, tuple[int, ...]], list[int]] = {}
+        self._rng = np.random.default_rng(self.opt.seed)
+
+    # ----------------------------------------------------------------- the step
+    def associate(self, k: int, backend) -> None:
+        sl = self.data.rows_of(k)
+        rows = np.arange(sl.start, sl.stop)
+        position = self._predict(k, backend)
+        self._new_planes: dict[int, object] = {}
+        self.builder.pose_hints[k] = make_pose(position, np.zeros(3), self.dim)
+        s_r = self.builder.sigma_range
+        for aid in self._anchor_m:
+            mine = rows[(self.data.paths.anchor[rows] == aid) & np.isfinite(self._range[rows])]
+            if mine.size == 0:
+                continue
+            cands = self._candidates(aid, k, backend)
+            ranges = self._range[mine]
+            if cands:
+                pts = np.stack([c[1] for c in cands])
+                var = s_r**2 + self.opt.prediction_std_m**2 + np.array([c[2] for c in cands]) ** 2
+                pred = np.linalg.norm(pts - position, axis=1)
+                d2 = (ranges[:, None] - pred[None, :]) ** 2 / var[None, :]
+                gate = self.opt.gate_sigma**2
+                cost = np.where(d2 <= gate, d2, INFEASIBLE)
+                choice = assign(cost, np.full(len(mine), gate))
+            else:
+                choice = np.full(len(mine), -1)
+            buf = self._buffers[aid]
+            for r, c in zip(mine, choice, strict=True):
+                if c < 0:
+                    buf.snapshot.append(k)
+                    buf.position.append(position)
+                    buf.range_m.append(float(self._range[r]))
+                    buf.row.append(int(r))
+                    continue
+                faces = cands[c][0]
+                if faces and (aid, faces) not in self.builder.landmarks:
+                    hits = self._image_hits.setdefault((aid, faces), [])
+                    hits.append(k)
+                    del hits[: max(0, len(hits) - self.opt.image_hits)]
+                    if len(hits) < self.opt.image_hits or k - hits[0] >= self.opt.image_window:
+                        continue  # not yet: evidence only
+                self.assoc.order[r] = len(faces)
+                self.assoc.faces[r] = [*faces, -1] if faces else [-1, -1]
+            buf.prune(k - self.opt.birth_window)
+            if k % self.opt.birth_every == 0:
+                self._birth(k, aid, cands, backend)
+        self.stats.landmarks.append(len(self.builder.landmarks))
+        self.stats.tentatives.append(sum(len(b.row) for b in self._buffers.values()))
+
+    # ----------------------------------------------------------------- pieces
+    def _predict(self, k: int, backend) -> np.ndarray:
+        prev = backend.estimate(K.X(k - 1)) if k > 0 else None
+        if prev is None:
+            if self.data.initial_position_m is None:
+                raise FgslamError(
+                    "range-only association needs the start position (initial_position in the "
+                    "data); nothing else fixes the receiver before the walls are known"
+                )
+            return np.asarray(self.data.initial_position_m, float)
+        p1 = pose_position(prev)
+        prev2 = backend.estimate(K.X(k - 2)) if k > 1 else None
+        return p1 if prev2 is None else 2.0 * p1 - pose_position(prev2)
+
+    def _candidates(
+        self, aid: int, k: int, backend
+    ) -> list[tuple[tuple[int, ...], np.ndarray, float]]:
+        """(faces, position, σ) of the anchor's LoS, its virtual anchors, its unseen images."""
+        out = [((), self._anchor_m[aid], 0.0)]
+        seen = set()
+        born: dict[int, int] = {}
+        for (a, faces), state in self.builder.landmarks.items():
+            if len(faces) != 1:
+                continue
+            f = faces[0]
+            born[f] = min(born.get(f, k), state.first_snapshot)
+            if a != aid:
+                continue
+            value = backend.estimate(state.key)
+            if value is not None:
+                out.append((faces, pose_position(value), self.opt.landmark_std_m))
+                seen.add(f)
+        for fid, key in self.builder.plane_keys.items():
+            if fid in seen or k - born.get(fid, k) < self.opt.established_after:
+                continue
+            plane = backend.estimate(key)
+            if plane is None:
+                continue
+            image = pose_position(reflect_anchor(self._anchor_pose[aid], plane, self.dim))
+            # One wall found twice (through each anchor, before their estimates agreed) predicts
+            # an image the anchor already has: that image is not a new candidate.
+            if any(np.linalg.norm(image - c[1]) < self.opt.duplicate_m for c in out):
+                continue
+            out.append(((fid,), image, self.opt.predicted_image_std_m))
+        return out
+
+    def _birth(self, k: int, aid: int, cands, backend) -> None:
+        o, buf = self.opt, self._buffers[aid]
+        if len(set(buf.snapshot)) < o.min_support or k not in buf.snapshot:
+            return
+        P = np.stack(buf.position)
+        R = np.asarray(buf.range_m)
+        S = np.asarray(buf.snapshot)
+        tol = o.gate_sigma * np.hypot(self.builder.sigma_range, o.prediction_std_m)
+        hyps: list[tuple[int, np.ndarray]] = []
+        n = len(R)
+        for _ in range(o.ransac_iterations):
+            i, j = self._rng.integers(0, n, 2)
+            if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < o.min_baseline_m:
+                continue
+            for v in _circle_intersections(P[i], R[i], P[j], R[j]):
+                support = _support(v, P, R, S, tol)
+                if support >= o.min_support:
+                    hyps.append((support, v))
+        # The best few distinct points, each against its mirror image: a wall whose image is
+        # still ambiguous must not hold back another that is not.
+        hyps.sort(key=lambda h: -h[0])
+        tried: list[np.ndarray] = []
+        for _, v in hyps:
+            if len(tried) >= o.max_hypotheses:
+                return
+            if any(np.linalg.norm(v - t) < o.duplicate_m for t in tried):
+                continue
+            tried.append(v)
+            found = self._resolve(k, aid, v, P, R, S, tol)
+            # A point at a known candidate is that candidate, missed by the gate.
+            if found is not None and not any(
+                np.linalg.norm(found[0] - c[1]) < o.duplicate_m for c in cands
+            ):
+                best, inl = found
+                break
+        else:
+            return
+        n_vec, d = bisector_plane(self._anchor_m[aid], best)
+        fid = self._matching_plane(n_vec, d, backend)
+        lm = (aid, (fid,))
+        if lm in self.builder.landmarks:
+            return
+        if fid not in self.builder.plane_keys:
+            self.stats.events.append((k, f"step {k}: new wall {fid} (anchor {aid}, ranges)"))
+        self.builder.landmark_hints[lm] = best
+        rows = [int(buf.row[i]) for i in np.flatnonzero(inl)]
+        past = []
+        for i in np.flatnonzero(inl):
+            r, s = int(buf.row[i]), int(buf.snapshot[i])
+            self.assoc.order[r] = 1
+            self.assoc.faces[r] = [fid, -1]
+            if s < k:
+                past.append((s, r))
+        self.builder.backfill[lm] = past
+        buf.drop_rows(set(rows))
+        self.stats.confirmed += 1
+
+    def _resolve(self, k, aid, v, P, R, S, tol):
+        """``(point, inliers)`` when ``v`` refines to a point with enough support, present in
+        snapshot ``k``, and distinguishable from its mirror image across the receivers' path;
+        else None."""
+        o = self.opt
+        inl = _inliers(v, P, R, S, tol)
+        best = _refine(v, P[inl], R[inl])
+        inl = _inliers(best, P, R, S, tol)
+        support = len(set(S[inl].tolist()))
+        if support < o.min_support:
+            return None
+        # Ranges from a nearly straight path cannot tell a point from its mirror image across it;
+        # the wall can: the receivers must be on the anchor's side of the wall of a true image.
+        anchor = self._anchor_m[aid]
+        mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
+        best_ok = _receivers_in_front(anchor, best, P[inl])
+        mirror_ok = _receivers_in_front(anchor, mirror, P[inl])
+        mirror_support = _support(mirror, P, R, S, tol)
+        if not best_ok and mirror_ok and mirror_support >= o.min_support:
+            best = mirror
+            inl = _inliers(best, P, R, S, tol)
+        elif not best_ok:
+            return None
+        elif mirror_ok:
+            # Both walls possible: only a path that bends (receivers spread across it) and a
+            # clear margin in support tell them apart.
+            thin = np.linalg.svd(P[inl] - P[inl].mean(axis=0), compute_uv=False)[-1]
+            thin /= np.sqrt(max(int(inl.sum()), 1))
+            if thin < o.min_spread_m or support < o.mirror_margin * mirror_support:
+                return None
+        if not np.any(S[inl] == k):
+            return None
+        # A wall in view is detected in most recent snapshots (P_d); scattered support over a
+        # long window is clutter and stray rows that happen to agree (phantoms on bp-slam).
+        recent = len(set(S[inl & np.greater_equal(S, k + 1 - o.recent_window)].tolist()))
+        if recent < o.recent_fraction * min(o.recent_window, k + 1):
+            return None
+        return best, inl
+
+    def _matching_plane(self, n: np.ndarray, d: float, backend) -> int:
+        """The wall in the graph (or born this snapshot) that is n·x = d, else a new id."""
+        planes = dict(self._new_planes)
+        for fid, key in self.builder.plane_keys.items():
+            value = backend.estimate(key)
+            if value is not None:
+                planes[fid] = value
+        for fid, value in planes.items():
+            m, e = plane_normal_offset(value)
+            if m @ n < 0:
+                m, e = -m, -e
+            ang = float(np.degrees(np.arccos(np.clip(m @ n, -1.0, 1.0))))
+            if ang <= self.opt.plane_match_deg and abs(e - d) <= self.opt.plane_match_m:
+                return fid
+        used = set(self.builder.plane_keys) | set(self._new_planes)
+        while self._next_face in used:
+            self._next_face += 1
+        fid = self._next_face
+        self._new_planes[fid] = make_plane(n, d, self.dim)
+        return fid
+
+
+def _circle_intersections(p0, r0, p1, r1) -> list[np.ndarray]:
+    """The 0 or 2 points at distance ``r0`` from ``p0`` and ``r1`` from ``p1`` (2D)."""
+    d = float(np.linalg.norm(p1 - p0))
+    if d <= 0 or d > r0 + r1 or d < abs(r0 - r1):
+        return []
+    a = (r0**2 - r1**2 + d**2) / (2 * d)
+    h2 = r0**2 - a**2
+    if h2 < 0:
+        return []
+    h = np.sqrt(h2)
+    u = (p1 - p0) / d
+    mid = p0 + a * u
+    perp = np.array([-u[1], u[0]])
+    return [mid + h * perp, mid - h * perp]
+
+
+def _inliers(v, P, R, S, tol) -> np.ndarray:
+    """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
+    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    ok = res <= tol
+    out = np.zeros(len(R), dtype=bool)
+    best: dict[int, int] = {}
+    for i in np.flatnonzero(ok):
+        s = int(S[i])
+        if s not in best or res[i] < res[best[s]]:
+            best[s] = i
+    out[list(best.values())] = True
+    return out
+
+
+def _support(v, P, R, S, tol) -> int:
+    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    return len(set(S[res <= tol].tolist()))
+
+
+def _refine(v, P, R, iterations: int = 10) -> np.ndarray:
+    """Gauss–Newton on the range residuals of the inliers."""
+    v = np.asarray(v, float).copy()
+    for _ in range(iterations):
+        diff = v - P
+        dist = np.linalg.norm(diff, axis=1)
+        ok = dist > 1e-9
+        J = diff[ok] / dist[ok, None]
+        e = dist[ok] - R[ok]
+        step, *_ = np.linalg.lstsq(J, -e, rcond=None)
+        v += step
+        if np.linalg.norm(step) < 1e-6:
+            break
+    return v
+
+
+def _receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
+    """All receivers ``P`` on the anchor's side of the wall that mirrors ``anchor`` to ``va``."""
+    n, d = bisector_plane(anchor, va)
+    return bool(np.all(P @ n - d > 0.0))
+
+
+def _mirror_across_path(v, P) -> np.ndarray:
+    """``v`` mirrored across the line through the receivers' mean along their main direction."""
+    mean = P.mean(axis=0)
+    _, _, Vt = np.linalg.svd(P - mean)
+    u = Vt[0]
+    w = v - mean
+    return mean + 2 * (w @ u) * u - w
