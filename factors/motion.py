@@ -53,3 +53,31 @@ def make_constant_velocity_factor(
     """The prior for poses ``keys = (X(k−2), X(k−1), X(k))`` with σ ``accel_std_m`` per axis."""
     noise = gtsam.noiseModel.Isotropic.Sigma(dimension, accel_std_m)
     return gtsam.CustomFactor(noise, list(keys), partial(error_constant_velocity, dimension))
+
+
+def make_linear_constant_velocity_factor(
+    keys: tuple[int, int, int],
+    poses: tuple,
+    accel_std_m: float,
+) -> gtsam.LinearContainerFactor:
+    """The same prior as GTSAM's C++ ``LinearContainerFactor``, linearized at ``poses``.
+
+    For receivers whose orientation no measurement touches (range-only data: nothing moves a
+    heading away from its start), the error is linear in the poses' translation coordinates with
+    the Jacobians above, so the linear factor is exact there — and costs no Python callback,
+    where the custom factor was relinearized some 70 times per step on bp-slam.
+    """
+    dimension = 2 if isinstance(poses[0], gtsam.Pose2) else 3
+    err = np.zeros(dimension)
+    blocks = []
+    values = gtsam.Values()
+    for w, key, pose in zip(_WEIGHTS, keys, poses, strict=True):
+        t, J = _translation_and_jacobian(pose)
+        err += w * t
+        blocks.append(w * J)
+        values.insert(key, pose)
+    noise = gtsam.noiseModel.Isotropic.Sigma(dimension, accel_std_m)
+    jf = gtsam.JacobianFactor(
+        keys[0], blocks[0], keys[1], blocks[1], keys[2], blocks[2], -err, noise
+    )
+    return gtsam.LinearContainerFactor(jf, values)

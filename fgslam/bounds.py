@@ -114,7 +114,7 @@ def scenario_bound(
     known_planes: PlaneTable | None = None,
 ) -> Bound:
     """Cramér–Rao bound of every variable of the graph ``options`` would build for ``data``."""
-    gauss = replace(options, robust="none")
+    gauss = replace(options, robust="none", hold_unobservable_heading=False)
     builder = GraphBuilder(data, association, gauss, known_planes)
     graph, values = builder.initial_factors()
     dim = builder.dim

@@ -163,13 +163,17 @@ def test_fgslam_run_with_the_front_end_reports_association_scores(tmp_path) -> N
     assert m["plane_normal_max_error_deg"] < 5.0
 
 
-def test_the_front_end_needs_angles_and_ranges() -> None:
+def test_the_front_end_needs_ranges_and_takes_range_only_data_to_its_own_front_end() -> None:
     from fgslam.errors import FgslamError
+    from fgslam.frontend.range_only import RangeOnlyFrontEnd
 
-    sc = load_scenario("mosaic-room-2d", [*SHORT, 'radio.measure=["toa"]'])
+    sc = load_scenario("mosaic-room-2d", [*SHORT, 'radio.measure=["aoa"]'])
     data, _ = simulate(sc)
     with pytest.raises(FgslamError, match="AoA and ToA"):
         Pipeline(data, None, GraphOptions())
+    sc = load_scenario("mosaic-room-2d", [*SHORT, 'radio.measure=["toa"]'])
+    data, _ = simulate(sc)
+    assert isinstance(Pipeline(data, None, GraphOptions()).frontend, RangeOnlyFrontEnd)
 
 
 def test_the_front_end_runs_in_3d() -> None:

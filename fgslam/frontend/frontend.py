@@ -147,8 +147,8 @@ class FrontEnd:
         self.dim = builder.dim
         if not (builder.has_aoa and builder.has_range):
             raise FgslamError(
-                "the front end needs AoA and ToA per path (range-only data: use the given "
-                "association, --association truth)"
+                "the front end needs AoA and ToA per path, or ranges alone (its range-only "
+                "version); angles without ranges: use the given association, --association truth"
             )
         self.assoc = builder.assoc
         self.tentatives = TentativeSet(

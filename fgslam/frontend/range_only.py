@@ -75,8 +75,13 @@ class RangeOnlyOptions:
     #: A wall predicts another anchor's image only once its first virtual anchor has been in the
     #: graph this many snapshots (a young wall's angle error, mirrored to a far anchor, put an
     #: image metres off on bp-slam seed1), with this σ for the image [m].
-    established_after: int = 100
+    established_after: int = 30
     predicted_image_std_m: float = 0.3
+    #: A predicted image this close to a virtual anchor the anchor has is that one (one wall
+    #: found through both anchors before their estimates agreed) [m].
+    duplicate_image_m: float = 1.0
+    #: A new point this close to the image of any wall in the graph waits for that wall [m].
+    young_image_m: float = 2.0
     #: ... and joins the graph once it explained a path in ``image_hits`` of the last
     #: ``image_window`` snapshots (an image the wall's extent hides from that anchor draws only
     #: clutter).
@@ -216,7 +221,7 @@ class RangeOnlyFrontEnd:
             image = pose_position(reflect_anchor(self._anchor_pose[aid], plane, self.dim))
             # One wall found twice (through each anchor, before their estimates agreed) predicts
             # an image the anchor already has: that image is not a new candidate.
-            if any(np.linalg.norm(image - c[1]) < self.opt.duplicate_m for c in out):
+            if any(np.linalg.norm(image - c[1]) < self.opt.duplicate_image_m for c in out):
                 continue
             out.append(((fid,), image, self.opt.predicted_image_std_m))
         return out
@@ -259,6 +264,11 @@ class RangeOnlyFrontEnd:
         else:
             return
         n_vec, d = bisector_plane(self._anchor_m[aid], best)
+        fid = self._wall_imaging(aid, best, backend)
+        if fid is not None:
+            # Near the image of a wall the other anchor found: that wall's image candidate will
+            # take these paths once the wall is established; a second wall must not be born.
+            return
         fid = self._matching_plane(n_vec, d, backend)
         lm = (aid, (fid,))
         if lm in self.builder.landmarks:
@@ -316,6 +326,22 @@ class RangeOnlyFrontEnd:
         if recent < o.recent_fraction * min(o.recent_window, k + 1):
             return None
         return best, inl
+
+    def _wall_imaging(self, aid: int, point: np.ndarray, backend) -> int | None:
+        """A wall in the graph (young ones too) whose image of this anchor is ``point``: the
+        other anchor found it first, before either estimate was good enough to match walls."""
+        best, best_dist = None, self.opt.young_image_m
+        for fid, key in self.builder.plane_keys.items():
+            if (aid, (fid,)) in self.builder.landmarks:
+                continue
+            plane = backend.estimate(key)
+            if plane is None:
+                continue
+            image = pose_position(reflect_anchor(self._anchor_pose[aid], plane, self.dim))
+            dist = float(np.linalg.norm(image - point))
+            if dist < best_dist:
+                best, best_dist = fid, dist
+        return best
 
     def _matching_plane(self, n: np.ndarray, d: float, backend) -> int:
         """The wall in the graph (or born this snapshot) that is n·x = d, else a new id."""

@@ -182,6 +182,13 @@ class GraphBuilder:
         self.constant_velocity_std_m = (
             (CV_FRACTION_OF_SPEED * speed if speed else None) if cv == "auto" else cv
         )
+        #: Headings held at their start: only where the constant-velocity prior needs it and
+        #: nothing observes them (no angles, no odometry).
+        self.heading_held = (
+            o.hold_unobservable_heading
+            and self.constant_velocity_std_m is not None
+            and not (self.has_aoa or self.has_aod or data.odometry is not None)
+        )
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
@@ -333,6 +340,11 @@ class GraphBuilder:
     def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
         data = self.data
         x = K.X(k)
+        if self.heading_held:
+            # No measurement sees the receiver's orientation (no angles, no odometry): hold it at
+            # its start (a gauge, not information), so that the random-walk factor's translation
+            # is in the world frame and the constant-velocity prior is linear.
+            g.add(self._prior(x, pose, self._pose_sigmas(UNINFORMATIVE_RANGE_STD_M, 1e-6)))
         if k == 0:
             std = data.initial_position_std_m
             if data.initial_position_m is not None:
@@ -372,11 +384,17 @@ class GraphBuilder:
                     g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, gtsam.Pose3(), model))
             cv = self.constant_velocity_std_m
             if cv is not None and data.odometry is None and k >= 2:
-                g.add(
-                    motion_factors.make_constant_velocity_factor(
-                        (K.X(k - 2), K.X(k - 1), x), cv, self.dim
+                keys = (K.X(k - 2), K.X(k - 1), x)
+                older = [estimate(K.X(k - 2)), estimate(K.X(k - 1))]
+                if self.heading_held and None not in older:
+                    # No measurement turns the receiver: the linear (C++) form is exact.
+                    g.add(
+                        motion_factors.make_linear_constant_velocity_factor(
+                            keys, (*older, pose), cv
+                        )
                     )
-                )
+                else:
+                    g.add(motion_factors.make_constant_velocity_factor(keys, cv, self.dim))
         if self.clock:
             b = K.B(k)
             prev = estimate(K.B(k - 1)) if k > 0 else None

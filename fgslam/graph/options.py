@@ -45,6 +45,10 @@ class GraphOptions:
     #: else off. On bp-slam (0.03 m per step) it took the online RMSE with the true association
     #: from 0.116 to 0.035 m (BENCHMARKS.md).
     constant_velocity_std_m: float | Literal["auto"] | None = "auto"
+    #: With no angles and no odometry nothing observes the receiver's heading: with the
+    #: constant-velocity prior on, hold it at its start (a gauge prior) so that the prior can be
+    #: a linear C++ factor. The Cramér–Rao bound turns it off (a gauge is not information).
+    hold_unobservable_heading: bool = True
     #: Clock offset random walk [m] (c·Δb) and initial prior [m].
     clock_walk_std_m: float = 0.3
     clock_prior_std_m: float = 3.0
