@@ -58,3 +58,18 @@ def test_constant_velocity_prior_lowers_the_online_error_on_range_only_data() ->
 
     auto, off = online("auto"), online(None)
     assert auto < 0.05 < 0.1 < off
+
+
+def test_linear_form_equals_the_custom_factor_while_headings_stay():
+    from fgslam.factors.motion import make_linear_constant_velocity_factor
+
+    rng = np.random.default_rng(4)
+    poses = [gtsam.Pose2(*rng.uniform(-3, 3, 2), 0.3) for _ in range(3)]
+    keys = (K0, K1, K2)
+    lin = make_linear_constant_velocity_factor(keys, tuple(poses), 0.01)
+    ref = make_constant_velocity_factor(keys, 0.01, 2)
+    for _ in range(5):  # translations move, headings stay (as the gauge prior holds them)
+        moved = {k: gtsam.Pose2(p.x() + rng.normal(), p.y() + rng.normal(), p.theta())
+                 for k, p in zip(keys, poses, strict=True)}  # fmt: skip
+        v = make_values(moved)
+        assert lin.error(v) == pytest.approx(ref.error(v), rel=1e-9)
