@@ -89,3 +89,20 @@ def test_scattered_agreement_is_not_support_enough():
     R_clutter = rng.uniform(0, 30, 200)
     assert ro._support(v, P, R_true, S, 0.33) > 190
     assert ro._support(v, P, R_clutter, S, 0.33) < ro.RangeOnlyOptions().min_support
+
+
+@needs_bp_slam
+@pytest.mark.parametrize("seq", ["seed1", "seed2", "seed3"])
+def test_bp_slam_targets_hold_on_every_sequence(seq: str):
+    """The data-association issue's bp-slam targets, from the unlabeled ranges (BENCHMARKS.md):
+    online RMSE ≤ 0.04 m (here with a 10 % margin for numerical drift), every virtual anchor
+    found, OSPA ≤ 0.1 m."""
+    from fgslam.eval.association import map_ospa
+
+    data, truth = read_data(BP_SLAM_DIR / seq), read_truth(BP_SLAM_DIR / seq)
+    _, result = _run(data)
+    true_pos = truth.trajectory.positions_m
+    online = np.sqrt(np.mean(np.sum((result.online_positions_m - true_pos)[1:] ** 2, axis=1)))
+    assert online < 0.044
+    ospa = map_ospa(result, truth)
+    assert len(result.builder.landmarks) == 9 and ospa["virtual_anchor_ospa_m"] < 0.1
