@@ -212,13 +212,14 @@ class FrontEnd:
             # blocked LoS the earliest path is a reflection, and taking it for the LoS moved the
             # receiver metres (seen on mosaic-room-2d, seed 1).
             fresh_pose, fresh_P = self._los_pose(rows, Z)
-            if fresh_pose is not None and (
-                self._lost >= LOST_AFTER or self._plausible(pred_pose, pred_P, fresh_pose)
-            ):
+            plausible = fresh_pose is not None and self._plausible(pred_pose, pred_P, fresh_pose)
+            if fresh_pose is not None and (self._lost >= LOST_AFTER or plausible):
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, cand, extra)
-                # Lost: any better explanation wins. Merely no LoS (blocked, or a prediction
-                # drifted off): the fresh fix must explain clearly more paths.
-                margin = 0 if self._lost >= LOST_AFTER else REDETECT_MARGIN
+                # Lost, and the fix where the prediction allows: any better explanation wins.
+                # Otherwise (merely no LoS, or lost with a fix far from the prediction) it must
+                # explain clearly more paths: before any wall is known a lone clutter path
+                # "explained" as LoS moved the receiver metres (mosaic-room-2d stress, seed 1).
+                margin = 0 if (self._lost >= LOST_AFTER and plausible) else REDETECT_MARGIN
                 if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + margin:
                     choice, pose, P = alt
                     self._lost = 0
