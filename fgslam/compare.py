@@ -24,12 +24,14 @@ import numpy as np
 from scipy.stats import chi2
 
 from fgslam.errors import FgslamError
+from fgslam.extents import segment_plane_point
+from fgslam.filters.kalman import position_nees
 from fgslam.filters.slam import METHODS as FILTER_METHODS
 from fgslam.filters.slam import FilterOptions, FilterResult, run_filter
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
 from fgslam.graph.options import GraphOptions
-from fgslam.graph.values import get_pose, pose_position
+from fgslam.graph.values import bisector_plane, get_pose, pose_position
 from fgslam.types import ChannelData, GroundTruth
 
 METHODS: tuple[str, ...] = ("isam2", "batch", *FILTER_METHODS)
@@ -252,23 +254,13 @@ def points_of_reflection(
         x = positions_m[p.snapshot[r]]
         if v is None or not np.all(np.isfinite(x)):
             continue
-        a = data.anchor(int(p.anchor[r])).position_m
-        out[i] = por_from_virtual_anchor(np.asarray(a, float), np.asarray(v, float), x)
+        # Eq. 3.44: where the receiver–VA segment crosses the bisector wall (eq. 3.41).
+        v = np.asarray(v, float)
+        n, d = bisector_plane(np.asarray(data.anchor(int(p.anchor[r])).position_m, float), v)
+        por = segment_plane_point(x, v, n, d)
+        if por is not None:
+            out[i] = por
     return rows, out
-
-
-def por_from_virtual_anchor(anchor_m: np.ndarray, va_m: np.ndarray, rx_m: np.ndarray) -> np.ndarray:
-    """Eq. 3.44: the PoR ``[..., D]`` on the bisector of ``anchor_m`` and ``va_m`` seen from
-    ``rx_m`` (all ``[..., D]``); NaN where the receiver–VA line is parallel to the wall."""
-    diff = anchor_m - va_m
-    n = diff / np.linalg.norm(diff, axis=-1, keepdims=True)
-    d = np.sum(n * (anchor_m + va_m), axis=-1) / 2.0
-    w = va_m - rx_m
-    den = np.sum(n * w, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (d - np.sum(n * rx_m, axis=-1)) / den
-    t = np.where(np.abs(den) > 1e-12, t, np.nan)
-    return rx_m + t[..., None] * w
 
 
 def por_inside(
@@ -313,9 +305,7 @@ def evaluate_run(
     out["ate_online_m"] = float(np.sqrt(np.mean(np.sum(e_on**2, axis=1))))
     out["ate_final_m"] = float(np.sqrt(np.mean(np.sum(e_fin**2, axis=1))))
     if run.position_cov is not None and np.all(np.isfinite(run.position_cov)):
-        nees = np.einsum(
-            "ki,ki->k", e_fin, np.linalg.solve(run.position_cov, e_fin[..., None])[..., 0]
-        )
+        nees = position_nees(e_fin, run.position_cov)
         out["nees_per_dim"] = float(np.mean(nees) / D)
         lo, hi = chi2.ppf([0.025, 0.975], D * K_) / (K_ * D)
         out["nees_interval"] = [float(lo), float(hi)]

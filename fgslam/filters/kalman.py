@@ -151,6 +151,16 @@ class ExtendedKalmanFilter(_GaussianFilter):
         self._finish_update(y0, S, K, dx)
 
 
+def position_nees(errors: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """NEES ``eᵀP⁻¹e`` per row of errors ``[K, d]`` and covariances ``[K, d, d]``; NaN where
+    either is not finite."""
+    out = np.full(len(errors), np.nan)
+    ok = np.all(np.isfinite(errors), axis=1) & np.all(np.isfinite(covariances), axis=(1, 2))
+    e = errors[ok]
+    out[ok] = np.einsum("ki,ki->k", e, np.linalg.solve(covariances[ok], e[..., None])[..., 0])
+    return out
+
+
 def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[Vec, Vec, float]:
     """Van der Merwe's scaled sigma-point weights: mean ``[2n+1]``, covariance ``[2n+1]``, and
     the scale ``n + λ`` of the sigma spread (``x ± √((n + λ)P)`` columns)."""

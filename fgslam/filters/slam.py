@@ -23,15 +23,17 @@ import numpy as np
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
+from fgslam.factors.lie import skew
 from fgslam.factors.models import azel_tangent_frame, direction_from_azel
 from fgslam.filters.kalman import (
     ExtendedKalmanFilter,
     FilterDivergedError,
     UnscentedKalmanFilter,
+    position_nees,
 )
 from fgslam.filters.measure import AOA, AOD, RANGE, SnapshotMeasurements
 from fgslam.filters.mec import MecOptions, PdfShaper
-from fgslam.filters.state import StateLayout
+from fgslam.filters.state import StateLayout, rotvec_of
 from fgslam.graph.association import Association
 from fgslam.types import ChannelData, rotation_from_ypr, wrap_angle
 
@@ -120,13 +122,7 @@ class FilterResult:
     def nees(self, true_positions_m: np.ndarray) -> np.ndarray:
         """Position NEES of every step's estimate, ``[K]`` (NaN after a divergence): about D
         on average for a consistent filter."""
-        e = self.positions_m - true_positions_m
-        out = np.full(len(e), np.nan)
-        ok = np.all(np.isfinite(e), axis=1)
-        out[ok] = np.einsum(
-            "ki,ki->k", e[ok], np.linalg.solve(self.position_cov[ok], e[ok][..., None])[..., 0]
-        )
-        return out
+        return position_nees(self.positions_m - true_positions_m, self.position_cov)
 
 
 class SlamFilter:
@@ -311,7 +307,7 @@ class SlamFilter:
             x[2] = wrap_angle(yaw)
             P[2, 2] = yaw_std**2
         else:
-            x[3:6] = _rotvec(rotation_from_ypr(np.array([yaw, 0.0, 0.0])))
+            x[3:6] = rotvec_of(rotation_from_ypr(np.array([yaw, 0.0, 0.0])))
             tilt = 1e-9 if self.known_orientation else self.opt.initial_tilt_std_rad
             # Right perturbation at a yawed, level pose: body x/y tilt, body z yaw.
             P[3:6, 3:6] = np.diag([tilt**2, tilt**2, yaw_std**2])
@@ -357,7 +353,7 @@ class SlamFilter:
                 F[:2, 2] = R @ np.array([-delta[1], delta[0]])
             else:
                 Rz = rotation_from_ypr(np.array([dyaw, 0.0, 0.0]))
-                F[:3, 3:6] = -R @ _skew(delta)
+                F[:3, 3:6] = -R @ skew(delta)
                 F[3:6, 3:6] = Rz.T
             kf.predict(lambda x: f(x[None])[0], F, Q)
         else:
@@ -374,7 +370,7 @@ class SlamFilter:
                 out[:, 2] = wrap_angle(X[:, 2] + dyaw)
             elif dyaw != 0.0:
                 Rz = rotation_from_ypr(np.array([dyaw, 0.0, 0.0]))
-                out[:, 3:6] = _rotvec(R @ Rz)
+                out[:, 3:6] = rotvec_of(R @ Rz)
             return out
 
         return f
@@ -480,7 +476,7 @@ class SlamFilter:
             e_az, e_el = azel_tangent_frame(az, el)
             u = R @ d
             v = x[:3] + rho_c * u
-            J_x[:, 3:6] = -rho_c * R @ _skew(d)
+            J_x[:, 3:6] = -rho_c * R @ skew(d)
             J_z = np.column_stack([rho_c * np.cos(el) * (R @ e_az), rho_c * (R @ e_el), u])
             Rz = np.diag([self.sigma_aoa**2, self.sigma_aoa**2, self.sigma_range**2])
         if lay.clock:
@@ -502,13 +498,3 @@ def _direction(az: float, el: float, D: int) -> np.ndarray:
     if D == 2:
         return np.array([np.cos(az), np.sin(az)])
     return direction_from_azel(az, el)
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def _rotvec(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_rotvec()

@@ -21,7 +21,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from fgslam.factors.lie import rot2
 from fgslam.types import wrap_angle
+
+
+def rotvec_of(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``[..., 3]`` of rotation matrices ``[..., 3, 3]`` (the state's 3D form)."""
+    return Rotation.from_matrix(R).as_rotvec()
 
 
 @dataclass
@@ -89,9 +95,7 @@ class StateLayout:
     def rotation(self, x: np.ndarray) -> np.ndarray:
         """Receiver rotation matrices ``[..., D, D]``."""
         if self.dim == 2:
-            th = x[..., 2]
-            c, s = np.cos(th), np.sin(th)
-            return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+            return rot2(x[..., 2])
         v = x[..., 3:6]
         return Rotation.from_rotvec(v.reshape(-1, 3)).as_matrix().reshape(*v.shape[:-1], 3, 3)
 

@@ -27,15 +27,16 @@ walls would be candidates in step 2 but are not enumerated yet.
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fgslam.errors import FgslamError
-from fgslam.frontend.assign import assign
+from fgslam.frontend.assign import INFEASIBLE, assign
 from fgslam.frontend.frontend import FrontEndStats
 from fgslam.graph import keys as K
-from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.builder import GraphBuilder, refine_from_ranges
 from fgslam.graph.values import (
     bisector_plane,
     make_plane,
@@ -44,8 +45,6 @@ from fgslam.graph.values import (
     pose_position,
     reflect_anchor,
 )
-
-INFEASIBLE = 1e12
 
 
 @dataclass(frozen=True)
@@ -100,9 +99,11 @@ class _Buffer:
     row: list[int] = field(default_factory=list)
 
     def prune(self, oldest: int) -> None:
-        keep = [i for i, s in enumerate(self.snapshot) if s >= oldest]
-        for name in ("snapshot", "position", "range_m", "row"):
-            setattr(self, name, [getattr(self, name)[i] for i in keep])
+        # Entries arrive in snapshot order: drop the prefix older than ``oldest``.
+        cut = bisect_left(self.snapshot, oldest)
+        if cut:
+            for name in ("snapshot", "position", "range_m", "row"):
+                del getattr(self, name)[:cut]
 
     def drop_rows(self, rows: set[int]) -> None:
         keep = [i for i, r in enumerate(self.row) if r not in rows]
@@ -400,20 +401,11 @@ def _support(v, P, R, S, tol) -> int:
     return len(set(S[res <= tol].tolist()))
 
 
-def _refine(v, P, R, iterations: int = 10) -> np.ndarray:
-    """Gauss–Newton on the range residuals of the inliers."""
-    v = np.asarray(v, float).copy()
-    for _ in range(iterations):
-        diff = v - P
-        dist = np.linalg.norm(diff, axis=1)
-        ok = dist > 1e-9
-        J = diff[ok] / dist[ok, None]
-        e = dist[ok] - R[ok]
-        step, *_ = np.linalg.lstsq(J, -e, rcond=None)
-        v += step
-        if np.linalg.norm(step) < 1e-6:
-            break
-    return v
+def _refine(v, P, R) -> np.ndarray:
+    """Gauss–Newton on the range residuals of the inliers, from ``v`` (so that a point stays on
+    its side of a nearly straight path, where a fresh multilateration would not)."""
+    out = refine_from_ranges(np.asarray(v, float), P, R)
+    return out if out is not None else np.asarray(v, float)
 
 
 def _receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:

@@ -772,6 +772,14 @@ def multilaterate(
         + ranges_m[0] ** 2
     )
     v = np.linalg.lstsq(A, b, rcond=None)[0]
+    return refine_from_ranges(v, positions_m, ranges_m, iterations)
+
+
+def refine_from_ranges(
+    v: np.ndarray, positions_m: np.ndarray, ranges_m: np.ndarray, iterations: int = 10
+) -> np.ndarray | None:
+    """Gauss–Newton from ``v`` on the ranges ``[N]`` from positions ``[N, D]`` (None if it
+    leaves the finite numbers)."""
     for _ in range(iterations):
         diff = v - positions_m
         dist = np.linalg.norm(diff, axis=1)
