@@ -8,6 +8,7 @@ that estimates it plugs in here.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -20,6 +21,13 @@ from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.options import GraphOptions
 from fgslam.types import ChannelData, PlaneTable, Snapshot
+
+#: The robust loss ``GraphOptions.robust="auto"`` gives runs whose paths the (angle) front end
+#: associates (measured against Huber and none in BENCHMARKS.md, front end section). The
+#: range-only front end keeps Gaussian factors: on bp-slam Cauchy moved the online RMSE from
+#: 0.0427/0.0350/0.0353 m to 0.0372/0.0348/0.0417 m and doubled the virtual anchors' OSPA,
+#: Huber lost seed3 (0.0635 m, 11 virtual anchors).
+AUTO_ROBUST = "cauchy"
 
 
 class Sink(Protocol):
@@ -58,6 +66,10 @@ class Pipeline:
         self.association = (
             association if association is not None else empty_association(len(data.paths))
         )
+        if options.robust == "auto":
+            angles = options.use_aoa and "aoa_az_rad" in data.paths.measured_kinds()
+            auto = AUTO_ROBUST if (association is None and angles) else "none"
+            options = replace(options, robust=auto)
         self.builder = GraphBuilder(data, self.association, options, known_planes)
         self.frontend: FrontEnd | RangeOnlyFrontEnd | None = None
         if association is None:

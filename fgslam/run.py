@@ -34,7 +34,8 @@ class RunConfig:
     solver: Literal["isam2", "batch"] = "isam2"
     known_map: bool = False
     max_order: int = 2
-    robust: Literal["none", "huber", "cauchy"] = "none"
+    #: "auto": Cauchy with the front end, none with a given association (GraphOptions.robust).
+    robust: Literal["auto", "none", "huber", "cauchy"] = "auto"
     #: Compute the Cramér–Rao bound (needs the ground truth).
     bound: bool = True
     #: iSAM2 window [snapshots]; None smooths the whole trajectory.
@@ -115,6 +116,7 @@ def run_slam(
             metrics.update(wall_detection(result, truth, face_map))
         metrics.update(map_ospa(result, truth))
         metrics["landmarks_over_time"] = landmarks_over_time(result).tolist()
+        metrics["landmarks_retired"] = len(result.builder.retired)
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

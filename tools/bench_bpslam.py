@@ -36,9 +36,15 @@ def main() -> None:
     ap.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared"))
     ap.add_argument("--window", type=int, default=GraphOptions().isam2_window)
     ap.add_argument("--cv-only", action="store_true")
+    ap.add_argument(
+        "--robust",
+        default="auto",
+        choices=["auto", "none", "huber", "cauchy"],
+        help="robust loss (default auto: cauchy for the front end's runs, none given the truth)",
+    )
     args = ap.parse_args()
     root = Path(args.shared) / "benchmarks" / "bp-slam"
-    print(f"machine: {machine()}; iSAM2 window {args.window} snapshots")
+    print(f"machine: {machine()}; iSAM2 window {args.window} snapshots; robust {args.robust}")
     print_table_header(
         [
             "sequence", "association", "motion prior", "online RMSE [m]", "smoothed RMSE [m]",
@@ -60,7 +66,9 @@ def main() -> None:
             r = solve(
                 data,
                 given,
-                GraphOptions(constant_velocity_std_m=cv, isam2_window=args.window),
+                GraphOptions(
+                    constant_velocity_std_m=cv, isam2_window=args.window, robust=args.robust
+                ),
                 marginals=False,
             )
             dt = time.perf_counter() - t0

@@ -315,9 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--robust",
-        choices=["none", "huber", "cauchy"],
-        default="none",
-        help="robust loss on per-path factors (default none)",
+        choices=["auto", "none", "huber", "cauchy"],
+        default="auto",
+        help="robust loss on per-path factors (default auto: cauchy with the front end, "
+        "none with the given association)",
     )
     p.add_argument(
         "--isam2-window",

@@ -209,11 +209,13 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
 
 
 def landmarks_over_time(result) -> np.ndarray:
-    """Virtual anchors in the graph after each snapshot ``[K]`` (the map growing as walls come
-    into view)."""
-    n = result.builder.data.num_snapshots
-    created = np.array(
-        [s.first_snapshot for s in result.builder.landmarks.values() if s.first_snapshot >= 0],
-        dtype=np.int64,
-    )
-    return np.cumsum(np.bincount(created, minlength=n)[:n])
+    """Virtual anchors in the map after each snapshot ``[K]`` (the map growing as walls come
+    into view, and shrinking where the front end retired one)."""
+    b = result.builder
+    n = b.data.num_snapshots
+    born = [s.first_snapshot for s in b.landmarks.values()]
+    born += [r.first_snapshot for r in b.retired]
+    gone = [max(r.snapshot, 0) for r in b.retired]
+    change = np.bincount(np.array([s for s in born if s >= 0], dtype=np.int64), minlength=n)[:n]
+    change = change - np.bincount(np.array(gone, dtype=np.int64), minlength=n)[:n]
+    return np.cumsum(change)

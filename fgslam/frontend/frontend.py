@@ -41,6 +41,7 @@ from scipy.stats import chi2
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import assign, pair_costs
+from fgslam.frontend.bounces import departures_consistent, first_order_normals
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.graph import keys as K
@@ -72,6 +73,11 @@ REDETECT_MARGIN = 1
 #: Candidates of one anchor closer than this [m] are one image (two walls at right angles give
 #: the same second-order image in either order): the first one stands for both.
 SAME_IMAGE_M = 1e-3
+#: Floor [m] of the position std of a second-order image the planes predict (the linearized
+#: propagation of the planes' marginals underrates a far image's error).
+DOUBLE_IMAGE_FLOOR_M = 0.03
+#: A landmark in the graph is re-examined on its latest this many rows.
+AUDIT_ROWS = 20
 
 
 @dataclass(frozen=True)
@@ -108,6 +114,9 @@ class FrontEndOptions:
     rounds: int = 2
     #: Huber threshold (in σ) of the per-snapshot pose re-estimation.
     huber_k: float = 2.0
+    #: Position std [m] of the receivers when a landmark in the graph is re-examined (their
+    #: estimates, a few centimetres off).
+    audit_receiver_std_m: float = 0.05
 
     def __post_init__(self) -> None:
         if not 0.5 < self.gate_probability < 1.0:
@@ -122,6 +131,8 @@ class FrontEndStats:
     dropped_tentatives: int = 0
     rejected_wrong_side: int = 0
     rejected_not_single: int = 0
+    #: Landmarks taken out of the map (their image explained by two other walls).
+    retired: int = 0
     #: (snapshot, text) of everything worth a line in a log.
     events: list[tuple[int, str]] = field(default_factory=list)
     #: Landmarks per snapshot: in the graph, tentative.
@@ -156,6 +167,10 @@ class FrontEnd:
         )
         self.stats = FrontEndStats()
         self._landmark_cov: dict[int, np.ndarray] = {}
+        self._plane_cov: dict[int, np.ndarray] = {}
+        #: Rows (snapshot, row) per landmark in the graph, indexed from builder.observations.
+        self._rows_of: dict = {}
+        self._obs_done = 0
         self._next_face = 0
         self._backend = None
         self._batch_planes: dict = {}
@@ -189,6 +204,8 @@ class FrontEnd:
         rows = np.arange(sl.start, sl.stop)
         self._rows = rows
         self._refresh_covariances(k, backend)
+        if k % self.opt.covariance_every == 0:
+            self._retire_redundant(k, backend)
         if rows.size == 0:
             self._record(k)
             return
@@ -354,6 +371,103 @@ class FrontEnd:
                 self._landmark_cov[state.key] = np.asarray(isam.marginalCovariance(state.key))
             except RuntimeError:
                 continue
+        for key in self.builder.plane_keys.values():
+            try:
+                self._plane_cov[key] = np.asarray(isam.marginalCovariance(key))
+            except RuntimeError:
+                continue
+
+    def _retire_redundant(self, k: int, backend) -> None:
+        """The life cycle's merge: a first-order virtual anchor whose wall nothing else uses,
+        and whose image two other established walls explain as well — its position within the
+        gate of their second-order image, its recent paths' departures those of the two
+        bounces — is taken out of the map, its paths handed to that second-order landmark.
+
+        An anchor in a corner sees the corner's second-order image from the first snapshots,
+        before both corner walls are known; taken for one bounce off a tilted wall through the
+        corner, it explains its paths as well as the two bounces do while the receiver moves
+        along a surface through the corner (departures within a degree), and is confirmed. Once
+        the two walls are established, it is a wall more for nothing: retired
+        (``GraphBuilder.retire_landmark``, ``retire`` of the backend)."""
+        b = self.builder
+        self._index_observations()
+        if not hasattr(backend, "retire"):
+            return
+        first_order = [
+            (lm, state)
+            for lm, state in b.landmarks.items()
+            if len(lm[1]) == 1 and not any(lm[1][0] in o[1] for o in b.landmarks if o != lm)
+        ]
+        if not first_order:
+            return
+        established = {
+            f: v
+            for f, v in self._plane_values().items()
+            if self._support.get(f, 0) >= self.opt.establish_hits
+        }
+        images: dict[int, list] = {}
+        for lm, state in first_order:
+            aid, (face,) = lm
+            rows = self._rows_of.get(lm, [])
+            # Rows marginalized into the window's prior cannot be moved to another landmark.
+            if not rows or min(s for s, _ in rows) < b.retired_before:
+                continue
+            value = backend.estimate(state.key)
+            if value is None:
+                continue
+            t = self._as_tentative(aid, value, state.key, rows[-AUDIT_ROWS:], backend)
+            if t is None:
+                continue
+            if aid not in images:
+                images[aid] = self._double_images(aid, established)
+            others = {f: v for f, v in established.items() if f != face}
+            pair = self._explained_twice(t, others, images[aid])
+            if pair is None:
+                continue
+            into = (aid, pair)
+            keys = b.retire_landmark(lm, into)
+            backend.retire(keys)
+            self._rows_of.pop(lm, None)
+            self._landmark_cov.pop(state.key, None)
+            self._support.pop(face, None)
+            self.stats.retired += 1
+            self.stats.events.append(
+                (
+                    k,
+                    f"step {k}: retired wall {face} (anchor {aid}): its image is the "
+                    f"second-order image of walls {list(pair)}",
+                )
+            )
+
+    def _index_observations(self) -> None:
+        """Rows ``(snapshot, row)`` per landmark of the builder's new observations."""
+        obs = self.builder.observations
+        for s, r, lm in obs[self._obs_done :]:
+            self._rows_of.setdefault(lm, []).append((s, r))
+        self._obs_done = len(obs)
+
+    def _as_tentative(self, aid: int, value, key: int, rows, backend) -> Tentative | None:
+        """A landmark in the graph as a :class:`Tentative` (its estimate, marginal, and its
+        paths seen from the current pose estimates), for the tests a tentative goes through."""
+        cov = self._landmark_cov.get(key)
+        pos_cov = (
+            cov[:2, :2]
+            if (cov is not None and self.dim == 2)
+            else cov[3:, 3:]
+            if cov is not None
+            else np.eye(self.dim) * self.opt.new_landmark_std_m**2
+        )
+        R = pose_rotation(value)
+        t = Tentative(aid, pose_position(value), np.linalg.inv(R @ pos_cov @ R.T), -1)
+        for s, r in rows:
+            x = backend.estimate(K.X(s))
+            if x is None:
+                continue
+            t.rows.append((s, r))
+            t.receivers_m.append(pose_position(x))
+            t.departures.append(self._departure(aid, r))
+            t.receiver_var_m2.append(self.opt.audit_receiver_std_m**2)
+        return t if t.rows else None
 
     def _candidates(self, backend) -> Candidates:
         b, dim, n = self.builder, self.dim, self._n
@@ -616,7 +730,14 @@ class FrontEnd:
             if not pts:
                 continue
             confirmed += self.tentatives.update(
-                k, int(aid), np.array(pts), np.array(covs), np.array(rr), x, np.array(deps)
+                k,
+                int(aid),
+                np.array(pts),
+                np.array(covs),
+                np.array(rr),
+                x,
+                np.array(deps),
+                float(np.trace(P_pos)) / self.dim,
             )
         # Nearest images first: a first-order virtual anchor is closer to its anchor than the
         # second-order ones of the same wall, which its plane may then explain.
@@ -634,53 +755,113 @@ class FrontEnd:
         R = pose_rotation(self._anchor_pose[anchor_id])
         return R @ direction_from_angles(az, el, self.dim)
 
-    def _single_bounce_consistent(self, t: Tentative, n: np.ndarray, d: float) -> bool:
-        """Do the paths leave the anchor towards where a wall ``n·x = d`` would reflect them?
-
-        For a first-order image, each path's point of reflection is where the segment from its
-        receiver to the virtual anchor crosses the wall, and the path departs the anchor towards
-        it. A higher-order image taken for a first-order one departs elsewhere."""
-        from fgslam.extents import segment_plane_point
-
+    def _single_bounce_consistent(self, t: Tentative) -> bool:
+        """Do the paths leave the anchor as one bounce off the bisector wall of anchor and
+        tentative would send them (``fgslam.frontend.bounces``)? A higher-order image taken for
+        a first-order one departs elsewhere."""
         anchor = self._anchor_m[t.anchor_id]
-        limit = max(5.0 * self.builder.sigma_aod, np.radians(3.0))
-        for x, dep in zip(t.receivers_m, t.departures, strict=True):
-            if not np.all(np.isfinite(dep)):
-                continue
-            por = segment_plane_point(x, t.mean_m, n, d)
-            if por is None:
-                return False
-            u = por - anchor
-            norm = np.linalg.norm(u)
-            if norm == 0 or np.arccos(np.clip(u @ dep / norm, -1.0, 1.0)) > limit:
-                return False
-        return True
+        return departures_consistent(
+            np.stack(t.departures),
+            np.stack(t.receivers_m),
+            np.array(t.receiver_var_m2),
+            t.mean_m,
+            t.cov,
+            first_order_normals(anchor),
+            self.builder.sigma_aod,
+            self.opt.gate_probability,
+        )
 
-    def _explained_twice(self, t: Tentative) -> tuple[int, int] | None:
-        """The pair of known planes whose double reflection of the anchor is this tentative."""
-        planes = self._plane_values()
-        planes = {
-            f: v
-            for f, v in planes.items()
-            if f in self._batch_planes or self._support.get(f, 0) >= self.opt.establish_hits
-        }
+    def _double_images(self, anchor_id: int, planes: dict) -> list[tuple[int, int, np.ndarray]]:
+        """``(fa, fb, position [D])`` of the anchor's second-order image off every ordered pair of
+        ``planes``."""
+        apose = self._anchor_pose[anchor_id]
+        return [
+            (fa, fb, pose_position(double_reflect_anchor(apose, pa, pb, self.dim)))
+            for fa, pa in planes.items()
+            for fb, pb in planes.items()
+            if fa != fb
+        ]
+
+    def _explained_twice(
+        self, t: Tentative, planes: dict | None = None, images: list | None = None
+    ) -> tuple[int, int] | None:
+        """The pair of ``planes`` (default: every known wall) whose double reflection of the
+        anchor is this tentative: its position within the gate of the image the two planes
+        predict (the planes' marginal covariance carried to the image), and its paths'
+        departures those of the two bounces. ``images``: :meth:`_double_images`, if known."""
+        # Every known wall, established or not: two walls confirmed a snapshot earlier explain
+        # their corner's second-order image (an anchor in a corner sees it from the start), and
+        # explaining an image away only holds a wall back, it never adds one.
+        planes = self._plane_values() if planes is None else planes
         if len(planes) < 2:
             return None
+        if images is None:
+            images = self._double_images(t.anchor_id, planes)
         apose = self._anchor_pose[t.anchor_id]
-        cov = t.cov + np.eye(self.dim) * self.opt.predicted_landmark_std_m**2
         gate = float(chi2.ppf(self.opt.gate_probability, self.dim))
-        info = np.linalg.inv(cov)
-        best, best_d2 = None, gate
-        for fa, pa in planes.items():
-            for fb, pb in planes.items():
-                if fa == fb:
-                    continue
-                v = pose_position(double_reflect_anchor(apose, pa, pb, self.dim))
-                e = v - t.mean_m
-                d2 = float(e @ info @ e)
-                if d2 < best_d2:
-                    best, best_d2 = (fa, fb), d2
-        return best
+        # A loose gate first (each pair's image known to predicted_landmark_std_m), then the
+        # propagated covariance for the few pairs left.
+        loose = np.linalg.inv(t.cov + np.eye(self.dim) * self.opt.predicted_landmark_std_m**2)
+        shortlist = []
+        for fa, fb, v in images:
+            if fa not in planes or fb not in planes:
+                continue
+            e = v - t.mean_m
+            if float(e @ loose @ e) <= gate:
+                shortlist.append((float(e @ loose @ e), fa, fb, v))
+        shortlist.sort(key=lambda s: s[0])
+        for _, fa, fb, v in shortlist:
+            cov_v = self._double_image_cov(apose, fa, fb, planes)
+            e = v - t.mean_m
+            if float(e @ np.linalg.solve(t.cov + cov_v, e)) > gate:
+                continue
+            normals = np.stack(
+                [plane_normal_offset(planes[fa])[0], plane_normal_offset(planes[fb])[0]]
+            )
+            if departures_consistent(
+                np.stack(t.departures),
+                np.stack(t.receivers_m),
+                np.array(t.receiver_var_m2),
+                v,
+                cov_v,
+                lambda _v, normals=normals: normals,
+                self.builder.sigma_aod,
+                self.opt.gate_probability,
+            ):
+                return fa, fb
+        return None
+
+    def _double_image_cov(self, apose, fa: int, fb: int, planes: dict) -> np.ndarray:
+        """Covariance ``[D, D]`` of the second-order image of walls ``fa``, ``fb``: their
+        marginal covariances (a default for walls without one yet) carried through the double
+        reflection by finite differences, plus a floor of ``DOUBLE_IMAGE_FLOOR_M``."""
+        dim = self.dim
+        base = pose_position(double_reflect_anchor(apose, planes[fa], planes[fb], dim))
+        cov = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
+        for which, fid in enumerate((fa, fb)):
+            key = self.builder.plane_keys.get(fid)
+            cov_p = self._plane_cov.get(key) if key is not None else None
+            if cov_p is None:
+                cov_p = self._default_plane_cov()
+            m = cov_p.shape[0]
+            J = np.empty((dim, m))
+            for j in range(m):
+                h = np.zeros(m)
+                h[j] = 1e-6
+                pair = [planes[fa], planes[fb]]
+                pair[which] = _retract_plane(planes[fid], h)
+                J[:, j] = (
+                    pose_position(double_reflect_anchor(apose, pair[0], pair[1], dim)) - base
+                ) / 1e-6
+            cov = cov + J @ cov_p @ J.T
+        return cov
+
+    def _default_plane_cov(self) -> np.ndarray:
+        """Tangent covariance of a wall without a marginal yet: its normal known to
+        ``plane_match_deg``, its offset to a fifth of ``plane_match_m``."""
+        ang = np.radians(self.opt.plane_match_deg) ** 2
+        off = (self.opt.plane_match_m / 5.0) ** 2
+        return np.diag([ang, off]) if self.dim == 2 else np.diag([ang, ang, off])
 
     def _plane_values(self) -> dict:
         """Current planes: the graph's, and those confirmed in this snapshot (not yet in it)."""
@@ -704,7 +885,7 @@ class FrontEnd:
         anchor = self._anchor_m[t.anchor_id]
         n, d = bisector_plane(anchor, t.mean_m)
         receivers = np.stack(t.receivers_m)
-        if not self._single_bounce_consistent(t, n, d):
+        if not self._single_bounce_consistent(t):
             self.stats.rejected_not_single += 1
             self.stats.events.append(
                 (k, f"step {k}: anchor {t.anchor_id}: an image whose AoD rules out one bounce")
@@ -788,6 +969,13 @@ def _subset(cand: Candidates, idx: np.ndarray) -> Candidates:
 
 
 __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]
+
+
+def _retract_plane(value, delta: np.ndarray):
+    """A plane variable moved by ``delta`` in its tangent space (2D line ``[ψ, d]``: added)."""
+    if isinstance(value, gtsam.OrientedPlane3):
+        return value.retract(np.asarray(delta, float))
+    return np.asarray(value, float) + delta
 
 
 def _ypr(pose) -> np.ndarray:

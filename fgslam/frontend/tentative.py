@@ -30,6 +30,8 @@ class Tentative:
     receivers_m: list[np.ndarray] = field(default_factory=list)
     #: World-frame departure directions [D] (from the AoD) of those paths, NaN when unmeasured.
     departures: list[np.ndarray] = field(default_factory=list)
+    #: Variance [m²] per axis of each of those receiver positions.
+    receiver_var_m2: list[float] = field(default_factory=list)
 
     @property
     def cov(self) -> np.ndarray:
@@ -64,9 +66,11 @@ class TentativeSet:
         rows: np.ndarray,
         receiver_m: np.ndarray,
         departures: np.ndarray | None = None,
+        receiver_var_m2: float = 0.0,
     ) -> list[Tentative]:
         """Fuse this snapshot's unexplained virtual-anchor points ``[N, D]`` (covariances
-        ``[N, D, D]``, path rows ``[N]``, departure directions ``[N, D]`` or NaN) of one anchor;
+        ``[N, D, D]``, path rows ``[N]``, departure directions ``[N, D]`` or NaN) of one anchor,
+        seen from ``receiver_m [D]`` (its position variance per axis ``receiver_var_m2``);
         returns the tentatives confirmed now (removed from the set)."""
         mine = [t for t in self.items if t.anchor_id == anchor_id]
         n = len(points_m)
@@ -109,6 +113,7 @@ class TentativeSet:
             t.rows.append((k, int(rows[i])))
             t.receivers_m.append(np.asarray(receiver_m, float).copy())
             t.departures.append(np.asarray(departures[i], float).copy())
+            t.receiver_var_m2.append(float(receiver_var_m2))
             if t.hits >= self.confirm_hits and all(t is not c for c in confirmed):
                 confirmed.append(t)
         self.items = [t for t in self.items if all(t is not c for c in confirmed)]

@@ -219,6 +219,32 @@ class Isam2Backend:
         self.skipped += len(sf.skipped_rows)
         self.last_factors = sf
 
+    def retire(self, keys: list[int]) -> None:
+        """Remove every factor on the variables ``keys`` (a landmark the front end took out of
+        the map, ``GraphBuilder.retire_landmark``) and hold them by tight priors instead; they
+        are no longer kept current in the window, so the smoother marginalizes them later."""
+        keyset = set(keys)
+        tomb = self.builder.tombstone_factors(keys, self.estimate)
+        factors = self.isam.getFactorsUnsafe()
+        remove = [
+            i
+            for i in range(factors.size())
+            if factors.exists(i) and keyset & set(factors.at(i).keys())
+        ]
+        try:
+            if self._smoother is not None:
+                self._smoother.update(tomb, gtsam.Values(), {}, remove)
+            else:
+                params = gtsam.ISAM2UpdateParams()
+                params.removeFactorIndices = remove
+                self._isam.update(tomb, gtsam.Values(), params)
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise FgslamError(f"iSAM2 update failed while retiring a landmark: {first}") from None
+        self._landmark_keys -= keyset
+        self.graph = _without_keys(self.graph, keyset)
+        self.graph.push_back(tomb)
+
     def snapshot_chi2_per_dof(self) -> float:
         """χ²/dof of the last snapshot's factors at the current estimate (NaN without any).
 
@@ -352,6 +378,15 @@ class BatchBackend:
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
 
+    def retire(self, keys: list[int]) -> None:
+        """Remove every factor on the variables ``keys`` (see ``Isam2Backend.retire``)."""
+        if self._incremental is not None:
+            self._incremental.retire(keys)
+            return
+        tomb = self.builder.tombstone_factors(keys, self.estimate)
+        self.graph = _without_keys(self.graph, set(keys))
+        self.graph.push_back(tomb)
+
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
         t0 = time.perf_counter()
         if self._incremental is not None:
@@ -390,6 +425,15 @@ class BatchBackend:
         )
         res.online_positions_m = res.positions_m()
         return res
+
+
+def _without_keys(graph: gtsam.NonlinearFactorGraph, keys: set[int]) -> gtsam.NonlinearFactorGraph:
+    """A copy of ``graph`` without the factors on any of ``keys``."""
+    out = gtsam.NonlinearFactorGraph()
+    for i in range(graph.size()):
+        if graph.exists(i) and not keys & set(graph.at(i).keys()):
+            out.push_back(graph.at(i))
+    return out
 
 
 def _polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gtsam.Values:

@@ -78,6 +78,19 @@ class LandmarkState:
     first_snapshot: int = -1
 
 
+@dataclass(frozen=True)
+class Retirement:
+    """A landmark a front end took out of the map (``GraphBuilder.retire_landmark``)."""
+
+    #: The snapshot being processed when it was retired.
+    snapshot: int
+    landmark: Landmark
+    #: The landmark its rows went to (None: they became unassociated).
+    into: Landmark | None
+    #: The snapshot whose paths had created it.
+    first_snapshot: int
+
+
 @dataclass
 class SnapshotFactors:
     """What one snapshot adds to the graph."""
@@ -160,6 +173,8 @@ class GraphBuilder:
         #: A front end's motion prior per snapshot: (step from the previous pose, position std
         #: [m], rotation std [rad]), used instead of the random walk when there is no odometry.
         self.motion_hints: dict[int, tuple[Pose, float, float]] = {}
+        #: Landmarks a front end took out of the map, in order.
+        self.retired: list[Retirement] = []
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
         }
@@ -195,8 +210,8 @@ class GraphBuilder:
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
-        if self.opt.robust == "none":
-            return model
+        if self.opt.robust in ("none", "auto"):
+            return model  # "auto" is resolved by the pipeline; a builder alone takes it as none
         est = gtsam.noiseModel.mEstimator
         m = (
             est.Huber.Create(self.opt.robust_k)
@@ -282,8 +297,13 @@ class GraphBuilder:
             self._path_factors(r, x, target, len(lm[1]), k, g)
             self.observations.append((k, r, lm))
             used.append(r)
-        for lm in [lm for lm in self.backfill if lm in self.landmarks]:
-            self._late_rows(lm, self.landmarks[lm].key, self.backfill.pop(lm), g)
+        for lm in list(self.backfill):
+            if lm not in self.landmarks and len(lm[1]) == 2:
+                # Rows a retired landmark handed to a second-order one (see retire_landmark)
+                # create it if no new path did.
+                self._double_bounce(lm, self.landmark_hints.pop(lm, None), g, v, estimate)
+            if lm in self.landmarks:
+                self._late_rows(lm, self.landmarks[lm].key, self.backfill.pop(lm), g)
         constraints, self._constraint_factors = self._constraint_factors, []
         return SnapshotFactors(g, v, used, skipped, constraints)
 
@@ -465,7 +485,11 @@ class GraphBuilder:
 
     def _mean_path_virtual_anchors(self, values: gtsam.Values) -> dict[Landmark, np.ndarray]:
         """Per reflected landmark, the mean over its paths of the eq. 5.4 position ``[D]``."""
-        obs = [(k, r, lm) for k, r, lm in self.observations if lm[1] and values.exists(K.X(k))]
+        obs = [
+            (k, r, lm)
+            for k, r, lm in self.observations
+            if lm[1] and lm in self.landmarks and values.exists(K.X(k))
+        ]
         if not obs:
             return {}
         ks = np.array([o[0] for o in obs])
@@ -493,6 +517,49 @@ class GraphBuilder:
         return {lm: sums[i] / counts[i] for i, lm in enumerate(lms) if counts[i] > 0}
 
     # ----------------------------------------------------------------------------- landmarks
+    def retire_landmark(self, lm: Landmark, into: Landmark | None = None) -> list[int]:
+        """Take a landmark out of the map: a front end found its paths explained by ``into``
+        (their rows move there: rewritten in the association and backfilled, see
+        ``backfill``), or by nothing (``None``: the rows become unassociated).
+
+        Returns the keys of the variables no factor may use any more: the landmark's virtual
+        anchor, and each of its planes that no other landmark uses (taken out of
+        ``plane_keys``). The backend removes their factors (``retire``). Past entries of
+        ``observations`` stay as they were (readers skip landmarks not in ``landmarks``)."""
+        state = self.landmarks.pop(lm)
+        keys = [state.key]
+        for f in lm[1]:
+            if f in self.plane_keys and not any(f in other[1] for other in self.landmarks):
+                keys.append(self.plane_keys.pop(f))
+        rows = [(s, r) for s, r, seen in self.observations if seen == lm]
+        rows += self.backfill.pop(lm, [])
+        self.retired.append(Retirement(self._snapshot, lm, into, state.first_snapshot))
+        if into is None:
+            for _, r in rows:
+                self.assoc.order[r] = -1
+                self.assoc.faces[r] = -1
+        else:
+            o = len(into[1])
+            for _, r in rows:
+                self.assoc.order[r] = o
+                self.assoc.faces[r] = list(into[1]) + [-1] * (2 - o)
+            self.backfill.setdefault(into, []).extend(rows)
+        return keys
+
+    def tombstone_factors(self, keys: list[int], estimate: Estimate) -> gtsam.NonlinearFactorGraph:
+        """Tight priors that hold retired variables at their estimates once their factors are
+        gone (iSAM2 cannot drop a variable; one without factors would leave it singular)."""
+        g = gtsam.NonlinearFactorGraph()
+        for key in keys:
+            value = estimate(key)
+            if value is None:
+                continue
+            if K.kind_of(key) == "P":
+                g.add(self._plane_prior(key, value, 1e-3, 1e-3))
+            else:
+                g.add(self._prior(key, value, self._pose_sigmas(1e-3, 1e-3)))
+        return g
+
     def _landmark_key(self, lm: Landmark, x: int, pose: Pose, r: int, g, v, estimate) -> int | None:
         """The key a path's factors attach to, creating the landmark when it is new."""
         anchor_id, faces = lm

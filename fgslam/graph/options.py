@@ -32,8 +32,11 @@ class GraphOptions:
     #: How well the anchors' stated poses are known; larger values make them estimated variables.
     anchor_position_std_m: float = 1e-6
     anchor_orientation_std_rad: float = 1e-6
-    #: Robust loss on per-path factors.
-    robust: Literal["none", "huber", "cauchy"] = "none"
+    #: Robust loss on per-path factors. "auto": Cauchy when the front end associates the paths
+    #: (a wrong association or a biased path then cannot drag the map: indoor-3d at the issue's
+    #: setting, ATE 0.028 m against 0.063-0.093 m without; BENCHMARKS.md), none with a given
+    #: association (whose Gaussian model the Cramér-Rao comparison assumes).
+    robust: Literal["auto", "none", "huber", "cauchy"] = "auto"
     robust_k: float = 1.345
     #: Random-walk motion prior between consecutive poses when there is no odometry [m per
     #: snapshot]; None: twice the data's nominal speed when it states one, else 1 m.
@@ -80,8 +83,10 @@ class GraphOptions:
     def __post_init__(self) -> None:
         if self.solver not in ("isam2", "batch"):
             raise FgslamError(f"solver must be 'isam2' or 'batch', not {self.solver!r}")
-        if self.robust not in ("none", "huber", "cauchy"):
-            raise FgslamError(f"robust must be 'none', 'huber' or 'cauchy', not {self.robust!r}")
+        if self.robust not in ("auto", "none", "huber", "cauchy"):
+            raise FgslamError(
+                f"robust must be 'auto', 'none', 'huber' or 'cauchy', not {self.robust!r}"
+            )
         if not 0 <= self.max_order <= 2:
             raise FgslamError("max_order must be 0, 1 or 2")
         if self.isam2_window is not None and self.isam2_window < 2:

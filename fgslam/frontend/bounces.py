@@ -1,0 +1,134 @@
+"""Which bounces explain a tentative's paths: the departure-direction test.
+
+A path that bounced off walls 1…k (in that order) comes, by the image method, from the image
+``V = R_k(⋯R_1(anchor))``: it reaches the receiver ``x`` along ``u = (x − V)/|x − V|``, and
+unfolding it wall by wall (each reflection mirrors the direction, ``M_i = I − 2 n_i n_iᵀ``) it
+left the anchor along
+
+    d = M_1 M_2 ⋯ M_k u                                                      (departure)
+
+For a first-order image the wall is the perpendicular bisector of anchor and image (thesis eq.
+3.41), so ``n = (V − a)/|V − a|`` and ``d`` depends on ``V`` alone; for a second-order image of
+two known walls the normals are the walls'. The measured AoD, turned into the world frame by the
+anchor's known orientation, is compared with ``d`` in the tangent plane of ``d``, with the
+covariance of the AoD noise, of the receiver position (through ``u``) and of the image position
+(through ``u`` and, first order, through the normal — an anchor 0.3 m from a wall has an image
+0.6 m away, and a few centimetres of image error then tilt the wall by degrees). The errors of all
+rows share the image, so the test is one χ² over the stacked rows, ``(D − 1)`` degrees of freedom
+per row.
+
+A second-order image taken for a first-order one fails it by tens of degrees (its departure is
+mirrored twice, not once), even when the two images are within decimetres of each other, as
+they are for an anchor in a corner.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.stats import chi2
+
+#: Finite-difference step [m] of the image position in the Jacobian of the departures.
+IMAGE_STEP_M = 1e-5
+
+
+def mirror_matrix(normal: np.ndarray) -> np.ndarray:
+    """``I − 2 n nᵀ`` ``[D, D]``: the linear part of the reflection across a plane of unit normal
+    ``normal [D]``."""
+    n = np.asarray(normal, float)
+    return np.eye(n.shape[0]) - 2.0 * np.outer(n, n)
+
+
+def departure_directions(
+    receivers_m: np.ndarray, image_m: np.ndarray, normals: np.ndarray
+) -> np.ndarray:
+    """Unit departure directions ``[R, D]`` at the anchor of paths from the image ``image_m [D]``
+    to the receivers ``receivers_m [R, D]``, bounced off walls of unit normals ``normals [k, D]``
+    (first bounce first)."""
+    u = np.asarray(receivers_m, float) - np.asarray(image_m, float)[None]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    M = np.eye(u.shape[1])
+    for n in normals:
+        M = M @ mirror_matrix(n)
+    return u @ M.T
+
+
+def first_order_normals(anchor_m: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """Normals ``[1, D]`` of the wall of which an image is the first-order image of the anchor."""
+    a = np.asarray(anchor_m, float)
+
+    def normals(image_m: np.ndarray) -> np.ndarray:
+        n = np.asarray(image_m, float) - a
+        return (n / np.linalg.norm(n))[None]
+
+    return normals
+
+
+def departure_chi2(
+    measured: np.ndarray,
+    receivers_m: np.ndarray,
+    receiver_var_m2: np.ndarray,
+    image_m: np.ndarray,
+    image_cov_m2: np.ndarray,
+    normals: Callable[[np.ndarray], np.ndarray],
+    sigma_aod_rad: float,
+) -> tuple[float, int]:
+    """χ² and degrees of freedom of measured departures ``[R, D]`` (world frame, unit; rows with
+    NaN are skipped) against those predicted from the image ``image_m [D]`` (covariance
+    ``image_cov_m2 [D, D]``) through walls ``normals(image)`` (see the module docstring).
+    ``receiver_var_m2 [R]`` is each receiver position's variance per axis. Returns (0, 0) when
+    no row has a departure."""
+    measured = np.asarray(measured, float)
+    ok = np.all(np.isfinite(measured), axis=1)
+    if not ok.any():
+        return 0.0, 0
+    x = np.asarray(receivers_m, float)[ok]
+    var_x = np.asarray(receiver_var_m2, float)[ok]
+    dep = measured[ok] / np.linalg.norm(measured[ok], axis=1, keepdims=True)
+    v = np.asarray(image_m, float)
+    R, D = x.shape
+    d = departure_directions(x, v, normals(v))
+    J = np.empty((R * D, D))
+    for j in range(D):
+        h = np.zeros(D)
+        h[j] = IMAGE_STEP_M
+        plus = departure_directions(x, v + h, normals(v + h))
+        minus = departure_directions(x, v - h, normals(v - h))
+        J[:, j] = ((plus - minus) / (2 * IMAGE_STEP_M)).ravel()
+    tangent = np.eye(D)[None] - d[:, :, None] * d[:, None, :]  # [R, D, D]
+    e = np.einsum("rij,rj->ri", tangent, dep).ravel()
+    dist2 = np.sum((x - v[None]) ** 2, axis=1)
+    var = sigma_aod_rad**2 + var_x / dist2  # the AoD noise and the receiver's error through u
+    S = J @ np.asarray(image_cov_m2, float) @ J.T
+    for r in range(R):
+        block = slice(r * D, (r + 1) * D)
+        # The radial direction gets unit variance: the projected residual has none there.
+        S[block, block] += var[r] * tangent[r] + np.outer(d[r], d[r])
+    return float(e @ np.linalg.solve(S, e)), R * (D - 1)
+
+
+def departures_consistent(
+    measured: np.ndarray,
+    receivers_m: np.ndarray,
+    receiver_var_m2: np.ndarray,
+    image_m: np.ndarray,
+    image_cov_m2: np.ndarray,
+    normals: Callable[[np.ndarray], np.ndarray],
+    sigma_aod_rad: float,
+    probability: float,
+) -> bool:
+    """Does :func:`departure_chi2` pass its χ² gate at ``probability`` (true without AoDs)?"""
+    value, dof = departure_chi2(
+        measured, receivers_m, receiver_var_m2, image_m, image_cov_m2, normals, sigma_aod_rad
+    )
+    return dof == 0 or value <= float(chi2.ppf(probability, dof))
+
+
+__all__ = [
+    "departure_chi2",
+    "departure_directions",
+    "departures_consistent",
+    "first_order_normals",
+    "mirror_matrix",
+]

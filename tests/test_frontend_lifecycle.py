@@ -1,0 +1,102 @@
+"""The landmark life cycle past confirmation: a wall that two others explain is retired, and the
+front end's graph is robust by default."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fgslam.eval.association import landmarks_over_time, score_association, wall_detection
+from fgslam.graph import keys as K
+from fgslam.graph.association import association_from_labels
+from fgslam.graph.options import GraphOptions
+from fgslam.pipeline import AUTO_ROBUST, Pipeline
+from fgslam.scenario import load_scenario
+from fgslam.sim import simulate
+
+TARGET = [
+    "radio.noise.aoa_std_deg=1",
+    "radio.noise.aod_std_deg=1",
+    "radio.noise.toa_std_ns=0.1",
+    "radio.detection.probability=0.9",
+    "radio.clutter.mean_per_anchor=1",
+]
+
+
+@pytest.fixture(scope="module")
+def corner_run():
+    """indoor-3d, seed 4: its anchor sits 0.3-0.4 m from two walls and the ceiling; the
+    ceiling-then-wall image is confirmed as a wall before that wall is (snapshot 2 against 3)."""
+    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=4"]))
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    return data, truth, p, res
+
+
+def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run) -> None:
+    _, truth, p, res = corner_run
+    b = res.builder
+    assert p.frontend.stats.retired >= 1 and len(b.retired) == p.frontend.stats.retired
+    score = score_association(p.association, truth.labels, truth.planes)
+    for retirement in b.retired:
+        lm, into = retirement.landmark, retirement.into
+        assert lm not in b.landmarks and lm[1][0] not in b.plane_keys
+        assert into is not None and len(into[1]) == 2 and into in b.landmarks
+        rows = [r for _, r, seen in b.observations if seen == into]
+        # The moved rows are the corner's second-order paths (either order: one image).
+        true = {tuple(sorted(truth.labels.faces[r, :2])) for r in rows}
+        mapped = tuple(sorted(score.face_map[f] for f in into[1]))
+        assert mapped in true
+    walls = wall_detection(res, truth, score.face_map)
+    assert walls["wall_precision"] == 1.0, "no phantom wall is left"
+    counts = landmarks_over_time(res)
+    assert counts[-1] == len(b.landmarks)
+    drop = b.retired[0].snapshot
+    assert counts[drop] <= counts[drop - 1], "the map shrinks where a landmark is retired"
+    assert score.precision > 0.98
+
+
+def test_retired_variables_keep_only_their_tombstone_priors(corner_run) -> None:
+    _, _, p, res = corner_run
+    b = res.builder
+    retired_keys = {K.P(r.landmark[1][0]) for r in b.retired}
+    factors = p.backend.isam.getFactorsUnsafe()
+    for graph in (factors, p.backend.graph):
+        for i in range(graph.size()):
+            if not graph.exists(i):
+                continue
+            keys = set(graph.at(i).keys())
+            if keys & retired_keys:
+                assert len(keys) == 1, "only a unary prior holds a retired variable"
+
+
+def test_the_front_end_retires_nothing_given_the_labels(corner_run) -> None:
+    data, truth, _, _ = corner_run
+    p = Pipeline(data, association_from_labels(truth), GraphOptions())
+    res = p.run(marginals=False)
+    assert res.builder.retired == []
+
+
+def test_retiring_into_nothing_unassociates_the_rows() -> None:
+    data, _ = simulate(load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=1.5"]))
+    p = Pipeline(data, None, GraphOptions())
+    p.run(marginals=False)
+    b = p.builder
+    lm = next(lm for lm in b.landmarks if len(lm[1]) == 1)
+    rows = [r for _, r, seen in b.observations if seen == lm]
+    shared = any(lm[1][0] in other[1] for other in b.landmarks if other != lm)
+    keys = b.retire_landmark(lm, None)
+    assert np.all(p.association.order[rows] == -1) and np.all(p.association.faces[rows] == -1)
+    assert (K.P(lm[1][0]) in keys) == (not shared)
+
+
+def test_the_robust_loss_is_cauchy_with_the_front_end_and_none_given_labels() -> None:
+    data, truth = simulate(load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=1.5"]))
+    assert Pipeline(data, None, GraphOptions()).builder.opt.robust == AUTO_ROBUST == "cauchy"
+    given = Pipeline(data, association_from_labels(truth), GraphOptions())
+    assert given.builder.opt.robust == "none"
+    assert Pipeline(data, None, GraphOptions(robust="huber")).builder.opt.robust == "huber"
+    ranges, _ = simulate(
+        load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=1.5", 'radio.measure=["toa"]'])
+    )
+    assert Pipeline(ranges, None, GraphOptions()).builder.opt.robust == "none"
