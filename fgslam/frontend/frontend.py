@@ -76,6 +76,13 @@ SAME_IMAGE_M = 1e-3
 #: Floor [m] of the position std of a second-order image the planes predict (the linearized
 #: propagation of the planes' marginals underrates a far image's error).
 DOUBLE_IMAGE_FLOOR_M = 0.03
+#: A LoS that moves the receiver beyond this squared Mahalanobis distance from the prediction
+#: (χ²₂ at 0.99, inside the 0.999 gate) is weighed against the hypothesis that it is no LoS.
+FAR_D2 = 9.21
+#: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
+START_STD_FLOOR_M = 0.1
+#: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
+LEVEL_LOS_SIGMAS = 4.0
 #: A landmark in the graph is re-examined on its latest this many rows.
 AUDIT_ROWS = 20
 
@@ -177,6 +184,8 @@ class FrontEnd:
         #: Paths explained by each wall (first or second order), to tell established walls.
         self._support: dict[int, int] = {}
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
+        self._still = None  # the previous pose, when the prediction moved it
+        self._rx_rotation = np.eye(self.dim)  # the predicted receiver orientation
         self._rows = np.zeros(0, dtype=np.int64)
         self._like_rows: np.ndarray | None = None
         self._like = np.zeros(0, dtype=bool)
@@ -215,11 +224,25 @@ class FrontEnd:
         if pose is None:
             self._record(k)
             return
+        self._rx_rotation = pose_rotation(pose)
         anchors = data.paths.anchor[rows]
         cand = self._candidates(backend)
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
         pred_pose, pred_P = pose, P
         choice, pose, P = self._rounds(pose, P, Z, anchors, usable, cand, extra)
+        still = self._still
+        if still is not None and not np.any(cand.order[choice[choice >= 0]] == 0):
+            # No LoS under the constant-velocity guess: the receiver may have stopped or turned
+            # a corner (mosaic-room-2d seed 8: the guess overshot a wall by 0.3 m; the earliest
+            # path then put the receiver in the mirror world of that wall for the rest of the
+            # run). The previous pose, with the same uncertainty, is the other guess.
+            alt = self._rounds(still, pred_P, Z, anchors, usable, cand, extra)
+            if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + REDETECT_MARGIN:
+                choice, pose, P = alt
+                pred_pose = still
+                hint = self.builder.motion_hints.get(k)
+                if hint is not None:
+                    self.builder.motion_hints[k] = (_identity_like(still), hint[1], hint[2])
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
         if self._lost >= LOST_AFTER or no_los:
@@ -265,10 +288,13 @@ class FrontEnd:
 
     # ----------------------------------------------------------------- prediction
     def _predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
+        """The predicted pose and its covariance; sets ``_still``, the previous pose when the
+        prediction moved it by a constant velocity (the other guess at a corner)."""
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         b = self.builder
+        self._still = None
         if prev is None:
-            return self._los_pose(rows, Z)
+            return self._first_pose(rows, Z)
         pose = prev
         o = self.data.odometry
         if o is not None:
@@ -303,6 +329,7 @@ class FrontEnd:
                 ypr = _ypr(prev)
                 ypr[0] += turn
                 pose = make_pose(pose_position(prev) + velocity, ypr, self.dim)
+                self._still = prev
                 # A constant-velocity guess errs by about one step's motion (and turn) at a
                 # corner: that, not the backend's deliberately loose random walk, sizes the gate.
                 q_pos = min(q_pos, float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m)
@@ -326,6 +353,28 @@ class FrontEnd:
                 pass
         return np.eye(self._n) * 0.1**2
 
+    def _first_pose(self, rows: np.ndarray, Z: np.ndarray):
+        """The first snapshot: the LoS fix (:meth:`_los_pose`), unless the data states where the
+        receiver starts and the fix is not there — with the LoS missed, the earliest path is a
+        reflection and the fix lies in the mirror world (mosaic-room-2d seed 10: 3 m off). The
+        stated start then stands, its heading unknown."""
+        fix, P = self._los_pose(rows, Z)
+        start = self.data.initial_position_m
+        if start is None:
+            return fix, P
+        std = max(self.data.initial_position_std_m or 0.0, START_STD_FLOOR_M)
+        prior_P = np.eye(self._n) * std**2
+        if self.dim == 2:
+            prior_P[2, 2] = np.pi**2
+        else:
+            # Heading unknown; pitch and roll as loose as a LoS fix leaves them (a level start).
+            prior_P[:3, :3] = np.diag([0.5**2, 0.5**2, np.pi**2])
+        ypr = _ypr(fix) if fix is not None else np.zeros(3)
+        prior = make_pose(start, ypr, self.dim)
+        if fix is not None and self._plausible(prior, prior_P, fix):
+            return fix, P
+        return prior, prior_P
+
     def _los_pose(self, rows: np.ndarray, Z: np.ndarray):
         """No previous estimate: the earliest path of each anchor is its LoS (AoD + ToA)."""
         p = self.data.paths
@@ -341,6 +390,8 @@ class FrontEnd:
             anchor = self._anchor_pose[int(aid)]
             el = p.aod_el_rad[r] if np.isfinite(p.aod_el_rad[r]) else 0.0
             d = pose_rotation(anchor) @ direction_from_angles(p.aod_az_rad[r], el, self.dim)
+            if not self._los_elevation_ok(np.array([r]), np.eye(self.dim))[0]:
+                continue  # (a level receiver: the pose this gives it)
             pos = pose_position(anchor) + float(Z[i, 2 if self.dim == 3 else 1]) * d
             to_anchor = pose_position(anchor) - pos
             yaw = float(np.arctan2(to_anchor[1], to_anchor[0]) - p.aoa_az_rad[r])
@@ -565,18 +616,69 @@ class FrontEnd:
         loose = P.copy()
         # The heading is tangent coordinate 2 of both Pose2 [x, y, θ] and Pose3 [ω, v].
         loose[2, 2] = max(loose[2, 2], self.builder.opt.motion_std_rad**2)
+        predicted, predicted_P = pose, P
         los = self._los_choice(pose, loose, Z, anchors, usable, cand)
+        not_los = np.zeros(len(Z), dtype=bool)
         if np.any(los >= 0):
             fixed, fixed_P = self._refine_pose(pose, loose, Z, los, cand)
             # A reflection grazing its wall leaves the anchor almost towards the receiver and
-            # may pass for the LoS; the fix it gives is then metres from the prediction.
+            # may pass for the LoS; the fix it gives is then metres from the prediction, and
+            # the assignment must not take it for the LoS either (mosaic-room-2d seed 8: with
+            # the LoS missed in a corner, it did, and the receiver went 1.6 m behind the wall).
             if self._plausible(pose, P, fixed):
                 pose, P = fixed, fixed_P
+            else:
+                not_los = los >= 0
+        best = self._assign_rounds(pose, P, Z, anchors, usable, cand, extra, not_los)
+        los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
+        if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > FAR_D2:
+            # The LoS moved the receiver far within the prediction's gate: with the LoS missed
+            # near a wall, the reflection off it passes for the LoS and puts the receiver in
+            # that wall's mirror world, explaining a few paths there (mosaic-room-2d seeds 8
+            # and 10 at a corner). The other hypothesis — those paths are not the LoS — from
+            # the prediction; the better score (paths explained against the motion) wins.
+            alt = self._assign_rounds(
+                predicted, predicted_P, Z, anchors, usable, cand, extra, not_los | los_rows
+            )
+            scores = [
+                self._score(h, predicted, predicted_P, Z, anchors, usable, cand)
+                for h in (best, alt)
+            ]
+            if scores[1] > scores[0]:
+                best = alt
+        return best
+
+    def _assign_rounds(self, pose, P, Z, anchors, usable, cand, extra, not_los):
+        """``rounds`` times: assign, then re-estimate the pose from the assigned paths."""
         choice = np.full(len(Z), -1)
         for _ in range(max(1, self.opt.rounds)):
-            choice = self._assign(pose, P, Z, anchors, usable, cand, extra)
+            choice = self._assign(pose, P, Z, anchors, usable, cand, extra, not_los)
             pose, P = self._refine_pose(pose, P, Z, choice, cand)
         return choice, pose, P
+
+    def _mahalanobis2(self, predicted, P, pose) -> float:
+        """Squared Mahalanobis distance of a pose's position from the prediction."""
+        R = pose_rotation(predicted)
+        block = P[:2, :2] if self.dim == 2 else P[3:, 3:]
+        e = pose_position(pose) - pose_position(predicted)
+        return float(e @ np.linalg.solve(R @ block @ R.T, e))
+
+    def _score(self, hypothesis, predicted, predicted_P, Z, anchors, usable, cand) -> float:
+        """A snapshot hypothesis' log-likelihood ratio, in χ² units: per explained path its
+        gate less its squared distance at the hypothesis' pose (a path at the gate's edge is as
+        likely clutter), less the pose's squared distance from the prediction."""
+        choice, pose, P = hypothesis
+        idx = np.flatnonzero(choice >= 0)
+        total = -self._mahalanobis2(predicted, predicted_P, pose)
+        if idx.size == 0:
+            return total
+        sub = _subset(cand, choice[idx])
+        z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), sub)
+        _, d2, gate = pair_costs(
+            Z[idx], z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
+        )
+        d = np.diag(d2)
+        return total + float(np.sum(np.where(np.isfinite(d), gate - d, 0.0)))
 
     def _plausible(self, predicted, P, fix) -> bool:
         """Is a fresh fix within the prediction's χ² gate (position only)? A reflection taken
@@ -586,6 +688,30 @@ class FrontEnd:
         cov = R @ block @ R.T
         e = pose_position(fix) - pose_position(predicted)
         return float(e @ np.linalg.solve(cov, e)) <= chi2.ppf(self.opt.gate_probability, self.dim)
+
+    def _los_elevation_ok(self, rows: np.ndarray, rx_rotation: np.ndarray) -> np.ndarray:
+        """``[P]``: can each path be the LoS by its elevations? A LoS arrives from where it
+        left: in the world frame, the arrival direction (``rx_rotation`` applied to the AoA) is
+        minus the departure (the anchor's orientation applied to the AoD), and their vertical
+        components are the same whatever the receiver's heading. A floor or ceiling bounce flips
+        the sign (indoor-3d seed 6: the ceiling 0.4 m above the anchor taken for the LoS at the
+        first snapshot put the receiver 1.3 m off); wall bounces keep it and pass. True in 2D,
+        and where an angle is not measured."""
+        if self.dim == 2:
+            return np.ones(len(rows), dtype=bool)
+        p = self.data.paths
+        out = np.ones(len(rows), dtype=bool)
+        tol = LEVEL_LOS_SIGMAS * np.hypot(self.builder.sigma_aoa, self.builder.sigma_aod)
+        for i, r in enumerate(rows):
+            angles = (p.aoa_az_rad[r], p.aoa_el_rad[r], p.aod_az_rad[r], p.aod_el_rad[r])
+            if not np.all(np.isfinite(angles)):
+                continue
+            dep = self._departure(int(p.anchor[r]), int(r))
+            arr = rx_rotation @ direction_from_angles(p.aoa_az_rad[r], p.aoa_el_rad[r], 3)
+            el_dep = np.arcsin(np.clip(dep[2], -1.0, 1.0))
+            el_arr = np.arcsin(np.clip(arr[2], -1.0, 1.0))
+            out[i] = abs(el_arr + el_dep) <= tol
+        return out
 
     def _los_offset_db(self, r: int) -> float:
         """Received power plus free-space spreading, ``P + 20·log10(d)`` [dB]: about constant
@@ -624,6 +750,7 @@ class FrontEnd:
         LoS; a clutter detection may be, but one too weak for a LoS does not count)."""
         rng = Z[:, 1 if self.dim == 2 else 2]
         strong = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        strong &= self._los_elevation_ok(self._rows, self._rx_rotation)
         out = strong & ~np.isfinite(rng)  # without a range, the power test alone decides
         for aid in np.unique(anchors):
             mine = (anchors == aid) & strong & np.isfinite(rng)
@@ -647,7 +774,11 @@ class FrontEnd:
                 out[int(np.argmin(d))] = c
         return out
 
-    def _assign(self, pose, P, Z, anchors, usable, cand: Candidates, extra) -> np.ndarray:
+    def _assign(
+        self, pose, P, Z, anchors, usable, cand: Candidates, extra, not_los=None
+    ) -> np.ndarray:
+        """One global assignment of the paths to the candidates; ``not_los [P]``: paths that
+        may not be the LoS."""
         z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
         cost, _, _ = pair_costs(
             Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim, self.opt.gate_probability, extra
@@ -657,7 +788,10 @@ class FrontEnd:
         cost[~usable] = 1e12
         # Only a LoS-like path may be the LoS: its anchor's earliest, and as strong as its LoS.
         los_cols = np.flatnonzero(cand.order == 0)
-        cost[np.ix_(~self._los_like_cached(Z, anchors, usable), los_cols)] = 1e12
+        allowed = self._los_like_cached(Z, anchors, usable)
+        if not_los is not None:
+            allowed = allowed & ~not_los
+        cost[np.ix_(~allowed, los_cols)] = 1e12
         return assign(cost, np.full(len(Z), 1e9))
 
     def _refine_pose(self, pose, P, Z, choice, cand: Candidates):
@@ -716,14 +850,22 @@ class FrontEnd:
                     continue
                 if self.dim == 3 and not np.isfinite(el):
                     continue
-                u = R @ direction_from_angles(az, el if np.isfinite(el) else 0.0, self.dim)
+                d_body = direction_from_angles(az, el if np.isfinite(el) else 0.0, self.dim)
+                u = R @ d_body
                 pts.append(x + rng * u)
                 across = np.eye(self.dim) - np.outer(u, u)
+                if self.dim == 2:
+                    turn = P[2, 2] * across  # the heading's error swings the point across
+                else:
+                    # u = R·Exp(ω)·d ≈ u − R [d]× ω (body-frame rotation tangent, Pose3 [ω, v]):
+                    # an unknown roll about the LoS leaves a reflection's point metres off.
+                    J = -R @ _skew(d_body)
+                    turn = J @ P[:3, :3] @ J.T
                 covs.append(
                     P_pos
                     + self.builder.sigma_range**2 * np.outer(u, u)
                     + (rng * self.builder.sigma_aoa) ** 2 * across
-                    + (rng**2) * P[2, 2] * across * (self.dim == 2)
+                    + rng**2 * turn
                 )
                 rr.append(r)
                 deps.append(self._departure(int(aid), r))
@@ -969,6 +1111,16 @@ def _subset(cand: Candidates, idx: np.ndarray) -> Candidates:
 
 
 __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """``[v]×`` ``[3, 3]``: the cross-product matrix, ``[v]× w = v × w``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _identity_like(pose):
+    """The identity of a pose's group (a zero motion step)."""
+    return gtsam.Pose2() if isinstance(pose, gtsam.Pose2) else gtsam.Pose3()
 
 
 def _retract_plane(value, delta: np.ndarray):
