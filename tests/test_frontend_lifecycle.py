@@ -102,3 +102,52 @@ def test_the_robust_loss_is_cauchy_with_the_front_end_and_none_given_labels() ->
         load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=1.5", 'radio.measure=["toa"]'])
     )
     assert Pipeline(ranges, None, GraphOptions()).builder.opt.robust == "none"
+
+
+def _ate(res, truth) -> float:
+    err = res.positions_m() - truth.trajectory.positions_m
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+@pytest.mark.parametrize("seed", [8, 10])
+def test_a_reflection_off_a_near_wall_does_not_stand_in_for_a_missed_los(seed: int) -> None:
+    """mosaic-room-2d turns a corner 0.1 m from a wall; with the LoS missed there, the
+    reflection off that wall passed for the LoS and the receiver stayed in the wall's mirror
+    world (ATE 0.56 and 0.52 m before; 1.8 m off for the rest of the run)."""
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, f"seed={seed}"]))
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    ref = Pipeline(data, association_from_labels(truth), GraphOptions()).run(marginals=False)
+    assert _ate(res, truth) < 1.5 * _ate(ref, truth)
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert err.max() < 0.5
+
+
+def test_a_first_snapshot_without_its_los_starts_from_the_stated_start() -> None:
+    """Without the LoS the earliest path is a reflection; the fix it gives is checked against
+    where the data says the receiver starts."""
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=10"]))
+    first = np.flatnonzero(data.paths.snapshot == 0)
+    assert not np.any(truth.labels.order[first] == 0), "the seed misses the first LoS"
+    p = Pipeline(data, None, GraphOptions())
+    p.step(next(iter(data.snapshots())))
+    pose = p.backend.estimate(K.X(0))
+    assert np.linalg.norm(np.array([pose.x(), pose.y()]) - data.initial_position_m) < 0.1
+    assert not np.any(p.association.order[first] == 0), "no reflection taken for the LoS"
+
+
+def test_floor_and_ceiling_bounces_are_not_los_like_in_3d() -> None:
+    """A LoS arrives at minus its departure's elevation, whatever the heading; a floor or
+    ceiling bounce flips it, a wall bounce keeps it."""
+    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=6"]))
+    p = Pipeline(data, None, GraphOptions())
+    fe = p.frontend
+    level = np.eye(3)  # indoor-3d's receiver is level
+    rows = np.arange(len(data.paths))
+    ok = fe._los_elevation_ok(rows, level)
+    lab = truth.labels
+    assert ok[lab.order == 0].all()
+    floor_ceiling = (lab.order == 1) & np.isin(lab.faces[:, 0], [4, 5])
+    assert floor_ceiling.sum() > 50 and not ok[floor_ceiling].any()
+    walls = (lab.order == 1) & np.isin(lab.faces[:, 0], [0, 1, 2, 3])
+    assert ok[walls].mean() > 0.95
