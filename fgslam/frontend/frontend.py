@@ -79,6 +79,9 @@ DOUBLE_IMAGE_FLOOR_M = 0.03
 #: A LoS that moves the receiver beyond this squared Mahalanobis distance from the prediction
 #: (χ²₂ at 0.99, inside the 0.999 gate) is weighed against the hypothesis that it is no LoS.
 FAR_D2 = 9.21
+#: A heading offset needs this many (path, image) pairs agreeing within a bin of this width.
+HEADING_VOTES = 3
+HEADING_BIN_DEG = 6.0
 #: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
@@ -243,6 +246,17 @@ class FrontEnd:
                 hint = self.builder.motion_hints.get(k)
                 if hint is not None:
                     self.builder.motion_hints[k] = (_identity_like(still), hint[1], hint[2])
+        if not np.any(cand.order[choice[choice >= 0]] == 0) and np.sum(choice >= 0) < 3:
+            # No LoS and hardly anything explained: the heading may be lost. A receiver that
+            # faces along its path turns with it, 100° at a corner in one snapshot (indoor-3d
+            # stress, seed 9: with the LoS missed there nothing gated and the receiver drifted
+            # off for good). Ranges do not depend on the heading: the heading offsets that
+            # range-consistent (path, image) pairs agree on give the other guess.
+            turned = self._heading_guess(pred_pose, pred_P, Z, anchors, cand)
+            if turned is not None:
+                alt = self._rounds(turned, pred_P, Z, anchors, usable, cand, extra)
+                if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + REDETECT_MARGIN:
+                    choice, pose, P = alt
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
         if self._lost >= LOST_AFTER or no_los:
@@ -647,6 +661,50 @@ class FrontEnd:
             if scores[1] > scores[0]:
                 best = alt
         return best
+
+    def _heading_guess(self, pose, P, Z, anchors, cand: Candidates):
+        """The predicted pose turned by the heading offset that most range-consistent
+        (path, image) pairs agree on, or None when fewer than ``HEADING_VOTES`` agree.
+
+        For a path of range ``r`` and body azimuth ``α`` and an image at ``c`` whose distance
+        from the predicted position matches ``r`` (within 3σ of range and position), the heading
+        that points the path at the image is ``atan2(c − x) − α``; the offsets from the
+        predicted heading are histogrammed in ``HEADING_BIN_DEG`` bins (a level receiver: the
+        body azimuth is taken for the world one less the heading)."""
+        x = pose_position(pose)
+        rng_col = 1 if self.dim == 2 else 2
+        rng, az = Z[:, rng_col], Z[:, 0]
+        yaw = _ypr(pose)[0]
+        pos_var = float(np.trace(P[:2, :2] if self.dim == 2 else P[3:, 3:])) / self.dim
+        offsets = []
+        for j in range(len(cand)):
+            d = cand.position_m[j] - x
+            r_c = float(np.linalg.norm(d))
+            cand_var = float(
+                np.trace(cand.cov[j][:2, :2] if self.dim == 2 else cand.cov[j][3:, 3:])
+            )
+            tol = 3.0 * np.sqrt(self.builder.sigma_range**2 + pos_var + cand_var / self.dim)
+            ok = (anchors == cand.anchor[j]) & np.isfinite(rng) & np.isfinite(az)
+            ok &= np.abs(rng - r_c) <= tol
+            bearing = float(np.arctan2(d[1], d[0]))
+            offsets.extend(wrap_angle(bearing - az[ok] - yaw).tolist())
+        if len(offsets) < HEADING_VOTES:
+            return None
+        offsets = np.asarray(offsets)
+        width = np.radians(HEADING_BIN_DEG)
+        # Votes within one bin of each offset (a circular kernel): the densest offset wins.
+        near = np.abs(wrap_angle(offsets[:, None] - offsets[None, :])) <= width / 2
+        votes = near.sum(axis=1)
+        best = int(np.argmax(votes))
+        if votes[best] < HEADING_VOTES:
+            return None
+        members = offsets[near[best]]
+        delta = float(np.arctan2(np.mean(np.sin(members)), np.mean(np.cos(members))))
+        if abs(delta) < width:
+            return None  # the prediction's own heading: nothing new to try
+        ypr = _ypr(pose)
+        ypr[0] += delta
+        return make_pose(x, ypr, self.dim)
 
     def _assign_rounds(self, pose, P, Z, anchors, usable, cand, extra, not_los):
         """``rounds`` times: assign, then re-estimate the pose from the assigned paths."""
