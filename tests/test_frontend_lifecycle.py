@@ -151,3 +151,40 @@ def test_floor_and_ceiling_bounces_are_not_los_like_in_3d() -> None:
     assert floor_ceiling.sum() > 50 and not ok[floor_ceiling].any()
     walls = (lab.order == 1) & np.isin(lab.faces[:, 0], [0, 1, 2, 3])
     assert ok[walls].mean() > 0.95
+
+
+STRESS = [*TARGET[:3], "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"]
+
+
+def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:
+    """The heading votes of (path, image) pairs whose ranges agree recover a heading 1.5 rad off
+    (what a receiver facing along its path turns at a corner), from the position alone."""
+    from fgslam.frontend.predict import path_measurements
+    from fgslam.graph.values import make_pose, pose_ypr
+
+    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=3"]))
+    p = Pipeline(data, None, GraphOptions())
+    p.run(marginals=False)
+    fe = p.frontend
+    cand = fe._candidates(p.backend)
+    recovered = 0
+    for k in (20, 35, 50):
+        rows = np.arange(data.rows_of(k).start, data.rows_of(k).stop)
+        Z = path_measurements(data.paths, rows, 3)
+        true_pose = p.backend.estimate(K.X(k))
+        ypr = pose_ypr(true_pose)
+        off = make_pose(truth.trajectory.positions_m[k], ypr + np.array([1.5, 0, 0]), 3)
+        P = np.diag([0.05, 0.05, 0.3, 0.1, 0.1, 0.1]) ** 2
+        guess = fe._heading_guess(off, P, Z, data.paths.anchor[rows], cand)
+        if guess is not None:
+            err = np.degrees(abs(np.angle(np.exp(1j * (pose_ypr(guess)[0] - ypr[0])))))
+            recovered += err < 5.0
+    assert recovered == 3
+
+
+def test_a_corner_turn_with_the_los_missed_does_not_lose_the_receiver() -> None:
+    """indoor-3d stress, seed 9: at the corner (7.5, 4.0) the receiver turns 100° and the LoS is
+    missed; it drifted off for the rest of the run (ATE 8.2 m) before the heading guess."""
+    data, truth = simulate(load_scenario("indoor-3d", [*STRESS, "seed=9"]))
+    res = Pipeline(data, None, GraphOptions()).run(marginals=False)
+    assert _ate(res, truth) < 0.1
