@@ -458,10 +458,13 @@ class FrontEnd:
         self._index_observations()
         if not hasattr(backend, "retire"):
             return
+        # First-order landmarks whose wall no other first-order landmark (another anchor's
+        # image of it) uses; second-order ones through that wall go with it.
         first_order = [
             (lm, state)
             for lm, state in b.landmarks.items()
-            if len(lm[1]) == 1 and not any(lm[1][0] in o[1] for o in b.landmarks if o != lm)
+            if len(lm[1]) == 1
+            and not any(o[1] == lm[1] and o != lm for o in b.landmarks)
         ]
         if not first_order:
             return
@@ -490,7 +493,14 @@ class FrontEnd:
             if pair is None:
                 continue
             into = (aid, pair)
-            keys = b.retire_landmark(lm, into)
+            # Second-order landmarks through the retired wall are images of a wall that is not
+            # there: their rows become unassociated (they may come from a third bounce).
+            dependents = [o for o in b.landmarks if len(o[1]) == 2 and face in o[1]]
+            keys = []
+            for o in dependents:
+                keys += b.retire_landmark(o, None)
+                self._rows_of.pop(o, None)
+            keys += b.retire_landmark(lm, into)
             backend.retire(keys)
             self._rows_of.pop(lm, None)
             self._landmark_cov.pop(state.key, None)
@@ -512,27 +522,44 @@ class FrontEnd:
         self._obs_done = len(obs)
 
     def _as_tentative(self, aid: int, value, key: int, rows, backend) -> Tentative | None:
-        """A landmark in the graph as a :class:`Tentative` (its estimate, marginal, and its
-        paths seen from the current pose estimates), for the tests a tentative goes through."""
-        cov = self._landmark_cov.get(key)
-        pos_cov = (
-            cov[:2, :2]
-            if (cov is not None and self.dim == 2)
-            else cov[3:, 3:]
-            if cov is not None
-            else np.eye(self.dim) * self.opt.new_landmark_std_m**2
-        )
-        R = pose_rotation(value)
-        t = Tentative(aid, pose_position(value), np.linalg.inv(R @ pos_cov @ R.T), -1)
+        """A landmark in the graph re-examined as a :class:`Tentative`: its paths' points
+        (pose + AoA + ToA, eq. 5.4) from the current pose estimates, fused as in
+        :meth:`_spawn`, with their receivers and departures. The points, not the landmark's
+        variable: one born from early, poorly localized snapshots can sit decimetres from its
+        paths' image with a marginal of centimetres (indoor-3d seed 10: 0.27 m, σ 2 cm)."""
+        p = self.data.paths
+        rng_col = 1 if self.dim == 2 else 2
+        t = None
         for s, r in rows:
             x = backend.estimate(K.X(s))
             if x is None:
                 continue
+            z = path_measurements(p, np.array([r]), self.dim)[0]
+            az = p.aoa_az_rad[r]
+            el = p.aoa_el_rad[r] if self.dim == 3 else 0.0
+            if not (np.isfinite(z[rng_col]) and np.isfinite(az) and np.isfinite(el)):
+                continue
+            u = pose_rotation(x) @ direction_from_angles(az, el, self.dim)
+            rng = float(z[rng_col])
+            across = np.eye(self.dim) - np.outer(u, u)
+            cov = (
+                self.builder.sigma_range**2 * np.outer(u, u)
+                + (rng * self.builder.sigma_aoa) ** 2 * across
+                + np.eye(self.dim) * self.opt.audit_receiver_std_m**2
+            )
+            info = np.linalg.inv(cov)
+            point = pose_position(x) + rng * u
+            if t is None:
+                t = Tentative(aid, point, info, -1)
+            else:
+                total = t.info + info
+                t.mean_m = np.linalg.solve(total, t.info @ t.mean_m + info @ point)
+                t.info = total
             t.rows.append((s, r))
             t.receivers_m.append(pose_position(x))
             t.departures.append(self._departure(aid, r))
             t.receiver_var_m2.append(self.opt.audit_receiver_std_m**2)
-        return t if t.rows else None
+        return t
 
     def _candidates(self, backend) -> Candidates:
         b, dim, n = self.builder, self.dim, self._n
