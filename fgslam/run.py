@@ -42,9 +42,11 @@ class RunConfig:
     isam2_window: int | None = 200
     #: Write the report figures (PNG, matplotlib) beside the results.
     plots: bool = True
-    #: Where the path-to-landmark association comes from: the ground truth (simulator labels
-    #: or, for benchmark folders, the true geometry), or the front end on the unlabeled paths.
-    association: Literal["truth", "frontend"] = "truth"
+    #: Where the path-to-landmark association comes from: the front end on the unlabeled paths,
+    #: or the ground truth (simulator labels or, for benchmark folders, the true geometry; for
+    #: diagnosis). "auto": the front end whenever it can run (the paths have ToA; with
+    #: ``known_map`` the truth, whose face ids the known planes carry).
+    association: Literal["auto", "truth", "frontend"] = "auto"
 
 
 @dataclass
@@ -53,6 +55,16 @@ class RunReport:
     metrics: dict | None
     table: str
     files: dict[str, Path]
+
+
+def resolve_association(data: ChannelData, config: RunConfig) -> str:
+    """``config.association`` with "auto" decided: "frontend" when the paths have ToA (the front
+    end needs AoA and ToA, or ranges alone) and the map is not given, else "truth"."""
+    if config.association != "auto":
+        return config.association
+    if config.known_map or "toa_s" not in data.paths.measured_kinds():
+        return "truth"
+    return "frontend"
 
 
 def given_association(data: ChannelData, truth: GroundTruth | None) -> Association:
@@ -89,7 +101,8 @@ def run_slam(
         robust=config.robust,
         isam2_window=config.isam2_window,
     )
-    frontend = config.association == "frontend"
+    source = resolve_association(data, config)
+    frontend = source == "frontend"
     if frontend and config.known_map:
         raise FgslamError("--known-map takes the true planes, whose ids the front end does not use")
     association = None if frontend else given_association(data, truth)
@@ -109,7 +122,7 @@ def run_slam(
             bound = scenario_bound(data, true_assoc, options, truth, known_planes)
         metrics = evaluate(result, truth, bound, face_map).to_dict()
         metrics["solver"] = result.solver
-        metrics["association"] = config.association
+        metrics["association"] = source
         metrics["total_time_s"] = result.total_time_s
         if score is not None:
             metrics.update(score.to_dict())

@@ -223,7 +223,10 @@ def test_a_batch_run_on_range_only_data_is_recorded(tmp_path: Path) -> None:
     path = tmp_path / "batch.rrd"
     rec = R.file_recording(path, 2)
     sink = R.RerunSink(rec, data, truth, sc.scene)
-    run_slam(data, truth, RunConfig(solver="batch", plots=False, bound=False), sink=sink)
+    # The given association: a short range-only run is too short for the front end to find a
+    # virtual anchor, and this is about recording a batch run.
+    config = RunConfig(solver="batch", plots=False, bound=False, association="truth")
+    run_slam(data, truth, config, sink=sink)
     rec.flush()
     review = R.read_recording(path)
     assert review.steps == list(range(data.num_snapshots))

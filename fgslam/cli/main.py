@@ -330,11 +330,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--association",
-        choices=["truth", "frontend"],
-        default="truth",
-        help="path-to-landmark association: from the ground truth (default; the simulator's "
-        "labels) or estimated online by the front end from the unlabeled paths "
-        "(needs AoA and ToA; in development, see BENCHMARKS.md)",
+        choices=["auto", "frontend", "truth"],
+        default="auto",
+        help="path-to-landmark association: estimated online by the front end from the "
+        "unlabeled paths (needs ToA), or taken from the ground truth (the simulator's labels; "
+        "for diagnosis). Default auto: the front end when the paths have ToA and no --known-map",
     )
     p.add_argument(
         "--no-bound", action="store_true", help="skip the Cramer-Rao bound (faster on long runs)"
