@@ -34,7 +34,7 @@ class GraphOptions:
     anchor_orientation_std_rad: float = 1e-6
     #: Robust loss on per-path factors. "auto": Cauchy when the front end associates the paths
     #: (a wrong association or a biased path then cannot drag the map: indoor-3d at the issue's
-    #: setting, ATE 0.028 m against 0.063-0.093 m without; BENCHMARKS.md), none with a given
+    #: setting, ATE 0.028 m against 0.065-0.093 m without; BENCHMARKS.md), none with a given
     #: association (whose Gaussian model the Cramér-Rao comparison assumes).
     robust: Literal["auto", "none", "huber", "cauchy"] = "auto"
     robust_k: float = 1.345
