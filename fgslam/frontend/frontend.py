@@ -463,8 +463,7 @@ class FrontEnd:
         first_order = [
             (lm, state)
             for lm, state in b.landmarks.items()
-            if len(lm[1]) == 1
-            and not any(o[1] == lm[1] and o != lm for o in b.landmarks)
+            if len(lm[1]) == 1 and not any(o[1] == lm[1] and o != lm for o in b.landmarks)
         ]
         if not first_order:
             return
