@@ -214,7 +214,9 @@ class ChannelData:
 
     ``receiver_orientation == "known"`` means the AoA is already given in the world frame (as in
     ``fgslam-bench/1``); ``"unknown"`` means it is in the receiver's body frame and the heading is
-    to be estimated.
+    to be estimated. ``receiver_motion == "independent"`` means the snapshots are unrelated
+    receivers (Monte-Carlo draws, the thesis' chapter 2–3 studies), not one receiver moving:
+    no motion model links them.
     """
 
     dimension: int
@@ -224,6 +226,7 @@ class ChannelData:
     noise: NominalNoise = field(default_factory=NominalNoise)
     receiver_orientation: Literal["known", "unknown"] = "unknown"
     clock: Literal["synchronized", "offset"] = "synchronized"
+    receiver_motion: Literal["trajectory", "independent"] = "trajectory"
     odometry: Odometry | None = None
     initial_position_m: np.ndarray | None = None  # [D]
     initial_position_std_m: float | None = None

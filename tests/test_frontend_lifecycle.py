@@ -188,3 +188,25 @@ def test_a_corner_turn_with_the_los_missed_does_not_lose_the_receiver() -> None:
     data, truth = simulate(load_scenario("indoor-3d", [*STRESS, "seed=9"]))
     res = Pipeline(data, None, GraphOptions()).run(marginals=False)
     assert _ate(res, truth) < 0.1
+
+
+def test_unrelated_receivers_are_each_localized_from_their_own_paths(tmp_path) -> None:
+    """thesis-room-2d draws its receivers uniformly (the thesis' chapter 2 Monte-Carlo study):
+    the data says so, no motion model links them, and the front end tries each early path as
+    the LoS or as one bounce off a known wall. Before, predicting each receiver from the last
+    one, it associated 48 % of the paths and ended 3.4 m off."""
+    from fgslam.io import read_data
+    from fgslam.io.channel_format import write_channel_data
+
+    data, truth = simulate(
+        load_scenario("thesis-room-2d", ["trajectory.count=300", *TARGET[3:], "seed=1"])
+    )
+    assert data.receiver_motion == "independent"
+    write_channel_data(tmp_path / "d", data)
+    assert read_data(tmp_path / "d").receiver_motion == "independent"
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    score = score_association(p.association, truth.labels, truth.planes)
+    assert score.precision > 0.98 and score.recall > 0.9
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert np.median(err) < 0.01 and np.mean(err < 0.1) > 0.95

@@ -82,6 +82,8 @@ FAR_D2 = 9.21
 #: A heading offset needs this many (path, image) pairs agreeing within a bin of this width.
 HEADING_VOTES = 3
 HEADING_BIN_DEG = 6.0
+#: Unrelated receivers: this many earliest paths per anchor are tried as LoS or one bounce.
+INDEPENDENT_PATHS = 3
 #: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
@@ -224,13 +226,17 @@ class FrontEnd:
         Z = path_measurements(data.paths, rows, self.dim)
         usable = np.isfinite(Z).any(axis=1)
         pose, P = self._predict_pose(k, rows, Z, backend)
+        anchors = data.paths.anchor[rows]
+        cand = self._candidates(backend)
+        extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
+        if data.receiver_motion == "independent" and k > 0:
+            best = self._independent_pose(rows, Z, anchors, usable, cand, extra)
+            if best is not None:
+                pose, P = best
         if pose is None:
             self._record(k)
             return
         self._rx_rotation = pose_rotation(pose)
-        anchors = data.paths.anchor[rows]
-        cand = self._candidates(backend)
-        extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
         pred_pose, pred_P = pose, P
         choice, pose, P = self._rounds(pose, P, Z, anchors, usable, cand, extra)
         still = self._still
@@ -309,6 +315,10 @@ class FrontEnd:
         self._still = None
         if prev is None:
             return self._first_pose(rows, Z)
+        if self.data.receiver_motion == "independent":
+            # Unrelated receivers: nothing to predict from; each is localized from its own LoS
+            # (the thesis' chapter 2 rule), or not at all.
+            return self._los_pose(rows, Z)
         pose = prev
         o = self.data.odometry
         if o is not None:
@@ -366,6 +376,57 @@ class FrontEnd:
             except RuntimeError:
                 pass
         return np.eye(self._n) * 0.1**2
+
+    def _independent_pose(self, rows, Z, anchors, usable, cand: Candidates, extra):
+        """An unrelated receiver (``receiver_motion == "independent"``): nothing predicts it, and
+        with its LoS missed (P_d) the earliest path is a reflection that puts it in a wall's
+        mirror world. Each of the ``INDEPENDENT_PATHS`` earliest paths with AoD and ToA of each
+        anchor is tried as the LoS, and, off each known wall, as that wall's first-order path
+        (the receiver then mirrored back across the wall); the hypothesis whose pose explains
+        the most paths (one assignment each) wins. None without any such path."""
+        p = self.data.paths
+        rng_col = 1 if self.dim == 2 else 2
+        planes = self._plane_values()
+        hypotheses = []
+        for aid in np.unique(anchors):
+            mine = np.flatnonzero((anchors == aid) & np.isfinite(Z[:, rng_col]))
+            mine = mine[np.argsort(Z[mine, rng_col])][:INDEPENDENT_PATHS]
+            anchor = self._anchor_pose[int(aid)]
+            a = pose_position(anchor)
+            for i in mine:
+                r = rows[i]
+                if not np.isfinite(p.aod_az_rad[r]):
+                    continue
+                el = p.aod_el_rad[r] if (self.dim == 3 and np.isfinite(p.aod_el_rad[r])) else 0.0
+                d = pose_rotation(anchor) @ direction_from_angles(p.aod_az_rad[r], el, self.dim)
+                end = a + float(Z[i, rng_col]) * d  # where the unfolded path ends
+                # (position, the source the path arrives from): the LoS, or one bounce.
+                options = [(end, a)]
+                for value in planes.values():
+                    n, off = plane_normal_offset(value)
+                    mirror = np.eye(self.dim) - 2.0 * np.outer(n, n)
+                    options.append((mirror @ end + 2.0 * off * n, mirror @ a + 2.0 * off * n))
+                for x, source in options:
+                    to = source - x
+                    yaw = float(np.arctan2(to[1], to[0]) - p.aoa_az_rad[r])
+                    hypotheses.append(
+                        make_pose(x, np.array([yaw if np.isfinite(yaw) else 0.0, 0, 0]), self.dim)
+                    )
+        if not hypotheses:
+            return None
+        P = np.eye(self._n) * 0.3**2
+        if self.dim == 2:
+            P[2, 2] = 0.5**2
+        else:
+            P[:3, :3] = np.eye(3) * 0.5**2
+        best, best_n = None, 0
+        for pose in hypotheses:
+            self._rx_rotation = pose_rotation(pose)
+            self._like_rows = None  # the LoS-like test depends on the orientation
+            n = int(np.sum(self._assign(pose, P, Z, anchors, usable, cand, extra) >= 0))
+            if n > best_n:
+                best, best_n = pose, n
+        return (best, P) if best is not None else None
 
     def _first_pose(self, rows: np.ndarray, Z: np.ndarray):
         """The first snapshot: the LoS fix (:meth:`_los_pose`), unless the data states where the

@@ -324,7 +324,7 @@ class GraphBuilder:
                     gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1]
                 )
                 guess = prev.compose(step)
-        elif prev is not None:
+        elif prev is not None and data.receiver_motion == "trajectory":
             guess = prev
         else:
             start = (
@@ -375,6 +375,10 @@ class GraphBuilder:
                     g.add(gtsam.PoseTranslationPrior3D(x, data.initial_position_m, model))
             # A weak prior keeps the very first pose regular whatever the data.
             g.add(self._prior(x, pose, self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)))
+        elif data.receiver_motion == "independent":
+            # Unrelated receivers (Monte-Carlo draws): no motion links them; each pose rests on
+            # its own paths, a weak prior keeping one without any regular.
+            g.add(self._prior(x, pose, self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)))
         else:
             if data.odometry is not None:
                 o = data.odometry
@@ -402,7 +406,12 @@ class GraphBuilder:
                 else:
                     g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, gtsam.Pose3(), model))
             cv = self.constant_velocity_std_m
-            if cv is not None and data.odometry is None and k >= 2:
+            if (
+                cv is not None
+                and data.odometry is None
+                and k >= 2
+                and data.receiver_motion == "trajectory"
+            ):
                 keys = (K.X(k - 2), K.X(k - 1), x)
                 older = [estimate(K.X(k - 2)), estimate(K.X(k - 1))]
                 if self.heading_held and None not in older:

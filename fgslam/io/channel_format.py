@@ -153,6 +153,7 @@ def read_channel_data(folder: PathLike) -> ChannelData:
         paths=paths,
         noise=header.noise,
         receiver_orientation=header.receiver_orientation,  # type: ignore[arg-type]
+        receiver_motion=header.receiver_motion,  # type: ignore[arg-type]
         clock=header.clock,  # type: ignore[arg-type]
         odometry=odometry,
         initial_position_m=header.initial_position_m,

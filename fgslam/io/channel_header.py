@@ -82,6 +82,7 @@ class Header:
     noise: NominalNoise
     receiver_orientation: str
     clock: str
+    receiver_motion: str
     initial_position_m: np.ndarray | None
     initial_position_std_m: float | None
     carrier_hz: float | None
@@ -152,13 +153,16 @@ def read_header(folder: Path) -> Header:
         n.check_keys(fields)
         noise = NominalNoise(**{f: n.number(f, required=False, minimum=0.0) for f in fields})
 
-    orientation, clock = "unknown", "synchronized"
+    orientation, clock, motion = "unknown", "synchronized", "trajectory"
     initial_position = initial_std = None
     r = h.obj("receiver", required=False)
     if r is not None:
-        r.check_keys(("orientation", "clock", "initial_position_m", "initial_position_std_m"))
+        r.check_keys(
+            ("orientation", "clock", "motion", "initial_position_m", "initial_position_std_m")
+        )
         orientation = r.string("orientation", False, ("known", "unknown")) or orientation
         clock = r.string("clock", False, ("synchronized", "offset")) or clock
+        motion = r.string("motion", False, ("trajectory", "independent")) or motion
         initial_position = r.vector(
             "initial_position_m", dimension, required=False, note=f"dimension is {dimension}"
         )
@@ -187,6 +191,7 @@ def read_header(folder: Path) -> Header:
         noise=noise,
         receiver_orientation=orientation,
         clock=clock,
+        receiver_motion=motion,
         initial_position_m=initial_position,
         initial_position_std_m=initial_std,
         carrier_hz=carrier,
@@ -245,6 +250,7 @@ def header_dict(data: ChannelData) -> dict[str, Any]:
         "receiver": {
             "orientation": data.receiver_orientation,
             "clock": data.clock,
+            "motion": data.receiver_motion,
             "initial_position_m": (
                 None if initial is None else _finite_list(initial, "initial_position_m")
             ),

@@ -366,6 +366,8 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
         noise=nominal,
         receiver_orientation="unknown",
         clock="offset" if clock is not None else "synchronized",
+        # Uniform draws are unrelated receivers, not a path: no motion model links them.
+        receiver_motion="independent" if cfg.trajectory.kind == "uniform" else "trajectory",
         odometry=_odometry(scenario, rng),
         initial_position_m=traj.positions_m[0].copy(),
         initial_position_std_m=0.0,
