@@ -10,7 +10,8 @@ labels, wall precision and recall (true faces that reflected a first-order path)
 and their ratio (the issue's target: ≤ 1.3), the median time per step of the front-end run
 (front end and backend together, one thread). Configurations: ``target`` is the issue's
 (P_d = 0.9, clutter mean 1 per anchor and snapshot, σ_AoA = 1°, σ_ToA = 0.1 ns), ``stress``
-triples the clutter at P_d = 0.7.
+triples the clutter at P_d = 0.7, ``own-noise`` is the target's misses and clutter with the
+scenario's own noise.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ NOISE = ["radio.noise.aoa_std_deg=1", "radio.noise.aod_std_deg=1", "radio.noise.
 CONFIGS = {
     "target": [*NOISE, "radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1"],
     "stress": [*NOISE, "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"],
+    # The scenario's own noise (some state it in other units than the target's overrides).
+    "own-noise": ["radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1"],
 }
 
 
