@@ -156,3 +156,55 @@ def test_degrees_of_freedom_per_row_are_dimension_less_one(dim: int) -> None:
         dep, x, np.zeros(2), image, np.eye(dim) * 1e-6, first_order_normals(anchor), 0.01
     )
     assert dof == 2 * (dim - 1) and value < 1e-12
+
+
+def test_a_departure_pointing_away_fails() -> None:
+    """The tangent residual is sin Δ: a departure 180° off would score zero without the sign."""
+    v, dep = _traced_single(RECEIVERS[1], *WALL_Y0)
+    args = (RECEIVERS[1:2], np.zeros(1), v, np.eye(3) * 1e-4, first_order_normals(ANCHOR), 0.02)
+    assert departure_chi2(dep[None], *args)[0] < 1e-6
+    assert departure_chi2(-dep[None], *args)[0] == np.inf
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_double_bounce_test_carries_the_walls_normal_errors(dim: int) -> None:
+    """Two walls known to 1° and 2 cm, twenty rows: their normal errors enter every row's
+    departure, so the χ² must carry them as parameters (through the image alone it rejected
+    8-10 % at the 0.999 gate)."""
+    from fgslam.frontend.bounces import departure_chi2_of
+    from fgslam.frontend.frontend import _retract_plane
+    from fgslam.graph.values import (
+        double_reflect_anchor,
+        make_plane,
+        make_pose,
+        plane_normal_offset,
+        pose_position,
+    )
+
+    rng = np.random.default_rng(2)
+    anchor = make_pose(np.zeros(dim), np.zeros(3), dim)
+    na = np.eye(dim)[0]
+    nb = np.eye(dim)[0] * 0.3 + np.eye(dim)[1]
+    nb /= np.linalg.norm(nb)
+    true = [make_plane(na, 0.3, dim), make_plane(nb, 0.4, dim)]
+    image = pose_position(double_reflect_anchor(anchor, *true, dim))
+    ang, off, sigma = np.radians(1.0), 0.02, np.radians(1.0)
+    cov_p = np.diag([ang**2, off**2]) if dim == 2 else np.diag([ang**2, ang**2, off**2])
+    m = cov_p.shape[0]
+    x = np.stack([image + np.r_[-3 - 0.1 * i, -2 + 0.1 * i, [0.3] * (dim - 2)] for i in range(20)])
+    d_true = departure_directions(x, image, np.stack([na, nb]))
+    rejected = []
+    for _ in range(300):
+        est = [_retract_plane(p, rng.multivariate_normal(np.zeros(m), cov_p)) for p in true]
+
+        def model(delta, est=est):
+            qa, qb = _retract_plane(est[0], delta[:m]), _retract_plane(est[1], delta[m:])
+            v = pose_position(double_reflect_anchor(anchor, qa, qb, dim))
+            return v, np.stack([plane_normal_offset(qa)[0], plane_normal_offset(qb)[0]])
+
+        meas = d_true + rng.normal(0.0, sigma, d_true.shape)
+        meas /= np.linalg.norm(meas, axis=1, keepdims=True)
+        cov = np.kron(np.eye(2), cov_p)
+        value, dof = departure_chi2_of(meas, x, np.full(20, 0.05**2), model, cov, sigma)
+        rejected.append(value > chi2.ppf(0.999, dof))
+    assert np.mean(rejected) < 0.02

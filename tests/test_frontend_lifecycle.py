@@ -58,6 +58,55 @@ def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run
     assert score.precision > 0.98
 
 
+def test_a_retirement_is_dated_by_the_snapshot_that_retired_it(corner_run) -> None:
+    _, _, p, res = corner_run
+    steps = {k for k, text in p.frontend.stats.events if "retired wall" in text}
+    assert {r.snapshot for r in res.builder.retired} == steps
+
+
+def test_walls_at_right_angles_give_one_landmark_per_image(corner_run) -> None:
+    """(a, b) and (b, a) off walls at right angles are one image: one variable, not two."""
+    from fgslam.graph.values import pose_position
+
+    _, _, p, res = corner_run
+    b = res.builder
+    for (aid, faces), state in b.landmarks.items():
+        if len(faces) != 2 or (aid, faces[::-1]) not in b.landmarks:
+            continue
+        other = b.landmarks[(aid, faces[::-1])]
+        gap = pose_position(p.backend.estimate(state.key)) - pose_position(
+            p.backend.estimate(other.key)
+        )
+        assert np.linalg.norm(gap) > 0.05, f"{faces} and its reverse are one image"
+
+
+def test_variables_in_a_windows_marginal_are_not_retired() -> None:
+    """A fixed-lag window folds the rows of poses that left it into a marginal factor on the
+    landmarks they saw; taking a landmark's factors away would take those poses with it."""
+    import gtsam
+
+    from fgslam.graph.backend import Isam2Backend
+    from fgslam.graph.builder import GraphBuilder
+
+    data, _ = simulate(load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=1.5"]))
+    from fgslam.frontend import empty_association
+
+    builder = GraphBuilder(data, empty_association(len(data.paths)), GraphOptions(isam2_window=4))
+    backend = Isam2Backend(builder)
+    keys = [gtsam.symbol("l", 1)]
+    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    v.insert(keys[0], np.array([1.0, 2.0]))
+    g.add(gtsam.PriorFactorPoint2(keys[0], np.array([1.0, 2.0]), gtsam.noiseModel.Unit.Create(2)))
+    assert backend.can_retire(keys)
+    marginal = gtsam.LinearContainerFactor(
+        gtsam.JacobianFactor(keys[0], np.eye(2), np.zeros(2), gtsam.noiseModel.Unit.Create(2)),
+        v,
+    )
+    g.push_back(marginal)
+    backend._update(g, v)
+    assert not backend.can_retire(keys)
+
+
 def test_retired_variables_keep_only_their_tombstone_priors(corner_run) -> None:
     _, _, p, res = corner_run
     b = res.builder

@@ -29,8 +29,9 @@ from collections.abc import Callable
 import numpy as np
 from scipy.stats import chi2
 
-#: Finite-difference step [m] of the image position in the Jacobian of the departures.
-IMAGE_STEP_M = 1e-5
+#: Finite-difference step of the parameters (metres of the image position, or a plane's tangent)
+#: in the Jacobian of the departures.
+PARAM_STEP = 1e-5
 
 
 def mirror_matrix(normal: np.ndarray) -> np.ndarray:
@@ -79,6 +80,36 @@ def departure_chi2(
     ``image_cov_m2 [D, D]``) through walls ``normals(image)`` (see the module docstring).
     ``receiver_var_m2 [R]`` is each receiver position's variance per axis. Returns (0, 0) when
     no row has a departure."""
+    image = np.asarray(image_m, float)
+
+    def model(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v = image + delta
+        return v, normals(v)
+
+    return departure_chi2_of(
+        measured,
+        receivers_m,
+        receiver_var_m2,
+        model,
+        np.asarray(image_cov_m2, float),
+        sigma_aod_rad,
+    )
+
+
+def departure_chi2_of(
+    measured: np.ndarray,
+    receivers_m: np.ndarray,
+    receiver_var_m2: np.ndarray,
+    model: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    param_cov: np.ndarray,
+    sigma_aod_rad: float,
+) -> tuple[float, int]:
+    """:func:`departure_chi2` for any parametrization: ``model(δ)`` gives the image ``[D]`` and
+    the walls' normals ``[k, D]`` at a perturbation ``δ [q]`` of its parameters, whose covariance
+    is ``param_cov [q, q]`` (δ = 0: the estimate). A second-order image of two known walls is
+    parametrized by both walls' tangents: their normal errors enter every row's departure
+    directly, not only through the image. A row whose departure points away from the predicted
+    one (``d·dep ≤ 0``) fails the test outright (the tangent residual alone cannot see it)."""
     measured = np.asarray(measured, float)
     ok = np.all(np.isfinite(measured), axis=1)
     if not ok.any():
@@ -86,21 +117,24 @@ def departure_chi2(
     x = np.asarray(receivers_m, float)[ok]
     var_x = np.asarray(receiver_var_m2, float)[ok]
     dep = measured[ok] / np.linalg.norm(measured[ok], axis=1, keepdims=True)
-    v = np.asarray(image_m, float)
+    q = param_cov.shape[0]
+    v, n = model(np.zeros(q))
     R, D = x.shape
-    d = departure_directions(x, v, normals(v))
-    J = np.empty((R * D, D))
-    for j in range(D):
-        h = np.zeros(D)
-        h[j] = IMAGE_STEP_M
-        plus = departure_directions(x, v + h, normals(v + h))
-        minus = departure_directions(x, v - h, normals(v - h))
-        J[:, j] = ((plus - minus) / (2 * IMAGE_STEP_M)).ravel()
+    d = departure_directions(x, v, n)
+    if np.any(np.sum(d * dep, axis=1) <= 0.0):
+        return float("inf"), R * (D - 1)
+    J = np.empty((R * D, q))
+    for j in range(q):
+        h = np.zeros(q)
+        h[j] = PARAM_STEP
+        plus = departure_directions(x, *model(h))
+        minus = departure_directions(x, *model(-h))
+        J[:, j] = ((plus - minus) / (2 * PARAM_STEP)).ravel()
     tangent = np.eye(D)[None] - d[:, :, None] * d[:, None, :]  # [R, D, D]
     e = np.einsum("rij,rj->ri", tangent, dep).ravel()
     dist2 = np.sum((x - v[None]) ** 2, axis=1)
     var = sigma_aod_rad**2 + var_x / dist2  # the AoD noise and the receiver's error through u
-    S = J @ np.asarray(image_cov_m2, float) @ J.T
+    S = J @ param_cov @ J.T
     for r in range(R):
         block = slice(r * D, (r + 1) * D)
         # The radial direction gets unit variance: the projected residual has none there.
@@ -127,6 +161,7 @@ def departures_consistent(
 
 __all__ = [
     "departure_chi2",
+    "departure_chi2_of",
     "departure_directions",
     "departures_consistent",
     "first_order_normals",

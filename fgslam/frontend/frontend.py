@@ -41,7 +41,11 @@ from scipy.stats import chi2
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import assign, pair_costs
-from fgslam.frontend.bounces import departures_consistent, first_order_normals
+from fgslam.frontend.bounces import (
+    departure_chi2_of,
+    departures_consistent,
+    first_order_normals,
+)
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.graph import keys as K
@@ -76,9 +80,9 @@ SAME_IMAGE_M = 1e-3
 #: Floor [m] of the position std of a second-order image the planes predict (the linearized
 #: propagation of the planes' marginals underrates a far image's error).
 DOUBLE_IMAGE_FLOOR_M = 0.03
-#: A LoS that moves the receiver beyond this squared Mahalanobis distance from the prediction
-#: (χ²₂ at 0.99, inside the 0.999 gate) is weighed against the hypothesis that it is no LoS.
-FAR_D2 = 9.21
+#: A LoS that moves the receiver beyond this χ² quantile (of the position, inside the 0.999
+#: gate) from the prediction is weighed against the hypothesis that it is no LoS.
+FAR_PROBABILITY = 0.99
 #: A heading offset needs this many (path, image) pairs agreeing within a bin of this width.
 HEADING_VOTES = 3
 HEADING_BIN_DEG = 6.0
@@ -88,6 +92,9 @@ INDEPENDENT_PATHS = 3
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
 LEVEL_LOS_SIGMAS = 4.0
+#: Two orders of a wall pair whose images lie this close [m] are one image (walls at right
+#: angles; estimated walls a degree off square put the two 2 cm apart).
+SAME_ORDER_M = 0.1
 #: A landmark in the graph is re-examined on its latest this many rows.
 AUDIT_ROWS = 20
 
@@ -190,6 +197,7 @@ class FrontEnd:
         self._support: dict[int, int] = {}
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
         self._still = None  # the previous pose, when the prediction moved it
+        self._prev = None  # the previous snapshot's pose estimate
         self._rx_rotation = np.eye(self.dim)  # the predicted receiver orientation
         self._rows = np.zeros(0, dtype=np.int64)
         self._like_rows: np.ndarray | None = None
@@ -263,6 +271,10 @@ class FrontEnd:
                 alt = self._rounds(turned, pred_P, Z, anchors, usable, cand, extra)
                 if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + REDETECT_MARGIN:
                     choice, pose, P = alt
+                    hint = self.builder.motion_hints.get(k)
+                    if hint is not None and self._prev is not None:
+                        # The backend's motion prior turns with the guess.
+                        self.builder.motion_hints[k] = (self._prev.between(turned), *hint[1:])
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
         if self._lost >= LOST_AFTER or no_los:
@@ -313,6 +325,7 @@ class FrontEnd:
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         b = self.builder
         self._still = None
+        self._prev = prev
         if prev is None:
             return self._first_pose(rows, Z)
         if self.data.receiver_motion == "independent":
@@ -482,6 +495,11 @@ class FrontEnd:
         if self.data.initial_position_m is not None:
             pose = make_pose(self.data.initial_position_m, np.zeros(3), self.dim)
             P = np.eye(self._n) * max(self.data.initial_position_std_m or 1.0, 0.1) ** 2
+            # Nothing tells the heading (pitch and roll: a level start, as a LoS fix leaves them).
+            if self.dim == 2:
+                P[2, 2] = np.pi**2
+            else:
+                P[:3, :3] = np.diag([0.5**2, 0.5**2, np.pi**2])
             return pose, P
         return None, None
 
@@ -550,21 +568,43 @@ class FrontEnd:
                 images[aid] = self._double_images(aid, established)
             others = {f: v for f, v in established.items() if f != face}
             pair = self._explained_twice(t, others, images[aid])
-            if pair is None:
+            if pair is None or any(f not in b.plane_keys for f in pair):
                 continue
             into = (aid, pair)
+            if into not in b.landmarks and (aid, pair[::-1]) in b.landmarks:
+                # Walls at right angles give one image in either order: the one in the graph.
+                a_img = double_reflect_anchor(
+                    self._anchor_pose[aid], *[others[f] for f in pair], self.dim
+                )
+                b_img = double_reflect_anchor(
+                    self._anchor_pose[aid], *[others[f] for f in pair[::-1]], self.dim
+                )
+                if np.linalg.norm(pose_position(a_img) - pose_position(b_img)) < SAME_ORDER_M:
+                    into = (aid, pair[::-1])
             # Second-order landmarks through the retired wall are images of a wall that is not
             # there: their rows become unassociated (they may come from a third bounce).
             dependents = [o for o in b.landmarks if len(o[1]) == 2 and face in o[1]]
+            if any(
+                min((s for s, _ in self._rows_of.get(o, [])), default=b.retired_before)
+                < b.retired_before
+                for o in dependents
+            ):
+                continue  # a dependent's rows are marginalized already
+            keys = [b.landmarks[o].key for o in [*dependents, lm]] + [b.plane_keys[face]]
+            if not backend.can_retire(keys):
+                continue
             keys = []
             for o in dependents:
-                keys += b.retire_landmark(o, None)
+                keys += b.retire_landmark(o, None, k)
                 self._rows_of.pop(o, None)
-            keys += b.retire_landmark(lm, into)
+            keys += b.retire_landmark(lm, into, k)
             backend.retire(keys)
             self._rows_of.pop(lm, None)
             self._landmark_cov.pop(state.key, None)
             self._support.pop(face, None)
+            # The retired wall explains nothing any more, in this pass either.
+            established.pop(face, None)
+            images.pop(aid, None)
             self.stats.retired += 1
             self.stats.events.append(
                 (
@@ -673,6 +713,11 @@ class FrontEnd:
                     if fa == fb or (aid, (fa, fb)) in b.landmarks or self._degenerate(pa, pb):
                         continue
                     va = double_reflect_anchor(apose, pa, pb, dim)
+                    if (aid, (fb, fa)) in b.landmarks:
+                        # Walls at right angles: the other order's landmark is this image.
+                        other = double_reflect_anchor(apose, pb, pa, dim)
+                        if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
+                            continue
                     add(va, 2, aid, (fa, fb), pred_cov, False)
         cand = Candidates(
             np.array(pos),
@@ -732,7 +777,8 @@ class FrontEnd:
                 not_los = los >= 0
         best = self._assign_rounds(pose, P, Z, anchors, usable, cand, extra, not_los)
         los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > FAR_D2:
+        far = chi2.ppf(FAR_PROBABILITY, self.dim)
+        if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far:
             # The LoS moved the receiver far within the prediction's gate: with the LoS missed
             # near a wall, the reflection off it passes for the LoS and puts the receiver in
             # that wall's mirror world, explaining a few paths there (mosaic-room-2d seeds 8
@@ -1102,21 +1148,46 @@ class FrontEnd:
             e = v - t.mean_m
             if float(e @ np.linalg.solve(t.cov + cov_v, e)) > gate:
                 continue
-            normals = np.stack(
-                [plane_normal_offset(planes[fa])[0], plane_normal_offset(planes[fb])[0]]
-            )
-            if departures_consistent(
+            # The departures through both walls' tangents (their normal errors enter every row's
+            # departure, not only through the image), and the image's floor.
+            model, cov = self._double_model(apose, planes[fa], planes[fb], fa, fb)
+            value, dof = departure_chi2_of(
                 np.stack(t.departures),
                 np.stack(t.receivers_m),
                 np.array(t.receiver_var_m2),
-                v,
-                cov_v,
-                lambda _v, normals=normals: normals,
+                model,
+                cov,
                 self.builder.sigma_aod,
-                self.opt.gate_probability,
-            ):
+            )
+            if dof == 0 or value <= chi2.ppf(self.opt.gate_probability, dof):
                 return fa, fb
         return None
+
+    def _plane_tangent_cov(self, fid: int) -> np.ndarray:
+        """A wall's tangent covariance: its marginal when refreshed, else a default."""
+        key = self.builder.plane_keys.get(fid)
+        cov = self._plane_cov.get(key) if key is not None else None
+        return cov if cov is not None else self._default_plane_cov()
+
+    def _double_model(self, apose, pa, pb, fa: int, fb: int):
+        """The second-order image of walls ``pa``, ``pb`` as a function of a perturbation
+        ``[δa, δb, δv]`` of both walls' tangents and of the image itself, for
+        :func:`~fgslam.frontend.bounces.departure_chi2_of`, and that perturbation's covariance
+        (the walls' marginals, the image's floor ``DOUBLE_IMAGE_FLOOR_M``)."""
+        cov_a, cov_b = self._plane_tangent_cov(fa), self._plane_tangent_cov(fb)
+        ma, mb, dim = cov_a.shape[0], cov_b.shape[0], self.dim
+
+        def model(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            qa = _retract_plane(pa, delta[:ma])
+            qb = _retract_plane(pb, delta[ma : ma + mb])
+            v = pose_position(double_reflect_anchor(apose, qa, qb, dim)) + delta[ma + mb :]
+            return v, np.stack([plane_normal_offset(qa)[0], plane_normal_offset(qb)[0]])
+
+        cov = np.zeros((ma + mb + dim, ma + mb + dim))
+        cov[:ma, :ma] = cov_a
+        cov[ma : ma + mb, ma : ma + mb] = cov_b
+        cov[ma + mb :, ma + mb :] = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
+        return model, cov
 
     def _double_image_cov(self, apose, fa: int, fb: int, planes: dict) -> np.ndarray:
         """Covariance ``[D, D]`` of the second-order image of walls ``fa``, ``fb``: their
@@ -1126,10 +1197,7 @@ class FrontEnd:
         base = pose_position(double_reflect_anchor(apose, planes[fa], planes[fb], dim))
         cov = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
         for which, fid in enumerate((fa, fb)):
-            key = self.builder.plane_keys.get(fid)
-            cov_p = self._plane_cov.get(key) if key is not None else None
-            if cov_p is None:
-                cov_p = self._default_plane_cov()
+            cov_p = self._plane_tangent_cov(fid)
             m = cov_p.shape[0]
             J = np.empty((dim, m))
             for j in range(m):

@@ -219,10 +219,25 @@ class Isam2Backend:
         self.skipped += len(sf.skipped_rows)
         self.last_factors = sf
 
+    def can_retire(self, keys: list[int]) -> bool:
+        """Can the variables ``keys`` lose their factors? Not when one of them is in a marginal
+        factor of poses that left the window (a ``LinearContainerFactor``): removing it would
+        take those poses' information out of the graph with it."""
+        keyset = set(keys)
+        factors = self.isam.getFactorsUnsafe()
+        for i in range(factors.size()):
+            if not factors.exists(i):
+                continue
+            f = factors.at(i)
+            if isinstance(f, gtsam.LinearContainerFactor) and keyset & set(f.keys()):
+                return False
+        return True
+
     def retire(self, keys: list[int]) -> None:
         """Remove every factor on the variables ``keys`` (a landmark the front end took out of
-        the map, ``GraphBuilder.retire_landmark``) and hold them by tight priors instead; they
-        are no longer kept current in the window, so the smoother marginalizes them later."""
+        the map, ``GraphBuilder.retire_landmark``; check :meth:`can_retire` first) and hold them
+        by tight priors instead; they are no longer kept current in the window, so the smoother
+        marginalizes them later."""
         keyset = set(keys)
         tomb = self.builder.tombstone_factors(keys, self.estimate)
         factors = self.isam.getFactorsUnsafe()
@@ -377,6 +392,12 @@ class BatchBackend:
         self.values.insert(sf.values)
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
+
+    def can_retire(self, keys: list[int]) -> bool:
+        """Batch: every factor is still in the graph (see ``Isam2Backend.can_retire``)."""
+        if self._incremental is not None:
+            return self._incremental.can_retire(keys)
+        return True
 
     def retire(self, keys: list[int]) -> None:
         """Remove every factor on the variables ``keys`` (see ``Isam2Backend.retire``)."""

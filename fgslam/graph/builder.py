@@ -526,10 +526,13 @@ class GraphBuilder:
         return {lm: sums[i] / counts[i] for i, lm in enumerate(lms) if counts[i] > 0}
 
     # ----------------------------------------------------------------------------- landmarks
-    def retire_landmark(self, lm: Landmark, into: Landmark | None = None) -> list[int]:
+    def retire_landmark(
+        self, lm: Landmark, into: Landmark | None = None, snapshot: int | None = None
+    ) -> list[int]:
         """Take a landmark out of the map: a front end found its paths explained by ``into``
         (their rows move there: rewritten in the association and backfilled, see
-        ``backfill``), or by nothing (``None``: the rows become unassociated).
+        ``backfill``), or by nothing (``None``: the rows become unassociated). ``snapshot``: the
+        one being processed (default: the last one the builder made factors for).
 
         Returns the keys of the variables no factor may use any more: the landmark's virtual
         anchor, and each of its planes that no other landmark uses (taken out of
@@ -542,7 +545,8 @@ class GraphBuilder:
                 keys.append(self.plane_keys.pop(f))
         rows = [(s, r) for s, r, seen in self.observations if seen == lm]
         rows += self.backfill.pop(lm, [])
-        self.retired.append(Retirement(self._snapshot, lm, into, state.first_snapshot))
+        when = self._snapshot if snapshot is None else snapshot
+        self.retired.append(Retirement(when, lm, into, state.first_snapshot))
         if into is None:
             for _, r in rows:
                 self.assoc.order[r] = -1
