@@ -74,7 +74,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--scenarios", nargs="+", default=["mosaic-room-2d", "indoor-3d"])
-    ap.add_argument("--configs", nargs="+", default=list(CONFIGS))
+    ap.add_argument("--configs", nargs="+", default=["target", "stress"], choices=list(CONFIGS))
     args = ap.parse_args()
     from tools_common import machine, print_table_header
 
