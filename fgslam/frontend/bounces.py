@@ -156,6 +156,12 @@ def departures_consistent(
     value, dof = departure_chi2(
         measured, receivers_m, receiver_var_m2, image_m, image_cov_m2, normals, sigma_aod_rad
     )
+    return passes(value, dof, probability)
+
+
+def passes(value: float, dof: int, probability: float) -> bool:
+    """A χ² ``value`` with ``dof`` degrees of freedom inside its gate at ``probability`` (true
+    with no degrees of freedom: nothing measured)."""
     return dof == 0 or value <= float(chi2.ppf(probability, dof))
 
 
@@ -166,4 +172,5 @@ __all__ = [
     "departures_consistent",
     "first_order_normals",
     "mirror_matrix",
+    "passes",
 ]

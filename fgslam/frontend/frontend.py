@@ -45,6 +45,7 @@ from fgslam.frontend.bounces import (
     departure_chi2_of,
     departures_consistent,
     first_order_normals,
+    passes,
 )
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
 from fgslam.frontend.tentative import Tentative, TentativeSet
@@ -1159,7 +1160,7 @@ class FrontEnd:
                 cov,
                 self.builder.sigma_aod,
             )
-            if dof == 0 or value <= chi2.ppf(self.opt.gate_probability, dof):
+            if passes(value, dof, self.opt.gate_probability):
                 return fa, fb
         return None
 
