@@ -246,6 +246,7 @@ class FrontEnd:
             self._record(k)
             return
         self._rx_rotation = pose_rotation(pose)
+        self._like_rows = None  # the LoS-like test uses this orientation
         pred_pose, pred_P = pose, P
         choice, pose, P = self._rounds(pose, P, Z, anchors, usable, cand, extra)
         still = self._still

@@ -223,15 +223,20 @@ class Isam2Backend:
         """Can the variables ``keys`` lose their factors? Not when one of them is in a marginal
         factor of poses that left the window (a ``LinearContainerFactor``): removing it would
         take those poses' information out of the graph with it."""
-        keyset = set(keys)
         factors = self.isam.getFactorsUnsafe()
-        for i in range(factors.size()):
-            if not factors.exists(i):
-                continue
-            f = factors.at(i)
-            if isinstance(f, gtsam.LinearContainerFactor) and keyset & set(f.keys()):
-                return False
-        return True
+        return not any(
+            isinstance(factors.at(i), gtsam.LinearContainerFactor)
+            for i in self._factors_on(set(keys))
+        )
+
+    def _factors_on(self, keys: set[int]) -> list[int]:
+        """Indices of the solver's factors on any of ``keys``."""
+        factors = self.isam.getFactorsUnsafe()
+        return [
+            i
+            for i in range(factors.size())
+            if factors.exists(i) and keys & set(factors.at(i).keys())
+        ]
 
     def retire(self, keys: list[int]) -> None:
         """Remove every factor on the variables ``keys`` (a landmark the front end took out of
@@ -240,12 +245,7 @@ class Isam2Backend:
         marginalizes them later."""
         keyset = set(keys)
         tomb = self.builder.tombstone_factors(keys, self.estimate)
-        factors = self.isam.getFactorsUnsafe()
-        remove = [
-            i
-            for i in range(factors.size())
-            if factors.exists(i) and keyset & set(factors.at(i).keys())
-        ]
+        remove = self._factors_on(keyset)
         try:
             if self._smoother is not None:
                 self._smoother.update(tomb, gtsam.Values(), {}, remove)
