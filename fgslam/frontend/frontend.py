@@ -89,6 +89,14 @@ HEADING_VOTES = 3
 HEADING_BIN_DEG = 6.0
 #: Unrelated receivers: this many earliest paths per anchor are tried as LoS or one bounce.
 INDEPENDENT_PATHS = 3
+#: A predicted second-order image is reused while its walls' normals and offsets move less than
+#: this [rad, m]: a centimetre at 10 m, against a predicted image's gate of decimetres.
+PREDICTION_REUSE = 1e-3
+#: Slack [m] of the test that a predicted second-order image reaches the predicted receiver.
+REACH_MARGIN_M = 1.0
+#: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
+#: from its second-order image (``FrontEnd._new_wall_from_image``), and between tries.
+NEW_WALL_HITS = int(__import__("os").environ.get("NWHITS", "6"))
 #: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
@@ -111,12 +119,12 @@ class FrontEndOptions:
     predicted_landmark_cost: float = 6.0
     #: Position std [m] of landmarks without a marginal yet, and of predicted ones.
     new_landmark_std_m: float = 0.3
-    predicted_landmark_std_m: float = 0.5
+    predicted_landmark_std_m: float = float(__import__("os").environ.get("PLS", "0.5"))
     #: Landmark marginals are refreshed every this many snapshots.
     covariance_every: int = 10
     #: A new wall within this angle [deg] and offset [m] of an existing one is that wall.
     plane_match_deg: float = 3.0
-    plane_match_m: float = 0.25
+    plane_match_m: float = float(__import__("os").environ.get("PMM", "0.25"))
     #: The LoS power test: a LoS may be this many σ weaker than the anchor's LoS so far,
     #: once this many LoS paths were seen.
     los_power_sigmas: float = 2.5
@@ -196,6 +204,10 @@ class FrontEnd:
         self._batch_planes: dict = {}
         #: Paths explained by each wall (first or second order), to tell established walls.
         self._support: dict[int, int] = {}
+        #: Predicted second-order images per (anchor, wall, wall): see _predicted_double.
+        self._double_cache: dict = {}
+        self._double_cov_cache: dict = {}
+        self._cov_epoch = 0  # refreshes of the marginals so far
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
         self._still = None  # the previous pose, when the prediction moved it
         self._prev = None  # the previous snapshot's pose estimate
@@ -236,7 +248,7 @@ class FrontEnd:
         usable = np.isfinite(Z).any(axis=1)
         pose, P = self._predict_pose(k, rows, Z, backend)
         anchors = data.paths.anchor[rows]
-        cand = self._candidates(backend)
+        cand = self._candidates(backend, None if pose is None else pose_position(pose))
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
         if data.receiver_motion == "independent" and k > 0:
             best = self._independent_pose(rows, Z, anchors, usable, cand, extra)
@@ -522,6 +534,7 @@ class FrontEnd:
                 self._plane_cov[key] = np.asarray(isam.marginalCovariance(key))
             except RuntimeError:
                 continue
+        self._cov_epoch += 1
 
     def _retire_redundant(self, k: int, backend) -> None:
         """The life cycle's merge: a first-order virtual anchor whose wall nothing else uses,
@@ -663,7 +676,10 @@ class FrontEnd:
             t.receiver_var_m2.append(self.opt.audit_receiver_std_m**2)
         return t
 
-    def _candidates(self, backend) -> Candidates:
+    def _candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
+        """Per anchor its LoS, its virtual anchors in the graph, and the images established
+        walls predict; predicted second-order images whose two bounces cannot reach
+        ``receiver_m`` (the predicted position, within ``REACH_MARGIN_M``) are left out."""
         b, dim, n = self.builder, self.dim, self._n
         pos, rot, order, anchor, faces, cov, in_graph = [], [], [], [], [], [], []
 
@@ -690,6 +706,7 @@ class FrontEnd:
         established = {
             f: v for f, v in planes.items() if self._support.get(f, 0) >= self.opt.establish_hits
         }
+        nd = {f: plane_normal_offset(v) for f, v in established.items()}
         for aid, apose in self._anchor_pose.items():
             add(apose, 0, aid, (), tiny, True)
             for fid, plane in planes.items():
@@ -712,15 +729,26 @@ class FrontEnd:
                     add(v, 2, aid, lm[1], self._landmark_cov.get(state.key, new_cov), True)
             for fa, pa in established.items():
                 for fb, pb in established.items():
-                    if fa == fb or (aid, (fa, fb)) in b.landmarks or self._degenerate(pa, pb):
+                    if fa == fb or (aid, (fa, fb)) in b.landmarks:
                         continue
-                    va = double_reflect_anchor(apose, pa, pb, dim)
+                    hit = self._predicted_double(aid, fa, fb, planes, nd)
+                    if hit is None:
+                        continue
+                    va, va_m, va_cov = hit
+                    if receiver_m is not None and not _two_bounces_valid(
+                        self._anchor_m[aid],
+                        [nd[fa], nd[fb]],
+                        va_m,
+                        receiver_m[None],
+                        REACH_MARGIN_M,
+                    ):
+                        continue
                     if (aid, (fb, fa)) in b.landmarks:
                         # Walls at right angles: the other order's landmark is this image.
                         other = double_reflect_anchor(apose, pb, pa, dim)
                         if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
                             continue
-                    add(va, 2, aid, (fa, fb), pred_cov, False)
+                    add(va, 2, aid, (fa, fb), va_cov, False)
         cand = Candidates(
             np.array(pos),
             np.array(rot),
@@ -731,6 +759,38 @@ class FrontEnd:
             np.array(in_graph),
         )
         return _unique_images(cand)
+
+    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, nd: dict):
+        """The anchor's second-order image off walls ``fa``, ``fb`` and its position (``None``
+        when they are one wall) and its covariance, reused while both walls' normals and offsets
+        ``nd`` stay within ``PREDICTION_REUSE`` of those it was computed from (the covariance:
+        until the marginals are refreshed): the pairs grow with the square of the walls, and
+        converged walls barely move."""
+        key = (aid, fa, fb)
+        stamp = np.concatenate([np.append(*nd[fa]), np.append(*nd[fb])])
+        hit = self._double_cache.get(key)
+        if hit is None or np.max(np.abs(hit[0] - stamp)) > PREDICTION_REUSE:
+            pa, pb = planes[fa], planes[fb]
+            out = None
+            if not self._degenerate(pa, pb):
+                va = double_reflect_anchor(self._anchor_pose[aid], pa, pb, self.dim)
+                out = (va, pose_position(va))
+            hit = self._double_cache[key] = (stamp, out)
+        if hit[1] is None:
+            return None
+        # The walls' marginals carried to the image (once per refresh of the marginals), no
+        # looser than a predicted image's default: a fixed 0.5 m let the image of a wall pair
+        # 2 m away take the paths of a wall seen in two (mosaic-room-2d, noise-free: face 5's
+        # paths went to face 14).
+        cached = self._double_cov_cache.get(key)
+        if cached is None or cached[0] != self._cov_epoch:
+            cov = self._position_cov(self.opt.predicted_landmark_std_m)
+            image = self._double_image_cov(self._anchor_pose[aid], fa, fb, planes)
+            block = slice(0, 2) if self.dim == 2 else slice(3, 6)
+            if np.trace(image) < np.trace(cov[block, block]):
+                cov[block, block] = image
+            cached = self._double_cov_cache[key] = (self._cov_epoch, cov)
+        return (*hit[1], cached[1])
 
     def _degenerate(self, plane_a, plane_b) -> bool:
         """Two estimates of (nearly) one wall: no path bounces between them."""
@@ -1238,15 +1298,28 @@ class FrontEnd:
             self.stats.events.append(
                 (k, f"step {k}: anchor {t.anchor_id}: a second-order image of walls {list(pair)}")
             )
+            lm = self._second_order_landmark(t.anchor_id, pair)
+            if lm is not None:
+                # Its paths are that pair's: they join the graph (and count for both walls, so a
+                # wall seen in few first-order paths gets established by its second-order ones).
+                self.stats.confirmed += 1
+                self._adopt(k, t, lm)
             return
         anchor = self._anchor_m[t.anchor_id]
         n, d = bisector_plane(anchor, t.mean_m)
         receivers = np.stack(t.receivers_m)
         if not self._single_bounce_consistent(t):
-            self.stats.rejected_not_single += 1
-            self.stats.events.append(
-                (k, f"step {k}: anchor {t.anchor_id}: an image whose AoD rules out one bounce")
-            )
+            if self._new_wall_from_image(k, t):
+                return
+            if t.needs_hits == 0:
+                self.stats.rejected_not_single += 1
+                self.stats.events.append(
+                    (k, f"step {k}: anchor {t.anchor_id}: an image whose AoD rules out one bounce")
+                )
+            # It waits for more paths: two bounces off a known wall and a wall no first-order
+            # path has shown may explain it (_new_wall_from_image).
+            t.needs_hits = t.hits + NEW_WALL_HITS // 2
+            self.tentatives.items.append(t)
             return
         if np.any(receivers @ n - d <= 0.0):
             self.stats.rejected_wrong_side += 1
@@ -1266,13 +1339,125 @@ class FrontEnd:
                 (k, f"step {k}: anchor {t.anchor_id} sees wall {fid} of another anchor")
             )
         self.stats.confirmed += 1
-        # The current snapshot's path joins the graph now, the fused position its start;
-        # earlier paths were only evidence.
         self.builder.landmark_hints[(t.anchor_id, (fid,))] = t.mean_m
+        self._adopt(k, t, (t.anchor_id, (fid,)))
+
+    def _second_order_landmark(self, aid: int, pair: tuple[int, int]):
+        """The landmark a confirmed tentative explained by walls ``pair`` becomes: ``None`` when
+        it (or, for walls at right angles, the same image in the other order) is in the graph
+        already — the tentative was a transient."""
+        b = self.builder
+        lm = (aid, tuple(pair))
+        if lm in b.landmarks:
+            return None
+        if (aid, tuple(pair[::-1])) in b.landmarks:
+            planes = self._plane_values()
+            apose = self._anchor_pose[aid]
+            a_img = double_reflect_anchor(apose, planes[pair[0]], planes[pair[1]], self.dim)
+            b_img = double_reflect_anchor(apose, planes[pair[1]], planes[pair[0]], self.dim)
+            if np.linalg.norm(pose_position(a_img) - pose_position(b_img)) < SAME_ORDER_M:
+                return None
+        return lm
+
+    def _adopt(self, k: int, t: Tentative, lm) -> None:
+        """A confirmed tentative's paths become ``lm``'s: the current snapshot's join the graph
+        now (the fused position the landmark's start), the earlier ones as late rows
+        (``GraphBuilder.backfill``); every one counts for its walls."""
+        o = len(lm[1])
+        late = []
         for snap, r in t.rows:
-            if snap == k:
-                self.assoc.order[r] = 1
-                self.assoc.faces[r] = [fid, -1]
+            self.assoc.order[r] = o
+            self.assoc.faces[r] = list(lm[1]) + [-1] * (2 - o)
+            for f in lm[1]:
+                self._support[f] = self._support.get(f, 0) + 1
+            if snap < k:
+                late.append((snap, r))
+        if late:
+            self.builder.backfill.setdefault(lm, []).extend(late)
+
+    def _new_wall_from_image(self, k: int, t: Tentative) -> bool:
+        """A tentative that is not one bounce off any wall may be two: off an established wall
+        ``f`` and a wall nobody has seen in a first-order path (mosaic-room-2d's face 13 shows in
+        3 first-order paths all run, in 22 second-order ones). With ``f`` known, the image ``v``
+        alone gives the new wall ``w``: ``v = M_w(M_f(a))`` makes ``w`` the bisector of ``M_f(a)``
+        and ``v`` (``f`` then ``w``), ``v = M_f(M_w(a))`` the bisector of ``a`` and ``M_f(v)``
+        (``w`` then ``f``). Each hypothesis is tested by the departures (both walls' errors
+        carried, ``bounces.departure_chi2_of``) and by the receivers being across the last wall
+        from the image; exactly one hypothesis must pass, on ``NEW_WALL_HITS`` snapshots or
+        more. Returns whether it became a landmark."""
+        if t.hits < NEW_WALL_HITS:
+            return False
+        planes = {
+            f: v
+            for f, v in self._plane_values().items()
+            if self._support.get(f, 0) >= self.opt.establish_hits
+        }
+        if not planes:
+            return False
+        anchor = self._anchor_m[t.anchor_id]
+        last = slice(-AUDIT_ROWS, None)
+        receivers = np.stack(t.receivers_m[last])
+        deps = np.stack(t.departures[last])
+        var = np.array(t.receiver_var_m2[last])
+        passing = []
+        for f, value in planes.items():
+            for first in (True, False):
+                w = _second_wall(anchor, value, t.mean_m, first)
+                if w is None or self._degenerate(make_plane(*w, self.dim), value):
+                    continue
+                walls = (
+                    [w, plane_normal_offset(value)] if first else [plane_normal_offset(value), w]
+                )
+                if not _two_bounces_valid(anchor, walls, t.mean_m, receivers):
+                    continue
+                model, cov = self._new_wall_model(anchor, value, f, t, first)
+                chi, dof = departure_chi2_of(
+                    deps, receivers, var, model, cov, self.builder.sigma_aod
+                )
+                if dof and passes(chi, dof, self.opt.gate_probability):
+                    passing.append((f, first, w))
+        if len(passing) != 1:
+            return False
+        f, first, (n_new, d_new) = passing[0]
+        fid = self._matching_plane(n_new, d_new)
+        new = fid is None
+        if new:
+            fid = self._new_face_id()
+        if fid == f:
+            return False
+        lm = self._second_order_landmark(t.anchor_id, (fid, f) if first else (f, fid))
+        if lm is None:
+            return True  # that image exists: the tentative was a transient
+        if new:
+            plane = make_plane(n_new, d_new, self.dim)
+            self._batch_planes[fid] = plane
+            self.builder.plane_hints[fid] = plane
+            self.stats.events.append(
+                (k, f"step {k}: new wall {fid} from a second-order image with wall {f}")
+            )
+        self.stats.confirmed += 1
+        self.builder.landmark_hints[lm] = t.mean_m
+        self._adopt(k, t, lm)
+        return True
+
+    def _new_wall_model(self, anchor, plane_f, f: int, t: Tentative, first: bool):
+        """:meth:`_new_wall_from_image`'s hypothesis as a function of a perturbation
+        ``[δf, δv]`` of the known wall's tangent and of the image, and that perturbation's
+        covariance (the wall's marginal, the image's fused covariance)."""
+        cov_f = self._plane_tangent_cov(f)
+        m = cov_f.shape[0]
+
+        def model(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            qf = _retract_plane(plane_f, delta[:m])
+            v = t.mean_m + delta[m:]
+            nf = plane_normal_offset(qf)[0]
+            nw = _second_wall(anchor, qf, v, first)[0]
+            return v, np.stack([nw, nf] if first else [nf, nw])
+
+        cov = np.zeros((m + self.dim, m + self.dim))
+        cov[:m, :m] = cov_f
+        cov[m:, m:] = t.cov
+        return model, cov
 
     def _matching_plane(self, n: np.ndarray, d: float) -> int | None:
         best, best_err = None, np.inf
@@ -1326,6 +1511,44 @@ def _subset(cand: Candidates, idx: np.ndarray) -> Candidates:
 
 
 __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]
+
+
+def _two_bounces_valid(anchor_m, walls, image_m, receivers_m, margin_m: float = 0.0) -> bool:
+    """Do paths from ``anchor_m`` off ``walls`` ``[(n, d), (n, d)]`` (first bounce first) with
+    second-order image ``image_m`` reach every receiver ``[R, D]``: each receiver across the
+    last wall from the image (the last reflection point lies on the segment to the image), and
+    that point on the anchor's side of the first wall (the first reflection point lies between
+    it and the first wall's image of the anchor)? Both within ``margin_m`` (a receiver known
+    only to within it). A wall ``w`` off known wall ``f`` and its mirror image across ``f``
+    give the same image and the same departures (``M_f M_w`` is ``M_{M_f w} M_f``); only these
+    tell them apart."""
+    (n1, d1), (n2, d2) = walls
+    x = np.asarray(receivers_m, float)
+    side_v = float(image_m @ n2 - d2)
+    side_x = x @ n2 - d2
+    if side_v == 0.0 or np.any(-np.sign(side_v) * side_x <= -margin_m):
+        return False
+    # Last reflection points: where the segments receiver → image cross the last wall (the
+    # receivers on the image's side, within the margin, at the wall's foot).
+    s = np.clip(side_x / (side_x - side_v), 0.0, 1.0)
+    p2 = x + s[:, None] * (image_m[None] - x)
+    side_a = float(anchor_m @ n1 - d1)
+    return bool(np.all(np.sign(side_a) * (p2 @ n1 - d1) > -margin_m))
+
+
+def _second_wall(anchor_m, plane_f, image_m, first: bool):
+    """``(n, d)`` of the wall ``w`` that makes ``image_m`` the second-order image of the anchor
+    off known wall ``plane_f`` and ``w``: ``w`` first (``v = M_f(M_w(a))``) or last
+    (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source)."""
+    nf, df = plane_normal_offset(plane_f)
+
+    def mirror(x):
+        return x - 2.0 * (nf @ x - df) * nf
+
+    a, b = (anchor_m, mirror(image_m)) if first else (mirror(anchor_m), image_m)
+    if np.linalg.norm(b - a) < 1e-6:
+        return None
+    return bisector_plane(a, b)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

@@ -24,6 +24,9 @@ class Tentative:
     info: np.ndarray  # [D, D] information (inverse covariance) of the mean
     last_seen: int
     hits: int = 1
+    #: Hits before it is confirmed again, once it has been and was neither a wall's nor a pair's
+    #: image (0: ``confirm_hits``).
+    needs_hits: int = 0
     #: (snapshot, path row) of every path fused into it.
     rows: list[tuple[int, int]] = field(default_factory=list)
     #: Receiver positions [m] of those paths (to check they lie on the anchor's side of the wall).
@@ -114,7 +117,8 @@ class TentativeSet:
             t.receivers_m.append(np.asarray(receiver_m, float).copy())
             t.departures.append(np.asarray(departures[i], float).copy())
             t.receiver_var_m2.append(float(receiver_var_m2))
-            if t.hits >= self.confirm_hits and all(t is not c for c in confirmed):
+            due = max(self.confirm_hits, t.needs_hits)
+            if t.hits >= due and all(t is not c for c in confirmed):
                 confirmed.append(t)
         self.items = [t for t in self.items if all(t is not c for c in confirmed)]
         return confirmed

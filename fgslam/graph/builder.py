@@ -40,6 +40,7 @@ from fgslam.graph import keys as K
 from fgslam.graph.association import Association
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (
+    PlaneValue,
     Pose,
     bisector_plane,
     direction_from_angles,
@@ -167,6 +168,7 @@ class GraphBuilder:
         self._bearing_cov: dict[str, np.ndarray] | None = None
         self._snapshot = -1
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
+        self.plane_hints: dict[int, PlaneValue] = {}
         #: Earlier rows ``(snapshot, row)`` of a landmark a front end recognized late: their
         #: factors join once the landmark exists, for poses still in the backend's window.
         self.backfill: dict[Landmark, list[tuple[int, int]]] = {}
@@ -283,6 +285,17 @@ class GraphBuilder:
         x = K.X(k)
         v.insert(x, pose)
         self._motion_factors(k, g, v, pose, estimate)
+        for fid, plane in self.plane_hints.items():
+            if fid not in self.plane_keys:
+                key = K.P(fid)
+                self.plane_keys[fid] = key
+                v.insert(key, plane)
+                g.add(
+                    self._plane_prior(
+                        key, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
+                    )
+                )
+        self.plane_hints.clear()
         used, skipped = [], []
         self._los_range = self._los_ranges(rows) if self.opt.use_tdoa else {}
         for r in rows:
