@@ -44,18 +44,31 @@ class AssociationScore:
 
 
 def face_mapping(estimated: Association, labels: PathLabels) -> dict[int, int]:
-    """Estimated face id → true face id: by majority of the first-order paths, and for a face
-    no first-order path used, of the bounces at the same place of second-order paths."""
+    """Estimated face id → true face id: by majority of the paths of the same order, a
+    first-order path one vote, a second-order path one per bounce. A face found from its
+    second-order images, which later took one first-order path of a wall 16 cm in front of it
+    (indoor-3d's faces 6 and 22), is the face of its twenty second-order paths, not of that
+    one path. Walls at right angles give one second-order image in either order, so a
+    second-order path votes in the order (as labelled or swapped) that agrees more with the
+    first-order paths' majority."""
     first: dict[int, Counter] = {}
-    second: dict[int, Counter] = {}
     same_order = (estimated.order == labels.order) & (estimated.order >= 1)
-    for i in np.flatnonzero(same_order):
-        o = int(estimated.order[i])
-        for j in range(o):
-            votes = first if o == 1 else second
-            votes.setdefault(int(estimated.faces[i, j]), Counter())[int(labels.faces[i, j])] += 1
-    out = {f: c.most_common(1)[0][0] for f, c in second.items()}
-    out.update({f: c.most_common(1)[0][0] for f, c in first.items()})
+    rows1 = np.flatnonzero(same_order & (estimated.order == 1))
+    rows2 = np.flatnonzero(same_order & (estimated.order == 2))
+    for i in rows1:
+        first.setdefault(int(estimated.faces[i, 0]), Counter())[int(labels.faces[i, 0])] += 1
+    provisional = {f: c.most_common(1)[0][0] for f, c in first.items()}
+    votes = {f: Counter(c) for f, c in first.items()}
+    for i in rows2:
+        est = [int(estimated.faces[i, 0]), int(estimated.faces[i, 1])]
+        true = [int(labels.faces[i, 0]), int(labels.faces[i, 1])]
+        agree = sum(provisional.get(e) == t for e, t in zip(est, true, strict=True))
+        swapped = sum(provisional.get(e) == t for e, t in zip(est, true[::-1], strict=True))
+        if swapped > agree:
+            true = true[::-1]
+        for e, t in zip(est, true, strict=True):
+            votes.setdefault(e, Counter())[t] += 1
+    out = {f: c.most_common(1)[0][0] for f, c in votes.items()}
     for f in np.unique(estimated.faces[estimated.faces >= 0]):
         out.setdefault(int(f), -1)
     return out
@@ -124,26 +137,34 @@ def score_association(
 
 
 def wall_detection(result, truth, face_map: dict[int, int], coplanar: bool = True) -> dict:
-    """Walls found: precision and recall of the estimated planes against the true faces that
-    reflected a first-order path (a face seen only inside second-order paths cannot be told
-    apart from the images it makes; coplanar faces count as one wall). An estimated plane is a
-    true detection when it maps to such a face not already claimed by another estimated plane.
-    ``face_map`` must come from :func:`score_association` with the same planes."""
+    """Walls found: precision and recall of the estimated planes against the true faces.
+
+    Recall is over the faces that reflected a first-order path (the walls in view; a face seen
+    in a few second-order paths only may not be findable). Precision counts an estimated plane
+    as a true detection when it maps to a true face that reflected some path, first or second
+    order, and that no other estimated plane claimed: a wall found from its second-order images
+    alone (the front end does, ``FrontEnd._new_wall_from_image``) is a wall, not a phantom.
+    Coplanar faces count as one wall. ``face_map`` must come from :func:`score_association`
+    with the same planes."""
     labels = _canonical(truth.labels, truth.planes if coplanar else None)
     seen = set(np.unique(labels.faces[labels.order == 1, 0]).tolist())
+    second = labels.faces[labels.order == 2, :2]
+    real = seen | set(np.unique(second).tolist()) - {-1}
     claimed: set[int] = set()
-    hits = 0
+    hits = found = 0
     for fid in result.builder.plane_keys:
         f = face_map.get(fid, -1)
-        if f in seen and f not in claimed:
+        if f in real and f not in claimed:
             claimed.add(f)
             hits += 1
+            found += f in seen
     n_est = len(result.builder.plane_keys)
     return {
         "walls_estimated": n_est,
         "walls_seen_first_order": len(seen),
+        "walls_seen_second_order_only": len(real - seen),
         "wall_precision": hits / n_est if n_est else float("nan"),
-        "wall_recall": hits / len(seen) if seen else float("nan"),
+        "wall_recall": found / len(seen) if seen else float("nan"),
     }
 
 
