@@ -96,7 +96,7 @@ PREDICTION_REUSE = 1e-3
 REACH_MARGIN_M = 1.0
 #: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
 #: from its second-order image (``FrontEnd._new_wall_from_image``), and between tries.
-NEW_WALL_HITS = int(__import__("os").environ.get("NWHITS", "6"))
+NEW_WALL_HITS = 6
 #: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
@@ -119,12 +119,12 @@ class FrontEndOptions:
     predicted_landmark_cost: float = 6.0
     #: Position std [m] of landmarks without a marginal yet, and of predicted ones.
     new_landmark_std_m: float = 0.3
-    predicted_landmark_std_m: float = float(__import__("os").environ.get("PLS", "0.5"))
+    predicted_landmark_std_m: float = 0.5
     #: Landmark marginals are refreshed every this many snapshots.
     covariance_every: int = 10
     #: A new wall within this angle [deg] and offset [m] of an existing one is that wall.
     plane_match_deg: float = 3.0
-    plane_match_m: float = float(__import__("os").environ.get("PMM", "0.25"))
+    plane_match_m: float = 0.25
     #: The LoS power test: a LoS may be this many σ weaker than the anchor's LoS so far,
     #: once this many LoS paths were seen.
     los_power_sigmas: float = 2.5
