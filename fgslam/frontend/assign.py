@@ -12,6 +12,8 @@ matrix padded with one "unassigned" column per path).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
@@ -24,7 +26,15 @@ INFEASIBLE = 1e12
 
 def gate_value(dof: int | np.ndarray, probability: float) -> np.ndarray:
     """χ² quantile: the gate on ``d²`` for ``dof`` measured quantities."""
-    return chi2.ppf(probability, np.maximum(np.asarray(dof), 1))
+    dof = np.maximum(np.asarray(dof), 1)
+    return np.vectorize(lambda k: chi2_quantile(probability, int(k)), otypes=[float])(dof)
+
+
+@functools.lru_cache(maxsize=256)
+def chi2_quantile(probability: float, dof: int) -> float:
+    """``chi2.ppf(probability, dof)``, cached: scipy takes ~0.1 ms a call, and every snapshot
+    asks for the same few quantiles many times."""
+    return float(chi2.ppf(probability, dof))
 
 
 def pair_costs(

@@ -27,7 +27,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.stats import chi2
+
+from fgslam.frontend.assign import chi2_quantile
 
 #: Finite-difference step of the parameters (metres of the image position, or a plane's tangent)
 #: in the Jacobian of the departures.
@@ -162,7 +163,7 @@ def departures_consistent(
 def passes(value: float, dof: int, probability: float) -> bool:
     """A χ² ``value`` with ``dof`` degrees of freedom inside its gate at ``probability`` (true
     with no degrees of freedom: nothing measured)."""
-    return dof == 0 or value <= float(chi2.ppf(probability, dof))
+    return dof == 0 or value <= chi2_quantile(probability, int(dof))
 
 
 __all__ = [

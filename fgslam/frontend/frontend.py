@@ -36,11 +36,10 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
-from fgslam.frontend.assign import assign, pair_costs
+from fgslam.frontend.assign import assign, chi2_quantile, pair_costs
 from fgslam.frontend.bounces import (
     departure_chi2_of,
     departures_consistent,
@@ -207,6 +206,7 @@ class FrontEnd:
         #: Predicted second-order images per (anchor, wall, wall): see _predicted_double.
         self._double_cache: dict = {}
         self._double_cov_cache: dict = {}
+        self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._cov_epoch = 0  # refreshes of the marginals so far
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
         self._still = None  # the previous pose, when the prediction moved it
@@ -707,6 +707,7 @@ class FrontEnd:
             f: v for f, v in planes.items() if self._support.get(f, 0) >= self.opt.establish_hits
         }
         nd = {f: plane_normal_offset(v) for f, v in established.items()}
+        versions = self._wall_versions(nd)
         for aid, apose in self._anchor_pose.items():
             add(apose, 0, aid, (), tiny, True)
             for fid, plane in planes.items():
@@ -727,28 +728,33 @@ class FrontEnd:
                 v = backend.estimate(state.key)
                 if v is not None:
                     add(v, 2, aid, lm[1], self._landmark_cov.get(state.key, new_cov), True)
-            for fa, pa in established.items():
-                for fb, pb in established.items():
+            pairs = []
+            for fa in established:
+                for fb in established:
                     if fa == fb or (aid, (fa, fb)) in b.landmarks:
                         continue
-                    hit = self._predicted_double(aid, fa, fb, planes, nd)
-                    if hit is None:
+                    hit = self._predicted_double(aid, fa, fb, planes, versions)
+                    if hit is not None:
+                        pairs.append((fa, fb, *hit))
+            if pairs and receiver_m is not None:
+                reach = _two_bounces_reach(
+                    self._anchor_m[aid],
+                    np.array([nd[p[0]][0] for p in pairs]),
+                    np.array([nd[p[0]][1] for p in pairs]),
+                    np.array([nd[p[1]][0] for p in pairs]),
+                    np.array([nd[p[1]][1] for p in pairs]),
+                    np.array([p[3] for p in pairs]),
+                    receiver_m[None],
+                    REACH_MARGIN_M,
+                )
+                pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
+            for fa, fb, va, _ in pairs:
+                if (aid, (fb, fa)) in b.landmarks:
+                    # Walls at right angles: the other order's landmark is this image.
+                    other = double_reflect_anchor(apose, established[fb], established[fa], dim)
+                    if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
                         continue
-                    va, va_m, va_cov = hit
-                    if receiver_m is not None and not _two_bounces_valid(
-                        self._anchor_m[aid],
-                        [nd[fa], nd[fb]],
-                        va_m,
-                        receiver_m[None],
-                        REACH_MARGIN_M,
-                    ):
-                        continue
-                    if (aid, (fb, fa)) in b.landmarks:
-                        # Walls at right angles: the other order's landmark is this image.
-                        other = double_reflect_anchor(apose, pb, pa, dim)
-                        if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
-                            continue
-                    add(va, 2, aid, (fa, fb), va_cov, False)
+                add(va, 2, aid, (fa, fb), self._predicted_double_cov(aid, fa, fb, planes), False)
         cand = Candidates(
             np.array(pos),
             np.array(rot),
@@ -760,28 +766,39 @@ class FrontEnd:
         )
         return _unique_images(cand)
 
-    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, nd: dict):
+    def _wall_versions(self, nd: dict) -> dict[int, int]:
+        """Per wall a version number that changes when its normal and offset ``nd`` move more
+        than ``PREDICTION_REUSE`` from those of its last version (what ``_predicted_double``
+        reuses its images by)."""
+        for f, (n, d) in nd.items():
+            vec = np.append(n, d)
+            ref = self._wall_ref.get(f)
+            if ref is None or np.max(np.abs(ref[0] - vec)) > PREDICTION_REUSE:
+                self._wall_ref[f] = (vec, ref[1] + 1 if ref is not None else 0)
+        return {f: self._wall_ref[f][1] for f in nd}
+
+    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, versions: dict):
         """The anchor's second-order image off walls ``fa``, ``fb`` and its position (``None``
-        when they are one wall) and its covariance, reused while both walls' normals and offsets
-        ``nd`` stay within ``PREDICTION_REUSE`` of those it was computed from (the covariance:
-        until the marginals are refreshed): the pairs grow with the square of the walls, and
-        converged walls barely move."""
+        when they are one wall), reused while both walls keep their ``versions``: the pairs grow
+        with the square of the walls, and converged walls barely move."""
         key = (aid, fa, fb)
-        stamp = np.concatenate([np.append(*nd[fa]), np.append(*nd[fb])])
+        stamp = (versions[fa], versions[fb])
         hit = self._double_cache.get(key)
-        if hit is None or np.max(np.abs(hit[0] - stamp)) > PREDICTION_REUSE:
+        if hit is None or hit[0] != stamp:
             pa, pb = planes[fa], planes[fb]
             out = None
             if not self._degenerate(pa, pb):
                 va = double_reflect_anchor(self._anchor_pose[aid], pa, pb, self.dim)
                 out = (va, pose_position(va))
             hit = self._double_cache[key] = (stamp, out)
-        if hit[1] is None:
-            return None
-        # The walls' marginals carried to the image (once per refresh of the marginals), no
-        # looser than a predicted image's default: a fixed 0.5 m let the image of a wall pair
-        # 2 m away take the paths of a wall seen in two (mosaic-room-2d, noise-free: face 5's
-        # paths went to face 14).
+        return hit[1]
+
+    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict) -> np.ndarray:
+        """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
+        to it (once per refresh of the marginals), no looser than a predicted image's default.
+        A fixed 0.5 m let the image of a wall pair 2 m away take the paths of a wall seen in two
+        (mosaic-room-2d, noise-free: face 5's paths went to face 14)."""
+        key = (aid, fa, fb)
         cached = self._double_cov_cache.get(key)
         if cached is None or cached[0] != self._cov_epoch:
             cov = self._position_cov(self.opt.predicted_landmark_std_m)
@@ -790,7 +807,7 @@ class FrontEnd:
             if np.trace(image) < np.trace(cov[block, block]):
                 cov[block, block] = image
             cached = self._double_cov_cache[key] = (self._cov_epoch, cov)
-        return (*hit[1], cached[1])
+        return cached[1]
 
     def _degenerate(self, plane_a, plane_b) -> bool:
         """Two estimates of (nearly) one wall: no path bounces between them."""
@@ -839,7 +856,7 @@ class FrontEnd:
                 not_los = los >= 0
         best = self._assign_rounds(pose, P, Z, anchors, usable, cand, extra, not_los)
         los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        far = chi2.ppf(FAR_PROBABILITY, self.dim)
+        far = chi2_quantile(FAR_PROBABILITY, self.dim)
         if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far:
             # The LoS moved the receiver far within the prediction's gate: with the LoS missed
             # near a wall, the reflection off it passes for the LoS and puts the receiver in
@@ -940,7 +957,9 @@ class FrontEnd:
         block = P[:2, :2] if self.dim == 2 else P[3:, 3:]
         cov = R @ block @ R.T
         e = pose_position(fix) - pose_position(predicted)
-        return float(e @ np.linalg.solve(cov, e)) <= chi2.ppf(self.opt.gate_probability, self.dim)
+        return float(e @ np.linalg.solve(cov, e)) <= chi2_quantile(
+            self.opt.gate_probability, self.dim
+        )
 
     def _los_elevation_ok(self, rows: np.ndarray, rx_rotation: np.ndarray) -> np.ndarray:
         """``[P]``: can each path be the LoS by its elevations? A LoS arrives from where it
@@ -1193,7 +1212,7 @@ class FrontEnd:
         if images is None:
             images = self._double_images(t.anchor_id, planes)
         apose = self._anchor_pose[t.anchor_id]
-        gate = float(chi2.ppf(self.opt.gate_probability, self.dim))
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
         # A loose gate first (each pair's image known to predicted_landmark_std_m), then the
         # propagated covariance for the few pairs left.
         loose = np.linalg.inv(t.cov + np.eye(self.dim) * self.opt.predicted_landmark_std_m**2)
@@ -1515,25 +1534,45 @@ __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]
 
 def _two_bounces_valid(anchor_m, walls, image_m, receivers_m, margin_m: float = 0.0) -> bool:
     """Do paths from ``anchor_m`` off ``walls`` ``[(n, d), (n, d)]`` (first bounce first) with
-    second-order image ``image_m`` reach every receiver ``[R, D]``: each receiver across the
-    last wall from the image (the last reflection point lies on the segment to the image), and
-    that point on the anchor's side of the first wall (the first reflection point lies between
-    it and the first wall's image of the anchor)? Both within ``margin_m`` (a receiver known
-    only to within it). A wall ``w`` off known wall ``f`` and its mirror image across ``f``
-    give the same image and the same departures (``M_f M_w`` is ``M_{M_f w} M_f``); only these
-    tell them apart."""
+    second-order image ``image_m`` reach every receiver ``[R, D]``? (:func:`_two_bounces_reach`
+    for one pair of walls.) A wall ``w`` off known wall ``f`` and its mirror image across ``f``
+    give the same image and the same departures (``M_f M_w`` is ``M_{M_f w} M_f``); only this
+    tells them apart."""
     (n1, d1), (n2, d2) = walls
-    x = np.asarray(receivers_m, float)
-    side_v = float(image_m @ n2 - d2)
-    side_x = x @ n2 - d2
-    if side_v == 0.0 or np.any(-np.sign(side_v) * side_x <= -margin_m):
-        return False
-    # Last reflection points: where the segments receiver → image cross the last wall (the
-    # receivers on the image's side, within the margin, at the wall's foot).
-    s = np.clip(side_x / (side_x - side_v), 0.0, 1.0)
-    p2 = x + s[:, None] * (image_m[None] - x)
-    side_a = float(anchor_m @ n1 - d1)
-    return bool(np.all(np.sign(side_a) * (p2 @ n1 - d1) > -margin_m))
+    return bool(
+        _two_bounces_reach(
+            anchor_m,
+            np.asarray(n1, float)[None],
+            np.array([d1], float),
+            np.asarray(n2, float)[None],
+            np.array([d2], float),
+            np.asarray(image_m, float)[None],
+            receivers_m,
+            margin_m,
+        )[0]
+    )
+
+
+def _two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m: float):
+    """Per pair of walls (first ``n1 [K, D]``, ``d1 [K]``, last ``n2``, ``d2``; second-order
+    images ``images_m [K, D]``), do its paths reach every receiver ``[R, D]``: each receiver
+    across the last wall from the image (the last reflection point lies on the segment to the
+    image), and that point on the anchor's side of the first wall (the first reflection point
+    lies between it and the first wall's image of the anchor), both within ``margin_m`` (a
+    receiver known only to within it)? Returns ``[K]`` bool."""
+    x = np.asarray(receivers_m, float)[None]  # [1, R, D]
+    v = np.asarray(images_m, float)[:, None]  # [K, 1, D]
+    side_v = np.einsum("kd,kd->k", images_m, n2) - d2  # [K]
+    side_x = np.einsum("krd,kd->kr", np.broadcast_to(x, (len(d2), *x.shape[1:])), n2) - d2[:, None]
+    across = np.all(-np.sign(side_v)[:, None] * side_x > -margin_m, axis=1) & (side_v != 0.0)
+    # Last reflection points: where the segments receiver → image cross the last wall (clipped
+    # to the receiver for one on the image's side within the margin).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.clip(side_x / (side_x - side_v[:, None]), 0.0, 1.0)
+    p2 = x + s[..., None] * (v - x)  # [K, R, D]
+    side_a = anchor_m @ n1.T - d1  # [K]
+    front = np.sign(side_a)[:, None] * (np.einsum("krd,kd->kr", p2, n1) - d1[:, None])
+    return across & np.all(front > -margin_m, axis=1)
 
 
 def _second_wall(anchor_m, plane_f, image_m, first: bool):

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.stats import chi2
+
+from fgslam.frontend.assign import chi2_quantile
 
 
 @dataclass(eq=False)
@@ -82,7 +83,7 @@ class TentativeSet:
         matched = np.full(n, -1)
         if mine and n:
             dim = points_m.shape[1]
-            gate = chi2.ppf(self._gate_probability, dim)
+            gate = chi2_quantile(self._gate_probability, dim)
             cost = np.full((n, len(mine)), 1e12)
             for j, t in enumerate(mine):
                 S = covs + t.cov[None]
