@@ -239,6 +239,17 @@ def test_a_corner_turn_with_the_los_missed_does_not_lose_the_receiver() -> None:
     assert _ate(res, truth) < 0.1
 
 
+@pytest.mark.parametrize("seed", [7, 10])
+def test_a_reflection_taken_for_the_los_at_a_corner_tries_the_turned_heading(seed: int) -> None:
+    """mosaic-room-2d stress, seeds 7 and 10: at the corner (8.8, 9.0), after six snapshots
+    without a LoS, the constant-velocity guess took a reflection for the LoS (1.6–1.8 m off,
+    4.1 and 0.65 m ATE); the heading guess now competes whenever the explanation moved the
+    receiver beyond the prediction's gate."""
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*STRESS, f"seed={seed}"]))
+    res = Pipeline(data, None, GraphOptions()).run(marginals=False)
+    assert _ate(res, truth) < 0.1
+
+
 def test_unrelated_receivers_are_each_localized_from_their_own_paths(tmp_path) -> None:
     """thesis-room-2d draws its receivers uniformly (the thesis' chapter 2 Monte-Carlo study):
     the data says so, no motion model links them, and the front end tries each early path as

@@ -274,12 +274,15 @@ class FrontEnd:
                 hint = self.builder.motion_hints.get(k)
                 if hint is not None:
                     self.builder.motion_hints[k] = (_identity_like(still), hint[1], hint[2])
-        if not np.any(cand.order[choice[choice >= 0]] == 0) and np.sum(choice >= 0) < 3:
-            # No LoS and hardly anything explained: the heading may be lost. A receiver that
-            # faces along its path turns with it, 100° at a corner in one snapshot (indoor-3d
-            # stress, seed 9: with the LoS missed there nothing gated and the receiver drifted
-            # off for good). Ranges do not depend on the heading: the heading offsets that
-            # range-consistent (path, image) pairs agree on give the other guess.
+        if np.sum(choice >= 0) < 3 or not self._plausible(pred_pose, pred_P, pose):
+            # Hardly anything explained, or explained only by moving the receiver beyond the
+            # prediction's gate: the heading may be lost. A receiver that faces along its path
+            # turns with it, 100° at a corner in one snapshot (indoor-3d stress, seed 9: with
+            # the LoS missed there nothing gated and the receiver drifted off for good;
+            # mosaic-room-2d stress, seeds 7 and 10: a reflection taken for the LoS at the
+            # corner after six snapshots without one). Ranges do not depend on the heading: the
+            # heading offsets that range-consistent (path, image) pairs agree on give the other
+            # guess.
             turned = self._heading_guess(pred_pose, pred_P, Z, anchors, cand)
             if turned is not None:
                 alt = self._rounds(turned, pred_P, Z, anchors, usable, cand, extra)
