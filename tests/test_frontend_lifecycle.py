@@ -250,6 +250,21 @@ def test_a_reflection_taken_for_the_los_at_a_corner_tries_the_turned_heading(see
     assert _ate(res, truth) < 0.1
 
 
+@pytest.mark.parametrize("seed", [2, 7])
+def test_a_mirror_world_found_out_by_an_earlier_path_is_left(seed: int) -> None:
+    """indoor-3d stress, seeds 2 and 7: the LoS missed at the second snapshot, the reflection
+    off the wall y = 0 passed for it and the receiver stayed in that wall's mirror world
+    (1.35 and 1.62 m ATE), the true LoS, earlier, left unexplained. After three such snapshots
+    it is localized afresh from the earliest path; the smoothed first snapshots stay where
+    the mirror world put them."""
+    data, truth = simulate(load_scenario("indoor-3d", [*STRESS, f"seed={seed}"]))
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert any("later than an unexplained path" in e for _, e in p.frontend.stats.events)
+    assert err[10:].max() < 0.15
+
+
 def test_unrelated_receivers_are_each_localized_from_their_own_paths(tmp_path) -> None:
     """thesis-room-2d draws its receivers uniformly (the thesis' chapter 2 Monte-Carlo study):
     the data says so, no motion model links them, and the front end tries each early path as

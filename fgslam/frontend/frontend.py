@@ -91,6 +91,9 @@ INDEPENDENT_PATHS = 3
 #: A predicted second-order image is reused while its walls' normals and offsets move less than
 #: this [rad, m]: a centimetre at 10 m, against a predicted image's gate of decimetres.
 PREDICTION_REUSE = 1e-3
+#: Snapshots in a row with an unexplained LoS-like path earlier than the LoS explained, after
+#: which the receiver is localized afresh from the earliest path.
+CONTRADICTED_AFTER = 3
 #: Slack [m] of the test that a predicted second-order image reaches the predicted receiver.
 REACH_MARGIN_M = 1.0
 #: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
@@ -209,6 +212,7 @@ class FrontEnd:
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._cov_epoch = 0  # refreshes of the marginals so far
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
+        self._contradicted = 0  # consecutive snapshots with a path earlier than the LoS
         self._still = None  # the previous pose, when the prediction moved it
         self._prev = None  # the previous snapshot's pose estimate
         self._rx_rotation = np.eye(self.dim)  # the predicted receiver orientation
@@ -294,7 +298,34 @@ class FrontEnd:
                         self.builder.motion_hints[k] = (self._prev.between(turned), *hint[1:])
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
-        if self._lost >= LOST_AFTER or no_los:
+        earlier = self._earlier_than_los(choice, cand, Z, anchors, usable)
+        self._contradicted = self._contradicted + 1 if earlier else 0
+        if self._contradicted >= CONTRADICTED_AFTER:
+            # A path earlier and as strong as the LoS explained, unexplained snapshot after
+            # snapshot: the LoS explained is a reflection, and the receiver is in that wall's
+            # mirror world (indoor-3d stress, seeds 2, 5 and 7: the LoS missed at the second
+            # snapshot, whose prediction is metres loose without a stated speed). The earliest
+            # path is the LoS (the thesis' rule): localized afresh from it, whatever the
+            # prediction, the mirror world's motion prior dropped.
+            fresh_pose, fresh_P = self._los_pose(rows, Z)
+            if fresh_pose is not None:
+                kept = self._rx_rotation
+                self._rx_rotation = pose_rotation(fresh_pose)  # the LoS-like test's orientation
+                self._like_rows = None
+                alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, cand, extra)
+                if not self._earlier_than_los(alt[0], cand, Z, anchors, usable) and np.any(
+                    cand.order[alt[0][alt[0] >= 0]] == 0
+                ):
+                    choice, pose, P = alt
+                    self._contradicted = 0
+                    self.builder.motion_hints.pop(k, None)
+                    self.stats.events.append(
+                        (k, f"step {k}: the LoS explained was later than an unexplained path")
+                    )
+                else:
+                    self._rx_rotation = kept
+                    self._like_rows = None
+        elif self._lost >= LOST_AFTER or no_los:
             # Lost (nothing explained for a while), or no LoS explained: the thesis' rule — the
             # earliest path of an anchor is its LoS — localizes afresh, kept when it explains
             # more paths. Without being lost, only a fix within the prediction's gate: under a
@@ -1018,6 +1049,22 @@ class FrontEnd:
             self._like = self._los_like(Z, anchors, usable)
             self._like_rows = self._rows
         return self._like
+
+    def _earlier_than_los(self, choice, cand: Candidates, Z, anchors, usable) -> bool:
+        """Is an unexplained path of some anchor, as strong as its LoS so far
+        (:meth:`_los_power_ok`), earlier by more than 3 σ of range than the path explained as
+        that anchor's LoS? (Not the elevation test of :meth:`_los_like`: it takes the current
+        orientation, and a mirror world's fits the receiver rolled by 60–70°, under which the
+        true LoS fails it.)"""
+        rng = Z[:, 1 if self.dim == 2 else 2]
+        like = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        for i in np.flatnonzero(choice >= 0):
+            if cand.order[choice[i]] != 0 or not np.isfinite(rng[i]):
+                continue
+            others = (anchors == anchors[i]) & (choice < 0) & like & np.isfinite(rng)
+            if np.any(rng[others] < rng[i] - 3 * self.builder.sigma_range):
+                return True
+        return False
 
     def _los_like(self, Z, anchors, usable) -> np.ndarray:
         """``[P]``: paths that may be their anchor's LoS — as strong as its LoS so far
