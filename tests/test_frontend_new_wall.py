@@ -154,3 +154,28 @@ def test_a_wall_seen_only_in_second_order_paths_is_no_phantom():
     assert walls["wall_precision"] == pytest.approx(2 / 3)  # plane 12 is a phantom
     assert walls["wall_recall"] == 1.0
     assert walls["walls_seen_second_order_only"] == 1
+
+
+def test_two_walls_converged_to_one_plane_are_merged():
+    """indoor-3d, the issue's setting, seed 9: the wall x = 9 was found from a second-order
+    image a snapshot before its first-order image confirmed it again: two planes for one wall
+    (wall precision 0.89). The one with fewer paths is merged into the other, its landmarks'
+    rows moved to the survivor's."""
+    overrides = [
+        "radio.noise.aoa_std_deg=1",
+        "radio.noise.aod_std_deg=1",
+        "radio.noise.toa_std_ns=0.1",
+        "radio.detection.probability=0.9",
+        "radio.clutter.mean_per_anchor=1",
+        "seed=9",
+    ]
+    data, truth = simulate(load_scenario("indoor-3d", overrides))
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    score = score_association(p.association, truth.labels, truth.planes)
+    walls = wall_detection(res, truth, score.face_map)
+    assert p.frontend.stats.merged >= 1
+    assert walls["wall_precision"] == 1.0
+    assert score.precision >= 0.99
+    mapped = [score.face_map.get(f) for f in res.builder.plane_keys]
+    assert len(mapped) == len(set(mapped))  # one plane per true face

@@ -163,6 +163,8 @@ class FrontEndStats:
     rejected_not_single: int = 0
     #: Landmarks taken out of the map (their image explained by two other walls).
     retired: int = 0
+    #: Walls merged into another that converged to the same plane.
+    merged: int = 0
     #: (snapshot, text) of everything worth a line in a log.
     events: list[tuple[int, str]] = field(default_factory=list)
     #: Landmarks per snapshot: in the graph, tentative.
@@ -245,6 +247,7 @@ class FrontEnd:
         self._refresh_covariances(k, backend)
         if k % self.opt.covariance_every == 0:
             self._retire_redundant(k, backend)
+            self._merge_duplicates(k, backend)
         if rows.size == 0:
             self._record(k)
             return
@@ -662,6 +665,84 @@ class FrontEnd:
                     f"second-order image of walls {list(pair)}",
                 )
             )
+
+    def _merge_duplicates(self, k: int, backend) -> None:
+        """The life cycle's merge of walls: two walls that converged to one plane — within
+        ``plane_match_deg`` and ``plane_match_m`` and within each other's gate (both walls'
+        marginals) — become one. The wall with fewer paths is retired: every landmark through
+        it is retired into the same landmark through the other wall (its rows move there;
+        ``GraphBuilder.retire_landmark``), or into nothing if that would bounce twice off one
+        wall. indoor-3d seed 9: wall x = 9 found from a second-order image a snapshot before its
+        first-order image confirmed it again, two planes for one wall, all run."""
+        b = self.builder
+        if not hasattr(backend, "retire"):
+            return
+        self._index_observations()
+        planes = {f: v for f, v in self._plane_values().items() if f in b.plane_keys}
+        done: set[int] = set()
+        for fa in sorted(planes):
+            for fb in sorted(planes):
+                if fb <= fa or fa in done or fb in done:
+                    continue
+                if not self._same_wall(fa, fb, planes):
+                    continue
+                keep, drop = (
+                    (fa, fb) if self._support.get(fa, 0) >= self._support.get(fb, 0) else (fb, fa)
+                )
+                through = [lm for lm in b.landmarks if drop in lm[1]]
+                if any(
+                    min((s for s, _ in self._rows_of.get(lm, [])), default=b.retired_before)
+                    < b.retired_before
+                    for lm in through
+                ):
+                    continue  # rows marginalized already cannot move
+                keys = [b.landmarks[lm].key for lm in through] + [b.plane_keys[drop]]
+                if not backend.can_retire(keys):
+                    continue
+                keys = []
+                for lm in through:
+                    faces = tuple(keep if f == drop else f for f in lm[1])
+                    into = None
+                    if len(set(faces)) == len(faces):
+                        into = self._image_landmark(lm[0], faces)
+                    keys += b.retire_landmark(lm, into, k)
+                    self._rows_of.pop(lm, None)
+                if b.plane_keys.get(drop) is not None:
+                    keys.append(b.plane_keys.pop(drop))
+                backend.retire(keys)
+                self._support[keep] = self._support.get(keep, 0) + self._support.pop(drop, 0)
+                done.add(drop)
+                self.stats.merged += 1
+                self.stats.events.append(
+                    (k, f"step {k}: wall {drop} merged into wall {keep} (one plane)")
+                )
+
+    def _image_landmark(self, aid: int, faces: tuple):
+        """The landmark of the anchor's image off ``faces``: the one in the graph — for walls at
+        right angles, possibly the other order's — or the new ``(aid, faces)``."""
+        lm = (aid, tuple(faces))
+        if (
+            len(faces) == 2
+            and lm not in self.builder.landmarks
+            and self._second_order_landmark(aid, faces) is None
+        ):
+            return (aid, tuple(faces[::-1]))
+        return lm
+
+    def _same_wall(self, fa: int, fb: int, planes: dict) -> bool:
+        """Have walls ``fa`` and ``fb`` converged to one plane (:meth:`_merge_duplicates`)?"""
+        na, da = plane_normal_offset(planes[fa])
+        nb, db = plane_normal_offset(planes[fb])
+        if na @ nb < 0:
+            nb, db = -nb, -db
+        angle = float(np.arccos(np.clip(na @ nb, -1.0, 1.0)))
+        if np.degrees(angle) > self.opt.plane_match_deg or abs(da - db) > self.opt.plane_match_m:
+            return False
+        ca, cb = self._plane_tangent_cov(fa), self._plane_tangent_cov(fb)
+        var_angle = float(np.trace(ca[:-1, :-1]) + np.trace(cb[:-1, :-1]))
+        var_offset = float(ca[-1, -1] + cb[-1, -1])
+        d2 = angle**2 / var_angle + (da - db) ** 2 / var_offset
+        return d2 <= chi2_quantile(self.opt.gate_probability, 2)
 
     def _index_observations(self) -> None:
         """Rows ``(snapshot, row)`` per landmark of the builder's new observations."""

@@ -315,6 +315,9 @@ class GraphBuilder:
                 # Rows a retired landmark handed to a second-order one (see retire_landmark)
                 # create it if no new path did.
                 self._double_bounce(lm, self.landmark_hints.pop(lm, None), g, v, estimate)
+            elif lm not in self.landmarks and self._plane_value(lm[1][0], v, estimate) is not None:
+                # ... and to a first-order one off a wall in the graph (walls merged).
+                self._single_bounce(lm, self.landmark_hints.pop(lm, None), g, v, estimate)
             if lm in self.landmarks:
                 self._late_rows(lm, self.landmarks[lm].key, self.backfill.pop(lm), g)
         constraints, self._constraint_factors = self._constraint_factors, []
