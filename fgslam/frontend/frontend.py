@@ -18,12 +18,16 @@ the same list with what each step defends against):
    ``H_rx P_rx H_rxᵀ + H_c P_c H_cᵀ + R`` (landmark marginals refreshed every
    ``covariance_every`` snapshots), one global assignment (Hungarian) per snapshot, the pose
    re-estimated from the assigned paths (Gauss–Newton, the prediction as a prior, Huber
-   weights), and assigned again. When lost, the LoS is re-detected from the earliest paths.
+   weights), and assigned again. When lost, or when an earlier path than the LoS explained
+   stays unexplained (a wall's mirror world), the LoS is re-detected from the earliest paths.
 5. **Life cycle**: paths left unexplained become tentative virtual anchors
    (``fgslam.frontend.tentative``); a confirmed one becomes a first-order landmark off the wall
    that is the perpendicular bisector of anchor and virtual anchor (eq. 3.41) — the wall of
-   another anchor when one matches — unless two known walls explain it as a second-order image,
-   its paths' AoD disagrees with one bounce off that wall, or a receiver is behind it.
+   another anchor when one matches — unless two known walls explain it as a second-order image
+   (it becomes that pair's landmark), or a receiver is behind it; one whose paths' AoD disagrees
+   with one bounce waits, and may become two bounces off a known wall and a new one. Every
+   ``covariance_every`` snapshots walls that two others explain are retired, and walls that
+   converged to one plane merged.
 
 The association is written into the builder's :class:`~fgslam.graph.association.Association`
 row by row, so the backend is the same whether labels or the front end decide. The builder also
