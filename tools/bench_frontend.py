@@ -7,7 +7,9 @@ Per scenario and seed, the same simulated data (P_d, clutter and noise as config
 solved online by the default windowed iSAM2 twice: with the front end associating the unlabeled
 paths, and with the simulator's labels. Reported: association precision and recall against the
 labels, wall precision and recall (true faces that reflected a first-order path), the ATE of both
-and their ratio (the issue's target: ≤ 1.3), the median time per step of the front-end run
+and their ratio (the issue's target: ≤ 1.3), the largest position error after the first
+``SETTLE`` snapshots and the number of snapshots more than 0.3 m off (worst seed: a run that
+diverged against one only off at the start), the median time per step of the front-end run
 (front end and backend together, one thread). Configurations: ``target`` is the issue's
 (P_d = 0.9, clutter mean 1 per anchor and snapshot, σ_AoA = 1°, σ_ToA = 0.1 ns), ``stress``
 triples the clutter at P_d = 0.7, ``own-noise`` is the target's misses and clutter with the
@@ -24,6 +26,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 NOISE = ["radio.noise.aoa_std_deg=1", "radio.noise.aod_std_deg=1", "radio.noise.toa_std_ns=0.1"]
+#: Snapshots after which a run that has not diverged has settled (see ``late_max_m``).
+SETTLE = 10
 CONFIGS = {
     "target": [*NOISE, "radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1"],
     "stress": [*NOISE, "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"],
@@ -55,6 +59,8 @@ def run_one(scenario: str, overrides: list[str], seed: int) -> dict:
     def ate(r):
         return float(np.sqrt(np.mean(np.sum((r.positions_m() - true_pos) ** 2, axis=1))))
 
+    err = np.linalg.norm(res.positions_m() - true_pos, axis=1)
+
     return {
         "precision": score.precision,
         "recall": score.recall,
@@ -63,6 +69,10 @@ def run_one(scenario: str, overrides: list[str], seed: int) -> dict:
         "ate": ate(res),
         "ate_labels": ate(ref),
         "step_ms": float(np.median(p.step_times_s) * 1e3),
+        # Diverged, or only off at the start? The largest error after the first snapshots, and
+        # how many snapshots are off by more than 0.3 m.
+        "late_max_m": float(err[SETTLE:].max()) if len(err) > SETTLE else float("nan"),
+        "off_snapshots": int(np.sum(err > 0.3)),
         "total_s": elapsed,
         "snapshots": data.num_snapshots,
     }
@@ -98,6 +108,8 @@ def main() -> None:
             "ATE front end [m]",
             "ATE labels [m]",
             "ATE ratio (median, worst)",
+            f"largest error after snapshot {SETTLE} [m] (worst seed)",
+            "snapshots > 0.3 m off (worst seed)",
             "median step [ms]",
         ]
     )
@@ -110,7 +122,7 @@ def main() -> None:
                 except FgslamError:  # a run whose solver gave up counts as a failure
                     failed += 1
             if not rows:
-                print(f"| {scenario} | {config} | 0 of {args.seeds} ran |" + " - |" * 8)
+                print(f"| {scenario} | {config} | 0 of {args.seeds} ran |" + " - |" * 10)
                 continue
 
             def mean(key, rows=rows):
@@ -124,6 +136,8 @@ def main() -> None:
                 f"{mean('wall_recall'):.2f} | {np.median([r['ate'] for r in rows]):.3f} | "
                 f"{np.median([r['ate_labels'] for r in rows]):.3f} | "
                 f"{np.median(ratios):.2f}, {max(ratios):.1f} | "
+                f"{max(r['late_max_m'] for r in rows):.2f} | "
+                f"{max(r['off_snapshots'] for r in rows)} | "
                 f"{np.median([r['step_ms'] for r in rows]):.1f} |"
             )
 
