@@ -265,6 +265,16 @@ def test_a_mirror_world_found_out_by_an_earlier_path_is_left(seed: int) -> None:
     assert err[10:].max() < 0.15
 
 
+def test_a_first_snapshot_whose_earliest_path_is_clutter_starts_from_the_stated_start() -> None:
+    """indoor-3d stress, seed 5: the first snapshot has no LoS and its earliest path is a
+    clutter detection 6 cm from the anchor. The LoS fix gave up at it and fell back to the
+    stated start with 1 m of uncertainty (a stated std of 0 read as unknown), and a reflection
+    then passed for the LoS (0.40 m ATE, the first eight snapshots metres off)."""
+    data, truth = simulate(load_scenario("indoor-3d", [*STRESS, "seed=5"]))
+    res = Pipeline(data, None, GraphOptions()).run(marginals=False)
+    assert _ate(res, truth) < 0.1
+
+
 def test_unrelated_receivers_are_each_localized_from_their_own_paths(tmp_path) -> None:
     """thesis-room-2d draws its receivers uniformly (the thesis' chapter 2 Monte-Carlo study):
     the data says so, no motion model links them, and the front end tries each early path as

@@ -512,11 +512,9 @@ class FrontEnd:
         else:
             # Heading unknown; pitch and roll as loose as a LoS fix leaves them (a level start).
             prior_P[:3, :3] = np.diag([0.5**2, 0.5**2, np.pi**2])
-        ypr = _ypr(fix) if fix is not None else np.zeros(3)
-        prior = make_pose(start, ypr, self.dim)
-        if fix is not None and self._plausible(prior, prior_P, fix):
+        if fix is not None and self._plausible(make_pose(start, _ypr(fix), self.dim), prior_P, fix):
             return fix, P
-        return prior, prior_P
+        return make_pose(start, np.zeros(3), self.dim), prior_P
 
     def _los_pose(self, rows: np.ndarray, Z: np.ndarray):
         """No previous estimate: the earliest path of each anchor is its LoS (AoD + ToA)."""
@@ -524,17 +522,26 @@ class FrontEnd:
         for aid in np.unique(p.anchor[rows]):
             mine = np.flatnonzero(p.anchor[rows] == aid)
             rng = Z[mine, 2 if self.dim == 3 else 1]
-            if not np.any(np.isfinite(rng)):
+            # The earliest path that may be a LoS: one that fails the power or elevation test
+            # (a clutter detection 6 cm from the anchor, indoor-3d stress seed 5) does not hide
+            # the later ones.
+            i = None
+            for j in mine[np.argsort(np.where(np.isfinite(rng), rng, np.inf))]:
+                r = rows[j]
+                if not np.isfinite(Z[j, 2 if self.dim == 3 else 1]):
+                    break
+                if not np.isfinite(p.aod_az_rad[r]) or not self._los_power_ok(int(r)):
+                    continue
+                if not self._los_elevation_ok(np.array([r]), np.eye(self.dim))[0]:
+                    continue  # (a level receiver: the pose this gives it)
+                i = j
+                break
+            if i is None:
                 continue
-            i = mine[int(np.nanargmin(rng))]
             r = rows[i]
-            if not np.isfinite(p.aod_az_rad[r]) or not self._los_power_ok(int(r)):
-                continue
             anchor = self._anchor_pose[int(aid)]
             el = p.aod_el_rad[r] if np.isfinite(p.aod_el_rad[r]) else 0.0
             d = pose_rotation(anchor) @ direction_from_angles(p.aod_az_rad[r], el, self.dim)
-            if not self._los_elevation_ok(np.array([r]), np.eye(self.dim))[0]:
-                continue  # (a level receiver: the pose this gives it)
             pos = pose_position(anchor) + float(Z[i, 2 if self.dim == 3 else 1]) * d
             to_anchor = pose_position(anchor) - pos
             yaw = float(np.arctan2(to_anchor[1], to_anchor[0]) - p.aoa_az_rad[r])
@@ -549,7 +556,10 @@ class FrontEnd:
             return pose, P
         if self.data.initial_position_m is not None:
             pose = make_pose(self.data.initial_position_m, np.zeros(3), self.dim)
-            P = np.eye(self._n) * max(self.data.initial_position_std_m or 1.0, 0.1) ** 2
+            std = self.data.initial_position_std_m
+            # A stated std of 0 (the simulator's: the start is exact) is not "unknown".
+            std = 1.0 if std is None else max(std, START_STD_FLOOR_M)
+            P = np.eye(self._n) * std**2
             # Nothing tells the heading (pitch and roll: a level start, as a LoS fix leaves them).
             if self.dim == 2:
                 P[2, 2] = np.pi**2
