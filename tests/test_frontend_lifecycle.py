@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from frontend_settings import STRESS, TARGET
 
 from fgslam.eval.association import landmarks_over_time, score_association, wall_detection
 from fgslam.graph import keys as K
@@ -13,14 +14,6 @@ from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import AUTO_ROBUST, Pipeline
 from fgslam.scenario import load_scenario
 from fgslam.sim import simulate
-
-TARGET = [
-    "radio.noise.aoa_std_deg=1",
-    "radio.noise.aod_std_deg=1",
-    "radio.noise.toa_std_ns=0.1",
-    "radio.detection.probability=0.9",
-    "radio.clutter.mean_per_anchor=1",
-]
 
 
 @pytest.fixture(scope="module")
@@ -200,9 +193,6 @@ def test_floor_and_ceiling_bounces_are_not_los_like_in_3d() -> None:
     assert floor_ceiling.sum() > 50 and not ok[floor_ceiling].any()
     walls = (lab.order == 1) & np.isin(lab.faces[:, 0], [0, 1, 2, 3])
     assert ok[walls].mean() > 0.95
-
-
-STRESS = [*TARGET[:3], "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"]
 
 
 def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:

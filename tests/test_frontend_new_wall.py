@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from frontend_settings import TARGET
 
 from fgslam.eval.association import score_association, wall_detection
 from fgslam.frontend.bounces import departure_directions
@@ -85,15 +86,7 @@ def test_a_face_seen_in_three_first_order_paths_is_found_from_its_second_order_o
     """mosaic-room-2d, the issue's setting, seed 1: face 13 reflects 3 first-order paths all run
     (too few to confirm a wall from them) and 22 second-order ones, 11 of them off face 13 then
     the established face 2. It is found from that image, and no phantom appears."""
-    overrides = [
-        "radio.noise.aoa_std_deg=1",
-        "radio.noise.aod_std_deg=1",
-        "radio.noise.toa_std_ns=0.1",
-        "radio.detection.probability=0.9",
-        "radio.clutter.mean_per_anchor=1",
-        "seed=1",
-    ]
-    data, truth = simulate(load_scenario("mosaic-room-2d", overrides))
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
@@ -161,15 +154,7 @@ def test_two_walls_converged_to_one_plane_are_merged():
     image a snapshot before its first-order image confirmed it again: two planes for one wall
     (wall precision 0.89). The one with fewer paths is merged into the other, its landmarks'
     rows moved to the survivor's."""
-    overrides = [
-        "radio.noise.aoa_std_deg=1",
-        "radio.noise.aod_std_deg=1",
-        "radio.noise.toa_std_ns=0.1",
-        "radio.detection.probability=0.9",
-        "radio.clutter.mean_per_anchor=1",
-        "seed=9",
-    ]
-    data, truth = simulate(load_scenario("indoor-3d", overrides))
+    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=9"]))
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)

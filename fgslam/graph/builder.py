@@ -287,14 +287,7 @@ class GraphBuilder:
         self._motion_factors(k, g, v, pose, estimate)
         for fid, plane in self.plane_hints.items():
             if fid not in self.plane_keys:
-                key = K.P(fid)
-                self.plane_keys[fid] = key
-                v.insert(key, plane)
-                g.add(
-                    self._plane_prior(
-                        key, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
-                    )
-                )
+                self._new_plane(fid, plane, g, v)
         self.plane_hints.clear()
         used, skipped = [], []
         self._los_range = self._los_ranges(rows) if self.opt.use_tdoa else {}
@@ -697,15 +690,19 @@ class GraphBuilder:
             assert va_pos is not None
             n, d = bisector_plane(pose_position(anchor), va_pos)
             plane = make_plane(n, d, self.dim)
-            pkey = K.P(fid)
-            self.plane_keys[fid] = pkey
-            v.insert(pkey, plane)
-            g.add(
-                self._plane_prior(
-                    pkey, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
-                )
-            )
+            self._new_plane(fid, plane, g, v)
         return self._add_virtual_anchor(lm, reflect_anchor(anchor, plane, self.dim), [fid], g, v)
+
+    def _new_plane(self, fid: int, plane: PlaneValue, g, v) -> None:
+        """A new plane variable for wall ``fid``, with a weak prior at ``plane``."""
+        key = K.P(fid)
+        self.plane_keys[fid] = key
+        v.insert(key, plane)
+        g.add(
+            self._plane_prior(
+                key, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
+            )
+        )
 
     def _double_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int | None:
         """A second-order virtual anchor off two planes already in the graph.
