@@ -164,3 +164,142 @@ def test_two_walls_converged_to_one_plane_are_merged():
     assert score.precision >= 0.99
     mapped = [score.face_map.get(f) for f in res.builder.plane_keys]
     assert len(mapped) == len(set(mapped))  # one plane per true face
+
+
+@pytest.mark.parametrize(("scenario", "seed"), [("mosaic-room-2d", 1), ("indoor-3d", 6)])
+def test_every_associated_path_is_in_the_graph_when_the_run_ends(scenario, seed):
+    """No row is left labelled with a landmark that is not in the map, and no handed-over row
+    waits for one: a second-order path through a wall confirmed in the same snapshot was
+    skipped (its plane was made later in the snapshot), and a merge released a plane that the
+    rows it moved still needed (found by review)."""
+    data, _ = simulate(load_scenario(scenario, [*TARGET, f"seed={seed}"]))
+    p = Pipeline(data, None, GraphOptions())
+    p.run(marginals=False)
+    b = p.builder
+    in_graph = {r for _, r, _ in b.observations}
+    for r in np.flatnonzero(p.association.order >= 1):
+        lm = p.association.landmark(int(r), int(data.paths.anchor[r]))
+        assert lm in b.landmarks, (r, lm)
+        assert int(r) in in_graph, (r, lm)
+    assert not b.backfill
+
+
+def test_first_order_only_keeps_second_order_paths_out():
+    """``max_order=1``: the front end neither adopts a pair's image nor seeks walls from
+    second-order images, and the builder's backfill respects the order too."""
+    data, _ = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
+    p = Pipeline(data, None, GraphOptions(max_order=1))
+    res = p.run(marginals=False)
+    assert not [lm for lm in res.builder.landmarks if len(lm[1]) > 1]
+    assert not np.any(p.association.order == 2)
+
+
+def test_predicted_second_order_covariances_are_in_the_candidates_tangent():
+    """The walls' marginals carried to a predicted image are a world-frame covariance; the
+    candidate's is its pose's tangent (body-frame translation): ``Rᵀ Σ R``, else the gate is
+    turned by the image's heading (found by review: d² 28–44 for a 1σ offset)."""
+    from fgslam.frontend.frontend import FrontEnd
+    from fgslam.graph.values import pose_rotation
+
+    data, _ = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
+    checked = []
+    original = FrontEnd._predicted_double_cov
+
+    def spy(self, aid, fa, fb, planes, va):
+        cov = original(self, aid, fa, fb, planes, va)
+        world = self._double_image_cov(self._anchor_pose[aid], fa, fb, planes)
+        if np.trace(world) < np.trace(
+            self._position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
+        ):
+            R = pose_rotation(va)
+            e = np.sqrt(np.linalg.eigvalsh(world)[-1]) * np.linalg.eigh(world)[1][:, -1]
+            # What the gate applies in the world frame: R · cov · Rᵀ.
+            checked.append(float(e @ np.linalg.solve(R @ cov[:2, :2] @ R.T, e)))
+        return cov
+
+    FrontEnd._predicted_double_cov = spy
+    try:
+        Pipeline(data, None, GraphOptions()).run(marginals=False)
+    finally:
+        FrontEnd._predicted_double_cov = original
+    # (1e-2 level differences: the covariance is cached until the marginals are refreshed.)
+    assert checked and max(checked) == pytest.approx(1.0, rel=0.05)
+
+
+class _FakeBackend:
+    """Estimates from a dict, every retirement allowed: drives the front end's merge alone."""
+
+    def __init__(self):
+        self.values, self.retired = {}, []
+
+    def estimate(self, key):
+        return self.values.get(key)
+
+    def can_retire(self, keys):
+        return True
+
+    def retire(self, keys):
+        self.retired.append(list(keys))
+
+
+def _hand_built_map(planes, landmarks, support):
+    """A front end over mosaic-room-2d's data with walls ``planes`` (fid → (n, d)), landmarks
+    ``(faces, row)`` of its anchor observed at snapshot 5, and ``support`` per wall."""
+    from fgslam.frontend import FrontEnd, empty_association
+    from fgslam.graph import keys as K
+    from fgslam.graph.builder import GraphBuilder, LandmarkState
+    from fgslam.graph.values import double_reflect_anchor, reflect_anchor
+
+    data, _ = simulate(load_scenario("mosaic-room-2d", ["seed=1"]))
+    aid = int(data.anchors[0].id)
+    assoc = empty_association(len(data.paths))
+    b = GraphBuilder(data, assoc, GraphOptions())
+    fe, be = FrontEnd(b, None), _FakeBackend()
+    fe._backend = be
+    for fid, (n, d) in planes.items():
+        b.plane_keys[fid] = K.P(fid)
+        be.values[K.P(fid)] = make_plane(np.asarray(n, float), float(d), 2)
+    for i, (faces, row) in enumerate(landmarks):
+        key = K.V(100 + i)
+        b.landmarks[(aid, faces)] = LandmarkState(key, aid, faces, 3)
+        ps = [be.values[K.P(f)] for f in faces]
+        apose = fe._anchor_pose[aid]
+        be.values[key] = (
+            reflect_anchor(apose, ps[0], 2)
+            if len(faces) == 1
+            else double_reflect_anchor(apose, ps[0], ps[1], 2)
+        )
+        b.observations.append((5, row, (aid, faces)))
+        assoc.order[row] = len(faces)
+        assoc.faces[row] = list(faces) + [-1] * (2 - len(faces))
+    fe._support.update(support)
+    return b, fe, be, aid
+
+
+def test_a_merge_keeps_the_other_wall_of_a_pair_it_moves():
+    """Wall 1 merged into its twin 0 moves (1, 2)'s rows to (0, 2): wall 2, used by no other
+    landmark, must stay for them (it was released with the retired landmark)."""
+    planes = {0: ([1, 0], 0.0), 1: ([1, 0], 0.0), 2: ([0, 1], 0.0)}
+    b, fe, be, aid = _hand_built_map(planes, [((0,), 10), ((1, 2), 11)], {0: 10, 1: 6, 2: 6})
+    fe._merge_duplicates(10, be)
+    assert fe.stats.merged == 1 and set(b.plane_keys) == {0, 2}
+    assert b.backfill == {(aid, (0, 2)): [(5, 11)]}
+    assert list(b.assoc.faces[11]) == [0, 2]
+
+
+def test_merges_in_one_pass_leave_no_rows_on_a_dropped_wall():
+    """Two pairs of twins in one pass (a later pair's wall key gone raised KeyError), and
+    three copies of one wall (rows handed to a landmark through a wall dropped next)."""
+    planes = {0: ([1, 0], 0.0), 1: ([1, 0], 0.0), 2: ([0, 1], 0.0), 3: ([0, 1], 0.0)}
+    lms = [((0,), 10), ((1, 2), 11), ((3,), 12)]
+    b, fe, be, _ = _hand_built_map(planes, lms, {0: 10, 1: 6, 2: 5, 3: 9})
+    fe._merge_duplicates(10, be)
+    assert fe.stats.merged == 2
+    planes = {0: ([1, 0], 0.0), 1: ([1, 0], 0.0), 2: ([1, 0], 0.0), 5: ([0, 1], 0.0)}
+    lms = [((0, 5), 10), ((1,), 11), ((2,), 12), ((5,), 13)]
+    b, fe, be, _ = _hand_built_map(planes, lms, {0: 10, 1: 3, 2: 20, 5: 10})
+    fe._merge_duplicates(10, be)
+    assert not [lm for lm in b.backfill if any(f not in b.plane_keys for f in lm[1])]
+    for r in (10, 11, 12, 13):
+        o = int(b.assoc.order[r])
+        assert all(int(f) in b.plane_keys for f in b.assoc.faces[r, :o])

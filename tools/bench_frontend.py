@@ -135,7 +135,7 @@ def main() -> None:
                 f"{mean('recall'):.3f} | {mean('wall_precision'):.2f} | "
                 f"{mean('wall_recall'):.2f} | {np.median([r['ate'] for r in rows]):.3f} | "
                 f"{np.median([r['ate_labels'] for r in rows]):.3f} | "
-                f"{np.median(ratios):.2f}, {max(ratios):.1f} | "
+                f"{np.median(ratios):.2f}, {max(ratios):.2f} | "
                 f"{max(r['late_max_m'] for r in rows):.2f} | "
                 f"{max(r['off_snapshots'] for r in rows)} | "
                 f"{np.median([r['step_ms'] for r in rows]):.1f} |"

@@ -93,7 +93,7 @@ HEADING_BIN_DEG = 6.0
 #: Unrelated receivers: this many earliest paths per anchor are tried as LoS or one bounce.
 INDEPENDENT_PATHS = 3
 #: A predicted second-order image is reused while its walls' normals and offsets move less than
-#: this [rad, m]: a centimetre at 10 m, against a predicted image's gate of decimetres.
+#: this [rad, m]: a few centimetres at the images' 10–30 m, against gates of decimetres.
 PREDICTION_REUSE = 1e-3
 #: Snapshots in a row with an unexplained LoS-like path earlier than the LoS explained, after
 #: which the receiver is localized afresh from the earliest path.
@@ -259,9 +259,13 @@ class FrontEnd:
         usable = np.isfinite(Z).any(axis=1)
         pose, P = self._predict_pose(k, rows, Z, backend)
         anchors = data.paths.anchor[rows]
-        cand = self._candidates(backend, None if pose is None else pose_position(pose))
+        # Unrelated receivers are tried at several poses (_independent_pose): none pruned.
+        independent = data.receiver_motion == "independent"
+        cand = self._candidates(
+            backend, None if pose is None or independent else pose_position(pose)
+        )
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
-        if data.receiver_motion == "independent" and k > 0:
+        if independent and k > 0:
             best = self._independent_pose(rows, Z, anchors, usable, cand, extra)
             if best is not None:
                 pose, P = best
@@ -319,11 +323,15 @@ class FrontEnd:
                 kept = self._rx_rotation
                 self._rx_rotation = pose_rotation(fresh_pose)  # the LoS-like test's orientation
                 self._like_rows = None
-                alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, cand, extra)
-                if not self._earlier_than_los(alt[0], cand, Z, anchors, usable) and np.any(
-                    cand.order[alt[0][alt[0] >= 0]] == 0
+                # Candidates reachable from there (those of the prediction were pruned for it).
+                fresh = self._candidates(backend, pose_position(fresh_pose))
+                fresh_extra = np.where(fresh.in_graph, 0.0, self.opt.predicted_landmark_cost)
+                alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, fresh, fresh_extra)
+                if not self._earlier_than_los(alt[0], fresh, Z, anchors, usable) and np.any(
+                    fresh.order[alt[0][alt[0] >= 0]] == 0
                 ):
                     choice, pose, P = alt
+                    cand, extra = fresh, fresh_extra
                     self._contradicted = 0
                     self.builder.motion_hints.pop(k, None)
                     self.stats.events.append(
@@ -341,7 +349,9 @@ class FrontEnd:
             fresh_pose, fresh_P = self._los_pose(rows, Z)
             plausible = fresh_pose is not None and self._plausible(pred_pose, pred_P, fresh_pose)
             if fresh_pose is not None and (self._lost >= LOST_AFTER or plausible):
-                alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, cand, extra)
+                fresh = self._candidates(backend, pose_position(fresh_pose))
+                fresh_extra = np.where(fresh.in_graph, 0.0, self.opt.predicted_landmark_cost)
+                alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, fresh, fresh_extra)
                 # Lost, and the fix where the prediction allows: any better explanation wins.
                 # Otherwise (merely no LoS, or lost with a fix far from the prediction) it must
                 # explain clearly more paths: before any wall is known a lone clutter path
@@ -349,6 +359,7 @@ class FrontEnd:
                 margin = 0 if (self._lost >= LOST_AFTER and plausible) else REDETECT_MARGIN
                 if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + margin:
                     choice, pose, P = alt
+                    cand, extra = fresh, fresh_extra
                     self._lost = 0
         for i, c in enumerate(choice):
             r = rows[i]
@@ -698,6 +709,8 @@ class FrontEnd:
             for fb in sorted(planes):
                 if fb <= fa or fa in done or fb in done:
                     continue
+                if fa not in b.plane_keys or fb not in b.plane_keys:
+                    continue
                 if not self._same_wall(fa, fb, planes):
                     continue
                 keep, drop = (
@@ -715,21 +728,36 @@ class FrontEnd:
                     continue
                 keys = []
                 for lm in through:
-                    faces = tuple(keep if f == drop else f for f in lm[1])
-                    into = None
-                    if len(set(faces)) == len(faces):
-                        into = self._image_landmark(lm[0], faces)
-                    keys += b.retire_landmark(lm, into, k)
+                    state = b.landmarks[lm]
+                    keys += b.retire_landmark(lm, self._merged(lm, keep, drop), k)
                     self._rows_of.pop(lm, None)
+                    self._landmark_cov.pop(state.key, None)
+                # Rows handed to a landmark through the dropped wall that is not built yet.
+                for lm in [o for o in b.backfill if drop in o[1] and o not in b.landmarks]:
+                    rows, into = b.backfill.pop(lm), self._merged(lm, keep, drop)
+                    for _, r in rows:
+                        o = -1 if into is None else len(into[1])
+                        self.assoc.order[r] = o
+                        self.assoc.faces[r] = -1 if into is None else [*into[1], -1][:2]
+                    if into is not None:
+                        b.backfill.setdefault(into, []).extend(rows)
                 if b.plane_keys.get(drop) is not None:
                     keys.append(b.plane_keys.pop(drop))
                 backend.retire(keys)
                 self._support[keep] = self._support.get(keep, 0) + self._support.pop(drop, 0)
-                done.add(drop)
+                done |= {keep, drop}  # one merge per wall and pass
                 self.stats.merged += 1
                 self.stats.events.append(
                     (k, f"step {k}: wall {drop} merged into wall {keep} (one plane)")
                 )
+
+    def _merged(self, lm, keep: int, drop: int):
+        """Landmark ``lm`` with wall ``drop`` merged into ``keep`` (``None``: twice off one
+        wall)."""
+        faces = tuple(keep if f == drop else f for f in lm[1])
+        if len(set(faces)) < len(faces):
+            return None
+        return self._image_landmark(lm[0], faces)
 
     def _image_landmark(self, aid: int, faces: tuple):
         """The landmark of the anchor's image off ``faces``: the one in the graph — for walls at
@@ -883,7 +911,9 @@ class FrontEnd:
                     other = double_reflect_anchor(apose, established[fb], established[fa], dim)
                     if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
                         continue
-                add(va, 2, aid, (fa, fb), self._predicted_double_cov(aid, fa, fb, planes), False)
+                add(
+                    va, 2, aid, (fa, fb), self._predicted_double_cov(aid, fa, fb, planes, va), False
+                )
         cand = Candidates(
             np.array(pos),
             np.array(rot),
@@ -922,7 +952,7 @@ class FrontEnd:
             hit = self._double_cache[key] = (stamp, out)
         return hit[1]
 
-    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict) -> np.ndarray:
+    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, va) -> np.ndarray:
         """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
         to it (once per refresh of the marginals), no looser than a predicted image's default.
         A fixed 0.5 m let the image of a wall pair 2 m away take the paths of a wall seen in two
@@ -934,7 +964,9 @@ class FrontEnd:
             image = self._double_image_cov(self._anchor_pose[aid], fa, fb, planes)
             block = slice(0, 2) if self.dim == 2 else slice(3, 6)
             if np.trace(image) < np.trace(cov[block, block]):
-                cov[block, block] = image
+                # The candidate's covariance is in its pose's tangent (body-frame translation).
+                R = pose_rotation(va)
+                cov[block, block] = R.T @ image @ R
             cached = self._double_cov_cache[key] = (self._cov_epoch, cov)
         return cached[1]
 
@@ -1458,11 +1490,12 @@ class FrontEnd:
         """A confirmed tentative becomes a first-order landmark off a (new or matching) wall,
         unless two known walls explain it as a second-order image."""
         pair = self._explained_twice(t)
+        second_order = self.builder.opt.max_order >= 2
         if pair is not None:
             self.stats.events.append(
                 (k, f"step {k}: anchor {t.anchor_id}: a second-order image of walls {list(pair)}")
             )
-            lm = self._second_order_landmark(t.anchor_id, pair)
+            lm = self._second_order_landmark(t.anchor_id, pair) if second_order else None
             if lm is not None:
                 # Its paths are that pair's: they join the graph (and count for both walls, so a
                 # wall seen in few first-order paths gets established by its second-order ones).
@@ -1473,6 +1506,9 @@ class FrontEnd:
         n, d = bisector_plane(anchor, t.mean_m)
         receivers = np.stack(t.receivers_m)
         if not self._single_bounce_consistent(t):
+            if not second_order:
+                self.stats.rejected_not_single += 1
+                return
             if self._new_wall_from_image(k, t):
                 return
             if t.needs_hits == 0:

@@ -291,7 +291,10 @@ class GraphBuilder:
         self.plane_hints.clear()
         used, skipped = [], []
         self._los_range = self._los_ranges(rows) if self.opt.use_tdoa else {}
-        for r in rows:
+        # Second-order rows last: a plane a first-order row of this snapshot creates must be in
+        # the graph before a second-order landmark through it (a front end may confirm a wall
+        # and a pair's image through it in one snapshot).
+        for r in sorted(rows, key=lambda r: int(self.assoc.order[r]) == 2):
             lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
             if lm is None or len(lm[1]) > self.opt.max_order:
                 skipped.append(r)
@@ -304,6 +307,9 @@ class GraphBuilder:
             self.observations.append((k, r, lm))
             used.append(r)
         for lm in list(self.backfill):
+            if len(lm[1]) > self.opt.max_order:
+                del self.backfill[lm]  # as the row loop skips them
+                continue
             if lm not in self.landmarks and len(lm[1]) == 2:
                 # Rows a retired landmark handed to a second-order one (see retire_landmark)
                 # create it if no new path did.
@@ -314,7 +320,7 @@ class GraphBuilder:
             if lm in self.landmarks:
                 self._late_rows(lm, self.landmarks[lm].key, self.backfill.pop(lm), g)
         constraints, self._constraint_factors = self._constraint_factors, []
-        return SnapshotFactors(g, v, used, skipped, constraints)
+        return SnapshotFactors(g, v, sorted(used), sorted(skipped), constraints)
 
     def _initial_pose(self, k: int, rows: range, estimate: Estimate) -> Pose:
         hint = self.pose_hints.pop(k, None)
@@ -544,13 +550,18 @@ class GraphBuilder:
         one being processed (default: the last one the builder made factors for).
 
         Returns the keys of the variables no factor may use any more: the landmark's virtual
-        anchor, and each of its planes that no other landmark uses (taken out of
-        ``plane_keys``). The backend removes their factors (``retire``). Past entries of
-        ``observations`` stay as they were (readers skip landmarks not in ``landmarks``)."""
+        anchor, and each of its planes that no other landmark uses and no waiting rows need
+        (taken out of ``plane_keys``). The backend removes their factors (``retire``). Past
+        entries of ``observations`` stay as they were (readers skip landmarks not in
+        ``landmarks``)."""
         state = self.landmarks.pop(lm)
         keys = [state.key]
+        # A plane stays while a landmark uses it, or rows wait for one through it (``into``,
+        # or earlier hand-overs still in ``backfill``).
+        waiting = [o for o in self.backfill if o != lm] + ([into] if into is not None else [])
         for f in lm[1]:
-            if f in self.plane_keys and not any(f in other[1] for other in self.landmarks):
+            needed = any(f in o[1] for o in [*self.landmarks, *waiting])
+            if f in self.plane_keys and not needed:
                 keys.append(self.plane_keys.pop(f))
         rows = [(s, r) for s, r, seen in self.observations if seen == lm]
         rows += self.backfill.pop(lm, [])
