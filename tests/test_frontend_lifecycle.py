@@ -245,14 +245,18 @@ def test_a_mirror_world_found_out_by_an_earlier_path_is_left(seed: int) -> None:
     """indoor-3d stress, seeds 2 and 7: the LoS missed at the second snapshot, the reflection
     off the wall y = 0 passed for it and the receiver stayed in that wall's mirror world
     (1.35 and 1.62 m ATE), the true LoS, earlier, left unexplained. After three such snapshots
-    it is localized afresh from the earliest path; the smoothed first snapshots stay where
-    the mirror world put them."""
+    it is localized afresh from the earliest path, and the snapshots since the jump into the
+    mirror world lose their paths' factors (their smoothed poses then follow the motion
+    between the true ones; with them kept, 0.57 m ATE)."""
     data, truth = simulate(load_scenario("indoor-3d", [*STRESS, f"seed={seed}"]))
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
-    assert any("later than an unexplained path" in e for _, e in p.frontend.stats.events)
-    assert err[10:].max() < 0.15
+    events = [e for _, e in p.frontend.stats.events]
+    assert any("later than an unexplained path" in e for e in events)
+    assert any("in a mirror world" in e for e in events)
+    assert err.max() < 0.3
+    assert _ate(res, truth) < 0.1
 
 
 def test_a_first_snapshot_whose_earliest_path_is_clutter_starts_from_the_stated_start() -> None:

@@ -98,6 +98,8 @@ PREDICTION_REUSE = 1e-3
 #: Snapshots in a row with an unexplained LoS-like path earlier than the LoS explained, after
 #: which the receiver is localized afresh from the earliest path.
 CONTRADICTED_AFTER = 3
+#: How far back [snapshots] the mirror world's start is looked for (_forget_mirror_world).
+MIRROR_LOOKBACK = 20
 #: Slack [m] of the test that a predicted second-order image reaches the predicted receiver.
 REACH_MARGIN_M = 1.0
 #: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
@@ -334,6 +336,14 @@ class FrontEnd:
                     cand, extra = fresh, fresh_extra
                     self._contradicted = 0
                     self.builder.motion_hints.pop(k, None)
+                    self._forget_mirror_world(k, backend)
+                    # Nothing may go to a wall or landmark that just left the map.
+                    for i, c in enumerate(choice):
+                        if c >= 0 and any(
+                            int(f) not in self.builder.plane_keys
+                            for f in cand.faces[c, : int(cand.order[c])]
+                        ):
+                            choice[i] = -1
                     self.stats.events.append(
                         (k, f"step {k}: the LoS explained was later than an unexplained path")
                     )
@@ -1176,6 +1186,50 @@ class FrontEnd:
             self._like = self._los_like(Z, anchors, usable)
             self._like_rows = self._rows
         return self._like
+
+    def _forget_mirror_world(self, k: int, backend) -> None:
+        """The snapshots before ``k`` explained in the mirror world lose their paths' factors:
+        from the last jump of the receiver beyond the backend's plausible step (the reflection
+        taken for the LoS, indoor-3d stress seeds 2 and 7: 2.4 m at the second snapshot) —
+        within ``MIRROR_LOOKBACK`` snapshots, else the contradicted ones — to ``k``. Their
+        poses then hang on their motion factors between the true poses on either side;
+        landmarks only they had seen are retired."""
+        b = self.builder
+        if not hasattr(backend, "drop_path_factors") or self.data.receiver_motion != "trajectory":
+            return  # (unrelated receivers jump by construction; each has its own paths)
+        start = max(1, k - CONTRADICTED_AFTER + 1)
+        for j in range(k - 1, max(0, k - MIRROR_LOOKBACK), -1):
+            a, c = backend.estimate(K.X(j)), backend.estimate(K.X(j - 1))
+            if a is None or c is None:
+                break
+            if np.linalg.norm(pose_position(a) - pose_position(c)) > b.motion_std_m:
+                start = j
+                break
+        snapshots = list(range(start, k))
+        if not snapshots:
+            return
+        # Landmarks only the mirror world saw go first (their factors replaced by tight priors):
+        # without their paths they would rest on their weak priors alone.
+        orphans = b.seen_only_in(snapshots)
+        keys = [b.landmarks[lm].key for lm in orphans]
+        if not backend.can_retire(keys):
+            return
+        keys = []
+        for lm in orphans:
+            state = b.landmarks[lm]
+            keys += b.retire_landmark(lm, None, k)
+            self._landmark_cov.pop(state.key, None)
+        if keys:
+            backend.retire(keys)
+        if not backend.drop_path_factors(snapshots):
+            return
+        b.forget_rows(snapshots)
+        self._rows_of = {}
+        self._obs_done = 0
+        self._index_observations()
+        self.stats.events.append(
+            (k, f"step {k}: snapshots {start}–{k - 1} were in a mirror world: their paths dropped")
+        )
 
     def _earlier_than_los(self, choice, cand: Candidates, Z, anchors, usable) -> bool:
         """Is an unexplained path of some anchor, as strong as its LoS so far

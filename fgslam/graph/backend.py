@@ -260,6 +260,33 @@ class Isam2Backend:
         self.graph = _without_keys(self.graph, keyset)
         self.graph.push_back(tomb)
 
+    def drop_path_factors(self, snapshots: list[int]) -> bool:
+        """Remove the path factors (on a pose of ``snapshots`` and an anchor or virtual anchor)
+        of those snapshots, their motion factors kept: a front end found it had explained them
+        in a wall's mirror world. False (nothing removed) when one is in a window's marginal."""
+        poses = {K.X(j) for j in snapshots}
+        remove = [i for i in self._factors_on(poses) if _is_path_factor(self._factor(i))]
+        factors = self.isam.getFactorsUnsafe()
+        if any(isinstance(factors.at(i), gtsam.LinearContainerFactor) for i in remove):
+            return False
+        if not remove:
+            return True
+        try:
+            if self._smoother is not None:
+                self._smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {}, remove)
+            else:
+                params = gtsam.ISAM2UpdateParams()
+                params.removeFactorIndices = remove
+                self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise FgslamError(f"iSAM2 update failed while dropping paths: {first}") from None
+        self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        return True
+
+    def _factor(self, i: int):
+        return self.isam.getFactorsUnsafe().at(i)
+
     def snapshot_chi2_per_dof(self) -> float:
         """χ²/dof of the last snapshot's factors at the current estimate (NaN without any).
 
@@ -399,6 +426,14 @@ class BatchBackend:
             return self._incremental.can_retire(keys)
         return True
 
+    def drop_path_factors(self, snapshots: list[int]) -> bool:
+        """See ``Isam2Backend.drop_path_factors``."""
+        if self._incremental is not None:
+            return self._incremental.drop_path_factors(snapshots)
+        poses = {K.X(j) for j in snapshots}
+        self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        return True
+
     def retire(self, keys: list[int]) -> None:
         """Remove every factor on the variables ``keys`` (see ``Isam2Backend.retire``)."""
         if self._incremental is not None:
@@ -450,11 +485,22 @@ class BatchBackend:
 
 def _without_keys(graph: gtsam.NonlinearFactorGraph, keys: set[int]) -> gtsam.NonlinearFactorGraph:
     """A copy of ``graph`` without the factors on any of ``keys``."""
+    return _without(graph, lambda f: keys & set(f.keys()))
+
+
+def _without(graph: gtsam.NonlinearFactorGraph, drop) -> gtsam.NonlinearFactorGraph:
+    """A copy of ``graph`` without the factors ``drop(factor)`` is true for."""
     out = gtsam.NonlinearFactorGraph()
     for i in range(graph.size()):
-        if graph.exists(i) and not keys & set(graph.at(i).keys()):
+        if graph.exists(i) and not drop(graph.at(i)):
             out.push_back(graph.at(i))
     return out
+
+
+def _is_path_factor(factor) -> bool:
+    """A path's factor: on a receiver pose and an anchor or virtual anchor."""
+    kinds = {K.kind_of(k) for k in factor.keys()}
+    return "X" in kinds and bool(kinds & {"A", "V"})
 
 
 def _polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gtsam.Values:

@@ -579,6 +579,28 @@ class GraphBuilder:
             self.backfill.setdefault(into, []).extend(rows)
         return keys
 
+    def seen_only_in(self, snapshots: list[int]) -> list[Landmark]:
+        """The landmarks every observation (and every waiting row) of which is in
+        ``snapshots``."""
+        gone = set(snapshots)
+        seen = {o[2] for o in self.observations if o[0] not in gone}
+        seen |= {lm for lm, rows in self.backfill.items() if any(s not in gone for s, _ in rows)}
+        return [lm for lm in self.landmarks if lm not in seen]
+
+    def forget_rows(self, snapshots: list[int]) -> None:
+        """Unassociate every row of ``snapshots`` (their factors dropped by the backend's
+        ``drop_path_factors``) and take them out of ``observations`` and ``backfill``."""
+        gone = set(snapshots)
+        for j in gone:
+            sl = self.data.rows_of(j)
+            self.assoc.order[sl] = -1
+            self.assoc.faces[sl] = -1
+        self.observations = [o for o in self.observations if o[0] not in gone]
+        for lm in list(self.backfill):
+            self.backfill[lm] = [(s, r) for s, r in self.backfill[lm] if s not in gone]
+            if not self.backfill[lm]:
+                del self.backfill[lm]
+
     def tombstone_factors(self, keys: list[int], estimate: Estimate) -> gtsam.NonlinearFactorGraph:
         """Tight priors that hold retired variables at their estimates once their factors are
         gone (iSAM2 cannot drop a variable; one without factors would leave it singular)."""
