@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frontend_settings import TARGET
+from frontend_settings import STRESS, TARGET
 
 from fgslam.eval.association import score_association, wall_detection
 from fgslam.frontend.bounces import departure_directions
@@ -303,3 +303,27 @@ def test_merges_in_one_pass_leave_no_rows_on_a_dropped_wall():
     for r in (10, 11, 12, 13):
         o = int(b.assoc.order[r])
         assert all(int(f) in b.plane_keys for f in b.assoc.faces[r, :o])
+
+
+def test_given_labels_keep_the_builders_row_order():
+    """Only a front end makes a snapshot's second-order rows after its first-order ones: label
+    runs (the references every benchmark compares with) stay as they were measured."""
+    from fgslam.graph.association import association_from_labels
+
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
+    labels = Pipeline(data, association_from_labels(truth), GraphOptions())
+    assert not labels.builder.second_order_last
+    assert Pipeline(data, None, GraphOptions()).builder.second_order_last
+
+
+def test_paths_without_aod_neither_retire_nor_merge_walls():
+    """Without AoD a virtual anchor's orientation rests on its mirror factor; retiring or
+    merging walls left one undetermined and iSAM2 stopped the run (indoor-3d stress, seed 3,
+    found by review). The run completes, and nothing is retired."""
+    overrides = [*STRESS, 'radio.measure=["toa", "aoa", "power"]', "seed=3"]
+    data, _ = simulate(load_scenario("indoor-3d", overrides))
+    assert not np.isfinite(data.paths.aod_az_rad).any()
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    assert np.all(np.isfinite(res.positions_m()))
+    assert p.frontend.stats.retired == 0 and p.frontend.stats.merged == 0

@@ -221,6 +221,8 @@ class FrontEnd:
         self._cov_epoch = 0  # refreshes of the marginals so far
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
         self._contradicted = 0  # consecutive snapshots with a path earlier than the LoS
+        self._has_aod = bool(np.isfinite(builder.data.paths.aod_az_rad).any())
+        builder.second_order_last = True
         self._still = None  # the previous pose, when the prediction moved it
         self._prev = None  # the previous snapshot's pose estimate
         self._rx_rotation = np.eye(self.dim)  # the predicted receiver orientation
@@ -251,10 +253,14 @@ class FrontEnd:
         rows = np.arange(sl.start, sl.stop)
         self._rows = rows
         self._refresh_covariances(k, backend)
-        if k % self.opt.covariance_every == 0:
+        # Without AoD a virtual anchor's orientation rests on its mirror factor: taking walls
+        # out can leave it undetermined (iSAM2 stopped a run, indoor-3d without AoD), and the
+        # tests that decide retiring need the departures anyway.
+        if k % self.opt.covariance_every == 0 and self._has_aod:
             self._retire_redundant(k, backend)
             self._merge_duplicates(k, backend)
         if rows.size == 0:
+            self._contradicted = 0  # "snapshots running" means consecutive ones
             self._record(k)
             return
         Z = path_measurements(data.paths, rows, self.dim)
@@ -272,6 +278,7 @@ class FrontEnd:
             if best is not None:
                 pose, P = best
         if pose is None:
+            self._contradicted = 0
             self._record(k)
             return
         self._rx_rotation = pose_rotation(pose)
@@ -311,7 +318,7 @@ class FrontEnd:
                         self.builder.motion_hints[k] = (self._prev.between(turned), *hint[1:])
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
-        earlier = self._earlier_than_los(choice, cand, Z, anchors, usable)
+        earlier = not independent and self._earlier_than_los(choice, cand, Z, anchors, usable)
         self._contradicted = self._contradicted + 1 if earlier else 0
         if self._contradicted >= CONTRADICTED_AFTER:
             # A path earlier and as strong as the LoS explained, unexplained snapshot after
@@ -326,7 +333,9 @@ class FrontEnd:
                 self._rx_rotation = pose_rotation(fresh_pose)  # the LoS-like test's orientation
                 self._like_rows = None
                 # Candidates reachable from there (those of the prediction were pruned for it).
-                fresh = self._candidates(backend, pose_position(fresh_pose))
+                fresh = self._candidates(
+                    backend, None if independent else pose_position(fresh_pose)
+                )
                 fresh_extra = np.where(fresh.in_graph, 0.0, self.opt.predicted_landmark_cost)
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, fresh, fresh_extra)
                 if not self._earlier_than_los(alt[0], fresh, Z, anchors, usable) and np.any(
@@ -359,7 +368,9 @@ class FrontEnd:
             fresh_pose, fresh_P = self._los_pose(rows, Z)
             plausible = fresh_pose is not None and self._plausible(pred_pose, pred_P, fresh_pose)
             if fresh_pose is not None and (self._lost >= LOST_AFTER or plausible):
-                fresh = self._candidates(backend, pose_position(fresh_pose))
+                fresh = self._candidates(
+                    backend, None if independent else pose_position(fresh_pose)
+                )
                 fresh_extra = np.where(fresh.in_graph, 0.0, self.opt.predicted_landmark_cost)
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, fresh, fresh_extra)
                 # Lost, and the fix where the prediction allows: any better explanation wins.
@@ -551,7 +562,9 @@ class FrontEnd:
                 r = rows[j]
                 if not np.isfinite(Z[j, 2 if self.dim == 3 else 1]):
                     break
-                if not np.isfinite(p.aod_az_rad[r]) or not self._los_power_ok(int(r)):
+                if not np.isfinite(p.aod_az_rad[r]):
+                    break  # the earliest may be the LoS, but gives no fix without its AoD
+                if not self._los_power_ok(int(r)):
                     continue
                 if not self._los_elevation_ok(np.array([r]), np.eye(self.dim))[0]:
                     continue  # (a level receiver: the pose this gives it)

@@ -169,6 +169,8 @@ class GraphBuilder:
         self._snapshot = -1
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
         self.plane_hints: dict[int, PlaneValue] = {}
+        #: Make a snapshot's second-order rows after its first-order ones (a front end sets it).
+        self.second_order_last = False
         #: Earlier rows ``(snapshot, row)`` of a landmark a front end recognized late: their
         #: factors join once the landmark exists, for poses still in the backend's window.
         self.backfill: dict[Landmark, list[tuple[int, int]]] = {}
@@ -291,10 +293,12 @@ class GraphBuilder:
         self.plane_hints.clear()
         used, skipped = [], []
         self._los_range = self._los_ranges(rows) if self.opt.use_tdoa else {}
-        # Second-order rows last: a plane a first-order row of this snapshot creates must be in
-        # the graph before a second-order landmark through it (a front end may confirm a wall
-        # and a pair's image through it in one snapshot).
-        for r in sorted(rows, key=lambda r: int(self.assoc.order[r]) == 2):
+        # With a front end, second-order rows last: a plane a first-order row of this snapshot
+        # creates must be in the graph before a second-order landmark through it (the front end
+        # may confirm a wall and a pair's image through it in one snapshot). Given labels, rows
+        # keep their order, and such a row is skipped (the reference runs stay as measured).
+        order = sorted(rows, key=lambda r: int(self.assoc.order[r]) == 2)
+        for r in order if self.second_order_last else rows:
             lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
             if lm is None or len(lm[1]) > self.opt.max_order:
                 skipped.append(r)
