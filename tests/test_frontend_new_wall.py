@@ -42,12 +42,9 @@ SLANTED = (_n, float(_n @ np.array([4.0, 6.0])))  # a ceiling-like wall through 
 RECEIVERS = np.array([[6.0, 1.0], [7.0, 1.0], [7.0, 3.0]])
 
 
-@pytest.mark.parametrize("known", list(WALLS))
-@pytest.mark.parametrize("unknown", list(WALLS))
+@pytest.mark.parametrize(("known", "unknown"), [(a, b) for a in WALLS for b in WALLS if a != b])
 @pytest.mark.parametrize("first", [True, False])
 def test_second_wall_recovers_the_unknown_wall(known, unknown, first):
-    if known == unknown:
-        return
     f, w = WALLS[known], WALLS[unknown]
     # first: anchor → w → f → receiver, v = M_f(M_w(a)); else anchor → f → w, v = M_w(M_f(a)).
     v = _reflect(_reflect(ANCHOR, *w), *f) if first else _reflect(_reflect(ANCHOR, *f), *w)

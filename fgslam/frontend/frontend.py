@@ -52,6 +52,7 @@ from fgslam.frontend.bounces import (
 )
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
 from fgslam.frontend.tentative import Tentative, TentativeSet
+from fgslam.geometry.mirror import mirror_points
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
 from fgslam.graph.builder import GraphBuilder
@@ -684,11 +685,7 @@ class FrontEnd:
             # Second-order landmarks through the retired wall are images of a wall that is not
             # there: their rows become unassociated (they may come from a third bounce).
             dependents = [o for o in b.landmarks if len(o[1]) == 2 and face in o[1]]
-            if any(
-                min((s for s, _ in self._rows_of.get(o, [])), default=b.retired_before)
-                < b.retired_before
-                for o in dependents
-            ):
+            if self._rows_marginalized(dependents):
                 continue  # a dependent's rows are marginalized already
             keys = [b.landmarks[o].key for o in [*dependents, lm]] + [b.plane_keys[face]]
             if not backend.can_retire(keys):
@@ -740,11 +737,7 @@ class FrontEnd:
                     (fa, fb) if self._support.get(fa, 0) >= self._support.get(fb, 0) else (fb, fa)
                 )
                 through = [lm for lm in b.landmarks if drop in lm[1]]
-                if any(
-                    min((s for s, _ in self._rows_of.get(lm, [])), default=b.retired_before)
-                    < b.retired_before
-                    for lm in through
-                ):
+                if self._rows_marginalized(through):
                     continue  # rows marginalized already cannot move
                 keys = [b.landmarks[lm].key for lm in through] + [b.plane_keys[drop]]
                 if not backend.can_retire(keys):
@@ -773,6 +766,15 @@ class FrontEnd:
                 self.stats.events.append(
                     (k, f"step {k}: wall {drop} merged into wall {keep} (one plane)")
                 )
+
+    def _rows_marginalized(self, landmarks) -> bool:
+        """Has one of ``landmarks`` a row of a pose that left the window (its factors folded
+        into the window's marginal: it cannot move to another landmark)?"""
+        before = self.builder.retired_before
+        return any(
+            min((s for s, _ in self._rows_of.get(lm, [])), default=before) < before
+            for lm in landmarks
+        )
 
     def _merged(self, lm, keep: int, drop: int):
         """Landmark ``lm`` with wall ``drop`` merged into ``keep`` (``None``: twice off one
@@ -1828,11 +1830,11 @@ def _second_wall(anchor_m, plane_f, image_m, first: bool):
     off known wall ``plane_f`` and ``w``: ``w`` first (``v = M_f(M_w(a))``) or last
     (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source)."""
     nf, df = plane_normal_offset(plane_f)
-
-    def mirror(x):
-        return x - 2.0 * (nf @ x - df) * nf
-
-    a, b = (anchor_m, mirror(image_m)) if first else (mirror(anchor_m), image_m)
+    a, b = (
+        (anchor_m, mirror_points(image_m, nf, df))
+        if first
+        else (mirror_points(anchor_m, nf, df), image_m)
+    )
     if np.linalg.norm(b - a) < 1e-6:
         return None
     return bisector_plane(a, b)
