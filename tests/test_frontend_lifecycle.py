@@ -29,9 +29,12 @@ def corner_run():
 def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run) -> None:
     _, truth, p, res = corner_run
     b = res.builder
-    assert p.frontend.stats.retired >= 1 and len(b.retired) == p.frontend.stats.retired
+    # Walls retired for a corner's image (merges and re-explained second-order landmarks are
+    # retirements too, of other kinds).
+    corner = [r for r in b.retired if len(r.landmark[1]) == 1 and r.into and len(r.into[1]) == 2]
+    assert p.frontend.stats.retired >= 1 and len(corner) == p.frontend.stats.retired
     score = score_association(p.association, truth.labels, truth.planes)
-    for retirement in b.retired:
+    for retirement in corner:
         lm, into = retirement.landmark, retirement.into
         assert lm not in b.landmarks and lm[1][0] not in b.plane_keys
         assert into is not None and len(into[1]) == 2 and into in b.landmarks
@@ -53,7 +56,8 @@ def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run
 
 def test_a_retirement_is_dated_by_the_snapshot_that_retired_it(corner_run) -> None:
     _, _, p, res = corner_run
-    steps = {k for k, text in p.frontend.stats.events if "retired wall" in text}
+    kinds = ("retired wall", "merged into", "no longer explain")
+    steps = {k for k, text in p.frontend.stats.events if any(x in text for x in kinds)}
     assert {r.snapshot for r in res.builder.retired} == steps
 
 
@@ -103,7 +107,9 @@ def test_variables_in_a_windows_marginal_are_not_retired() -> None:
 def test_retired_variables_keep_only_their_tombstone_priors(corner_run) -> None:
     _, _, p, res = corner_run
     b = res.builder
-    retired_keys = {K.P(r.landmark[1][0]) for r in b.retired}
+    # The walls taken out with their landmarks (a re-explained pair keeps the wall it kept).
+    retired_keys = {K.P(f) for r in b.retired for f in r.landmark[1] if f not in b.plane_keys}
+    assert retired_keys
     factors = p.backend.isam.getFactorsUnsafe()
     for graph in (factors, p.backend.graph):
         for i in range(graph.size()):

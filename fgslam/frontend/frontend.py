@@ -50,6 +50,13 @@ from fgslam.frontend.bounces import (
     first_order_normals,
     passes,
 )
+from fgslam.frontend.pooling import (
+    fit_wall,
+    plane_distance2,
+    role_of,
+    tangent_basis,
+    wall_images,
+)
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.geometry.mirror import mirror_points
@@ -106,6 +113,9 @@ REACH_MARGIN_M = 1.0
 #: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
 #: from its second-order image (``FrontEnd._new_wall_from_image``), and between tries.
 NEW_WALL_HITS = 6
+#: Looseness of the first gate of a pooled wall's images: the seed image's covariance times this
+#: (its error moves the hypothesis, and so every image predicted from it, by about as much).
+POOL_LOOSE_FACTOR = 4.0
 #: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
@@ -115,6 +125,9 @@ LEVEL_LOS_SIGMAS = 4.0
 SAME_ORDER_M = 0.1
 #: A landmark in the graph is re-examined on its latest this many rows.
 AUDIT_ROWS = 20
+#: Probability mass inside the gate of a second-order landmark's re-examination
+#: (``FrontEnd._reexplain_second_order``).
+AUDIT_PROBABILITY = 0.99
 
 
 @dataclass(frozen=True)
@@ -172,6 +185,8 @@ class FrontEndStats:
     retired: int = 0
     #: Walls merged into another that converged to the same plane.
     merged: int = 0
+    #: Second-order landmarks whose walls stopped explaining them, their paths moved.
+    reexplained: int = 0
     #: (snapshot, text) of everything worth a line in a log.
     events: list[tuple[int, str]] = field(default_factory=list)
     #: Landmarks per snapshot: in the graph, tentative.
@@ -207,6 +222,12 @@ class FrontEnd:
         self.stats = FrontEndStats()
         self._landmark_cov: dict[int, np.ndarray] = {}
         self._plane_cov: dict[int, np.ndarray] = {}
+        #: Tangent covariance per wall made from pooled images (``_pooled_wall``'s fit), until
+        #: its first marginal.
+        self._birth_cov: dict[int, np.ndarray] = {}
+        #: Pairs of walls a second-order image told apart (``_reexplain_second_order``): never
+        #: merged back into one (the new wall's loose marginal would let them).
+        self._apart: set[frozenset] = set()
         #: Rows (snapshot, row) per landmark in the graph, indexed from builder.observations.
         self._rows_of: dict = {}
         self._obs_done = 0
@@ -260,6 +281,7 @@ class FrontEnd:
         if k % self.opt.covariance_every == 0 and self._has_aod:
             self._retire_redundant(k, backend)
             self._merge_duplicates(k, backend)
+            self._reexplain_second_order(k, backend)
         if rows.size == 0:
             self._contradicted = 0  # "snapshots running" means consecutive ones
             self._record(k)
@@ -731,7 +753,7 @@ class FrontEnd:
                     continue
                 if fa not in b.plane_keys or fb not in b.plane_keys:
                     continue
-                if not self._same_wall(fa, fb, planes):
+                if frozenset((fa, fb)) in self._apart or not self._same_wall(fa, fb, planes):
                     continue
                 keep, drop = (
                     (fa, fb) if self._support.get(fa, 0) >= self._support.get(fb, 0) else (fb, fa)
@@ -766,6 +788,98 @@ class FrontEnd:
                 self.stats.events.append(
                     (k, f"step {k}: wall {drop} merged into wall {keep} (one plane)")
                 )
+
+    def _reexplain_second_order(self, k: int, backend) -> None:
+        """The life cycle's removal of a second-order landmark its walls stop explaining: its
+        latest paths' image, from the current pose estimates (:meth:`_as_tentative`), outside
+        the gate of the image the two walls predict (their marginals carried,
+        :meth:`_double_image_cov`). Its paths are then explained anew as two bounces off one
+        of its walls and another (:meth:`_image_walls`; kept is the wall more paths support,
+        the image gives the other): they move to that pair's landmark
+        (``GraphBuilder.retire_landmark``), through a known wall if one matches within its
+        marginal (:meth:`_matching_plane`), else through a new one.
+        indoor-3d: a new wall, the pillar side, pooled at birth the first two images of the
+        cabinet front 16 cm behind it (the receivers then known to decimetres); twenty
+        snapshots on they lie 0.3 m off its prediction, and the cabinet front is found."""
+        b = self.builder
+        if b.opt.max_order < 2 or not hasattr(backend, "retire"):
+            return
+        self._index_observations()
+        planes = self._plane_values()
+        # A looser gate than the assignment's: a landmark flagged by chance is explained
+        # anew by its own walls (the wall its image gives matches the one replaced), so a
+        # false alarm costs a re-explanation, a miss leaves wrong paths in the map.
+        gate = chi2_quantile(AUDIT_PROBABILITY, self.dim)
+        for lm in [o for o in b.landmarks if len(o[1]) == 2]:
+            aid, (fa, fb) = lm
+            rows = self._rows_of.get(lm, [])
+            state = b.landmarks.get(lm)
+            if state is None or len(rows) < NEW_WALL_HITS or self._rows_marginalized([lm]):
+                continue
+            if fa not in planes or fb not in planes:
+                continue
+            t = self._as_tentative(aid, None, state.key, rows[-AUDIT_ROWS:], backend)
+            if t is None or len(t.rows) < NEW_WALL_HITS:
+                continue
+            apose = self._anchor_pose[aid]
+            v = pose_position(double_reflect_anchor(apose, planes[fa], planes[fb], self.dim))
+            e = v - t.mean_m
+            if (
+                float(e @ np.linalg.solve(t.cov + self._double_image_cov(apose, fa, fb, planes), e))
+                <= gate
+            ):
+                continue
+            # One of its two walls is wrong: the one fewer paths established (a wall hundreds
+            # of paths support is not what a few contradict). It is replaced by the wall the
+            # image gives with the other.
+            support = {g: self._support.get(g, 0) for g in lm[1]}
+            kept = max(support, key=lambda g: (support[g], g))
+            if support[fa] == support[fb]:
+                continue
+            passing = self._image_walls(t, {kept: planes[kept]})
+            if len(passing) != 1:
+                continue
+            f, first, (n, d), square = passing[0]
+            wall_cov = self._image_wall_cov(t, planes[f], f, first, square)
+            fid = self._matching_plane(n, d, wall_cov)
+            if fid == f:
+                continue
+            new = fid is None
+            if new:
+                fid = self._new_face_id()
+            into = self._image_landmark(aid, (fid, f) if first else (f, fid))
+            if into == lm:
+                continue
+            keys = [state.key] + [b.plane_keys[g] for g in lm[1] if g in b.plane_keys]
+            if not backend.can_retire(keys):
+                continue
+            if new:
+                replaced = lm[1][1] if lm[1][0] == f else lm[1][0]
+                self._apart.add(frozenset((fid, replaced)))
+                plane = make_plane(n, d, self.dim)
+                b.plane_hints[fid] = plane
+                self._batch_planes[fid] = plane
+                a = float(np.trace(wall_cov[:-1, :-1])) / (self.dim - 1)
+                self._birth_cov[fid] = np.diag([a] * (self.dim - 1) + [float(wall_cov[-1, -1])])
+            if into not in b.landmarks:
+                b.landmark_hints[into] = t.mean_m
+            moved = len(rows)
+            backend.retire(b.retire_landmark(lm, into, k))
+            self._rows_of.pop(lm, None)
+            self._landmark_cov.pop(state.key, None)
+            for g in lm[1]:
+                self._support[g] = max(self._support.get(g, 0) - moved, 0)
+            for g in into[1]:
+                self._support[g] = self._support.get(g, 0) + moved
+            planes = self._plane_values()
+            self.stats.reexplained += 1
+            self.stats.events.append(
+                (
+                    k,
+                    f"step {k}: anchor {aid}: walls {list(lm[1])} no longer explain their image; "
+                    f"it is walls {list(into[1])}" + (f" (new wall {fid})" if new else ""),
+                )
+            )
 
     def _rows_marginalized(self, landmarks) -> bool:
         """Has one of ``landmarks`` a row of a pose that left the window (its factors folded
@@ -910,10 +1024,13 @@ class FrontEnd:
                 v = backend.estimate(state.key)
                 if v is not None:
                     add(v, 2, aid, lm[1], self._landmark_cov.get(state.key, new_cov), True)
+            # Landmarks rows were handed to (a retirement's ``into``) join the graph with this
+            # snapshot: predicting them, or their other order, would make a second variable.
+            pending = set(b.landmarks) | set(b.backfill)
             pairs = []
             for fa in established:
                 for fb in established:
-                    if fa == fb or (aid, (fa, fb)) in b.landmarks:
+                    if fa == fb or (aid, (fa, fb)) in pending:
                         continue
                     hit = self._predicted_double(aid, fa, fb, planes, versions)
                     if hit is not None:
@@ -931,7 +1048,7 @@ class FrontEnd:
                 )
                 pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
             for fa, fb, va, _ in pairs:
-                if (aid, (fb, fa)) in b.landmarks:
+                if (aid, (fb, fa)) in pending:
                     # Walls at right angles: the other order's landmark is this image.
                     other = double_reflect_anchor(apose, established[fb], established[fa], dim)
                     if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
@@ -1058,6 +1175,24 @@ class FrontEnd:
             ]
             if scores[1] > scores[0]:
                 best = alt
+        elif not los_rows.any() and np.count_nonzero(best[0] >= 0) >= 2:
+            # No LoS: the pose rests on reflections alone, and a clutter path that fits an
+            # image no path has shown yet can move it (mosaic-room-2d stress seed 3, snapshot
+            # 30: one reflection and a clutter path taken for a predicted second-order image,
+            # 0.66 m off, within the loose prediction's gate). Each path explained by such an
+            # image is left out in turn, from the prediction; the best score wins (there:
+            # 16.0 against 5.0).
+            score = self._score(best, predicted, predicted_P, Z, anchors, usable, cand)
+            explained = np.flatnonzero(best[0] >= 0)
+            for i in explained[~cand.in_graph[best[0][explained]]]:
+                kept = usable.copy()
+                kept[i] = False
+                alt = self._assign_rounds(
+                    predicted, predicted_P, Z, anchors, kept, cand, extra, not_los
+                )
+                alt_score = self._score(alt, predicted, predicted_P, Z, anchors, usable, cand)
+                if alt_score > score:
+                    best, score = alt, alt_score
         return best
 
     def _heading_guess(self, pose, P, Z, anchors, cand: Candidates):
@@ -1074,6 +1209,15 @@ class FrontEnd:
         rng, az = Z[:, rng_col], Z[:, 0]
         yaw = _ypr(pose)[0]
         pos_var = float(np.trace(P[:2, :2] if self.dim == 2 else P[3:, 3:])) / self.dim
+        if self.dim == 3:
+            # A turn about the vertical leaves the paths' world elevations as they are: a pair
+            # votes only if the path's elevation is the image's (indoor-3d seed 3, snapshot 50:
+            # with the pillar side and the cabinet front mapped, pairs off in elevation
+            # outvoted the true heading).
+            el = Z[:, 1]
+            dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
+            el_world = np.arcsin(np.clip(dirs @ pose_rotation(pose).T[:, 2], -1.0, 1.0))
+            tilt_var = float(P[0, 0] + P[1, 1])
         offsets = []
         for j in range(len(cand)):
             d = cand.position_m[j] - x
@@ -1084,6 +1228,10 @@ class FrontEnd:
             tol = 3.0 * np.sqrt(self.builder.sigma_range**2 + pos_var + cand_var / self.dim)
             ok = (anchors == cand.anchor[j]) & np.isfinite(rng) & np.isfinite(az)
             ok &= np.abs(rng - r_c) <= tol
+            if self.dim == 3:
+                el_c = float(np.arcsin(np.clip(d[2] / max(r_c, 1e-9), -1.0, 1.0)))
+                el_var = self.builder.sigma_aoa**2 + tilt_var + (pos_var + cand_var / 3) / r_c**2
+                ok &= np.abs(el_world - el_c) <= 3.0 * np.sqrt(el_var)
             bearing = float(np.arctan2(d[1], d[0]))
             offsets.extend(wrap_angle(bearing - az[ok] - yaw).tolist())
         if len(offsets) < HEADING_VOTES:
@@ -1405,6 +1553,7 @@ class FrontEnd:
         confirmed.sort(key=lambda t: float(np.linalg.norm(t.mean_m - self._anchor_m[t.anchor_id])))
         for t in confirmed:
             self._confirm(k, t)
+        self._pool_walls(k)
 
     def _departure(self, anchor_id: int, r: int) -> np.ndarray:
         """World-frame departure direction ``[D]`` of a path from its AoD (NaN without one)."""
@@ -1494,6 +1643,8 @@ class FrontEnd:
         """A wall's tangent covariance: its marginal when refreshed, else a default."""
         key = self.builder.plane_keys.get(fid)
         cov = self._plane_cov.get(key) if key is not None else None
+        if cov is None:
+            cov = self._birth_cov.get(fid)
         return cov if cov is not None else self._default_plane_cov()
 
     def _double_model(self, apose, pa, pb, fa: int, fb: int):
@@ -1661,34 +1812,12 @@ class FrontEnd:
             for f, v in self._plane_values().items()
             if self._support.get(f, 0) >= self.opt.establish_hits
         }
-        if not planes:
-            return False
-        anchor = self._anchor_m[t.anchor_id]
-        last = slice(-AUDIT_ROWS, None)
-        receivers = np.stack(t.receivers_m[last])
-        deps = np.stack(t.departures[last])
-        var = np.array(t.receiver_var_m2[last])
-        passing = []
-        for f, value in planes.items():
-            for first in (True, False):
-                w = _second_wall(anchor, value, t.mean_m, first)
-                if w is None or self._degenerate(make_plane(*w, self.dim), value):
-                    continue
-                walls = (
-                    [w, plane_normal_offset(value)] if first else [plane_normal_offset(value), w]
-                )
-                if not _two_bounces_valid(anchor, walls, t.mean_m, receivers):
-                    continue
-                model, cov = self._new_wall_model(anchor, value, f, t, first)
-                chi, dof = departure_chi2_of(
-                    deps, receivers, var, model, cov, self.builder.sigma_aod
-                )
-                if dof and passes(chi, dof, self.opt.gate_probability):
-                    passing.append((f, first, w))
+        passing = self._image_walls(t, planes)
         if len(passing) != 1:
             return False
-        f, first, (n_new, d_new) = passing[0]
-        fid = self._matching_plane(n_new, d_new)
+        f, first, (n_new, d_new), square = passing[0]
+        wall_cov = self._image_wall_cov(t, planes[f], f, first, square)
+        fid = self._matching_plane(n_new, d_new, wall_cov)
         new = fid is None
         if new:
             fid = self._new_face_id()
@@ -1709,10 +1838,281 @@ class FrontEnd:
         self._adopt(k, t, lm)
         return True
 
-    def _new_wall_model(self, anchor, plane_f, f: int, t: Tentative, first: bool):
+    def _pool_walls(self, k: int) -> None:
+        """Life cycle: a wall that no image confirms alone, confirmed by several (indoor-3d's
+        pillar side: two first-order paths, then two second-order pairs of two and three
+        snapshots). Each tentative seen now in two snapshots or more seeds hypotheses for a
+        new wall ``w`` — the bisector of anchor and image, or the wall that makes it two
+        bounces off an established wall (``_second_wall``) — and every hypothesis predicts all
+        of ``w``'s images (``pooling.wall_images``). The tentatives of the same anchor that lie
+        there are fitted to one plane (``pooling.fit_wall``, the known walls' marginals carried
+        into the images) and kept if the fit's χ² passes; ``NEW_WALL_HITS`` snapshots of paths
+        between them, each tentative's departures those of its bounces and its receivers where
+        its bounces reach, and a plane that is not one already mapped (``_matching_plane``) make
+        it a wall, every member the landmark of its image."""
+        if self.builder.opt.max_order < 2 or not self._has_aod:
+            return
+        planes = {
+            f: v
+            for f, v in self._plane_values().items()
+            if self._support.get(f, 0) >= self.opt.establish_hits
+        }
+        if not planes:
+            return
+        for aid in sorted({t.anchor_id for t in self.tentatives.items}):
+            mine = [t for t in self.tentatives.items if t.anchor_id == aid]
+            if len(mine) < 2 or sum(t.hits for t in mine) < NEW_WALL_HITS:
+                continue
+            seeds = sorted(
+                (t for t in mine if t.last_seen == k and t.hits >= 2), key=lambda t: -t.hits
+            )
+            for seed in seeds:
+                if any(seed is t for t in self.tentatives.items):
+                    self._pooled_wall(k, aid, seed, planes)
+
+    def _pooled_wall(self, k: int, aid: int, seed: Tentative, planes: dict) -> bool:
+        """:meth:`_pool_walls` for one seed; returns whether a wall was made."""
+        anchor = self._anchor_m[aid]
+        fids = sorted(planes)
+        known = [plane_normal_offset(planes[f]) for f in fids]
+        mine = [t for t in self.tentatives.items if t.anchor_id == aid]
+        means = np.stack([t.mean_m for t in mine])
+        covs = np.stack([t.cov for t in mine])
+        loose = np.linalg.inv(
+            covs + POOL_LOOSE_FACTOR * seed.cov[None] + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
+        )
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
+        hypotheses = []
+        if self._single_bounce_consistent(seed):
+            hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
+        for j, f in enumerate(fids):
+            for first in (True, False):
+                w = _second_wall(anchor, planes[f], seed.mean_m, first)
+                if w is None or self._degenerate(make_plane(*w, self.dim), planes[f]):
+                    continue
+                hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
+        found = []
+        for n0, d0, seed_row in hypotheses:
+            images = wall_images(anchor, n0, d0, known)  # [R, D]
+            e = images[None, :, :] - means[:, None, :]  # [T, R, D]
+            d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
+            members = []
+            for i, t in enumerate(mine):
+                row = seed_row if t is seed else int(np.argmin(d2[i]))
+                if t is seed or d2[i, row] <= gate:
+                    members.append((row, t))
+            result = self._fit_pool(anchor, n0, d0, known, fids, planes, members, seed)
+            if result is not None:
+                found.append(result)
+        if not found:
+            return False
+        found.sort(key=lambda r: -r[0])
+        hits, n, d, cov, members = found[0]
+        for other in found[1:]:
+            if other[0] == hits and plane_distance2(n, d, cov, other[1], other[2], other[3]) > gate:
+                return False  # two walls explain the images equally well
+        if self._matching_plane(n, d, cov) is not None:
+            return False  # a wall mapped already
+        fid = self._new_face_id()
+        plane = make_plane(n, d, self.dim)
+        self._batch_planes[fid] = plane
+        self.builder.plane_hints[fid] = plane
+        # The fit's covariance (normal isotropic in the tangent: the bases differ) gates the
+        # wall's images until its marginal: the default's 3° would let the cabinet front's
+        # images, 0.3 m from the pillar side's, join it.
+        a = float(np.trace(cov[:-1, :-1])) / (self.dim - 1)
+        self._birth_cov[fid] = np.diag([a] * (self.dim - 1) + [float(cov[-1, -1])])
+        self.stats.events.append(
+            (k, f"step {k}: new wall {fid} from {len(members)} images of anchor {aid}")
+        )
+        for row, t in members:
+            role = role_of(row)
+            if role is None:
+                lm = (aid, (fid,))
+            else:
+                f = fids[role[0]]
+                lm = self._second_order_landmark(aid, (fid, f) if role[1] else (f, fid))
+            self.tentatives.items = [o for o in self.tentatives.items if o is not t]
+            if lm is None:
+                continue
+            self.stats.confirmed += 1
+            self.builder.landmark_hints[lm] = t.mean_m
+            self._adopt(k, t, lm)
+        return True
+
+    def _fit_pool(self, anchor, n0, d0, known, fids, planes, members, seed):
+        """Fit ``members`` ``[(row of wall_images, tentative)]`` to one wall from ``(n0, d0)``,
+        dropping the worst-fitting non-seed member while the χ² fails; then each member's own
+        tests. Returns ``(hits, n, d, tangent covariance, members)`` or ``None``."""
+        members = list(members)
+        while len(members) >= 2 and sum(t.hits for _, t in members) >= NEW_WALL_HITS:
+            covs = [
+                self._pool_image_cov(anchor, n0, d0, row, t, fids, planes) for row, t in members
+            ]
+            n, d, chi, cov = fit_wall(
+                anchor,
+                n0,
+                d0,
+                known,
+                [(row, t.mean_m, c) for (row, t), c in zip(members, covs, strict=True)],
+            )
+            dof = self.dim * (len(members) - 1)
+            if chi <= chi2_quantile(self.opt.gate_probability, dof):
+                kept = [
+                    (row, t)
+                    for row, t in members
+                    if self._pool_member_ok(anchor, n, d, row, t, fids, planes)
+                ]
+                if len(kept) == len(members):
+                    return sum(t.hits for _, t in members), n, d, cov, members
+                if not any(t is seed for _, t in kept):
+                    return None
+                members = kept
+                continue
+            images = wall_images(anchor, n, d, known)
+            worst, worst_d2 = None, -1.0
+            for i, ((row, t), c) in enumerate(zip(members, covs, strict=True)):
+                e = images[row] - t.mean_m
+                d2 = float(e @ np.linalg.solve(c, e))
+                if t is not seed and d2 > worst_d2:
+                    worst, worst_d2 = i, d2
+            if worst is None:
+                return None
+            members.pop(worst)
+        return None
+
+    def _pool_image_cov(self, anchor, n, d, row: int, t: Tentative, fids, planes) -> np.ndarray:
+        """Covariance ``[D, D]`` of a pooled member's image about wall ``(n, d)``'s
+        prediction: the tentative's own, plus for a second-order image the known wall's
+        marginal carried through the reflections (finite differences) and the image floor."""
+        role = role_of(row)
+        if role is None:
+            return t.cov
+        j, _ = role
+        f = fids[j]
+        value = planes[f]
+        cov_f = self._plane_tangent_cov(f)
+        m = cov_f.shape[0]
+        base = wall_images(anchor, n, d, [plane_normal_offset(value)])[1 + (row - 1) % 2]
+        J = np.empty((self.dim, m))
+        for i in range(m):
+            h = np.zeros(m)
+            h[i] = 1e-6
+            moved = plane_normal_offset(_retract_plane(value, h))
+            J[:, i] = (wall_images(anchor, n, d, [moved])[1 + (row - 1) % 2] - base) / 1e-6
+        return t.cov + J @ cov_f @ J.T + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
+
+    def _pool_member_ok(self, anchor, n, d, row: int, t: Tentative, fids, planes) -> bool:
+        """A pooled member's own tests with the fitted wall ``(n, d)``: a first-order image's
+        receivers in front of the wall and its departures one bounce's; a second-order image's
+        bounces reaching its receivers (which also tells ``w`` from its mirror across ``f``)
+        and its departures those of the two bounces."""
+        receivers = np.stack(t.receivers_m[-AUDIT_ROWS:])
+        role = role_of(row)
+        if role is None:
+            side = float(anchor @ n - d)
+            return bool(np.all(np.sign(side) * (receivers @ n - d) > 0.0)) and (
+                self._single_bounce_consistent(t)
+            )
+        j, w_first = role
+        f = fids[j]
+        nf = plane_normal_offset(planes[f])
+        walls = [(n, d), nf] if w_first else [nf, (n, d)]
+        if not _two_bounces_valid(anchor, walls, t.mean_m, receivers):
+            return False
+        model, cov = self._new_wall_model(anchor, planes[f], f, t, w_first)
+        chi, dof = departure_chi2_of(
+            np.stack(t.departures[-AUDIT_ROWS:]),
+            receivers,
+            np.array(t.receiver_var_m2[-AUDIT_ROWS:]),
+            model,
+            cov,
+            self.builder.sigma_aod,
+        )
+        return not dof or passes(chi, dof, self.opt.gate_probability)
+
+    def _image_walls(self, t: Tentative, planes: dict) -> list[tuple[int, bool, tuple, bool]]:
+        """The hypotheses of :meth:`_new_wall_from_image` that pass: ``(f, w first, (n, d),
+        at a right angle to f)``
+        per wall ``f`` of ``planes`` and order for which the image ``t`` is two bounces off ``f``
+        and the wall ``(n, d)`` — the receivers where those bounces reach, the departures
+        theirs (on the latest ``AUDIT_ROWS`` paths). Walls at right angles give one image in
+        either order (one hypothesis): each path may then have bounced in either
+        (:func:`_orders_of_rows`)."""
+        if not planes:
+            return []
+        anchor = self._anchor_m[t.anchor_id]
+        last = slice(-AUDIT_ROWS, None)
+        receivers = np.stack(t.receivers_m[last])
+        deps = np.stack(t.departures[last])
+        var = np.array(t.receiver_var_m2[last])
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
+        right = np.sin(np.radians(self.opt.plane_match_deg))
+        passing = []
+        for f, value in planes.items():
+            wf = plane_normal_offset(value)
+            for first in (True, False):
+                w = _second_wall(anchor, value, t.mean_m, first)
+                if w is None or self._degenerate(make_plane(*w, self.dim), value):
+                    continue
+                # Within plane_match_deg of a right angle to f, also as at a right angle: one
+                # image for both orders then (a tilted estimate splits it 0.3 m at 10 m).
+                found, same = None, False
+                for square in (False, True)[: 1 + int(abs(w[0] @ wf[0]) < right)]:
+                    w = _second_wall(anchor, value, t.mean_m, first, square)
+                    groups, either = _orders_of_rows(
+                        anchor, w, wf, first, t.mean_m, receivers, t.cov, gate
+                    )
+                    chi, dof = 0.0, 0
+                    for order, sel in groups:
+                        model, cov = self._new_wall_model(anchor, value, f, t, order, square)
+                        c, n = departure_chi2_of(
+                            deps[sel], receivers[sel], var[sel], model, cov, self.builder.sigma_aod
+                        )
+                        chi, dof = chi + c, dof + n
+                    ok = bool(groups and dof and passes(chi, dof, self.opt.gate_probability))
+                    if ok:
+                        found = (f, first, w, square)
+                    same |= either and (ok or not square)
+                if found is not None:
+                    passing.append(found)
+                if same:
+                    break  # the other order is the same hypothesis
+        return passing
+
+    def _image_wall_cov(
+        self, t: Tentative, plane_f, f: int, first: bool, square: bool = False
+    ) -> np.ndarray:
+        """Tangent covariance ``[D, D]`` (normal angles [rad²], offset [m²]) of the wall
+        :func:`_second_wall` gives from image ``t`` and known wall ``f``: the image's fused
+        covariance and ``f``'s marginal carried through by finite differences."""
+        anchor = self._anchor_m[t.anchor_id]
+        _, cov = self._new_wall_model(anchor, plane_f, f, t, first, square)
+        n0, d0 = _second_wall(anchor, plane_f, t.mean_m, first, square)
+        B = tangent_basis(n0)
+        m = cov.shape[0]
+        J = np.empty((self.dim, m))
+        for i in range(m):
+            h = np.zeros(m)
+            h[i] = 1e-6
+            qf = _retract_plane(plane_f, h[: m - self.dim])
+            w = _second_wall(anchor, qf, t.mean_m + h[m - self.dim :], first, square)
+            if w is None:
+                return np.full((self.dim, self.dim), np.inf)
+            n, d = w
+            if n @ n0 < 0:
+                n, d = -n, -d
+            J[:-1, i] = B.T @ (n - n0) / 1e-6
+            J[-1, i] = (d - d0) / 1e-6
+        return J @ cov @ J.T
+
+    def _new_wall_model(
+        self, anchor, plane_f, f: int, t: Tentative, first: bool, square: bool = False
+    ):
         """:meth:`_new_wall_from_image`'s hypothesis as a function of a perturbation
         ``[δf, δv]`` of the known wall's tangent and of the image, and that perturbation's
-        covariance (the wall's marginal, the image's fused covariance)."""
+        covariance (the wall's marginal, the image's fused covariance); ``square``: the new
+        wall at a right angle to ``f`` (:func:`_second_wall`)."""
         cov_f = self._plane_tangent_cov(f)
         m = cov_f.shape[0]
 
@@ -1720,7 +2120,7 @@ class FrontEnd:
             qf = _retract_plane(plane_f, delta[:m])
             v = t.mean_m + delta[m:]
             nf = plane_normal_offset(qf)[0]
-            nw = _second_wall(anchor, qf, v, first)[0]
+            nw = _second_wall(anchor, qf, v, first, square)[0]
             return v, np.stack([nw, nf] if first else [nf, nw])
 
         cov = np.zeros((m + self.dim, m + self.dim))
@@ -1728,13 +2128,22 @@ class FrontEnd:
         cov[m:, m:] = t.cov
         return model, cov
 
-    def _matching_plane(self, n: np.ndarray, d: float) -> int | None:
+    def _matching_plane(self, n: np.ndarray, d: float, cov: np.ndarray | None = None) -> int | None:
+        """The known wall ``(n, d)`` is: within ``plane_match_deg`` / ``plane_match_m`` of it
+        (the nearest such), and — given the new wall's tangent covariance ``cov`` — within the
+        gate of both covariances (``pooling.plane_distance2``): thresholds alone take
+        indoor-3d's pillar side for the cabinet front 16 cm behind it."""
         best, best_err = None, np.inf
+        gate = chi2_quantile(self.opt.gate_probability, 2)
         for fid, value in self._plane_values().items():
             m, e = plane_normal_offset(value)
             if m @ n < 0:
                 m, e = -m, -e
             ang = float(np.degrees(np.arccos(np.clip(m @ n, -1.0, 1.0))))
+            if cov is not None and not (
+                plane_distance2(n, d, cov, m, e, self._plane_tangent_cov(fid)) <= gate
+            ):
+                continue
             if ang <= self.opt.plane_match_deg and abs(e - d) <= self.opt.plane_match_m:
                 err = ang / self.opt.plane_match_deg + abs(e - d) / self.opt.plane_match_m
                 if err < best_err:
@@ -1803,6 +2212,34 @@ def _two_bounces_valid(anchor_m, walls, image_m, receivers_m, margin_m: float = 
     )
 
 
+def _orders_of_rows(anchor_m, w, wf, first: bool, image_m, receivers_m, image_cov, gate: float):
+    """Which paths, from receivers ``[R, D]``, bounced off new wall ``w`` and known wall
+    ``wf`` (``(n, d)`` each) in which order, for image ``image_m`` (covariance ``image_cov``
+    ``[D, D]``): ``([(w first, row mask)], either)``. All in the given order if its bounces
+    reach every receiver; else, if both orders give one image (within ``gate``, χ²; walls at
+    right angles, ``either`` True), each receiver in the order that reaches it;
+    ``[]`` when some receiver is reached by neither."""
+    R = len(receivers_m)
+    walls = [w, wf] if first else [wf, w]
+    n_w, d_w = w
+    w_then_f = mirror_points(mirror_points(anchor_m, n_w, d_w), *wf)
+    f_then_w = mirror_points(mirror_points(anchor_m, *wf), n_w, d_w)
+    e = w_then_f - f_then_w
+    either = bool(e @ np.linalg.solve(image_cov, e) <= gate)
+    if _two_bounces_valid(anchor_m, walls, image_m, receivers_m):
+        return [(first, np.ones(R, bool))], either
+    if not either:
+        return [], False
+    ok = np.array([_two_bounces_valid(anchor_m, walls, image_m, x[None]) for x in receivers_m])
+    back = np.array(
+        [_two_bounces_valid(anchor_m, walls[::-1], image_m, x[None]) for x in receivers_m]
+    )
+    if not np.all(ok | back):
+        return [], True
+    groups = [(first, ok), (not first, ~ok)]
+    return [(o, sel) for o, sel in groups if sel.any()], True
+
+
 def _two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m: float):
     """Per pair of walls (first ``n1 [K, D]``, ``d1 [K]``, last ``n2``, ``d2``; second-order
     images ``images_m [K, D]``), do its paths reach every receiver ``[R, D]``: each receiver
@@ -1825,10 +2262,12 @@ def _two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m
     return across & np.all(front > -margin_m, axis=1)
 
 
-def _second_wall(anchor_m, plane_f, image_m, first: bool):
+def _second_wall(anchor_m, plane_f, image_m, first: bool, square: bool = False):
     """``(n, d)`` of the wall ``w`` that makes ``image_m`` the second-order image of the anchor
     off known wall ``plane_f`` and ``w``: ``w`` first (``v = M_f(M_w(a))``) or last
-    (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source)."""
+    (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source).
+    ``square``: ``w`` at a right angle to ``f`` (its normal made perpendicular to ``f``'s, the
+    offset that of the bisector's midpoint)."""
     nf, df = plane_normal_offset(plane_f)
     a, b = (
         (anchor_m, mirror_points(image_m, nf, df))
@@ -1837,7 +2276,14 @@ def _second_wall(anchor_m, plane_f, image_m, first: bool):
     )
     if np.linalg.norm(b - a) < 1e-6:
         return None
-    return bisector_plane(a, b)
+    n, d = bisector_plane(a, b)
+    if square:
+        m = n - (n @ nf) * nf
+        if np.linalg.norm(m) < 1e-9:
+            return None
+        n = m / np.linalg.norm(m)
+        d = float(n @ (a + b) / 2.0)
+    return n, d
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

@@ -1,0 +1,123 @@
+"""One wall from several images: evidence pooled across tentatives.
+
+A small face — indoor-3d's pillar side, 0.3 m wide — shows in two or three first-order paths a
+run and in a dozen second-order ones spread over several pairs of walls, none of them seen often
+enough to be confirmed on its own. Every image of the anchor off the unknown wall ``w`` is a
+known function of ``w`` and of the walls already mapped:
+
+- first order: ``M_w(a)`` (thesis eq. 3.41 read backwards: ``w`` the bisector of ``a`` and it);
+- second order, ``w`` first: ``M_f(M_w(a))``; ``f`` first: ``M_w(M_f(a))`` (eq. 4.8 twice).
+
+So one hypothesis for ``w`` (from any one image, :func:`wall_images`) predicts where all the
+others must be. The images that agree are fitted together (Gauss–Newton over the plane,
+:func:`fit_wall`) and the fit is tested by its χ²: images that fit one plane within their
+noise are that plane's, and their paths together may confirm it.
+
+Planes are ``(n [D], d)`` with unit ``n`` and ``n·x = d`` (the project's convention).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgslam.geometry.mirror import mirror_points
+
+#: Gauss–Newton iterations of :func:`fit_wall`, and the finite-difference step of its Jacobian.
+FIT_ITERATIONS = 5
+FIT_STEP = 1e-6
+
+
+def wall_images(anchor_m: np.ndarray, n: np.ndarray, d: float, known: list) -> np.ndarray:
+    """The anchor's images ``[1 + 2F, D]`` off wall ``(n, d)``, given the known walls
+    ``known = [(n_f, d_f), …]`` (``F`` of them): row 0 the first-order image ``M_w(a)``, row
+    ``1 + 2j`` the second-order image off ``w`` then ``f_j``, row ``2 + 2j`` off ``f_j`` then
+    ``w``."""
+    a = np.asarray(anchor_m, float)
+    first = mirror_points(a, n, d)
+    out = [first]
+    for nf, df in known:
+        out.append(mirror_points(first, nf, df))
+        out.append(mirror_points(mirror_points(a, nf, df), n, d))
+    return np.array(out)
+
+
+def role_of(index: int) -> tuple[int, bool] | None:
+    """What row ``index`` of :func:`wall_images` is: ``None`` for the first-order image, else
+    ``(j, w_first)``: second order with known wall ``j``, ``w`` the first bounce or not."""
+    if index == 0:
+        return None
+    return (index - 1) // 2, (index - 1) % 2 == 0
+
+
+def perturb_plane(n: np.ndarray, d: float, delta: np.ndarray) -> tuple[np.ndarray, float]:
+    """Plane ``(n, d)`` moved by ``delta [D]``: the normal turned by ``delta[:-1]`` [rad] along
+    an orthonormal basis of its tangent, the offset by ``delta[-1]`` [m]."""
+    B = tangent_basis(n)
+    m = n + B @ np.asarray(delta[:-1], float)
+    return m / np.linalg.norm(m), float(d + delta[-1])
+
+
+def tangent_basis(n: np.ndarray) -> np.ndarray:
+    """An orthonormal basis ``[D, D-1]`` of the directions perpendicular to unit ``n``."""
+    n = np.asarray(n, float)
+    if n.shape[0] == 2:
+        return np.array([[-n[1]], [n[0]]])
+    helper = np.eye(3)[int(np.argmin(np.abs(n)))]
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    return np.stack([u, np.cross(n, u)], axis=1)
+
+
+def fit_wall(
+    anchor_m: np.ndarray,
+    n0: np.ndarray,
+    d0: float,
+    known: list,
+    members: list[tuple[int, np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, float, float, np.ndarray]:
+    """The wall that best explains ``members = [(row of wall_images, image [D], its
+    covariance [D, D]), …]`` from the start ``(n0, d0)``: Gauss–Newton on the whitened image
+    residuals. Returns ``(n, d, χ², covariance [D, D] of the plane's tangent)``; the χ² has
+    ``len(members)·D − D`` degrees of freedom."""
+    n, d = np.asarray(n0, float), float(d0)
+    dim = n.shape[0]
+    idx = np.array([m[0] for m in members])
+    means = np.array([m[1] for m in members])
+    whiten = np.array([np.linalg.cholesky(np.linalg.inv(m[2])).T for m in members])
+
+    def residuals(n_, d_):
+        pred = wall_images(anchor_m, n_, d_, known)[idx]
+        return np.einsum("kij,kj->ki", whiten, pred - means).ravel()
+
+    cov = np.eye(dim)
+    for _ in range(FIT_ITERATIONS):
+        r0 = residuals(n, d)
+        J = np.empty((r0.size, dim))
+        for j in range(dim):
+            h = np.zeros(dim)
+            h[j] = FIT_STEP
+            J[:, j] = (residuals(*perturb_plane(n, d, h)) - r0) / FIT_STEP
+        info = J.T @ J
+        if np.linalg.cond(info) > 1e12:
+            return n, d, np.inf, np.full((dim, dim), np.inf)
+        cov = np.linalg.inv(info)
+        step = -cov @ J.T @ r0
+        n, d = perturb_plane(n, d, step)
+        if np.linalg.norm(step) < 1e-9:
+            break
+    r = residuals(n, d)
+    return n, d, float(r @ r), cov
+
+
+def plane_distance2(
+    n_a: np.ndarray, d_a: float, cov_a: np.ndarray, n_b: np.ndarray, d_b: float, cov_b: np.ndarray
+) -> float:
+    """Squared Mahalanobis distance between two planes with tangent covariances ``[D, D]``
+    (normal angles [rad²] first, offset [m²] last): the angle between the normals and the
+    offsets' difference, each against the sum of both planes' variances."""
+    if n_a @ n_b < 0:
+        n_b, d_b = -n_b, -d_b
+    angle = float(np.arccos(np.clip(n_a @ n_b, -1.0, 1.0)))
+    var_angle = float(np.trace(cov_a[:-1, :-1]) + np.trace(cov_b[:-1, :-1]))
+    var_offset = float(cov_a[-1, -1] + cov_b[-1, -1])
+    return angle**2 / var_angle + (d_a - d_b) ** 2 / var_offset
