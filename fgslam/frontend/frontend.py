@@ -228,6 +228,8 @@ class FrontEnd:
         #: Pairs of walls a second-order image told apart (``_reexplain_second_order``): never
         #: merged back into one (the new wall's loose marginal would let them).
         self._apart: set[frozenset] = set()
+        #: Rows per second-order landmark when it was last re-examined.
+        self._audited: dict = {}
         #: Rows (snapshot, row) per landmark in the graph, indexed from builder.observations.
         self._rows_of: dict = {}
         self._obs_done = 0
@@ -505,8 +507,9 @@ class FrontEnd:
         with its LoS missed (P_d) the earliest path is a reflection that puts it in a wall's
         mirror world. Each of the ``INDEPENDENT_PATHS`` earliest paths with AoD and ToA of each
         anchor is tried as the LoS, and, off each known wall, as that wall's first-order path
-        (the receiver then mirrored back across the wall); the hypothesis whose pose explains
-        the most paths (one assignment each) wins. None without any such path."""
+        (the receiver then mirrored back across the wall); of the hypotheses whose pose explains
+        the most paths (one assignment each; one fewer counts too), the best scored after
+        refining wins. None without any such path or any path explained."""
         p = self.data.paths
         rng_col = 1 if self.dim == 2 else 2
         planes = self._plane_values()
@@ -542,14 +545,30 @@ class FrontEnd:
             P[2, 2] = 0.5**2
         else:
             P[:3, :3] = np.eye(3) * 0.5**2
-        best, best_n = None, 0
+        counts = []
         for pose in hypotheses:
             self._rx_rotation = pose_rotation(pose)
             self._like_rows = None  # the LoS-like test depends on the orientation
-            n = int(np.sum(self._assign(pose, P, Z, anchors, usable, cand, extra) >= 0))
-            if n > best_n:
-                best, best_n = pose, n
-        return (best, P) if best is not None else None
+            counts.append(int(np.sum(self._assign(pose, P, Z, anchors, usable, cand, extra) >= 0)))
+        most = max(counts)
+        if most == 0:
+            return None
+        # Hypotheses that explain as many paths (within one) are told apart by how well: each
+        # refined from its assignment and scored (thesis-room-2d seed 1, snapshot 53: the
+        # mirror world across the wall 0.2 m behind the anchor explains all nine paths at the
+        # hypotheses' 0.3 m, as the true pose does, and came first).
+        best, best_score = None, -np.inf
+        for pose, n in zip(hypotheses, counts, strict=True):
+            if n < most - 1:
+                continue
+            self._rx_rotation = pose_rotation(pose)
+            self._like_rows = None
+            choice = self._assign(pose, P, Z, anchors, usable, cand, extra)
+            fixed, fixed_P = self._refine_pose(pose, P, Z, choice, cand)
+            score = self._score((choice, fixed, fixed_P), fixed, fixed_P, Z, anchors, usable, cand)
+            if score > best_score:
+                best, best_score = pose, score
+        return best, P
 
     def _first_pose(self, rows: np.ndarray, Z: np.ndarray):
         """The first snapshot: the LoS fix (:meth:`_los_pose`), unless the data states where the
@@ -816,8 +835,9 @@ class FrontEnd:
             state = b.landmarks.get(lm)
             if state is None or len(rows) < NEW_WALL_HITS or self._rows_marginalized([lm]):
                 continue
-            if fa not in planes or fb not in planes:
-                continue
+            if fa not in planes or fb not in planes or self._audited.get(lm) == len(rows):
+                continue  # (re-examined when it has new paths)
+            self._audited[lm] = len(rows)
             t = self._as_tentative(aid, None, state.key, rows[-AUDIT_ROWS:], backend)
             if t is None or len(t.rows) < NEW_WALL_HITS:
                 continue
@@ -940,36 +960,44 @@ class FrontEnd:
         paths' image with a marginal of centimetres (indoor-3d seed 10: 0.27 m, σ 2 cm)."""
         p = self.data.paths
         rng_col = 1 if self.dim == 2 else 2
-        t = None
+        kept, xs = [], []
         for s, r in rows:
             x = backend.estimate(K.X(s))
-            if x is None:
-                continue
-            z = path_measurements(p, np.array([r]), self.dim)[0]
-            az = p.aoa_az_rad[r]
-            el = p.aoa_el_rad[r] if self.dim == 3 else 0.0
-            if not (np.isfinite(z[rng_col]) and np.isfinite(az) and np.isfinite(el)):
-                continue
-            u = pose_rotation(x) @ direction_from_angles(az, el, self.dim)
-            rng = float(z[rng_col])
-            across = np.eye(self.dim) - np.outer(u, u)
-            cov = (
-                self.builder.sigma_range**2 * np.outer(u, u)
-                + (rng * self.builder.sigma_aoa) ** 2 * across
-                + np.eye(self.dim) * self.opt.audit_receiver_std_m**2
-            )
-            info = np.linalg.inv(cov)
-            point = pose_position(x) + rng * u
-            if t is None:
-                t = Tentative(aid, point, info, -1)
-            else:
-                total = t.info + info
-                t.mean_m = np.linalg.solve(total, t.info @ t.mean_m + info @ point)
-                t.info = total
-            t.rows.append((s, r))
-            t.receivers_m.append(pose_position(x))
-            t.departures.append(self._departure(aid, r))
-            t.receiver_var_m2.append(self.opt.audit_receiver_std_m**2)
+            if x is not None:
+                kept.append((s, r))
+                xs.append(x)
+        if not kept:
+            return None
+        r_idx = np.array([r for _, r in kept])
+        z = path_measurements(p, r_idx, self.dim)
+        az = p.aoa_az_rad[r_idx]
+        el = p.aoa_el_rad[r_idx] if self.dim == 3 else np.zeros(len(r_idx))
+        ok = np.isfinite(z[:, rng_col]) & np.isfinite(az) & np.isfinite(el)
+        if not ok.any():
+            return None
+        kept = [kr for kr, o in zip(kept, ok, strict=True) if o]
+        xs = [x for x, o in zip(xs, ok, strict=True) if o]
+        rng = z[ok, rng_col]
+        d_body = np.stack(
+            [direction_from_angles(a, e, self.dim) for a, e in zip(az[ok], el[ok], strict=True)]
+        )
+        u = np.einsum("kij,kj->ki", np.stack([pose_rotation(x) for x in xs]), d_body)
+        pos = np.stack([pose_position(x) for x in xs])
+        across = np.eye(self.dim)[None] - np.einsum("ki,kj->kij", u, u)
+        cov = (
+            self.builder.sigma_range**2 * np.einsum("ki,kj->kij", u, u)
+            + (rng * self.builder.sigma_aoa)[:, None, None] ** 2 * across
+            + np.eye(self.dim)[None] * self.opt.audit_receiver_std_m**2
+        )
+        info = np.linalg.inv(cov)
+        points = pos + rng[:, None] * u
+        total = info.sum(axis=0)
+        mean = np.linalg.solve(total, np.einsum("kij,kj->i", info, points))
+        t = Tentative(aid, mean, total, -1)
+        t.rows = list(kept)
+        t.receivers_m = list(pos)
+        t.departures = [self._departure(aid, r) for _, r in kept]
+        t.receiver_var_m2 = [self.opt.audit_receiver_std_m**2] * len(kept)
         return t
 
     def _candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
@@ -1159,6 +1187,22 @@ class FrontEnd:
                 not_los = los >= 0
         best = self._assign_rounds(pose, P, Z, anchors, usable, cand, extra, not_los)
         los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
+        closer = self._closer_los(predicted, predicted_P, Z, anchors, usable, cand, los_rows)
+        if closer is not None:
+            # A strong path nearer the LoS prediction than the earliest one taken for the LoS
+            # (mosaic-room-2d stress seed 6, snapshot 4: a clutter path 1 m short of the LoS,
+            # 49° off in AoA, took it with the heading loosened, 1.1 m off): that hypothesis
+            # too, from the prediction; the better score wins.
+            alt = self._assign_rounds(
+                predicted, predicted_P, Z, anchors, usable, cand, extra, not_los, closer
+            )
+            scores = [
+                self._score(h, predicted, predicted_P, Z, anchors, usable, cand)
+                for h in (best, alt)
+            ]
+            if scores[1] > scores[0]:
+                best = alt
+                los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
         far = chi2_quantile(FAR_PROBABILITY, self.dim)
         if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far:
             # The LoS moved the receiver far within the prediction's gate: with the LoS missed
@@ -1252,11 +1296,11 @@ class FrontEnd:
         ypr[0] += delta
         return make_pose(x, ypr, self.dim)
 
-    def _assign_rounds(self, pose, P, Z, anchors, usable, cand, extra, not_los):
+    def _assign_rounds(self, pose, P, Z, anchors, usable, cand, extra, not_los, los_like=None):
         """``rounds`` times: assign, then re-estimate the pose from the assigned paths."""
         choice = np.full(len(Z), -1)
         for _ in range(max(1, self.opt.rounds)):
-            choice = self._assign(pose, P, Z, anchors, usable, cand, extra, not_los)
+            choice = self._assign(pose, P, Z, anchors, usable, cand, extra, not_los, los_like)
             pose, P = self._refine_pose(pose, P, Z, choice, cand)
         return choice, pose, P
 
@@ -1343,6 +1387,41 @@ class FrontEnd:
         std = max(float(np.sqrt(max(squares / n - mean**2, 0.0))), floor)
         return off >= mean - self.opt.los_power_sigmas * std
 
+    def _closer_los(self, predicted, P, Z, anchors, usable, cand: Candidates, los_rows):
+        """The LoS-like mask with, per anchor whose LoS the assignment took, the strong path
+        (power and elevation tests) nearest its LoS prediction under the prediction's own
+        covariance in place of the earliest one — when that is another path and nearer; else
+        ``None``."""
+        if not los_rows.any():
+            return None
+        idx = np.flatnonzero(cand.order == 0)
+        sub = _subset(cand, idx)
+        z_pred, H_rx, H_c = predict(pose_position(predicted), pose_rotation(predicted), sub)
+        _, d2, gate = pair_costs(
+            Z, z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
+        )
+        strong = self._los_strong(Z, usable)
+        like = self._los_like_cached(Z, anchors, usable).copy()
+        changed = False
+        for j, c in enumerate(idx):
+            mine = anchors == cand.anchor[c]
+            taken = np.flatnonzero(los_rows & mine)
+            if taken.size == 0:
+                continue
+            d = np.where(mine & strong & (d2[:, j] <= gate), d2[:, j], np.inf)
+            i = int(np.argmin(d))
+            if np.isfinite(d[i]) and i != taken[0] and d[i] < d2[taken[0], j]:
+                like[mine] = False
+                like[i] = True
+                changed = True
+        return like if changed else None
+
+    def _los_strong(self, Z, usable) -> np.ndarray:
+        """``[P]``: paths as strong as their anchor's LoS so far and, in 3D, as level as a LoS
+        (:meth:`_los_power_ok`, :meth:`_los_elevation_ok`)."""
+        strong = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        return strong & self._los_elevation_ok(self._rows, self._rx_rotation)
+
     def _los_like_cached(self, Z, anchors, usable) -> np.ndarray:
         """:meth:`_los_like` once per snapshot (it depends on the paths only)."""
         if self._like_rows is not self._rows:
@@ -1415,8 +1494,7 @@ class FrontEnd:
         (:meth:`_los_power_ok`), and the earliest of those (no reflection is shorter than the
         LoS; a clutter detection may be, but one too weak for a LoS does not count)."""
         rng = Z[:, 1 if self.dim == 2 else 2]
-        strong = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
-        strong &= self._los_elevation_ok(self._rows, self._rx_rotation)
+        strong = self._los_strong(Z, usable)
         out = strong & ~np.isfinite(rng)  # without a range, the power test alone decides
         for aid in np.unique(anchors):
             mine = (anchors == aid) & strong & np.isfinite(rng)
@@ -1441,10 +1519,10 @@ class FrontEnd:
         return out
 
     def _assign(
-        self, pose, P, Z, anchors, usable, cand: Candidates, extra, not_los=None
+        self, pose, P, Z, anchors, usable, cand: Candidates, extra, not_los=None, los_like=None
     ) -> np.ndarray:
         """One global assignment of the paths to the candidates; ``not_los [P]``: paths that
-        may not be the LoS."""
+        may not be the LoS; ``los_like [P]``: those that may (default :meth:`_los_like`)."""
         z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
         cost, _, _ = pair_costs(
             Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim, self.opt.gate_probability, extra
@@ -1454,7 +1532,7 @@ class FrontEnd:
         cost[~usable] = 1e12
         # Only a LoS-like path may be the LoS: its anchor's earliest, and as strong as its LoS.
         los_cols = np.flatnonzero(cand.order == 0)
-        allowed = self._los_like_cached(Z, anchors, usable)
+        allowed = self._los_like_cached(Z, anchors, usable) if los_like is None else los_like
         if not_los is not None:
             allowed = allowed & ~not_los
         cost[np.ix_(~allowed, los_cols)] = 1e12
