@@ -135,3 +135,67 @@ def test_a_window_shorter_than_a_virtual_anchors_birth_keeps_its_rows(associatio
         assert np.min(np.linalg.norm(true - v, axis=1)) < 0.5
     # Some of the virtual anchors' rows came from poses that had left the window.
     assert any(k < b.landmarks[lm].first_snapshot - 50 for k, _, lm in b.observations if lm[1])
+
+
+def _bare_front_end(sigma_range_m: float, n_rows: int) -> ro.RangeOnlyFrontEnd:
+    """A range-only front end for one anchor at the origin, without data or backend: enough for
+    ``_birth`` while no wall is in the graph."""
+    from types import SimpleNamespace
+
+    from fgslam.frontend.frontend import FrontEndStats
+    from fgslam.graph.association import Association
+    from fgslam.graph.values import make_pose
+
+    fe = object.__new__(ro.RangeOnlyFrontEnd)
+    fe.opt, fe.dim = ro.RangeOnlyOptions(), 2
+    fe.assoc = Association(
+        order=np.full(n_rows, -1, dtype=np.int64), faces=np.full((n_rows, 2), -1, dtype=np.int64)
+    )
+    fe.builder = SimpleNamespace(
+        sigma_range=sigma_range_m, plane_keys={}, landmarks={}, landmark_hints={}, backfill={}
+    )
+    fe.stats = FrontEndStats()
+    fe._anchor_m = {0: np.zeros(2)}
+    fe._anchor_pose = {0: make_pose(np.zeros(2), np.zeros(3), 2)}
+    fe._buffers = {0: ro._Buffer()}
+    fe._next_face, fe._new_planes = 0, {}
+    fe._image_hits = {}
+    fe._rng = np.random.default_rng(0)
+    return fe
+
+
+def test_a_birth_leaves_the_rows_of_snapshots_where_another_image_is_at_the_same_range():
+    """Two images of one anchor, (0, 6) and (6, 0), at the same range from receivers on the
+    diagonal between them: in those snapshots either row fits the image being born, and the one
+    that fits better by noise was taken (half of them the other image's, a swap when that one is
+    born; 29 of the 119 rows taken here). Rows of snapshots with two fitting rows stay
+    unexplained; the image's own rows of the others, where the receivers have turned off the
+    diagonal and the other image is out of sight, join it."""
+    rng = np.random.default_rng(1)
+    n_diag, n_bend = 60, 60
+    diag = np.linspace(0.2, 1.4, n_diag)[:, None] * np.ones(2)
+    t = np.linspace(0.02, 1.2, n_bend)
+    bend = np.stack([1.4 + 0.5 * t, 1.4 - 0.5 * t], axis=1)
+    P_true = np.concatenate([diag, bend])
+    v1, v2 = np.array([0.0, 6.0]), np.array([6.0, 0.0])
+    fe = _bare_front_end(0.1, 2 * len(P_true))
+    buf = fe._buffers[0]
+    owner = {}
+    for s, p in enumerate(P_true):
+        sources = [v1, v2] if s < n_diag else [v1]
+        for j, v in enumerate(sources):
+            row = len(owner)
+            owner[row] = j
+            buf.snapshot.append(s)
+            buf.position.append(p)
+            buf.range_m.append(float(np.linalg.norm(p - v) + rng.normal(0.0, 0.1)))
+            buf.row.append(row)
+    k = len(P_true) - 1
+    fe._birth(k, 0, [((), np.zeros(2), 0.0)], backend=None)
+    assert len(fe.builder.backfill) == 1
+    ((lm, past),) = fe.builder.backfill.items()
+    point = fe.builder.landmark_hints[lm]
+    assert np.linalg.norm(point - v1) < 0.3
+    taken = [r for _, r in past]
+    assert len(taken) >= n_bend - 5  # the image's own rows off the diagonal
+    assert all(owner[r] == 0 for r in taken)  # none of the other image's

@@ -20,7 +20,9 @@ Per snapshot (``RangeOnlyFrontEnd.associate``):
    snapshot becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
    the matching wall of another anchor, the point is the builder's start, and its supporting rows
    are added as factors (``GraphBuilder.backfill``; rows of poses that left a windowed backend as
-   ranges from where those poses were estimated).
+   ranges from where those poses were estimated) — but not those of a past snapshot with two
+   buffered rows that fit the point (two images at about the same range: which is its own is
+   ambiguous).
 
 Only first-order images are born (the bp-slam scene has no others); second-order ones of known
 walls would be candidates in step 2 but are not enumerated yet.
@@ -278,9 +280,18 @@ class RangeOnlyFrontEnd:
         if fid not in self.builder.plane_keys:
             self.stats.events.append((k, f"step {k}: new wall {fid} (anchor {aid}, ranges)"))
         self.builder.landmark_hints[lm] = best
-        rows = [int(buf.row[i]) for i in np.flatnonzero(inl)]
+        # A past snapshot whose buffer holds two rows within ``tol`` of the point (two images of
+        # the anchor at about the same range there, one of them not born yet) cannot tell which
+        # row is the point's: taking the better fitting one took the other image's rows wherever
+        # the young fit was off, and that image, born later, the rows left over — a swap (bp-slam
+        # seed1: 65 of about 1000 backfilled rows; online RMSE 0.0427 m, 0.036 m without them).
+        # Both rows stay unexplained in the buffer (the other image's birth may take its own).
+        # The current snapshot's row gives the landmark its first factor and is kept.
+        amb = _ambiguous(best, P, R, S, tol) & np.less(S, k)
+        take = inl & ~amb
+        rows = [int(buf.row[i]) for i in np.flatnonzero(take)]
         past = []
-        for i in np.flatnonzero(inl):
+        for i in np.flatnonzero(take):
             r, s = int(buf.row[i]), int(buf.snapshot[i])
             self.assoc.order[r] = 1
             self.assoc.faces[r] = [fid, -1]
@@ -395,6 +406,14 @@ def _inliers(v, P, R, S, tol) -> np.ndarray:
             best[s] = i
     out[list(best.values())] = True
     return out
+
+
+def _ambiguous(v, P, R, S, tol) -> np.ndarray:
+    """Rows within ``tol`` [m] of the range ``v`` predicts whose snapshot has another such row
+    (ranges ``R`` [m] from receivers ``P`` [m], snapshots ``S``)."""
+    near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
+    snaps, counts = np.unique(S[near], return_counts=True)
+    return near & np.isin(S, snaps[counts > 1])
 
 
 def _support(v, P, R, S, tol) -> int:
