@@ -12,8 +12,9 @@ the same list with what each step defends against):
    found, second order off every ordered pair — so a second-order path is explained by existing
    walls before it may spawn anything new; one candidate per distinct image.
 3. **LoS first**: per anchor, the gated path nearest its LoS prediction, if it is the anchor's
-   earliest strong path and as strong as its LoS so far; the fix it gives (if within the
-   prediction's gate) sharpens the pose before the rest is assigned.
+   earliest strong path and as strong as its LoS so far in its departure direction
+   (``fgslam.frontend.los_power``: a directional anchor's pattern, learned); the fix it gives
+   (if within the prediction's gate) sharpens the pose before the rest is assigned.
 4. **Gate and assign** (``fgslam.frontend.assign``): χ² gating with the innovation covariance
    ``H_rx P_rx H_rxᵀ + H_c P_c H_cᵀ + R`` (landmark marginals refreshed every
    ``covariance_every`` snapshots), one global assignment (Hungarian) per snapshot, the pose
@@ -36,6 +37,7 @@ receives the re-estimated pose and the new landmarks' fused positions as initial
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import gtsam
@@ -50,6 +52,7 @@ from fgslam.frontend.bounces import (
     first_order_normals,
     passes,
 )
+from fgslam.frontend.los_power import LosPowerModel
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.geometry.mirror import mirror_points
@@ -222,6 +225,8 @@ class FrontEnd:
         self._cov_epoch = 0  # refreshes of the marginals so far
         self._lost = 0  # consecutive snapshots the prediction explained nothing of
         self._contradicted = 0  # consecutive snapshots with a path earlier than the LoS
+        self._lost_fixes: list = []  # (snapshot, pose, covariance) of recent fixes while lost
+        self._fix_from_path = False  # did the last _los_pose come from a path?
         self._has_aod = bool(np.isfinite(builder.data.paths.aod_az_rad).any())
         builder.second_order_last = True
         self._still = None  # the previous pose, when the prediction moved it
@@ -231,8 +236,10 @@ class FrontEnd:
         self._like_rows: np.ndarray | None = None
         self._like = np.zeros(0, dtype=bool)
         #: Per anchor, count, sum and sum of squares of P + 20 log10(d) [dB] of its LoS paths
-        #: so far (the LoS power model).
+        #: so far, and their model per departure direction (the LoS power model).
         self._los_offsets: dict[int, tuple[int, float, float]] = {}
+        self._los_models: dict[int, LosPowerModel] = {}
+        self._los_power_memo: dict[int, tuple[bool, bool]] = {}  # until the models change
         self._anchor_m = {a.id: np.asarray(a.position_m, float) for a in self.data.anchors}
         n = 3 if self.dim == 2 else 6
         self._n = n
@@ -374,15 +381,25 @@ class FrontEnd:
                 )
                 fresh_extra = np.where(fresh.in_graph, 0.0, self.opt.predicted_landmark_cost)
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, fresh, fresh_extra)
-                # Lost, and the fix where the prediction allows: any better explanation wins.
-                # Otherwise (merely no LoS, or lost with a fix far from the prediction) it must
-                # explain clearly more paths: before any wall is known a lone clutter path
-                # "explained" as LoS moved the receiver metres (mosaic-room-2d stress, seed 1).
-                margin = 0 if (self._lost >= LOST_AFTER and plausible) else REDETECT_MARGIN
+                # Lost, and the fix where the prediction allows, or where the previous fix
+                # while lost puts it: any better explanation wins. Otherwise (merely no LoS, or
+                # lost with a lone fix far from the prediction) it must explain clearly more
+                # paths: before any wall is known a lone clutter path "explained" as LoS moved
+                # the receiver metres (mosaic-room-2d stress, seed 1).
+                lost = self._lost >= LOST_AFTER
+                corroborated = (
+                    lost and self._fix_from_path and self._corroborated(k, fresh_pose, fresh_P)
+                )
+                if lost and self._fix_from_path:
+                    self._lost_fixes.append((k, fresh_pose, fresh_P))
+                margin = 0 if (lost and (plausible or corroborated)) else REDETECT_MARGIN
                 if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + margin:
                     choice, pose, P = alt
                     cand, extra = fresh, fresh_extra
                     self._lost = 0
+                    if not plausible:
+                        # The prediction was the lost pose's: no motion prior from it.
+                        self.builder.motion_hints.pop(k, None)
         for i, c in enumerate(choice):
             r = rows[i]
             if c < 0:
@@ -393,10 +410,7 @@ class FrontEnd:
             for f in cand.faces[c, :o]:
                 self._support[int(f)] = self._support.get(int(f), 0) + 1
             if o == 0:
-                off = self._los_offset_db(int(r))
-                if np.isfinite(off):
-                    n, total, squares = self._los_offsets.get(int(cand.anchor[c]), (0, 0.0, 0.0))
-                    self._los_offsets[int(cand.anchor[c])] = (n + 1, total + off, squares + off**2)
+                self._add_los_power(int(cand.anchor[c]), int(r))
         self.builder.pose_hints[k] = pose
         self._spawn(k, rows, Z, choice, anchors, pose, P)
         self.stats.dropped_tentatives += self.tentatives.prune(k)
@@ -550,8 +564,10 @@ class FrontEnd:
         return make_pose(start, np.zeros(3), self.dim), prior_P
 
     def _los_pose(self, rows: np.ndarray, Z: np.ndarray):
-        """No previous estimate: the earliest path of each anchor is its LoS (AoD + ToA)."""
+        """No previous estimate: the earliest path of each anchor is its LoS (AoD + ToA).
+        Without one, the stated start (``_fix_from_path`` tells which)."""
         p = self.data.paths
+        self._fix_from_path = True
         for aid in np.unique(p.anchor[rows]):
             mine = np.flatnonzero(p.anchor[rows] == aid)
             rng = Z[mine, 2 if self.dim == 3 else 1]
@@ -565,7 +581,7 @@ class FrontEnd:
                     break
                 if not np.isfinite(p.aod_az_rad[r]):
                     break  # the earliest may be the LoS, but gives no fix without its AoD
-                if not self._los_power_ok(int(r)):
+                if not self._los_power_ok(int(r), strong=True):
                     continue
                 if not self._los_elevation_ok(np.array([r]), np.eye(self.dim))[0]:
                     continue  # (a level receiver: the pose this gives it)
@@ -589,6 +605,7 @@ class FrontEnd:
             else:
                 P[:3, :3] = np.eye(3) * 0.5**2
             return pose, P
+        self._fix_from_path = False
         if self.data.initial_position_m is not None:
             pose = make_pose(self.data.initial_position_m, np.zeros(3), self.dim)
             std = self.data.initial_position_std_m
@@ -1136,6 +1153,22 @@ class FrontEnd:
         d = np.diag(d2)
         return total + float(np.sum(np.where(np.isfinite(d), gate - d, 0.0)))
 
+    def _corroborated(self, k: int, fix, fix_P: np.ndarray) -> bool:
+        """Does the fix from the earliest paths at snapshot ``k``, while lost, agree with one of
+        the earlier such fixes of the last ``LOST_AFTER`` snapshots, moved by the backend's
+        plausible step per snapshot (χ² gate of both fixes' position covariances and the
+        motion)? A lost receiver with one or two paths a snapshot (street-canyon-3d, 45 m from
+        its anchor) never explains more than its fix's own LoS; a clutter path taken for the
+        LoS gives a fix anywhere, and two agree by chance only."""
+        self._lost_fixes = [f for f in self._lost_fixes if 0 < k - f[0] <= LOST_AFTER]
+        block = slice(0, 2) if self.dim == 2 else slice(3, 6)
+        for j, before, before_P in self._lost_fixes:
+            Q = np.zeros((self._n, self._n))
+            Q[block, block] = np.eye(self.dim) * (self.builder.motion_std_m * (k - j)) ** 2
+            if self._plausible(before, before_P + fix_P + Q, fix):
+                return True
+        return False
+
     def _plausible(self, predicted, P, fix) -> bool:
         """Is a fresh fix within the prediction's χ² gate (position only)? A reflection taken
         for the LoS puts the receiver in the mirror world, metres from where it can be."""
@@ -1181,19 +1214,79 @@ class FrontEnd:
             return float("nan")
         return float(p.power_dbm[r] + 20.0 * np.log10(d))
 
-    def _los_power_ok(self, r: int) -> bool:
+    def _los_power_std_db(self, aid: int) -> float:
+        """The shadowing's std [dB] of the LoS power test: the data's, else the spread of the
+        anchor's LoS so far (at least 1 dB)."""
+        stated = self.data.noise.power_std_db
+        if stated:
+            return float(stated)
+        n, total, squares = self._los_offsets.get(aid, (0, 0.0, 0.0))
+        mean = total / max(n, 1)
+        return max(float(np.sqrt(max(squares / max(n, 1) - mean**2, 0.0))), 1.0)
+
+    def _add_los_power(self, aid: int, r: int) -> None:
+        """Path ``r`` was taken for anchor ``aid``'s LoS: into its power model."""
+        off = self._los_offset_db(r)
+        if not np.isfinite(off):
+            return
+        n, total, squares = self._los_offsets.get(aid, (0, 0.0, 0.0))
+        self._los_offsets[aid] = (n + 1, total + off, squares + off**2)
+        self._los_power_memo = {}
+        u = self._departure_body(r)
+        if u is not None:
+            if aid not in self._los_models:
+                self._los_models[aid] = LosPowerModel(self._los_power_std_db(aid))
+            self._los_models[aid].add(u, off)
+
+    def _departure_body(self, r: int) -> np.ndarray | None:
+        """Departure direction ``[D]`` of path ``r`` in its anchor's frame (the AoD; a level
+        one without its elevation in 3D), None without an AoD."""
+        p = self.data.paths
+        if not np.isfinite(p.aod_az_rad[r]):
+            return None
+        el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
+        return direction_from_angles(p.aod_az_rad[r], el, self.dim)
+
+    def _los_power_ok(self, r: int, strong: bool = False) -> bool:
         """Is path ``r`` as strong as this anchor's LoS paths so far (thesis ch. 3–4: the LoS
-        is tested against the power model)? One-sided: a LoS is not weaker than the model by
-        more than ``los_power_sigmas`` σ; with fewer than ``los_power_samples`` LoS seen, yes."""
+        is tested against the power model)? One-sided: a LoS is not weaker than the model's
+        prediction by more than ``los_power_sigmas`` σ; with fewer than ``los_power_samples``
+        LoS seen, yes. The prediction is per departure direction (``LosPowerModel``: a
+        directional anchor's LoS follows its pattern), and says nothing towards directions no
+        LoS left in: there any path passes, and the gate about the predicted pose decides.
+        ``strong``: surely as strong as a LoS — passes where the model knows the gain to the
+        shadowing (its variance at most the shadowing's), or is as strong as the anchor's LoS
+        on average. A path that is to stand for the LoS without the geometry's say (the
+        earliest LoS-like path, a contradiction of the LoS explained, a fresh fix) must be:
+        clutter, from any direction, is no LoS just because nobody knows that direction.
+        Without an AoD, the mean and spread of the anchor's LoS so far."""
+        if r not in self._los_power_memo:
+            self._los_power_memo[r] = self._los_power_test(r)
+        return self._los_power_memo[r][1 if strong else 0]
+
+    def _los_power_test(self, r: int) -> tuple[bool, bool]:
+        """:meth:`_los_power_ok` without its memo: (passes, passes where the model knows)."""
         aid = int(self.data.paths.anchor[r])
         n, total, squares = self._los_offsets.get(aid, (0, 0.0, 0.0))
         off = self._los_offset_db(r)
         if n < self.opt.los_power_samples or not np.isfinite(off):
-            return True
-        mean = total / n
-        floor = self.data.noise.power_std_db or 1.0
-        std = max(float(np.sqrt(max(squares / n - mean**2, 0.0))), floor)
-        return off >= mean - self.opt.los_power_sigmas * std
+            return True, True
+        std = self._los_power_std_db(aid)
+        model = self._los_models.get(aid)
+        u = self._departure_body(r)
+        if model is None or model.count == 0 or u is None:
+            mean = total / n
+            std = max(float(np.sqrt(max(squares / n - mean**2, 0.0))), std)
+            ok = off >= mean - self.opt.los_power_sigmas * std
+            return ok, ok
+        model.set_noise(std)
+        tail, var = model.lower_tail(u, off)
+        # One-sided at ``los_power_sigmas`` σ of a Gaussian: Φ(−k).
+        ok = tail >= 0.5 * math.erfc(self.opt.los_power_sigmas / math.sqrt(2.0))
+        # Surely as strong as a LoS: where the model knows the gain to the shadowing, or as
+        # strong as the anchor's LoS on average (an isotropic anchor's, in any direction).
+        average = off >= total / n - self.opt.los_power_sigmas * std
+        return ok, ok and (var <= std**2 or average)
 
     def _los_like_cached(self, Z, anchors, usable) -> np.ndarray:
         """:meth:`_los_like` once per snapshot (it depends on the paths only)."""
@@ -1253,7 +1346,9 @@ class FrontEnd:
         orientation, and a mirror world's fits the receiver rolled by 60–70°, under which the
         true LoS fails it.)"""
         rng = Z[:, 1 if self.dim == 2 else 2]
-        like = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        like = usable & np.array(
+            [self._los_power_ok(int(r), strong=True) for r in self._rows], dtype=bool
+        )
         for i in np.flatnonzero(choice >= 0):
             if cand.order[choice[i]] != 0 or not np.isfinite(rng[i]):
                 continue
@@ -1264,16 +1359,23 @@ class FrontEnd:
 
     def _los_like(self, Z, anchors, usable) -> np.ndarray:
         """``[P]``: paths that may be their anchor's LoS — as strong as its LoS so far
-        (:meth:`_los_power_ok`), and the earliest of those (no reflection is shorter than the
-        LoS; a clutter detection may be, but one too weak for a LoS does not count)."""
+        (:meth:`_los_power_ok`), and no later than the earliest path that is surely as strong
+        (``strong``; no reflection is shorter than the LoS; a clutter detection may be, but one
+        too weak for a LoS, or from a direction whose LoS power nobody knows, does not count)."""
         rng = Z[:, 1 if self.dim == 2 else 2]
-        strong = usable & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
-        strong &= self._los_elevation_ok(self._rows, self._rx_rotation)
-        out = strong & ~np.isfinite(rng)  # without a range, the power test alone decides
+        level = usable & self._los_elevation_ok(self._rows, self._rx_rotation)
+        may = level & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
+        sure = level & np.array(
+            [self._los_power_ok(int(r), strong=True) for r in self._rows], dtype=bool
+        )
+        out = may & ~np.isfinite(rng)  # without a range, the power test alone decides
         for aid in np.unique(anchors):
-            mine = (anchors == aid) & strong & np.isfinite(rng)
-            if mine.any():
-                out |= mine & (rng <= rng[mine].min() + 3 * self.builder.sigma_range)
+            mine = (anchors == aid) & np.isfinite(rng)
+            first = mine & sure
+            if first.any():
+                out |= mine & may & (rng <= rng[first].min() + 3 * self.builder.sigma_range)
+            else:
+                out |= mine & may
         return out
 
     def _los_choice(self, pose, P, Z, anchors, usable, cand: Candidates) -> np.ndarray:
