@@ -55,6 +55,7 @@ from fgslam.frontend.bounces import (
 from fgslam.frontend.los_power import LosPowerModel
 from fgslam.frontend.pooling import (
     fit_wall,
+    known_arrays,
     plane_distance2,
     role_of,
     tangent_basis,
@@ -305,10 +306,11 @@ class FrontEnd:
             backend, None if pose is None or independent else pose_position(pose)
         )
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
+        hypothesis = None
         if independent and k > 0:
             best = self._independent_pose(rows, Z, anchors, usable, cand, extra)
             if best is not None:
-                pose, P = best
+                pose, P, hypothesis = best
         if pose is None:
             self._contradicted = 0
             self._record(k)
@@ -317,6 +319,19 @@ class FrontEnd:
         self._like_rows = None  # the LoS-like test uses this orientation
         pred_pose, pred_P = pose, P
         choice, pose, P = self._rounds(pose, P, Z, anchors, usable, cand, extra)
+        if hypothesis is not None:
+            # The rounds re-decide the LoS from the hypothesis' loose pose: with the LoS missed
+            # the earliest reflection may take it and put the receiver in its wall's mirror
+            # world, 0.8 m off, within that looseness (thesis-room-2d seed 2, snapshot 334:
+            # 2 paths explained there against the hypothesis' 12). The better scored wins.
+            scores = [
+                self._score(h, h[1], h[2], Z, anchors, usable, cand)
+                for h in ((choice, pose, P), hypothesis)
+            ]
+            if scores[1] > scores[0]:
+                choice, pose, P = hypothesis
+                self._rx_rotation = pose_rotation(pose)
+                self._like_rows = None
         still = self._still
         if still is not None and not np.any(cand.order[choice[choice >= 0]] == 0):
             # No LoS under the constant-velocity guess: the receiver may have stopped or turned
@@ -523,7 +538,8 @@ class FrontEnd:
         anchor is tried as the LoS, and, off each known wall, as that wall's first-order path
         (the receiver then mirrored back across the wall); of the hypotheses whose pose explains
         the most paths (one assignment each; one fewer counts too), the best scored after
-        refining wins. None without any such path or any path explained."""
+        refining wins: ``(pose, its covariance, (assignment, refined pose, its covariance))``.
+        None without any such path or any path explained."""
         p = self.data.paths
         rng_col = 1 if self.dim == 2 else 2
         planes = self._plane_values()
@@ -581,8 +597,10 @@ class FrontEnd:
             fixed, fixed_P = self._refine_pose(pose, P, Z, choice, cand)
             score = self._score((choice, fixed, fixed_P), fixed, fixed_P, Z, anchors, usable, cand)
             if score > best_score:
-                best, best_score = pose, score
-        return best, P
+                best, best_score = (pose, (choice, fixed, fixed_P)), score
+        self._rx_rotation = pose_rotation(best[0])
+        self._like_rows = None
+        return best[0], P, best[1]
 
     def _first_pose(self, rows: np.ndarray, Z: np.ndarray):
         """The first snapshot: the LoS fix (:meth:`_los_pose`), unless the data states where the
@@ -1331,7 +1349,9 @@ class FrontEnd:
     def _score(self, hypothesis, predicted, predicted_P, Z, anchors, usable, cand) -> float:
         """A snapshot hypothesis' log-likelihood ratio, in χ² units: per explained path its
         gate less its squared distance at the hypothesis' pose (a path at the gate's edge is as
-        likely clutter), less the pose's squared distance from the prediction."""
+        likely clutter; one beyond it counts as clutter, nothing: an assignment made at a loose
+        pose may not fit the refined one), less the pose's squared distance from the
+        prediction."""
         choice, pose, P = hypothesis
         idx = np.flatnonzero(choice >= 0)
         total = -self._mahalanobis2(predicted, predicted_P, pose)
@@ -1343,7 +1363,7 @@ class FrontEnd:
             Z[idx], z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
         )
         d = np.diag(d2)
-        return total + float(np.sum(np.where(np.isfinite(d), gate - d, 0.0)))
+        return total + float(np.sum(np.where(np.isfinite(d), np.maximum(gate - d, 0.0), 0.0)))
 
     def _corroborated(self, k: int, fix, fix_P: np.ndarray) -> bool:
         """Does the fix from the earliest paths at snapshot ``k``, while lost, agree with one of
@@ -1453,32 +1473,46 @@ class FrontEnd:
         clutter, from any direction, is no LoS just because nobody knows that direction.
         Without an AoD, the mean and spread of the anchor's LoS so far."""
         if r not in self._los_power_memo:
-            self._los_power_memo[r] = self._los_power_test(r)
+            self._los_power_tests(np.array([r]))
         return self._los_power_memo[r][1 if strong else 0]
 
-    def _los_power_test(self, r: int) -> tuple[bool, bool]:
-        """:meth:`_los_power_ok` without its memo: (passes, passes where the model knows)."""
-        aid = int(self.data.paths.anchor[r])
-        n, total, squares = self._los_offsets.get(aid, (0, 0.0, 0.0))
-        off = self._los_offset_db(r)
-        if n < self.opt.los_power_samples or not np.isfinite(off):
-            return True, True
-        std = self._los_power_std_db(aid)
-        model = self._los_models.get(aid)
-        u = self._departure_body(r)
-        if model is None or model.count == 0 or u is None:
-            mean = total / n
-            std = max(float(np.sqrt(max(squares / n - mean**2, 0.0))), std)
-            ok = off >= mean - self.opt.los_power_sigmas * std
-            return ok, ok
-        model.set_noise(std)
-        tail, var = model.lower_tail(u, off)
+    def _los_power_tests(self, rows: np.ndarray) -> None:
+        """:meth:`_los_power_ok` of ``rows`` not in its memo, into it: per anchor, the paths
+        the model predicts at once (``LosPowerModel.lower_tails``)."""
+        todo = [int(r) for r in rows if int(r) not in self._los_power_memo]
+        modelled: dict[int, list] = {}
+        for r in todo:
+            aid = int(self.data.paths.anchor[r])
+            n, total, squares = self._los_offsets.get(aid, (0, 0.0, 0.0))
+            off = self._los_offset_db(r)
+            if n < self.opt.los_power_samples or not np.isfinite(off):
+                self._los_power_memo[r] = (True, True)
+                continue
+            model = self._los_models.get(aid)
+            u = self._departure_body(r)
+            if model is None or model.count == 0 or u is None:
+                std = self._los_power_std_db(aid)
+                mean = total / n
+                std = max(float(np.sqrt(max(squares / n - mean**2, 0.0))), std)
+                ok = bool(off >= mean - self.opt.los_power_sigmas * std)
+                self._los_power_memo[r] = (ok, ok)
+                continue
+            modelled.setdefault(aid, []).append((r, u, off))
         # One-sided at ``los_power_sigmas`` σ of a Gaussian: Φ(−k).
-        ok = tail >= 0.5 * math.erfc(self.opt.los_power_sigmas / math.sqrt(2.0))
-        # Surely as strong as a LoS: where the model knows the gain to the shadowing, or as
-        # strong as the anchor's LoS on average (an isotropic anchor's, in any direction).
-        average = off >= total / n - self.opt.los_power_sigmas * std
-        return ok, ok and (var <= std**2 or average)
+        floor = 0.5 * math.erfc(self.opt.los_power_sigmas / math.sqrt(2.0))
+        for aid, items in modelled.items():
+            n, total, _ = self._los_offsets[aid]
+            std = self._los_power_std_db(aid)
+            model = self._los_models[aid]
+            model.set_noise(std)
+            offs = np.array([o for _, _, o in items])
+            tails, var = model.lower_tails(np.stack([u for _, u, _ in items]), offs)
+            # Surely as strong as a LoS: where the model knows the gain to the shadowing, or
+            # as strong as the anchor's LoS on average (an isotropic anchor's, in any direction).
+            average = offs >= total / n - self.opt.los_power_sigmas * std
+            for (r, _, _), t, v, avg in zip(items, tails, var, average, strict=True):
+                ok = bool(t >= floor)
+                self._los_power_memo[r] = (ok, ok and bool(v <= std**2 or avg))
 
     def _closer_los(self, predicted, P, Z, anchors, usable, cand: Candidates, los_rows):
         """The LoS-like mask with, per anchor whose LoS the assignment took, the path that may
@@ -1487,13 +1521,24 @@ class FrontEnd:
         ``None``."""
         if not los_rows.any():
             return None
+        strong = self._los_may(Z, usable)
+        rng = Z[:, 1 if self.dim == 2 else 2]
+        x = pose_position(predicted)
+        # Only worth the gating when another such path's range is nearer the predicted one.
+        nearer = False
+        for i in np.flatnonzero(los_rows):
+            r_hat = float(np.linalg.norm(self._anchor_m[int(anchors[i])] - x))
+            others = strong & (anchors == anchors[i]) & np.isfinite(rng)
+            others[i] = False
+            nearer |= bool(np.any(np.abs(rng[others] - r_hat) < abs(rng[i] - r_hat)))
+        if not nearer:
+            return None
         idx = np.flatnonzero(cand.order == 0)
         sub = _subset(cand, idx)
-        z_pred, H_rx, H_c = predict(pose_position(predicted), pose_rotation(predicted), sub)
+        z_pred, H_rx, H_c = predict(x, pose_rotation(predicted), sub)
         _, d2, gate = pair_costs(
             Z, z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
         )
-        strong = self._los_may(Z, usable)
         like = self._los_like_cached(Z, anchors, usable).copy()
         changed = False
         for j, c in enumerate(idx):
@@ -1591,6 +1636,7 @@ class FrontEnd:
         (``strong``; no reflection is shorter than the LoS; a clutter detection may be, but one
         too weak for a LoS, or from a direction whose LoS power nobody knows, does not count)."""
         rng = Z[:, 1 if self.dim == 2 else 2]
+        self._los_power_tests(self._rows)
         level = usable & self._los_elevation_ok(self._rows, self._rx_rotation)
         may = level & np.array([self._los_power_ok(int(r)) for r in self._rows], dtype=bool)
         sure = level & np.array(
@@ -2056,7 +2102,7 @@ class FrontEnd:
         """:meth:`_pool_walls` for one seed; returns whether a wall was made."""
         anchor = self._anchor_m[aid]
         fids = sorted(planes)
-        known = [plane_normal_offset(planes[f]) for f in fids]
+        known = known_arrays([plane_normal_offset(planes[f]) for f in fids], self.dim)
         mine = [t for t in self.tentatives.items if t.anchor_id == aid]
         means = np.stack([t.mean_m for t in mine])
         covs = np.stack([t.cov for t in mine])

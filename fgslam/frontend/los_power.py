@@ -112,6 +112,23 @@ class LosPowerModel:
         m = float(w @ mean)
         return float(w @ cdf), float(w @ (var + (mean - m) ** 2))
 
+    def lower_tails(
+        self, directions: np.ndarray, offsets_db: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lower_tail` of many paths at once: departure directions ``[M, D]`` and
+        offsets ``[M]`` [dB]; returns the probabilities ``[M]`` and variances ``[M]`` [dB²]."""
+        X, w, gain_var, length, alpha, K_inv, K_inv_ones, beta, info = self._fitted()
+        U = np.asarray(directions, float)
+        d2 = np.sum((U[:, None, :] - X[None, :, :]) ** 2, axis=-1)  # [M, N]
+        k = gain_var[:, None, None] * np.exp(-d2[None] / (2.0 * length[:, None, None] ** 2))
+        mean = beta[:, None] + np.einsum("hmn,hn->hm", k, alpha)  # [H, M]
+        r = 1.0 - np.einsum("hmn,hn->hm", k, K_inv_ones)
+        var = gain_var[:, None] - np.einsum("hmn,hnl,hml->hm", k, K_inv, k) + r**2 / info[:, None]
+        var = np.maximum(var, 0.0)
+        cdf = ndtr((np.asarray(offsets_db, float)[None] - mean) / np.sqrt(var + self.noise_var))
+        m = w @ mean
+        return w @ cdf, w @ (var + (mean - m[None]) ** 2)
+
     def _cell(self, u: np.ndarray) -> tuple[int, int]:
         az = float(np.arctan2(u[1], u[0]))
         el = float(np.arcsin(np.clip(u[2], -1.0, 1.0))) if u.size == 3 else 0.0
@@ -148,34 +165,53 @@ class LosPowerModel:
         """The hypotheses' fits to cell directions ``X [N, D]``, mean offsets ``y`` [dB] and
         counts ``n``, weighted by their restricted likelihoods and the prior."""
         d2 = np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1)
-        fits = [_kriging(d2, y, n, g, ell, self.noise_var) for g, ell in self.hypotheses]
-        loglik = np.array([f[-1] for f in fits])
+        hyp = np.array(self.hypotheses)
+        alpha, K_inv, K_inv_ones, beta, info, loglik = _kriging(
+            d2, y, n, hyp[:, 0], hyp[:, 1], self.noise_var
+        )
         w = np.exp(loglik - loglik.max())
         prior = np.full(len(w), (1.0 - self.flat_prior) / (len(w) - 1))
         prior[0] = self.flat_prior
         w *= prior
         w /= w.sum()
         keep = np.flatnonzero(w >= MIN_WEIGHT)
-        stack = [np.array([fits[i][j] for i in keep]) for j in range(5)]
-        hyp = np.array(self.hypotheses)[keep]
-        return (X, w[keep] / w[keep].sum(), hyp[:, 0], hyp[:, 1], *stack)
+        return (
+            X,
+            w[keep] / w[keep].sum(),
+            hyp[keep, 0],
+            hyp[keep, 1],
+            alpha[keep],
+            K_inv[keep],
+            K_inv_ones[keep],
+            beta[keep],
+            info[keep],
+        )
 
 
 def _kriging(
-    d2: np.ndarray, y: np.ndarray, n: np.ndarray, gain_var: float, length: float, noise_var: float
+    d2: np.ndarray,
+    y: np.ndarray,
+    n: np.ndarray,
+    gain_var: np.ndarray,
+    length: np.ndarray,
+    noise_var: float,
 ):
     """Universal kriging of cell means ``y`` [dB] (``n`` paths each; ``d2``: squared chord
-    distances between their directions): ``(K⁻¹(y − β1), K⁻¹, K⁻¹1, β, 1ᵀK⁻¹1, restricted
-    log-likelihood)``."""
-    K = gain_var * np.exp(-d2 / (2.0 * length**2)) + np.diag(noise_var / n)
+    distances between their directions), for every hypothesis (pattern variances ``gain_var``
+    [dB²] and length scales ``length`` [rad], ``[H]``) at once: ``(K⁻¹(y − β1) [H, N],
+    K⁻¹ [H, N, N], K⁻¹1 [H, N], β [H], 1ᵀK⁻¹1 [H], restricted log-likelihood [H])``."""
+    K = gain_var[:, None, None] * np.exp(-d2[None] / (2.0 * length[:, None, None] ** 2))
+    K = K + np.diag(noise_var / n)[None]
     L = np.linalg.cholesky(K)
     L_inv = np.linalg.inv(L)
-    ones_solved = L_inv.sum(axis=1)  # L⁻¹ 1
+    ones_solved = L_inv.sum(axis=2)  # L⁻¹ 1
     y_solved = L_inv @ y
-    info = float(ones_solved @ ones_solved)  # 1ᵀ K⁻¹ 1
-    beta = float(ones_solved @ y_solved) / info  # the GLS estimate of the constant
-    e = y_solved - beta * ones_solved
-    K_inv = L_inv.T @ L_inv
-    alpha = L_inv.T @ e  # K⁻¹ (y − β 1)
-    loglik = -0.5 * float(e @ e) - float(np.sum(np.log(np.diag(L)))) - 0.5 * np.log(info)
-    return alpha, K_inv, L_inv.T @ ones_solved, beta, info, loglik
+    info = np.sum(ones_solved**2, axis=1)  # 1ᵀ K⁻¹ 1
+    beta = np.sum(ones_solved * y_solved, axis=1) / info  # the GLS estimate of the constant
+    e = y_solved - beta[:, None] * ones_solved
+    K_inv = np.transpose(L_inv, (0, 2, 1)) @ L_inv
+    alpha = np.einsum("hji,hj->hi", L_inv, e)  # K⁻¹ (y − β 1)
+    K_inv_ones = np.einsum("hji,hj->hi", L_inv, ones_solved)
+    log_det = np.sum(np.log(np.diagonal(L, axis1=1, axis2=2)), axis=1)
+    loglik = -0.5 * np.sum(e**2, axis=1) - log_det - 0.5 * np.log(info)
+    return alpha, K_inv, K_inv_ones, beta, info, loglik

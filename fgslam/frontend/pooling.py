@@ -27,18 +27,28 @@ FIT_ITERATIONS = 5
 FIT_STEP = 1e-6
 
 
-def wall_images(anchor_m: np.ndarray, n: np.ndarray, d: float, known: list) -> np.ndarray:
+def wall_images(anchor_m: np.ndarray, n: np.ndarray, d: float, known) -> np.ndarray:
     """The anchor's images ``[1 + 2F, D]`` off wall ``(n, d)``, given the known walls
-    ``known = [(n_f, d_f), …]`` (``F`` of them): row 0 the first-order image ``M_w(a)``, row
-    ``1 + 2j`` the second-order image off ``w`` then ``f_j``, row ``2 + 2j`` off ``f_j`` then
-    ``w``."""
+    ``known = [(n_f, d_f), …]`` (``F`` of them; or :func:`known_arrays` of them): row 0 the
+    first-order image ``M_w(a)``, row ``1 + 2j`` the second-order image off ``w`` then ``f_j``,
+    row ``2 + 2j`` off ``f_j`` then ``w``."""
     a = np.asarray(anchor_m, float)
+    normals, offsets = known if isinstance(known, tuple) else known_arrays(known, a.shape[0])
     first = mirror_points(a, n, d)
-    out = [first]
-    for nf, df in known:
-        out.append(mirror_points(first, nf, df))
-        out.append(mirror_points(mirror_points(a, nf, df), n, d))
-    return np.array(out)
+    out = np.empty((1 + 2 * len(offsets), a.shape[0]))
+    out[0] = first
+    # M_f(x) = x − 2 (n_f·x − d_f) n_f for every known wall at once.
+    out[1::2] = first[None] - 2.0 * (normals @ first - offsets)[:, None] * normals
+    via_f = a[None] - 2.0 * (normals @ a - offsets)[:, None] * normals
+    out[2::2] = mirror_points(via_f, n, d)
+    return out
+
+
+def known_arrays(known: list, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Known walls ``[(n, d), …]`` as normals ``[F, D]`` and offsets ``[F]``."""
+    if not known:
+        return np.zeros((0, dim)), np.zeros(0)
+    return np.array([k[0] for k in known], float), np.array([k[1] for k in known], float)
 
 
 def role_of(index: int) -> tuple[int, bool] | None:
@@ -81,6 +91,7 @@ def fit_wall(
     ``len(members)·D − D`` degrees of freedom."""
     n, d = np.asarray(n0, float), float(d0)
     dim = n.shape[0]
+    known = known if isinstance(known, tuple) else known_arrays(known, dim)
     idx = np.array([m[0] for m in members])
     means = np.array([m[1] for m in members])
     whiten = np.array([np.linalg.cholesky(np.linalg.inv(m[2])).T for m in members])
