@@ -11,6 +11,8 @@ Everything here is vectorized over leading axes ``...`` unless said otherwise.
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
 
@@ -23,8 +25,13 @@ Pose3Batch = tuple[np.ndarray, np.ndarray] | np.ndarray
 def rot2(theta_rad: np.ndarray | float) -> np.ndarray:
     """Planar rotation matrices ``[..., 2, 2]`` for angles ``[...]`` [rad]."""
     th = np.asarray(theta_rad, dtype=float)
+    if th.ndim == 0:  # (the front end's hot path: one angle, without the stacking's cost)
+        c, s = math.cos(float(th)), math.sin(float(th))
+        return np.array([[c, -s], [s, c]])
     c, s = np.cos(th), np.sin(th)
-    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+    out = np.empty((*th.shape, 2, 2))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
+    return out
 
 
 def skew(w: np.ndarray) -> np.ndarray:
@@ -45,6 +52,8 @@ def skew(w: np.ndarray) -> np.ndarray:
 def perp2(v: np.ndarray) -> np.ndarray:
     """Rotate 2D vectors ``[..., 2]`` by +90°: ``(x, y) -> (-y, x)``."""
     v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        return np.array([-v[1], v[0]])
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 

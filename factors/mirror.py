@@ -25,6 +25,8 @@ Errors (unwhitened, zero iff the VA equals the predicted pose):
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
 
@@ -70,6 +72,8 @@ FLIP_3D = np.diag([1.0, 1.0, -1.0])
 def line_normal(psi_rad: np.ndarray | float) -> np.ndarray:
     """Unit normals ``[..., 2]`` ``(cos ψ, sin ψ)`` of lines with normal angle ``ψ [...]`` [rad]."""
     psi = np.asarray(psi_rad, dtype=float)
+    if psi.ndim == 0:  # (the front end's hot path: one line, without the stacking's cost)
+        return np.array([math.cos(float(psi)), math.sin(float(psi))])
     return np.stack([np.cos(psi), np.sin(psi)], axis=-1)
 
 
@@ -106,6 +110,8 @@ def reflect_point(x: np.ndarray, normal: np.ndarray, offset_m: np.ndarray | floa
     """
     x = np.asarray(x, dtype=float)
     n = np.asarray(normal, dtype=float)
+    if x.ndim == 1 and n.ndim == 1 and np.ndim(offset_m) == 0:  # one point, one plane
+        return x - 2.0 * (float(n @ x) - float(offset_m)) * n
     s = np.sum(n * x, axis=-1) - np.asarray(offset_m, dtype=float)
     return x - 2.0 * s[..., None] * n
 
