@@ -10,3 +10,19 @@ TARGET = [
 ]
 #: Its stress setting: P_d 0.7, three times the clutter.
 STRESS = [*TARGET[:3], "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"]
+
+
+def scored_run(scenario: str, seed: int, overrides: list[str] = TARGET):
+    """The front end on a simulated run of ``scenario`` (``overrides``, ``seed``), scored
+    against the simulator's labels: ``(pipeline, association score, wall detection)``."""
+    from fgslam.eval.association import score_association, wall_detection
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    data, truth = simulate(load_scenario(scenario, [*overrides, f"seed={seed}"]))
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    score = score_association(p.association, truth.labels, truth.planes)
+    return p, score, wall_detection(res, truth, score.face_map)

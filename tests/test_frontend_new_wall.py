@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frontend_settings import STRESS, TARGET
+from frontend_settings import STRESS, TARGET, scored_run
 
 from fgslam.eval.association import score_association, wall_detection
 from fgslam.frontend.bounces import departure_directions
@@ -83,11 +83,7 @@ def test_a_face_seen_in_three_first_order_paths_is_found_from_its_second_order_o
     """mosaic-room-2d, the issue's setting, seed 1: face 13 reflects 3 first-order paths all run
     (too few to confirm a wall from them) and 22 second-order ones, 11 of them off face 13 then
     the established face 2. It is found from that image, and no phantom appears."""
-    data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
-    p = Pipeline(data, None, GraphOptions())
-    res = p.run(marginals=False)
-    score = score_association(p.association, truth.labels, truth.planes)
-    walls = wall_detection(res, truth, score.face_map)
+    p, score, walls = scored_run("mosaic-room-2d", 1)
     assert walls["wall_recall"] == 1.0
     assert walls["wall_precision"] == 1.0
     assert score.precision >= 0.99

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frontend_settings import TARGET
+from frontend_settings import scored_run
 
-from fgslam.eval.association import score_association, wall_detection
 from fgslam.frontend.frontend import _orders_of_rows, _second_wall
 from fgslam.frontend.pooling import (
     fit_wall,
@@ -17,11 +16,7 @@ from fgslam.frontend.pooling import (
     tangent_basis,
     wall_images,
 )
-from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import make_plane
-from fgslam.pipeline import Pipeline
-from fgslam.scenario import load_scenario
-from fgslam.sim import simulate
 
 ANCHOR = np.array([0.3, 0.3, 2.6])
 #: indoor-3d's floor (z = 0) and its wall x = 9 (normals towards the room).
@@ -150,11 +145,7 @@ def test_the_pillar_side_and_the_cabinet_front_behind_it_are_both_found(seed):
     pooling them. The cabinet front (face 6) 16 cm behind it, seen in second-order paths only,
     is pooled into it at first, then told apart when its paths stop fitting (seed 9: walls at
     right angles, paths of both orders in one landmark)."""
-    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, f"seed={seed}"]))
-    p = Pipeline(data, None, GraphOptions())
-    res = p.run(marginals=False)
-    score = score_association(p.association, truth.labels, truth.planes)
-    walls = wall_detection(res, truth, score.face_map)
+    p, score, walls = scored_run("indoor-3d", seed)
     assert walls["wall_recall"] == 1.0
     assert walls["wall_precision"] == 1.0
     assert score.precision >= 0.99
