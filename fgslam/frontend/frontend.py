@@ -975,10 +975,9 @@ class FrontEnd:
         if np.degrees(angle) > self.opt.plane_match_deg or abs(da - db) > self.opt.plane_match_m:
             return False
         ca, cb = self._plane_tangent_cov(fa), self._plane_tangent_cov(fb)
-        var_angle = float(np.trace(ca[:-1, :-1]) + np.trace(cb[:-1, :-1]))
-        var_offset = float(ca[-1, -1] + cb[-1, -1])
-        d2 = angle**2 / var_angle + (da - db) ** 2 / var_offset
-        return d2 <= chi2_quantile(self.opt.gate_probability, 2)
+        return plane_distance2(na, da, ca, nb, db, cb) <= chi2_quantile(
+            self.opt.gate_probability, 2
+        )
 
     def _index_observations(self) -> None:
         """Rows ``(snapshot, row)`` per landmark of the builder's new observations."""
