@@ -33,12 +33,13 @@ def test_a_clutter_path_does_not_carry_the_receiver_off(seed, snapshot):
     assert np.sum(err > 0.3) <= 1
 
 
-def test_unrelated_receivers_are_off_only_before_any_wall_is_known():
+def test_no_unrelated_receiver_is_left_in_a_mirror_world():
     """thesis-room-2d: the mirror world across the wall 0.2 m behind the anchor explains as
-    many paths as the true pose at the hypotheses' looseness (seed 1, receiver 53), and the
+    many paths as the true pose at the hypotheses' looseness (seed 1, receiver 53), the
     rounds let the earliest reflection take the LoS from the hypothesis (seed 2, receiver
-    334). Off by more than 0.3 m now: only receivers of the first snapshots, before any wall
-    is known."""
-    for seed in (1, 2):
-        err = _errors("thesis-room-2d", [*TARGET[3:], "trajectory.count=400", f"seed={seed}"])
-        assert np.all(np.flatnonzero(err > 0.3) < 10), np.flatnonzero(err > 0.3)
+    334), and receivers before any wall is known have nothing to tell a reflection from the
+    LoS (150 receivers, seed 1: receivers 3, 4, 5 and 7 were off; seed 5: 1, 4 and 6) — they
+    are localized again as the map grows."""
+    for seed in (1, 5):
+        err = _errors("thesis-room-2d", [*TARGET[3:], "trajectory.count=150", f"seed={seed}"])
+        assert not np.any(err > 0.3), np.flatnonzero(err > 0.3)

@@ -153,3 +153,22 @@ def test_the_pillar_side_and_the_cabinet_front_behind_it_are_both_found(seed):
     events = [e for _, e in p.frontend.stats.events]
     assert any("images of anchor" in e for e in events)
     assert any("no longer explain their image" in e for e in events)
+
+
+@pytest.mark.parametrize("config, seed", [("target", 3), ("stress", 1)])
+def test_no_landmark_comes_back_or_takes_two_paths_of_a_snapshot(config, seed):
+    """Review findings: a landmark re-explained was predicted again in the same snapshot and
+    made anew (inheriting its old entries in ``observations``; indoor-3d seed 3, snapshot 30),
+    and a pooled wall adopted two tentatives into one landmark (stress seed 1, snapshot 4)."""
+    from frontend_settings import STRESS, TARGET
+
+    p, _, _ = scored_run("indoor-3d", seed, TARGET if config == "target" else STRESS)
+    b = p.frontend.builder
+    for r in b.retired:
+        state = b.landmarks.get(r.landmark)
+        assert state is None or state.first_snapshot != r.snapshot, r
+    per_snapshot: dict = {}
+    for s, row, lm in b.observations:
+        if lm in b.landmarks and p.association.landmark(row, lm[0]) == lm:
+            per_snapshot[(lm, s)] = per_snapshot.get((lm, s), 0) + 1
+    assert max(per_snapshot.values()) == 1

@@ -120,6 +120,11 @@ NEW_WALL_HITS = 6
 #: Looseness of the first gate of a pooled wall's images: the seed image's covariance times this
 #: (its error moves the hypothesis, and so every image predicted from it, by about as much).
 POOL_LOOSE_FACTOR = 4.0
+#: Times an unrelated receiver localized before any wall is looked at again as the map grows.
+PREMAP_TRIES = 5
+#: Std [m, rad] of the prior that takes such a receiver, localized again, to its new fix.
+RELOCATED_STD_M = 0.05
+RELOCATED_STD_RAD = 0.05
 #: Floor [m] of the stated start's position std when a first LoS fix is checked against it.
 START_STD_FLOOR_M = 0.1
 #: A fresh 3D LoS fix needs its AoA elevation within this many σ of minus the departure's.
@@ -234,6 +239,11 @@ class FrontEnd:
         self._apart: set[frozenset] = set()
         #: Rows per second-order landmark when it was last re-examined.
         self._audited: dict = {}
+        #: Unrelated receivers that explained at most half their paths (before any wall was
+        #: known, or in a mirror world; ``_revisit_premap``), and how often they were looked
+        #: at again.
+        self._premap: dict[int, int] = {}
+        self._k = -1  # the snapshot being associated
         #: Rows (snapshot, row) per landmark in the graph, indexed from builder.observations.
         self._rows_of: dict = {}
         self._obs_done = 0
@@ -280,11 +290,14 @@ class FrontEnd:
     def associate(self, k: int, backend) -> None:
         """Decide the landmark of every path of snapshot ``k`` (writes the association)."""
         self._backend = backend
+        self._k = k
         data = self.data
         sl = data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
         self._rows = rows
         self._refresh_covariances(k, backend)
+        if self._premap and k % self.opt.covariance_every == 0:
+            self._revisit_premap(k, backend)
         # Without AoD a virtual anchor's orientation rests on its mirror factor: taking walls
         # out can leave it undetermined (iSAM2 stopped a run, indoor-3d without AoD), and the
         # tests that decide retiring need the departures anyway.
@@ -332,6 +345,10 @@ class FrontEnd:
                 choice, pose, P = hypothesis
                 self._rx_rotation = pose_rotation(pose)
                 self._like_rows = None
+        if independent and 2 * np.count_nonzero(choice >= 0) <= np.count_nonzero(usable):
+            # Localized before any wall was known, or most paths unexplained (a mirror world's
+            # receiver explains one to three): looked at again as the map grows.
+            self._premap[k] = 0
         still = self._still
         if still is not None and not np.any(cand.order[choice[choice >= 0]] == 0):
             # No LoS under the constant-velocity guess: the receiver may have stopped or turned
@@ -530,6 +547,103 @@ class FrontEnd:
             except RuntimeError:
                 pass
         return np.eye(self._n) * 0.1**2
+
+    def _revisit_premap(self, k: int, backend) -> None:
+        """Unrelated receivers that explained at most half their paths, localized again as the
+        map grows (every ``covariance_every`` snapshots, ``PREMAP_TRIES`` times): before any
+        wall was known, with the LoS missed, nothing told the earliest reflection from the LoS,
+        and it put the receiver in its wall's mirror world (thesis-room-2d: two or three of the
+        first six receivers a run, metres off); one or two walls may not tell either. Each is
+        explained afresh against the map (:meth:`_independent_pose`, then the rounds; the
+        better scored); if that scores better than its current explanation at its current
+        estimate, its path factors are replaced by those of the new explanation and a prior at
+        its new fix (``drop_path_factors``, one update)."""
+        b = self.builder
+        if b.clock or b.opt.use_tdoa:
+            self._premap = {}  # (ranges relative to a snapshot's LoS: made with that snapshot)
+            return
+        cand = self._candidates(backend, None)
+        if not np.any(cand.order > 0):
+            return
+        extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
+        saved = self._rows, self._rx_rotation, self._like_rows
+        for j in sorted(self._premap):
+            # Tried again every covariance_every snapshots while the map grows, PREMAP_TRIES
+            # times, and while the pose is in the solver's window.
+            self._premap[j] += 1
+            if self._premap[j] >= PREMAP_TRIES or j < b.retired_before:
+                del self._premap[j]
+            sl = self.data.rows_of(j)
+            rows = np.arange(sl.start, sl.stop)
+            x = backend.estimate(K.X(j))
+            if rows.size == 0 or x is None:
+                continue
+            self._rows, self._like_rows = rows, None
+            Z = path_measurements(self.data.paths, rows, self.dim)
+            usable = np.isfinite(Z).any(axis=1)
+            anchors = self.data.paths.anchor[rows]
+            best = self._independent_pose(rows, Z, anchors, usable, cand, extra)
+            if best is None:
+                continue
+            pose, P, hypothesis = best
+            found = self._rounds(pose, P, Z, anchors, usable, cand, extra)
+            score = self._score(found, found[1], found[2], Z, anchors, usable, cand)
+            alt = self._score(hypothesis, hypothesis[1], hypothesis[2], Z, anchors, usable, cand)
+            if alt > score:
+                found, score = hypothesis, alt
+            current = self._current_choice(rows, anchors, cand)
+            self._rx_rotation, self._like_rows = pose_rotation(x), None
+            now = self._score((current, x, found[2]), x, found[2], Z, anchors, usable, cand)
+            if score <= now:
+                continue
+            # The new factors replace the old in one update (nothing else holds the pose);
+            # paths explained by images not in the graph stay unexplained.
+            g, rows_to = gtsam.NonlinearFactorGraph(), []
+            for i, c in enumerate(found[0]):
+                if c < 0 or not cand.in_graph[c]:
+                    continue
+                o = int(cand.order[c])
+                lm = (int(cand.anchor[c]), tuple(int(f) for f in cand.faces[c, :o]))
+                key = K.A(lm[0]) if o == 0 else b.landmarks[lm].key
+                b.add_path_factors(int(rows[i]), j, key, o, g)
+                rows_to.append((int(rows[i]), c, lm))
+            if not rows_to:
+                continue
+            # The solver's estimate is in the mirror world, metres off, where the new factors
+            # linearize to nothing useful: a prior at the new fix takes it there (the fix is
+            # what these paths give, to a centimetre: the prior adds little information).
+            g.add(b._prior(K.X(j), found[1], b._pose_sigmas(RELOCATED_STD_M, RELOCATED_STD_RAD)))
+            if not backend.drop_path_factors([j], g):
+                continue
+            self._premap.pop(j, None)
+            b.forget_rows([j])
+            for r, c, lm in rows_to:
+                o = int(cand.order[c])
+                self.assoc.order[r] = o
+                self.assoc.faces[r] = cand.faces[c]
+                for f in cand.faces[c, :o]:
+                    self._support[int(f)] = self._support.get(int(f), 0) + 1
+                b.observations.append((j, r, lm))
+            self.stats.events.append(
+                (k, f"step {k}: receiver {j}, localized before any wall, localized again")
+            )
+        self._rows, self._rx_rotation, self._like_rows = saved
+
+    def _current_choice(self, rows: np.ndarray, anchors: np.ndarray, cand: Candidates):
+        """``[P]``: the candidate each of ``rows`` is associated with now (-1: none)."""
+        out = np.full(len(rows), -1)
+        for i, r in enumerate(rows):
+            o = int(self.assoc.order[r])
+            if o < 0:
+                continue
+            hit = np.flatnonzero(
+                (cand.anchor == anchors[i])
+                & (cand.order == o)
+                & np.all(cand.faces[:, :o] == self.assoc.faces[r, :o], axis=1)
+            )
+            if hit.size:
+                out[i] = int(hit[0])
+        return out
 
     def _independent_pose(self, rows, Z, anchors, usable, cand: Candidates, extra):
         """An unrelated receiver (``receiver_motion == "independent"``): nothing predicts it, and
@@ -983,7 +1097,10 @@ class FrontEnd:
         """Rows ``(snapshot, row)`` per landmark of the builder's new observations."""
         obs = self.builder.observations
         for s, r, lm in obs[self._obs_done :]:
-            self._rows_of.setdefault(lm, []).append((s, r))
+            # Entries of a retired landmark whose rows moved on stay in the list: skipped, lest
+            # a landmark of the same key made later inherit them.
+            if self.assoc.landmark(r, lm[0]) == lm:
+                self._rows_of.setdefault(lm, []).append((s, r))
         self._obs_done = len(obs)
 
     def _as_tentative(self, aid: int, value, key: int, rows, backend) -> Tentative | None:
@@ -1087,8 +1204,10 @@ class FrontEnd:
                 if v is not None:
                     add(v, 2, aid, lm[1], self._landmark_cov.get(state.key, new_cov), True)
             # Landmarks rows were handed to (a retirement's ``into``) join the graph with this
-            # snapshot: predicting them, or their other order, would make a second variable.
+            # snapshot: predicting them, or their other order, would make a second variable;
+            # and one retired in this snapshot would come back at once.
             pending = set(b.landmarks) | set(b.backfill)
+            pending |= {r.landmark for r in b.retired if r.snapshot == self._k}
             pairs = []
             for fa in established:
                 for fb in established:
@@ -2123,11 +2242,14 @@ class FrontEnd:
             images = wall_images(anchor, n0, d0, known)  # [R, D]
             e = images[None, :, :] - means[:, None, :]  # [T, R, D]
             d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
-            members = []
+            # One tentative per image (the nearest), the seed on its own.
+            taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
             for i, t in enumerate(mine):
-                row = seed_row if t is seed else int(np.argmin(d2[i]))
-                if t is seed or d2[i, row] <= gate:
-                    members.append((row, t))
+                row = int(np.argmin(d2[i]))
+                if t is seed or d2[i, row] > gate or taken.get(row, (np.inf,))[0] <= d2[i, row]:
+                    continue
+                taken[row] = (float(d2[i, row]), t)
+            members = [(row, t) for row, (_, t) in taken.items()]
             result = self._fit_pool(anchor, n0, d0, known, fids, planes, members, seed)
             if result is not None:
                 found.append(result)
@@ -2152,6 +2274,7 @@ class FrontEnd:
         self.stats.events.append(
             (k, f"step {k}: new wall {fid} from {len(members)} images of anchor {aid}")
         )
+        adopted: set = set()
         for row, t in members:
             role = role_of(row)
             if role is None:
@@ -2160,12 +2283,25 @@ class FrontEnd:
                 f = fids[role[0]]
                 lm = self._second_order_landmark(aid, (fid, f) if role[1] else (f, fid))
             self.tentatives.items = [o for o in self.tentatives.items if o is not t]
-            if lm is None:
+            if lm is None or lm in adopted or self._same_image_adopted(lm, adopted):
                 continue
+            adopted.add(lm)
             self.stats.confirmed += 1
             self.builder.landmark_hints[lm] = t.mean_m
             self._adopt(k, t, lm)
         return True
+
+    def _same_image_adopted(self, lm, adopted: set) -> bool:
+        """Is second-order ``lm``'s other order among ``adopted`` and the same image (walls at
+        right angles)?"""
+        other = (lm[0], lm[1][::-1])
+        if len(lm[1]) != 2 or other not in adopted:
+            return False
+        planes = self._plane_values()
+        apose = self._anchor_pose[lm[0]]
+        a = double_reflect_anchor(apose, planes[lm[1][0]], planes[lm[1][1]], self.dim)
+        b = double_reflect_anchor(apose, planes[lm[1][1]], planes[lm[1][0]], self.dim)
+        return bool(np.linalg.norm(pose_position(a) - pose_position(b)) < SAME_ORDER_M)
 
     def _fit_pool(self, anchor, n0, d0, known, fids, planes, members, seed):
         """Fit ``members`` ``[(row of wall_images, tentative)]`` to one wall from ``(n0, d0)``,

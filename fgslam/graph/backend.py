@@ -260,28 +260,34 @@ class Isam2Backend:
         self.graph = _without_keys(self.graph, keyset)
         self.graph.push_back(tomb)
 
-    def drop_path_factors(self, snapshots: list[int]) -> bool:
+    def drop_path_factors(
+        self, snapshots: list[int], replace: gtsam.NonlinearFactorGraph | None = None
+    ) -> bool:
         """Remove the path factors (on a pose of ``snapshots`` and an anchor or virtual anchor)
         of those snapshots, their motion factors kept: a front end found it had explained them
-        in a wall's mirror world. False (nothing removed) when one is in a window's marginal."""
+        in a wall's mirror world. ``replace``: their new path factors, added in the same update
+        (an unrelated receiver has no motion factor to hold it meanwhile). False (nothing
+        removed) when one is in a window's marginal."""
         poses = {K.X(j) for j in snapshots}
         remove = [i for i in self._factors_on(poses) if _is_path_factor(self._factor(i))]
         factors = self.isam.getFactorsUnsafe()
         if any(isinstance(factors.at(i), gtsam.LinearContainerFactor) for i in remove):
             return False
-        if not remove:
+        add = gtsam.NonlinearFactorGraph() if replace is None else replace
+        if not remove and add.size() == 0:
             return True
         try:
             if self._smoother is not None:
-                self._smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {}, remove)
+                self._smoother.update(add, gtsam.Values(), {}, remove)
             else:
                 params = gtsam.ISAM2UpdateParams()
                 params.removeFactorIndices = remove
-                self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+                self._isam.update(add, gtsam.Values(), params)
         except RuntimeError as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise FgslamError(f"iSAM2 update failed while dropping paths: {first}") from None
         self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        self.graph.push_back(add)
         return True
 
     def _factor(self, i: int):
@@ -426,12 +432,16 @@ class BatchBackend:
             return self._incremental.can_retire(keys)
         return True
 
-    def drop_path_factors(self, snapshots: list[int]) -> bool:
+    def drop_path_factors(
+        self, snapshots: list[int], replace: gtsam.NonlinearFactorGraph | None = None
+    ) -> bool:
         """See ``Isam2Backend.drop_path_factors``."""
         if self._incremental is not None:
-            return self._incremental.drop_path_factors(snapshots)
+            return self._incremental.drop_path_factors(snapshots, replace)
         poses = {K.X(j) for j in snapshots}
         self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        if replace is not None:
+            self.graph.push_back(replace)
         return True
 
     def retire(self, keys: list[int]) -> None:

@@ -567,7 +567,13 @@ class GraphBuilder:
             needed = any(f in o[1] for o in [*self.landmarks, *waiting])
             if f in self.plane_keys and not needed:
                 keys.append(self.plane_keys.pop(f))
-        rows = [(s, r) for s, r, seen in self.observations if seen == lm]
+        # (An earlier landmark of the same key's rows moved on: only rows still this one's.)
+        anchor_id = lm[0]
+        rows = [
+            (s, r)
+            for s, r, seen in self.observations
+            if seen == lm and self.assoc.landmark(r, anchor_id) == lm
+        ]
         rows += self.backfill.pop(lm, [])
         when = self._snapshot if snapshot is None else snapshot
         self.retired.append(Retirement(when, lm, into, state.first_snapshot))
@@ -822,6 +828,12 @@ class GraphBuilder:
         return bool(np.isfinite(az) and (self.dim == 2 or np.isfinite(el)))
 
     # ----------------------------------------------------------------------------- path factors
+    def add_path_factors(self, r: int, snapshot: int, target: int, order: int, g) -> None:
+        """The factors of path row ``r`` of ``snapshot`` on landmark key ``target`` (the anchor's
+        for the LoS), into graph ``g``: for a front end that explains a past snapshot anew
+        (``observations`` are the caller's to update)."""
+        self._path_factors(r, K.X(snapshot), target, order, snapshot, g)
+
     def _path_factors(self, r: int, x: int, target: int, order: int, k: int, g) -> None:
         p = self.data.paths
         has_aoa = self.has_aoa and self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r])
