@@ -291,6 +291,9 @@ class FrontEnd:
         """Decide the landmark of every path of snapshot ``k`` (writes the association)."""
         self._backend = backend
         self._k = k
+        # Walls made in this snapshot, not in the graph yet (the last snapshot's are, now: their
+        # estimates, not their first values).
+        self._batch_planes = {}
         data = self.data
         sl = data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
@@ -1895,7 +1898,6 @@ class FrontEnd:
             )
         # Nearest images first: a first-order virtual anchor is closer to its anchor than the
         # second-order ones of the same wall, which its plane may then explain.
-        self._batch_planes = {}
         confirmed.sort(key=lambda t: float(np.linalg.norm(t.mean_m - self._anchor_m[t.anchor_id])))
         for t in confirmed:
             self._confirm(k, t)
