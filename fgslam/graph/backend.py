@@ -245,17 +245,7 @@ class Isam2Backend:
         marginalizes them later."""
         keyset = set(keys)
         tomb = self.builder.tombstone_factors(keys, self.estimate)
-        remove = self._factors_on(keyset)
-        try:
-            if self._smoother is not None:
-                self._smoother.update(tomb, gtsam.Values(), {}, remove)
-            else:
-                params = gtsam.ISAM2UpdateParams()
-                params.removeFactorIndices = remove
-                self._isam.update(tomb, gtsam.Values(), params)
-        except RuntimeError as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise FgslamError(f"iSAM2 update failed while retiring a landmark: {first}") from None
+        self._update_removing(tomb, self._factors_on(keyset), "retiring a landmark")
         self._landmark_keys -= keyset
         self.graph = _without_keys(self.graph, keyset)
         self.graph.push_back(tomb)
@@ -276,6 +266,14 @@ class Isam2Backend:
         add = gtsam.NonlinearFactorGraph() if replace is None else replace
         if not remove and add.size() == 0:
             return True
+        self._update_removing(add, remove, "dropping paths")
+        self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        self.graph.push_back(add)
+        return True
+
+    def _update_removing(self, add: gtsam.NonlinearFactorGraph, remove: list[int], what: str):
+        """One solver update that adds ``add`` and removes the factors of indices ``remove``
+        (a one-line error naming ``what`` was being done if the solver refuses)."""
         try:
             if self._smoother is not None:
                 self._smoother.update(add, gtsam.Values(), {}, remove)
@@ -285,10 +283,7 @@ class Isam2Backend:
                 self._isam.update(add, gtsam.Values(), params)
         except RuntimeError as exc:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise FgslamError(f"iSAM2 update failed while dropping paths: {first}") from None
-        self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
-        self.graph.push_back(add)
-        return True
+            raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
 
     def _factor(self, i: int):
         return self.isam.getFactorsUnsafe().at(i)
