@@ -865,16 +865,10 @@ class FrontEnd:
             if pair is None or any(f not in b.plane_keys for f in pair):
                 continue
             into = (aid, pair)
-            if into not in b.landmarks and (aid, pair[::-1]) in b.landmarks:
-                # Walls at right angles give one image in either order: the one in the graph.
-                a_img = double_reflect_anchor(
-                    self._anchor_pose[aid], *[others[f] for f in pair], self.dim
-                )
-                b_img = double_reflect_anchor(
-                    self._anchor_pose[aid], *[others[f] for f in pair[::-1]], self.dim
-                )
-                if np.linalg.norm(pose_position(a_img) - pose_position(b_img)) < SAME_ORDER_M:
-                    into = (aid, pair[::-1])
+            # Walls at right angles give one image in either order: the one in the graph.
+            reverse = (aid, pair[::-1])
+            if into not in b.landmarks and reverse in b.landmarks:
+                into = reverse if self._one_image(aid, *pair, others) else into
             # Second-order landmarks through the retired wall are images of a wall that is not
             # there: their rows become unassociated (they may come from a third bounce).
             dependents = [o for o in b.landmarks if len(o[1]) == 2 and face in o[1]]
@@ -1232,11 +1226,8 @@ class FrontEnd:
                 )
                 pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
             for fa, fb, va, _ in pairs:
-                if (aid, (fb, fa)) in pending:
-                    # Walls at right angles: the other order's landmark is this image.
-                    other = double_reflect_anchor(apose, established[fb], established[fa], dim)
-                    if np.linalg.norm(pose_position(va) - pose_position(other)) < SAME_ORDER_M:
-                        continue
+                if (aid, (fb, fa)) in pending and self._one_image(aid, fa, fb, established):
+                    continue  # walls at right angles: the other order's landmark is this image
                 add(
                     va, 2, aid, (fa, fb), self._predicted_double_cov(aid, fa, fb, planes, va), False
                 )
@@ -2118,14 +2109,18 @@ class FrontEnd:
         lm = (aid, tuple(pair))
         if lm in b.landmarks:
             return None
-        if (aid, tuple(pair[::-1])) in b.landmarks:
-            planes = self._plane_values()
-            apose = self._anchor_pose[aid]
-            a_img = double_reflect_anchor(apose, planes[pair[0]], planes[pair[1]], self.dim)
-            b_img = double_reflect_anchor(apose, planes[pair[1]], planes[pair[0]], self.dim)
-            if np.linalg.norm(pose_position(a_img) - pose_position(b_img)) < SAME_ORDER_M:
-                return None
+        if (aid, tuple(pair[::-1])) in b.landmarks and self._one_image(aid, *pair):
+            return None
         return lm
+
+    def _one_image(self, aid: int, fa: int, fb: int, planes: dict | None = None) -> bool:
+        """Do walls ``fa``, ``fb`` (of ``planes``, default every known wall) give the anchor one
+        second-order image in either order (walls at right angles, within ``SAME_ORDER_M``)?"""
+        planes = self._plane_values() if planes is None else planes
+        apose = self._anchor_pose[aid]
+        a = double_reflect_anchor(apose, planes[fa], planes[fb], self.dim)
+        b = double_reflect_anchor(apose, planes[fb], planes[fa], self.dim)
+        return bool(np.linalg.norm(pose_position(a) - pose_position(b)) < SAME_ORDER_M)
 
     def _adopt(self, k: int, t: Tentative, lm) -> None:
         """A confirmed tentative's paths become ``lm``'s: the current snapshot's join the graph
@@ -2296,14 +2291,9 @@ class FrontEnd:
     def _same_image_adopted(self, lm, adopted: set) -> bool:
         """Is second-order ``lm``'s other order among ``adopted`` and the same image (walls at
         right angles)?"""
-        other = (lm[0], lm[1][::-1])
-        if len(lm[1]) != 2 or other not in adopted:
+        if len(lm[1]) != 2 or (lm[0], lm[1][::-1]) not in adopted:
             return False
-        planes = self._plane_values()
-        apose = self._anchor_pose[lm[0]]
-        a = double_reflect_anchor(apose, planes[lm[1][0]], planes[lm[1][1]], self.dim)
-        b = double_reflect_anchor(apose, planes[lm[1][1]], planes[lm[1][0]], self.dim)
-        return bool(np.linalg.norm(pose_position(a) - pose_position(b)) < SAME_ORDER_M)
+        return self._one_image(lm[0], *lm[1])
 
     def _fit_pool(self, anchor, n0, d0, known, fids, planes, members, seed):
         """Fit ``members`` ``[(row of wall_images, tentative)]`` to one wall from ``(n0, d0)``,

@@ -90,41 +90,34 @@ class LosPowerModel:
         """Per hypothesis, weight, mean [dB] and variance [dB²] of ``β + f(u)`` at a departure
         direction (not of a new path's ``y``: add the shadowing's variance for that). Needs one
         LoS at least."""
-        return self._predict(self._fitted(), np.asarray(direction, float))
+        w, mean, var = self._predict(self._fitted(), np.asarray(direction, float)[None])
+        return w, mean[:, 0], var[:, 0]
 
     @staticmethod
-    def _predict(fit: tuple, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _predict(fit: tuple, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hypothesis weights ``[H]``, means and variances ``[H, M]`` at directions ``U [M, D]``."""
         X, w, gain_var, length, alpha, K_inv, K_inv_ones, beta, info = fit
-        d2 = np.sum((X - u) ** 2, axis=1)
-        k = gain_var[:, None] * np.exp(-d2[None, :] / (2.0 * length[:, None] ** 2))  # [H, N]
-        mean = beta + np.sum(k * alpha, axis=1)
+        d2 = np.sum((U[:, None, :] - X[None, :, :]) ** 2, axis=-1)  # [M, N]
+        k = gain_var[:, None, None] * np.exp(-d2[None] / (2.0 * length[:, None, None] ** 2))
+        mean = beta[:, None] + np.einsum("hmn,hn->hm", k, alpha)
         # Universal kriging: the GP's variance plus that of the estimated constant.
-        r = 1.0 - np.sum(k * K_inv_ones, axis=1)
-        var = gain_var - np.einsum("hn,hnm,hm->h", k, K_inv, k) + r**2 / info
+        r = 1.0 - np.einsum("hmn,hn->hm", k, K_inv_ones)
+        var = gain_var[:, None] - np.einsum("hmn,hnl,hml->hm", k, K_inv, k) + r**2 / info[:, None]
         return w, mean, np.maximum(var, 0.0)
 
     def lower_tail(self, direction: np.ndarray, offset_db: float) -> tuple[float, float]:
         """The probability [0–1] that a LoS departing along ``direction`` is as weak as
         ``offset_db`` [dB] or weaker (shadowing included), and the prediction's variance
         [dB²] (of ``β + f(u)``, over the hypotheses' mixture)."""
-        w, mean, var = self.predict(direction)
-        cdf = ndtr((offset_db - mean) / np.sqrt(var + self.noise_var))
-        m = float(w @ mean)
-        return float(w @ cdf), float(w @ (var + (mean - m) ** 2))
+        tails, var = self.lower_tails(np.asarray(direction, float)[None], np.array([offset_db]))
+        return float(tails[0]), float(var[0])
 
     def lower_tails(
         self, directions: np.ndarray, offsets_db: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`lower_tail` of many paths at once: departure directions ``[M, D]`` and
         offsets ``[M]`` [dB]; returns the probabilities ``[M]`` and variances ``[M]`` [dB²]."""
-        X, w, gain_var, length, alpha, K_inv, K_inv_ones, beta, info = self._fitted()
-        U = np.asarray(directions, float)
-        d2 = np.sum((U[:, None, :] - X[None, :, :]) ** 2, axis=-1)  # [M, N]
-        k = gain_var[:, None, None] * np.exp(-d2[None] / (2.0 * length[:, None, None] ** 2))
-        mean = beta[:, None] + np.einsum("hmn,hn->hm", k, alpha)  # [H, M]
-        r = 1.0 - np.einsum("hmn,hn->hm", k, K_inv_ones)
-        var = gain_var[:, None] - np.einsum("hmn,hnl,hml->hm", k, K_inv, k) + r**2 / info[:, None]
-        var = np.maximum(var, 0.0)
+        w, mean, var = self._predict(self._fitted(), np.asarray(directions, float))
         cdf = ndtr((np.asarray(offsets_db, float)[None] - mean) / np.sqrt(var + self.noise_var))
         m = w @ mean
         return w @ cdf, w @ (var + (mean - m[None]) ** 2)
@@ -153,8 +146,10 @@ class LosPowerModel:
             if (y[i] - flat) * np.sqrt(n[i] / self.noise_var) < -OUTLIER_SIGMAS:
                 rest = np.arange(len(y)) != i
                 without = self._fit_cells(X[rest], y[rest], n[rest])
-                w, mean, var = self._predict(without, X[i])
-                tail = float(w @ ndtr((y[i] - mean) / np.sqrt(var + self.noise_var / n[i])))
+                w, mean, var = self._predict(without, X[i][None])
+                tail = float(
+                    w @ ndtr((y[i] - mean[:, 0]) / np.sqrt(var[:, 0] + self.noise_var / n[i]))
+                )
                 if tail < ndtr(-OUTLIER_SIGMAS):
                     self._excluded.add(keys[i])
                     fit = without
