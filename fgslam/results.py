@@ -339,7 +339,8 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     add("association precision", "association_precision", "{:.3f}")
     add("association recall", "association_recall", "{:.3f}")
     add("wall precision", "wall_precision", "{:.3f}")
-    add("wall recall", "wall_recall", "{:.3f}")
+    add("wall recall", "wall_recall", "{:.3f} (walls in view in 3 snapshots or more)")
+    add("wall recall, any", "wall_recall_any", "{:.3f} (every face of a first-order path)")
     width = max(len(label) for label, _ in rows)
     return "\n".join(f"  {label:<{width}}  {value}" for label, value in rows)
 

@@ -133,13 +133,40 @@ def test_a_wall_seen_only_in_second_order_paths_is_no_phantom():
     recall stays over the faces of first-order paths."""
     from types import SimpleNamespace
 
-    labels = _labels([1, 1, 2, 2], [[0, -1], [0, -1], [0, 5], [0, 5]])
+    labels = _labels([1, 1, 1, 2, 2], [[0, -1], [0, -1], [0, -1], [0, 5], [0, 5]])
     truth = SimpleNamespace(labels=labels, planes=None)
-    result = SimpleNamespace(builder=SimpleNamespace(plane_keys={10: 1, 11: 2, 12: 3}))
+    result = _result({10: 1, 11: 2, 12: 3}, snapshots=[0, 1, 2, 3, 4])
     walls = wall_detection(result, truth, {10: 0, 11: 5, 12: -1}, coplanar=False)
     assert walls["wall_precision"] == pytest.approx(2 / 3)  # plane 12 is a phantom
     assert walls["wall_recall"] == 1.0
     assert walls["walls_seen_second_order_only"] == 1
+
+
+def _result(plane_keys: dict, snapshots: list[int]):
+    from types import SimpleNamespace
+
+    paths = SimpleNamespace(snapshot=np.array(snapshots))
+    return SimpleNamespace(
+        builder=SimpleNamespace(plane_keys=plane_keys, data=SimpleNamespace(paths=paths))
+    )
+
+
+def test_wall_recall_is_over_the_walls_in_view_in_three_snapshots():
+    """A face that reflected first-order paths in fewer than three snapshots cannot be told
+    from clutter without labels (street-canyon-3d: face 25, one path all run): it is left out of
+    ``wall_recall`` and counted in ``wall_recall_any``."""
+    from types import SimpleNamespace
+
+    labels = _labels([1, 1, 1, 1, 1], [[0, -1], [0, -1], [0, -1], [7, -1], [7, -1]])
+    truth = SimpleNamespace(labels=labels, planes=None)
+    # Face 7's two paths come from two snapshots (one from the same snapshot as face 0's).
+    result = _result({10: 1}, snapshots=[0, 1, 2, 2, 3])
+    walls = wall_detection(result, truth, {10: 0}, coplanar=False)
+    assert walls["walls_in_view"] == 1 and walls["walls_seen_first_order"] == 2
+    assert walls["wall_recall"] == 1.0
+    assert walls["wall_recall_any"] == 0.5
+    walls = wall_detection(result, truth, {10: 0}, coplanar=False, min_snapshots=2)
+    assert walls["wall_recall"] == 0.5
 
 
 def test_two_walls_converged_to_one_plane_are_merged():

@@ -6,7 +6,8 @@ Usage:
 Per scenario and seed, the same simulated data (P_d, clutter and noise as configured below) is
 solved online by the default windowed iSAM2 twice: with the front end associating the unlabeled
 paths, and with the simulator's labels. Reported: association precision and recall against the
-labels, wall precision and recall (true faces that reflected a first-order path), the ATE of both
+labels, wall precision and recall (in view: over the true faces that reflected first-order paths
+in three snapshots or more; any: over every face of a first-order path), the ATE of both
 and their ratio (the issue's target: ≤ 1.3), the largest position error after the first
 ``SETTLE`` snapshots and the number of snapshots more than 0.3 m off (worst seed: a run that
 diverged against one only off at the start), the median time per step of the front-end run
@@ -66,6 +67,7 @@ def run_one(scenario: str, overrides: list[str], seed: int) -> dict:
         "recall": score.recall,
         "wall_precision": walls["wall_precision"],
         "wall_recall": walls["wall_recall"],
+        "wall_recall_any": walls["wall_recall_any"],
         "ate": ate(res),
         "ate_labels": ate(ref),
         "step_ms": float(np.median(p.step_times_s) * 1e3),
@@ -104,7 +106,7 @@ def main() -> None:
             "assoc. precision",
             "assoc. recall",
             "wall precision",
-            "wall recall",
+            "wall recall (in view, any)",
             "ATE front end [m]",
             "ATE labels [m]",
             "ATE ratio (median, worst)",
@@ -133,7 +135,7 @@ def main() -> None:
                 f"| {scenario} | {config} | {len(rows)} of {len(rows) + failed} | "
                 f"{mean('precision'):.3f} | "
                 f"{mean('recall'):.3f} | {mean('wall_precision'):.2f} | "
-                f"{mean('wall_recall'):.2f} | {np.median([r['ate'] for r in rows]):.3f} | "
+                f"{mean('wall_recall'):.2f}, {mean('wall_recall_any'):.2f} | {np.median([r['ate'] for r in rows]):.3f} | "
                 f"{np.median([r['ate_labels'] for r in rows]):.3f} | "
                 f"{np.median(ratios):.2f}, {max(ratios):.2f} | "
                 f"{max(r['late_max_m'] for r in rows):.2f} | "

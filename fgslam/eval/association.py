@@ -136,35 +136,49 @@ def score_association(
     )
 
 
-def wall_detection(result, truth, face_map: dict[int, int], coplanar: bool = True) -> dict:
+def wall_detection(
+    result, truth, face_map: dict[int, int], coplanar: bool = True, min_snapshots: int = 3
+) -> dict:
     """Walls found: precision and recall of the estimated planes against the true faces.
 
-    Recall is over the faces that reflected a first-order path (the walls in view; a face seen
-    in a few second-order paths only may not be findable). Precision counts an estimated plane
+    Recall (``wall_recall``) is over the faces that reflected first-order paths in at least
+    ``min_snapshots`` snapshots (the walls in view: a face seen in a few second-order paths
+    only may not be findable, and neither is one that reflected a path in one or two snapshots
+    — unlabeled, such a path cannot be told from clutter, and the front end confirms a wall
+    after three; default 3, its ``confirm_hits``). ``wall_recall_any`` is over every face that
+    reflected a first-order path. Precision counts an estimated plane
     as a true detection when it maps to a true face that reflected some path, first or second
     order, and that no other estimated plane claimed: a wall found from its second-order images
     alone (the front end does, ``FrontEnd._new_wall_from_image``) is a wall, not a phantom.
     Coplanar faces count as one wall. ``face_map`` must come from :func:`score_association`
     with the same planes."""
     labels = _canonical(truth.labels, truth.planes if coplanar else None)
-    seen = set(np.unique(labels.faces[labels.order == 1, 0]).tolist())
+    first = labels.order == 1
+    snapshot = result.builder.data.paths.snapshot
+    seen = set(np.unique(labels.faces[first, 0]).tolist())
+    in_view = {
+        f
+        for f in seen
+        if len(np.unique(snapshot[first & (labels.faces[:, 0] == f)])) >= min_snapshots
+    }
     second = labels.faces[labels.order == 2, :2]
     real = seen | set(np.unique(second).tolist()) - {-1}
     claimed: set[int] = set()
-    hits = found = 0
+    hits = 0
     for fid in result.builder.plane_keys:
         f = face_map.get(fid, -1)
         if f in real and f not in claimed:
             claimed.add(f)
             hits += 1
-            found += f in seen
     n_est = len(result.builder.plane_keys)
     return {
         "walls_estimated": n_est,
         "walls_seen_first_order": len(seen),
+        "walls_in_view": len(in_view),
         "walls_seen_second_order_only": len(real - seen),
         "wall_precision": hits / n_est if n_est else float("nan"),
-        "wall_recall": found / len(seen) if seen else float("nan"),
+        "wall_recall": len(claimed & in_view) / len(in_view) if in_view else float("nan"),
+        "wall_recall_any": len(claimed & seen) / len(seen) if seen else float("nan"),
     }
 
 
