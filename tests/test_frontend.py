@@ -64,6 +64,46 @@ def test_a_phantom_seen_twice_is_not_confirmed_and_is_dropped() -> None:
     assert sorted(t.anchor_id for t in ts.items) == [0, 1]
 
 
+def test_a_loose_point_joins_a_tentative_only_unambiguously() -> None:
+    """A point placed by a receiver whose rotation is barely known fits every tentative near it
+    (street-canyon-3d seed 2: a face's first- and second-order images, 12 m apart, fused into
+    two tilted walls). It is left out — the tentatives it fits count as seen, not as hit —
+    unless one of them is ten times likelier, or it tells more than all it fits (then it
+    starts a tentative)."""
+    ts = TentativeSet(confirm_hits=3, confirm_window=4, gate_probability=0.999)
+    tight = np.repeat(np.eye(3)[None] * 0.04, 2, axis=0)
+    images = np.array([[0.0, 10.0, 5.0], [0.0, 10.0, -7.0]])
+    ts.update(0, 0, images, tight, np.array([0, 1]), np.zeros(3))
+    loose = np.repeat(np.diag([0.04, 25.0, 25.0])[None], 2, axis=0)  # 5 m across the path
+    both = np.array([True, True])
+    points = np.array([[0.0, 10.0, 0.0], [0.0, 10.0, -2.0]])
+    ts.update(1, 0, points, loose, np.array([2, 3]), np.zeros(3), loose=both)
+    assert len(ts.items) == 2
+    assert [t.hits for t in ts.items] == [1, 1] and [t.last_seen for t in ts.items] == [1, 1]
+    # Looser by a metre only, near the first image: it joins that one.
+    near = np.array([[0.0, 10.0, 4.8]])
+    ts.update(
+        2, 0, near, np.diag([0.04, 1.0, 1.0])[None], np.array([4]), np.zeros(3), loose=both[:1]
+    )
+    assert [t.hits for t in ts.items] == [2, 1]
+    # Fitting two tentatives of a receiver whose heading was unknown, both known to 20 m, and
+    # tighter than either: a tentative of its own.
+    broad = np.repeat(np.eye(3)[None] * 400.0, 2, axis=0)
+    ts.update(
+        0, 1, np.array([[20.0, 0.0, 0.0], [0.0, 20.0, 0.0]]), broad, np.array([5, 6]), np.zeros(3)
+    )
+    ts.update(
+        1,
+        1,
+        np.array([[10.0, 10.0, 0.0]]),
+        np.eye(3)[None] * 25.0,
+        np.array([7]),
+        np.zeros(3),
+        loose=both[:1],
+    )
+    assert sorted(t.hits for t in ts.items if t.anchor_id == 1) == [1, 1, 1]
+
+
 def test_labels_score_perfectly() -> None:
     _, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
     for planes in (None, truth.planes):

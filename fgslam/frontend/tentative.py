@@ -17,6 +17,10 @@ from scipy.optimize import linear_sum_assignment
 
 from fgslam.frontend.assign import chi2_quantile
 
+#: A point joins a tentative when any other explanation in the gate is this many times less
+#: likely (a margin of 2 ln 10 ≈ 4.6 in −2 log-likelihood).
+AMBIGUITY_RATIO = 10.0
+
 
 @dataclass(eq=False)
 class Tentative:
@@ -71,20 +75,26 @@ class TentativeSet:
         receiver_m: np.ndarray,
         departures: np.ndarray | None = None,
         receiver_var_m2: float = 0.0,
+        loose: np.ndarray | None = None,
     ) -> list[Tentative]:
         """Fuse this snapshot's unexplained virtual-anchor points ``[N, D]`` (covariances
         ``[N, D, D]``, path rows ``[N]``, departure directions ``[N, D]`` or NaN) of one anchor,
         seen from ``receiver_m [D]`` (its position variance per axis ``receiver_var_m2``);
-        returns the tentatives confirmed now (removed from the set)."""
+        returns the tentatives confirmed now (removed from the set). ``loose [N]``: points
+        placed by a receiver whose rotation is barely known, which join a tentative only
+        unambiguously (see below)."""
         mine = [t for t in self.items if t.anchor_id == anchor_id]
         n = len(points_m)
         if departures is None:
             departures = np.full(points_m.shape, np.nan)
+        if loose is None:
+            loose = np.zeros(n, dtype=bool)
         matched = np.full(n, -1)
         if mine and n:
             dim = points_m.shape[1]
             gate = chi2_quantile(self._gate_probability, dim)
             cost = np.full((n, len(mine)), 1e12)
+            nll = np.full((n, len(mine)), np.inf)  # −2 log-likelihoods; inf: outside the gate
             for j, t in enumerate(mine):
                 S = covs + t.cov[None]
                 e = points_m - t.mean_m[None]
@@ -96,12 +106,42 @@ class TentativeSet:
                     turn = np.where(np.isfinite(cos), np.arccos(cos), 0.0)
                     ok &= turn <= self.max_turn_rad
                 cost[:, j] = np.where(ok, d2, 1e12)
+                # (up to a constant: a tentative known to metres fits any point, at a low
+                # density)
+                nll[ok, j] = (d2 + np.linalg.slogdet(S)[1])[ok]
             r_idx, c_idx = linear_sum_assignment(cost)
             for r, c in zip(r_idx, c_idx, strict=True):
                 if cost[r, c] < 1e12:
                     matched[r] = c
+            # A loose point joins a tentative only when every other explanation in the gate
+            # (another tentative for it, another point for the tentative) is AMBIGUITY_RATIO
+            # times less likely. A receiver whose rotation is barely known (a 3D start, its
+            # roll about the LoS free) spreads a snapshot's points over metres, and its
+            # estimate moves by as much from one snapshot to the next: every point then fits
+            # every tentative, and fused they join two images' paths into one
+            # (street-canyon-3d: face 19's first- and second-order images, 12 m apart, into
+            # two tilted walls). Such a point is left out, the tentatives it fits counting as
+            # seen, unless it tells more than all of them (it starts a tentative then).
+            gated = np.isfinite(nll)
+            margin = 2.0 * np.log(AMBIGUITY_RATIO)
+            for r in np.flatnonzero(loose & gated.any(axis=1)):
+                c = matched[r]
+                fits = np.flatnonzero(gated[r])
+                if c >= 0:
+                    rivals = np.concatenate([np.delete(nll[r], c), np.delete(nll[:, c], r)])
+                    if rivals.min(initial=np.inf) > nll[r, c] + margin:
+                        continue
+                det = np.linalg.det(covs[r])
+                if all(det < np.linalg.det(mine[j].cov) for j in fits):
+                    matched[r] = -1
+                    continue
+                matched[r] = -2
+                for j in fits:
+                    mine[j].last_seen = k
         confirmed = []
         for i in range(n):
+            if matched[i] == -2:
+                continue
             info_i = np.linalg.inv(covs[i])
             if matched[i] >= 0:
                 t = mine[matched[i]]
