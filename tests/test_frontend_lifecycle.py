@@ -18,9 +18,10 @@ from fgslam.sim import simulate
 
 @pytest.fixture(scope="module")
 def corner_run():
-    """indoor-3d, seed 4: its anchor sits 0.3-0.4 m from two walls and the ceiling; the
-    ceiling-then-wall image is confirmed as a wall before that wall is (snapshot 2 against 3)."""
-    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=4"]))
+    """indoor-3d, seed 5: its anchor sits 0.3-0.4 m from two walls and the ceiling; a corner's
+    second-order image is confirmed as a wall before both corner walls are established. (Seed 4
+    did this until a loose point no longer joined a tentative ambiguously.)"""
+    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=5"]))
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     return data, truth, p, res
@@ -52,6 +53,21 @@ def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run
     born = [s.first_snapshot for s in b.landmarks.values()] + [r.first_snapshot for r in b.retired]
     assert len(born) > counts[-1]
     assert score.precision > 0.98
+
+
+def test_a_landmark_whose_paths_rule_out_one_bounce_is_retired() -> None:
+    """mosaic-room-2d stress, seed 5: the start's heading unknown, the first wall confirmed
+    (snapshot 3) fused face 3's first-order paths with the corner's face 3 then floor ones: a
+    wall 20° off face 3, a phantom all run. Its paths' departures rule out one bounce off it:
+    it is retired, its paths unassociated, and every wall left is a true one."""
+    from frontend_settings import scored_run
+
+    p, _, walls = scored_run("mosaic-room-2d", 5, STRESS)
+    b = p.builder
+    assert any("rule out one bounce" in e for _, e in p.frontend.stats.events)
+    gone = [r for r in b.retired if len(r.landmark[1]) == 1 and r.into is None]
+    assert gone and all(r.snapshot == 10 for r in gone)
+    assert walls["wall_precision"] == 1.0
 
 
 def test_a_retirement_is_dated_by_the_snapshot_that_retired_it(corner_run) -> None:

@@ -47,6 +47,7 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import assign, chi2_quantile, pair_costs
 from fgslam.frontend.bounces import (
+    departure_chi2,
     departure_chi2_of,
     departures_consistent,
     first_order_normals,
@@ -132,6 +133,9 @@ LEVEL_LOS_SIGMAS = 4.0
 #: Two orders of a wall pair whose images lie this close [m] are one image (walls at right
 #: angles; estimated walls a degree off square put the two 2 cm apart).
 SAME_ORDER_M = 0.1
+#: A tentative point is loose (``TentativeSet.update``) when the receiver's rotation std across
+#: its path exceeds this many times the AoA noise.
+LOOSE_ROTATION_SIGMAS = 3.0
 #: A landmark in the graph is re-examined on its latest this many rows.
 AUDIT_ROWS = 20
 #: Probability mass inside the gate of a second-order landmark's re-examination
@@ -826,7 +830,11 @@ class FrontEnd:
         corner, it explains its paths as well as the two bounces do while the receiver moves
         along a surface through the corner (departures within a degree), and is confirmed. Once
         the two walls are established, it is a wall more for nothing: retired
-        (``GraphBuilder.retire_landmark``, ``retire`` of the backend)."""
+        (``GraphBuilder.retire_landmark``, ``retire`` of the backend).
+
+        The life cycle's removal of a confirmed landmark that stops being explained: one whose
+        recent paths' departures rule out one bounce off its wall (``_single_bounce_consistent``)
+        is retired too, its paths unassociated."""
         b = self.builder
         self._index_observations()
         if not hasattr(backend, "retire"):
@@ -840,11 +848,7 @@ class FrontEnd:
         ]
         if not first_order:
             return
-        established = {
-            f: v
-            for f, v in self._plane_values().items()
-            if self._support.get(f, 0) >= self.opt.establish_hits
-        }
+        established = self._established(self._plane_values())
         images: dict[int, list] = {}
         for lm, state in first_order:
             aid, (face,) = lm
@@ -862,20 +866,36 @@ class FrontEnd:
                 images[aid] = self._double_images(aid, established)
             others = {f: v for f, v in established.items() if f != face}
             pair = self._explained_twice(t, others, images[aid])
-            if pair is None or any(f not in b.plane_keys for f in pair):
+            if pair is not None and any(f not in b.plane_keys for f in pair):
                 continue
-            into = (aid, pair)
-            # Walls at right angles give one image in either order: the one in the graph.
-            reverse = (aid, pair[::-1])
-            if into not in b.landmarks and reverse in b.landmarks:
-                into = reverse if self._one_image(aid, *pair, others) else into
-            # Second-order landmarks through the retired wall are images of a wall that is not
-            # there: their rows become unassociated (they may come from a third bounce).
-            dependents = [o for o in b.landmarks if len(o[1]) == 2 and face in o[1]]
+            if pair is not None:
+                into = (aid, pair)
+                # Walls at right angles give one image in either order: the one in the graph.
+                reverse = (aid, pair[::-1])
+                if into not in b.landmarks and reverse in b.landmarks:
+                    into = reverse if self._one_image(aid, *pair, others) else into
+            elif self._single_bounce_consistent(t):
+                continue
+            else:
+                # Its own paths do not leave the anchor as one bounce off its wall: a landmark
+                # born of two images' paths (mosaic-room-2d stress seed 5: face 3's first- and
+                # the corner's second-order image, a wall 20° off face 3), its paths explained
+                # by nothing now. True walls' landmarks pass this test: of 190 audits (seeds
+                # 1-3 of both 2D configurations and of indoor-3d, canyon seeds 1-5) one failed,
+                # a second-order image taken for a first-order one.
+                into = None
+            # Second-order landmarks through a wall two others explain away are images of a
+            # wall that is not there: their rows become unassociated (they may come from a third
+            # bounce). A landmark that mixed its wall's paths with another image's leaves the
+            # wall to the second-order landmarks through it (street-canyon-3d seed 5: face 9's
+            # duplicate, its corner images right; a merge may join it to face 9 later).
+            through = [o for o in b.landmarks if len(o[1]) == 2 and face in o[1]]
+            dependents = through if pair is not None else []
+            wall_stays = bool(through) and pair is None
             if self._rows_marginalized(dependents):
                 continue  # a dependent's rows are marginalized already
-            keys = [b.landmarks[o].key for o in [*dependents, lm]] + [b.plane_keys[face]]
-            if not backend.can_retire(keys):
+            keys = [b.landmarks[o].key for o in [*dependents, lm]]
+            if not backend.can_retire(keys + ([] if wall_stays else [b.plane_keys[face]])):
                 continue
             keys = []
             for o in dependents:
@@ -885,18 +905,27 @@ class FrontEnd:
             backend.retire(keys)
             self._rows_of.pop(lm, None)
             self._landmark_cov.pop(state.key, None)
+            images.pop(aid, None)
+            self.stats.retired += 1
+            if wall_stays:
+                self._support[face] = max(self._support.get(face, 0) - len(rows), 0)
+                self.stats.events.append(
+                    (
+                        k,
+                        f"step {k}: retired the image of wall {face} (anchor {aid}): its paths' "
+                        "departures rule out one bounce off the wall",
+                    )
+                )
+                continue
             self._support.pop(face, None)
             # The retired wall explains nothing any more, in this pass either.
             established.pop(face, None)
-            images.pop(aid, None)
-            self.stats.retired += 1
-            self.stats.events.append(
-                (
-                    k,
-                    f"step {k}: retired wall {face} (anchor {aid}): its image is the "
-                    f"second-order image of walls {list(pair)}",
-                )
+            why = (
+                f"its image is the second-order image of walls {list(pair)}"
+                if pair is not None
+                else "its paths' departures rule out one bounce off it"
             )
+            self.stats.events.append((k, f"step {k}: retired wall {face} (anchor {aid}): {why}"))
 
     def _merge_duplicates(self, k: int, backend) -> None:
         """The life cycle's merge of walls: two walls that converged to one plane — within
@@ -1005,7 +1034,7 @@ class FrontEnd:
             passing = self._image_walls(t, {kept: planes[kept]})
             if len(passing) != 1:
                 continue
-            f, first, (n, d), square = passing[0]
+            f, first, (n, d), square, _ = passing[0]
             wall_cov = self._image_wall_cov(t, planes[f], f, first, square)
             fid = self._matching_plane(n, d, wall_cov)
             if fid == f:
@@ -1175,9 +1204,7 @@ class FrontEnd:
         # Only walls re-observed since they were confirmed predict images nobody has seen yet:
         # a phantom (a clutter streak, a second-order path taken for a first-order one) then
         # cannot breed further landmarks.
-        established = {
-            f: v for f, v in planes.items() if self._support.get(f, 0) >= self.opt.establish_hits
-        }
+        established = self._established(planes)
         nd = {f: plane_normal_offset(v) for f, v in established.items()}
         versions = self._wall_versions(nd)
         for aid, apose in self._anchor_pose.items():
@@ -1847,7 +1874,7 @@ class FrontEnd:
         confirmed: list[Tentative] = []
         for aid in np.unique(anchors):
             sel = np.flatnonzero((choice < 0) & (anchors == aid))
-            pts, covs, rr, deps = [], [], [], []
+            pts, covs, rr, deps, loose = [], [], [], [], []
             for i in sel:
                 r = rows[i]
                 rng = Z[i, rng_col]
@@ -1858,7 +1885,6 @@ class FrontEnd:
                     continue
                 d_body = direction_from_angles(az, el if np.isfinite(el) else 0.0, self.dim)
                 u = R @ d_body
-                pts.append(x + rng * u)
                 across = np.eye(self.dim) - np.outer(u, u)
                 if self.dim == 2:
                     turn = P[2, 2] * across  # the heading's error swings the point across
@@ -1867,6 +1893,13 @@ class FrontEnd:
                     # an unknown roll about the LoS leaves a reflection's point metres off.
                     J = -R @ _skew(d_body)
                     turn = J @ P[:3, :3] @ J.T
+                pts.append(x + rng * u)
+                # Placed by a receiver whose rotation is known to no better than
+                # LOOSE_ROTATION_SIGMAS times the AoA noise, across the path.
+                loose.append(
+                    float(np.linalg.eigvalsh(turn)[-1])
+                    > (LOOSE_ROTATION_SIGMAS * self.builder.sigma_aoa) ** 2
+                )
                 covs.append(
                     P_pos
                     + self.builder.sigma_range**2 * np.outer(u, u)
@@ -1886,6 +1919,7 @@ class FrontEnd:
                 x,
                 np.array(deps),
                 float(np.trace(P_pos)) / self.dim,
+                np.array(loose),
             )
         # Nearest images first: a first-order virtual anchor is closer to its anchor than the
         # second-order ones of the same wall, which its plane may then explain.
@@ -2045,6 +2079,13 @@ class FrontEnd:
         out.update(self._batch_planes)
         return out
 
+    def _established(self, planes: dict) -> dict:
+        """The walls of ``planes`` re-observed since they were confirmed (``establish_hits``
+        paths): only they predict images no path has shown yet."""
+        return {
+            f: v for f, v in planes.items() if self._support.get(f, 0) >= self.opt.establish_hits
+        }
+
     def _confirm(self, k: int, t: Tentative) -> None:
         """A confirmed tentative becomes a first-order landmark off a (new or matching) wall,
         unless two known walls explain it as a second-order image."""
@@ -2087,6 +2128,8 @@ class FrontEnd:
             )
             return
         fid = self._matching_plane(n, d)
+        if fid is None and second_order and self._twice_as_well(k, t):
+            return
         if fid is None:
             fid = self._new_face_id()
             self._batch_planes[fid] = make_plane(n, d, self.dim)
@@ -2100,6 +2143,39 @@ class FrontEnd:
         self.stats.confirmed += 1
         self.builder.landmark_hints[(t.anchor_id, (fid,))] = t.mean_m
         self._adopt(k, t, (t.anchor_id, (fid,)))
+
+    def _twice_as_well(self, k: int, t: Tentative) -> bool:
+        """Is ``t``, one bounce off a new wall by its departures, as well two off an established
+        wall and another new one (:meth:`_image_walls`)? Each hypothesis fits the image exactly
+        (its new wall is what the image makes it); only the departures tell them apart, and in
+        3D two bounces off walls at right angles turn a departure as one bounce off their
+        bisector does but for its part across both (street-canyon-3d: a face 9 then face 2
+        image passed as one bounce off a wall 12° off face 2 in its only three snapshots).
+        Then ``t`` waits for ``NEW_WALL_HITS`` snapshots; with them, the hypothesis of the
+        smaller departure χ² on the same rows wins (both have one wall's three parameters).
+        Returns whether ``t`` was dealt with here (waiting, or two bounces)."""
+        if not self._has_aod:
+            return False
+        passing = self._image_walls(t, self._established(self._plane_values()))
+        if not passing:
+            return False
+        if t.hits < NEW_WALL_HITS:
+            t.needs_hits = NEW_WALL_HITS
+            self.tentatives.items.append(t)
+            return True
+        last = slice(-AUDIT_ROWS, None)
+        one, _ = departure_chi2(
+            np.stack(t.departures[last]),
+            np.stack(t.receivers_m[last]),
+            np.array(t.receiver_var_m2[last]),
+            t.mean_m,
+            t.cov,
+            first_order_normals(self._anchor_m[t.anchor_id]),
+            self.builder.sigma_aod,
+        )
+        if one <= min(h[4][0] for h in passing):
+            return False
+        return self._new_wall_from_image(k, t)
 
     def _second_order_landmark(self, aid: int, pair: tuple[int, int]):
         """The landmark a confirmed tentative explained by walls ``pair`` becomes: ``None`` when
@@ -2150,15 +2226,11 @@ class FrontEnd:
         more. Returns whether it became a landmark."""
         if t.hits < NEW_WALL_HITS:
             return False
-        planes = {
-            f: v
-            for f, v in self._plane_values().items()
-            if self._support.get(f, 0) >= self.opt.establish_hits
-        }
+        planes = self._established(self._plane_values())
         passing = self._image_walls(t, planes)
         if len(passing) != 1:
             return False
-        f, first, (n_new, d_new), square = passing[0]
+        f, first, (n_new, d_new), square, _ = passing[0]
         wall_cov = self._image_wall_cov(t, planes[f], f, first, square)
         fid = self._matching_plane(n_new, d_new, wall_cov)
         new = fid is None
@@ -2195,11 +2267,7 @@ class FrontEnd:
         it a wall, every member the landmark of its image."""
         if self.builder.opt.max_order < 2 or not self._has_aod:
             return
-        planes = {
-            f: v
-            for f, v in self._plane_values().items()
-            if self._support.get(f, 0) >= self.opt.establish_hits
-        }
+        planes = self._established(self._plane_values())
         if not planes:
             return
         for aid in sorted({t.anchor_id for t in self.tentatives.items}):
@@ -2386,9 +2454,11 @@ class FrontEnd:
         )
         return not dof or passes(chi, dof, self.opt.gate_probability)
 
-    def _image_walls(self, t: Tentative, planes: dict) -> list[tuple[int, bool, tuple, bool]]:
+    def _image_walls(
+        self, t: Tentative, planes: dict
+    ) -> list[tuple[int, bool, tuple, bool, tuple[float, int]]]:
         """The hypotheses of :meth:`_new_wall_from_image` that pass: ``(f, w first, (n, d),
-        at a right angle to f)``
+        at a right angle to f, (departure χ², its degrees of freedom))``
         per wall ``f`` of ``planes`` and order for which the image ``t`` is two bounces off ``f``
         and the wall ``(n, d)`` — the receivers where those bounces reach, the departures
         theirs (on the latest ``AUDIT_ROWS`` paths). Walls at right angles give one image in
@@ -2427,7 +2497,7 @@ class FrontEnd:
                         chi, dof = chi + c, dof + n
                     ok = bool(groups and dof and passes(chi, dof, self.opt.gate_probability))
                     if ok:
-                        found = (f, first, w, square)
+                        found = (f, first, w, square, (chi, dof))
                     same |= either and (ok or not square)
                 if found is not None:
                     passing.append(found)
