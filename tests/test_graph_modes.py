@@ -30,6 +30,7 @@ from fgslam.graph.association import (
     association_from_labels,
     association_from_truth_geometry,
 )
+from fgslam.graph.gauge import unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario.load import load_scenario
@@ -84,10 +85,11 @@ MODES = [
     ("2d-clock-offset", "mosaic-room-2d", [SHORT_2D, CLOCK], BOTH),
     ("3d-aoa-aod-toa", "indoor-3d", [SHORT_3D], BOTH),
     ("3d-single-bounce", "indoor-3d", [SHORT_3D, "max_order=1"], BOTH),
-    # 3D SLAM without AoD is not observable: rotating the map and the trajectory about the axis
+    # 3D SLAM without AoD leaves a gauge: rotating the map and the trajectory about the axis
     # through the anchor and the known first position changes no AoA (body frame, orientation
-    # unknown) and no range (the bound's position std grows to ~1.6 m), so only the known map.
-    ("3d-aoa-toa-no-aod", "indoor-3d", [SHORT_3D, 'radio.measure=["toa","aoa"]'], ("known-map",)),
+    # unknown) and no range. The first pose's prior holds it at the pose's start (level here, as
+    # the truth), so whatever else the data observe comes back (fgslam.graph.gauge).
+    ("3d-aoa-toa-no-aod", "indoor-3d", [SHORT_3D, 'radio.measure=["toa","aoa"]'], BOTH),
     ("3d-clock-offset", "indoor-3d", [SHORT_3D, CLOCK], BOTH),
 ]
 
@@ -273,6 +275,34 @@ AGREEMENT = [
     ("3d-slam", "indoor-3d", [SHORT_3D], False),
     ("2d-aoa-toa-slam", "mosaic-room-2d", [SHORT_2D, 'radio.measure=["toa","aoa"]'], False),
 ]
+
+
+def test_one_anchor_without_aod_leaves_the_rotation_about_the_anchor_and_start_unobserved():
+    data, _ = simulated("indoor-3d", (SHORT_3D, 'radio.measure=["toa","aoa"]'))
+    axes = unobserved_rotations(data, has_aoa=True, has_aod=False, known_map=False)
+    line = data.initial_position_m - data.anchors[0].position_m
+    assert axes.shape == (1, 3)
+    assert abs(abs(axes[0] @ line) / np.linalg.norm(line) - 1.0) < 1e-9
+    # The AoD (the anchor's frame) or the map observes it; in 2D the start alone does.
+    assert len(unobserved_rotations(data, True, True, False)) == 0
+    assert len(unobserved_rotations(data, True, False, True)) == 0
+    flat, _ = simulated("mosaic-room-2d", (SHORT_2D, 'radio.measure=["toa","aoa"]'))
+    assert len(unobserved_rotations(flat, True, False, False)) == 0
+    assert (
+        len(unobserved_rotations(replace(flat, initial_position_m=None), True, False, False)) == 1
+    )
+
+
+def test_street_canyon_without_aod_solves_within_its_bound():
+    """iSAM2 failed here ("Indeterminate linear system", street-canyon-3d measured without AoD):
+    the gauge rested on the weak landmark priors alone. Held, the true association gives an
+    ATE of 1.52 m against a CRLB RMSE of 2.14 m (0.29 m with AoD: the receiver behind the
+    directional anchor sees two or three paths)."""
+    data, truth = simulated("street-canyon-3d", ('radio.measure=["toa","aoa","power"]',))
+    result = solve(data, association_from_labels(truth), GraphOptions(), marginals=False)
+    error = np.linalg.norm(result.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert np.sqrt(np.mean(error**2)) < 2.0
+    assert np.median(error) < 0.3
 
 
 @pytest.mark.parametrize(

@@ -184,7 +184,7 @@ class Isam2Backend:
             else:
                 self._isam.update(graph, values)
         except RuntimeError as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            first = _first_paragraph(exc)
             raise FgslamError(f"iSAM2 update failed: {first}") from None
 
     def _record_leaving(self, k: int) -> None:
@@ -282,7 +282,7 @@ class Isam2Backend:
                 params.removeFactorIndices = remove
                 self._isam.update(add, gtsam.Values(), params)
         except RuntimeError as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            first = _first_paragraph(exc)
             raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
 
     def _factor(self, i: int):
@@ -486,6 +486,13 @@ class BatchBackend:
         )
         res.online_positions_m = res.positions_m()
         return res
+
+
+def _first_paragraph(exc: RuntimeError) -> str:
+    """A solver error's first paragraph on one line: GTSAM breaks the variable's name onto the
+    next line ("... working near variable\\n... (Symbol: v10).")."""
+    text = str(exc).strip()
+    return " ".join(text.split("\n\n")[0].split()) if text else type(exc).__name__
 
 
 def _without_keys(graph: gtsam.NonlinearFactorGraph, keys: set[int]) -> gtsam.NonlinearFactorGraph:

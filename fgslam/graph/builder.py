@@ -38,6 +38,7 @@ from fgslam.factors import priors, ranging, rss
 from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
+from fgslam.graph.gauge import gauge_directions, unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (
     PlaneValue,
@@ -54,6 +55,10 @@ from fgslam.graph.values import (
     reflect_anchor,
 )
 from fgslam.types import ChannelData, PlaneTable, wrap_angle
+
+#: σ [rad] of the first pose's prior along the rotations no measurement observes
+#: (``fgslam.graph.gauge``): a choice of frame, so any σ well below the weak priors' holds it.
+GAUGE_STD_RAD: float = 1e-3
 
 #: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
 MIN_RANGES: int = 8
@@ -211,6 +216,9 @@ class GraphBuilder:
             and self.constant_velocity_std_m is not None
             and not (self.has_aoa or self.has_aod or data.odometry is not None)
         )
+        #: Axes of the world rotations about the first anchor that nothing observes (no AoD):
+        #: the first pose's prior holds them (``fgslam.graph.gauge``).
+        self.gauge_axes = unobserved_rotations(data, self.has_aoa, self.has_aod, o.known_map)
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
@@ -375,6 +383,19 @@ class GraphBuilder:
             break
         return make_pose(position, np.array([yaw, 0.0, 0.0]), self.dim)
 
+    def _first_pose_model(self, pose: Pose) -> gtsam.noiseModel.Base:
+        """The first pose's prior: weak, keeping the pose regular whatever the data, and firm
+        (``GAUGE_STD_RAD``) along the rotations of the world that nothing observes."""
+        weak = self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)
+        if not len(self.gauge_axes):
+            return weak
+        center = pose_position(self._anchor_pose[self.data.anchors[0].id])
+        info = np.diag(1.0 / weak.sigmas() ** 2)
+        for u in gauge_directions(self.gauge_axes, pose, center, self.dim):
+            # ξ = θ·u for a rotation θ: this adds θ²/σ² (u·ξ/|u|² recovers θ).
+            info += np.outer(u, u) / (float(u @ u) ** 2 * GAUGE_STD_RAD**2)
+        return gtsam.noiseModel.Gaussian.Information(info)
+
     def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
         data = self.data
         x = K.X(k)
@@ -392,8 +413,7 @@ class GraphBuilder:
                     g.add(gtsam.PoseTranslationPrior2D(x, data.initial_position_m, model))
                 else:
                     g.add(gtsam.PoseTranslationPrior3D(x, data.initial_position_m, model))
-            # A weak prior keeps the very first pose regular whatever the data.
-            g.add(self._prior(x, pose, self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)))
+            g.add(self._prior(x, pose, self._first_pose_model(pose)))
         elif data.receiver_motion == "independent":
             # Unrelated receivers (Monte-Carlo draws): no motion links them; each pose rests on
             # its own paths, a weak prior keeping one without any regular.
