@@ -199,3 +199,21 @@ def test_a_birth_leaves_the_rows_of_snapshots_where_another_image_is_at_the_same
     taken = [r for _, r in past]
     assert len(taken) >= n_bend - 5  # the image's own rows off the diagonal
     assert all(owner[r] == 0 for r in taken)  # none of the other image's
+
+
+def _simulated(name: str, overrides: list[str]):
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    return simulate(load_scenario(name, ['radio.measure=["toa"]', *overrides]))
+
+
+def test_a_receiver_with_odometry_and_no_path_explained_follows_its_odometry():
+    """mobile-room-2d ranges-only, seed 2: from snapshot 100 no path was explained, and each pose
+    started at constant velocity with heading 0 instead of at the odometry's step; one
+    Gauss-Newton step per snapshot overshot, the overshoot was extrapolated, and the online
+    estimate reached 1e4 m by snapshot 150 (a RuntimeError from ``estimate`` by 466)."""
+    data, truth = _simulated("mobile-room-2d", ["seed=2", "trajectory.laps=0.3"])
+    pipe, _ = _run(data)
+    error = np.linalg.norm(pipe.backend.online - truth.trajectory.positions_m, axis=1)
+    assert error.max() < 3.0

@@ -41,6 +41,7 @@ from fgslam.frontend.frontend import FrontEndStats
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder, refine_from_ranges
 from fgslam.graph.values import (
+    Pose,
     bisector_plane,
     make_plane,
     make_pose,
@@ -141,9 +142,10 @@ class RangeOnlyFrontEnd:
     def associate(self, k: int, backend) -> None:
         sl = self.data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
-        position = self._predict(k, backend)
+        start = self._predict(k, backend)
+        position = pose_position(start)
         self._new_planes: dict[int, object] = {}
-        self.builder.pose_hints[k] = make_pose(position, np.zeros(3), self.dim)
+        self.builder.pose_hints[k] = start
         s_r = self.builder.sigma_range
         for aid in self._anchor_m:
             mine = rows[(self.data.paths.anchor[rows] == aid) & np.isfinite(self._range[rows])]
@@ -185,7 +187,15 @@ class RangeOnlyFrontEnd:
         self.stats.tentatives.append(sum(len(b.row) for b in self._buffers.values()))
 
     # ----------------------------------------------------------------- pieces
-    def _predict(self, k: int, backend) -> np.ndarray:
+    def _predict(self, k: int, backend) -> Pose:
+        """The pose's start: the previous estimate moved by the odometry when the data has it,
+        else by constant velocity from the last two estimates.
+
+        The odometry matters: with a start at constant velocity and heading 0, a receiver whose
+        paths stopped being explained (mobile-room-2d ranges-only, seed 2, from snapshot 100)
+        rested on odometry factors linearized up to π off in heading; one Gauss–Newton step per
+        snapshot overshot, constant velocity extrapolated the overshoot, and the estimate grew
+        without bound (10^134 m) until iSAM2 found the system indeterminate."""
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         if prev is None:
             if self.data.initial_position_m is None:
@@ -193,10 +203,15 @@ class RangeOnlyFrontEnd:
                     "range-only association needs the start position (initial_position in the "
                     "data); nothing else fixes the receiver before the walls are known"
                 )
-            return np.asarray(self.data.initial_position_m, float)
+            return make_pose(np.asarray(self.data.initial_position_m, float), np.zeros(3), self.dim)
+        if self.data.odometry is not None:
+            return self.builder.odometry_step(prev, k)
         p1 = pose_position(prev)
         prev2 = backend.estimate(K.X(k - 2)) if k > 1 else None
-        return p1 if prev2 is None else 2.0 * p1 - pose_position(prev2)
+        position = p1 if prev2 is None else 2.0 * p1 - pose_position(prev2)
+        # Ranges observe no heading: it starts at 0 (held there with the constant-velocity
+        # prior, GraphOptions.hold_unobservable_heading).
+        return make_pose(position, np.zeros(3), self.dim)
 
     def _candidates(
         self, aid: int, k: int, backend

@@ -53,6 +53,7 @@ from fgslam.graph.values import (
     pose_position,
     pose_rotation,
     reflect_anchor,
+    with_position,
 )
 from fgslam.types import ChannelData, PlaneTable, wrap_angle
 
@@ -341,16 +342,7 @@ class GraphBuilder:
         data = self.data
         prev = estimate(K.X(k - 1)) if k > 0 else None
         if prev is not None and data.odometry is not None:
-            o = data.odometry
-            if self.dim == 2:
-                guess = prev.compose(
-                    gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1])
-                )
-            else:
-                step = gtsam.Pose3(
-                    gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1]
-                )
-                guess = prev.compose(step)
+            guess = self.odometry_step(prev, k)
         elif prev is not None and data.receiver_motion == "trajectory":
             guess = prev
         else:
@@ -395,6 +387,16 @@ class GraphBuilder:
             # ξ = θ·u for a rotation θ: this adds θ²/σ² (u·ξ/|u|² recovers θ).
             info += np.outer(u, u) / (float(u @ u) ** 2 * GAUGE_STD_RAD**2)
         return gtsam.noiseModel.Gaussian.Information(info)
+
+    def odometry_step(self, prev: Pose, k: int) -> Pose:
+        """``prev``, the pose at snapshot ``k − 1``, moved by the odometry of the step to ``k``
+        (the data must have odometry)."""
+        o = self.data.odometry
+        assert o is not None
+        if self.dim == 2:
+            return prev.compose(gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1]))
+        step = gtsam.Pose3(gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1])
+        return prev.compose(step)
 
     def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
         data = self.data
@@ -527,7 +529,7 @@ class GraphBuilder:
             else:
                 va = double_reflect_anchor(anchor, planes[0], planes[1], self.dim)
                 if lm in mean:
-                    va = _with_position(va, mean[lm])
+                    va = with_position(va, mean[lm])
             out.update(state.key, va)
         return out
 
@@ -781,7 +783,7 @@ class GraphBuilder:
             return None  # waits until both planes are in the graph
         va = double_reflect_anchor(self._anchor_pose[anchor_id], pa, pb, self.dim)
         if va_pos is not None:
-            va = _with_position(va, va_pos)
+            va = with_position(va, va_pos)
         return self._add_virtual_anchor(lm, va, [fa, fb], g, v)
 
     def _add_virtual_anchor(self, lm: Landmark, va: Pose, faces: list[int], g, v) -> int:
@@ -987,9 +989,3 @@ def _yaw(pose: Pose) -> float:
     if isinstance(pose, gtsam.Pose2):
         return pose.theta()
     return float(pose.rotation().yaw())
-
-
-def _with_position(pose: Pose, position_m: np.ndarray) -> Pose:
-    if isinstance(pose, gtsam.Pose2):
-        return gtsam.Pose2(float(position_m[0]), float(position_m[1]), pose.theta())
-    return gtsam.Pose3(pose.rotation(), np.asarray(position_m, dtype=float))

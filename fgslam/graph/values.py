@@ -37,6 +37,13 @@ def pose_rotation(pose: Pose) -> np.ndarray:
     return pose.rotation().matrix()
 
 
+def with_position(pose: Pose, position_m: np.ndarray) -> Pose:
+    """``pose`` with its orientation kept and its position replaced."""
+    if isinstance(pose, gtsam.Pose2):
+        return gtsam.Pose2(float(position_m[0]), float(position_m[1]), pose.theta())
+    return gtsam.Pose3(pose.rotation(), np.asarray(position_m, dtype=float))
+
+
 def pose_ypr(pose: Pose) -> np.ndarray:
     """Yaw, pitch, roll of a pose [rad], ``[3]``."""
     if isinstance(pose, gtsam.Pose2):
