@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
-from fgslam.frontend.range_only import RangeOnlyFrontEnd
+from fgslam.frontend.range_only import RangeOnlyFrontEnd, range_only_warnings
 from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
@@ -72,6 +72,8 @@ class Pipeline:
             options = replace(options, robust=auto)
         self.builder = GraphBuilder(data, self.association, options, known_planes)
         self.frontend: FrontEnd | RangeOnlyFrontEnd | None = None
+        #: What the run should say alongside its results (one line each).
+        self.warnings: list[str] = []
         if association is None:
             # Ranges alone: the range-only front end (no angles to place a virtual anchor from
             # one path).
@@ -80,6 +82,8 @@ class Pipeline:
                 if self.builder.has_aoa
                 else RangeOnlyFrontEnd(self.builder)
             )
+            if isinstance(self.frontend, RangeOnlyFrontEnd):
+                self.warnings += range_only_warnings(data)
         self.backend = get_backend(self.builder)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)
@@ -112,7 +116,9 @@ class Pipeline:
             self.step(snapshot)
             bar.update(1)
         bar.close()
-        return self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+        result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+        result.warnings = list(self.warnings)
+        return result
 
 
 def solve(

@@ -130,6 +130,7 @@ def run_slam(
         metrics.update(map_ospa(result, truth))
         metrics["landmarks_over_time"] = landmarks_over_time(result).tolist()
         metrics["landmarks_retired"] = len(result.builder.retired)
+        metrics["warnings"] = list(result.warnings)
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

@@ -217,3 +217,19 @@ def test_a_receiver_with_odometry_and_no_path_explained_follows_its_odometry():
     pipe, _ = _run(data)
     error = np.linalg.norm(pipe.backend.online - truth.trajectory.positions_m, axis=1)
     assert error.max() < 3.0
+
+
+def test_ranges_from_one_anchor_are_said_to_be_unmappable():
+    data, _ = _simulated("mobile-room-2d", ["trajectory.laps=0.05"])
+    _, result = _run(data)
+    assert result.warnings == [ro.ONE_ANCHOR_WARNING]
+    four, _ = _simulated("mosaic-room-2d", ["trajectory.speed_m_s=1.0", "anchor_layout.count=3"])
+    assert ro.range_only_warnings(four) == []
+
+
+def test_ranges_in_3d_are_refused_before_solving():
+    from fgslam.errors import FgslamError
+
+    data, _ = _simulated("indoor-3d", ["trajectory.speed_m_s=2.0"])
+    with pytest.raises(FgslamError, match="2D data only"):
+        Pipeline(data, None, GraphOptions())

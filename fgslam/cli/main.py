@@ -153,6 +153,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         sink = recording.RerunSink(rec, data, truth, None if as_data else sc.scene)
     report = run_slam(data, truth, config, out, progress=not args.quiet, sink=sink)
     what = f"data folder {args.input}" if as_data else f"scenario {name}"
+    for warning in report.result.warnings:
+        print(f"fgslam: warning: {warning}", file=sys.stderr)
     print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
     print(report.table)
     written = ", ".join(sorted(p.name for p in report.files.values()))

@@ -49,6 +49,7 @@ from fgslam.graph.values import (
     pose_position,
     reflect_anchor,
 )
+from fgslam.types import ChannelData
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,22 @@ class RangeOnlyOptions:
     seed: int = 0
 
 
+#: Said when ranges alone come from one anchor position: the front end cannot map from them.
+ONE_ANCHOR_WARNING = (
+    "ranges alone from one anchor: until walls are known they put the receiver only on a circle "
+    "about the anchor, and the range-only front end (made for two or more anchors, as in "
+    "bp-slam) does not map from them reliably; expect a wrong map and trajectory"
+)
+
+
+def range_only_warnings(data: ChannelData) -> list[str]:
+    """What a range-only run of ``data`` should say before its results (measured on
+    mobile-room-2d ranges-only, seeds 0-3 and 6: association precision 0.23-0.47, recall ≤ 0.1,
+    ATE 0.5-5.8 m; with the true association seed 0 settles in another mode, ATE 5.3 m)."""
+    positions = {tuple(np.round(a.position_m, 6)) for a in data.anchors}
+    return [ONE_ANCHOR_WARNING] if len(positions) < 2 else []
+
+
 @dataclass
 class _Buffer:
     snapshot: list[int] = field(default_factory=list)
@@ -121,6 +138,13 @@ class RangeOnlyFrontEnd:
     def __init__(self, builder: GraphBuilder, options: RangeOnlyOptions | None = None) -> None:
         if not builder.has_range:
             raise FgslamError("the range-only front end needs ToA (ranges) per path")
+        if builder.dim != 2:
+            # Its virtual anchors are born from circle intersections; in 3D the run stopped with
+            # a numpy broadcast error (indoor-3d) or mapped nothing (street-canyon-3d, ATE 55 m).
+            raise FgslamError(
+                "the range-only front end associates 2D data only; 3D ranges without angles "
+                "need the association given (--association truth)"
+            )
         self.builder = builder
         self.data = builder.data
         self.opt = options or RangeOnlyOptions()

@@ -57,6 +57,8 @@ class SolveResult:
     _covariance: Callable[[int], np.ndarray] | None = field(default=None, repr=False)
     #: Values derived from the final estimate once and shared by its readers (map geometry).
     cache: dict = field(default_factory=dict, repr=False)
+    #: What the run should say alongside its results (one line each; the pipeline sets them).
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def dimension(self) -> int:
