@@ -233,3 +233,11 @@ def test_ranges_in_3d_are_refused_before_solving():
     data, _ = _simulated("indoor-3d", ["trajectory.speed_m_s=2.0"])
     with pytest.raises(FgslamError, match="2D data only"):
         Pipeline(data, None, GraphOptions())
+
+
+def test_ranges_of_unrelated_receivers_are_refused_before_solving():
+    from fgslam.errors import FgslamError
+
+    data, _ = _simulated("thesis-room-2d", ["trajectory.count=20"])
+    with pytest.raises(FgslamError, match="one moving receiver"):
+        Pipeline(data, None, GraphOptions())

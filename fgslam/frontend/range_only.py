@@ -145,6 +145,14 @@ class RangeOnlyFrontEnd:
                 "the range-only front end associates 2D data only; 3D ranges without angles "
                 "need the association given (--association truth)"
             )
+        if builder.data.receiver_motion != "trajectory":
+            # It predicts each pose from the last two and births from the past poses' ranges:
+            # on unrelated receivers (thesis-room-2d ranges-only) the fixed-lag smoother stopped
+            # with a ValueError.
+            raise FgslamError(
+                "the range-only front end follows one moving receiver; unrelated receivers "
+                '(receiver_motion "independent") need the association given (--association truth)'
+            )
         self.builder = builder
         self.data = builder.data
         self.opt = options or RangeOnlyOptions()

@@ -185,7 +185,8 @@ class Isam2Backend:
                 self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
             else:
                 self._isam.update(graph, values)
-        except RuntimeError as exc:
+        except (RuntimeError, ValueError) as exc:
+            # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
             first = _first_paragraph(exc)
             raise FgslamError(f"iSAM2 update failed: {first}") from None
 
@@ -283,7 +284,8 @@ class Isam2Backend:
                 params = gtsam.ISAM2UpdateParams()
                 params.removeFactorIndices = remove
                 self._isam.update(add, gtsam.Values(), params)
-        except RuntimeError as exc:
+        except (RuntimeError, ValueError) as exc:
+            # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
             first = _first_paragraph(exc)
             raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
 
@@ -490,7 +492,7 @@ class BatchBackend:
         return res
 
 
-def _first_paragraph(exc: RuntimeError) -> str:
+def _first_paragraph(exc: Exception) -> str:
     """A solver error's first paragraph on one line: GTSAM breaks the variable's name onto the
     next line ("... working near variable\\n... (Symbol: v10).")."""
     text = str(exc).strip()
