@@ -88,6 +88,23 @@ def test_the_los_behind_a_directional_anchor_is_taken_for_the_los(canyon_run) ->
     assert err[45:75].max() < 1.0
 
 
+def test_the_los_behind_a_directional_anchor_is_taken_for_the_los_without_aod() -> None:
+    # Without AoD the departure is the LoS's to the predicted receiver. Tested against the mean
+    # of the LoS so far instead, the LoS out of the beam was rejected from snapshot 44, the
+    # receiver left on reflections drifted 90 m (ATE 39 m, 1.5 m with the true association).
+    sc = load_scenario("street-canyon-3d", ['radio.measure=["toa","aoa","power"]'])
+    data, truth = simulate(sc)
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
+    later = (data.paths.snapshot >= 45) & (data.paths.snapshot < 69)
+    los = later & (truth.labels.order == 0)
+    assert los.sum() > 20
+    assert np.mean(p.association.order[los] == 0) > 0.9
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    # (From snapshot 72 the ground's reflection, alone in its snapshot, passes for the LoS: open.)
+    assert err[45:69].max() < 1.0
+
+
 def test_a_lost_receiver_is_found_again_by_agreeing_fixes(canyon_run) -> None:
     # Seed 1 loses the receiver at snapshot 88 (five snapshots without a LoS, 40 m from the
     # anchor, a clutter path taken for a reflection). With one or two paths a snapshot the fix

@@ -262,6 +262,7 @@ class FrontEnd:
         self._lost_fixes: list = []  # (snapshot, pose, covariance) of recent fixes while lost
         self._fix_from_path = False  # did the last _los_pose come from a path?
         self._has_aod = bool(np.isfinite(builder.data.paths.aod_az_rad).any())
+        self._receiver_m: np.ndarray | None = None
         builder.second_order_last = True
         self._still = None  # the previous pose, when the prediction moved it
         self._prev = None  # the previous snapshot's pose estimate
@@ -298,6 +299,7 @@ class FrontEnd:
         sl = data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
         self._rows = rows
+        self._receiver_m = None  # where a LoS departs to, without AoD (_departure_body)
         self._refresh_covariances(k, backend)
         if self._premap and k % self.opt.covariance_every == 0:
             self._revisit_premap(k, backend)
@@ -333,6 +335,9 @@ class FrontEnd:
             return
         self._rx_rotation = pose_rotation(pose)
         self._like_rows = None  # the LoS-like test uses this orientation
+        if not (self._has_aod or independent):
+            self._receiver_m = pose_position(pose)
+            self._los_power_memo = {}
         pred_pose, pred_P = pose, P
         choice, pose, P = self._rounds(pose, P, Z, anchors, usable, cand, extra)
         if hypothesis is not None:
@@ -459,6 +464,8 @@ class FrontEnd:
                     if not plausible:
                         # The prediction was the lost pose's: no motion prior from it.
                         self.builder.motion_hints.pop(k, None)
+        if self._receiver_m is not None:
+            self._receiver_m = pose_position(pose)  # the LoS taken departed to the fix
         for i, c in enumerate(choice):
             r = rows[i]
             if c < 0:
@@ -1564,10 +1571,21 @@ class FrontEnd:
 
     def _departure_body(self, r: int) -> np.ndarray | None:
         """Departure direction ``[D]`` of path ``r`` in its anchor's frame (the AoD; a level
-        one without its elevation in 3D), None without an AoD."""
+        one without its elevation in 3D). Without an AoD, that of a LoS to the snapshot's
+        predicted receiver (data without AoD, one moving receiver: ``_receiver_m``), else None.
+
+        Without it a directional anchor's LoS was tested against the mean of all its LoS so far:
+        street-canyon-3d without AoD rejected the LoS once the receiver passed the anchor (its
+        side lobes, up to 20 dB below the main lobe), from snapshot 44 on, and the receiver,
+        left on reflections, drifted 90 m (ATE 39 m against 1.5 m with the true association)."""
         p = self.data.paths
         if not np.isfinite(p.aod_az_rad[r]):
-            return None
+            if self._receiver_m is None:
+                return None
+            anchor = self._anchor_pose[int(p.anchor[r])]
+            u = self._receiver_m - pose_position(anchor)
+            norm = float(np.linalg.norm(u))
+            return pose_rotation(anchor).T @ (u / norm) if norm > 0 else None
         el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
         return direction_from_angles(p.aod_az_rad[r], el, self.dim)
 
