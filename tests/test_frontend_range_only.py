@@ -230,7 +230,7 @@ def test_ranges_from_one_anchor_are_said_to_be_unmappable():
 def test_ranges_in_3d_are_refused_before_solving():
     from fgslam.errors import FgslamError
 
-    data, _ = _simulated("indoor-3d", ["trajectory.speed_m_s=2.0"])
+    data, _ = _simulated("indoor-3d", ["trajectory.speed_m_s=2.0", "anchor_layout.count=3"])
     with pytest.raises(FgslamError, match="2D data only"):
         Pipeline(data, None, GraphOptions())
 

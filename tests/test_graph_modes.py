@@ -23,6 +23,7 @@ from conftest import BP_SLAM_DIR
 import fgslam.io
 from fgslam.bounds import scenario_bound
 from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import FgslamError
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
 from fgslam.graph.association import (
@@ -291,6 +292,16 @@ def test_one_anchor_without_aod_leaves_the_rotation_about_the_anchor_and_start_u
     assert (
         len(unobserved_rotations(replace(flat, initial_position_m=None), True, False, False)) == 1
     )
+
+
+def test_ranges_alone_from_one_anchor_in_3d_are_refused_as_unobservable():
+    # The same rotation turns positions only: street-canyon-3d ranges-only with the true
+    # association stopped with a RuntimeError traceback ("Indeterminate linear system").
+    data, truth = simulated("indoor-3d", (SHORT_3D, 'radio.measure=["toa"]'))
+    with pytest.raises(FgslamError, match="rotation about the line"):
+        solve(data, association_from_labels(truth), GraphOptions())
+    flat, flat_truth = simulated("mosaic-room-2d", (SHORT_2D, 'radio.measure=["toa"]'))
+    assert solve(flat, association_from_labels(flat_truth), GraphOptions()).used_paths > 0
 
 
 def test_street_canyon_without_aod_solves_within_its_bound():

@@ -220,6 +220,13 @@ class GraphBuilder:
         #: Axes of the world rotations about the first anchor that nothing observes (no AoD):
         #: the first pose's prior holds them (``fgslam.graph.gauge``).
         self.gauge_axes = unobserved_rotations(data, self.has_aoa, self.has_aod, o.known_map)
+        if len(self.gauge_axes) and not self.has_aoa:
+            about = "the anchor" if self.dim == 2 else "the line through anchor(s) and start"
+            raise FgslamError(
+                f"ranges alone leave the map's rotation about {about} unobserved (it changes no "
+                "range); measure angles, or add an anchor off that line"
+                + (" or state the start" if data.initial_position_m is None else "")
+            )
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:

@@ -13,7 +13,10 @@ iSAM2 then rests that direction on the weak landmark priors alone (information 0
 anchors' 1e12 and the mirror factors' 1e6): street-canyon-3d failed with "Indeterminate linear
 system" and indoor-3d wandered (ATE 0.37 m with the true association, 0.027 m with AoD). The
 first pose's prior holds the gauge at the pose's start (a choice of frame, not information, as
-the range-only heading in ``GraphOptions.hold_unobservable_heading``).
+the range-only heading in ``GraphOptions.hold_unobservable_heading``). Ranges alone in 3D from one
+anchor leave the same rotation, of positions only, which no prior on the first pose holds: the
+builder refuses them (street-canyon-3d ranges-only with the true association stopped with a
+RuntimeError traceback, "Indeterminate linear system near x96").
 """
 
 from __future__ import annotations
@@ -36,17 +39,12 @@ def unobserved_rotations(
     """Axes (unit, world frame) of the rotations about the first anchor that no measurement
     observes, ``[G, 3]`` (2D: ``[G, 1]``, the axis being z); ``G = 0`` when the frame is observed.
 
-    Only graphs whose receiver orientation couples to the map through the AoA are considered
-    (without AoA the headings are held per pose and the gauge is in the positions alone)."""
+    With AoA the rotation turns the receivers' orientations too (the first pose's prior can hold
+    it); with ranges alone it turns positions only."""
     dim = data.dimension
     empty = np.zeros((0, 3 if dim == 3 else 1))
-    if (
-        has_aod
-        or known_map
-        or not has_aoa
-        or data.receiver_orientation == "known"
-        or not data.anchors
-    ):
+    known_orientation = has_aoa and data.receiver_orientation == "known"
+    if has_aod or known_map or known_orientation or not data.anchors:
         return empty
     center = np.asarray(data.anchors[0].position_m, dtype=float)
     points = [np.asarray(a.position_m, dtype=float) for a in data.anchors[1:]]
