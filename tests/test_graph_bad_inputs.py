@@ -289,3 +289,24 @@ def test_wall_seen_once_is_estimated_with_finite_marginals(which, solver, single
     assert abs(plane.offset_error_m) < 1e-4
     assert plane.normal_error_deg < 1e-3
     assert position_errors(result, truth).max() < 1e-4
+
+
+def test_a_solver_that_finds_the_system_indeterminate_says_so_in_one_line_naming_the_variable():
+    # GTSAM puts the variable on the message's second line; an estimate (the back-substitution
+    # of a QR-factorized tree) raised it as a bare RuntimeError traceback.
+    from fgslam.graph.backend import Isam2Backend
+
+    data, truth = simulated(*SHORT_2D)
+    backend = Isam2Backend(GraphBuilder(data, association_from_labels(truth), GraphOptions()))
+    backend.step(0)
+    message = (
+        "\nIndeterminate linear system detected while working near variable\n"
+        "8646911284551352786 (Symbol: x0).\n\nThrown when a linear system is ill-posed."
+    )
+
+    def indeterminate(key: int):
+        raise RuntimeError(message)
+
+    backend._estimate = indeterminate
+    with pytest.raises(FgslamError, match=r"near variable 8646911284551352786 \(Symbol: x0\)\.$"):
+        backend.estimate(K.X(0))

@@ -137,6 +137,14 @@ class Isam2Backend:
         """Current estimate of one variable (None when not in the graph)."""
         if not self.isam.valueExists(key):
             return None
+        try:
+            return self._estimate(key)
+        except RuntimeError as exc:
+            # The back-substitution of a QR-factorized (range-only) tree may find the system
+            # indeterminate where the update did not: one line, as for a failed update.
+            raise FgslamError(f"iSAM2 estimate failed: {_first_paragraph(exc)}") from None
+
+    def _estimate(self, key: int):
         dim = self.builder.dim
         c = K.kind_of(key)
         isam = self.isam
@@ -153,6 +161,12 @@ class Isam2Backend:
         if c == "B":
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
+
+    def _best_estimate(self) -> gtsam.Values:
+        try:
+            return self.isam.calculateBestEstimate()
+        except RuntimeError as exc:
+            raise FgslamError(f"iSAM2 estimate failed: {_first_paragraph(exc)}") from None
 
     def current_values(self) -> gtsam.Values:
         """The whole current estimate (of the variables still in the tree)."""
@@ -325,10 +339,10 @@ class Isam2Backend:
         # One update per snapshot leaves the newest poses one Gauss-Newton step from their guess
         # when a snapshot could not fix the receiver geometrically: iterate to convergence.
         t0 = time.perf_counter()
-        previous = self.isam.calculateBestEstimate()
+        previous = self._best_estimate()
         for _ in range(self.builder.opt.final_iterations):
             self._update()
-            values = self.isam.calculateBestEstimate()
+            values = self._best_estimate()
             delta = previous.localCoordinates(values).vector()
             moved = float(np.max(np.abs(delta))) if delta.size else 0.0
             previous = values
