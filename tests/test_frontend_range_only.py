@@ -199,3 +199,45 @@ def test_a_birth_leaves_the_rows_of_snapshots_where_another_image_is_at_the_same
     taken = [r for _, r in past]
     assert len(taken) >= n_bend - 5  # the image's own rows off the diagonal
     assert all(owner[r] == 0 for r in taken)  # none of the other image's
+
+
+def _simulated(name: str, overrides: list[str]):
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    return simulate(load_scenario(name, ['radio.measure=["toa"]', *overrides]))
+
+
+def test_a_receiver_with_odometry_and_no_path_explained_follows_its_odometry():
+    """mobile-room-2d ranges-only, seed 2: from snapshot 100 no path was explained, and each pose
+    started at constant velocity with heading 0 instead of at the odometry's step; one
+    Gauss-Newton step per snapshot overshot, the overshoot was extrapolated, and the online
+    estimate reached 1e4 m by snapshot 150 (a RuntimeError from ``estimate`` by 466)."""
+    data, truth = _simulated("mobile-room-2d", ["seed=2", "trajectory.laps=0.3"])
+    pipe, _ = _run(data)
+    error = np.linalg.norm(pipe.backend.online - truth.trajectory.positions_m, axis=1)
+    assert error.max() < 3.0
+
+
+def test_ranges_from_one_anchor_are_said_to_be_unmappable():
+    data, _ = _simulated("mobile-room-2d", ["trajectory.laps=0.05"])
+    _, result = _run(data)
+    assert result.warnings == [ro.ONE_ANCHOR_WARNING]
+    four, _ = _simulated("mosaic-room-2d", ["trajectory.speed_m_s=1.0", "anchor_layout.count=3"])
+    assert ro.range_only_warnings(four) == []
+
+
+def test_ranges_in_3d_are_refused_before_solving():
+    from fgslam.errors import FgslamError
+
+    data, _ = _simulated("indoor-3d", ["trajectory.speed_m_s=2.0", "anchor_layout.count=3"])
+    with pytest.raises(FgslamError, match="2D data only"):
+        Pipeline(data, None, GraphOptions())
+
+
+def test_ranges_of_unrelated_receivers_are_refused_before_solving():
+    from fgslam.errors import FgslamError
+
+    data, _ = _simulated("thesis-room-2d", ["trajectory.count=20"])
+    with pytest.raises(FgslamError, match="one moving receiver"):
+        Pipeline(data, None, GraphOptions())

@@ -41,6 +41,7 @@ from fgslam.frontend.frontend import FrontEndStats
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder, refine_from_ranges
 from fgslam.graph.values import (
+    Pose,
     bisector_plane,
     make_plane,
     make_pose,
@@ -48,6 +49,7 @@ from fgslam.graph.values import (
     pose_position,
     reflect_anchor,
 )
+from fgslam.types import ChannelData
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,22 @@ class RangeOnlyOptions:
     seed: int = 0
 
 
+#: Said when ranges alone come from one anchor position: the front end cannot map from them.
+ONE_ANCHOR_WARNING = (
+    "ranges alone from one anchor: until walls are known they put the receiver only on a circle "
+    "about the anchor, and the range-only front end (made for two or more anchors, as in "
+    "bp-slam) does not map from them reliably; expect a wrong map and trajectory"
+)
+
+
+def range_only_warnings(data: ChannelData) -> list[str]:
+    """What a range-only run of ``data`` should say before its results (measured on
+    mobile-room-2d ranges-only, seeds 0-3 and 6: association precision 0.23-0.47, recall ≤ 0.1,
+    ATE 0.5-5.8 m; with the true association seed 0 settles in another mode, ATE 5.3 m)."""
+    positions = {tuple(np.round(a.position_m, 6)) for a in data.anchors}
+    return [ONE_ANCHOR_WARNING] if len(positions) < 2 else []
+
+
 @dataclass
 class _Buffer:
     snapshot: list[int] = field(default_factory=list)
@@ -120,6 +138,21 @@ class RangeOnlyFrontEnd:
     def __init__(self, builder: GraphBuilder, options: RangeOnlyOptions | None = None) -> None:
         if not builder.has_range:
             raise FgslamError("the range-only front end needs ToA (ranges) per path")
+        if builder.dim != 2:
+            # Its virtual anchors are born from circle intersections; in 3D the run stopped with
+            # a numpy broadcast error (indoor-3d) or mapped nothing (street-canyon-3d, ATE 55 m).
+            raise FgslamError(
+                "the range-only front end associates 2D data only; 3D ranges without angles "
+                "need the association given (--association truth)"
+            )
+        if builder.data.receiver_motion != "trajectory":
+            # It predicts each pose from the last two and births from the past poses' ranges:
+            # on unrelated receivers (thesis-room-2d ranges-only) the fixed-lag smoother stopped
+            # with a ValueError.
+            raise FgslamError(
+                "the range-only front end follows one moving receiver; unrelated receivers "
+                '(receiver_motion "independent") need the association given (--association truth)'
+            )
         self.builder = builder
         self.data = builder.data
         self.opt = options or RangeOnlyOptions()
@@ -141,9 +174,10 @@ class RangeOnlyFrontEnd:
     def associate(self, k: int, backend) -> None:
         sl = self.data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
-        position = self._predict(k, backend)
+        start = self._predict(k, backend)
+        position = pose_position(start)
         self._new_planes: dict[int, object] = {}
-        self.builder.pose_hints[k] = make_pose(position, np.zeros(3), self.dim)
+        self.builder.pose_hints[k] = start
         s_r = self.builder.sigma_range
         for aid in self._anchor_m:
             mine = rows[(self.data.paths.anchor[rows] == aid) & np.isfinite(self._range[rows])]
@@ -185,7 +219,15 @@ class RangeOnlyFrontEnd:
         self.stats.tentatives.append(sum(len(b.row) for b in self._buffers.values()))
 
     # ----------------------------------------------------------------- pieces
-    def _predict(self, k: int, backend) -> np.ndarray:
+    def _predict(self, k: int, backend) -> Pose:
+        """The pose's start: the previous estimate moved by the odometry when the data has it,
+        else by constant velocity from the last two estimates.
+
+        The odometry matters: with a start at constant velocity and heading 0, a receiver whose
+        paths stopped being explained (mobile-room-2d ranges-only, seed 2, from snapshot 100)
+        rested on odometry factors linearized up to π off in heading; one Gauss–Newton step per
+        snapshot overshot, constant velocity extrapolated the overshoot, and the estimate grew
+        without bound (10^134 m) until iSAM2 found the system indeterminate."""
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         if prev is None:
             if self.data.initial_position_m is None:
@@ -193,10 +235,15 @@ class RangeOnlyFrontEnd:
                     "range-only association needs the start position (initial_position in the "
                     "data); nothing else fixes the receiver before the walls are known"
                 )
-            return np.asarray(self.data.initial_position_m, float)
+            return make_pose(np.asarray(self.data.initial_position_m, float), np.zeros(3), self.dim)
+        if self.data.odometry is not None:
+            return self.builder.odometry_step(prev, k)
         p1 = pose_position(prev)
         prev2 = backend.estimate(K.X(k - 2)) if k > 1 else None
-        return p1 if prev2 is None else 2.0 * p1 - pose_position(prev2)
+        position = p1 if prev2 is None else 2.0 * p1 - pose_position(prev2)
+        # Ranges observe no heading: it starts at 0 (held there with the constant-velocity
+        # prior, GraphOptions.hold_unobservable_heading).
+        return make_pose(position, np.zeros(3), self.dim)
 
     def _candidates(
         self, aid: int, k: int, backend

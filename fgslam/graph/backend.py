@@ -57,6 +57,8 @@ class SolveResult:
     _covariance: Callable[[int], np.ndarray] | None = field(default=None, repr=False)
     #: Values derived from the final estimate once and shared by its readers (map geometry).
     cache: dict = field(default_factory=dict, repr=False)
+    #: What the run should say alongside its results (one line each; the pipeline sets them).
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def dimension(self) -> int:
@@ -135,6 +137,14 @@ class Isam2Backend:
         """Current estimate of one variable (None when not in the graph)."""
         if not self.isam.valueExists(key):
             return None
+        try:
+            return self._estimate(key)
+        except RuntimeError as exc:
+            # The back-substitution of a QR-factorized (range-only) tree may find the system
+            # indeterminate where the update did not: one line, as for a failed update.
+            raise FgslamError(f"iSAM2 estimate failed: {_first_paragraph(exc)}") from None
+
+    def _estimate(self, key: int):
         dim = self.builder.dim
         c = K.kind_of(key)
         isam = self.isam
@@ -151,6 +161,12 @@ class Isam2Backend:
         if c == "B":
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
+
+    def _best_estimate(self) -> gtsam.Values:
+        try:
+            return self.isam.calculateBestEstimate()
+        except RuntimeError as exc:
+            raise FgslamError(f"iSAM2 estimate failed: {_first_paragraph(exc)}") from None
 
     def current_values(self) -> gtsam.Values:
         """The whole current estimate (of the variables still in the tree)."""
@@ -183,8 +199,9 @@ class Isam2Backend:
                 self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
             else:
                 self._isam.update(graph, values)
-        except RuntimeError as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        except (RuntimeError, ValueError) as exc:
+            # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
+            first = _first_paragraph(exc)
             raise FgslamError(f"iSAM2 update failed: {first}") from None
 
     def _record_leaving(self, k: int) -> None:
@@ -281,8 +298,9 @@ class Isam2Backend:
                 params = gtsam.ISAM2UpdateParams()
                 params.removeFactorIndices = remove
                 self._isam.update(add, gtsam.Values(), params)
-        except RuntimeError as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        except (RuntimeError, ValueError) as exc:
+            # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
+            first = _first_paragraph(exc)
             raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
 
     def _factor(self, i: int):
@@ -321,10 +339,10 @@ class Isam2Backend:
         # One update per snapshot leaves the newest poses one Gauss-Newton step from their guess
         # when a snapshot could not fix the receiver geometrically: iterate to convergence.
         t0 = time.perf_counter()
-        previous = self.isam.calculateBestEstimate()
+        previous = self._best_estimate()
         for _ in range(self.builder.opt.final_iterations):
             self._update()
-            values = self.isam.calculateBestEstimate()
+            values = self._best_estimate()
             delta = previous.localCoordinates(values).vector()
             moved = float(np.max(np.abs(delta))) if delta.size else 0.0
             previous = values
@@ -486,6 +504,13 @@ class BatchBackend:
         )
         res.online_positions_m = res.positions_m()
         return res
+
+
+def _first_paragraph(exc: Exception) -> str:
+    """A solver error's first paragraph on one line: GTSAM breaks the variable's name onto the
+    next line ("... working near variable\\n... (Symbol: v10).")."""
+    text = str(exc).strip()
+    return " ".join(text.split("\n\n")[0].split()) if text else type(exc).__name__
 
 
 def _without_keys(graph: gtsam.NonlinearFactorGraph, keys: set[int]) -> gtsam.NonlinearFactorGraph:

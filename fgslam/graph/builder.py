@@ -38,6 +38,7 @@ from fgslam.factors import priors, ranging, rss
 from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
+from fgslam.graph.gauge import gauge_directions, unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (
     PlaneValue,
@@ -52,8 +53,13 @@ from fgslam.graph.values import (
     pose_position,
     pose_rotation,
     reflect_anchor,
+    with_position,
 )
 from fgslam.types import ChannelData, PlaneTable, wrap_angle
+
+#: σ [rad] of the first pose's prior along the rotations no measurement observes
+#: (``fgslam.graph.gauge``): a choice of frame, so any σ well below the weak priors' holds it.
+GAUGE_STD_RAD: float = 1e-3
 
 #: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
 MIN_RANGES: int = 8
@@ -211,6 +217,16 @@ class GraphBuilder:
             and self.constant_velocity_std_m is not None
             and not (self.has_aoa or self.has_aod or data.odometry is not None)
         )
+        #: Axes of the world rotations about the first anchor that nothing observes (no AoD):
+        #: the first pose's prior holds them (``fgslam.graph.gauge``).
+        self.gauge_axes = unobserved_rotations(data, self.has_aoa, self.has_aod, o.known_map)
+        if len(self.gauge_axes) and not self.has_aoa:
+            about = "the anchor" if self.dim == 2 else "the line through anchor(s) and start"
+            raise FgslamError(
+                f"ranges alone leave the map's rotation about {about} unobserved (it changes no "
+                "range); measure angles, or add an anchor off that line"
+                + (" or state the start" if data.initial_position_m is None else "")
+            )
 
     # ----------------------------------------------------------------------------- noise models
     def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
@@ -333,16 +349,7 @@ class GraphBuilder:
         data = self.data
         prev = estimate(K.X(k - 1)) if k > 0 else None
         if prev is not None and data.odometry is not None:
-            o = data.odometry
-            if self.dim == 2:
-                guess = prev.compose(
-                    gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1])
-                )
-            else:
-                step = gtsam.Pose3(
-                    gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1]
-                )
-                guess = prev.compose(step)
+            guess = self.odometry_step(prev, k)
         elif prev is not None and data.receiver_motion == "trajectory":
             guess = prev
         else:
@@ -375,6 +382,29 @@ class GraphBuilder:
             break
         return make_pose(position, np.array([yaw, 0.0, 0.0]), self.dim)
 
+    def _first_pose_model(self, pose: Pose) -> gtsam.noiseModel.Base:
+        """The first pose's prior: weak, keeping the pose regular whatever the data, and firm
+        (``GAUGE_STD_RAD``) along the rotations of the world that nothing observes."""
+        weak = self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)
+        if not len(self.gauge_axes):
+            return weak
+        center = pose_position(self._anchor_pose[self.data.anchors[0].id])
+        info = np.diag(1.0 / weak.sigmas() ** 2)
+        for u in gauge_directions(self.gauge_axes, pose, center, self.dim):
+            # ξ = θ·u for a rotation θ: this adds θ²/σ² (u·ξ/|u|² recovers θ).
+            info += np.outer(u, u) / (float(u @ u) ** 2 * GAUGE_STD_RAD**2)
+        return gtsam.noiseModel.Gaussian.Information(info)
+
+    def odometry_step(self, prev: Pose, k: int) -> Pose:
+        """``prev``, the pose at snapshot ``k − 1``, moved by the odometry of the step to ``k``
+        (the data must have odometry)."""
+        o = self.data.odometry
+        assert o is not None
+        if self.dim == 2:
+            return prev.compose(gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1]))
+        step = gtsam.Pose3(gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1])
+        return prev.compose(step)
+
     def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
         data = self.data
         x = K.X(k)
@@ -392,8 +422,7 @@ class GraphBuilder:
                     g.add(gtsam.PoseTranslationPrior2D(x, data.initial_position_m, model))
                 else:
                     g.add(gtsam.PoseTranslationPrior3D(x, data.initial_position_m, model))
-            # A weak prior keeps the very first pose regular whatever the data.
-            g.add(self._prior(x, pose, self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)))
+            g.add(self._prior(x, pose, self._first_pose_model(pose)))
         elif data.receiver_motion == "independent":
             # Unrelated receivers (Monte-Carlo draws): no motion links them; each pose rests on
             # its own paths, a weak prior keeping one without any regular.
@@ -507,7 +536,7 @@ class GraphBuilder:
             else:
                 va = double_reflect_anchor(anchor, planes[0], planes[1], self.dim)
                 if lm in mean:
-                    va = _with_position(va, mean[lm])
+                    va = with_position(va, mean[lm])
             out.update(state.key, va)
         return out
 
@@ -761,7 +790,7 @@ class GraphBuilder:
             return None  # waits until both planes are in the graph
         va = double_reflect_anchor(self._anchor_pose[anchor_id], pa, pb, self.dim)
         if va_pos is not None:
-            va = _with_position(va, va_pos)
+            va = with_position(va, va_pos)
         return self._add_virtual_anchor(lm, va, [fa, fb], g, v)
 
     def _add_virtual_anchor(self, lm: Landmark, va: Pose, faces: list[int], g, v) -> int:
@@ -967,9 +996,3 @@ def _yaw(pose: Pose) -> float:
     if isinstance(pose, gtsam.Pose2):
         return pose.theta()
     return float(pose.rotation().yaw())
-
-
-def _with_position(pose: Pose, position_m: np.ndarray) -> Pose:
-    if isinstance(pose, gtsam.Pose2):
-        return gtsam.Pose2(float(position_m[0]), float(position_m[1]), pose.theta())
-    return gtsam.Pose3(pose.rotation(), np.asarray(position_m, dtype=float))
