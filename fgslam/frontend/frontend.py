@@ -1913,9 +1913,12 @@ class FrontEnd:
                     turn = J @ P[:3, :3] @ J.T
                 pts.append(x + rng * u)
                 # Placed by a receiver whose rotation is known to no better than
-                # LOOSE_ROTATION_SIGMAS times the AoA noise, across the path.
+                # LOOSE_ROTATION_SIGMAS times the AoA noise, across the path. Without AoD only
+                # landmarks born of such points ever observe the rotation (street-canyon-3d
+                # measuring ToA, AoA and power mapped nothing, ATE 55 m): none is loose then.
                 loose.append(
-                    float(np.linalg.eigvalsh(turn)[-1])
+                    self._has_aod
+                    and float(np.linalg.eigvalsh(turn)[-1])
                     > (LOOSE_ROTATION_SIGMAS * self.builder.sigma_aoa) ** 2
                 )
                 covs.append(
