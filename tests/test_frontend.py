@@ -104,6 +104,23 @@ def test_a_loose_point_joins_a_tentative_only_unambiguously() -> None:
     assert sorted(t.hits for t in ts.items if t.anchor_id == 1) == [1, 1, 1]
 
 
+def test_an_ambiguous_loose_point_does_not_cancel_a_hit_in_its_snapshot() -> None:
+    """A tight point fused into a tentative counts a hit even when a loose point of the same
+    snapshot fits that tentative too (the review's script: the loose point marked it seen
+    first, and the hit went uncounted; four runs of the benchmark had such tentatives)."""
+    ts = TentativeSet(confirm_hits=3, confirm_window=4, gate_probability=0.999)
+    tight = np.repeat(np.eye(3)[None] * 0.04, 2, axis=0)
+    images = np.array([[0.0, 10.0, 5.0], [0.0, 10.0, -7.0]])
+    ts.update(0, 0, images, tight, np.array([0, 1]), np.zeros(3))
+    points = np.array([[0.0, 10.0, 5.0], [0.0, 10.0, -1.0]])
+    covs = np.stack([np.eye(3) * 0.04, np.diag([0.04, 25.0, 25.0])])
+    confirmed = []
+    for k in (1, 2):
+        rows = np.array([2, 3]) + 10 * k
+        confirmed += ts.update(k, 0, points, covs, rows, np.zeros(3), loose=np.array([False, True]))
+    assert len(confirmed) == 1 and confirmed[0].hits == 3
+
+
 def test_labels_score_perfectly() -> None:
     _, truth = simulate(load_scenario("mosaic-room-2d", SHORT))
     for planes in (None, truth.planes):

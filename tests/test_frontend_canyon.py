@@ -16,14 +16,15 @@ def _planes(p) -> list[tuple[np.ndarray, float]]:
     return [plane_normal_offset(p.backend.estimate(key)) for key in p.builder.plane_keys.values()]
 
 
-@pytest.mark.parametrize("seed", [2, 3, 4])
+@pytest.mark.parametrize("seed", [2, 3, 4, 10])
 def test_no_phantom_wall_in_the_canyon(seed: int) -> None:
     """Seed 2: the first snapshots' paths of face 19 (one bounce) and of face 19 then the ground
     (12 m apart) were fused into two tentatives while the receiver's roll was unknown — two
     walls tilted 11° and 15°, and 28 first-order paths of face 19 missed. Seed 3: an image off
     face 9 then face 2 passed as one bounce off a wall 12° off face 2 in its only three
-    snapshots. Seed 4: both. Every wall estimated is a true one now, and the paths'
-    associations are right."""
+    snapshots. Seed 4: both. Seed 10: the first step's rotation left to the backend's 1 rad
+    random walk (roll 184° at snapshot 1), the ground confirmed 15° off and a wall pooled from
+    it. Every wall estimated is a true one now, and the paths' associations are right."""
     p, score, walls = scored_run("street-canyon-3d", seed, TARGET)
     assert walls["wall_precision"] == 1.0
     assert walls["wall_recall"] == 1.0

@@ -170,11 +170,11 @@ def test_wall_recall_is_over_the_walls_in_view_in_three_snapshots():
 
 
 def test_two_walls_converged_to_one_plane_are_merged():
-    """indoor-3d, the issue's setting, seed 9: the wall x = 9 was found from a second-order
-    image a snapshot before its first-order image confirmed it again: two planes for one wall
-    (wall precision 0.89). The one with fewer paths is merged into the other, its landmarks'
-    rows moved to the survivor's."""
-    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=9"]))
+    """indoor-3d, the issue's setting: a wall found from images a snapshot before its
+    first-order image confirmed it again, two planes for one wall (seed 9, wall x = 9, until the
+    first step's turn was bounded; seed 2 now). The one with fewer paths is merged into the
+    other, its landmarks' rows moved to the survivor's."""
+    data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=2"]))
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)

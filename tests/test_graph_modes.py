@@ -292,6 +292,15 @@ def test_one_anchor_without_aod_leaves_the_rotation_about_the_anchor_and_start_u
     assert (
         len(unobserved_rotations(replace(flat, initial_position_m=None), True, False, False)) == 1
     )
+    # An anchor listed but never heard fixes nothing (counted, it hid the rotation and the
+    # solver failed as before).
+    from fgslam.types import Anchor
+
+    silent = Anchor(id=99, position_m=data.anchors[0].position_m + np.array([0.0, 30.0, 7.0]))
+    with_silent = replace(data, anchors=[*data.anchors, silent])
+    np.testing.assert_allclose(
+        np.abs(unobserved_rotations(with_silent, True, False, False)), np.abs(axes)
+    )
 
 
 def test_ranges_alone_from_one_anchor_in_3d_are_refused_as_unobservable():

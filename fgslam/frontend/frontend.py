@@ -136,6 +136,10 @@ SAME_ORDER_M = 0.1
 #: A tentative point is loose (``TentativeSet.update``) when the receiver's rotation std across
 #: its path exceeds this many times the AoA noise.
 LOOSE_ROTATION_SIGMAS = 3.0
+#: A new wall must lie this far [m] from every anchor: nearer, its first-order image is within
+#: 0.2 m of the anchor and its paths arrive within 0.7 ns of the LoS, inside one resolution cell
+#: 1/B of bandwidths up to 1.5 GHz (the shipped scenarios have 250 MHz to 2 GHz).
+MIN_ANCHOR_WALL_M = 0.1
 #: A landmark in the graph is re-examined on its latest this many rows.
 AUDIT_ROWS = 20
 #: Probability mass inside the gate of a second-order landmark's re-examination
@@ -241,6 +245,10 @@ class FrontEnd:
         #: Pairs of walls a second-order image told apart (``_reexplain_second_order``): never
         #: merged back into one (the new wall's loose marginal would let them).
         self._apart: set[frozenset] = set()
+        #: First-order landmarks whose paths' departures ruled out one bounce at consecutive
+        #: audits, and how many; those retired for it (``_retire_redundant``).
+        self._unexplained: dict = {}
+        self._retired_unexplained: set = set()
         #: Rows per second-order landmark when it was last re-examined.
         self._audited: dict = {}
         #: Unrelated receivers that explained at most half their paths (before any wall was
@@ -311,6 +319,7 @@ class FrontEnd:
         # out can leave it undetermined (iSAM2 stopped a run, indoor-3d without AoD), and the
         # tests that decide retiring need the departures anyway.
         if k % self.opt.covariance_every == 0 and self._has_aod:
+            self._retire_walls_at_anchors(k, backend)
             self._retire_redundant(k, backend)
             self._merge_duplicates(k, backend)
             self._reexplain_second_order(k, backend)
@@ -543,6 +552,14 @@ class FrontEnd:
                 # corner: that, not the backend's deliberately loose random walk, sizes the gate.
                 q_pos = min(q_pos, float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m)
                 q_rot = min(q_rot, abs(turn) + self.opt.min_turn_std_rad)
+                if self.opt.motion_prior:
+                    b.motion_hints[k] = (prev.between(pose), q_pos, q_rot)
+            elif before is None:
+                # The first step: its motion unknown, but not its turn more than any later
+                # step's (min_turn_std_rad). The backend's 1 rad random walk left a 3D receiver's
+                # whole rotation free at snapshot 1 (street-canyon-3d seed 10: roll 184°), and
+                # the first walls tilted 15°.
+                q_rot = min(q_rot, self.opt.min_turn_std_rad)
                 if self.opt.motion_prior:
                     b.motion_hints[k] = (prev.between(pose), q_pos, q_rot)
         P = self._pose_cov(backend, K.X(k - 1))
@@ -826,6 +843,40 @@ class FrontEnd:
                 continue
         self._cov_epoch += 1
 
+    def _retire_walls_at_anchors(self, k: int, backend) -> None:
+        """A wall whose estimate came within ``MIN_ANCHOR_WALL_M`` of an anchor is no wall: it
+        mirrors the anchor onto itself, and its second-order landmarks take the other walls'
+        first-order paths (indoor-3d seed 8: a wall pooled 0.17 m from the anchor slid onto it,
+        2 cm, and took 20 of the floor's). It is retired with every landmark through it, their
+        paths unassociated (``GraphBuilder.retire_landmark``)."""
+        b = self.builder
+        if not hasattr(backend, "retire"):
+            return
+        self._index_observations()
+        for fid, value in self._plane_values().items():
+            if fid not in b.plane_keys or self._clears_anchors(*plane_normal_offset(value)):
+                continue
+            through = [lm for lm in b.landmarks if fid in lm[1]]
+            if self._rows_marginalized(through):
+                continue
+            keys = [b.landmarks[lm].key for lm in through] + [b.plane_keys[fid]]
+            if not backend.can_retire(keys):
+                continue
+            keys = []
+            for lm in through:
+                state = b.landmarks[lm]
+                keys += b.retire_landmark(lm, None, k)
+                self._rows_of.pop(lm, None)
+                self._landmark_cov.pop(state.key, None)
+            if fid in b.plane_keys:
+                keys.append(b.plane_keys.pop(fid))
+            backend.retire(keys)
+            self._support.pop(fid, None)
+            self.stats.retired += 1
+            self.stats.events.append(
+                (k, f"step {k}: retired wall {fid}: it runs through an anchor")
+            )
+
     def _retire_redundant(self, k: int, backend) -> None:
         """The life cycle's merge: a first-order virtual anchor whose wall nothing else uses,
         and whose image two other established walls explain as well — its position within the
@@ -882,8 +933,15 @@ class FrontEnd:
                 if into not in b.landmarks and reverse in b.landmarks:
                     into = reverse if self._one_image(aid, *pair, others) else into
             elif self._single_bounce_consistent(t):
+                self._unexplained.pop(lm, None)
                 continue
             else:
+                # Twice running, and once per image: a receiver localized poorly for a while
+                # fails a true image's test too, and its wall, kept, confirms the image again
+                # (the review: street-canyon-3d seed 10 retired faces 9 and 0 at three audits).
+                self._unexplained[lm] = self._unexplained.get(lm, 0) + 1
+                if self._unexplained[lm] < 2 or lm in self._retired_unexplained:
+                    continue
                 # Its own paths do not leave the anchor as one bounce off its wall: a landmark
                 # born of two images' paths (mosaic-room-2d stress seed 5: face 3's first- and
                 # the corner's second-order image, a wall 20° off face 3), its paths explained
@@ -914,6 +972,8 @@ class FrontEnd:
             self._landmark_cov.pop(state.key, None)
             images.pop(aid, None)
             self.stats.retired += 1
+            if pair is None:
+                self._retired_unexplained.add(lm)
             if wall_stays:
                 self._support[face] = max(self._support.get(face, 0) - len(rows), 0)
                 self.stats.events.append(
@@ -1044,7 +1104,7 @@ class FrontEnd:
             f, first, (n, d), square, _ = passing[0]
             wall_cov = self._image_wall_cov(t, planes[f], f, first, square)
             fid = self._matching_plane(n, d, wall_cov)
-            if fid == f:
+            if fid == f or (fid is None and not self._clears_anchors(n, d)):
                 continue
             new = fid is None
             if new:
@@ -2151,6 +2211,11 @@ class FrontEnd:
         fid = self._matching_plane(n, d)
         if fid is None and second_order and self._twice_as_well(k, t):
             return
+        if fid is None and not self._clears_anchors(n, d):
+            self.stats.events.append(
+                (k, f"step {k}: anchor {t.anchor_id}: an image whose wall would touch an anchor")
+            )
+            return
         if fid is None:
             fid = self._new_face_id()
             self._batch_planes[fid] = make_plane(n, d, self.dim)
@@ -2164,6 +2229,13 @@ class FrontEnd:
         self.stats.confirmed += 1
         self.builder.landmark_hints[(t.anchor_id, (fid,))] = t.mean_m
         self._adopt(k, t, (t.anchor_id, (fid,)))
+
+    def _clears_anchors(self, n: np.ndarray, d: float) -> bool:
+        """Does the wall ``n·x = d`` lie at least ``MIN_ANCHOR_WALL_M`` from every anchor? One
+        through an anchor mirrors it onto itself: its second-order images are the other wall's
+        first-order ones, and it explains them all (indoor-3d seed 8: a wall pooled from two
+        images 2 cm from the anchor took 45 paths, 20 of them the floor's first-order ones)."""
+        return all(abs(float(a @ n) - d) >= MIN_ANCHOR_WALL_M for a in self._anchor_m.values())
 
     def _twice_as_well(self, k: int, t: Tentative) -> bool:
         """Is ``t``, one bounce off a new wall by its departures, as well two off an established
@@ -2181,9 +2253,10 @@ class FrontEnd:
         if not passing:
             return False
         if t.hits < NEW_WALL_HITS:
-            t.needs_hits = NEW_WALL_HITS
+            t.needs_hits, t.undecided = NEW_WALL_HITS, True
             self.tentatives.items.append(t)
             return True
+        t.undecided = False
         last = slice(-AUDIT_ROWS, None)
         one, _ = departure_chi2(
             np.stack(t.departures[last]),
@@ -2255,6 +2328,8 @@ class FrontEnd:
         wall_cov = self._image_wall_cov(t, planes[f], f, first, square)
         fid = self._matching_plane(n_new, d_new, wall_cov)
         new = fid is None
+        if new and not self._clears_anchors(n_new, d_new):
+            return False
         if new:
             fid = self._new_face_id()
         if fid == f:
@@ -2292,7 +2367,9 @@ class FrontEnd:
         if not planes:
             return
         for aid in sorted({t.anchor_id for t in self.tentatives.items}):
-            mine = [t for t in self.tentatives.items if t.anchor_id == aid]
+            # (Not one that waits for its departures to tell one bounce from two: a pool would
+            # decide it without them; indoor-3d seed 4, face 2's image.)
+            mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
             if len(mine) < 2 or sum(t.hits for t in mine) < NEW_WALL_HITS:
                 continue
             seeds = sorted(
@@ -2307,7 +2384,7 @@ class FrontEnd:
         anchor = self._anchor_m[aid]
         fids = sorted(planes)
         known = known_arrays([plane_normal_offset(planes[f]) for f in fids], self.dim)
-        mine = [t for t in self.tentatives.items if t.anchor_id == aid]
+        mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
         means = np.stack([t.mean_m for t in mine])
         covs = np.stack([t.cov for t in mine])
         loose = np.linalg.inv(
@@ -2348,6 +2425,8 @@ class FrontEnd:
                 return False  # two walls explain the images equally well
         if self._matching_plane(n, d, cov) is not None:
             return False  # a wall mapped already
+        if not self._clears_anchors(n, d):
+            return False
         fid = self._new_face_id()
         plane = make_plane(n, d, self.dim)
         self._batch_planes[fid] = plane

@@ -40,6 +40,7 @@ from fgslam.frontend.assign import INFEASIBLE, assign
 from fgslam.frontend.frontend import FrontEndStats
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder, refine_from_ranges
+from fgslam.graph.gauge import heard_anchors
 from fgslam.graph.values import (
     Pose,
     bisector_plane,
@@ -108,7 +109,7 @@ def range_only_warnings(data: ChannelData) -> list[str]:
     """What a range-only run of ``data`` should say before its results (measured on
     mobile-room-2d ranges-only, seeds 0-3 and 6: association precision 0.23-0.47, recall ≤ 0.1,
     ATE 0.5-5.8 m; with the true association seed 0 settles in another mode, ATE 5.3 m)."""
-    positions = {tuple(np.round(a.position_m, 6)) for a in data.anchors}
+    positions = {tuple(np.round(a.position_m, 6)) for a in heard_anchors(data)}
     return [ONE_ANCHOR_WARNING] if len(positions) < 2 else []
 
 

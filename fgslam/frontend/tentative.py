@@ -32,6 +32,9 @@ class Tentative:
     #: Hits before it is confirmed again, once it has been and was neither a wall's nor a pair's
     #: image (0: ``confirm_hits``).
     needs_hits: int = 0
+    #: One bounce off a new wall or two, undecided (``FrontEnd._twice_as_well``): it waits for
+    #: ``needs_hits``, and no pool takes it meanwhile.
+    undecided: bool = False
     #: (snapshot, path row) of every path fused into it.
     rows: list[tuple[int, int]] = field(default_factory=list)
     #: Receiver positions [m] of those paths (to check they lie on the anchor's side of the wall).
@@ -123,6 +126,7 @@ class TentativeSet:
             # two tilted walls). Such a point is left out, the tentatives it fits counting as
             # seen, unless it tells more than all of them (it starts a tentative then).
             gated = np.isfinite(nll)
+            seen_only: set[int] = set()
             margin = 2.0 * np.log(AMBIGUITY_RATIO)
             for r in np.flatnonzero(loose & gated.any(axis=1)):
                 c = matched[r]
@@ -136,8 +140,7 @@ class TentativeSet:
                     matched[r] = -1
                     continue
                 matched[r] = -2
-                for j in fits:
-                    mine[j].last_seen = k
+                seen_only.update(int(j) for j in fits)
         confirmed = []
         for i in range(n):
             if matched[i] == -2:
@@ -161,6 +164,11 @@ class TentativeSet:
             due = max(self.confirm_hits, t.needs_hits)
             if t.hits >= due and all(t is not c for c in confirmed):
                 confirmed.append(t)
+        if mine and n:
+            # Seen, not hit: marked after the fusion, lest a point fused into one of them now
+            # find it seen already and its hit go uncounted.
+            for j in seen_only:
+                mine[j].last_seen = k
         self.items = [t for t in self.items if all(t is not c for c in confirmed)]
         return confirmed
 

@@ -38,7 +38,7 @@ from fgslam.factors import priors, ranging, rss
 from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
-from fgslam.graph.gauge import gauge_directions, unobserved_rotations
+from fgslam.graph.gauge import gauge_directions, heard_anchors, unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (
     PlaneValue,
@@ -181,8 +181,9 @@ class GraphBuilder:
         #: factors join once the landmark exists, for poses still in the backend's window.
         self.backfill: dict[Landmark, list[tuple[int, int]]] = {}
         #: A front end's motion prior per snapshot: (step from the previous pose, position std
-        #: [m], rotation std [rad]), used instead of the random walk when there is no odometry.
-        self.motion_hints: dict[int, tuple[Pose, float, float]] = {}
+        #: [m], rotation std [rad] — in 3D one or per body axis), used instead of the random walk
+        #: when there is no odometry.
+        self.motion_hints: dict[int, tuple] = {}
         #: Landmarks a front end took out of the map, in order.
         self.retired: list[Retirement] = []
         self._anchor_pose = {
@@ -240,10 +241,13 @@ class GraphBuilder:
         )
         return gtsam.noiseModel.Robust.Create(m, model)
 
-    def _pose_sigmas(self, pos: float, rot: float) -> gtsam.noiseModel.Base:
+    def _pose_sigmas(self, pos: float, rot) -> gtsam.noiseModel.Base:
+        """σ of a pose's position [m] and rotation [rad]; in 3D ``rot`` may be per body axis
+        ``(roll, pitch, yaw)``."""
         if self.dim == 2:
             return gtsam.noiseModel.Diagonal.Sigmas(np.array([pos, pos, rot]))
-        return gtsam.noiseModel.Diagonal.Sigmas(np.array([rot, rot, rot, pos, pos, pos]))
+        rot = np.broadcast_to(np.asarray(rot, dtype=float), (3,))
+        return gtsam.noiseModel.Diagonal.Sigmas(np.array([*rot, pos, pos, pos]))
 
     # ----------------------------------------------------------------------------- fixed part
     def initial_factors(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -388,7 +392,7 @@ class GraphBuilder:
         weak = self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)
         if not len(self.gauge_axes):
             return weak
-        center = pose_position(self._anchor_pose[self.data.anchors[0].id])
+        center = pose_position(self._anchor_pose[heard_anchors(self.data)[0].id])
         info = np.diag(1.0 / weak.sigmas() ** 2)
         for u in gauge_directions(self.gauge_axes, pose, center, self.dim):
             # ξ = θ·u for a rotation θ: this adds θ²/σ² (u·ξ/|u|² recovers θ).

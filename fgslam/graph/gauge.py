@@ -44,10 +44,11 @@ def unobserved_rotations(
     dim = data.dimension
     empty = np.zeros((0, 3 if dim == 3 else 1))
     known_orientation = has_aoa and data.receiver_orientation == "known"
-    if has_aod or known_map or known_orientation or not data.anchors:
+    heard = heard_anchors(data)
+    if has_aod or known_map or known_orientation or not heard:
         return empty
-    center = np.asarray(data.anchors[0].position_m, dtype=float)
-    points = [np.asarray(a.position_m, dtype=float) for a in data.anchors[1:]]
+    center = np.asarray(heard[0].position_m, dtype=float)
+    points = [np.asarray(a.position_m, dtype=float) for a in heard[1:]]
     if data.initial_position_m is not None:
         points.append(np.asarray(data.initial_position_m, dtype=float))
     offsets = [q - center for q in points if np.linalg.norm(q - center) > ON_AXIS_M]
@@ -61,6 +62,14 @@ def unobserved_rotations(
     _, s, vt = np.linalg.svd(stacked)
     rank = int(np.sum(s > ON_AXIS_M * max(1.0, float(s[0]))))
     return vt[rank:]
+
+
+def heard_anchors(data: ChannelData) -> list:
+    """The anchors some path comes from, in the data's order: only they tie the map to the
+    world (an anchor listed but never heard fixes nothing; counted, it hid the gauge and the
+    solver failed again, street-canyon-3d without AoD)."""
+    ids = set(np.unique(data.paths.anchor).tolist())
+    return [a for a in data.anchors if a.id in ids]
 
 
 def gauge_directions(axes: np.ndarray, pose: Pose, center_m: np.ndarray, dim: int) -> np.ndarray:
