@@ -172,3 +172,31 @@ def test_no_landmark_comes_back_or_takes_two_paths_of_a_snapshot(config, seed):
         if lm in b.landmarks and p.association.landmark(row, lm[0]) == lm:
             per_snapshot[(lm, s)] = per_snapshot.get((lm, s), 0) + 1
     assert max(per_snapshot.values()) == 1
+
+
+def test_a_tentative_waiting_to_tell_one_bounce_from_two_is_not_pooled(monkeypatch):
+    """A tentative one bounce off a new wall and as well two off a known wall and another
+    waits for its departures to tell (``FrontEnd._twice_as_well``); a pool took it meanwhile and
+    decided it without them (the review: indoor-3d seed 4, four of face 2's first-order paths
+    as second-order; seed 1 here, two pools)."""
+    from fgslam.frontend import frontend as F
+
+    waited, pooled = [], []
+    twice, fit = F.FrontEnd._twice_as_well, F.FrontEnd._fit_pool
+
+    def spy_twice(self, k, t):
+        out = twice(self, k, t)
+        waited.append(t.undecided)
+        return out
+
+    def spy_fit(self, *args):
+        out = fit(self, *args)
+        if out is not None:
+            pooled.extend(t.undecided for _, t in out[4])
+        return out
+
+    monkeypatch.setattr(F.FrontEnd, "_twice_as_well", spy_twice)
+    monkeypatch.setattr(F.FrontEnd, "_fit_pool", spy_fit)
+    scored_run("indoor-3d", 1)
+    assert any(waited) and pooled
+    assert not any(pooled)
