@@ -15,7 +15,11 @@ import numpy as np
 from tqdm import tqdm
 
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
-from fgslam.frontend.range_only import RangeOnlyFrontEnd, range_only_warnings
+from fgslam.frontend.range_only import (
+    RangeOnlyFrontEnd,
+    RangeOnlyOptions,
+    range_only_warnings,
+)
 from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
@@ -59,9 +63,11 @@ class Pipeline:
         known_planes: PlaneTable | None = None,
         sink: Sink | None = None,
         frontend: FrontEndOptions | None = None,
+        range_only: RangeOnlyOptions | None = None,
     ) -> None:
         """``association=None``: the paths are unlabeled and the front end associates them
-        online (with ``frontend`` options); otherwise the given association is used."""
+        online (with ``frontend`` options, or ``range_only`` ones when the paths have no angles);
+        otherwise the given association is used."""
         self.data = data
         self.association = (
             association if association is not None else empty_association(len(data.paths))
@@ -80,7 +86,7 @@ class Pipeline:
             self.frontend = (
                 FrontEnd(self.builder, frontend)
                 if self.builder.has_aoa
-                else RangeOnlyFrontEnd(self.builder)
+                else RangeOnlyFrontEnd(self.builder, range_only)
             )
             if isinstance(self.frontend, RangeOnlyFrontEnd):
                 self.warnings += range_only_warnings(data)
@@ -130,8 +136,9 @@ def solve(
     marginals: bool = True,
     sink: Sink | None = None,
     frontend: FrontEndOptions | None = None,
+    range_only: RangeOnlyOptions | None = None,
 ) -> SolveResult:
     """Run the pipeline over all snapshots with the solver ``options`` choose
     (``association=None``: the front end associates the unlabeled paths)."""
-    pipeline = Pipeline(data, association, options, known_planes, sink, frontend)
+    pipeline = Pipeline(data, association, options, known_planes, sink, frontend, range_only)
     return pipeline.run(progress, marginals)
