@@ -241,3 +241,12 @@ def test_ranges_of_unrelated_receivers_are_refused_before_solving():
     data, _ = _simulated("thesis-room-2d", ["trajectory.count=20"])
     with pytest.raises(FgslamError, match="one moving receiver"):
         Pipeline(data, None, GraphOptions())
+
+
+def test_the_pipeline_passes_range_only_options_to_its_front_end() -> None:
+    """``Pipeline(range_only=...)`` sets the range-only front end's options (its RANSAC seed:
+    ``tools/sweep_bpslam_seeds.py`` measures how much the results hang on it)."""
+    data = read_data(BP_SLAM_DIR / "seed1")
+    p = Pipeline(data, None, GraphOptions(), range_only=ro.RangeOnlyOptions(seed=7))
+    assert isinstance(p.frontend, ro.RangeOnlyFrontEnd) and p.frontend.opt.seed == 7
+    assert Pipeline(data, None, GraphOptions()).frontend.opt.seed == ro.RangeOnlyOptions().seed
