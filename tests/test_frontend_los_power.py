@@ -79,13 +79,18 @@ def test_the_los_behind_a_directional_anchor_is_taken_for_the_los(canyon_run) ->
     # street-canyon-3d: the receiver passes its road-side anchor at snapshot 48, and from
     # snapshot 42 its LoS leaves the anchor's 60° beam: 9–23 dB below the LoS seen before.
     # The constant power model rejected every one of them and the receiver drifted off.
-    data, truth, p, res = canyon_run
-    later = (data.paths.snapshot >= 45) & (data.paths.snapshot < 75)
+    _assert_los_taken(*canyon_run, 45, 75)
+
+
+def _assert_los_taken(data, truth, p, res, start: int, stop: int) -> None:
+    """Over snapshots ``start``–``stop`` (more than 20 true LoS), 90 % of the LoS paths are
+    taken for the LoS and the receiver stays within 1 m."""
+    later = (data.paths.snapshot >= start) & (data.paths.snapshot < stop)
     los = later & (truth.labels.order == 0)
     assert los.sum() > 20
     assert np.mean(p.association.order[los] == 0) > 0.9
     err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
-    assert err[45:75].max() < 1.0
+    assert err[start:stop].max() < 1.0
 
 
 def test_the_los_behind_a_directional_anchor_is_taken_for_the_los_without_aod() -> None:
@@ -96,13 +101,8 @@ def test_the_los_behind_a_directional_anchor_is_taken_for_the_los_without_aod() 
     data, truth = simulate(sc)
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
-    later = (data.paths.snapshot >= 45) & (data.paths.snapshot < 69)
-    los = later & (truth.labels.order == 0)
-    assert los.sum() > 20
-    assert np.mean(p.association.order[los] == 0) > 0.9
-    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
     # (From snapshot 72 the ground's reflection, alone in its snapshot, passes for the LoS: open.)
-    assert err[45:69].max() < 1.0
+    _assert_los_taken(data, truth, p, res, 45, 69)
 
 
 def test_a_lost_receiver_is_found_again_by_agreeing_fixes(canyon_run) -> None:

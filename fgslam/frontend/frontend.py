@@ -843,6 +843,17 @@ class FrontEnd:
                 continue
         self._cov_epoch += 1
 
+    def _retire_landmarks(self, landmarks: list, into, k: int) -> list[int]:
+        """Retire ``landmarks`` (``GraphBuilder.retire_landmark``), each into ``into(lm)``, and
+        forget their rows and marginals; returns the keys the backend is to retire."""
+        keys: list[int] = []
+        for lm in landmarks:
+            state = self.builder.landmarks[lm]
+            keys += self.builder.retire_landmark(lm, into(lm), k)
+            self._rows_of.pop(lm, None)
+            self._landmark_cov.pop(state.key, None)
+        return keys
+
     def _retire_walls_at_anchors(self, k: int, backend) -> None:
         """A wall whose estimate came within ``MIN_ANCHOR_WALL_M`` of an anchor is no wall: it
         mirrors the anchor onto itself, and its second-order landmarks take the other walls'
@@ -862,12 +873,7 @@ class FrontEnd:
             keys = [b.landmarks[lm].key for lm in through] + [b.plane_keys[fid]]
             if not backend.can_retire(keys):
                 continue
-            keys = []
-            for lm in through:
-                state = b.landmarks[lm]
-                keys += b.retire_landmark(lm, None, k)
-                self._rows_of.pop(lm, None)
-                self._landmark_cov.pop(state.key, None)
+            keys = self._retire_landmarks(through, lambda lm: None, k)
             if fid in b.plane_keys:
                 keys.append(b.plane_keys.pop(fid))
             backend.retire(keys)
@@ -1025,12 +1031,9 @@ class FrontEnd:
                 keys = [b.landmarks[lm].key for lm in through] + [b.plane_keys[drop]]
                 if not backend.can_retire(keys):
                     continue
-                keys = []
-                for lm in through:
-                    state = b.landmarks[lm]
-                    keys += b.retire_landmark(lm, self._merged(lm, keep, drop), k)
-                    self._rows_of.pop(lm, None)
-                    self._landmark_cov.pop(state.key, None)
+                keys = self._retire_landmarks(
+                    through, lambda lm, keep=keep, drop=drop: self._merged(lm, keep, drop), k
+                )
                 # Rows handed to a landmark through the dropped wall that is not built yet.
                 for lm in [o for o in b.backfill if drop in o[1] and o not in b.landmarks]:
                     rows, into = b.backfill.pop(lm), self._merged(lm, keep, drop)
