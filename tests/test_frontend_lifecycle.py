@@ -308,6 +308,19 @@ def test_the_first_step_turns_no_more_than_later_ones(seed: int) -> None:
     assert err.max() < 0.15
 
 
+def test_a_lost_receivers_fix_is_tested_with_its_own_orientation() -> None:
+    """indoor-3d stress, seed 18: the LoS missed at the first two snapshots, a reflection taken
+    for it at the second put the receiver in a mirror world, rolled by tens of degrees; lost, it
+    was fixed right from the earliest path from snapshot 5, but under the mirror world's
+    orientation the true LoS failed the LoS-like test and the fix explained nothing, not even
+    its own LoS, for 30 snapshots (10 m off, ATE 5.9 m). The fix's rounds now take its own
+    orientation. (Its first snapshots stay in the mirror world: open.)"""
+    data, truth = simulate(load_scenario("indoor-3d", [*STRESS, "seed=18"]))
+    res = Pipeline(data, None, GraphOptions()).run(marginals=False)
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert err[10:].max() < 0.5
+
+
 def test_a_first_snapshot_whose_earliest_path_is_clutter_starts_from_the_stated_start() -> None:
     """indoor-3d stress, seed 5: the first snapshot has no LoS and its earliest path is a
     clutter detection 6 cm from the anchor. The LoS fix gave up at it and fell back to the

@@ -431,13 +431,7 @@ class FrontEnd:
                     self._contradicted = 0
                     self.builder.motion_hints.pop(k, None)
                     self._forget_mirror_world(k, backend)
-                    # Nothing may go to a wall or landmark that just left the map.
-                    for i, c in enumerate(choice):
-                        if c >= 0 and any(
-                            int(f) not in self.builder.plane_keys
-                            for f in cand.faces[c, : int(cand.order[c])]
-                        ):
-                            choice[i] = -1
+                    self._drop_retired_choices(choice, cand)
                     self.stats.events.append(
                         (k, f"step {k}: the LoS explained was later than an unexplained path")
                     )
@@ -457,7 +451,14 @@ class FrontEnd:
                     backend, None if independent else pose_position(fresh_pose)
                 )
                 fresh_extra = np.where(fresh.in_graph, 0.0, self.opt.predicted_landmark_cost)
+                # The LoS-like test with the fix's orientation: a receiver lost in a mirror
+                # world has one rolled by tens of degrees, under which the true LoS fails it
+                # (indoor-3d stress seed 18: the fix right from snapshot 5, explaining no path,
+                # not even its own LoS, for 30 snapshots).
+                kept = self._rx_rotation
+                self._rx_rotation, self._like_rows = pose_rotation(fresh_pose), None
                 alt = self._rounds(fresh_pose, fresh_P, Z, anchors, usable, fresh, fresh_extra)
+                self._rx_rotation, self._like_rows = kept, None
                 # Lost, and the fix where the prediction allows, or where the previous fix
                 # while lost puts it: any better explanation wins. Otherwise (merely no LoS, or
                 # lost with a lone fix far from the prediction) it must explain clearly more
@@ -474,6 +475,7 @@ class FrontEnd:
                     choice, pose, P = alt
                     cand, extra = fresh, fresh_extra
                     self._lost = 0
+                    self._rx_rotation, self._like_rows = pose_rotation(fresh_pose), None
                     if not plausible:
                         # The prediction was the lost pose's: no motion prior from it.
                         self.builder.motion_hints.pop(k, None)
@@ -1787,6 +1789,15 @@ class FrontEnd:
             self._like = self._los_like(Z, anchors, usable)
             self._like_rows = self._rows
         return self._like
+
+    def _drop_retired_choices(self, choice: np.ndarray, cand: Candidates) -> None:
+        """Nothing may go to a wall that just left the map (``_forget_mirror_world`` retires
+        the landmarks only a mirror world saw): such choices become unexplained, in place."""
+        for i, c in enumerate(choice):
+            if c >= 0 and any(
+                int(f) not in self.builder.plane_keys for f in cand.faces[c, : int(cand.order[c])]
+            ):
+                choice[i] = -1
 
     def _forget_mirror_world(self, k: int, backend) -> None:
         """The snapshots before ``k`` explained in the mirror world lose their paths' factors:
