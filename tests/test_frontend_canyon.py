@@ -32,3 +32,19 @@ def test_no_phantom_wall_in_the_canyon(seed: int) -> None:
     # Walls of a street canyon: vertical or level, within 2° (the phantoms were 11–15° off).
     for n, _ in _planes(p):
         assert np.degrees(np.arcsin(np.max(np.abs(n)))) >= 88.0
+
+
+def test_empty_snapshots_do_not_hold_the_receiver_still() -> None:
+    """Seed 7: the last ten snapshots have no path but clutter; once two empty snapshots'
+    estimates stood still, the constant-velocity step was zero and held the receiver still with
+    a 0.1 m prior per snapshot (3.8 m off against the given association's 0.3 m). The backend's
+    step now comes from steps into snapshots that explained a path."""
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    data, truth = simulate(load_scenario("street-canyon-3d", [*TARGET, "seed=7"]))
+    res = Pipeline(data, None, GraphOptions()).run(marginals=False)
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert err[85:95].max() < 1.5

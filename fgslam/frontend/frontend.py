@@ -140,6 +140,9 @@ LOOSE_ROTATION_SIGMAS = 3.0
 #: 0.2 m of the anchor and its paths arrive within 0.7 ns of the LoS, inside one resolution cell
 #: 1/B of bandwidths up to 1.5 GHz (the shipped scenarios have 250 MHz to 2 GHz).
 MIN_ANCHOR_WALL_M = 0.1
+#: The backend's constant-velocity prior takes the median of the last three steps into
+#: snapshots that explained a path, looking back this many steps.
+VELOCITY_LOOKBACK = 6
 #: A landmark in the graph is re-examined on its latest this many rows.
 AUDIT_ROWS = 20
 #: Probability mass inside the gate of a second-order landmark's re-examination
@@ -555,7 +558,7 @@ class FrontEnd:
                 q_pos = min(q_pos, float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m)
                 q_rot = min(q_rot, abs(turn) + self.opt.min_turn_std_rad)
                 if self.opt.motion_prior:
-                    b.motion_hints[k] = (prev.between(pose), q_pos, q_rot)
+                    self._motion_hint(k, backend, prev, ypr, q_rot)
             elif before is None:
                 # The first step: its motion unknown, but not its turn more than any later
                 # step's (min_turn_std_rad). The backend's 1 rad random walk left a 3D receiver's
@@ -571,6 +574,40 @@ class FrontEnd:
             else np.diag([q_rot**2] * 3 + [q_pos**2] * 3)
         )
         return pose, P + Q
+
+    def _motion_hint(self, k: int, backend, prev, ypr, q_rot: float) -> None:
+        """The backend's motion prior for snapshot ``k``: the constant-velocity step, from the
+        last (up to three) steps into snapshots that explained a path (looking back
+        ``VELOCITY_LOOKBACK``; with none, standing still within the backend's plausible step) —
+        an unobserved pose is its prediction,
+        and once two empty snapshots' estimates stood still the step was zero, held with a
+        0.1 m prior (street-canyon-3d seeds 7 and 8: 8 m off at the end against the given
+        association's 0.3 m). (The front end's own prediction keeps every step: its gate.)"""
+        steps = []
+        for j in range(2, 2 + VELOCITY_LOOKBACK):
+            if k - j < 0 or len(steps) == 3:
+                break
+            if not self._observed(k - j + 1):
+                continue
+            a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
+            if a is not None and c is not None:
+                steps.append(pose_position(a) - pose_position(c))
+        velocity = np.median(np.stack(steps), axis=0) if steps else None
+        if velocity is None or not np.linalg.norm(velocity) <= self.builder.motion_std_m:
+            # Standing still within the backend's plausible step, the turn the front end's.
+            velocity, q = np.zeros(self.dim), self.builder.motion_std_m
+        else:
+            q = min(
+                self.builder.motion_std_m,
+                float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m,
+            )
+        step = make_pose(pose_position(prev) + velocity, ypr, self.dim)
+        self.builder.motion_hints[k] = (prev.between(step), q, q_rot)
+
+    def _observed(self, k: int) -> bool:
+        """Did snapshot ``k`` explain a path (its pose more than its prediction)?"""
+        sl = self.data.rows_of(k)
+        return bool(np.any(self.assoc.order[sl.start : sl.stop] >= 0))
 
     def _pose_cov(self, backend, key: int) -> np.ndarray:
         isam = getattr(backend, "isam", None)
