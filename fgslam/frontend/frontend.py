@@ -537,13 +537,7 @@ class FrontEnd:
             if before is not None:
                 # The median of the last (up to three) steps, so that one bad estimate does not
                 # carry on as a velocity; none beyond the backend's plausible step.
-                steps = [pose_position(prev) - pose_position(before)]
-                for j in (3, 4):
-                    if k - j < 0:
-                        break
-                    a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
-                    if a is not None and c is not None:
-                        steps.append(pose_position(a) - pose_position(c))
+                steps = self._recent_steps(k, backend, observed_only=False)
                 velocity = np.median(np.stack(steps), axis=0)
                 if not np.linalg.norm(velocity) <= b.motion_std_m:
                     velocity = None
@@ -578,20 +572,12 @@ class FrontEnd:
     def _motion_hint(self, k: int, backend, prev, ypr, q_rot: float) -> None:
         """The backend's motion prior for snapshot ``k``: the constant-velocity step, from the
         last (up to three) steps into snapshots that explained a path (looking back
-        ``VELOCITY_LOOKBACK``; with none, standing still within the backend's plausible step) —
-        an unobserved pose is its prediction,
-        and once two empty snapshots' estimates stood still the step was zero, held with a
-        0.1 m prior (street-canyon-3d seeds 7 and 8: 8 m off at the end against the given
-        association's 0.3 m). (The front end's own prediction keeps every step: its gate.)"""
-        steps = []
-        for j in range(2, 2 + VELOCITY_LOOKBACK):
-            if k - j < 0 or len(steps) == 3:
-                break
-            if not self._observed(k - j + 1):
-                continue
-            a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
-            if a is not None and c is not None:
-                steps.append(pose_position(a) - pose_position(c))
+        ``VELOCITY_LOOKBACK``; with none, standing still within the backend's plausible step).
+        An unobserved pose is its prediction: once two empty snapshots' estimates stood still
+        the step was zero, held with a 0.1 m prior (street-canyon-3d seeds 7 and 8: 8 m off at
+        the end against the given association's 0.3 m). The front end's own prediction (its
+        gate) keeps every step."""
+        steps = self._recent_steps(k, backend, observed_only=True)
         velocity = np.median(np.stack(steps), axis=0) if steps else None
         if velocity is None or not np.linalg.norm(velocity) <= self.builder.motion_std_m:
             # Standing still within the backend's plausible step, the turn the front end's.
@@ -603,6 +589,21 @@ class FrontEnd:
             )
         step = make_pose(pose_position(prev) + velocity, ypr, self.dim)
         self.builder.motion_hints[k] = (prev.between(step), q, q_rot)
+
+    def _recent_steps(self, k: int, backend, observed_only: bool) -> list[np.ndarray]:
+        """The last (up to three) estimated steps ``[D]`` before snapshot ``k``, newest first:
+        every one of the last three, or (``observed_only``) those into snapshots that explained
+        a path, looking back ``VELOCITY_LOOKBACK``."""
+        steps: list[np.ndarray] = []
+        for j in range(2, 2 + (VELOCITY_LOOKBACK if observed_only else 3)):
+            if k - j < 0 or len(steps) == 3:
+                break
+            if observed_only and not self._observed(k - j + 1):
+                continue
+            a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
+            if a is not None and c is not None:
+                steps.append(pose_position(a) - pose_position(c))
+        return steps
 
     def _observed(self, k: int) -> bool:
         """Did snapshot ``k`` explain a path (its pose more than its prediction)?"""
