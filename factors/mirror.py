@@ -30,7 +30,7 @@ import math
 import gtsam
 import numpy as np
 
-from fgslam.factors.lie import perp2, rot2, skew, wrap_angle
+from fgslam.factors.lie import perp2, skew, wrap_angle
 
 __all__ = [
     "FLIP_2D",
@@ -156,22 +156,51 @@ def double_reflect_rotation_3d(
     return reflection_matrix(normal_b) @ reflection_matrix(normal_a) @ np.asarray(R_anchor, float)
 
 
+def _wrap(angle_rad: float) -> float:
+    """:func:`wrap_angle` of one float (Python's float ``%`` floors as numpy's does)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _reflect_2d(x: float, y: float, psi: float, d: float) -> tuple[float, float]:
+    """:func:`reflect_point` of one 2D point across the line ``[ψ, d]``, on floats: the 2D
+    factors and predictions mirror one point at a time, where numpy's small-array calls cost
+    more than the arithmetic (about 1 µs each)."""
+    c, s = math.cos(psi), math.sin(psi)
+    t = c * x + s * y - d
+    return x - 2.0 * t * c, y - 2.0 * t * s
+
+
+def _line_jacobian_2d(x: float, y: float, psi: float, d: float) -> np.ndarray:
+    """:func:`_line_jacobian` on floats: ``∂x'/∂ψ = −2(n (x·n⊥) + (n·x − d) n⊥)``,
+    ``∂x'/∂d = 2n`` with ``n = (cos ψ, sin ψ)``, ``n⊥ = (−sin ψ, cos ψ)``."""
+    c, s = math.cos(psi), math.sin(psi)
+    t = c * x + s * y - d
+    along = -s * x + c * y
+    return np.array([[-2.0 * (c * along - t * s), 2.0 * c], [-2.0 * (s * along + t * c), 2.0 * s]])
+
+
+def _reflection_2d(psi: float) -> tuple[float, float, float]:
+    """``M = I − 2nnᵀ`` of the line normal at ``ψ`` as ``(M00, M01 = M10, M11)``."""
+    c, s = math.cos(psi), math.sin(psi)
+    return 1.0 - 2.0 * c * c, -2.0 * c * s, 1.0 - 2.0 * s * s
+
+
 def reflect_pose_2d(anchor: gtsam.Pose2, line: np.ndarray) -> gtsam.Pose2:
     """The single-bounce VA of ``anchor`` across ``line = [ψ, d]`` (a prediction or an initial
     value for the VA variable)."""
     psi, d = float(line[0]), float(line[1])
-    v = reflect_point(np.asarray(anchor.translation()), line_normal(psi), d)
-    return gtsam.Pose2(v[0], v[1], float(reflect_heading_2d(anchor.theta(), psi)))
+    vx, vy = _reflect_2d(anchor.x(), anchor.y(), psi, d)
+    return gtsam.Pose2(vx, vy, _wrap(2.0 * psi + math.pi - anchor.theta()))
 
 
 def double_reflect_pose_2d(
     anchor: gtsam.Pose2, line_a: np.ndarray, line_b: np.ndarray
 ) -> gtsam.Pose2:
     """The double-bounce VA of ``anchor``, first across ``line_a`` then ``line_b`` (``[ψ, d]``)."""
-    u = reflect_point(np.asarray(anchor.translation()), line_normal(line_a[0]), line_a[1])
-    v = reflect_point(u, line_normal(line_b[0]), line_b[1])
-    h = double_reflect_heading_2d(anchor.theta(), line_a[0], line_b[0])
-    return gtsam.Pose2(v[0], v[1], float(h))
+    psi_a, psi_b = float(line_a[0]), float(line_b[0])
+    ux, uy = _reflect_2d(anchor.x(), anchor.y(), psi_a, float(line_a[1]))
+    vx, vy = _reflect_2d(ux, uy, psi_b, float(line_b[1]))
+    return gtsam.Pose2(vx, vy, _wrap(anchor.theta() + 2.0 * (psi_b - psi_a)))
 
 
 def reflect_pose_3d(anchor: gtsam.Pose3, plane: gtsam.OrientedPlane3) -> gtsam.Pose3:
@@ -232,25 +261,32 @@ def error_mirror_2d(
     """Single-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
 
     Keys ``(V: Pose2, P: Point2 [ψ, d], A: Pose2)``; ``v̂ = mirror(t_A, P)``,
-    ``ĥ = 2ψ + π − yaw_A``.
+    ``ĥ = 2ψ + π − yaw_A``. (On floats: iSAM2 calls it at every relinearization.)
     """
     kV, kP, kA = this.keys()
     V, line, A = values.atPose2(kV), values.atPoint2(kP), values.atPose2(kA)
-    t_A = np.asarray(A.translation())
-    n = line_normal(line[0])
-    v_hat = reflect_point(t_A, n, line[1])
-    h_hat = reflect_heading_2d(A.theta(), line[0])
-    err = np.empty(3)
-    err[:2] = np.asarray(V.translation()) - v_hat
-    err[2] = wrap_angle(V.theta() - h_hat)
+    psi, d = float(line[0]), float(line[1])
+    ax, ay, a_yaw = A.x(), A.y(), A.theta()
+    vx, vy = _reflect_2d(ax, ay, psi, d)
+    h_hat = _wrap(2.0 * psi + math.pi - a_yaw)
+    v_yaw = V.theta()
+    err = np.array([V.x() - vx, V.y() - vy, _wrap(v_yaw - h_hat)])
     if jacobians is not None:
-        H_V = np.eye(3)
-        H_V[:2, :2] = rot2(V.theta())
+        cv, sv = math.cos(v_yaw), math.sin(v_yaw)
+        H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
         H_P = np.zeros((3, 2))
-        H_P[:2, :] = -_line_jacobian(t_A, line)
+        H_P[:2, :] = -_line_jacobian_2d(ax, ay, psi, d)
         H_P[2, 0] = -2.0
-        H_A = np.eye(3)
-        H_A[:2, :2] = -reflection_matrix(n) @ rot2(A.theta())
+        m00, m01, m11 = _reflection_2d(psi)
+        ca, sa = math.cos(a_yaw), math.sin(a_yaw)
+        # −M·R(yaw_A)
+        H_A = np.array(
+            [
+                [-(m00 * ca + m01 * sa), -(-m00 * sa + m01 * ca), 0.0],
+                [-(m01 * ca + m11 * sa), -(-m01 * sa + m11 * ca), 0.0],
+                [0.0, 0.0, 1.0],
+            ]
+        )
         jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
     return err
 
@@ -268,30 +304,34 @@ def error_double_mirror_2d(
     """Double-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
 
     Keys ``(V: Pose2, P_a: Point2, P_b: Point2, A: Pose2)`` (bounce off ``P_a`` first);
-    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``.
+    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``. (On floats: iSAM2
+    calls it at every relinearization.)
     """
     kV, ka, kb, kA = this.keys()
     V, la, lb, A = values.atPose2(kV), values.atPoint2(ka), values.atPoint2(kb), values.atPose2(kA)
-    t_A = np.asarray(A.translation())
-    n_a, n_b = line_normal(la[0]), line_normal(lb[0])
-    u = reflect_point(t_A, n_a, la[1])
-    v_hat = reflect_point(u, n_b, lb[1])
-    h_hat = double_reflect_heading_2d(A.theta(), la[0], lb[0])
-    err = np.empty(3)
-    err[:2] = np.asarray(V.translation()) - v_hat
-    err[2] = wrap_angle(V.theta() - h_hat)
+    psi_a, d_a, psi_b, d_b = float(la[0]), float(la[1]), float(lb[0]), float(lb[1])
+    ax, ay, a_yaw = A.x(), A.y(), A.theta()
+    ux, uy = _reflect_2d(ax, ay, psi_a, d_a)
+    vx, vy = _reflect_2d(ux, uy, psi_b, d_b)
+    h_hat = _wrap(a_yaw + 2.0 * (psi_b - psi_a))
+    v_yaw = V.theta()
+    err = np.array([V.x() - vx, V.y() - vy, _wrap(v_yaw - h_hat)])
     if jacobians is not None:
-        M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
-        H_V = np.eye(3)
-        H_V[:2, :2] = rot2(V.theta())
+        a00, a01, a11 = _reflection_2d(psi_a)
+        b00, b01, b11 = _reflection_2d(psi_b)
+        M_b = np.array([[b00, b01], [b01, b11]])
+        cv, sv = math.cos(v_yaw), math.sin(v_yaw)
+        H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
         H_a = np.zeros((3, 2))
-        H_a[:2, :] = -M_b @ _line_jacobian(t_A, la)
+        H_a[:2, :] = -M_b @ _line_jacobian_2d(ax, ay, psi_a, d_a)
         H_a[2, 0] = 2.0
         H_b = np.zeros((3, 2))
-        H_b[:2, :] = -_line_jacobian(u, lb)
+        H_b[:2, :] = -_line_jacobian_2d(ux, uy, psi_b, d_b)
         H_b[2, 0] = -2.0
+        ca, sa = math.cos(a_yaw), math.sin(a_yaw)
+        MM = M_b @ np.array([[a00, a01], [a01, a11]]) @ np.array([[ca, -sa], [sa, ca]])
         H_A = -np.eye(3)
-        H_A[:2, :2] = -M_b @ M_a @ rot2(A.theta())
+        H_A[:2, :2] = -MM
         jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H_V, H_a, H_b, H_A
     return err
 

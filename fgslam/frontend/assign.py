@@ -27,7 +27,8 @@ INFEASIBLE = 1e12
 def gate_value(dof: int | np.ndarray, probability: float) -> np.ndarray:
     """χ² quantile: the gate on ``d²`` for ``dof`` measured quantities."""
     dof = np.maximum(np.asarray(dof), 1)
-    return np.vectorize(lambda k: chi2_quantile(probability, int(k)), otypes=[float])(dof)
+    flat = [chi2_quantile(probability, k) for k in dof.ravel().tolist()]
+    return np.array(flat, dtype=float).reshape(dof.shape)
 
 
 @functools.lru_cache(maxsize=256)
@@ -63,22 +64,25 @@ def pair_costs(
     gate = gate_value(measured.sum(axis=1), gate_probability)
     if n_cand == 0 or n_paths == 0:
         return cost, d2, gate
+    # (matmul, not einsum: these are [C, m, n] stacks, where einsum's parsing dominates.)
     S_full = (
-        np.einsum("cij,jk,clk->cil", H_rx, P_rx, H_rx)
-        + np.einsum("cij,cjk,clk->cil", H_c, P_c, H_c)
+        H_rx @ P_rx @ np.swapaxes(H_rx, 1, 2)
+        + H_c @ P_c @ np.swapaxes(H_c, 1, 2)
         + np.diag(R_diag)[None]
     )
-    # Paths with the same measured quantities share the S sub-blocks: one inverse per group.
-    masks, group = np.unique(measured, axis=0, return_inverse=True)
-    for g, mask in enumerate(masks):
-        rows = np.flatnonzero(group.ravel() == g)
+    # Paths with the same measured quantities share the S sub-blocks: one inverse per group
+    # (grouped by a bit code of the measured mask, in the order np.unique(axis=0) gave).
+    codes = measured @ (1 << np.arange(measured.shape[1]))[::-1]
+    for code in np.unique(codes).tolist():
+        rows = np.flatnonzero(codes == code)
+        mask = measured[rows[0]]
         if not mask.any():
             continue
         S = S_full[:, mask][:, :, mask]  # [C, q, q]
         sign, logdet = np.linalg.slogdet(S)
         S_inv = np.linalg.inv(S)
         e = residuals(z_meas[rows][:, None, :], z_pred[None, :, :], dim)[..., mask]  # [p, C, q]
-        dd = np.einsum("pci,cij,pcj->pc", e, S_inv, e)
+        dd = np.sum((e[:, :, None, :] @ S_inv[None])[:, :, 0, :] * e, axis=-1)
         ok = (dd <= gate[rows, None]) & (sign[None, :] > 0)
         c = dd + logdet[None, :]
         if extra_cost is not None:

@@ -1976,15 +1976,18 @@ class FrontEnd:
             # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
             # predicted image is known to decimetres, not to the measurement's precision);
             # unmeasured quantities get no weight.
-            S = np.einsum("pij,pjk,plk->pil", H_c, sub.cov, H_c) + np.diag(self._R)[None]
+            # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
+            S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2) + np.diag(self._R)[None]
             S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(S.shape[-1])[None])
             L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
-            e = np.einsum("pij,pj->pi", L_inv, np.where(ok, e, 0.0))
-            H = np.einsum("pij,pjk->pik", L_inv, np.where(ok[..., None], H_rx, 0.0))
+            e = (L_inv @ np.where(ok, e, 0.0)[..., None])[..., 0]
+            H = L_inv @ np.where(ok[..., None], H_rx, 0.0)
             w = self.opt.huber_k / np.maximum(np.abs(e), self.opt.huber_k)
-            A = np.einsum("pmi,pm,pmj->ij", H, w, H) + prior_info
+            n = H.shape[-1]
+            Hw = (H * w[..., None]).reshape(-1, n)
+            A = Hw.T @ H.reshape(-1, n) + prior_info
             d_prior = pose.localCoordinates(x)
-            g = np.einsum("pmi,pm,pm->i", H, w, e) - prior_info @ d_prior
+            g = Hw.T @ e.ravel() - prior_info @ d_prior
             try:
                 delta = np.linalg.solve(A, g)
             except np.linalg.LinAlgError:

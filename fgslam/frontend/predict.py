@@ -16,6 +16,7 @@ A path row's measurement vector has NaN where a quantity was not measured; resid
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +63,70 @@ def predict(
     rx_position_m: np.ndarray, rx_rotation: np.ndarray, cand: Candidates
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted ``z [C, m]``, ``H_rx [C, m, n]`` (receiver tangent) and ``H_c [C, m, n]``
-    (candidate tangent) of every candidate seen from one receiver pose."""
+    (candidate tangent) of every candidate seen from one receiver pose.
+
+    3D composes :mod:`fgslam.factors.models`' models (:func:`predict_models`); 2D is the same
+    arithmetic fused on ``[C]`` columns (the front end calls it a dozen times a snapshot, and
+    the composed models' small array operations took 0.2 ms a call), tested equal to it."""
+    if rx_position_m.shape[-1] == 2:
+        return _predict_2d(rx_position_m, rx_rotation, cand)
+    return predict_models(rx_position_m, rx_rotation, cand)
+
+
+def _predict_2d(
+    rx_position_m: np.ndarray, rx_rotation: np.ndarray, cand: Candidates
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """2D :func:`predict`: ``z = [AoA az, range, AoD az]`` with ``b = R(θ)ᵀ d`` the candidate in
+    the receiver's body frame (``d = p − t``), ``b' = R(φ)ᵀ(−d)`` the receiver in the candidate's,
+    ``g = [−b_y, b_x]/|d|²``: ``∂az/∂rx = [−g, −1]``, ``∂az/∂p = g R(θ)ᵀ``; ``u = d/|d|``:
+    ``∂r/∂rx = [−uᵀR(θ), 0]``, ``∂r/∂p = uᵀ``; AoD ``= s·az'(b')`` with ``s = −1`` for odd
+    orders (:func:`fgslam.factors.models.aod_2d`). Point Jacobians become pose-tangent ones by
+    ``R`` of the pose sitting there (:func:`fgslam.factors.lie.point_jacobian_to_pose2`)."""
+    C = len(cand)
+    theta = math.atan2(rx_rotation[1, 0], rx_rotation[0, 0])
+    c, s = math.cos(theta), math.sin(theta)
+    # A candidate's heading φ by its rotation's first column (a proper rotation, or a flipped
+    # frame whose first column is R(φ)'s: the flip is the sign ``s`` below).
+    cp, sp = cand.rotation[:, 0, 0], cand.rotation[:, 1, 0]
+    d0 = cand.position_m[:, 0] - rx_position_m[0]
+    d1 = cand.position_m[:, 1] - rx_position_m[1]
+    # AoA: the candidate in the receiver's body frame.
+    b0, b1 = c * d0 + s * d1, -s * d0 + c * d1
+    rho2 = b0 * b0 + b1 * b1
+    rho2 = np.where(rho2 > 0.0, rho2, 1.0)
+    g0, g1 = -b1 / rho2, b0 / rho2
+    az = wrap_angle(np.arctan2(b1, b0))
+    hp0, hp1 = g0 * c - g1 * s, g0 * s + g1 * c  # ∂az/∂p = g R(θ)ᵀ
+    # Range.
+    r = np.sqrt(d0 * d0 + d1 * d1)
+    safe = np.where(r > 0.0, r, 1.0)
+    u0, u1 = np.where(r > 0.0, d0 / safe, 0.0), np.where(r > 0.0, d1 / safe, 0.0)
+    # AoD: the receiver in the candidate's frame, flipped for odd orders.
+    r0, r1 = rx_position_m[0] - cand.position_m[:, 0], rx_position_m[1] - cand.position_m[:, 1]
+    e0, e1 = cp * r0 + sp * r1, -sp * r0 + cp * r1
+    rho2v = e0 * e0 + e1 * e1
+    rho2v = np.where(rho2v > 0.0, rho2v, 1.0)
+    f0, f1 = -e1 / rho2v, e0 / rho2v
+    sign = np.where(np.asarray(cand.order) % 2 == 1, -1.0, 1.0)
+    aod = wrap_angle(sign * wrap_angle(np.arctan2(e1, e0)))
+    q0, q1 = sign * (f0 * cp - f1 * sp), sign * (f0 * sp + f1 * cp)  # ∂aod/∂rx point
+    z = np.stack([az, r, aod], axis=-1)
+    H_rx = np.zeros((C, 3, 3))
+    H_rx[:, 0, 0], H_rx[:, 0, 1], H_rx[:, 0, 2] = -g0, -g1, -1.0
+    H_rx[:, 1, 0], H_rx[:, 1, 1] = -(u0 * c + u1 * s), -(-u0 * s + u1 * c)
+    H_rx[:, 2, 0], H_rx[:, 2, 1] = q0 * c + q1 * s, -q0 * s + q1 * c
+    H_c = np.zeros((C, 3, 3))
+    H_c[:, 0, 0], H_c[:, 0, 1] = hp0 * cp + hp1 * sp, -hp0 * sp + hp1 * cp
+    H_c[:, 1, 0], H_c[:, 1, 1] = u0 * cp + u1 * sp, -u0 * sp + u1 * cp
+    H_c[:, 2, 0], H_c[:, 2, 1], H_c[:, 2, 2] = -sign * f0, -sign * f1, -sign
+    return z, H_rx, H_c
+
+
+def predict_models(
+    rx_position_m: np.ndarray, rx_rotation: np.ndarray, cand: Candidates
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`predict` composed of :mod:`fgslam.factors.models`' measurement models: the
+    reference the fused 2D :func:`predict` is tested against."""
     dim = rx_position_m.shape[-1]
     C = len(cand)
     if dim == 2:
