@@ -76,50 +76,57 @@ def predict(
 def _predict_2d(
     rx_position_m: np.ndarray, rx_rotation: np.ndarray, cand: Candidates
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """2D :func:`predict`: ``z = [AoA az, range, AoD az]`` with ``b = R(θ)ᵀ d`` the candidate in
-    the receiver's body frame (``d = p − t``), ``b' = R(φ)ᵀ(−d)`` the receiver in the candidate's,
-    ``g = [−b_y, b_x]/|d|²``: ``∂az/∂rx = [−g, −1]``, ``∂az/∂p = g R(θ)ᵀ``; ``u = d/|d|``:
-    ``∂r/∂rx = [−uᵀR(θ), 0]``, ``∂r/∂p = uᵀ``; AoD ``= s·az'(b')`` with ``s = −1`` for odd
-    orders (:func:`fgslam.factors.models.aod_2d`). Point Jacobians become pose-tangent ones by
-    ``R`` of the pose sitting there (:func:`fgslam.factors.lie.point_jacobian_to_pose2`)."""
+    """2D :func:`predict` in complex numbers (a point ``x + iy``, a rotation ``e^{iθ}``).
+
+    ``d = p − t`` the candidate from the receiver, ``b = d·e^{−iθ}`` in the receiver's body
+    frame, ``e = e^{−iφ}(t − p)`` the receiver in the candidate's frame. AoA ``= arg b`` with
+    ``∂az/∂rx = [−g, −1]`` and ``∂az/∂p = (e^{iθ} g)ᵀ`` for ``g = i/b̄`` (``[−b_y, b_x]/|b|²``);
+    range ``= |d|`` with ``∂r/∂rx = [−(e^{−iθ}u)ᵀ, 0]``, ``∂r/∂p = uᵀ`` for ``u = d/|d|``; AoD
+    ``= s·arg e`` with ``s = −1`` for odd orders (:func:`fgslam.factors.models.aod_2d`). A point
+    Jacobian ``j`` becomes one of the tangent of the pose sitting there, heading ``φ``, as
+    ``e^{−iφ} j`` (:func:`fgslam.factors.lie.point_jacobian_to_pose2`)."""
     C = len(cand)
     theta = math.atan2(rx_rotation[1, 0], rx_rotation[0, 0])
-    c, s = math.cos(theta), math.sin(theta)
+    rho = complex(math.cos(theta), math.sin(theta))
+    t = complex(rx_position_m[0], rx_position_m[1])
+    p = cand.position_m[:, 0] + 1j * cand.position_m[:, 1]
     # A candidate's heading φ by its rotation's first column (a proper rotation, or a flipped
-    # frame whose first column is R(φ)'s: the flip is the sign ``s`` below).
-    cp, sp = cand.rotation[:, 0, 0], cand.rotation[:, 1, 0]
-    d0 = cand.position_m[:, 0] - rx_position_m[0]
-    d1 = cand.position_m[:, 1] - rx_position_m[1]
-    # AoA: the candidate in the receiver's body frame.
-    b0, b1 = c * d0 + s * d1, -s * d0 + c * d1
-    rho2 = b0 * b0 + b1 * b1
-    rho2 = np.where(rho2 > 0.0, rho2, 1.0)
-    g0, g1 = -b1 / rho2, b0 / rho2
-    az = wrap_angle(np.arctan2(b1, b0))
-    hp0, hp1 = g0 * c - g1 * s, g0 * s + g1 * c  # ∂az/∂p = g R(θ)ᵀ
-    # Range.
-    r = np.sqrt(d0 * d0 + d1 * d1)
-    safe = np.where(r > 0.0, r, 1.0)
-    u0, u1 = np.where(r > 0.0, d0 / safe, 0.0), np.where(r > 0.0, d1 / safe, 0.0)
-    # AoD: the receiver in the candidate's frame, flipped for odd orders.
-    r0, r1 = rx_position_m[0] - cand.position_m[:, 0], rx_position_m[1] - cand.position_m[:, 1]
-    e0, e1 = cp * r0 + sp * r1, -sp * r0 + cp * r1
-    rho2v = e0 * e0 + e1 * e1
-    rho2v = np.where(rho2v > 0.0, rho2v, 1.0)
-    f0, f1 = -e1 / rho2v, e0 / rho2v
+    # frame whose first column is R(φ)'s: the flip is the sign ``s``).
+    q = cand.rotation[:, 0, 0] + 1j * cand.rotation[:, 1, 0]
+    qc = np.conj(q)
+    d = p - t
+    b = d * rho.conjugate()
+    g = _i_over_conj(b)
+    r = np.abs(d)
+    u = np.divide(d, r, out=np.zeros_like(d), where=r > 0.0)
+    e = qc * (t - p)
+    f = _i_over_conj(e)
     sign = np.where(np.asarray(cand.order) % 2 == 1, -1.0, 1.0)
-    aod = wrap_angle(sign * wrap_angle(np.arctan2(e1, e0)))
-    q0, q1 = sign * (f0 * cp - f1 * sp), sign * (f0 * sp + f1 * cp)  # ∂aod/∂rx point
-    z = np.stack([az, r, aod], axis=-1)
+    z = np.empty((C, 3))
+    z[:, 0] = wrap_angle(np.angle(b))
+    z[:, 1] = r
+    z[:, 2] = wrap_angle(sign * wrap_angle(np.angle(e)))
+
+    def xy(v: np.ndarray) -> np.ndarray:  # [C] complex → [C, 2] (x, y), no copy
+        return v.view(float).reshape(C, 2)
+
     H_rx = np.zeros((C, 3, 3))
-    H_rx[:, 0, 0], H_rx[:, 0, 1], H_rx[:, 0, 2] = -g0, -g1, -1.0
-    H_rx[:, 1, 0], H_rx[:, 1, 1] = -(u0 * c + u1 * s), -(-u0 * s + u1 * c)
-    H_rx[:, 2, 0], H_rx[:, 2, 1] = q0 * c + q1 * s, -q0 * s + q1 * c
+    H_rx[:, 0, :2] = xy(-g)
+    H_rx[:, 0, 2] = -1.0
+    H_rx[:, 1, :2] = xy(-(rho.conjugate() * u))
+    H_rx[:, 2, :2] = xy(rho.conjugate() * (sign * q * f))
     H_c = np.zeros((C, 3, 3))
-    H_c[:, 0, 0], H_c[:, 0, 1] = hp0 * cp + hp1 * sp, -hp0 * sp + hp1 * cp
-    H_c[:, 1, 0], H_c[:, 1, 1] = u0 * cp + u1 * sp, -u0 * sp + u1 * cp
-    H_c[:, 2, 0], H_c[:, 2, 1], H_c[:, 2, 2] = -sign * f0, -sign * f1, -sign
+    H_c[:, 0, :2] = xy(qc * (rho * g))
+    H_c[:, 1, :2] = xy(qc * u)
+    H_c[:, 2, :2] = xy(-sign * f)
+    H_c[:, 2, 2] = -sign
     return z, H_rx, H_c
+
+
+def _i_over_conj(b: np.ndarray) -> np.ndarray:
+    """``i/b̄ = i·b/|b|²`` ``[C]`` (the bearing's gradient ``[−b_y, b_x]/|b|²``), 0 where
+    ``b = 0``."""
+    return np.divide(1j, np.conj(b), out=np.zeros_like(b), where=b != 0)
 
 
 def predict_models(
