@@ -1363,7 +1363,9 @@ class FrontEnd:
                 )
                 pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
             for fa, fb, va, _ in pairs:
-                if (aid, (fb, fa)) in pending and self._one_image(aid, fa, fb, established):
+                if (aid, (fb, fa)) in pending and self._one_image(
+                    aid, fa, fb, established, versions
+                ):
                     continue  # walls at right angles: the other order's landmark is this image
                 add(
                     va, 2, aid, (fa, fb), self._predicted_double_cov(aid, fa, fb, planes, va), False
@@ -2338,10 +2340,19 @@ class FrontEnd:
             return None
         return lm
 
-    def _one_image(self, aid: int, fa: int, fb: int, planes: dict | None = None) -> bool:
+    def _one_image(
+        self, aid: int, fa: int, fb: int, planes: dict | None = None, versions: dict | None = None
+    ) -> bool:
         """Do walls ``fa``, ``fb`` (of ``planes``, default every known wall) give the anchor one
-        second-order image in either order (walls at right angles, within ``SAME_ORDER_M``)?"""
+        second-order image in either order (walls at right angles, within ``SAME_ORDER_M``)?
+        With the walls' ``versions`` (:meth:`_wall_versions`), the images reused by
+        :meth:`_predicted_double`."""
         planes = self._plane_values() if planes is None else planes
+        if versions is not None:
+            a = self._predicted_double(aid, fa, fb, planes, versions)
+            b = self._predicted_double(aid, fb, fa, planes, versions)
+            if a is not None and b is not None:
+                return bool(np.linalg.norm(a[1] - b[1]) < SAME_ORDER_M)
         apose = self._anchor_pose[aid]
         a = double_reflect_anchor(apose, planes[fa], planes[fb], self.dim)
         b = double_reflect_anchor(apose, planes[fb], planes[fa], self.dim)
@@ -2747,12 +2758,18 @@ def _unique_images(cand: Candidates) -> Candidates:
         return cand
     d = np.linalg.norm(cand.position_m[:, None, :] - cand.position_m[None, :, :], axis=-1)
     same = (d < SAME_IMAGE_M) & (cand.anchor[:, None] == cand.anchor[None, :])
-    # An in-graph candidate wins over a predicted one; otherwise the first one listed.
-    kept: list[int] = []
-    for i in np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n)):
-        if not kept or not same[i, kept].any():
-            kept.append(int(i))
-    return _subset(cand, np.sort(np.array(kept)))
+    # An in-graph candidate wins over a predicted one; otherwise the first one listed. Only a
+    # candidate with an image before it in that order may go (few have): the others are kept
+    # without looking, the rest decided in order against those kept.
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
+    earlier = same & (rank[None, :] < rank[:, None])
+    keep = ~earlier.any(axis=1)
+    for i in sorted(np.flatnonzero(~keep).tolist(), key=lambda i: rank[i]):
+        keep[i] = not (earlier[i] & keep).any()
+    if keep.all():
+        return cand
+    return _subset(cand, np.flatnonzero(keep))
 
 
 def _subset(cand: Candidates, idx: np.ndarray) -> Candidates:
