@@ -119,8 +119,6 @@ class Isam2Backend:
         n = builder.data.num_snapshots
         #: Estimates and covariances of poses that left the window, by snapshot.
         self._left: dict[int, tuple[object, np.ndarray | None]] = {}
-        #: ``estimate`` answers since the last update (iSAM2's estimate changes only there).
-        self._estimates: dict[int, object] = {}
         self.marginals_wanted = True
         graph, values = builder.initial_factors()
         self._update(graph, values)
@@ -136,14 +134,7 @@ class Isam2Backend:
         return self._smoother.getISAM2() if self._smoother is not None else self._isam
 
     def estimate(self, key: int):
-        """Current estimate of one variable (None when not in the graph). Kept until the next
-        update: the front end asks for each landmark several times a snapshot."""
-        hit = self._estimates.get(key, _MISSING)
-        if hit is _MISSING:
-            hit = self._estimates[key] = self._fresh_estimate(key)
-        return hit.copy() if isinstance(hit, np.ndarray) else hit
-
-    def _fresh_estimate(self, key: int):
+        """Current estimate of one variable (None when not in the graph)."""
         if not self.isam.valueExists(key):
             return None
         try:
@@ -196,7 +187,6 @@ class Isam2Backend:
         return stamps
 
     def _update(self, graph=None, values=None) -> None:
-        self._estimates.clear()
         try:
             if self._smoother is not None:
                 graph = graph if graph is not None else gtsam.NonlinearFactorGraph()
@@ -301,7 +291,6 @@ class Isam2Backend:
     def _update_removing(self, add: gtsam.NonlinearFactorGraph, remove: list[int], what: str):
         """One solver update that adds ``add`` and removes the factors of indices ``remove``
         (a one-line error naming ``what`` was being done if the solver refuses)."""
-        self._estimates.clear()
         try:
             if self._smoother is not None:
                 self._smoother.update(add, gtsam.Values(), {}, remove)
@@ -515,10 +504,6 @@ class BatchBackend:
         )
         res.online_positions_m = res.positions_m()
         return res
-
-
-#: ``Isam2Backend.estimate``'s memo has no entry (``None`` is an answer: not in the graph).
-_MISSING = object()
 
 
 def _first_paragraph(exc: Exception) -> str:
