@@ -96,22 +96,24 @@ class TentativeSet:
         if mine and n:
             dim = points_m.shape[1]
             gate = chi2_quantile(self._gate_probability, dim)
-            cost = np.full((n, len(mine)), 1e12)
-            nll = np.full((n, len(mine)), np.inf)  # −2 log-likelihoods; inf: outside the gate
-            for j, t in enumerate(mine):
-                S = covs + t.cov[None]
-                e = points_m - t.mean_m[None]
-                d2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(S), e)
-                ok = d2 <= gate
-                last = t.departures[-1] if t.departures else None
-                if last is not None and np.all(np.isfinite(last)):
-                    cos = np.clip(departures @ last, -1.0, 1.0)
-                    turn = np.where(np.isfinite(cos), np.arccos(cos), 0.0)
-                    ok &= turn <= self.max_turn_rad
-                cost[:, j] = np.where(ok, d2, 1e12)
-                # (up to a constant: a tentative known to metres fits any point, at a low
-                # density)
-                nll[ok, j] = (d2 + np.linalg.slogdet(S)[1])[ok]
+            # Every (point, tentative) pair at once: [n, m] of the sums of their covariances.
+            t_cov = np.linalg.inv(np.stack([t.info for t in mine]))
+            S = covs[:, None] + t_cov[None]
+            e = points_m[:, None, :] - np.stack([t.mean_m for t in mine])[None]
+            d2 = np.sum((e[..., None, :] @ np.linalg.inv(S))[..., 0, :] * e, axis=-1)
+            ok = d2 <= gate
+            last = np.stack(
+                [t.departures[-1] if t.departures else np.full(dim, np.nan) for t in mine]
+            )
+            known = np.all(np.isfinite(last), axis=1)
+            if known.any():
+                cos = np.clip(departures @ last[known].T, -1.0, 1.0)
+                turn = np.where(np.isfinite(cos), np.arccos(cos), 0.0)
+                ok[:, known] &= turn <= self.max_turn_rad
+            cost = np.where(ok, d2, 1e12)
+            # −2 log-likelihoods, inf outside the gate (up to a constant: a tentative known to
+            # metres fits any point, at a low density).
+            nll = np.where(ok, d2 + np.linalg.slogdet(S)[1], np.inf)
             r_idx, c_idx = linear_sum_assignment(cost)
             for r, c in zip(r_idx, c_idx, strict=True):
                 if cost[r, c] < 1e12:
@@ -136,7 +138,7 @@ class TentativeSet:
                     if rivals.min(initial=np.inf) > nll[r, c] + margin:
                         continue
                 det = np.linalg.det(covs[r])
-                if all(det < np.linalg.det(mine[j].cov) for j in fits):
+                if all(det < np.linalg.det(t_cov[j]) for j in fits):
                     matched[r] = -1
                     continue
                 matched[r] = -2
