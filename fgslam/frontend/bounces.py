@@ -136,10 +136,12 @@ def departure_chi2_of(
     dist2 = np.sum((x - v[None]) ** 2, axis=1)
     var = sigma_aod_rad**2 + var_x / dist2  # the AoD noise and the receiver's error through u
     S = J @ param_cov @ J.T
-    for r in range(R):
-        block = slice(r * D, (r + 1) * D)
-        # The radial direction gets unit variance: the projected residual has none there.
-        S[block, block] += var[r] * tangent[r] + np.outer(d[r], d[r])
+    # Each row's own [D, D] block (the radial direction gets unit variance: the projected
+    # residual has none there).
+    rows = np.arange(R)
+    S.reshape(R, D, R, D)[rows, :, rows, :] += (
+        var[:, None, None] * tangent + d[:, :, None] * d[:, None, :]
+    )
     return float(e @ np.linalg.solve(S, e)), R * (D - 1)
 
 
