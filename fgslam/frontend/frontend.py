@@ -285,6 +285,9 @@ class FrontEnd:
         self._rows = np.zeros(0, dtype=np.int64)
         self._like_rows: np.ndarray | None = None
         self._like = np.zeros(0, dtype=bool)
+        #: The last :meth:`_assign`'s (pose, candidates, prediction): the refinement after it
+        #: starts from that pose and takes its rows of the prediction.
+        self._last_prediction: tuple | None = None
         #: Per anchor, count, sum and sum of squares of P + 20 log10(d) [dB] of its LoS paths
         #: so far, and their model per departure direction (the LoS power model).
         self._los_offsets: dict[int, tuple[int, float, float]] = {}
@@ -1945,6 +1948,7 @@ class FrontEnd:
         """One global assignment of the paths to the candidates; ``not_los [P]``: paths that
         may not be the LoS; ``los_like [P]``: those that may (default :meth:`_los_like`)."""
         z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
+        self._last_prediction = (pose, cand, z_pred, H_rx, H_c)
         cost, _, _ = pair_costs(
             Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim, self.opt.gate_probability, extra
         )
@@ -1971,8 +1975,12 @@ class FrontEnd:
         except np.linalg.LinAlgError:
             return pose, P
         x = pose
-        for _ in range(REFINE_ITERATIONS):
-            z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
+        last = self._last_prediction
+        for it in range(REFINE_ITERATIONS):
+            if it == 0 and last is not None and last[0] is pose and last[1] is cand:
+                z_pred, H_rx, H_c = (a[choice[idx]] for a in last[2:])
+            else:
+                z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
             e = residuals(z, z_pred, self.dim)
             ok = np.isfinite(e)
             # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
