@@ -6,10 +6,12 @@ The one place where fgslam's plane convention (n·x = d) meets GTSAM's OrientedP
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
 
-from fgslam.factors import mirror, models
+from fgslam.factors import mirror
 from fgslam.types import rotation_from_ypr
 
 Pose = gtsam.Pose2 | gtsam.Pose3
@@ -86,8 +88,11 @@ def get_plane(values: gtsam.Values, key: int, dimension: int) -> PlaneValue:
 def direction_from_angles(az_rad: float, el_rad: float, dimension: int) -> np.ndarray:
     """Unit direction ``[D]`` of an azimuth (and elevation in 3D)."""
     if dimension == 2:
-        return np.array([np.cos(az_rad), np.sin(az_rad)])
-    return models.direction_from_azel(az_rad, el_rad)
+        return np.array([math.cos(az_rad), math.sin(az_rad)])
+    # (On floats: the front end asks for one path at a time, where numpy's stacking of
+    # three components costs more than the trigonometry.)
+    ce = math.cos(el_rad)
+    return np.array([ce * math.cos(az_rad), ce * math.sin(az_rad), math.sin(el_rad)])
 
 
 def reflect_anchor(anchor: Pose, plane: PlaneValue, dimension: int) -> Pose:
