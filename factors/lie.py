@@ -37,6 +37,9 @@ def rot2(theta_rad: np.ndarray | float) -> np.ndarray:
 def skew(w: np.ndarray) -> np.ndarray:
     """Cross-product matrices ``[w]×`` ``[..., 3, 3]`` of vectors ``w [..., 3]``."""
     w = np.asarray(w, dtype=float)
+    if w.ndim == 1:  # (one vector: the mirror factors' hot path, without the stacking's cost)
+        x, y, zc = float(w[0]), float(w[1]), float(w[2])
+        return np.array([[0.0, -zc, y], [zc, 0.0, -x], [-y, x, 0.0]])
     z = np.zeros(w.shape[:-1])
     x, y, zc = w[..., 0], w[..., 1], w[..., 2]
     return np.stack(

@@ -64,6 +64,8 @@ __all__ = [
 FLIP_2D = np.diag([1.0, -1.0])
 #: The flip that makes a mirrored 3D frame proper again: ``R_V = M·R_A·F``.
 FLIP_3D = np.diag([1.0, 1.0, -1.0])
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
 
 
 # --------------------------------------------------------------------------- pure math
@@ -99,7 +101,8 @@ def plane_from_normal(normal: np.ndarray, offset_m: float) -> gtsam.OrientedPlan
 def reflection_matrix(normal: np.ndarray) -> np.ndarray:
     """Householder matrices ``M = I − 2nnᵀ`` ``[..., D, D]`` of unit normals ``[..., D]``."""
     n = np.asarray(normal, dtype=float)
-    return np.eye(n.shape[-1]) - 2.0 * n[..., :, None] * n[..., None, :]
+    eye = _EYE3 if n.shape[-1] == 3 else np.eye(n.shape[-1])
+    return eye - 2.0 * n[..., :, None] * n[..., None, :]
 
 
 def reflect_point(x: np.ndarray, normal: np.ndarray, offset_m: np.ndarray | float) -> np.ndarray:
@@ -239,8 +242,12 @@ def _plane_jacobian(x: np.ndarray, plane: gtsam.OrientedPlane3) -> np.ndarray:
     fgslam's ``d = −d_g`` by ``−δ[2]``.
     """
     n, d = plane_normal_offset(plane)
-    _, J_n, J_d = reflect_point_jacobians(x, n, d)
-    return np.column_stack([J_n @ plane.normal().basis(), -J_d])
+    # reflect_point_jacobians' ∂x'/∂n and ∂x'/∂d = 2n, without the reflection matrix.
+    J_n = -2.0 * (n[:, None] * x[None, :] + (float(n @ x) - d) * _EYE3)
+    out = np.empty((3, 3))
+    out[:, :2] = J_n @ plane.normal().basis()
+    out[:, 2] = -2.0 * n
+    return out
 
 
 def _rotation_error(
@@ -367,10 +374,11 @@ def error_mirror_3d(
         H_V[:3, :3] = Jinv
         H_V[3:, 3:] = R_V
         H_P = np.zeros((6, 3))
-        H_P[:3, :2] = -2.0 * Jinv @ E.T @ FLIP_3D @ R_A.T @ skew(n) @ plane.normal().basis()
+        JEF = Jinv @ E.T @ FLIP_3D
+        H_P[:3, :2] = -2.0 * JEF @ R_A.T @ skew(n) @ plane.normal().basis()
         H_P[3:, :] = -_plane_jacobian(t_A, plane)
         H_A = np.zeros((6, 6))
-        H_A[:3, :3] = Jinv @ E.T @ FLIP_3D
+        H_A[:3, :3] = JEF
         H_A[3:, 3:] = -reflection_matrix(n) @ R_A
         jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
     return err
@@ -399,7 +407,8 @@ def error_double_mirror_3d(
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
     M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
-    R_hat = M_b @ M_a @ R_A
+    MM = M_b @ M_a
+    R_hat = MM @ R_A
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
     u = reflect_point(t_A, n_a, d_a)
     err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(u, n_b, d_b)])
@@ -416,7 +425,7 @@ def error_double_mirror_3d(
         H_b[3:, :] = -_plane_jacobian(u, pb)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = -JE
-        H_A[3:, 3:] = -M_b @ M_a @ R_A
+        H_A[3:, 3:] = -R_hat
         jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H_V, H_a, H_b, H_A
     return err
 
