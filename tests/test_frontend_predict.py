@@ -1,4 +1,4 @@
-"""The fused 2D prediction equals the one composed of the measurement models."""
+"""The fused 2D and 3D predictions equal the ones composed of the measurement models."""
 
 import numpy as np
 import pytest
@@ -47,3 +47,27 @@ def test_fused_2d_prediction_of_a_candidate_at_the_receiver_is_finite():
     for a, b in zip((z, H_rx, H_c), ref, strict=True):
         assert np.all(np.isfinite(a))
         np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fused_3d_prediction_is_the_models(seed):
+    import gtsam
+
+    rng = np.random.default_rng(seed)
+    C = 30
+    rotation = np.stack([gtsam.Rot3.Expmap(rng.normal(size=3)).matrix() for _ in range(C)])
+    cand = Candidates(
+        rng.normal(size=(C, 3)) * 5.0,
+        rotation,
+        rng.integers(0, 3, C),
+        np.zeros(C, dtype=int),
+        -np.ones((C, 2), dtype=int),
+        np.zeros((C, 6, 6)),
+        np.ones(C, dtype=bool),
+    )
+    rx_m, rx_rot = rng.normal(size=3), gtsam.Rot3.Expmap(rng.normal(size=3)).matrix()
+    for fast, ref in zip(
+        predict(rx_m, rx_rot, cand), predict_models(rx_m, rx_rot, cand), strict=True
+    ):
+        assert fast.shape == ref.shape
+        np.testing.assert_allclose(fast, ref, atol=1e-10)

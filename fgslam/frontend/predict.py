@@ -65,12 +65,12 @@ def predict(
     """Predicted ``z [C, m]``, ``H_rx [C, m, n]`` (receiver tangent) and ``H_c [C, m, n]``
     (candidate tangent) of every candidate seen from one receiver pose.
 
-    3D composes :mod:`fgslam.factors.models`' models (:func:`predict_models`); 2D is the same
-    arithmetic fused on ``[C]`` columns (the front end calls it a dozen times a snapshot, and
-    the composed models' small array operations took 0.2 ms a call), tested equal to it."""
+    The arithmetic of :mod:`fgslam.factors.models`' models (:func:`predict_models` composes
+    them), fused over the candidates: the front end calls it a dozen times a snapshot, and the
+    composed models' small array operations took 0.14 ms a call in 2D. Tested equal to it."""
     if rx_position_m.shape[-1] == 2:
         return _predict_2d(rx_position_m, rx_rotation, cand)
-    return predict_models(rx_position_m, rx_rotation, cand)
+    return _predict_3d(rx_position_m, rx_rotation, cand)
 
 
 def _predict_2d(
@@ -120,6 +120,52 @@ def _predict_2d(
     H_c[:, 1, :2] = xy(qc * u)
     H_c[:, 2, :2] = xy(-sign * f)
     H_c[:, 2, 2] = -sign
+    return z, H_rx, H_c
+
+
+def _predict_3d(
+    rx_position_m: np.ndarray, rx_rotation: np.ndarray, cand: Candidates
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """3D :func:`predict`: ``b = Rᵀd`` the candidate in the receiver's body frame
+    (``d = p − t``), ``b' = R_cᵀ(−d)`` the receiver in each candidate's frame, both through
+    :func:`fgslam.factors.models._azel_of_body` at once (``G = ∂(az, el)/∂b``). AoA: ``∂/∂rx =
+    [G·[b]×, −G]`` (the rows of ``G·[b]×`` are ``g × b``), ``∂/∂p = G Rᵀ``; range: ``∂/∂rx =
+    [0, −uᵀR]``, ``∂/∂p = uᵀ``; AoD: the elevation row negated for odd orders
+    (:func:`fgslam.factors.models.aod_3d`). A point Jacobian ``J`` becomes one of the tangent of
+    the pose sitting there as ``[0, J R_pose]``."""
+    C = len(cand)
+    R, Rc = rx_rotation, cand.rotation
+    d = cand.position_m - rx_position_m[None]
+    b = np.concatenate([d @ R, -(d[:, None, :] @ Rc)[:, 0, :]])  # [2C, 3]
+    azel, G = models._azel_of_body(b)  # [2C, 2], [2C, 2, 3]
+    # G·[b]× [2C, 2, 3]: per row g × b (written out: np.cross's checks cost more here).
+    g0, g1, g2 = G[..., 0], G[..., 1], G[..., 2]
+    b0, b1, b2 = b[:, None, 0], b[:, None, 1], b[:, None, 2]
+    cross = np.empty_like(G)
+    cross[..., 0], cross[..., 1], cross[..., 2] = (
+        g1 * b2 - g2 * b1,
+        g2 * b0 - g0 * b2,
+        g0 * b1 - g1 * b0,
+    )
+    G_a, G_d = G[:C], G[C:]
+    r = np.linalg.norm(d, axis=1)
+    u = np.divide(d, r[:, None], out=np.zeros_like(d), where=r[:, None] > 0.0)
+    sign = np.where(np.asarray(cand.order) % 2 == 1, -1.0, 1.0)
+    el_sign = np.stack([np.ones(C), sign], axis=-1)[:, :, None]  # [C, 2, 1]
+    z = np.empty((C, 5))
+    z[:, :2] = azel[:C]
+    z[:, 2] = r
+    z[:, 3:] = azel[C:] * el_sign[:, :, 0]
+    H_rx = np.zeros((C, 5, 6))
+    H_rx[:, :2, :3] = cross[:C]
+    H_rx[:, :2, 3:] = -G_a
+    H_rx[:, 2, 3:] = -(u @ R)
+    H_rx[:, 3:, 3:] = el_sign * (G_d @ np.swapaxes(Rc, 1, 2)) @ R
+    H_c = np.zeros((C, 5, 6))
+    H_c[:, :2, 3:] = (G_a @ R.T) @ Rc
+    H_c[:, 2, 3:] = (u[:, None, :] @ Rc)[:, 0, :]
+    H_c[:, 3:, :3] = el_sign * cross[C:]
+    H_c[:, 3:, 3:] = -el_sign * G_d
     return z, H_rx, H_c
 
 
