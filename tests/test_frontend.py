@@ -202,6 +202,8 @@ def test_front_end_options_are_checked() -> None:
         FrontEndOptions(gate_probability=1.5)
     with pytest.raises(FgslamError, match="confirm"):
         FrontEndOptions(confirm_hits=0)
+    with pytest.raises(FgslamError, match="lone_far_probability"):
+        FrontEndOptions(lone_far_probability=1.0)
 
 
 def test_fgslam_run_with_the_front_end_reports_association_scores(tmp_path) -> None:

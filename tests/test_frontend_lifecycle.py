@@ -314,11 +314,28 @@ def test_a_lost_receivers_fix_is_tested_with_its_own_orientation() -> None:
     was fixed right from the earliest path from snapshot 5, but under the mirror world's
     orientation the true LoS failed the LoS-like test and the fix explained nothing, not even
     its own LoS, for 30 snapshots (10 m off, ATE 5.9 m). The fix's rounds now take its own
-    orientation. (Its first snapshots stay in the mirror world: open.)"""
+    orientation. (That lone reflection is no longer taken for the LoS by default, below: the
+    test keeps the gate it passed.)"""
     data, truth = simulate(load_scenario("indoor-3d", [*STRESS, "seed=18"]))
+    options = FrontEndOptions(lone_far_probability=0.99)
+    res = Pipeline(data, None, GraphOptions(), frontend=options).run(marginals=False)
+    err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
+    assert err[1:5].min() > 1.0, "the start is in the mirror world"
+    assert err[10:].max() < 0.5
+
+
+@pytest.mark.parametrize("seed", [18, 20])
+def test_a_lone_path_that_would_move_the_receiver_far_is_no_los(seed: int) -> None:
+    """indoor-3d stress, seeds 18 and 20: no LoS at the first two snapshots, and the receiver's
+    rotation still free at the second; a reflection taken for the LoS moved it 3.2–3.5 m into a
+    mirror world, where no map could contradict it (it explained nothing but itself), and the
+    first snapshots stayed there (ATE 0.84 and 1.35 m, seed 20 off again at snapshots 8–14). A
+    lone LoS is now held to a tighter gate on the move it makes (``lone_far_probability``)."""
+    data, truth = simulate(load_scenario("indoor-3d", [*STRESS, f"seed={seed}"]))
     res = Pipeline(data, None, GraphOptions()).run(marginals=False)
     err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
-    assert err[10:].max() < 0.5
+    assert err.max() < 0.3
+    assert _ate(res, truth) < 0.1
 
 
 def test_a_first_snapshot_whose_earliest_path_is_clutter_starts_from_the_stated_start() -> None:

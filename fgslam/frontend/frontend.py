@@ -184,6 +184,10 @@ class FrontEndOptions:
     rounds: int = 2
     #: Huber threshold (in σ) of the per-snapshot pose re-estimation.
     huber_k: float = 2.0
+    #: A path taken for the LoS that explains no other path is weighed against being no LoS
+    #: once it moves the receiver beyond this χ² quantile (of the position) from the
+    #: prediction, and is no LoS then (``FAR_PROBABILITY`` for a LoS with company).
+    lone_far_probability: float = 0.95
     #: Position std [m] of the receivers when a landmark in the graph is re-examined (their
     #: estimates, a few centimetres off).
     audit_receiver_std_m: float = 0.05
@@ -193,6 +197,8 @@ class FrontEndOptions:
             raise FgslamError("gate_probability must be in (0.5, 1)")
         if self.confirm_hits < 1 or self.confirm_window < 1:
             raise FgslamError("confirm_hits and confirm_window must be at least 1")
+        if not 0.5 < self.lone_far_probability < 1.0:
+            raise FgslamError("lone_far_probability must be in (0.5, 1)")
 
 
 @dataclass
@@ -1492,7 +1498,10 @@ class FrontEnd:
             if scores[1] > scores[0]:
                 best = alt
                 los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        far = chi2_quantile(FAR_PROBABILITY, self.dim)
+        # A lone path taken for the LoS (nothing else explained) is held to a tighter gate: the
+        # pose it gives fits it by construction, and the move is all there is to weigh.
+        lone = np.count_nonzero(best[0] >= 0) <= 1
+        far = chi2_quantile(self.opt.lone_far_probability if lone else FAR_PROBABILITY, self.dim)
         if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far:
             # The LoS moved the receiver far within the prediction's gate: with the LoS missed
             # near a wall, the reflection off it passes for the LoS and puts the receiver in
@@ -1506,7 +1515,12 @@ class FrontEnd:
                 self._score(h, predicted, predicted_P, Z, anchors, usable, cand)
                 for h in (best, alt)
             ]
-            if scores[1] > scores[0]:
+            # A lone path taken for the LoS explains nothing but itself: its residual is no
+            # evidence, and beyond the gate it is no LoS (indoor-3d stress seeds 18 and 20: the
+            # LoS missed at the first two snapshots, a reflection taken for it at the second
+            # with the receiver's rotation still free, 3.2–3.5 m off, where no map could
+            # contradict it).
+            if scores[1] > scores[0] or lone:
                 best = alt
         elif not los_rows.any() and np.count_nonzero(best[0] >= 0) >= 2:
             # No LoS: the pose rests on reflections alone, and a clutter path that fits an
