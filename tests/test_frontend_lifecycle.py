@@ -330,12 +330,15 @@ def test_a_lone_path_that_would_move_the_receiver_far_is_no_los(seed: int) -> No
     rotation still free at the second; a reflection taken for the LoS moved it 3.2–3.5 m into a
     mirror world, where no map could contradict it (it explained nothing but itself), and the
     first snapshots stayed there (ATE 0.84 and 1.35 m, seed 20 off again at snapshots 8–14). A
-    lone LoS is now held to a tighter gate on the move it makes (``lone_far_probability``)."""
+    lone LoS before any wall is known is now held to a tighter gate on the move it makes
+    (``lone_far_probability``)."""
     data, truth = simulate(load_scenario("indoor-3d", [*STRESS, f"seed={seed}"]))
-    res = Pipeline(data, None, GraphOptions()).run(marginals=False)
+    p = Pipeline(data, None, GraphOptions())
+    res = p.run(marginals=False)
     err = np.linalg.norm(res.positions_m() - truth.trajectory.positions_m, axis=1)
     assert err.max() < 0.3
     assert _ate(res, truth) < 0.1
+    assert any("lone path taken for the LoS" in e for k, e in p.frontend.stats.events if k == 1)
 
 
 def test_a_first_snapshot_whose_earliest_path_is_clutter_starts_from_the_stated_start() -> None:

@@ -184,9 +184,9 @@ class FrontEndOptions:
     rounds: int = 2
     #: Huber threshold (in σ) of the per-snapshot pose re-estimation.
     huber_k: float = 2.0
-    #: A path taken for the LoS that explains no other path is weighed against being no LoS
-    #: once it moves the receiver beyond this χ² quantile (of the position) from the
-    #: prediction, and is no LoS then (``FAR_PROBABILITY`` for a LoS with company).
+    #: Before any wall is known, a path taken for the LoS that explains no other path is no
+    #: LoS once it moves the receiver beyond this χ² quantile (of the position) from the
+    #: prediction (otherwise a LoS beyond ``FAR_PROBABILITY`` is weighed against being none).
     lone_far_probability: float = 0.95
     #: Position std [m] of the receivers when a landmark in the graph is re-examined (their
     #: estimates, a few centimetres off).
@@ -1498,9 +1498,12 @@ class FrontEnd:
             if scores[1] > scores[0]:
                 best = alt
                 los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        # A lone path taken for the LoS (nothing else explained) is held to a tighter gate: the
-        # pose it gives fits it by construction, and the move is all there is to weigh.
-        lone = np.count_nonzero(best[0] >= 0) <= 1
+        # A lone path taken for the LoS before any wall is known (nothing else could be
+        # explained) is held to a tighter gate: the pose it gives fits it by construction, and
+        # the move is all there is to weigh. (Not later: a prediction that drifted through
+        # empty snapshots is overconfident, and a lone LoS is what corrects it —
+        # street-canyon-3d seeds 7 and 8, 8 m after eight empty snapshots.)
+        lone = np.count_nonzero(best[0] >= 0) <= 1 and not self.builder.plane_keys
         far = chi2_quantile(self.opt.lone_far_probability if lone else FAR_PROBABILITY, self.dim)
         if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far:
             # The LoS moved the receiver far within the prediction's gate: with the LoS missed
@@ -1515,11 +1518,18 @@ class FrontEnd:
                 self._score(h, predicted, predicted_P, Z, anchors, usable, cand)
                 for h in (best, alt)
             ]
-            # A lone path taken for the LoS explains nothing but itself: its residual is no
-            # evidence, and beyond the gate it is no LoS (indoor-3d stress seeds 18 and 20: the
-            # LoS missed at the first two snapshots, a reflection taken for it at the second
-            # with the receiver's rotation still free, 3.2–3.5 m off, where no map could
-            # contradict it).
+            # A lone path taken for the LoS with no map explains nothing but itself: its
+            # residual is no evidence, and beyond the gate it is no LoS (indoor-3d stress seeds
+            # 18 and 20: the LoS missed at the first two snapshots, a reflection taken for it
+            # at the second with the receiver's rotation still free, 3.2–3.5 m off).
+            if lone and scores[1] <= scores[0]:
+                self.stats.events.append(
+                    (
+                        self._k,
+                        f"step {self._k}: a lone path taken for the LoS before any wall "
+                        "moved the receiver beyond the gate: not the LoS",
+                    )
+                )
             if scores[1] > scores[0] or lone:
                 best = alt
         elif not los_rows.any() and np.count_nonzero(best[0] >= 0) >= 2:
