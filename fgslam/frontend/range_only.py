@@ -288,14 +288,17 @@ class RangeOnlyFrontEnd:
         tol = o.gate_sigma * np.hypot(self.builder.sigma_range, o.prediction_std_m)
         hyps: list[tuple[int, np.ndarray]] = []
         n = len(R)
+        points: list[np.ndarray] = []
         for _ in range(o.ransac_iterations):
             i, j = self._rng.integers(0, n, 2)
             if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < o.min_baseline_m:
                 continue
-            for v in _circle_intersections(P[i], R[i], P[j], R[j]):
-                support = _support(v, P, R, S, tol)
+            points += _circle_intersections(P[i], R[i], P[j], R[j])
+        if points:
+            V = np.stack(points)
+            for support, v in zip(_supports(V, P, R, S, tol), V, strict=True):
                 if support >= o.min_support:
-                    hyps.append((support, v))
+                    hyps.append((int(support), v))
         # The best few distinct points, each against its mirror image: a wall whose image is
         # still ambiguous must not hold back another that is not.
         hyps.sort(key=lambda h: -h[0])
@@ -462,6 +465,14 @@ def _ambiguous(v, P, R, S, tol) -> np.ndarray:
     near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
     snaps, counts = np.unique(S[near], return_counts=True)
     return near & np.isin(S, snaps[counts > 1])
+
+
+def _supports(V, P, R, S, tol) -> np.ndarray:
+    """``_support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
+    buffers keep it)."""
+    near = np.abs(np.linalg.norm(P[None, :, :] - V[:, None, :], axis=2) - R[None, :]) <= tol
+    starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
+    return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
 
 
 def _support(v, P, R, S, tol) -> int:
