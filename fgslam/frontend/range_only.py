@@ -366,13 +366,18 @@ class RangeOnlyFrontEnd:
         # Ranges from a nearly straight path cannot tell a point from its mirror image across it;
         # the wall can: the receivers must be on the anchor's side of the wall of a true image.
         anchor = self._anchor_m[aid]
-        mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
         best_ok = _receivers_in_front(anchor, best, P[inl])
+        # A point kept as it is must pass the cheap tests below anyway: before its mirror's.
+        if best_ok and not self._seen_lately(k, inl, S):
+            return None
+        mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
         mirror_ok = _receivers_in_front(anchor, mirror, P[inl])
         mirror_support = _support(mirror, P, R, S, tol)
         if not best_ok and mirror_ok and mirror_support >= o.min_support:
             best = mirror
             inl = _inliers(best, P, R, S, tol)
+            if not self._seen_lately(k, inl, S):
+                return None
         elif not best_ok:
             return None
         elif mirror_ok:
@@ -382,14 +387,17 @@ class RangeOnlyFrontEnd:
             thin /= np.sqrt(max(int(inl.sum()), 1))
             if thin < o.min_spread_m or support < o.mirror_margin * mirror_support:
                 return None
+        return best, inl
+
+    def _seen_lately(self, k: int, inl: np.ndarray, S: np.ndarray) -> bool:
+        """The inliers ``inl`` include snapshot ``k`` and fill most recent snapshots."""
+        o = self.opt
         if not np.any(S[inl] == k):
-            return None
+            return False
         # A wall in view is detected in most recent snapshots (P_d); scattered support over a
         # long window is clutter and stray rows that happen to agree (phantoms on bp-slam).
         recent = len(set(S[inl & np.greater_equal(S, k + 1 - o.recent_window)].tolist()))
-        if recent < o.recent_fraction * min(o.recent_window, k + 1):
-            return None
-        return best, inl
+        return recent >= o.recent_fraction * min(o.recent_window, k + 1)
 
     def _wall_imaging(self, aid: int, point: np.ndarray, backend) -> int | None:
         """A wall in the graph (young ones too) whose image of this anchor is ``point``: the
