@@ -250,3 +250,30 @@ def test_the_pipeline_passes_range_only_options_to_its_front_end() -> None:
     p = Pipeline(data, None, GraphOptions(), range_only=ro.RangeOnlyOptions(seed=7))
     assert isinstance(p.frontend, ro.RangeOnlyFrontEnd) and p.frontend.opt.seed == 7
     assert Pipeline(data, None, GraphOptions()).frontend.opt.seed == ro.RangeOnlyOptions().seed
+
+
+def test_ransac_pairs_drawn_and_intersected_at_once_are_those_of_one_pair_per_iteration():
+    """``_birth`` draws all RANSAC pairs in one call and intersects their circles at once: the
+    same numbers, to the bit, as one draw and one ``_circle_intersections`` per iteration (so
+    the results of a seed do not change). Receivers repeated and ranges at tangency too."""
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        n = int(rng.integers(2, 300))
+        P = rng.normal(0.0, 3.0, (n, 2))
+        S = np.sort(rng.integers(0, n // 2 + 1, n))
+        R = rng.uniform(0.0, 12.0, n)
+        if trial % 3 == 0:
+            P[: n // 4] = P[0]
+        if trial % 5 == 0:
+            R[: n // 3] = np.linalg.norm(P[: n // 3] - P[-1], axis=1)
+        one, at_once = np.random.default_rng(trial), np.random.default_rng(trial)
+        expected = []
+        for _ in range(300):
+            i, j = one.integers(0, n, 2)
+            if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < 0.3:
+                continue
+            expected += ro._circle_intersections(P[i], R[i], P[j], R[j])
+        got = ro._sampled_intersections(P, R, S, at_once.integers(0, n, (300, 2)), 0.3)
+        assert got.shape == (len(expected), 2)
+        assert np.array_equal(got, np.reshape(expected, (-1, 2)))
+        assert one.bit_generator.state == at_once.bit_generator.state

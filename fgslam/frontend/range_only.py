@@ -30,8 +30,10 @@ walls would be candidates in step 2 but are not enumerated yet.
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
+from itertools import repeat
 
 import numpy as np
 
@@ -287,15 +289,10 @@ class RangeOnlyFrontEnd:
         S = np.asarray(buf.snapshot)
         tol = o.gate_sigma * np.hypot(self.builder.sigma_range, o.prediction_std_m)
         hyps: list[tuple[int, np.ndarray]] = []
-        n = len(R)
-        points: list[np.ndarray] = []
-        for _ in range(o.ransac_iterations):
-            i, j = self._rng.integers(0, n, 2)
-            if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < o.min_baseline_m:
-                continue
-            points += _circle_intersections(P[i], R[i], P[j], R[j])
-        if points:
-            V = np.stack(points)
+        # The draws of all iterations at once: the same numbers as one pair per iteration.
+        pairs = self._rng.integers(0, len(R), (o.ransac_iterations, 2))
+        V = _sampled_intersections(P, R, S, pairs, o.min_baseline_m)
+        if len(V):
             for support, v in zip(_supports(V, P, R, S, tol), V, strict=True):
                 if support >= o.min_support:
                     hyps.append((int(support), v))
@@ -451,6 +448,33 @@ def _circle_intersections(p0, r0, p1, r1) -> list[np.ndarray]:
     mid = p0 + a * u
     perp = np.array([-u[1], u[0]])
     return [mid + h * perp, mid - h * perp]
+
+
+def _sampled_intersections(P, R, S, pairs, min_baseline_m) -> np.ndarray:
+    """``[m, 2]``: in order, ``_circle_intersections`` of each pair ``(i, j)`` of ``pairs``
+    ``[N, 2]`` from different snapshots and receivers ``min_baseline_m`` apart, computed on
+    all pairs at once to the same bits (the distances as dot products, as
+    ``np.linalg.norm`` of one vector takes them; the squares with ``pow``, as Python and numpy
+    scalars take them: ``x * x`` differs from it in the last bit for about 0.1 % of ``x``)."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    diff = P[j] - P[i]
+    d = np.sqrt((diff[:, None, :] @ diff[:, :, None])[:, 0, 0])
+    r0, r1 = R[i], R[j]
+    ok = (S[i] != S[j]) & ~(d < min_baseline_m)
+    ok &= ~((d <= 0) | (d > r0 + r1) | (d < np.abs(r0 - r1)))
+    d, r0, r1, p0, diff = d[ok], r0[ok], r1[ok], P[i[ok]], diff[ok]
+    a = (_pow2(r0) - _pow2(r1) + _pow2(d)) / (2 * d)
+    h2 = _pow2(r0) - _pow2(a)
+    ok = ~(h2 < 0)
+    h, u = np.sqrt(h2[ok])[:, None], diff[ok] / d[ok, None]
+    mid = p0[ok] + a[ok, None] * u
+    perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    return np.stack([mid + h * perp, mid - h * perp], axis=1).reshape(-1, P.shape[1])
+
+
+def _pow2(x: np.ndarray) -> np.ndarray:
+    """``x ** 2`` per element as the C library's ``pow`` takes it (as ``np.float64 ** 2`` does)."""
+    return np.fromiter(map(math.pow, x.tolist(), repeat(2.0)), float, len(x))
 
 
 def _inliers(v, P, R, S, tol) -> np.ndarray:
