@@ -277,3 +277,29 @@ def test_ransac_pairs_drawn_and_intersected_at_once_are_those_of_one_pair_per_it
         assert got.shape == (len(expected), 2)
         assert np.array_equal(got, np.reshape(expected, (-1, 2)))
         assert one.bit_generator.state == at_once.bit_generator.state
+
+
+def test_inliers_take_the_best_fitting_row_of_a_snapshot_and_the_first_of_equal_ones():
+    """``_inliers``: rows within the tolerance, one per snapshot, the one of least residual
+    (on equal residuals the first); ``_supports`` of several points is ``_support`` of each."""
+    v = np.array([0.0, 0.0])
+    P = np.array([[1.0, 0.0], [2.0, 0.0], [0.0, 3.0], [0.0, 3.0], [4.0, 0.0], [0.0, 5.0]])
+    S = np.array([0, 0, 1, 1, 2, 3])
+    # Snapshot 0: residuals 0.25 and 0.125; 1: 0.25 and 0.25; 2: 0.5 (out); 3: 0.
+    R = np.array([1.25, 2.125, 3.25, 2.75, 4.5, 5.0])
+    assert ro._inliers(v, P, R, S, 0.3).tolist() == [False, True, True, False, False, True]
+    assert not ro._inliers(v, P, R + 10.0, S, 0.3).any()
+    rng = np.random.default_rng(0)
+    P = rng.normal(0.0, 3.0, (300, 2))
+    S = np.sort(rng.integers(0, 120, 300))
+    V = rng.normal(0.0, 3.0, (40, 2))
+    R = np.linalg.norm(P - V[0], axis=1) + rng.normal(0.0, 0.3, 300)
+    for tol in (0.33, 1.0):
+        per_point = [ro._support(x, P, R, S, tol) for x in V]
+        assert ro._supports(V, P, R, S, tol).tolist() == per_point
+        best = ro._inliers(V[0], P, R, S, tol)
+        res = np.abs(np.linalg.norm(P - V[0], axis=1) - R)
+        for s in np.unique(S[res <= tol]):
+            (mine,) = np.flatnonzero(best & np.equal(S, s))
+            assert res[mine] == res[np.equal(S, s) & (res <= tol)].min()
+        assert not np.any(best & (res > tol))

@@ -480,14 +480,12 @@ def _pow2(x: np.ndarray) -> np.ndarray:
 def _inliers(v, P, R, S, tol) -> np.ndarray:
     """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
     res = np.abs(np.linalg.norm(P - v, axis=1) - R)
-    ok = res <= tol
+    ok = np.flatnonzero(res <= tol)
     out = np.zeros(len(R), dtype=bool)
-    best: dict[int, int] = {}
-    for i in np.flatnonzero(ok):
-        s = int(S[i])
-        if s not in best or res[i] < res[best[s]]:
-            best[s] = i
-    out[list(best.values())] = True
+    if ok.size:
+        # By snapshot, then residual, then row (lexsort is stable): the first of each snapshot.
+        ok = ok[np.lexsort((res[ok], S[ok]))]
+        out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
     return out
 
 
@@ -501,8 +499,10 @@ def _ambiguous(v, P, R, S, tol) -> np.ndarray:
 
 def _supports(V, P, R, S, tol) -> np.ndarray:
     """``_support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
-    buffers keep it)."""
-    near = np.abs(np.linalg.norm(P[None, :, :] - V[:, None, :], axis=2) - R[None, :]) <= tol
+    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``."""
+    dx = P[None, :, 0] - V[:, 0, None]
+    dy = P[None, :, 1] - V[:, 1, None]
+    near = np.abs(np.sqrt(dx * dx + dy * dy) - R[None, :]) <= tol
     starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
     return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
 
