@@ -303,3 +303,29 @@ def test_inliers_take_the_best_fitting_row_of_a_snapshot_and_the_first_of_equal_
             (mine,) = np.flatnonzero(best & np.equal(S, s))
             assert res[mine] == res[np.equal(S, s) & (res <= tol)].min()
         assert not np.any(best & (res > tol))
+
+
+def test_a_buffers_arrays_follow_its_entries_through_appends_prunes_and_drops():
+    """``_Buffer.arrays`` keeps the last stacking and extends it: after any appends, prunes and
+    dropped rows it is the stacking of the entries as they are (and read-only, as it is shared
+    between birth attempts)."""
+    rng = np.random.default_rng(0)
+    buf = ro._Buffer()
+    row = 0
+    for k in range(60):
+        p = rng.normal(size=2)
+        for _ in range(int(rng.integers(0, 3))):
+            buf.snapshot.append(k)
+            buf.position.append(p)
+            buf.range_m.append(float(rng.uniform(0, 10)))
+            buf.row.append(row)
+            row += 1
+        if k % 7 == 3:
+            buf.prune(k - 20)
+        if k % 11 == 5 and buf.row:
+            buf.drop_rows({buf.row[0], buf.row[-1]})
+        if k % 3 == 0 and buf.snapshot:
+            P, R, S = buf.arrays()
+            assert np.array_equal(P, np.stack(buf.position))
+            assert np.array_equal(R, buf.range_m) and np.array_equal(S, buf.snapshot)
+            assert not P.flags.writeable

@@ -121,6 +121,25 @@ class _Buffer:
     position: list[np.ndarray] = field(default_factory=list)
     range_m: list[float] = field(default_factory=list)
     row: list[int] = field(default_factory=list)
+    #: ``arrays()`` of the first entries, extended by the entries appended since.
+    _stacked: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Receiver positions ``[N, D]``, ranges ``[N]`` and snapshots ``[N]`` as arrays (a
+        birth attempt asks every few snapshots; most entries were stacked for the last one)."""
+        done = 0 if self._stacked is None else len(self._stacked[2])
+        if done != len(self.snapshot):
+            new = (
+                np.stack(self.position[done:]),
+                np.asarray(self.range_m[done:]),
+                np.asarray(self.snapshot[done:]),
+            )
+            if self._stacked is not None:
+                new = tuple(np.concatenate(p) for p in zip(self._stacked, new, strict=True))
+            for a in new:
+                a.setflags(write=False)  # shared with the next attempt
+            self._stacked = new
+        return self._stacked
 
     def prune(self, oldest: int) -> None:
         # Entries arrive in snapshot order: drop the prefix older than ``oldest``.
@@ -128,11 +147,14 @@ class _Buffer:
         if cut:
             for name in ("snapshot", "position", "range_m", "row"):
                 del getattr(self, name)[:cut]
+            if self._stacked is not None:
+                self._stacked = tuple(a[cut:] for a in self._stacked)
 
     def drop_rows(self, rows: set[int]) -> None:
         keep = [i for i, r in enumerate(self.row) if r not in rows]
         for name in ("snapshot", "position", "range_m", "row"):
             setattr(self, name, [getattr(self, name)[i] for i in keep])
+        self._stacked = None
 
 
 class RangeOnlyFrontEnd:
@@ -282,11 +304,12 @@ class RangeOnlyFrontEnd:
 
     def _birth(self, k: int, aid: int, cands, backend) -> None:
         o, buf = self.opt, self._buffers[aid]
-        if len(set(buf.snapshot)) < o.min_support or k not in buf.snapshot:
+        if len(buf.snapshot) < o.min_support:
             return
-        P = np.stack(buf.position)
-        R = np.asarray(buf.range_m)
-        S = np.asarray(buf.snapshot)
+        P, R, S = buf.arrays()
+        # Distinct snapshots (in order in the buffer) and the current one among them.
+        if 1 + np.count_nonzero(S[1:] != S[:-1]) < o.min_support or k not in S:
+            return
         tol = o.gate_sigma * np.hypot(self.builder.sigma_range, o.prediction_std_m)
         hyps: list[tuple[int, np.ndarray]] = []
         # The draws of all iterations at once: the same numbers as one pair per iteration.
