@@ -2,7 +2,7 @@
 
 Usage:
     python tools/sweep_bpslam_seeds.py [--shared ../shared] [--seeds 0-11] [--jobs 2]
-        [--sequences seed1,seed2,seed3] [--window 200] [--json out.json]
+        [--sequences seed1,seed2,seed3] [--window 200] [--json out.json] [--set NAME=VALUE]
 
 Per (sequence, ``RangeOnlyOptions.seed``): online and smoothed RMSE (steps 1–899), the virtual
 anchors' number and OSPA (cut-off 1 m) against the truth's 9, and ms per step (whole run /
@@ -14,6 +14,7 @@ against versions of the pipeline without a way to pass its options.
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import time
@@ -24,7 +25,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def run_one(root: str, seq: str, seed: int, window: int) -> dict:
+def run_one(root: str, seq: str, seed: int, window: int, overrides: dict) -> dict:
     import numpy as np
 
     from fgslam.eval.association import map_ospa
@@ -37,7 +38,7 @@ def run_one(root: str, seq: str, seed: int, window: int) -> dict:
     data, truth = read_data(Path(root) / seq), read_truth(Path(root) / seq)
     t0 = time.perf_counter()
     pipe = Pipeline(data, None, GraphOptions(constant_velocity_std_m="auto", isam2_window=window))
-    pipe.frontend = RangeOnlyFrontEnd(pipe.builder, RangeOnlyOptions(seed=seed))
+    pipe.frontend = RangeOnlyFrontEnd(pipe.builder, RangeOnlyOptions(seed=seed, **overrides))
     r = pipe.run(marginals=False)
     dt = time.perf_counter() - t0
     tp = truth.trajectory.positions_m
@@ -83,11 +84,22 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--window", type=int, default=200)
     ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a RangeOnlyOptions field for every run (a Python literal), e.g. fit_quantile=None",
+    )
     args = ap.parse_args()
+    overrides = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        overrides[name] = ast.literal_eval(value)
     lo, _, hi = args.seeds.partition("-")
     seeds = list(range(int(lo), int(hi or lo) + 1))
     root = str(Path(args.shared) / "benchmarks" / "bp-slam")
-    jobs = [(root, q, s, args.window) for q in args.sequences.split(",") for s in seeds]
+    jobs = [(root, q, s, args.window, overrides) for q in args.sequences.split(",") for s in seeds]
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
         out = list(ex.map(run_one, *zip(*jobs, strict=True)))
     print("| sequence | seed | online RMSE [m] | smoothed RMSE [m] | VAs | VA OSPA [m] | ms | ok |")
