@@ -329,3 +329,26 @@ def test_a_buffers_arrays_follow_its_entries_through_appends_prunes_and_drops():
             assert np.array_equal(P, np.stack(buf.position))
             assert np.array_equal(R, buf.range_m) and np.array_equal(S, buf.snapshot)
             assert not P.flags.writeable
+
+
+def test_a_point_whose_rows_only_fall_within_the_tolerance_is_not_born():
+    """Rows of several images and clutter that each fall within the support tolerance of a
+    point between them fill that band about uniformly: as much support as a true image's, but
+    more than its χ² (on bp-slam seed3 such a point, 10 m from every true image, was born at
+    step 125/130 in 2 of 12 RANSAC seeds). The same point ranged with the ranges' Gaussian σ
+    is born."""
+    fe = _bare_front_end(0.1, 200)
+    opt = fe.opt
+    tol = opt.gate_sigma * np.hypot(0.1, opt.prediction_std_m)
+    t = np.linspace(0.0, 1.0, 120)
+    P = np.stack([2.2 + 3.0 * t**2, 7.0 - 3.0 * t], axis=1)
+    S = np.arange(len(P))
+    v = np.array([8.0, 20.0])
+    rng = np.random.default_rng(3)
+    dist = np.linalg.norm(P - v, axis=1)
+    k = len(P) - 1
+    found = fe._resolve(k, 0, v, P, dist + rng.normal(0.0, 0.1, len(P)), S, tol)
+    assert found is not None and np.linalg.norm(found[0] - v) < 0.3
+    band = dist + rng.uniform(-0.95 * tol, 0.95 * tol, len(P))
+    assert ro._support(v, P, band, S, tol) == len(P)
+    assert fe._resolve(k, 0, v, P, band, S, tol) is None

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
+from functools import lru_cache
 from itertools import repeat
 
 import numpy as np
@@ -96,6 +97,9 @@ class RangeOnlyOptions:
     image_window: int = 20
     plane_match_deg: float = 5.0
     plane_match_m: float = 0.3
+    #: A birth's inliers must scatter about the point as one image's ranges do: their
+    #: normalized squared residuals at most this quantile of χ²(n) (None: not tested).
+    fit_quantile: float | None = 0.99
     seed: int = 0
 
 
@@ -388,7 +392,7 @@ class RangeOnlyFrontEnd:
         anchor = self._anchor_m[aid]
         best_ok = _receivers_in_front(anchor, best, P[inl])
         # A point kept as it is must pass the cheap tests below anyway: before its mirror's.
-        if best_ok and not self._seen_lately(k, inl, S):
+        if best_ok and not self._seen_lately(k, best, inl, P, R, S, tol):
             return None
         mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
         mirror_ok = _receivers_in_front(anchor, mirror, P[inl])
@@ -396,7 +400,7 @@ class RangeOnlyFrontEnd:
         if not best_ok and mirror_ok and mirror_support >= o.min_support:
             best = mirror
             inl = _inliers(best, P, R, S, tol)
-            if not self._seen_lately(k, inl, S):
+            if not self._seen_lately(k, best, inl, P, R, S, tol):
                 return None
         elif not best_ok:
             return None
@@ -409,10 +413,15 @@ class RangeOnlyFrontEnd:
                 return None
         return best, inl
 
-    def _seen_lately(self, k: int, inl: np.ndarray, S: np.ndarray) -> bool:
-        """The inliers ``inl`` include snapshot ``k`` and fill most recent snapshots."""
+    def _seen_lately(self, k, best, inl, P, R, S, tol) -> bool:
+        """The inliers ``inl`` include snapshot ``k``, scatter as one image's ranges do
+        (``_fits_like_one_image``), and fill most recent snapshots."""
         o = self.opt
         if not np.any(S[inl] == k):
+            return False
+        if o.fit_quantile is not None and not _fits_like_one_image(
+            best, P[inl], R[inl], tol / o.gate_sigma, o.fit_quantile
+        ):
             return False
         # A wall in view is detected in most recent snapshots (P_d); scattered support over a
         # long window is clutter and stray rows that happen to agree (phantoms on bp-slam).
@@ -510,6 +519,27 @@ def _inliers(v, P, R, S, tol) -> np.ndarray:
         ok = ok[np.lexsort((res[ok], S[ok]))]
         out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
     return out
+
+
+def _fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
+    """Whether the ranges ``R`` from receivers ``P`` scatter about ``v`` as one image's do: the
+    sum of their squared residuals over σ² (range and prediction, the gate's σ) at most the
+    ``quantile`` of χ² with one degree of freedom per range. Rows of several images (and
+    clutter) that each fall within the support tolerance of a point between them fill that
+    band about uniformly, more than the χ² of one image's Gaussian ranges: on bp-slam seed3
+    (RANSAC seeds 2 and 4) such a point of anchor 1, 10 m from its true images and as well
+    supported (117-122 snapshots), scored 1.37 n and was born at step 125/130 (10-12 virtual
+    anchors, 0.06-0.07 m online); the true images scored 0.75-1.15 n, the 99 % quantile is
+    1.33 n there. Residuals are truncated at the tolerance, which only lowers the sum."""
+    res = np.linalg.norm(P - v, axis=1) - R
+    return float(np.sum(res**2)) / sigma_m**2 <= _chi2_quantile(quantile, len(R))
+
+
+@lru_cache(maxsize=4096)
+def _chi2_quantile(quantile: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(quantile, dof))
 
 
 def _ambiguous(v, P, R, S, tol) -> np.ndarray:
