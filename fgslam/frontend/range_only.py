@@ -16,8 +16,9 @@ Per snapshot (``RangeOnlyFrontEnd.associate``):
    past receiver positions matches their ranges (circle intersections of two samples from
    receivers ``min_baseline_m`` apart, support counted in distinct snapshots). A point supported
    by ``min_support`` snapshots, clearly more than its mirror image across the receivers' path
-   (which ranges alone cannot tell apart from a straight path), and present in the current
-   snapshot becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
+   (which ranges alone cannot tell apart from a straight path), present in the current
+   snapshot, and whose rows scatter about it as one image's ranges do (χ², ``fit_quantile``)
+   becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
    the matching wall of another anchor, the point is the builder's start, and its supporting rows
    are added as factors (``GraphBuilder.backfill``; rows of poses that left a windowed backend as
    ranges from where those poses were estimated) — but not those of a past snapshot with two
