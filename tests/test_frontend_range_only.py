@@ -250,3 +250,105 @@ def test_the_pipeline_passes_range_only_options_to_its_front_end() -> None:
     p = Pipeline(data, None, GraphOptions(), range_only=ro.RangeOnlyOptions(seed=7))
     assert isinstance(p.frontend, ro.RangeOnlyFrontEnd) and p.frontend.opt.seed == 7
     assert Pipeline(data, None, GraphOptions()).frontend.opt.seed == ro.RangeOnlyOptions().seed
+
+
+def test_ransac_pairs_drawn_and_intersected_at_once_are_those_of_one_pair_per_iteration():
+    """``_birth`` draws all RANSAC pairs in one call and intersects their circles at once: the
+    same numbers, to the bit, as one draw and one ``_circle_intersections`` per iteration (so
+    the results of a seed do not change). Receivers repeated and ranges at tangency too."""
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        n = int(rng.integers(2, 300))
+        P = rng.normal(0.0, 3.0, (n, 2))
+        S = np.sort(rng.integers(0, n // 2 + 1, n))
+        R = rng.uniform(0.0, 12.0, n)
+        if trial % 3 == 0:
+            P[: n // 4] = P[0]
+        if trial % 5 == 0:
+            R[: n // 3] = np.linalg.norm(P[: n // 3] - P[-1], axis=1)
+        one, at_once = np.random.default_rng(trial), np.random.default_rng(trial)
+        expected = []
+        for _ in range(300):
+            i, j = one.integers(0, n, 2)
+            if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < 0.3:
+                continue
+            expected += ro._circle_intersections(P[i], R[i], P[j], R[j])
+        got = ro._sampled_intersections(P, R, S, at_once.integers(0, n, (300, 2)), 0.3)
+        assert got.shape == (len(expected), 2)
+        assert np.array_equal(got, np.reshape(expected, (-1, 2)))
+        assert one.bit_generator.state == at_once.bit_generator.state
+
+
+def test_inliers_take_the_best_fitting_row_of_a_snapshot_and_the_first_of_equal_ones():
+    """``_inliers``: rows within the tolerance, one per snapshot, the one of least residual
+    (on equal residuals the first); ``_supports`` of several points is ``_support`` of each."""
+    v = np.array([0.0, 0.0])
+    P = np.array([[1.0, 0.0], [2.0, 0.0], [0.0, 3.0], [0.0, 3.0], [4.0, 0.0], [0.0, 5.0]])
+    S = np.array([0, 0, 1, 1, 2, 3])
+    # Snapshot 0: residuals 0.25 and 0.125; 1: 0.25 and 0.25; 2: 0.5 (out); 3: 0.
+    R = np.array([1.25, 2.125, 3.25, 2.75, 4.5, 5.0])
+    assert ro._inliers(v, P, R, S, 0.3).tolist() == [False, True, True, False, False, True]
+    assert not ro._inliers(v, P, R + 10.0, S, 0.3).any()
+    rng = np.random.default_rng(0)
+    P = rng.normal(0.0, 3.0, (300, 2))
+    S = np.sort(rng.integers(0, 120, 300))
+    V = rng.normal(0.0, 3.0, (40, 2))
+    R = np.linalg.norm(P - V[0], axis=1) + rng.normal(0.0, 0.3, 300)
+    for tol in (0.33, 1.0):
+        per_point = [ro._support(x, P, R, S, tol) for x in V]
+        assert ro._supports(V, P, R, S, tol).tolist() == per_point
+        best = ro._inliers(V[0], P, R, S, tol)
+        res = np.abs(np.linalg.norm(P - V[0], axis=1) - R)
+        for s in np.unique(S[res <= tol]):
+            (mine,) = np.flatnonzero(best & np.equal(S, s))
+            assert res[mine] == res[np.equal(S, s) & (res <= tol)].min()
+        assert not np.any(best & (res > tol))
+
+
+def test_a_buffers_arrays_follow_its_entries_through_appends_prunes_and_drops():
+    """``_Buffer.arrays`` keeps the last stacking and extends it: after any appends, prunes and
+    dropped rows it is the stacking of the entries as they are (and read-only, as it is shared
+    between birth attempts)."""
+    rng = np.random.default_rng(0)
+    buf = ro._Buffer()
+    row = 0
+    for k in range(60):
+        p = rng.normal(size=2)
+        for _ in range(int(rng.integers(0, 3))):
+            buf.snapshot.append(k)
+            buf.position.append(p)
+            buf.range_m.append(float(rng.uniform(0, 10)))
+            buf.row.append(row)
+            row += 1
+        if k % 7 == 3:
+            buf.prune(k - 20)
+        if k % 11 == 5 and buf.row:
+            buf.drop_rows({buf.row[0], buf.row[-1]})
+        if k % 3 == 0 and buf.snapshot:
+            P, R, S = buf.arrays()
+            assert np.array_equal(P, np.stack(buf.position))
+            assert np.array_equal(R, buf.range_m) and np.array_equal(S, buf.snapshot)
+            assert not P.flags.writeable
+
+
+def test_a_point_whose_rows_only_fall_within_the_tolerance_is_not_born():
+    """Rows of several images and clutter that each fall within the support tolerance of a
+    point between them fill that band about uniformly: as much support as a true image's, but
+    more than its χ² (on bp-slam seed3 such a point, 10 m from every true image, was born at
+    step 125/130 in 2 of 12 RANSAC seeds). The same point ranged with the ranges' Gaussian σ
+    is born."""
+    fe = _bare_front_end(0.1, 200)
+    opt = fe.opt
+    tol = opt.gate_sigma * np.hypot(0.1, opt.prediction_std_m)
+    t = np.linspace(0.0, 1.0, 120)
+    P = np.stack([2.2 + 3.0 * t**2, 7.0 - 3.0 * t], axis=1)
+    S = np.arange(len(P))
+    v = np.array([8.0, 20.0])
+    rng = np.random.default_rng(3)
+    dist = np.linalg.norm(P - v, axis=1)
+    k = len(P) - 1
+    found = fe._resolve(k, 0, v, P, dist + rng.normal(0.0, 0.1, len(P)), S, tol)
+    assert found is not None and np.linalg.norm(found[0] - v) < 0.3
+    band = dist + rng.uniform(-0.95 * tol, 0.95 * tol, len(P))
+    assert ro._support(v, P, band, S, tol) == len(P)
+    assert fe._resolve(k, 0, v, P, band, S, tol) is None

@@ -16,8 +16,9 @@ Per snapshot (``RangeOnlyFrontEnd.associate``):
    past receiver positions matches their ranges (circle intersections of two samples from
    receivers ``min_baseline_m`` apart, support counted in distinct snapshots). A point supported
    by ``min_support`` snapshots, clearly more than its mirror image across the receivers' path
-   (which ranges alone cannot tell apart from a straight path), and present in the current
-   snapshot becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
+   (which ranges alone cannot tell apart from a straight path), present in the current
+   snapshot, and whose rows scatter about it as one image's ranges do (χ², ``fit_quantile``)
+   becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
    the matching wall of another anchor, the point is the builder's start, and its supporting rows
    are added as factors (``GraphBuilder.backfill``; rows of poses that left a windowed backend as
    ranges from where those poses were estimated) — but not those of a past snapshot with two
@@ -30,8 +31,11 @@ walls would be candidates in step 2 but are not enumerated yet.
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
+from functools import lru_cache
+from itertools import repeat
 
 import numpy as np
 
@@ -94,6 +98,9 @@ class RangeOnlyOptions:
     image_window: int = 20
     plane_match_deg: float = 5.0
     plane_match_m: float = 0.3
+    #: A birth's inliers must scatter about the point as one image's ranges do: their
+    #: normalized squared residuals at most this quantile of χ²(n) (None: not tested).
+    fit_quantile: float | None = 0.99
     seed: int = 0
 
 
@@ -119,6 +126,25 @@ class _Buffer:
     position: list[np.ndarray] = field(default_factory=list)
     range_m: list[float] = field(default_factory=list)
     row: list[int] = field(default_factory=list)
+    #: ``arrays()`` of the first entries, extended by the entries appended since.
+    _stacked: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Receiver positions ``[N, D]``, ranges ``[N]`` and snapshots ``[N]`` as arrays (a
+        birth attempt asks every few snapshots; most entries were stacked for the last one)."""
+        done = 0 if self._stacked is None else len(self._stacked[2])
+        if done != len(self.snapshot):
+            new = (
+                np.stack(self.position[done:]),
+                np.asarray(self.range_m[done:]),
+                np.asarray(self.snapshot[done:]),
+            )
+            if self._stacked is not None:
+                new = tuple(np.concatenate(p) for p in zip(self._stacked, new, strict=True))
+            for a in new:
+                a.setflags(write=False)  # shared with the next attempt
+            self._stacked = new
+        return self._stacked
 
     def prune(self, oldest: int) -> None:
         # Entries arrive in snapshot order: drop the prefix older than ``oldest``.
@@ -126,11 +152,14 @@ class _Buffer:
         if cut:
             for name in ("snapshot", "position", "range_m", "row"):
                 del getattr(self, name)[:cut]
+            if self._stacked is not None:
+                self._stacked = tuple(a[cut:] for a in self._stacked)
 
     def drop_rows(self, rows: set[int]) -> None:
         keep = [i for i, r in enumerate(self.row) if r not in rows]
         for name in ("snapshot", "position", "range_m", "row"):
             setattr(self, name, [getattr(self, name)[i] for i in keep])
+        self._stacked = None
 
 
 class RangeOnlyFrontEnd:
@@ -280,22 +309,21 @@ class RangeOnlyFrontEnd:
 
     def _birth(self, k: int, aid: int, cands, backend) -> None:
         o, buf = self.opt, self._buffers[aid]
-        if len(set(buf.snapshot)) < o.min_support or k not in buf.snapshot:
+        if len(buf.snapshot) < o.min_support:
             return
-        P = np.stack(buf.position)
-        R = np.asarray(buf.range_m)
-        S = np.asarray(buf.snapshot)
+        P, R, S = buf.arrays()
+        # Distinct snapshots (in order in the buffer) and the current one among them.
+        if 1 + np.count_nonzero(S[1:] != S[:-1]) < o.min_support or k not in S:
+            return
         tol = o.gate_sigma * np.hypot(self.builder.sigma_range, o.prediction_std_m)
         hyps: list[tuple[int, np.ndarray]] = []
-        n = len(R)
-        for _ in range(o.ransac_iterations):
-            i, j = self._rng.integers(0, n, 2)
-            if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < o.min_baseline_m:
-                continue
-            for v in _circle_intersections(P[i], R[i], P[j], R[j]):
-                support = _support(v, P, R, S, tol)
+        # The draws of all iterations at once: the same numbers as one pair per iteration.
+        pairs = self._rng.integers(0, len(R), (o.ransac_iterations, 2))
+        V = _sampled_intersections(P, R, S, pairs, o.min_baseline_m)
+        if len(V):
+            for support, v in zip(_supports(V, P, R, S, tol), V, strict=True):
                 if support >= o.min_support:
-                    hyps.append((support, v))
+                    hyps.append((int(support), v))
         # The best few distinct points, each against its mirror image: a wall whose image is
         # still ambiguous must not hold back another that is not.
         hyps.sort(key=lambda h: -h[0])
@@ -363,13 +391,18 @@ class RangeOnlyFrontEnd:
         # Ranges from a nearly straight path cannot tell a point from its mirror image across it;
         # the wall can: the receivers must be on the anchor's side of the wall of a true image.
         anchor = self._anchor_m[aid]
-        mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
         best_ok = _receivers_in_front(anchor, best, P[inl])
+        # A point kept as it is must pass the cheap tests below anyway: before its mirror's.
+        if best_ok and not self._seen_lately(k, best, inl, P, R, S, tol):
+            return None
+        mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
         mirror_ok = _receivers_in_front(anchor, mirror, P[inl])
         mirror_support = _support(mirror, P, R, S, tol)
         if not best_ok and mirror_ok and mirror_support >= o.min_support:
             best = mirror
             inl = _inliers(best, P, R, S, tol)
+            if not self._seen_lately(k, best, inl, P, R, S, tol):
+                return None
         elif not best_ok:
             return None
         elif mirror_ok:
@@ -379,14 +412,22 @@ class RangeOnlyFrontEnd:
             thin /= np.sqrt(max(int(inl.sum()), 1))
             if thin < o.min_spread_m or support < o.mirror_margin * mirror_support:
                 return None
+        return best, inl
+
+    def _seen_lately(self, k, best, inl, P, R, S, tol) -> bool:
+        """The inliers ``inl`` include snapshot ``k``, scatter as one image's ranges do
+        (``_fits_like_one_image``), and fill most recent snapshots."""
+        o = self.opt
         if not np.any(S[inl] == k):
-            return None
+            return False
+        if o.fit_quantile is not None and not _fits_like_one_image(
+            best, P[inl], R[inl], tol / o.gate_sigma, o.fit_quantile
+        ):
+            return False
         # A wall in view is detected in most recent snapshots (P_d); scattered support over a
         # long window is clutter and stray rows that happen to agree (phantoms on bp-slam).
         recent = len(set(S[inl & np.greater_equal(S, k + 1 - o.recent_window)].tolist()))
-        if recent < o.recent_fraction * min(o.recent_window, k + 1):
-            return None
-        return best, inl
+        return recent >= o.recent_fraction * min(o.recent_window, k + 1)
 
     def _wall_imaging(self, aid: int, point: np.ndarray, backend) -> int | None:
         """A wall in the graph (young ones too) whose image of this anchor is ``point``: the
@@ -442,18 +483,64 @@ def _circle_intersections(p0, r0, p1, r1) -> list[np.ndarray]:
     return [mid + h * perp, mid - h * perp]
 
 
+def _sampled_intersections(P, R, S, pairs, min_baseline_m) -> np.ndarray:
+    """``[m, 2]``: in order, ``_circle_intersections`` of each pair ``(i, j)`` of ``pairs``
+    ``[N, 2]`` from different snapshots and receivers ``min_baseline_m`` apart, computed on
+    all pairs at once to the same bits (the distances as dot products, as
+    ``np.linalg.norm`` of one vector takes them; the squares with ``pow``, as Python and numpy
+    scalars take them: ``x * x`` differs from it in the last bit for about 0.1 % of ``x``)."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    diff = P[j] - P[i]
+    d = np.sqrt((diff[:, None, :] @ diff[:, :, None])[:, 0, 0])
+    r0, r1 = R[i], R[j]
+    ok = (S[i] != S[j]) & ~(d < min_baseline_m)
+    ok &= ~((d <= 0) | (d > r0 + r1) | (d < np.abs(r0 - r1)))
+    d, r0, r1, p0, diff = d[ok], r0[ok], r1[ok], P[i[ok]], diff[ok]
+    a = (_pow2(r0) - _pow2(r1) + _pow2(d)) / (2 * d)
+    h2 = _pow2(r0) - _pow2(a)
+    ok = ~(h2 < 0)
+    h, u = np.sqrt(h2[ok])[:, None], diff[ok] / d[ok, None]
+    mid = p0[ok] + a[ok, None] * u
+    perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    return np.stack([mid + h * perp, mid - h * perp], axis=1).reshape(-1, P.shape[1])
+
+
+def _pow2(x: np.ndarray) -> np.ndarray:
+    """``x ** 2`` per element as the C library's ``pow`` takes it (as ``np.float64 ** 2`` does)."""
+    return np.fromiter(map(math.pow, x.tolist(), repeat(2.0)), float, len(x))
+
+
 def _inliers(v, P, R, S, tol) -> np.ndarray:
     """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
     res = np.abs(np.linalg.norm(P - v, axis=1) - R)
-    ok = res <= tol
+    ok = np.flatnonzero(res <= tol)
     out = np.zeros(len(R), dtype=bool)
-    best: dict[int, int] = {}
-    for i in np.flatnonzero(ok):
-        s = int(S[i])
-        if s not in best or res[i] < res[best[s]]:
-            best[s] = i
-    out[list(best.values())] = True
+    if ok.size:
+        # By snapshot, then residual, then row (lexsort is stable): the first of each snapshot.
+        ok = ok[np.lexsort((res[ok], S[ok]))]
+        out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
     return out
+
+
+def _fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
+    """Whether the ranges ``R`` from receivers ``P`` scatter about ``v`` as one image's do: the
+    sum of their squared residuals over σ² (range and prediction, the gate's σ) at most the
+    ``quantile`` of χ² with one degree of freedom per range. Rows of several images (and
+    clutter) that each fall within the support tolerance of a point between them fill that
+    band about uniformly, more than the χ² of one image's Gaussian ranges: on bp-slam seed3
+    (RANSAC seeds 2 and 4) such a point of anchor 1, 10 m from its true images and as well
+    supported (117-122 snapshots), scored 1.37 n and was born at step 125/130 (10-12 virtual
+    anchors, 0.06-0.07 m online); the true images scored 0.75-1.15 n, the 99 % quantile is
+    1.33 n there. Residuals are truncated at the tolerance, which only lowers the sum."""
+    res = np.linalg.norm(P - v, axis=1) - R
+    return float(np.sum(res**2)) / sigma_m**2 <= _chi2_quantile(quantile, len(R))
+
+
+@lru_cache(maxsize=4096)
+def _chi2_quantile(quantile: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(quantile, dof))
 
 
 def _ambiguous(v, P, R, S, tol) -> np.ndarray:
@@ -462,6 +549,16 @@ def _ambiguous(v, P, R, S, tol) -> np.ndarray:
     near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
     snaps, counts = np.unique(S[near], return_counts=True)
     return near & np.isin(S, snaps[counts > 1])
+
+
+def _supports(V, P, R, S, tol) -> np.ndarray:
+    """``_support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
+    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``."""
+    dx = P[None, :, 0] - V[:, 0, None]
+    dy = P[None, :, 1] - V[:, 1, None]
+    near = np.abs(np.sqrt(dx * dx + dy * dy) - R[None, :]) <= tol
+    starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
+    return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
 
 
 def _support(v, P, R, S, tol) -> int:
