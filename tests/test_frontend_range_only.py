@@ -243,6 +243,7 @@ def test_ranges_of_unrelated_receivers_are_refused_before_solving():
         Pipeline(data, None, GraphOptions())
 
 
+@needs_bp_slam
 def test_the_pipeline_passes_range_only_options_to_its_front_end() -> None:
     """``Pipeline(range_only=...)`` sets the range-only front end's options (its RANSAC seed:
     ``tools/sweep_bpslam_seeds.py`` measures how much the results hang on it)."""
