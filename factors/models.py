@@ -25,6 +25,8 @@ virtual anchor, as in ``BearingRangeFactorPose2/3``), use
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
 
@@ -67,6 +69,11 @@ def _times_column(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def direction_from_azel(az_rad: np.ndarray | float, el_rad: np.ndarray | float) -> np.ndarray:
     """Unit vectors ``[..., 3]`` of azimuths/elevations ``[...]`` [rad]."""
+    if np.ndim(az_rad) == 0 and np.ndim(el_rad) == 0:
+        # (One direction, on floats: the front end asks one path at a time, where numpy's
+        # stacking of three components costs more than the trigonometry.)
+        ce = math.cos(el_rad)
+        return np.array([ce * math.cos(az_rad), ce * math.sin(az_rad), math.sin(el_rad)])
     az, el = np.broadcast_arrays(np.asarray(az_rad, float), np.asarray(el_rad, float))
     ce = np.cos(el)
     return np.stack([ce * np.cos(az), ce * np.sin(az), np.sin(el)], axis=-1)

@@ -11,7 +11,7 @@ import math
 import gtsam
 import numpy as np
 
-from fgslam.factors import mirror
+from fgslam.factors import mirror, models
 from fgslam.types import rotation_from_ypr
 
 Pose = gtsam.Pose2 | gtsam.Pose3
@@ -89,10 +89,7 @@ def direction_from_angles(az_rad: float, el_rad: float, dimension: int) -> np.nd
     """Unit direction ``[D]`` of an azimuth (and elevation in 3D)."""
     if dimension == 2:
         return np.array([math.cos(az_rad), math.sin(az_rad)])
-    # (On floats: the front end asks for one path at a time, where numpy's stacking of
-    # three components costs more than the trigonometry.)
-    ce = math.cos(el_rad)
-    return np.array([ce * math.cos(az_rad), ce * math.sin(az_rad), math.sin(el_rad)])
+    return models.direction_from_azel(az_rad, el_rad)
 
 
 def reflect_anchor(anchor: Pose, plane: PlaneValue, dimension: int) -> Pose:
