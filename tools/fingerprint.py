@@ -1,0 +1,154 @@
+"""Fingerprint a fixed set of front-end runs, to check a refactoring changes no result to the bit.
+
+Usage:
+    python tools/fingerprint.py --out before.json [--quick]
+    python tools/fingerprint.py --out after.json [--quick] --against before.json
+
+Each run (scenario, configuration, seed) is solved online with the front end associating the
+unlabeled paths, as ``tools/bench_frontend.py`` does (configuration ``labels``: the simulator's
+association given, the backend alone). Recorded per run: a SHA-256 of the
+association's bytes (order and faces per path), of the online trajectory's bytes, of the
+landmarks' final positions, the front end's counters and its events. ``--against`` compares with
+an earlier file and exits 1 naming every run and field that differs. ``--quick`` runs a subset
+(about a minute); the full set adds more seeds, stress, street-canyon-3d and the bp-slam ranges.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+NOISE = ["radio.noise.aoa_std_deg=1", "radio.noise.aod_std_deg=1", "radio.noise.toa_std_ns=0.1"]
+TARGET = [*NOISE, "radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1"]
+STRESS = [*NOISE, "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"]
+OWN = ["radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1"]
+
+QUICK = [
+    ("mosaic-room-2d", "target", 1),
+    ("mosaic-room-2d", "stress", 7),
+    ("indoor-3d", "target", 1),
+    ("indoor-3d", "stress", 18),
+    ("thesis-room-2d", "own-noise", 2),
+    ("mosaic-room-2d", "labels", 1),
+    ("indoor-3d", "labels", 1),
+]
+FULL = [
+    *QUICK,
+    *[("mosaic-room-2d", "target", s) for s in (2, 3, 4)],
+    *[("mosaic-room-2d", "stress", s) for s in (1, 10)],
+    *[("indoor-3d", "target", s) for s in (2, 3)],
+    *[("indoor-3d", "stress", s) for s in (2, 9)],
+    ("mobile-room-2d", "own-noise", 4),
+    ("street-canyon-3d", "own-noise", 7),
+    ("bp-slam", "seed1", 0),
+]
+CONFIGS = {"target": TARGET, "stress": STRESS, "own-noise": OWN, "labels": TARGET}
+
+
+def _digest(*arrays) -> str:
+    import numpy as np
+
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
+def _array(value):
+    """A GTSAM value as numbers (a pose's matrix, a plane's coefficients, a point)."""
+    for name in ("matrix", "planeCoefficients"):
+        if hasattr(value, name):
+            return getattr(value, name)()
+    return value
+
+
+def run_one(scenario: str, config: str, seed: int) -> dict:
+    import numpy as np
+
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+
+    if scenario == "bp-slam":
+        from fgslam.io import read_data
+
+        root = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "bp-slam"
+        data = read_data(root / config)
+    else:
+        from fgslam.scenario import load_scenario
+        from fgslam.sim import simulate
+
+        data, truth = simulate(load_scenario(scenario, [*CONFIGS[config], f"seed={seed}"]))
+    given = None
+    if config == "labels":  # the given association: the builder and backend alone
+        from fgslam.graph.association import association_from_labels
+
+        given = association_from_labels(truth)
+    p = Pipeline(data, given, GraphOptions())
+    t0 = time.perf_counter()
+    res = p.run(marginals=False)
+    elapsed = time.perf_counter() - t0
+    fe = p.frontend
+    stats = getattr(fe, "stats", None)
+    from fgslam.graph.backend import value_of
+
+    final = []
+    for key in sorted(res.values.keys()):
+        v = value_of(res.values, key, p.builder.dim)
+        final.append(np.asarray(v if isinstance(v, float) else _array(v), float))
+    out = {
+        "association": _digest(p.association.order, p.association.faces),
+        "trajectory": _digest(res.positions_m()),
+        "values": _digest(np.array(sorted(res.values.keys()), np.uint64), *final),
+        "num_landmarks": len(p.builder.landmarks),
+        "seconds": round(elapsed, 2),
+    }
+    if stats is not None:
+        for name in ("confirmed", "dropped_tentatives", "retired", "merged", "reexplained"):
+            if hasattr(stats, name):
+                out[name] = getattr(stats, name)
+        if hasattr(stats, "events"):
+            out["events"] = hashlib.sha256(repr(stats.events).encode()).hexdigest()[:16]
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--against", default=None)
+    args = ap.parse_args()
+    results = {}
+    for scenario, config, seed in QUICK if args.quick else FULL:
+        name = f"{scenario}/{config}/{seed}"
+        results[name] = run_one(scenario, config, seed)
+        print(name, json.dumps(results[name]), flush=True)
+    Path(args.out).write_text(json.dumps(results, indent=1, sort_keys=True))
+    if args.against is None:
+        return 0
+    before = json.loads(Path(args.against).read_text())
+    differ = []
+    for name, now in results.items():
+        if name not in before:
+            continue
+        for field, value in now.items():
+            if field != "seconds" and before[name].get(field) != value:
+                differ.append(f"{name}: {field} {before[name].get(field)} -> {value}")
+    t_before = sum(before[n]["seconds"] for n in results if n in before)
+    t_now = sum(r["seconds"] for n, r in results.items() if n in before)
+    print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")
+    print("\n".join(differ) if differ else "same results on every run")
+    return 1 if differ else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
