@@ -1,8 +1,12 @@
 """The pipeline step, as in the thesis' chain: predict, associate, add factors, update, log.
 
 ``Pipeline.step(snapshot)`` is the whole online loop; ``run`` feeds every snapshot and returns the
-solve. Association is given (simulator labels or benchmark truth) in this version; the front end
-that estimates it plugs in here.
+solve. The association comes from a front end (:class:`AssociationStage`): the angle front end
+(``fgslam.frontend.FrontEnd``), the range-only one, or the labels as given
+(``fgslam.frontend.given``), so the step never branches on which. What passes between the
+stages is a value: the front end's :class:`~fgslam.frontend.prediction.Prediction`, then its
+:class:`~fgslam.graph.labels.SnapshotLabels`, which the backend
+(:class:`~fgslam.graph.protocol.Backend`) turns into factors.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ import numpy as np
 from tqdm import tqdm
 
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
+from fgslam.frontend.given import GivenAssociation
+from fgslam.frontend.prediction import Prediction
 from fgslam.frontend.range_only import (
     RangeOnlyFrontEnd,
     RangeOnlyOptions,
@@ -23,7 +29,9 @@ from fgslam.frontend.range_only import (
 from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.options import GraphOptions
+from fgslam.graph.protocol import Backend, MapView
 from fgslam.types import ChannelData, PlaneTable, Snapshot
 
 #: The robust loss ``GraphOptions.robust="auto"`` gives runs whose paths the (angle) front end
@@ -32,6 +40,24 @@ from fgslam.types import ChannelData, PlaneTable, Snapshot
 #: 0.0427/0.0350/0.0353 m to 0.0372/0.0348/0.0417 m and doubled the virtual anchors' OSPA,
 #: Huber lost seed3 (0.0635 m, 11 virtual anchors).
 AUTO_ROBUST = "cauchy"
+
+
+class AssociationStage(Protocol):
+    """What the pipeline asks of a front end, per snapshot, in this order."""
+
+    def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
+        """Audit the map before the snapshot (may retire landmarks through ``backend``)."""
+        ...
+
+    def predict(self, snapshot: Snapshot, backend: MapView) -> Prediction | None:
+        """The receiver's predicted pose (None: none to give)."""
+        ...
+
+    def associate(
+        self, snapshot: Snapshot, prediction: Prediction | None, backend: Backend
+    ) -> SnapshotLabels:
+        """The snapshot's labels, and the values they imply for the graph."""
+        ...
 
 
 class Sink(Protocol):
@@ -77,31 +103,34 @@ class Pipeline:
             auto = AUTO_ROBUST if (association is None and angles) else "none"
             options = replace(options, robust=auto)
         self.builder = GraphBuilder(data, self.association, options, known_planes)
-        self.frontend: FrontEnd | RangeOnlyFrontEnd | None = None
         #: What the run should say alongside its results (one line each).
         self.warnings: list[str] = []
-        if association is None:
-            # Ranges alone: the range-only front end (no angles to place a virtual anchor from
-            # one path).
-            self.frontend = (
-                FrontEnd(self.builder, frontend)
-                if self.builder.has_aoa
-                else RangeOnlyFrontEnd(self.builder, range_only)
-            )
-            if isinstance(self.frontend, RangeOnlyFrontEnd):
-                self.warnings += range_only_warnings(data)
-        self.backend = get_backend(self.builder)
+        self.frontend: AssociationStage
+        if association is not None:
+            self.frontend = GivenAssociation(data, self.association)
+        elif self.builder.has_aoa:
+            self.frontend = FrontEnd(self.builder, frontend)
+        else:
+            # Ranges alone: no angles to place a virtual anchor from one path.
+            self.frontend = RangeOnlyFrontEnd(self.builder, range_only)
+            self.warnings += range_only_warnings(data)
+        self.backend: Backend = get_backend(self.builder)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)
+        #: The last step's labels (what a viewer shows of it).
+        self.labels: SnapshotLabels | None = None
 
     def step(self, snapshot: Snapshot) -> None:
         t0 = time.perf_counter()
-        # Predict and associate: the front end labels the snapshot's paths (or they came
-        # labelled). Add factors: the builder initializes the pose and new landmarks.
-        if self.frontend is not None:
-            self.frontend.associate(snapshot.index, self.backend)
+        # Predict: the map audited, then the receiver's pose from the motion model.
+        self.frontend.maintain(snapshot, self.backend)
+        prediction = self.frontend.predict(snapshot, self.backend)
+        # Associate: each path's landmark (LoS, virtual anchor, new, clutter).
+        self.labels = self.frontend.associate(snapshot, prediction, self.backend)
+        # Add factors: the builder's, from the labels (new poses and landmarks initialized).
+        self.backend.add(snapshot.index, self.labels)
         # Update: one iSAM2 step (the batch backend solves at the end).
-        self.backend.step(snapshot.index)
+        self.backend.update(snapshot.index)
         self.step_times_s[snapshot.index] = time.perf_counter() - t0
         # Log.
         self.sink.log(snapshot, self)

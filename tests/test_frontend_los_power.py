@@ -64,10 +64,11 @@ def canyon_run():
     fe = p.frontend
     associate, hints = fe.associate, {}
 
-    def recording(k: int, backend) -> None:  # the front end's pose of each snapshot
-        associate(k, backend)
-        if k in fe.builder.pose_hints:
-            hints[k] = fe.builder.pose_hints[k].translation()
+    def recording(snapshot, prediction, backend):  # the front end's pose of each snapshot
+        labels = associate(snapshot, prediction, backend)
+        if labels.pose is not None:
+            hints[snapshot.index] = labels.pose.translation()
+        return labels
 
     fe.associate = recording
     res = p.run(marginals=False)

@@ -201,12 +201,12 @@ def test_every_associated_path_is_in_the_graph_when_the_run_ends(scenario, seed)
         lm = p.association.landmark(int(r), int(data.paths.anchor[r]))
         assert lm in b.landmarks, (r, lm)
         assert int(r) in in_graph, (r, lm)
-    assert not b.backfill
+    assert not b.late_rows
 
 
 def test_first_order_only_keeps_second_order_paths_out():
     """``max_order=1``: the front end neither adopts a pair's image nor seeks walls from
-    second-order images, and the builder's backfill respects the order too."""
+    second-order images, and the builder's late rows respect the order too."""
     data, _ = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
     p = Pipeline(data, None, GraphOptions(max_order=1))
     res = p.run(marginals=False)
@@ -303,7 +303,7 @@ def test_a_merge_keeps_the_other_wall_of_a_pair_it_moves():
     b, fe, be, aid = _hand_built_map(planes, [((0,), 10), ((1, 2), 11)], {0: 10, 1: 6, 2: 6})
     fe._merge_duplicates(10, be)
     assert fe.stats.merged == 1 and set(b.plane_keys) == {0, 2}
-    assert b.backfill == {(aid, (0, 2)): [(5, 11)]}
+    assert b.late_rows == {(aid, (0, 2)): [(5, 11)]}
     assert list(b.assoc.faces[11]) == [0, 2]
 
 
@@ -319,7 +319,7 @@ def test_merges_in_one_pass_leave_no_rows_on_a_dropped_wall():
     lms = [((0, 5), 10), ((1,), 11), ((2,), 12), ((5,), 13)]
     b, fe, be, _ = _hand_built_map(planes, lms, {0: 10, 1: 3, 2: 20, 5: 10})
     fe._merge_duplicates(10, be)
-    assert not [lm for lm in b.backfill if any(f not in b.plane_keys for f in lm[1])]
+    assert not [lm for lm in b.late_rows if any(f not in b.plane_keys for f in lm[1])]
     for r in (10, 11, 12, 13):
         o = int(b.assoc.order[r])
         assert all(int(f) in b.plane_keys for f in b.assoc.faces[r, :o])
@@ -331,9 +331,12 @@ def test_given_labels_keep_the_builders_row_order():
     from fgslam.graph.association import association_from_labels
 
     data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
-    labels = Pipeline(data, association_from_labels(truth), GraphOptions())
-    assert not labels.builder.second_order_last
-    assert Pipeline(data, None, GraphOptions()).builder.second_order_last
+    given = Pipeline(data, association_from_labels(truth), GraphOptions())
+    estimated = Pipeline(data, None, GraphOptions())
+    for p in (given, estimated):
+        p.step(next(iter(data.snapshots())))
+    assert not given.labels.second_order_last
+    assert estimated.labels.second_order_last
 
 
 def test_paths_without_aod_neither_retire_nor_merge_walls():

@@ -144,6 +144,7 @@ def _bare_front_end(sigma_range_m: float, n_rows: int) -> ro.RangeOnlyFrontEnd:
 
     from fgslam.frontend.frontend import FrontEndStats
     from fgslam.graph.association import Association
+    from fgslam.graph.labels import LabelsDraft
     from fgslam.graph.values import make_pose
 
     fe = object.__new__(ro.RangeOnlyFrontEnd)
@@ -151,9 +152,8 @@ def _bare_front_end(sigma_range_m: float, n_rows: int) -> ro.RangeOnlyFrontEnd:
     fe.assoc = Association(
         order=np.full(n_rows, -1, dtype=np.int64), faces=np.full((n_rows, 2), -1, dtype=np.int64)
     )
-    fe.builder = SimpleNamespace(
-        sigma_range=sigma_range_m, plane_keys={}, landmarks={}, landmark_hints={}, backfill={}
-    )
+    fe.builder = SimpleNamespace(sigma_range=sigma_range_m, plane_keys={}, landmarks={})
+    fe._draft = LabelsDraft(0)
     fe.stats = FrontEndStats()
     fe._anchor_m = {0: np.zeros(2)}
     fe._anchor_pose = {0: make_pose(np.zeros(2), np.zeros(3), 2)}
@@ -192,9 +192,9 @@ def test_a_birth_leaves_the_rows_of_snapshots_where_another_image_is_at_the_same
             buf.row.append(row)
     k = len(P_true) - 1
     fe._birth(k, 0, [((), np.zeros(2), 0.0)], backend=None)
-    assert len(fe.builder.backfill) == 1
-    ((lm, past),) = fe.builder.backfill.items()
-    point = fe.builder.landmark_hints[lm]
+    assert len(fe._draft.late_rows) == 1
+    ((lm, past),) = fe._draft.late_rows.items()
+    point = fe._draft.landmarks[lm]
     assert np.linalg.norm(point - v1) < 0.3
     taken = [r for _, r in past]
     assert len(taken) >= n_bend - 5  # the image's own rows off the diagonal

@@ -38,7 +38,7 @@ receives the re-estimated pose and the new landmarks' fused positions as initial
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
@@ -63,11 +63,14 @@ from fgslam.frontend.pooling import (
     wall_images,
 )
 from fgslam.frontend.predict import Candidates, path_measurements, predict, residuals
+from fgslam.frontend.prediction import Prediction
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.geometry.mirror import mirror_points
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.labels import LabelsDraft, MotionPrior, SnapshotLabels
+from fgslam.graph.protocol import Backend, MapView
 from fgslam.graph.values import (
     bisector_plane,
     direction_from_angles,
@@ -79,7 +82,7 @@ from fgslam.graph.values import (
     pose_rotation,
     reflect_anchor,
 )
-from fgslam.types import wrap_angle
+from fgslam.types import Snapshot, wrap_angle
 
 #: Gauss–Newton iterations of the per-snapshot pose re-estimate, and the step [m, rad] at which
 #: it stops early (the start is the prediction or the previous round's pose).
@@ -284,7 +287,6 @@ class FrontEnd:
         self._fix_from_path = False  # did the last _los_pose come from a path?
         self._has_aod = bool(np.isfinite(builder.data.paths.aod_az_rad).any())
         self._receiver_m: np.ndarray | None = None
-        builder.second_order_last = True
         self._still = None  # the previous pose, when the prediction moved it
         self._prev = None  # the previous snapshot's pose estimate
         self._rx_rotation = np.eye(self.dim)  # the predicted receiver orientation
@@ -312,17 +314,21 @@ class FrontEnd:
         self._R = np.array(sig) ** 2
 
     # ----------------------------------------------------------------- the step
-    def associate(self, k: int, backend) -> None:
-        """Decide the landmark of every path of snapshot ``k`` (writes the association)."""
+    def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
+        """Before snapshot ``k`` is associated: the landmarks' marginals refreshed, and every
+        ``covariance_every`` snapshots the map audited (receivers localized before any wall
+        localized again, walls through an anchor, redundant, duplicate or no longer explained
+        landmarks retired through ``backend``)."""
+        k = snapshot.index
         self._backend = backend
         self._k = k
+        self._retired_from = len(self.builder.retired)
+        self._draft = LabelsDraft(k)
         # Walls made in this snapshot, not in the graph yet (the last snapshot's are, now: their
         # estimates, not their first values).
         self._batch_planes = {}
-        data = self.data
-        sl = data.rows_of(k)
-        rows = np.arange(sl.start, sl.stop)
-        self._rows = rows
+        sl = self.data.rows_of(k)
+        self._rows = np.arange(sl.start, sl.stop)
         self._receiver_m = None  # where a LoS departs to, without AoD (_departure_body)
         self._refresh_covariances(k, backend)
         if self._premap and k % self.opt.covariance_every == 0:
@@ -335,13 +341,46 @@ class FrontEnd:
             self._retire_redundant(k, backend)
             self._merge_duplicates(k, backend)
             self._reexplain_second_order(k, backend)
+
+    def predict(self, snapshot: Snapshot, backend: MapView) -> Prediction | None:
+        """The receiver's predicted pose at the snapshot (None: it has no path); call after
+        :meth:`maintain`."""
+        rows = self._rows
+        if rows.size == 0:
+            return None
+        self._Z = Z = path_measurements(self.data.paths, rows, self.dim)
+        motion = self._draft.motion
+        pose, P = self._predict_pose(snapshot.index, rows, Z, backend)
+        prediction = Prediction(pose, P, self._prev, self._still, self._draft.motion)
+        self._draft.motion = motion
+        return prediction
+
+    def associate(
+        self, snapshot: Snapshot, prediction: Prediction | None, backend: Backend
+    ) -> SnapshotLabels:
+        """Decide the landmark of every path of snapshot ``k`` from the prediction (writes the
+        association); returns the labels and the values they imply for the graph."""
+        k = snapshot.index
+        rows = self._rows
+        self._draft.motion = None if prediction is None else prediction.motion
+        self._associate(k, rows, prediction, backend)
+        return self._draft.freeze(
+            rows,
+            self.assoc.order[rows],
+            self.assoc.faces[rows],
+            second_order_last=True,
+            retired=tuple(self.builder.retired[self._retired_from :]),
+        )
+
+    def _associate(self, k: int, rows: np.ndarray, prediction, backend) -> None:
+        data = self.data
         if rows.size == 0:
             self._contradicted = 0  # "snapshots running" means consecutive ones
             self._record(k)
             return
-        Z = path_measurements(data.paths, rows, self.dim)
+        Z = self._Z
         usable = np.isfinite(Z).any(axis=1)
-        pose, P = self._predict_pose(k, rows, Z, backend)
+        pose, P = prediction.pose, prediction.covariance
         anchors = data.paths.anchor[rows]
         # Unrelated receivers are tried at several poses (_independent_pose): none pruned.
         independent = data.receiver_motion == "independent"
@@ -382,7 +421,7 @@ class FrontEnd:
             # Localized before any wall was known, or most paths unexplained (a mirror world's
             # receiver explains one to three): looked at again as the map grows.
             self._premap[k] = 0
-        still = self._still
+        still = prediction.still
         if still is not None and not np.any(cand.order[choice[choice >= 0]] == 0):
             # No LoS under the constant-velocity guess: the receiver may have stopped or turned
             # a corner (mosaic-room-2d seed 8: the guess overshot a wall by 0.3 m; the earliest
@@ -392,9 +431,9 @@ class FrontEnd:
             if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + REDETECT_MARGIN:
                 choice, pose, P = alt
                 pred_pose = still
-                hint = self.builder.motion_hints.get(k)
+                hint = self._draft.motion
                 if hint is not None:
-                    self.builder.motion_hints[k] = (_identity_like(still), hint[1], hint[2])
+                    self._draft.motion = replace(hint, step=_identity_like(still))
         if np.sum(choice >= 0) < 3 or not self._plausible(pred_pose, pred_P, pose):
             # Hardly anything explained, or explained only by moving the receiver beyond the
             # prediction's gate: the heading may be lost. A receiver that faces along its path
@@ -409,10 +448,10 @@ class FrontEnd:
                 alt = self._rounds(turned, pred_P, Z, anchors, usable, cand, extra)
                 if np.sum(alt[0] >= 0) > np.sum(choice >= 0) + REDETECT_MARGIN:
                     choice, pose, P = alt
-                    hint = self.builder.motion_hints.get(k)
-                    if hint is not None and self._prev is not None:
+                    hint = self._draft.motion
+                    if hint is not None and prediction.previous is not None:
                         # The backend's motion prior turns with the guess.
-                        self.builder.motion_hints[k] = (self._prev.between(turned), *hint[1:])
+                        self._draft.motion = replace(hint, step=prediction.previous.between(turned))
         self._lost = self._lost + 1 if not np.any(choice >= 0) else 0
         no_los = not np.any(cand.order[choice[choice >= 0]] == 0)
         earlier = not independent and self._earlier_than_los(choice, cand, Z, anchors, usable)
@@ -441,7 +480,7 @@ class FrontEnd:
                     choice, pose, P = alt
                     cand, extra = fresh, fresh_extra
                     self._contradicted = 0
-                    self.builder.motion_hints.pop(k, None)
+                    self._draft.motion = None
                     self._forget_mirror_world(k, backend)
                     self._drop_retired_choices(choice, cand)
                     self.stats.events.append(
@@ -490,7 +529,7 @@ class FrontEnd:
                     self._rx_rotation, self._like_rows = pose_rotation(fresh_pose), None
                     if not plausible:
                         # The prediction was the lost pose's: no motion prior from it.
-                        self.builder.motion_hints.pop(k, None)
+                        self._draft.motion = None
         if self._receiver_m is not None:
             self._receiver_m = pose_position(pose)  # the LoS taken departed to the fix
         for i, c in enumerate(choice):
@@ -504,7 +543,7 @@ class FrontEnd:
                 self._support[int(f)] = self._support.get(int(f), 0) + 1
             if o == 0:
                 self._add_los_power(int(cand.anchor[c]), int(r))
-        self.builder.pose_hints[k] = pose
+        self._draft.pose = pose
         self._spawn(k, rows, Z, choice, anchors, pose, P)
         self.stats.dropped_tentatives += self.tentatives.prune(k)
         self._record(k)
@@ -569,7 +608,7 @@ class FrontEnd:
                 # the first walls tilted 15°.
                 q_rot = min(q_rot, self.opt.min_turn_std_rad)
                 if self.opt.motion_prior:
-                    b.motion_hints[k] = (prev.between(pose), q_pos, q_rot)
+                    self._draft.motion = MotionPrior(prev.between(pose), q_pos, q_rot)
         P = self._pose_cov(backend, K.X(k - 1))
         Q = (
             np.diag([q_pos**2, q_pos**2, q_rot**2])
@@ -597,7 +636,7 @@ class FrontEnd:
                 float(np.linalg.norm(velocity)) + self.opt.min_motion_std_m,
             )
         step = make_pose(pose_position(prev) + velocity, ypr, self.dim)
-        self.builder.motion_hints[k] = (prev.between(step), q, q_rot)
+        self._draft.motion = MotionPrior(prev.between(step), q, q_rot)
 
     def _recent_steps(self, k: int, backend, observed_only: bool) -> list[np.ndarray]:
         """The last (up to three) estimated steps ``[D]`` before snapshot ``k``, newest first:
@@ -619,14 +658,9 @@ class FrontEnd:
         sl = self.data.rows_of(k)
         return bool(np.any(self.assoc.order[sl.start : sl.stop] >= 0))
 
-    def _pose_cov(self, backend, key: int) -> np.ndarray:
-        isam = getattr(backend, "isam", None)
-        if isam is not None:
-            try:
-                return np.asarray(isam.marginalCovariance(key))
-            except RuntimeError:
-                pass
-        return np.eye(self._n) * 0.1**2
+    def _pose_cov(self, backend: MapView, key: int) -> np.ndarray:
+        cov = backend.marginal_covariance(key)
+        return cov if cov is not None else np.eye(self._n) * 0.1**2
 
     def _revisit_premap(self, k: int, backend) -> None:
         """Unrelated receivers that explained at most half their paths, localized again as the
@@ -877,19 +911,16 @@ class FrontEnd:
     def _refresh_covariances(self, k: int, backend) -> None:
         if k % self.opt.covariance_every:
             return
-        isam = getattr(backend, "isam", None)
-        if isam is None:
+        if not backend.marginals_online:
             return
         for state in self.builder.landmarks.values():
-            try:
-                self._landmark_cov[state.key] = np.asarray(isam.marginalCovariance(state.key))
-            except RuntimeError:
-                continue
+            cov = backend.marginal_covariance(state.key)
+            if cov is not None:
+                self._landmark_cov[state.key] = cov
         for key in self.builder.plane_keys.values():
-            try:
-                self._plane_cov[key] = np.asarray(isam.marginalCovariance(key))
-            except RuntimeError:
-                continue
+            cov = backend.marginal_covariance(key)
+            if cov is not None:
+                self._plane_cov[key] = cov
         self._cov_epoch += 1
 
     def _retire_landmarks(self, landmarks: list, into, k: int) -> list[int]:
@@ -910,8 +941,6 @@ class FrontEnd:
         2 cm, and took 20 of the floor's). It is retired with every landmark through it, their
         paths unassociated (``GraphBuilder.retire_landmark``)."""
         b = self.builder
-        if not hasattr(backend, "retire"):
-            return
         self._index_observations()
         for fid, value in self._plane_values().items():
             if fid not in b.plane_keys or self._clears_anchors(*plane_normal_offset(value)):
@@ -950,8 +979,6 @@ class FrontEnd:
         is retired too, its paths unassociated."""
         b = self.builder
         self._index_observations()
-        if not hasattr(backend, "retire"):
-            return
         # First-order landmarks whose wall no other first-order landmark (another anchor's
         # image of it) uses; second-order ones through that wall go with it.
         first_order = [
@@ -1058,8 +1085,6 @@ class FrontEnd:
         wall. indoor-3d seed 9: wall x = 9 found from a second-order image a snapshot before its
         first-order image confirmed it again, two planes for one wall, all run."""
         b = self.builder
-        if not hasattr(backend, "retire"):
-            return
         self._index_observations()
         planes = {f: v for f, v in self._plane_values().items() if f in b.plane_keys}
         done: set[int] = set()
@@ -1084,14 +1109,9 @@ class FrontEnd:
                     through, lambda lm, keep=keep, drop=drop: self._merged(lm, keep, drop), k
                 )
                 # Rows handed to a landmark through the dropped wall that is not built yet.
-                for lm in [o for o in b.backfill if drop in o[1] and o not in b.landmarks]:
-                    rows, into = b.backfill.pop(lm), self._merged(lm, keep, drop)
-                    for _, r in rows:
-                        o = -1 if into is None else len(into[1])
-                        self.assoc.order[r] = o
-                        self.assoc.faces[r] = -1 if into is None else [*into[1], -1][:2]
-                    if into is not None:
-                        b.backfill.setdefault(into, []).extend(rows)
+                b.move_late_rows(
+                    drop, lambda lm, keep=keep, drop=drop: self._merged(lm, keep, drop)
+                )
                 if b.plane_keys.get(drop) is not None:
                     keys.append(b.plane_keys.pop(drop))
                 backend.retire(keys)
@@ -1115,7 +1135,7 @@ class FrontEnd:
         cabinet front 16 cm behind it (the receivers then known to decimetres); twenty
         snapshots on they lie 0.3 m off its prediction, and the cabinet front is found."""
         b = self.builder
-        if b.opt.max_order < 2 or not hasattr(backend, "retire"):
+        if b.opt.max_order < 2:
             return
         self._index_observations()
         planes = self._plane_values()
@@ -1171,12 +1191,12 @@ class FrontEnd:
                 replaced = lm[1][1] if lm[1][0] == f else lm[1][0]
                 self._apart.add(frozenset((fid, replaced)))
                 plane = make_plane(n, d, self.dim)
-                b.plane_hints[fid] = plane
+                self._draft.planes[fid] = plane
                 self._batch_planes[fid] = plane
                 a = float(np.trace(wall_cov[:-1, :-1])) / (self.dim - 1)
                 self._birth_cov[fid] = np.diag([a] * (self.dim - 1) + [float(wall_cov[-1, -1])])
             if into not in b.landmarks:
-                b.landmark_hints[into] = t.mean_m
+                self._draft.landmarks[into] = t.mean_m
             moved = len(rows)
             backend.retire(b.retire_landmark(lm, into, k))
             self._rows_of.pop(lm, None)
@@ -1349,7 +1369,7 @@ class FrontEnd:
             # Landmarks rows were handed to (a retirement's ``into``) join the graph with this
             # snapshot: predicting them, or their other order, would make a second variable;
             # and one retired in this snapshot would come back at once.
-            pending = set(b.landmarks) | set(b.backfill)
+            pending = set(b.landmarks) | b.waiting_landmarks()
             pending |= {r.landmark for r in b.retired if r.snapshot == self._k}
             pairs = []
             for fa in established:
@@ -1874,7 +1894,7 @@ class FrontEnd:
         poses then hang on their motion factors between the true poses on either side;
         landmarks only they had seen are retired."""
         b = self.builder
-        if not hasattr(backend, "drop_path_factors") or self.data.receiver_motion != "trajectory":
+        if self.data.receiver_motion != "trajectory":
             return  # (unrelated receivers jump by construction; each has its own paths)
         start = max(1, k - CONTRADICTED_AFTER + 1)
         for j in range(k - 1, max(0, k - MIRROR_LOOKBACK), -1):
@@ -2316,7 +2336,7 @@ class FrontEnd:
                 (k, f"step {k}: anchor {t.anchor_id} sees wall {fid} of another anchor")
             )
         self.stats.confirmed += 1
-        self.builder.landmark_hints[(t.anchor_id, (fid,))] = t.mean_m
+        self._draft.landmarks[(t.anchor_id, (fid,))] = t.mean_m
         self._adopt(k, t, (t.anchor_id, (fid,)))
 
     def _clears_anchors(self, n: np.ndarray, d: float) -> bool:
@@ -2393,7 +2413,7 @@ class FrontEnd:
     def _adopt(self, k: int, t: Tentative, lm) -> None:
         """A confirmed tentative's paths become ``lm``'s: the current snapshot's join the graph
         now (the fused position the landmark's start), the earlier ones as late rows
-        (``GraphBuilder.backfill``); every one counts for its walls."""
+        (``GraphBuilder.late_rows``); every one counts for its walls."""
         o = len(lm[1])
         late = []
         for snap, r in t.rows:
@@ -2404,7 +2424,7 @@ class FrontEnd:
             if snap < k:
                 late.append((snap, r))
         if late:
-            self.builder.backfill.setdefault(lm, []).extend(late)
+            self._draft.late_rows.setdefault(lm, []).extend(late)
 
     def _new_wall_from_image(self, k: int, t: Tentative) -> bool:
         """A tentative that is not one bounce off any wall may be two: off an established wall
@@ -2438,12 +2458,12 @@ class FrontEnd:
         if new:
             plane = make_plane(n_new, d_new, self.dim)
             self._batch_planes[fid] = plane
-            self.builder.plane_hints[fid] = plane
+            self._draft.planes[fid] = plane
             self.stats.events.append(
                 (k, f"step {k}: new wall {fid} from a second-order image with wall {f}")
             )
         self.stats.confirmed += 1
-        self.builder.landmark_hints[lm] = t.mean_m
+        self._draft.landmarks[lm] = t.mean_m
         self._adopt(k, t, lm)
         return True
 
@@ -2528,7 +2548,7 @@ class FrontEnd:
         fid = self._new_face_id()
         plane = make_plane(n, d, self.dim)
         self._batch_planes[fid] = plane
-        self.builder.plane_hints[fid] = plane
+        self._draft.planes[fid] = plane
         # The fit's covariance (normal isotropic in the tangent: the bases differ) gates the
         # wall's images until its marginal: the default's 3° would let the cabinet front's
         # images, 0.3 m from the pillar side's, join it.
@@ -2550,7 +2570,7 @@ class FrontEnd:
                 continue
             adopted.add(lm)
             self.stats.confirmed += 1
-            self.builder.landmark_hints[lm] = t.mean_m
+            self._draft.landmarks[lm] = t.mean_m
             self._adopt(k, t, lm)
         return True
 

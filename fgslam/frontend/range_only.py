@@ -20,7 +20,7 @@ Per snapshot (``RangeOnlyFrontEnd.associate``):
    snapshot, and whose rows scatter about it as one image's ranges do (χ², ``fit_quantile``)
    becomes a virtual anchor: its wall is the bisector of anchor and point (eq. 3.41) or
    the matching wall of another anchor, the point is the builder's start, and its supporting rows
-   are added as factors (``GraphBuilder.backfill``; rows of poses that left a windowed backend as
+   are added as factors (``SnapshotLabels.late_rows``; rows of poses that left a windowed backend as
    ranges from where those poses were estimated) — but not those of a past snapshot with two
    buffered rows that fit the point (two images at about the same range: which is its own is
    ambiguous).
@@ -42,9 +42,12 @@ import numpy as np
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import INFEASIBLE, assign
 from fgslam.frontend.frontend import FrontEndStats
+from fgslam.frontend.prediction import Prediction
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder, refine_from_ranges
 from fgslam.graph.gauge import heard_anchors
+from fgslam.graph.labels import LabelsDraft, SnapshotLabels
+from fgslam.graph.protocol import Backend, MapView
 from fgslam.graph.values import (
     Pose,
     bisector_plane,
@@ -54,7 +57,7 @@ from fgslam.graph.values import (
     pose_position,
     reflect_anchor,
 )
-from fgslam.types import ChannelData
+from fgslam.types import ChannelData, Snapshot
 
 
 @dataclass(frozen=True)
@@ -201,13 +204,25 @@ class RangeOnlyFrontEnd:
         self._rng = np.random.default_rng(self.opt.seed)
 
     # ----------------------------------------------------------------- the step
-    def associate(self, k: int, backend) -> None:
+    def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
+        """Nothing to audit: a range-only landmark is never retired."""
+
+    def predict(self, snapshot: Snapshot, backend: MapView) -> Prediction:
+        """The pose's start (:meth:`_predict`), also its initial value in the graph."""
+        return Prediction(self._predict(snapshot.index, backend), None)
+
+    def associate(
+        self, snapshot: Snapshot, prediction: Prediction, backend: Backend
+    ) -> SnapshotLabels:
+        """Each anchor's ranges assigned to its predicted images, the rest buffered for
+        births; returns the snapshot's labels."""
+        k = snapshot.index
         sl = self.data.rows_of(k)
         rows = np.arange(sl.start, sl.stop)
-        start = self._predict(k, backend)
+        start = prediction.pose
         position = pose_position(start)
         self._new_planes: dict[int, object] = {}
-        self.builder.pose_hints[k] = start
+        self._draft = LabelsDraft(k, pose=start)
         s_r = self.builder.sigma_range
         for aid in self._anchor_m:
             mine = rows[(self.data.paths.anchor[rows] == aid) & np.isfinite(self._range[rows])]
@@ -247,6 +262,9 @@ class RangeOnlyFrontEnd:
                 self._birth(k, aid, cands, backend)
         self.stats.landmarks.append(len(self.builder.landmarks))
         self.stats.tentatives.append(sum(len(b.row) for b in self._buffers.values()))
+        return self._draft.freeze(
+            rows, self.assoc.order[rows], self.assoc.faces[rows], second_order_last=False
+        )
 
     # ----------------------------------------------------------------- pieces
     def _predict(self, k: int, backend) -> Pose:
@@ -355,7 +373,7 @@ class RangeOnlyFrontEnd:
             return
         if fid not in self.builder.plane_keys:
             self.stats.events.append((k, f"step {k}: new wall {fid} (anchor {aid}, ranges)"))
-        self.builder.landmark_hints[lm] = best
+        self._draft.landmarks[lm] = best
         # A past snapshot whose buffer holds two rows within ``tol`` of the point (two images of
         # the anchor at about the same range there, one of them not born yet) cannot tell which
         # row is the point's: taking the better fitting one took the other image's rows wherever
@@ -373,7 +391,7 @@ class RangeOnlyFrontEnd:
             self.assoc.faces[r] = [fid, -1]
             if s < k:
                 past.append((s, r))
-        self.builder.backfill[lm] = past
+        self._draft.late_rows[lm] = past
         buf.drop_rows(set(rows))
         self.stats.confirmed += 1
 

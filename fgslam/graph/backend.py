@@ -17,6 +17,7 @@ import numpy as np
 from fgslam.errors import FgslamError
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
@@ -97,6 +98,8 @@ class Isam2Backend:
     """
 
     name = "isam2"
+    #: Marginals while it runs (``MapView``).
+    marginals_online = True
 
     def __init__(self, builder: GraphBuilder, windowed: bool = True) -> None:
         self.builder = builder
@@ -224,17 +227,34 @@ class Isam2Backend:
             self.builder.retired_positions[i] = pose_position(pose)
         self.builder.retired_before = start + self.chunk
 
-    def step(self, k: int) -> None:
+    def marginal_covariance(self, key: int) -> np.ndarray | None:
+        """The marginal covariance of one variable in its tangent space (None if unavailable)."""
+        try:
+            return np.asarray(self.isam.marginalCovariance(key))
+        except RuntimeError:
+            return None
+
+    def add(self, k: int, labels: SnapshotLabels | None = None) -> None:
+        """Snapshot ``k``'s factors from its labels (None: the association as given)."""
         self._time = float(k)
         if self._smoother is not None:
             self._record_leaving(k)
-        sf = self.builder.snapshot_factors(k, self.estimate)
-        self._update(sf.graph, sf.values)
-        self.graph.push_back(sf.graph)
-        self.online[k] = pose_position(self.estimate(K.X(k)))
+        sf = self.builder.snapshot_factors(k, self.estimate, labels)
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
         self.last_factors = sf
+
+    def update(self, k: int) -> None:
+        """One iSAM2 step with snapshot ``k``'s factors; its pose's estimate kept as online."""
+        sf = self.last_factors
+        self._update(sf.graph, sf.values)
+        self.graph.push_back(sf.graph)
+        self.online[k] = pose_position(self.estimate(K.X(k)))
+
+    def step(self, k: int, labels: SnapshotLabels | None = None) -> None:
+        """:meth:`add` then :meth:`update`."""
+        self.add(k, labels)
+        self.update(k)
 
     def can_retire(self, keys: list[int]) -> bool:
         """Can the variables ``keys`` lose their factors? Not when one of them is in a marginal
@@ -396,6 +416,8 @@ class BatchBackend:
 
     name = "batch"
     marginals_wanted = True
+    #: No marginals before the solve at the end (``MapView``).
+    marginals_online = False
 
     def __init__(self, builder: GraphBuilder) -> None:
         self.builder = builder
@@ -428,16 +450,32 @@ class BatchBackend:
             return self._incremental.last_factors
         return self._last_factors
 
-    def step(self, k: int) -> None:
+    def marginal_covariance(self, key: int) -> np.ndarray | None:
+        """None: the batch solver has no marginals before its solve."""
+        return None
+
+    def add(self, k: int, labels: SnapshotLabels | None = None) -> None:
+        """Snapshot ``k``'s factors and initial values, kept for the solve at the end."""
         if self._incremental is not None:
-            self._incremental.step(k)
+            self._incremental.add(k, labels)
             return
-        sf = self.builder.snapshot_factors(k, self.estimate)
+        sf = self.builder.snapshot_factors(k, self.estimate, labels)
         self._last_factors = sf
         self.graph.push_back(sf.graph)
         self.values.insert(sf.values)
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
+
+    def update(self, k: int) -> None:
+        """Nothing until :meth:`finish` (the iSAM2 pass that initializes data without AoD or
+        ToA updates here)."""
+        if self._incremental is not None:
+            self._incremental.update(k)
+
+    def step(self, k: int, labels: SnapshotLabels | None = None) -> None:
+        """:meth:`add` then :meth:`update`."""
+        self.add(k, labels)
+        self.update(k)
 
     def can_retire(self, keys: list[int]) -> bool:
         """Batch: every factor is still in the graph (see ``Isam2Backend.can_retire``)."""

@@ -39,6 +39,7 @@ from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
 from fgslam.graph.association import Association
 from fgslam.graph.gauge import gauge_directions, heard_anchors, unobserved_rotations
+from fgslam.graph.labels import Landmark, SnapshotLabels
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (
     PlaneValue,
@@ -72,8 +73,6 @@ CV_FRACTION_OF_SPEED: float = 0.05
 
 #: Range standard deviation [m] that makes a range row carry no information.
 UNINFORMATIVE_RANGE_STD_M: float = 1e6
-
-Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
 
 
 @dataclass
@@ -168,22 +167,18 @@ class GraphBuilder:
         self.retired_positions: dict[int, np.ndarray] = {}
         #: Every path that entered the graph: (snapshot, row of data.paths, landmark).
         self.observations: list[tuple[int, int, Landmark]] = []
-        #: Initial values a front end may supply: a pose per snapshot, a position per new
-        #: landmark (used once, when the landmark is created).
-        self.pose_hints: dict[int, Pose] = {}
         self._bearing_cov: dict[str, np.ndarray] | None = None
         self._snapshot = -1
-        self.landmark_hints: dict[Landmark, np.ndarray] = {}
-        self.plane_hints: dict[int, PlaneValue] = {}
-        #: Make a snapshot's second-order rows after its first-order ones (a front end sets it).
-        self.second_order_last = False
-        #: Earlier rows ``(snapshot, row)`` of a landmark a front end recognized late: their
-        #: factors join once the landmark exists, for poses still in the backend's window.
-        self.backfill: dict[Landmark, list[tuple[int, int]]] = {}
-        #: A front end's motion prior per snapshot: (step from the previous pose, position std
-        #: [m], rotation std [rad] — in 3D one or per body axis), used instead of the random walk
-        #: when there is no odometry.
-        self.motion_hints: dict[int, tuple] = {}
+        #: The labels of the snapshot being made (``snapshot_factors``): its pose's initial
+        #: value, its motion prior, its new walls.
+        self._labels: SnapshotLabels | None = None
+        #: First positions of confirmed landmarks (``SnapshotLabels.landmarks``), used once,
+        #: when the landmark is created (which may be a later snapshot).
+        self._landmark_init: dict[Landmark, np.ndarray] = {}
+        #: Earlier rows ``(snapshot, row)`` of a landmark recognized late (a front end's
+        #: ``SnapshotLabels.late_rows``, or rows a retired landmark handed over): their factors
+        #: join once the landmark exists, for poses still in the backend's window.
+        self._late_rows: dict[Landmark, list[tuple[int, int]]] = {}
         #: Landmarks a front end took out of the map, in order.
         self.retired: list[Retirement] = []
         self._anchor_pose = {
@@ -297,20 +292,54 @@ class GraphBuilder:
         )
 
     # ----------------------------------------------------------------------------- per snapshot
-    def snapshot_factors(self, k: int, estimate: Estimate) -> SnapshotFactors:
-        """Factors and new variables of snapshot ``k``; ``estimate(key)`` gives current values."""
+    def take_labels(self, labels: SnapshotLabels) -> None:
+        """A snapshot's labels, before its factors: the rows' landmarks go into the association,
+        the first positions and late rows wait for their landmarks."""
+        self.assoc.order[labels.rows] = labels.order
+        self.assoc.faces[labels.rows] = labels.faces
+        self._landmark_init.update(labels.landmarks)
+        for lm, rows in labels.late_rows.items():
+            self._late_rows.setdefault(lm, []).extend(rows)
+
+    def waiting_landmarks(self) -> set[Landmark]:
+        """The landmarks rows wait for (not all in the graph yet)."""
+        return set(self._late_rows)
+
+    def move_late_rows(self, face: int, into: Callable[[Landmark], Landmark | None]) -> None:
+        """Rows waiting for a landmark through ``face`` that is not built yet move to
+        ``into(landmark)`` (None: they become unassociated): the wall was merged into another."""
+        for lm in [o for o in self._late_rows if face in o[1] and o not in self.landmarks]:
+            rows, to = self._late_rows.pop(lm), into(lm)
+            for _, r in rows:
+                self.assoc.order[r] = -1 if to is None else len(to[1])
+                self.assoc.faces[r] = -1 if to is None else [*to[1], -1][:2]
+            if to is not None:
+                self._late_rows.setdefault(to, []).extend(rows)
+
+    @property
+    def late_rows(self) -> dict[Landmark, list[tuple[int, int]]]:
+        """The rows waiting for their landmark (a copy, for inspection)."""
+        return {lm: list(rows) for lm, rows in self._late_rows.items()}
+
+    def snapshot_factors(
+        self, k: int, estimate: Estimate, labels: SnapshotLabels | None = None
+    ) -> SnapshotFactors:
+        """Factors and new variables of snapshot ``k``; ``estimate(key)`` gives current values.
+        ``labels``: a front end's (None: the association as given, the builder's own guesses)."""
         g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
         self._snapshot = k
         data = self.data
         rows = range(data.rows_of(k).start, data.rows_of(k).stop)
+        self._labels = labels
+        if labels is not None:
+            self.take_labels(labels)
         pose = self._initial_pose(k, rows, estimate)
         x = K.X(k)
         v.insert(x, pose)
         self._motion_factors(k, g, v, pose, estimate)
-        for fid, plane in self.plane_hints.items():
+        for fid, plane in (labels.planes if labels is not None else {}).items():
             if fid not in self.plane_keys:
                 self._new_plane(fid, plane, g, v)
-        self.plane_hints.clear()
         used, skipped = [], []
         self._los_range = self._los_ranges(rows) if self.opt.use_tdoa else {}
         # With a front end, second-order rows last: a plane a first-order row of this snapshot
@@ -318,7 +347,8 @@ class GraphBuilder:
         # may confirm a wall and a pair's image through it in one snapshot). Given labels, rows
         # keep their order, and such a row is skipped (the reference runs stay as measured).
         order = sorted(rows, key=lambda r: int(self.assoc.order[r]) == 2)
-        for r in order if self.second_order_last else rows:
+        second_order_last = labels is not None and labels.second_order_last
+        for r in order if second_order_last else rows:
             lm = self.assoc.landmark(r, int(data.paths.anchor[r]))
             if lm is None or len(lm[1]) > self.opt.max_order:
                 skipped.append(r)
@@ -330,26 +360,25 @@ class GraphBuilder:
             self._path_factors(r, x, target, len(lm[1]), k, g)
             self.observations.append((k, r, lm))
             used.append(r)
-        for lm in list(self.backfill):
+        for lm in list(self._late_rows):
             if len(lm[1]) > self.opt.max_order:
-                del self.backfill[lm]  # as the row loop skips them
+                del self._late_rows[lm]  # as the row loop skips them
                 continue
             if lm not in self.landmarks and len(lm[1]) == 2:
                 # Rows a retired landmark handed to a second-order one (see retire_landmark)
                 # create it if no new path did.
-                self._double_bounce(lm, self.landmark_hints.pop(lm, None), g, v, estimate)
+                self._double_bounce(lm, self._landmark_init.pop(lm, None), g, v, estimate)
             elif lm not in self.landmarks and self._plane_value(lm[1][0], v, estimate) is not None:
                 # ... and to a first-order one off a wall in the graph (walls merged).
-                self._single_bounce(lm, self.landmark_hints.pop(lm, None), g, v, estimate)
+                self._single_bounce(lm, self._landmark_init.pop(lm, None), g, v, estimate)
             if lm in self.landmarks:
-                self._late_rows(lm, self.landmarks[lm].key, self.backfill.pop(lm), g)
+                self._add_late_rows(lm, self.landmarks[lm].key, self._late_rows.pop(lm), g)
         constraints, self._constraint_factors = self._constraint_factors, []
         return SnapshotFactors(g, v, sorted(used), sorted(skipped), constraints)
 
     def _initial_pose(self, k: int, rows: range, estimate: Estimate) -> Pose:
-        hint = self.pose_hints.pop(k, None)
-        if hint is not None:
-            return hint
+        if self._labels is not None and self._labels.pose is not None:
+            return self._labels.pose
         data = self.data
         prev = estimate(K.X(k - 1)) if k > 0 else None
         if prev is not None and data.odometry is not None:
@@ -444,13 +473,13 @@ class GraphBuilder:
                     )
                     model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
                     g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, delta, model))
-            elif k in self.motion_hints:
+            elif self._labels is not None and self._labels.motion is not None:
                 # A front end's motion model (constant velocity): the step it predicted, with
                 # its uncertainty.
-                delta, pos_std, rot_std = self.motion_hints.pop(k)
-                model = self._pose_sigmas(pos_std, rot_std)
+                m = self._labels.motion
+                model = self._pose_sigmas(m.position_std_m, m.rotation_std_rad)
                 between = gtsam.BetweenFactorPose2 if self.dim == 2 else gtsam.BetweenFactorPose3
-                g.add(between(K.X(k - 1), x, delta, model))
+                g.add(between(K.X(k - 1), x, m.step, model))
             else:
                 model = self._pose_sigmas(self.motion_std_m, self.opt.motion_std_rad)
                 if self.dim == 2:
@@ -582,9 +611,9 @@ class GraphBuilder:
         self, lm: Landmark, into: Landmark | None = None, snapshot: int | None = None
     ) -> list[int]:
         """Take a landmark out of the map: a front end found its paths explained by ``into``
-        (their rows move there: rewritten in the association and backfilled, see
-        ``backfill``), or by nothing (``None``: the rows become unassociated). ``snapshot``: the
-        one being processed (default: the last one the builder made factors for).
+        (their rows move there: rewritten in the association, and waiting in ``late_rows``),
+        or by nothing (``None``: the rows become unassociated). ``snapshot``: the one being
+        processed (default: the last one the builder made factors for).
 
         Returns the keys of the variables no factor may use any more: the landmark's virtual
         anchor, and each of its planes that no other landmark uses and no waiting rows need
@@ -594,8 +623,8 @@ class GraphBuilder:
         state = self.landmarks.pop(lm)
         keys = [state.key]
         # A plane stays while a landmark uses it, or rows wait for one through it (``into``,
-        # or earlier hand-overs still in ``backfill``).
-        waiting = [o for o in self.backfill if o != lm] + ([into] if into is not None else [])
+        # or earlier hand-overs still waiting).
+        waiting = [o for o in self._late_rows if o != lm] + ([into] if into is not None else [])
         for f in lm[1]:
             needed = any(f in o[1] for o in [*self.landmarks, *waiting])
             if f in self.plane_keys and not needed:
@@ -607,7 +636,7 @@ class GraphBuilder:
             for s, r, seen in self.observations
             if seen == lm and self.assoc.landmark(r, anchor_id) == lm
         ]
-        rows += self.backfill.pop(lm, [])
+        rows += self._late_rows.pop(lm, [])
         when = self._snapshot if snapshot is None else snapshot
         self.retired.append(Retirement(when, lm, into, state.first_snapshot))
         if into is None:
@@ -619,7 +648,7 @@ class GraphBuilder:
             for _, r in rows:
                 self.assoc.order[r] = o
                 self.assoc.faces[r] = list(into[1]) + [-1] * (2 - o)
-            self.backfill.setdefault(into, []).extend(rows)
+            self._late_rows.setdefault(into, []).extend(rows)
         return keys
 
     def seen_only_in(self, snapshots: list[int]) -> list[Landmark]:
@@ -627,22 +656,22 @@ class GraphBuilder:
         ``snapshots``."""
         gone = set(snapshots)
         seen = {o[2] for o in self.observations if o[0] not in gone}
-        seen |= {lm for lm, rows in self.backfill.items() if any(s not in gone for s, _ in rows)}
+        seen |= {lm for lm, rows in self._late_rows.items() if any(s not in gone for s, _ in rows)}
         return [lm for lm in self.landmarks if lm not in seen]
 
     def forget_rows(self, snapshots: list[int]) -> None:
         """Unassociate every row of ``snapshots`` (their factors dropped by the backend's
-        ``drop_path_factors``) and take them out of ``observations`` and ``backfill``."""
+        ``drop_path_factors``) and take them out of ``observations`` and ``late_rows``."""
         gone = set(snapshots)
         for j in gone:
             sl = self.data.rows_of(j)
             self.assoc.order[sl] = -1
             self.assoc.faces[sl] = -1
         self.observations = [o for o in self.observations if o[0] not in gone]
-        for lm in list(self.backfill):
-            self.backfill[lm] = [(s, r) for s, r in self.backfill[lm] if s not in gone]
-            if not self.backfill[lm]:
-                del self.backfill[lm]
+        for lm in list(self._late_rows):
+            self._late_rows[lm] = [(s, r) for s, r in self._late_rows[lm] if s not in gone]
+            if not self._late_rows[lm]:
+                del self._late_rows[lm]
 
     def tombstone_factors(self, keys: list[int], estimate: Estimate) -> gtsam.NonlinearFactorGraph:
         """Tight priors that hold retired variables at their estimates once their factors are
@@ -666,7 +695,7 @@ class GraphBuilder:
         state = self.landmarks.get(lm)
         if state is not None:
             return state.key
-        init = self.landmark_hints.pop(lm, None)
+        init = self._landmark_init.pop(lm, None)
         if init is None:
             init = self._va_from_path(pose, r)
         if len(faces) == 2:
@@ -706,11 +735,11 @@ class GraphBuilder:
             return None
         key = self._single_bounce(lm, va_pos, g, v, estimate)
         # The current row gets its factors from the caller.
-        self._late_rows(lm, key, [(K.index_of(xk), rr) for xk, rr, _ in pending[:-1]], g)
+        self._add_late_rows(lm, key, [(K.index_of(xk), rr) for xk, rr, _ in pending[:-1]], g)
         del self._pending[lm]
         return key
 
-    def _late_rows(self, lm: Landmark, key: int, rows: list[tuple[int, int]], g) -> None:
+    def _add_late_rows(self, lm: Landmark, key: int, rows: list[tuple[int, int]], g) -> None:
         """Factors of earlier rows ``(snapshot, row)`` of a landmark that has just joined.
 
         Rows of poses still in the solver get their usual factors. A pose that left a windowed
