@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -344,7 +343,9 @@ def test_write_refuses_rows_without_measurement(tmp_path: Path, simulated) -> No
         write_channel_data(tmp_path, bad)
 
 
-def test_reading_100k_rows_takes_well_under_a_second(tmp_path: Path) -> None:
+def test_100k_rows_with_missing_values_round_trip(tmp_path: Path) -> None:
+    """At scale, a fifth of each measurement missing (the read speed is benchmarked in
+    tools/bench_sim.py, not here: a timed test fails on a loaded machine)."""
     rng = np.random.default_rng(0)
     n, k = 100_000, 2_000
     cols = {c: rng.uniform(-1.5, 1.5, n) for c in MEASUREMENT_COLUMNS}
@@ -358,13 +359,7 @@ def test_reading_100k_rows_takes_well_under_a_second(tmp_path: Path) -> None:
         paths=PathTable(np.sort(rng.integers(0, k, n)), rng.integers(0, 2, n), **cols),
     )
     write_channel_data(tmp_path, data)
-    best = np.inf
-    for _ in range(2):
-        start = time.perf_counter()
-        back = read_channel_data(tmp_path)
-        best = min(best, time.perf_counter() - start)
-    assert_same_data(data, back)
-    assert best < 1.0, f"reading 100k rows took {best:.2f} s"
+    assert_same_data(data, read_channel_data(tmp_path))
 
 
 # ---------------------------------------------------------------------------------------------
