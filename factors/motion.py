@@ -64,8 +64,8 @@ def make_linear_constant_velocity_factor(
 
     For receivers whose orientation no measurement touches (range-only data: nothing moves a
     heading away from its start), the error is linear in the poses' translation coordinates with
-    the Jacobians above, so the linear factor is exact there — and costs no Python callback,
-    where the custom factor was relinearized some 70 times per step on bp-slam.
+    the Jacobians above, so the linear factor is exact there — and costs no Python callback at
+    each of iSAM2's relinearizations of a long window.
     """
     dimension = 2 if isinstance(poses[0], gtsam.Pose2) else 3
     err = np.zeros(dimension)

@@ -43,6 +43,8 @@ def test_constant_velocity_error_and_jacobians(dim: int, seed: int) -> None:
 
 @pytest.mark.skipif(not BP_SLAM_DIR.exists(), reason="needs shared/benchmarks/bp-slam")
 def test_constant_velocity_prior_lowers_the_online_error_on_range_only_data() -> None:
+    """bp-slam seed2, the true association: the online RMSE with the prior and without
+    (0.0349 m against 0.1158 m in BENCHMARKS.md)."""
     from fgslam.graph.options import GraphOptions
     from fgslam.io import read_data, read_truth
     from fgslam.pipeline import solve

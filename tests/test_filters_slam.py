@@ -75,6 +75,9 @@ def test_jacobians_of_the_stacked_model_match_finite_differences(mobile):
 
 
 def test_3d_filter_tracks_indoor_3d():
+    """indoor-3d with the default UKF spread: at α = 0.5 the UKF diverged here (and on
+    mosaic-room-2d and street-canyon-3d); 0.1 and 0.01 both track (0.067 / 0.065 / 0.58 m RMSE
+    on the three at 0.1)."""
     data, truth, assoc = _sim("indoor-3d")
     for method in ("ekf", "ukf"):
         r = run_filter(data, assoc, FilterOptions(method=method))

@@ -112,8 +112,10 @@ def _labels(order, faces):
 
 
 def test_face_mapping_counts_second_order_paths_and_their_order():
-    """One first-order path does not outvote twenty second-order ones, and a second-order
-    path labelled in the other order of a corner votes in the order that agrees."""
+    """One first-order path does not outvote twenty second-order ones (indoor-3d: the face
+    found from the cabinet front's second-order images, face 6, later took one first-order path
+    of the pillar side, face 22, 16 cm in front of it), and a second-order path labelled in the
+    other order of a corner votes in the order that agrees."""
     from fgslam.eval.association import face_mapping
     from fgslam.graph.association import Association
 

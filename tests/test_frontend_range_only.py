@@ -170,7 +170,8 @@ def test_a_birth_leaves_the_rows_of_snapshots_where_another_image_is_at_the_same
     that fits better by noise was taken (half of them the other image's, a swap when that one is
     born; 29 of the 119 rows taken here). Rows of snapshots with two fitting rows stay
     unexplained; the image's own rows of the others, where the receivers have turned off the
-    diagonal and the other image is out of sight, join it."""
+    diagonal and the other image is out of sight, join it. (bp-slam seed1: 65 of about 1000
+    backfilled rows were swapped so; online RMSE 0.0427 m, 0.036 m without them.)"""
     rng = np.random.default_rng(1)
     n_diag, n_bend = 60, 60
     diag = np.linspace(0.2, 1.4, n_diag)[:, None] * np.ones(2)
@@ -220,6 +221,9 @@ def test_a_receiver_with_odometry_and_no_path_explained_follows_its_odometry():
 
 
 def test_ranges_from_one_anchor_are_said_to_be_unmappable():
+    """mobile-room-2d ranges-only (one anchor), seeds 0-3 and 6: association precision
+    0.23-0.47, recall ≤ 0.1, ATE 0.5-5.8 m (with the true association seed 0 settles in another
+    mode, ATE 5.3 m), so such a run is warned about; three anchors are not."""
     data, _ = _simulated("mobile-room-2d", ["trajectory.laps=0.05"])
     _, result = _run(data)
     assert result.warnings == [ro.ONE_ANCHOR_WARNING]
@@ -228,6 +232,8 @@ def test_ranges_from_one_anchor_are_said_to_be_unmappable():
 
 
 def test_ranges_in_3d_are_refused_before_solving():
+    """Before the refusal, indoor-3d ranges-only stopped with a numpy broadcast error and
+    street-canyon-3d ranges-only mapped nothing (ATE 55 m)."""
     from fgslam.errors import FgslamError
 
     data, _ = _simulated("indoor-3d", ["trajectory.speed_m_s=2.0", "anchor_layout.count=3"])
@@ -236,6 +242,8 @@ def test_ranges_in_3d_are_refused_before_solving():
 
 
 def test_ranges_of_unrelated_receivers_are_refused_before_solving():
+    """Before the refusal, thesis-room-2d ranges-only (unrelated receivers) stopped the
+    fixed-lag smoother with a ValueError."""
     from fgslam.errors import FgslamError
 
     data, _ = _simulated("thesis-room-2d", ["trajectory.count=20"])
@@ -335,9 +343,10 @@ def test_a_buffers_arrays_follow_its_entries_through_appends_prunes_and_drops():
 def test_a_point_whose_rows_only_fall_within_the_tolerance_is_not_born():
     """Rows of several images and clutter that each fall within the support tolerance of a
     point between them fill that band about uniformly: as much support as a true image's, but
-    more than its χ² (on bp-slam seed3 such a point, 10 m from every true image, was born at
-    step 125/130 in 2 of 12 RANSAC seeds). The same point ranged with the ranges' Gaussian σ
-    is born."""
+    more than its χ² (on bp-slam seed3, RANSAC seeds 2 and 4, such a point of anchor 1, 10 m
+    from every true image and supported in 117-122 snapshots, scored 1.37 n against 0.75-1.15 n
+    for the true images and the 99 % quantile's 1.33 n, and was born at step 125/130). The same
+    point ranged with the ranges' Gaussian σ is born."""
     fe = _bare_front_end(0.1, 200)
     opt = fe.opt
     tol = opt.gate_sigma * np.hypot(0.1, opt.prediction_std_m)

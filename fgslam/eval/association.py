@@ -45,10 +45,9 @@ class AssociationScore:
 
 def face_mapping(estimated: Association, labels: PathLabels) -> dict[int, int]:
     """Estimated face id → true face id: by majority of the paths of the same order, a
-    first-order path one vote, a second-order path one per bounce. A face found from its
-    second-order images, which later took one first-order path of a wall 16 cm in front of it
-    (indoor-3d's faces 6 and 22), is the face of its twenty second-order paths, not of that
-    one path. Walls at right angles give one second-order image in either order, so a
+    first-order path one vote, a second-order path one per bounce, so that a face found from
+    its second-order images is not renamed by one first-order path of a wall just in front of
+    it. Walls at right angles give one second-order image in either order, so a
     second-order path votes in the order (as labelled or swapped) that agrees more with the
     first-order paths' majority."""
     first: dict[int, Counter] = {}

@@ -65,9 +65,8 @@ class FilterOptions:
     initial_tilt_std_rad: float = 0.1
     #: Iterated-EKF relinearizations per update (1: the plain EKF).
     iterations: int = 1
-    #: UKF sigma-point spread. 0.5 spread the points so far (√(α²n)·σ, metres for a 40-variable
-    #: state under a 1 m random walk) that the UKF diverged on mosaic-room-2d, indoor-3d and
-    #: street-canyon-3d; 0.1 and 0.01 both track them (0.067 / 0.065 / 0.58 m RMSE at 0.1).
+    #: UKF sigma-point spread: small, since √(α²n)·σ is metres for a 40-variable state under a
+    #: 1 m random walk at α = 0.5, and points spread that far make the UKF diverge.
     alpha: float = 0.1
     beta: float = 2.0
     kappa: float = 0.0

@@ -137,10 +137,9 @@ class LosPowerModel:
         fit = self._fit_cells(X, y, n)
         if len(y) > 2:
             # In hindsight: a cell far weaker than the others predict for its direction (left
-            # out of the fit) was no LoS — clutter taken for it while the test waited for its
-            # first LoS (mosaic-room-2d stress seed 6: 27 dB below its neighbours 3° away) —
-            # and is left out for good, lest it teach the model a notch there. The suspect is
-            # the weakest against the anchor's mean.
+            # out of the fit) was no LoS but clutter taken for it before the test had a first
+            # LoS, and is left out for good, lest it teach the model a notch there. The suspect
+            # is the weakest against the anchor's mean.
             flat = float(n @ y) / float(n.sum())
             i = int(np.argmin((y - flat) * np.sqrt(n)))
             if (y[i] - flat) * np.sqrt(n[i] / self.noise_var) < -OUTLIER_SIGMAS:

@@ -82,8 +82,8 @@ class RangeOnlyOptions:
     #: A born point this close to an existing candidate is that candidate [m].
     duplicate_m: float = 0.5
     #: A wall predicts another anchor's image only once its first virtual anchor has been in the
-    #: graph this many snapshots (a young wall's angle error, mirrored to a far anchor, put an
-    #: image metres off on bp-slam seed1), with this σ for the image [m].
+    #: graph this many snapshots (a young wall's angle error, mirrored to a far anchor, puts the
+    #: image metres off), with this σ for the image [m].
     established_after: int = 30
     predicted_image_std_m: float = 0.3
     #: A predicted image this close to a virtual anchor the anchor has is that one (one wall
@@ -113,9 +113,8 @@ ONE_ANCHOR_WARNING = (
 
 
 def range_only_warnings(data: ChannelData) -> list[str]:
-    """What a range-only run of ``data`` should say before its results (measured on
-    mobile-room-2d ranges-only, seeds 0-3 and 6: association precision 0.23-0.47, recall ≤ 0.1,
-    ATE 0.5-5.8 m; with the true association seed 0 settles in another mode, ATE 5.3 m)."""
+    """What a range-only run of ``data`` should say before its results: ranges from one anchor
+    position leave the receiver on a circle, which the front end does not map from reliably."""
     positions = {tuple(np.round(a.position_m, 6)) for a in heard_anchors(data)}
     return [ONE_ANCHOR_WARNING] if len(positions) < 2 else []
 
@@ -169,16 +168,14 @@ class RangeOnlyFrontEnd:
         if not builder.has_range:
             raise FgslamError("the range-only front end needs ToA (ranges) per path")
         if builder.dim != 2:
-            # Its virtual anchors are born from circle intersections; in 3D the run stopped with
-            # a numpy broadcast error (indoor-3d) or mapped nothing (street-canyon-3d, ATE 55 m).
+            # Its virtual anchors are born from circle intersections, which are 2D geometry.
             raise FgslamError(
                 "the range-only front end associates 2D data only; 3D ranges without angles "
                 "need the association given (--association truth)"
             )
         if builder.data.receiver_motion != "trajectory":
-            # It predicts each pose from the last two and births from the past poses' ranges:
-            # on unrelated receivers (thesis-room-2d ranges-only) the fixed-lag smoother stopped
-            # with a ValueError.
+            # It predicts each pose from the last two and births from the past poses' ranges,
+            # which unrelated receivers do not have.
             raise FgslamError(
                 "the range-only front end follows one moving receiver; unrelated receivers "
                 '(receiver_motion "independent") need the association given (--association truth)'
@@ -253,11 +250,9 @@ class RangeOnlyFrontEnd:
         """The pose's start: the previous estimate moved by the odometry when the data has it,
         else by constant velocity from the last two estimates.
 
-        The odometry matters: with a start at constant velocity and heading 0, a receiver whose
-        paths stopped being explained (mobile-room-2d ranges-only, seed 2, from snapshot 100)
-        rested on odometry factors linearized up to π off in heading; one Gauss–Newton step per
-        snapshot overshot, constant velocity extrapolated the overshoot, and the estimate grew
-        without bound (10^134 m) until iSAM2 found the system indeterminate."""
+        The odometry matters: once no path is explained, a start at constant velocity and heading
+        0 linearizes the odometry factors far off in heading, and each snapshot's overshoot is
+        extrapolated into the next without bound."""
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         if prev is None:
             if self.data.initial_position_m is None:
@@ -358,10 +353,9 @@ class RangeOnlyFrontEnd:
         self.builder.landmark_hints[lm] = best
         # A past snapshot whose buffer holds two rows within ``tol`` of the point (two images of
         # the anchor at about the same range there, one of them not born yet) cannot tell which
-        # row is the point's: taking the better fitting one took the other image's rows wherever
-        # the young fit was off, and that image, born later, the rows left over — a swap (bp-slam
-        # seed1: 65 of about 1000 backfilled rows; online RMSE 0.0427 m, 0.036 m without them).
-        # Both rows stay unexplained in the buffer (the other image's birth may take its own).
+        # row is the point's: the better fitting one swaps rows between the two images wherever
+        # the young fit is off. Both rows stay unexplained in the buffer (the other image's
+        # birth may take its own).
         # The current snapshot's row gives the landmark its first factor and is kept.
         amb = _ambiguous(best, P, R, S, tol) & np.less(S, k)
         take = inl & ~amb
@@ -425,7 +419,7 @@ class RangeOnlyFrontEnd:
         ):
             return False
         # A wall in view is detected in most recent snapshots (P_d); scattered support over a
-        # long window is clutter and stray rows that happen to agree (phantoms on bp-slam).
+        # long window is clutter and stray rows that happen to agree.
         recent = len(set(S[inl & np.greater_equal(S, k + 1 - o.recent_window)].tolist()))
         return recent >= o.recent_fraction * min(o.recent_window, k + 1)
 
@@ -527,11 +521,9 @@ def _fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
     sum of their squared residuals over σ² (range and prediction, the gate's σ) at most the
     ``quantile`` of χ² with one degree of freedom per range. Rows of several images (and
     clutter) that each fall within the support tolerance of a point between them fill that
-    band about uniformly, more than the χ² of one image's Gaussian ranges: on bp-slam seed3
-    (RANSAC seeds 2 and 4) such a point of anchor 1, 10 m from its true images and as well
-    supported (117-122 snapshots), scored 1.37 n and was born at step 125/130 (10-12 virtual
-    anchors, 0.06-0.07 m online); the true images scored 0.75-1.15 n, the 99 % quantile is
-    1.33 n there. Residuals are truncated at the tolerance, which only lowers the sum."""
+    band about uniformly, more than the χ² of one image's Gaussian ranges, so a phantom as well
+    supported as a true image fails. Residuals are truncated at the tolerance, which only lowers
+    the sum."""
     res = np.linalg.norm(P - v, axis=1) - R
     return float(np.sum(res**2)) / sigma_m**2 <= _chi2_quantile(quantile, len(R))
 

@@ -120,13 +120,11 @@ class TentativeSet:
                     matched[r] = c
             # A loose point joins a tentative only when every other explanation in the gate
             # (another tentative for it, another point for the tentative) is AMBIGUITY_RATIO
-            # times less likely. A receiver whose rotation is barely known (a 3D start, its
-            # roll about the LoS free) spreads a snapshot's points over metres, and its
-            # estimate moves by as much from one snapshot to the next: every point then fits
-            # every tentative, and fused they join two images' paths into one
-            # (street-canyon-3d: face 19's first- and second-order images, 12 m apart, into
-            # two tilted walls). Such a point is left out, the tentatives it fits counting as
-            # seen, unless it tells more than all of them (it starts a tentative then).
+            # times less likely: a receiver whose rotation is barely known (a 3D start, its roll
+            # about the LoS free) spreads its points over metres, each then fits every tentative,
+            # and fused they would join two images' paths into one. Such a point is left out, the
+            # tentatives it fits counting as seen, unless it tells more than all of them (it
+            # starts a tentative then).
             gated = np.isfinite(nll)
             seen_only: set[int] = set()
             margin = 2.0 * np.log(AMBIGUITY_RATIO)

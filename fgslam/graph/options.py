@@ -33,8 +33,7 @@ class GraphOptions:
     anchor_position_std_m: float = 1e-6
     anchor_orientation_std_rad: float = 1e-6
     #: Robust loss on per-path factors. "auto": Cauchy when the front end associates the paths
-    #: (a wrong association or a biased path then cannot drag the map: indoor-3d at the issue's
-    #: setting, ATE 0.028 m against 0.065-0.093 m without; BENCHMARKS.md), none with a given
+    #: (a wrong association or a biased path then cannot drag the map), none with a given
     #: association (whose Gaussian model the Cramér-Rao comparison assumes).
     robust: Literal["auto", "none", "huber", "cauchy"] = "auto"
     robust_k: float = 1.345
@@ -45,8 +44,8 @@ class GraphOptions:
     #: Without odometry, also a constant-velocity prior on every three consecutive positions
     #: (``fgslam.factors.motion``) with this σ of the velocity change per step [m]; None: off;
     #: "auto": 5 % of the data's nominal speed per step when it states one (a moving receiver),
-    #: else off. On bp-slam (0.03 m per step) it took the online RMSE with the true association
-    #: from 0.116 to 0.035 m (BENCHMARKS.md).
+    #: else off. Without angles or odometry it is what carries the online estimate from one
+    #: step's few ranges to the next (bp-slam's table in BENCHMARKS.md).
     constant_velocity_std_m: float | Literal["auto"] | None = "auto"
     #: With no angles and no odometry nothing observes the receiver's heading: with the
     #: constant-velocity prior on, hold it at its start (a gauge prior) so that the prior can be
@@ -71,9 +70,8 @@ class GraphOptions:
     #: (online estimates are untouched; windowed runs with retired poses skip it).
     final_polish: bool = True
     #: Batch Levenberg–Marquardt. The relative tolerance stops it once an iteration lowers the
-    #: error by less than this fraction; 1e-10 sat below the arithmetic's noise on 2,000 3D
-    #: snapshots, where LM then spent 14 rejected damping trials (4.2 s against 1.3 s) for a χ²
-    #: change of 0.008 (BENCHMARKS.md).
+    #: error by less than this fraction; a tighter one sits below the arithmetic's noise on large
+    #: graphs, where LM then spends rejected damping trials at the optimum.
     max_iterations: int = 100
     relative_error_tol: float = 1e-8
     #: Weak priors that keep a landmark seen once from making the system singular [m], [rad].
