@@ -45,6 +45,7 @@ import numpy as np
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
+from fgslam.factors.lie import skew
 from fgslam.frontend.assign import assign, chi2_quantile, pair_costs
 from fgslam.frontend.bounces import (
     departure_chi2,
@@ -2078,7 +2079,7 @@ class FrontEnd:
                 else:
                     # u = R·Exp(ω)·d ≈ u − R [d]× ω (body-frame rotation tangent, Pose3 [ω, v]):
                     # an unknown roll about the LoS leaves a reflection's point metres off.
-                    J = -R @ _skew(d_body)
+                    J = -R @ skew(d_body)
                     turn = J @ P[:3, :3] @ J.T
                 pts.append(x + rng * u)
                 # Placed by a receiver whose rotation is known to no better than
@@ -2933,11 +2934,6 @@ def _second_wall(anchor_m, plane_f, image_m, first: bool, square: bool = False):
         n = m / np.linalg.norm(m)
         d = float(n @ (a + b) / 2.0)
     return n, d
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """``[v]×`` ``[3, 3]``: the cross-product matrix, ``[v]× w = v × w``."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _identity_like(pose):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgslam.factors.lie import skew
 from fgslam.graph.values import Pose, pose_position, pose_rotation
 from fgslam.types import ChannelData
 
@@ -58,7 +59,7 @@ def unobserved_rotations(
     if not offsets:
         return np.eye(3)
     # The rotations fixing every point: axes a with a × (q − c) = 0 for all q (null space).
-    stacked = np.concatenate([_skew(q) for q in offsets])
+    stacked = np.concatenate([skew(q) for q in offsets])
     _, s, vt = np.linalg.svd(stacked)
     rank = int(np.sum(s > ON_AXIS_M * max(1.0, float(s[0]))))
     return vt[rank:]
@@ -86,7 +87,3 @@ def gauge_directions(axes: np.ndarray, pose: Pose, center_m: np.ndarray, dim: in
         else:
             out.append(np.concatenate([rot.T @ axis, rot.T @ np.cross(axis, arm)]))
     return np.array(out).reshape(len(out), 3 if dim == 2 else 6)
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
