@@ -31,6 +31,7 @@ import gtsam
 import numpy as np
 
 from fgslam.factors.lie import perp2, skew, wrap_angle
+from fgslam.geometry.mirror import mirror_points
 
 __all__ = [
     "FLIP_2D",
@@ -66,6 +67,10 @@ FLIP_2D = np.diag([1.0, -1.0])
 FLIP_3D = np.diag([1.0, 1.0, -1.0])
 _EYE3 = np.eye(3)
 _EYE3.flags.writeable = False
+
+#: ``x' = x − 2(n·x − d)·n`` across planes/lines ``n·x = d`` (``x [..., D]`` [m], ``normal``
+#: ``[D]`` or ``[..., D]`` unit, ``offset_m`` [m]): the geometry layer's one implementation.
+reflect_point = mirror_points
 
 
 # --------------------------------------------------------------------------- pure math
@@ -103,20 +108,6 @@ def reflection_matrix(normal: np.ndarray) -> np.ndarray:
     n = np.asarray(normal, dtype=float)
     eye = _EYE3 if n.shape[-1] == 3 else np.eye(n.shape[-1])
     return eye - 2.0 * n[..., :, None] * n[..., None, :]
-
-
-def reflect_point(x: np.ndarray, normal: np.ndarray, offset_m: np.ndarray | float) -> np.ndarray:
-    """Mirror points across planes/lines ``n·x = d``: ``x' = x − 2(n·x − d)·n``.
-
-    ``x [..., D]`` [m], ``normal [..., D]`` (unit), ``offset_m [...]`` [m], broadcast together;
-    returns ``[..., D]``. Thesis section 2.3.1 / eq. 4.8.
-    """
-    x = np.asarray(x, dtype=float)
-    n = np.asarray(normal, dtype=float)
-    if x.ndim == 1 and n.ndim == 1 and np.ndim(offset_m) == 0:  # one point, one plane
-        return x - 2.0 * (float(n @ x) - float(offset_m)) * n
-    s = np.sum(n * x, axis=-1) - np.asarray(offset_m, dtype=float)
-    return x - 2.0 * s[..., None] * n
 
 
 def reflect_point_jacobians(

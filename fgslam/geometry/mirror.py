@@ -5,12 +5,25 @@ from __future__ import annotations
 import numpy as np
 
 
-def mirror_points(points_m: np.ndarray, normal: np.ndarray, offset_m: float) -> np.ndarray:
-    """Reflect points ``[..., D]`` across the plane ``n·x = d`` (``n`` a unit normal).
+def mirror_points(
+    points_m: np.ndarray, normal: np.ndarray, offset_m: np.ndarray | float
+) -> np.ndarray:
+    """Reflect points ``[..., D]`` across planes (2D: lines) ``n·x = d`` (``n`` a unit normal).
 
     ``x' = x - 2 (n·x - d) n``: the virtual anchor of a transmitter is its mirror image across the
-    reflecting wall (thesis section 2.3.1; eq. 4.8 in 3D).
+    reflecting wall (thesis section 2.3.1; eq. 4.8 in 3D). ``normal`` is one plane's ``[D]`` or
+    one per point ``[..., D]``, ``offset_m`` [m] a float or ``[...]``, broadcast with the points;
+    returns ``[..., D]``. The one implementation: :func:`fgslam.factors.mirror.reflect_point` is
+    this function.
     """
     p = np.asarray(points_m, dtype=float)
-    dist = p @ normal - offset_m
-    return p - 2.0 * dist[..., None] * normal
+    n = np.asarray(normal, dtype=float)
+    if n.ndim == 1:
+        if p.ndim == 1 and np.ndim(offset_m) == 0:
+            # one point, one plane: the mirror factors' hot path, on floats where numpy's
+            # small-array calls cost more than the arithmetic (same bits as the line below)
+            return p - 2.0 * (float(p @ n) - float(offset_m)) * n
+        dist = p @ n - offset_m
+    else:  # a plane per point
+        dist = np.sum(n * p, axis=-1) - np.asarray(offset_m, dtype=float)
+    return p - 2.0 * dist[..., None] * n
