@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fgslam.errors import FgslamError
+from fgslam.options import require, require_at_least, require_positive
 
 
 @dataclass(frozen=True)
@@ -50,13 +50,10 @@ class MecOptions:
     center_span: float = 3.0
 
     def __post_init__(self) -> None:
-        if self.n_rbf < 2 or self.n_rbf % 2:
-            raise FgslamError("n_rbf must be an even number of at least 2 (symmetric pairs)")
-        for name in ("step", "kernel_bandwidth", "center_span"):
-            if not getattr(self, name) > 0:
-                raise FgslamError(f"MEC {name} must be positive")
-        if self.window < 2 or self.warmup < 2:
-            raise FgslamError("MEC window and warmup must be at least 2 samples")
+        even = "an even number of at least 2 (symmetric pairs)"
+        require(self, "n_rbf", lambda n: n >= 2 and n % 2 == 0, even)
+        require_positive(self, "step", "kernel_bandwidth", "center_span")
+        require_at_least(self, 2, "window", "warmup")  # samples: a spread needs two
 
 
 def parzen_density(x: np.ndarray, samples: np.ndarray, bandwidth: float) -> np.ndarray:

@@ -83,6 +83,7 @@ from fgslam.graph.values import (
     pose_rotation,
     reflect_anchor,
 )
+from fgslam.options import require_at_least, require_positive, require_probability
 from fgslam.types import Snapshot, wrap_angle
 
 #: Gauss–Newton iterations of the per-snapshot pose re-estimate, and the step [m, rad] at which
@@ -197,12 +198,28 @@ class FrontEndOptions:
     audit_receiver_std_m: float = 0.05
 
     def __post_init__(self) -> None:
-        if not 0.5 < self.gate_probability < 1.0:
-            raise FgslamError("gate_probability must be in (0.5, 1)")
-        if self.confirm_hits < 1 or self.confirm_window < 1:
-            raise FgslamError("confirm_hits and confirm_window must be at least 1")
-        if not 0.5 < self.lone_far_probability < 1.0:
-            raise FgslamError("lone_far_probability must be in (0.5, 1)")
+        require_probability(self, "gate_probability", "lone_far_probability", above=0.5)
+        require_at_least(
+            self,
+            1,
+            "confirm_hits",
+            "confirm_window",
+            "covariance_every",
+            "los_power_samples",
+            "establish_hits",
+            "rounds",
+        )
+        require_positive(
+            self,
+            "new_landmark_std_m",
+            "predicted_landmark_std_m",
+            "los_power_sigmas",
+            "min_motion_std_m",
+            "min_turn_std_rad",
+            "huber_k",
+            "audit_receiver_std_m",
+        )
+        require_at_least(self, 0, "predicted_landmark_cost", "plane_match_deg", "plane_match_m")
 
 
 @dataclass

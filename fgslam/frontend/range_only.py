@@ -57,6 +57,12 @@ from fgslam.graph.values import (
     pose_position,
     reflect_anchor,
 )
+from fgslam.options import (
+    require_at_least,
+    require_between,
+    require_positive,
+    require_probability,
+)
 from fgslam.types import ChannelData, Snapshot
 
 
@@ -105,6 +111,43 @@ class RangeOnlyOptions:
     #: normalized squared residuals at most this quantile of χ²(n) (None: not tested).
     fit_quantile: float | None = 0.99
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        require_positive(
+            self,
+            "gate_sigma",
+            "prediction_std_m",
+            "landmark_std_m",
+            "predicted_image_std_m",
+            "mirror_margin",
+        )
+        require_at_least(
+            self,
+            1,
+            "birth_window",
+            "birth_every",
+            "min_support",
+            "ransac_iterations",
+            "max_hypotheses",
+            "recent_window",
+            "image_hits",
+            "image_window",
+        )
+        require_at_least(
+            self,
+            0,
+            "min_baseline_m",
+            "min_spread_m",
+            "duplicate_m",
+            "established_after",
+            "duplicate_image_m",
+            "young_image_m",
+            "plane_match_deg",
+            "plane_match_m",
+        )
+        require_between(self, 0.0, 1.0, "recent_fraction", closed=True)
+        if self.fit_quantile is not None:
+            require_probability(self, "fit_quantile")
 
 
 #: Said when ranges alone come from one anchor position: the front end cannot map from them.
