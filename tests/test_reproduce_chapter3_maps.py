@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from fgslam.reproduce import chapter3 as ch3
+from fgslam.reproduce.chapter3.common import mean_square, scene_with_anchors
+from fgslam.reproduce.chapter3.mapping import map_obstacle
 
 COLUMNS = {
     "3.8": ["anchors", "AoA_LoS_proper_m", "AoA_NLoS_proper_m", "AoA_NLoS_thesis_(3.51)_m"],
@@ -70,12 +72,12 @@ def _vertex_errors(result: dict) -> np.ndarray:
 def test_tdoa_obstacle_map_exact_noise_free_and_millimetric_at_small_noise(obstacle):
     """Fig. 3.12's pipeline (TDoA VA LS → bisector sides → fused sides → vertices): exact at
     σ_TDoA = 0, every vertex within 5 mm RMS at σ_TDoA = 1e-3 ns (c·σ = 0.3 mm)."""
-    scenario = ch3._scene(ch3.MAP_FIG_3_12_ANCHORS)
-    exact = ch3._map_obstacle(scenario, obstacle, 4, "tdoa", 0.0, np.random.default_rng(0))
+    scenario = scene_with_anchors(ch3.MAP_FIG_3_12_ANCHORS)
+    exact = map_obstacle(scenario, obstacle, 4, "tdoa", 0.0, np.random.default_rng(0))
     err = _vertex_errors(exact["LS"])
     assert np.isfinite(err).all()  # every vertex of every realization mapped
     assert err.max() < 1e-9
-    noisy = ch3._map_obstacle(scenario, obstacle, 50, "tdoa", 1e-12, np.random.default_rng(1))
+    noisy = map_obstacle(scenario, obstacle, 50, "tdoa", 1e-12, np.random.default_rng(1))
     err = _vertex_errors(noisy["LS"])
     assert np.isfinite(err).all()
     rms = np.sqrt(np.mean(err**2, axis=0))  # [S]
@@ -84,8 +86,8 @@ def test_tdoa_obstacle_map_exact_noise_free_and_millimetric_at_small_noise(obsta
 
 def test_aoa_obstacle_map_exact_noise_free():
     """Fig. 3.11's pipeline from AoA virtual anchors, every VA estimator: exact at σ_AoA = 0."""
-    scenario = ch3._scene(12)
-    maps = ch3._map_obstacle(scenario, "triangle", 3, "aoa", 0.0, np.random.default_rng(0))
+    scenario = scene_with_anchors(12)
+    maps = map_obstacle(scenario, "triangle", 3, "aoa", 0.0, np.random.default_rng(0))
     assert maps
     for result in maps.values():
         err = _vertex_errors(result)
@@ -93,8 +95,8 @@ def test_aoa_obstacle_map_exact_noise_free():
 
 
 def test_mean_square_of_bounds_reports_what_it_leaves_out():
-    value, dropped = ch3._ms(np.array([3.0, np.inf, 4.0]))
+    value, dropped = mean_square(np.array([3.0, np.inf, 4.0]))
     assert value == pytest.approx(np.sqrt(12.5)) and dropped == 1
     for bad in (np.array([np.inf, np.inf]), np.array([]), np.array([1.0, np.nan])):
         with pytest.raises(ch3.EstimationError):
-            ch3._ms(bad)
+            mean_square(bad)
