@@ -19,11 +19,11 @@ def mirror_points(
     p = np.asarray(points_m, dtype=float)
     n = np.asarray(normal, dtype=float)
     if n.ndim == 1:
-        if p.ndim == 1 and np.ndim(offset_m) == 0:
-            # one point, one plane: the mirror factors' hot path, on floats where numpy's
-            # small-array calls cost more than the arithmetic (same bits as the line below)
-            return p - 2.0 * (float(p @ n) - float(offset_m)) * n
         dist = p @ n - offset_m
+        if dist.ndim == 0:
+            # one point, one plane (the 3D mirror factors at every relinearization): the scale
+            # as a float skips numpy's small-array calls, with the same bits as the line below
+            return p - (2.0 * float(dist)) * n
     else:  # a plane per point
         dist = np.sum(n * p, axis=-1) - np.asarray(offset_m, dtype=float)
     return p - 2.0 * dist[..., None] * n
