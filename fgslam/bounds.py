@@ -13,11 +13,11 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
+from fgslam.association import Association
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import mirror as mirror_factors
 from fgslam.graph import keys as K
-from fgslam.graph.association import Association
 from fgslam.graph.backend import value_of
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.options import GraphOptions

@@ -23,13 +23,13 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from fgslam.association import Association
 from fgslam.errors import FgslamError
 from fgslam.extents import segment_plane_point
 from fgslam.filters.kalman import position_nees
 from fgslam.filters.slam import METHODS as FILTER_METHODS
 from fgslam.filters.slam import FilterOptions, FilterResult, run_filter
 from fgslam.graph import keys as K
-from fgslam.graph.association import Association
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import bisector_plane, get_pose, pose_position
 from fgslam.types import ChannelData, GroundTruth
@@ -415,7 +415,7 @@ def sweep(
     progress: Callable[[str], None] | None = None,
 ) -> SweepResult:
     """Re-simulate ``scenario`` at each value of ``key`` and compare the methods each time."""
-    from fgslam.run import given_association
+    from fgslam.association import given_association
     from fgslam.scenario.load import load_scenario
     from fgslam.sim.channel import simulate
 

@@ -14,13 +14,13 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
+from fgslam.association import Association
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
 from fgslam.frontend.range_only import (
     RangeOnlyFrontEnd,
     RangeOnlyOptions,
     range_only_warnings,
 )
-from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.options import GraphOptions

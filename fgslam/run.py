@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from fgslam.association import given_association
 from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
 from fgslam.eval.association import (
@@ -16,11 +17,6 @@ from fgslam.eval.association import (
     wall_detection,
 )
 from fgslam.eval.metrics import evaluate
-from fgslam.graph.association import (
-    Association,
-    association_from_labels,
-    association_from_truth_geometry,
-)
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Sink, solve
@@ -65,20 +61,6 @@ def resolve_association(data: ChannelData, config: RunConfig) -> str:
     if config.known_map or "toa_s" not in data.paths.measured_kinds():
         return "truth"
     return "frontend"
-
-
-def given_association(data: ChannelData, truth: GroundTruth | None) -> Association:
-    """The path-to-landmark association this version uses: the simulator's labels, or, for
-    unlabeled benchmark data, the oracle from the true geometry."""
-    if truth is not None and truth.labels is not None:
-        return association_from_labels(truth)
-    if truth is not None and truth.virtual_anchors is not None:
-        return association_from_truth_geometry(data, truth)
-    raise FgslamError(
-        "this data has no path labels and no ground truth to associate its paths with; "
-        "the association is taken from the truth in this version (truth/paths.csv, or "
-        "truth/virtual_anchors.csv for benchmark folders)"
-    )
 
 
 def run_slam(

@@ -43,10 +43,10 @@ def test_constant_velocity_error_and_jacobians(dim: int, seed: int) -> None:
 
 @pytest.mark.skipif(not BP_SLAM_DIR.exists(), reason="needs shared/benchmarks/bp-slam")
 def test_constant_velocity_prior_lowers_the_online_error_on_range_only_data() -> None:
+    from fgslam.association import given_association
     from fgslam.graph.options import GraphOptions
     from fgslam.io import read_data, read_truth
     from fgslam.pipeline import solve
-    from fgslam.run import given_association
 
     data, truth = read_data(BP_SLAM_DIR / "seed2"), read_truth(BP_SLAM_DIR / "seed2")
     assoc = given_association(data, truth)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fgslam.association import given_association
 from fgslam.classic.por import (
     por_distance,
     por_error,
@@ -23,7 +24,6 @@ from fgslam.filters.mec import (
     renyi_quadratic_entropy,
 )
 from fgslam.filters.por import track_pors
-from fgslam.run import given_association
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 from fgslam.types import wrap_angle

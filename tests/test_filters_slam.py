@@ -8,11 +8,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fgslam.association import given_association
 from fgslam.compare import compare, evaluate_run, format_comparison, run_methods
 from fgslam.errors import FgslamError
 from fgslam.filters.measure import AOA, SnapshotMeasurements
 from fgslam.filters.slam import FilterOptions, SlamFilter, run_filter
-from fgslam.run import given_association
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 from fgslam.types import NominalNoise

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.eval.association import score_association
 from fgslam.frontend import FrontEndOptions
 from fgslam.frontend.assign import INFEASIBLE, assign, pair_costs
 from fgslam.frontend.tentative import TentativeSet
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Pipeline
 from fgslam.scenario import load_scenario

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from frontend_settings import STRESS, TARGET
 
+from fgslam.association import association_from_labels
 from fgslam.eval.association import landmarks_over_time, score_association, wall_detection
 from fgslam.frontend import FrontEndOptions
 from fgslam.graph import keys as K
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import AUTO_ROBUST, Pipeline
 from fgslam.scenario import load_scenario

@@ -114,8 +114,8 @@ def _labels(order, faces):
 def test_face_mapping_counts_second_order_paths_and_their_order():
     """One first-order path does not outvote twenty second-order ones, and a second-order
     path labelled in the other order of a corner votes in the order that agrees."""
+    from fgslam.association import Association
     from fgslam.eval.association import face_mapping
-    from fgslam.graph.association import Association
 
     # Estimated wall 7 took one first-order path of true face 22 and twenty second-order ones
     # of true (6, 1); estimated wall 3 is true face 1 (five first-order paths).
@@ -328,7 +328,7 @@ def test_merges_in_one_pass_leave_no_rows_on_a_dropped_wall():
 def test_given_labels_keep_the_builders_row_order():
     """Only a front end makes a snapshot's second-order rows after its first-order ones: label
     runs (the references every benchmark compares with) stay as they were measured."""
-    from fgslam.graph.association import association_from_labels
+    from fgslam.association import association_from_labels
 
     data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
     labels = Pipeline(data, association_from_labels(truth), GraphOptions())

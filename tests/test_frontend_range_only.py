@@ -116,7 +116,7 @@ def test_a_window_shorter_than_a_virtual_anchors_birth_keeps_its_rows(associatio
     those poses were estimated. Without them the given association never made a virtual anchor
     (a window never spans the spread multilateration needs) and the front end's were held by
     their newest rows only (phantoms, metres of error)."""
-    from fgslam.run import given_association
+    from fgslam.association import given_association
 
     data, truth = _first("seed1", 320)
     given = given_association(data, truth) if association == "given" else None
@@ -142,8 +142,8 @@ def _bare_front_end(sigma_range_m: float, n_rows: int) -> ro.RangeOnlyFrontEnd:
     ``_birth`` while no wall is in the graph."""
     from types import SimpleNamespace
 
+    from fgslam.association import Association
     from fgslam.frontend.frontend import FrontEndStats
-    from fgslam.graph.association import Association
     from fgslam.graph.values import make_pose
 
     fe = object.__new__(ro.RangeOnlyFrontEnd)

@@ -10,11 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from fgslam.association import Association, association_from_labels
 from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
-from fgslam.graph.association import Association, association_from_labels
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import plane_normal_offset

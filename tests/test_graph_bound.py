@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from fgslam.association import Association, association_from_labels
 from fgslam.bounds import scenario_bound
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
-from fgslam.graph.association import Association, association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario.load import load_scenario

@@ -6,8 +6,8 @@ import gtsam
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.graph import keys as K
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.backend import BatchBackend
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.options import GraphOptions

@@ -21,16 +21,16 @@ import pytest
 from conftest import BP_SLAM_DIR
 
 import fgslam.io
+from fgslam.association import (
+    Association,
+    association_from_labels,
+    association_from_truth_geometry,
+)
 from fgslam.bounds import scenario_bound
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
-from fgslam.graph.association import (
-    Association,
-    association_from_labels,
-    association_from_truth_geometry,
-)
 from fgslam.graph.gauge import unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve

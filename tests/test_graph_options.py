@@ -6,10 +6,10 @@ import dataclasses
 
 import numpy as np
 
+from fgslam.association import association_from_labels
 from fgslam.bounds import scenario_bound
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import pose_position
 from fgslam.pipeline import solve

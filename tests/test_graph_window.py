@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.errors import FgslamError
 from fgslam.graph import keys as K
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario import load_scenario

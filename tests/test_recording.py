@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.cli.main import EXIT_OK, EXIT_USAGE, main
 from fgslam.errors import FgslamError
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.run import RunConfig, run_slam

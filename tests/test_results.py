@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.extents import (
     PlaneGeometry,
     PointsOfReflection,
@@ -22,7 +23,6 @@ from fgslam.extents import (
     points_of_reflection,
     segment_plane_point,
 )
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve

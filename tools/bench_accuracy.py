@@ -18,9 +18,9 @@ import numpy as np
 from tools_common import machine
 from tqdm import tqdm
 
+from fgslam.association import association_from_labels
 from fgslam.bounds import scenario_bound
 from fgslam.eval.metrics import evaluate
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario import load_scenario

@@ -34,7 +34,7 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
 
     import numpy as np
 
-    from fgslam.graph.association import association_from_labels
+    from fgslam.association import association_from_labels
     from fgslam.graph.options import GraphOptions
     from fgslam.pipeline import solve
     from fgslam.scenario import load_scenario

@@ -26,11 +26,11 @@ def main() -> None:
     import numpy as np
     from tools_common import machine, print_table_header
 
+    from fgslam.association import given_association
     from fgslam.eval.association import map_ospa
     from fgslam.graph.options import GraphOptions
     from fgslam.io import read_data, read_truth
     from fgslam.pipeline import solve
-    from fgslam.run import given_association
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared"))

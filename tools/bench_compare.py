@@ -32,8 +32,8 @@ def main() -> None:
     import numpy as np
     from tools_common import machine, print_table_header
 
+    from fgslam.association import given_association
     from fgslam.compare import METHODS, compare
-    from fgslam.run import given_association
     from fgslam.scenario import load_scenario
     from fgslam.sim import simulate
 

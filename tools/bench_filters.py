@@ -28,8 +28,8 @@ METHODS = ["ekf", "ukf", "ukf-pdf", "isam2"]
 def main() -> None:
     from tools_common import machine, print_table_header
 
+    from fgslam.association import given_association
     from fgslam.compare import run_methods
-    from fgslam.run import given_association
     from fgslam.scenario import load_scenario
     from fgslam.sim import simulate
 

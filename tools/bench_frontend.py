@@ -40,8 +40,8 @@ CONFIGS = {
 def run_one(scenario: str, overrides: list[str], seed: int) -> dict:
     import numpy as np
 
+    from fgslam.association import association_from_labels
     from fgslam.eval.association import score_association, wall_detection
-    from fgslam.graph.association import association_from_labels
     from fgslam.graph.options import GraphOptions
     from fgslam.pipeline import Pipeline
     from fgslam.scenario import load_scenario

@@ -32,7 +32,7 @@ CONFIGS = {2: ("mosaic-room-2d", 101), 3: ("indoor-3d", 70)}
 
 
 def measure(dim: int, snapshots: int, repeat: int) -> dict:
-    from fgslam.graph.association import association_from_labels
+    from fgslam.association import association_from_labels
     from fgslam.graph.options import GraphOptions
     from fgslam.pipeline import Pipeline
     from fgslam.scenario import load_scenario

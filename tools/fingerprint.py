@@ -90,7 +90,7 @@ def run_one(scenario: str, config: str, seed: int) -> dict:
         data, truth = simulate(load_scenario(scenario, [*CONFIGS[config], f"seed={seed}"]))
     given = None
     if config == "labels":  # the given association: the builder and backend alone
-        from fgslam.graph.association import association_from_labels
+        from fgslam.association import association_from_labels
 
         given = association_from_labels(truth)
     p = Pipeline(data, given, GraphOptions())

@@ -169,8 +169,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from fgslam.association import given_association
     from fgslam.compare import METHODS, compare, format_comparison, sweep, write_comparison
-    from fgslam.run import given_association
 
     t0 = time.perf_counter()
     methods = args.methods.split(",") if args.methods else list(METHODS)

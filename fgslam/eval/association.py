@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fgslam.graph.association import Association
+from fgslam.association import Association
 from fgslam.types import PathLabels, PlaneTable
 
 

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fgslam.association import Association
 from fgslam.errors import FgslamError
-from fgslam.graph.association import Association
 from fgslam.types import ChannelData, wrap_angle
 
 

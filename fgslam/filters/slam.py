@@ -21,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from fgslam.association import Association
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors.lie import skew
@@ -34,7 +35,6 @@ from fgslam.filters.kalman import (
 from fgslam.filters.measure import AOA, AOD, RANGE, SnapshotMeasurements
 from fgslam.filters.mec import MecOptions, PdfShaper
 from fgslam.filters.state import StateLayout, rotvec_of
-from fgslam.graph.association import Association
 from fgslam.types import ChannelData, rotation_from_ypr, wrap_angle
 
 Method = Literal["ekf", "ukf", "ukf-pdf"]

@@ -30,7 +30,7 @@ the same list with what each step defends against):
    ``covariance_every`` snapshots walls that two others explain are retired, and walls that
    converged to one plane merged.
 
-The association is written into the builder's :class:`~fgslam.graph.association.Association`
+The association is written into the builder's :class:`~fgslam.association.Association`
 row by row, so the backend is the same whether labels or the front end decide. The builder also
 receives the re-estimated pose and the new landmarks' fused positions as initial values.
 """
@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from fgslam.association import Association
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import assign, chi2_quantile, pair_costs
@@ -66,7 +67,6 @@ from fgslam.frontend.predict import Candidates, path_measurements, predict, resi
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.geometry.mirror import mirror_points
 from fgslam.graph import keys as K
-from fgslam.graph.association import Association
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.values import (
     bisector_plane,

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from fgslam.association import Association
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import mirror as mirror_factors
@@ -37,7 +38,6 @@ from fgslam.factors import motion as motion_factors
 from fgslam.factors import priors, ranging, rss
 from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
-from fgslam.graph.association import Association
 from fgslam.graph.gauge import gauge_directions, heard_anchors, unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (

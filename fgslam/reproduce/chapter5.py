@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgslam.association import given_association
 from fgslam.compare import MethodRun, compare, por_inside
 from fgslam.filters.measure import RANGE
 from fgslam.filters.por import track_pors
 from fgslam.filters.rays import world_rays
 from fgslam.reproduce import DEVIATIONS, Context, Row, figure, write_csv
-from fgslam.run import given_association
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 from fgslam.viz import compare_plots

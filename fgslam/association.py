@@ -1,8 +1,9 @@
-"""Which landmark each path comes from, when it is known (simulator labels, or benchmark truth).
+"""Which landmark each path comes from: plain data, and the association the ground truth gives.
 
 A landmark is identified by ``(anchor id, faces)``: ``faces == ()`` is the line of sight, one face a
-single bounce, two faces a double bounce (first face first). The data-association front end
-replaces this with estimated labels; here the association is given.
+single bounce, two faces a double bounce (first face first). The front end estimates an
+:class:`Association`; the functions here take it from the truth (simulator labels, or for
+benchmark folders the true geometry) for diagnosis and for the Cramér–Rao bound.
 """
 
 from __future__ import annotations
@@ -28,6 +29,20 @@ class Association:
         if o < 0:
             return None
         return anchor_id, tuple(int(f) for f in self.faces[row, :o])
+
+
+def given_association(data: ChannelData, truth: GroundTruth | None) -> Association:
+    """The association the ground truth gives: the simulator's labels, or, for unlabeled
+    benchmark data, the oracle from the true geometry."""
+    if truth is not None and truth.labels is not None:
+        return association_from_labels(truth)
+    if truth is not None and truth.virtual_anchors is not None:
+        return association_from_truth_geometry(data, truth)
+    raise FgslamError(
+        "this data has no path labels and no ground truth to associate its paths with; "
+        "the association is taken from the truth in this version (truth/paths.csv, or "
+        "truth/virtual_anchors.csv for benchmark folders)"
+    )
 
 
 def association_from_labels(truth: GroundTruth) -> Association:
