@@ -1,141 +1,26 @@
-"""The Cramér–Rao bound of a whole scenario, from the same factors linearized at the ground truth.
+"""The Cramér–Rao bound of a scenario as plain arrays: what an estimate is compared with.
 
-The graph is rebuilt with Gaussian (non-robust) noise, every variable is set to its true value, and
-the inverse Fisher information — map unknowns (virtual anchors, planes, clock offsets) included —
-is read off per variable with ``gtsam.Marginals``. Its diagonal blocks are the bound on the
-covariance of any unbiased estimator of that variable.
+``fgslam.graph.crlb.scenario_bound`` computes it (the graph's factors linearized at the ground
+truth, map unknowns included) and ``GraphBound.to_bound()`` gives this record; evaluation
+(:mod:`fgslam.eval`) reads only the record.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-import gtsam
 import numpy as np
 
-from fgslam.association import Association
-from fgslam.constants import SPEED_OF_LIGHT_M_S
-from fgslam.errors import FgslamError
-from fgslam.factors import mirror as mirror_factors
-from fgslam.graph import keys as K
-from fgslam.graph.backend import value_of
-from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.options import GraphOptions
-from fgslam.graph.values import make_plane, make_pose, plane_normal_offset, pose_rotation
-from fgslam.types import ChannelData, GroundTruth, PlaneTable
+from fgslam.estimate import Landmark
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class Bound:
-    """Per-variable Cramér–Rao bounds (covariances in each variable's tangent space)."""
+    """Bounds on the covariance of any unbiased estimator, in the world frame."""
 
-    marginals: gtsam.Marginals
-    truth: gtsam.Values
-    builder: GraphBuilder
-
-    def covariance(self, key: int) -> np.ndarray:
-        return self.marginals.marginalCovariance(key)
-
-    def position_covariance(self, k: int) -> np.ndarray:
-        """Bound on the world-frame position covariance of receiver pose ``k``, ``[D, D]``."""
-        return position_block(self.covariance(K.X(k)), self.truth, K.X(k), self.builder.dim)
-
-
-def position_block(cov: np.ndarray, values: gtsam.Values, key: int, dim: int) -> np.ndarray:
-    """World-frame position covariance out of a pose's tangent-space covariance."""
-    pose = values.atPose2(key) if dim == 2 else values.atPose3(key)
-    R = pose_rotation(pose)
-    block = cov[:2, :2] if dim == 2 else cov[3:, 3:]
-    return R @ block @ R.T
-
-
-def _truth_plane(planes: PlaneTable, fid: int, dim: int, reference) -> object:
-    rows = np.nonzero(planes.id == fid)[0]
-    if rows.size == 0:
-        raise FgslamError(f"the ground truth has no plane with id {fid}")
-    n, d = planes.normal[rows[0]], float(planes.offset_m[rows[0]])
-    if reference is not None:
-        n_ref, _ = plane_normal_offset(reference)
-        if n @ n_ref < 0:  # the same plane, the estimate's orientation
-            n, d = -n, -d
-    return make_plane(n, d, dim)
-
-
-def truth_values(builder: GraphBuilder, like: gtsam.Values, truth: GroundTruth) -> gtsam.Values:
-    """True values for every variable in ``like`` (same keys and types)."""
-    dim = builder.dim
-    if truth.planes is None:
-        raise FgslamError("the bound needs the true planes (truth/planes.csv)")
-    traj = truth.trajectory
-    out = gtsam.Values()
-    planes: dict[int, object] = {}
-    for key in like.keys():
-        c, i = K.kind_of(key), K.index_of(key)
-        if c == "P":
-            planes[i] = _truth_plane(truth.planes, i, dim, value_of(like, key, dim))
-            out.insert(key, planes[i])
-    for key in like.keys():
-        c, i = K.kind_of(key), K.index_of(key)
-        if c == "X":
-            ypr = np.nan_to_num(traj.ypr_rad[i])
-            out.insert(key, make_pose(traj.positions_m[i], ypr, dim))
-        elif c == "A":
-            out.insert(key, builder._anchor_pose[i])
-        elif c == "B":
-            offset = 0.0 if traj.clock_offset_s is None else traj.clock_offset_s[i]
-            out.insert(key, float(offset * SPEED_OF_LIGHT_M_S))
-        elif c == "Q":
-            out.insert(key, like.atPoint3(key))
-    for lm, state in builder.landmarks.items():
-        anchor_id, faces = lm
-        anchor = builder._anchor_pose[anchor_id]
-        if not like.exists(state.key):
-            continue
-        if len(faces) == 1:
-            va = (mirror_factors.reflect_pose_2d if dim == 2 else mirror_factors.reflect_pose_3d)(
-                anchor, planes[faces[0]]
-            )
-        else:
-            fn = (
-                mirror_factors.double_reflect_pose_2d
-                if dim == 2
-                else mirror_factors.double_reflect_pose_3d
-            )
-            va = fn(anchor, planes[faces[0]], planes[faces[1]])
-        out.insert(state.key, va)
-    return out
-
-
-def scenario_bound(
-    data: ChannelData,
-    association: Association,
-    options: GraphOptions,
-    truth: GroundTruth,
-    known_planes: PlaneTable | None = None,
-) -> Bound:
-    """Cramér–Rao bound of every variable of the graph ``options`` would build for ``data``."""
-    gauss = replace(options, robust="none", hold_unobservable_heading=False)
-    builder = GraphBuilder(data, association, gauss, known_planes)
-    graph, values = builder.initial_factors()
-    dim = builder.dim
-
-    def estimate(key: int):
-        # Build the graph as the solver would, but from true poses, so that the structure
-        # (which landmarks exist, from when) does not depend on one estimate's luck.
-        c, i = K.kind_of(key), K.index_of(key)
-        if c == "X" and values.exists(key):
-            return make_pose(
-                truth.trajectory.positions_m[i], np.nan_to_num(truth.trajectory.ypr_rad[i]), dim
-            )
-        return value_of(values, key, dim)
-
-    for k in range(data.num_snapshots):
-        sf = builder.snapshot_factors(k, estimate)
-        graph.push_back(sf.graph)
-        values.insert(sf.values)
-    at_truth = truth_values(builder, values, truth)
-    try:
-        marginals = gtsam.Marginals(graph, at_truth)
-    except RuntimeError as exc:
-        raise FgslamError(f"the Fisher information is singular at the truth: {exc}") from None
-    return Bound(marginals, at_truth, builder)
+    #: Bound on each receiver position's covariance, ``[K, D, D]``.
+    position_cov_m2: np.ndarray
+    #: Bound on the standard deviation [m] of each plane's offset, by face id.
+    plane_offset_std_m: dict[int, float]
+    #: True positions ``[D]`` of the virtual anchors of the bound's graph, by landmark.
+    virtual_anchors_m: dict[Landmark, np.ndarray]

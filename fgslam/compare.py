@@ -23,46 +23,17 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
-from fgslam.association import Association
+from fgslam.association import Association, given_association
 from fgslam.errors import FgslamError
-from fgslam.extents import segment_plane_point
+from fgslam.estimate import Landmark, MethodRun
 from fgslam.filters.kalman import position_nees
 from fgslam.filters.slam import METHODS as FILTER_METHODS
 from fgslam.filters.slam import FilterOptions, FilterResult, run_filter
-from fgslam.graph import keys as K
-from fgslam.graph.options import GraphOptions
-from fgslam.graph.values import bisector_plane, get_pose, pose_position
+from fgslam.geometry.planes import bisector_plane, segment_plane_point
+from fgslam.pipeline import GraphOptions, Pipeline
 from fgslam.types import ChannelData, GroundTruth
 
 METHODS: tuple[str, ...] = ("isam2", "batch", *FILTER_METHODS)
-
-Landmark = tuple[int, tuple[int, ...]]
-
-
-@dataclass
-class MethodRun:
-    """One method's estimates and costs, in a form common to graphs and filters."""
-
-    name: str
-    positions_online_m: np.ndarray  # [K, D]: each step's estimate at that step
-    positions_final_m: np.ndarray  # [K, D]: smoothed (graph) or filtered (filters)
-    #: World-frame position covariance of the final estimate per step, [K, D, D] (None: unknown).
-    position_cov: np.ndarray | None
-    landmarks: dict[Landmark, np.ndarray]
-    nis_per_dof: np.ndarray | None  # [K]
-    step_times_s: np.ndarray  # [K]
-    total_time_s: float
-    peak_memory_mb: float
-    diverged_at: int | None = None
-    diverged_reason: str = ""
-    #: Filter innovations (snapshot, channel, y, applied y + v_pdf) and UKF-PDF's entropy per step.
-    innovations: np.ndarray | None = None
-    entropy: np.ndarray | None = None
-    error: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return not self.error and self.diverged_at is None
 
 
 @dataclass
@@ -112,8 +83,6 @@ class PeakMemory:
 
 def run_graph(data: ChannelData, association: Association, options: GraphOptions) -> MethodRun:
     """One factor-graph solve (iSAM2 or batch), with per-step χ²/dof for iSAM2."""
-    from fgslam.pipeline import Pipeline
-
     nis = np.full(data.num_snapshots, np.nan)
 
     class _NisSink:
@@ -130,33 +99,17 @@ def run_graph(data: ChannelData, association: Association, options: GraphOptions
         pipe = Pipeline(data, association, options, sink=_NisSink())
         result = pipe.run(marginals=True)
         total = time.perf_counter() - t0
-    D = data.dimension
-    cov = np.full((data.num_snapshots, D, D), np.nan)
-    from fgslam.bounds import position_block
-
-    for k in range(data.num_snapshots):
-        c = result.covariance(K.X(k))
-        if c is not None:
-            cov[k] = position_block(c, result.values, K.X(k), D)
-    landmarks = {}
-    for lm, state in result.builder.landmarks.items():
-        if result.values.exists(state.key):
-            landmarks[lm] = pose_position(get_pose(result.values, state.key, D))
     steps = (
         result.step_times_s
         if options.solver == "isam2"
         else np.full(data.num_snapshots, total / max(data.num_snapshots, 1))
     )
-    return MethodRun(
-        name=options.solver,
-        positions_online_m=result.online_positions_m,
-        positions_final_m=result.positions_m(),
-        position_cov=cov,
-        landmarks=landmarks,
+    return MethodRun.of(
+        result.estimate(),
+        mem.peak_mb,
         nis_per_dof=nis if options.solver == "isam2" else None,
         step_times_s=steps,
         total_time_s=total,
-        peak_memory_mb=mem.peak_mb,
     )
 
 
@@ -169,16 +122,11 @@ def run_filter_method(
         total = time.perf_counter() - t0
     with np.errstate(invalid="ignore", divide="ignore"):
         nis = res.nis / np.where(res.nis_dof > 0, res.nis_dof, np.nan)
-    return MethodRun(
-        name=options.method,
-        positions_online_m=res.positions_m,
-        positions_final_m=res.positions_m,
-        position_cov=res.position_cov,
-        landmarks=res.landmarks,
+    return MethodRun.of(
+        res.estimate(),
+        mem.peak_mb,
         nis_per_dof=nis,
-        step_times_s=res.step_times_s,
         total_time_s=total,
-        peak_memory_mb=mem.peak_mb,
         diverged_at=res.diverged_at,
         diverged_reason=res.diverged_reason,
         innovations=res.innovations,
@@ -415,7 +363,6 @@ def sweep(
     progress: Callable[[str], None] | None = None,
 ) -> SweepResult:
     """Re-simulate ``scenario`` at each value of ``key`` and compare the methods each time."""
-    from fgslam.association import given_association
     from fgslam.scenario.load import load_scenario
     from fgslam.sim.channel import simulate
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgslam.factors.mirror import reflect_point
+from fgslam.geometry.planes import segment_plane_point
 from fgslam.graph import keys as K
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.values import get_plane, get_pose, plane_normal_offset, pose_position
@@ -42,8 +43,6 @@ DBSCAN_EPS_M: float = 0.5
 DBSCAN_MIN_POINTS: int = 3
 #: Height [m] of the vertical quads a 2D wall segment is extruded to in the mesh (z from 0).
 WALL_HEIGHT_M: float = 2.5
-#: Slack on the segment parameter t ∈ [0, 1] of a crossing.
-_T_TOL: float = 1e-9
 #: Spread [m] below which a cluster counts as collinear (or as one point).
 _DEGENERATE_M: float = 1e-9
 
@@ -100,24 +99,6 @@ def map_geometry(
         planes = estimated_planes(result)
         result.cache["map_geometry"] = (planes, points_of_reflection(result, planes))
     return result.cache["map_geometry"]
-
-
-def segment_plane_point(
-    a_m: np.ndarray, b_m: np.ndarray, normal: np.ndarray, offset_m: float
-) -> np.ndarray | None:
-    """Where the segment ``a→b`` meets the plane ``n·x = d`` (None when it does not).
-
-    The point is projected onto the plane, so it satisfies ``n·p = d`` to rounding.
-    """
-    da = float(a_m @ normal) - offset_m
-    db = float(b_m @ normal) - offset_m
-    if da == db:
-        return None
-    t = da / (da - db)
-    if not (-_T_TOL <= t <= 1.0 + _T_TOL):
-        return None
-    p = a_m + t * (b_m - a_m)
-    return p - (float(p @ normal) - offset_m) * normal
 
 
 def points_of_reflection(
@@ -207,14 +188,14 @@ def plane_polygons(
     ccw = float(np.cross(B[:, 0], B[:, 1]) @ plane.normal) > 0
     polygons = []
     for label in range(int(labels.max(initial=-1)) + 1):
-        ring = _outline_2d(uv[labels == label])
+        ring = outline_2d(uv[labels == label])
         if ring.shape[0] >= 3 and not ccw:
             ring = ring[::-1]
         polygons.append(origin + ring @ B.T)
     return polygons
 
 
-def _outline_2d(uv: np.ndarray) -> np.ndarray:
+def outline_2d(uv: np.ndarray) -> np.ndarray:
     """Convex hull (counter-clockwise) of 2D points, or their bounding segment / one point."""
     from scipy.spatial import ConvexHull, QhullError
 

@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fgslam.bounds import position_block
 from fgslam.extents import (
     DBSCAN_EPS_M,
     DBSCAN_MIN_POINTS,
@@ -38,6 +37,7 @@ from fgslam.extents import (
 )
 from fgslam.graph import keys as K
 from fgslam.graph.backend import SolveResult
+from fgslam.graph.estimate import position_block
 from fgslam.graph.values import get_pose, pose_position, pose_rotation
 
 MAP_FORMAT = "fgslam-map/1"

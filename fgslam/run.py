@@ -8,16 +8,10 @@ from pathlib import Path
 from typing import Literal
 
 from fgslam.association import given_association
-from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
-from fgslam.eval.association import (
-    landmarks_over_time,
-    map_ospa,
-    score_association,
-    wall_detection,
-)
-from fgslam.eval.metrics import evaluate
+from fgslam.eval.report import run_metrics
 from fgslam.graph.backend import SolveResult
+from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Sink, solve
 from fgslam.results import format_table, json_safe, write_results
@@ -94,25 +88,12 @@ def run_slam(
     result = solve(data, association, options, known_planes, progress=progress, sink=sink)
     metrics = None
     if truth is not None:
-        bound, face_map, score = None, None, None
-        if frontend and truth.labels is not None:
-            score = score_association(result.builder.assoc, truth.labels, truth.planes)
-            face_map = score.face_map
+        bound = None
         if config.bound and truth.planes is not None:
             # The bound assumes the true association (what a perfect front end would give).
             true_assoc = given_association(data, truth) if frontend else association
-            bound = scenario_bound(data, true_assoc, options, truth, known_planes)
-        metrics = evaluate(result, truth, bound, face_map).to_dict()
-        metrics["solver"] = result.solver
-        metrics["association"] = source
-        metrics["total_time_s"] = result.total_time_s
-        if score is not None:
-            metrics.update(score.to_dict())
-            metrics.update(wall_detection(result, truth, face_map))
-        metrics.update(map_ospa(result, truth))
-        metrics["landmarks_over_time"] = landmarks_over_time(result).tolist()
-        metrics["landmarks_retired"] = len(result.builder.retired)
-        metrics["warnings"] = list(result.warnings)
+            bound = scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
+        metrics = run_metrics(result.estimate(), data, truth, bound, source)
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

@@ -25,4 +25,4 @@ def scored_run(scenario: str, seed: int, overrides: list[str] = TARGET):
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
-    return p, score, wall_detection(res, truth, score.face_map)
+    return p, score, wall_detection(res.estimate(), data, truth, score.face_map)

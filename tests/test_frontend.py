@@ -283,6 +283,6 @@ def test_a_wall_that_appears_late_is_found() -> None:
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
     assert late in score.face_map.values()
-    counts = landmarks_over_time(res)
+    counts = landmarks_over_time(res.estimate())
     assert counts[-1] == len(res.builder.landmarks) and np.all(np.diff(counts) >= 0)
     assert counts[data.num_snapshots // 3] < counts[-1], "the map grows as walls come into view"

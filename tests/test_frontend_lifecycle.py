@@ -29,7 +29,7 @@ def corner_run():
 
 
 def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run) -> None:
-    _, truth, p, res = corner_run
+    data, truth, p, res = corner_run
     b = res.builder
     # Walls retired for a corner's image (merges and re-explained second-order landmarks are
     # retirements too, of other kinds).
@@ -45,11 +45,11 @@ def test_a_wall_that_two_others_explain_is_retired_and_its_paths_move(corner_run
         true = {tuple(sorted(truth.labels.faces[r, :2])) for r in rows}
         mapped = tuple(sorted(score.face_map[f] for f in into[1]))
         assert mapped in true
-    walls = wall_detection(res, truth, score.face_map)
+    walls = wall_detection(res.estimate(), data, truth, score.face_map)
     assert walls["wall_precision"] == 1.0, "no phantom wall is left"
     # The count over time takes retired landmarks out where they left (a count of creations
     # alone would end above the map's size).
-    counts = landmarks_over_time(res)
+    counts = landmarks_over_time(res.estimate())
     assert counts[-1] == len(b.landmarks)
     born = [s.first_snapshot for s in b.landmarks.values()] + [r.first_snapshot for r in b.retired]
     assert len(born) > counts[-1]

@@ -135,20 +135,22 @@ def test_a_wall_seen_only_in_second_order_paths_is_no_phantom():
 
     labels = _labels([1, 1, 1, 2, 2], [[0, -1], [0, -1], [0, -1], [0, 5], [0, 5]])
     truth = SimpleNamespace(labels=labels, planes=None)
-    result = _result({10: 1, 11: 2, 12: 3}, snapshots=[0, 1, 2, 3, 4])
-    walls = wall_detection(result, truth, {10: 0, 11: 5, 12: -1}, coplanar=False)
+    estimate, data = _map([10, 11, 12], snapshots=[0, 1, 2, 3, 4])
+    walls = wall_detection(estimate, data, truth, {10: 0, 11: 5, 12: -1}, coplanar=False)
     assert walls["wall_precision"] == pytest.approx(2 / 3)  # plane 12 is a phantom
     assert walls["wall_recall"] == 1.0
     assert walls["walls_seen_second_order_only"] == 1
 
 
-def _result(plane_keys: dict, snapshots: list[int]):
+def _map(plane_ids: list[int], snapshots: list[int]):
+    """An estimate holding only the planes ``plane_ids``, and data of paths in ``snapshots``."""
     from types import SimpleNamespace
 
-    paths = SimpleNamespace(snapshot=np.array(snapshots))
-    return SimpleNamespace(
-        builder=SimpleNamespace(plane_keys=plane_keys, data=SimpleNamespace(paths=paths))
-    )
+    from fgslam.estimate import Estimate
+
+    none = np.zeros((0, 2))
+    estimate = Estimate("isam2", none, none, np.zeros((0, 2, 2)), {}, np.array(plane_ids))
+    return estimate, SimpleNamespace(paths=SimpleNamespace(snapshot=np.array(snapshots)))
 
 
 def test_wall_recall_is_over_the_walls_in_view_in_three_snapshots():
@@ -160,12 +162,12 @@ def test_wall_recall_is_over_the_walls_in_view_in_three_snapshots():
     labels = _labels([1, 1, 1, 1, 1], [[0, -1], [0, -1], [0, -1], [7, -1], [7, -1]])
     truth = SimpleNamespace(labels=labels, planes=None)
     # Face 7's two paths come from two snapshots (one from the same snapshot as face 0's).
-    result = _result({10: 1}, snapshots=[0, 1, 2, 2, 3])
-    walls = wall_detection(result, truth, {10: 0}, coplanar=False)
+    estimate, data = _map([10], snapshots=[0, 1, 2, 2, 3])
+    walls = wall_detection(estimate, data, truth, {10: 0}, coplanar=False)
     assert walls["walls_in_view"] == 1 and walls["walls_seen_first_order"] == 2
     assert walls["wall_recall"] == 1.0
     assert walls["wall_recall_any"] == 0.5
-    walls = wall_detection(result, truth, {10: 0}, coplanar=False, min_snapshots=2)
+    walls = wall_detection(estimate, data, truth, {10: 0}, coplanar=False, min_snapshots=2)
     assert walls["wall_recall"] == 0.5
 
 
@@ -178,7 +180,7 @@ def test_two_walls_converged_to_one_plane_are_merged():
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
-    walls = wall_detection(res, truth, score.face_map)
+    walls = wall_detection(res.estimate(), data, truth, score.face_map)
     assert p.frontend.stats.merged >= 1
     assert walls["wall_precision"] == 1.0
     assert score.precision >= 0.99

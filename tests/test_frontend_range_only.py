@@ -104,7 +104,7 @@ def test_bp_slam_targets_hold_on_every_sequence(seq: str):
     true_pos = truth.trajectory.positions_m
     online = np.sqrt(np.mean(np.sum((result.online_positions_m - true_pos)[1:] ** 2, axis=1)))
     assert online < 0.044
-    ospa = map_ospa(result, truth)
+    ospa = map_ospa(result.estimate(), data, truth)
     assert len(result.builder.landmarks) == 9 and ospa["virtual_anchor_ospa_m"] < 0.1
 
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from fgslam.association import Association, association_from_labels
-from fgslam.bounds import scenario_bound
 from fgslam.errors import FgslamError
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import plane_normal_offset
 from fgslam.pipeline import solve
@@ -79,7 +79,7 @@ def test_snapshot_without_paths_is_bridged_by_the_motion_prior(where, solver, kn
     assert errors[k] < (1e-4 if k == 0 else 1.5 * step)
     cov = result.covariance(K.X(k))
     assert cov is not None and np.linalg.eigvalsh(cov).min() > 0
-    metrics = evaluate(result, truth)
+    metrics = evaluate(result.estimate(), truth)
     assert metrics.nees_mean is not None and np.isfinite(metrics.nees_mean)
 
 
@@ -282,7 +282,7 @@ def test_wall_seen_once_is_estimated_with_finite_marginals(which, solver, single
     assert cov is not None and np.all(np.isfinite(cov))
     assert np.linalg.eigvalsh(cov).min() > 0
     bound = scenario_bound(data, once, GraphOptions(solver=solver), truth)
-    metrics = evaluate(result, truth, bound)
+    metrics = evaluate(result.estimate(), truth, bound.to_bound())
     plane = next(pe for pe in metrics.planes if pe.face_id == face)
     # One single-bounce path with AoA, AoD and ToA from a pose the LoS fixes pins the wall down.
     assert plane.offset_bound_m is not None and 0 < plane.offset_bound_m < 0.05

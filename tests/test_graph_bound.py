@@ -19,9 +19,9 @@ import pytest
 from scipy.stats import chi2
 
 from fgslam.association import Association, association_from_labels
-from fgslam.bounds import scenario_bound
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
+from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario.load import load_scenario
@@ -259,7 +259,7 @@ def test_batch_estimate_is_efficient_and_consistent_over_monte_carlo_runs(known_
         options = GraphOptions(solver="batch", known_map=known_map)
         result = solve(data, assoc, options, planes)
         bound = scenario_bound(data, assoc, options, truth, planes)
-        metrics = evaluate(result, truth, bound)
+        metrics = evaluate(result.estimate(), truth, bound.to_bound())
         errors = result.positions_m() - truth.trajectory.positions_m
         covs = position_covariances(bound, data.num_snapshots)
         sq_err += float(np.sum(errors**2))

@@ -26,11 +26,11 @@ from fgslam.association import (
     association_from_labels,
     association_from_truth_geometry,
 )
-from fgslam.bounds import scenario_bound
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
+from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.gauge import unobserved_rotations
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
@@ -165,7 +165,7 @@ def assert_recovered(result, truth: GroundTruth, bound) -> None:
     _check("positions [m] of poses", pos_err, pos_std, POSITION_TOL_M)
     _check("orientations [rad] of poses", rot_err, rot_std, HEADING_TOL_RAD)
 
-    metrics = evaluate(result, truth, bound)
+    metrics = evaluate(result.estimate(), truth, bound.to_bound())
     assert len(metrics.planes) == len(result.builder.plane_keys)
     checked = 0
     for pe in metrics.planes:

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 
 from fgslam.association import association_from_labels
-from fgslam.bounds import scenario_bound
 from fgslam.eval.metrics import evaluate
 from fgslam.graph import keys as K
+from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import pose_position
 from fgslam.pipeline import solve
@@ -59,7 +59,8 @@ def test_metrics_give_the_bound_ratio_per_receiver_position() -> None:
     data, truth = simulate(load_scenario("mosaic-room-2d", ["trajectory.speed_m_s=1.0"]))
     assoc = association_from_labels(truth)
     opt = GraphOptions(solver="batch")
-    metrics = evaluate(solve(data, assoc, opt), truth, scenario_bound(data, assoc, opt, truth))
+    bound = scenario_bound(data, assoc, opt, truth).to_bound()
+    metrics = evaluate(solve(data, assoc, opt).estimate(), truth, bound)
     d = metrics.to_dict()
     n = data.num_snapshots
     assert len(d["position_error_m"]) == len(d["position_crlb_std_m"]) == n

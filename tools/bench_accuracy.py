@@ -19,8 +19,8 @@ from tools_common import machine
 from tqdm import tqdm
 
 from fgslam.association import association_from_labels
-from fgslam.bounds import scenario_bound
 from fgslam.eval.metrics import evaluate
+from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario import load_scenario
@@ -50,13 +50,13 @@ def main() -> None:
         data, truth = simulate(sc)
         n_snap = data.num_snapshots
         assoc = association_from_labels(truth)
-        bound = scenario_bound(data, assoc, GraphOptions(), truth)
+        bound = scenario_bound(data, assoc, GraphOptions(), truth).to_bound()
         for solver in ("batch", "isam2"):
             t0 = time.perf_counter()
             res = solve(data, assoc, GraphOptions(solver=solver))
             a = acc[solver]
             a["t"].append(time.perf_counter() - t0)
-            m = evaluate(res, truth, bound)
+            m = evaluate(res.estimate(), truth, bound)
             a["pos2"].append(np.mean(m.position_errors_m**2))
             a["crlb2"].append(m.crlb_rmse_m**2)
             a["off2"] += [p.offset_error_m**2 for p in m.planes if p.offset_bound_m]

@@ -72,7 +72,7 @@ def main() -> None:
                 marginals=False,
             )
             dt = time.perf_counter() - t0
-            ospa = map_ospa(r, truth).get("virtual_anchor_ospa_m", float("nan"))
+            ospa = map_ospa(r.estimate(), data, truth).get("virtual_anchor_ospa_m", float("nan"))
 
             def rmse(p, true_pos=true_pos):
                 return float(np.sqrt(np.mean(np.sum((p[1:] - true_pos[1:]) ** 2, axis=1))))

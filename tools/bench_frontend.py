@@ -54,7 +54,7 @@ def run_one(scenario: str, overrides: list[str], seed: int) -> dict:
     elapsed = time.perf_counter() - t0
     ref = Pipeline(data, association_from_labels(truth), GraphOptions()).run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
-    walls = wall_detection(res, truth, score.face_map)
+    walls = wall_detection(res.estimate(), data, truth, score.face_map)
     true_pos = truth.trajectory.positions_m
 
     def ate(r):

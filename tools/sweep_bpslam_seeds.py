@@ -66,7 +66,9 @@ def run_one(root: str, seq: str, seed: int, window: int, overrides: dict) -> dic
         "online": rmse(r.online_positions_m),
         "smoothed": rmse(r.positions_m()),
         "vas": len(r.builder.landmarks),
-        "ospa": float(map_ospa(r, truth).get("virtual_anchor_ospa_m", float("nan"))),
+        "ospa": float(
+            map_ospa(r.estimate(), data, truth).get("virtual_anchor_ospa_m", float("nan"))
+        ),
         "ms": 1e3 * dt / data.num_snapshots,
         "landmarks": sorted(lms, key=lambda x: x["born"]),
     }

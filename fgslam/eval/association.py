@@ -16,7 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgslam.association import Association
-from fgslam.types import PathLabels, PlaneTable
+from fgslam.estimate import Estimate
+from fgslam.eval.ospa import gospa, ospa
+from fgslam.types import ChannelData, GroundTruth, PathLabels, PlaneTable
 
 
 @dataclass
@@ -137,7 +139,12 @@ def score_association(
 
 
 def wall_detection(
-    result, truth, face_map: dict[int, int], coplanar: bool = True, min_snapshots: int = 3
+    estimate: Estimate,
+    data: ChannelData,
+    truth: GroundTruth,
+    face_map: dict[int, int],
+    coplanar: bool = True,
+    min_snapshots: int = 3,
 ) -> dict:
     """Walls found: precision and recall of the estimated planes against the true faces.
 
@@ -154,7 +161,7 @@ def wall_detection(
     with the same planes."""
     labels = _canonical(truth.labels, truth.planes if coplanar else None)
     first = labels.order == 1
-    snapshot = result.builder.data.paths.snapshot
+    snapshot = data.paths.snapshot
     seen = set(np.unique(labels.faces[first, 0]).tolist())
     in_view = {
         f
@@ -165,12 +172,12 @@ def wall_detection(
     real = seen | set(np.unique(second).tolist()) - {-1}
     claimed: set[int] = set()
     hits = 0
-    for fid in result.builder.plane_keys:
+    for fid in estimate.plane_ids.tolist():
         f = face_map.get(fid, -1)
         if f in real and f not in claimed:
             claimed.add(f)
             hits += 1
-    n_est = len(result.builder.plane_keys)
+    n_est = len(estimate.plane_ids)
     return {
         "walls_estimated": n_est,
         "walls_seen_first_order": len(seen),
@@ -182,15 +189,14 @@ def wall_detection(
     }
 
 
-def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
+def map_ospa(
+    estimate: Estimate, data: ChannelData, truth: GroundTruth, cutoff_m: float = 1.0
+) -> dict:
     """OSPA and GOSPA (cut-off ``cutoff_m``, order 1) of the final virtual anchors against the
     true images that some path came from, and of the planes — each as its foot point ``d·n``,
     the point of the plane nearest the origin — against the true faces that reflected a
     first-order path. Face ids are not used: these compare the maps as sets."""
-    from fgslam.eval.ospa import gospa, ospa
-    from fgslam.graph.values import get_plane, get_pose, plane_normal_offset, pose_position
-
-    labels, dim, values = truth.labels, result.dimension, result.values
+    labels, dim = truth.labels, estimate.dimension
     out: dict = {}
     if labels is None:
         vat = truth.virtual_anchors
@@ -202,7 +208,7 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
         seen = labels.order >= 1
         # One true image per (anchor, faces) that some path came from.
         first: dict = {}
-        anchors = result.builder.data.paths.anchor[seen]
+        anchors = data.paths.anchor[seen]
         for a, faces, o, v in zip(
             anchors,
             labels.faces[seen],
@@ -212,13 +218,7 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
         ):
             first.setdefault((int(a), tuple(int(f) for f in faces[:o])), v)
         true_va = np.array(list(first.values())).reshape(-1, dim)
-    est_va = np.array(
-        [
-            pose_position(get_pose(values, s.key, dim))
-            for s in result.builder.landmarks.values()
-            if values.exists(s.key)
-        ]
-    ).reshape(-1, dim)
+    est_va = np.array(list(estimate.landmarks.values())).reshape(-1, dim)
     g = gospa(est_va, true_va, cutoff_m)
     out["virtual_anchor_ospa_m"] = ospa(est_va, true_va, cutoff_m)
     out["virtual_anchor_gospa_m"] = g.distance_m
@@ -231,11 +231,12 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
             for i in range(len(truth.planes))
             if int(truth.planes.id[i]) in faces_seen
         ]
-        ep = []
-        for key in result.builder.plane_keys.values():
-            if values.exists(key):
-                n, d = plane_normal_offset(get_plane(values, key, dim))
-                ep.append(d * n)
+        assert estimate.plane_normals is not None
+        ep = [
+            float(d) * n
+            for n, d in zip(estimate.plane_normals, estimate.plane_offsets_m, strict=True)
+            if np.all(np.isfinite(n))
+        ]
         tp_a = np.array(tp).reshape(-1, dim)
         ep_a = np.array(ep).reshape(-1, dim)
         out["plane_ospa_m"] = ospa(ep_a, tp_a, cutoff_m)
@@ -243,14 +244,12 @@ def map_ospa(result, truth, cutoff_m: float = 1.0) -> dict:
     return out
 
 
-def landmarks_over_time(result) -> np.ndarray:
+def landmarks_over_time(estimate: Estimate) -> np.ndarray:
     """Virtual anchors in the map after each snapshot ``[K]`` (the map growing as walls come
     into view, and shrinking where the front end retired one)."""
-    b = result.builder
-    n = b.data.num_snapshots
-    born = [s.first_snapshot for s in b.landmarks.values()]
-    born += [r.first_snapshot for r in b.retired]
-    gone = [max(r.snapshot, 0) for r in b.retired]
-    change = np.bincount(np.array([s for s in born if s >= 0], dtype=np.int64), minlength=n)[:n]
-    change = change - np.bincount(np.array(gone, dtype=np.int64), minlength=n)[:n]
+    n = estimate.num_snapshots
+    born = estimate.landmark_first_snapshots
+    gone = np.maximum(estimate.retired_snapshots, 0)
+    change = np.bincount(born[born >= 0], minlength=n)[:n]
+    change = change - np.bincount(gone, minlength=n)[:n]
     return np.cumsum(change)

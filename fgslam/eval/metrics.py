@@ -13,10 +13,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
-from fgslam.bounds import Bound, position_block
-from fgslam.graph import keys as K
-from fgslam.graph.backend import SolveResult
-from fgslam.graph.values import get_plane, plane_normal_offset, pose_position
+from fgslam.bounds import Bound
+from fgslam.estimate import Estimate
 from fgslam.types import GroundTruth
 
 
@@ -92,7 +90,7 @@ class Metrics:
 
 
 def evaluate(
-    result: SolveResult,
+    estimate: Estimate,
     truth: GroundTruth,
     bound: Bound | None = None,
     face_map: dict[int, int] | None = None,
@@ -102,59 +100,63 @@ def evaluate(
     ``face_map`` (estimated face id → true face id, from :func:`fgslam.eval.association
     .face_mapping`) is for a map the front end built with its own face ids: planes are then
     compared with the true face they map to, and only the pose part of the bound is used (the
-    bound's graph, built from the true association, has other landmark keys)."""
-    dim = result.dimension
+    bound's graph, built from the true association, has other landmarks)."""
+    dim = estimate.dimension
     true_pos = truth.trajectory.positions_m
-    est = result.positions_m()
-    errors = est - true_pos
+    errors = estimate.positions_m - true_pos
     norms = np.linalg.norm(errors, axis=1)
     m = Metrics(
         ate_rmse_m=rmse(errors),
-        online_rmse_m=rmse(result.online_positions_m - true_pos),
+        online_rmse_m=rmse(estimate.online_positions_m - true_pos),
         position_errors_m=norms,
     )
     n = len(true_pos)
     if bound is not None:
-        traces = np.array([np.trace(bound.position_covariance(k)) for k in range(n)])
+        traces = np.array([np.trace(bound.position_cov_m2[k]) for k in range(n)])
         m.crlb_rmse_m = float(np.sqrt(np.mean(traces)))
         m.crlb_position_std_m = np.sqrt(traces)
         m.rmse_over_crlb = m.ate_rmse_m / m.crlb_rmse_m if m.crlb_rmse_m > 0 else None
-    nees = []
-    for k in range(n):
-        cov = result.covariance(K.X(k))
-        if cov is None:
-            break
-        c = position_block(cov, result.values, K.X(k), dim)
-        nees.append(float(errors[k] @ np.linalg.solve(c, errors[k])))
-    if len(nees) == n and n > 0:
+    cov = estimate.position_cov_m2
+    if n > 0 and np.all(np.isfinite(cov)):
+        nees = [float(errors[k] @ np.linalg.solve(cov[k], errors[k])) for k in range(n)]
         m.nees_mean = float(np.mean(nees))
         lo, hi = chi2.ppf([0.025, 0.975], dim * n) / n
         m.nees_interval = (float(lo), float(hi))
     if truth.planes is not None:
-        for fid, key in sorted(result.builder.plane_keys.items()):
-            true_fid = fid if face_map is None else face_map.get(fid, -1)
-            rows = np.nonzero(truth.planes.id == true_fid)[0]
-            if rows.size == 0 or not result.values.exists(key):
-                continue
-            value = get_plane(result.values, key, dim)
-            n_est, d_est = plane_normal_offset(value)
-            n_true, d_true = truth.planes.normal[rows[0]], float(truth.planes.offset_m[rows[0]])
-            if n_est @ n_true < 0:
-                n_true, d_true = -n_true, -d_true
-            angle = float(np.degrees(np.arccos(np.clip(n_est @ n_true, -1.0, 1.0))))
-            pe = PlaneError(fid, angle, d_est - d_true)
-            if bound is not None and face_map is None and bound.truth.exists(key):
-                pe.offset_bound_m = float(np.sqrt(bound.covariance(key)[-1, -1]))
-            m.planes.append(pe)
+        m.planes = _plane_errors(estimate, truth, bound if face_map is None else None, face_map)
     va_err = []
-    for state in result.builder.landmarks.values():
-        if bound is None or face_map is not None or not bound.truth.exists(state.key):
-            continue
-        est_p = pose_position(
-            result.values.atPose2(state.key) if dim == 2 else result.values.atPose3(state.key)
-        )
-        tru = bound.truth.atPose2(state.key) if dim == 2 else bound.truth.atPose3(state.key)
-        va_err.append(est_p - pose_position(tru))
+    if bound is not None and face_map is None:
+        for lm, position in estimate.landmarks.items():
+            if lm in bound.virtual_anchors_m:
+                va_err.append(position - bound.virtual_anchors_m[lm])
     if va_err:
         m.virtual_anchor_rmse_m = rmse(np.stack(va_err))
     return m
+
+
+def _plane_errors(
+    estimate: Estimate,
+    truth: GroundTruth,
+    bound: Bound | None,
+    face_map: dict[int, int] | None,
+) -> list[PlaneError]:
+    """Each estimated plane against its true face (by id, or mapped by ``face_map``)."""
+    planes = truth.planes
+    assert planes is not None and estimate.plane_normals is not None
+    out = []
+    for i in np.argsort(estimate.plane_ids, kind="stable"):
+        fid = int(estimate.plane_ids[i])
+        true_fid = fid if face_map is None else face_map.get(fid, -1)
+        rows = np.nonzero(planes.id == true_fid)[0]
+        if rows.size == 0 or not np.all(np.isfinite(estimate.plane_normals[i])):
+            continue
+        n_est, d_est = estimate.plane_normals[i], float(estimate.plane_offsets_m[i])
+        n_true, d_true = planes.normal[rows[0]], float(planes.offset_m[rows[0]])
+        if n_est @ n_true < 0:
+            n_true, d_true = -n_true, -d_true
+        angle = float(np.degrees(np.arccos(np.clip(n_est @ n_true, -1.0, 1.0))))
+        pe = PlaneError(fid, angle, d_est - d_true)
+        if bound is not None and fid in bound.plane_offset_std_m:
+            pe.offset_bound_m = bound.plane_offset_std_m[fid]
+        out.append(pe)
+    return out

@@ -24,6 +24,7 @@ import numpy as np
 from fgslam.association import Association
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
+from fgslam.estimate import Estimate, Landmark
 from fgslam.factors.lie import skew
 from fgslam.factors.models import azel_tangent_frame, direction_from_azel
 from fgslam.filters.kalman import (
@@ -39,8 +40,6 @@ from fgslam.types import ChannelData, rotation_from_ypr, wrap_angle
 
 Method = Literal["ekf", "ukf", "ukf-pdf"]
 METHODS: tuple[str, ...] = ("ekf", "ukf", "ukf-pdf")
-
-Landmark = tuple[int, tuple[int, ...]]
 
 
 @dataclass(frozen=True)
@@ -123,6 +122,19 @@ class FilterResult:
         """Position NEES of every step's estimate, ``[K]`` (NaN after a divergence): about D
         on average for a consistent filter."""
         return position_nees(self.positions_m - true_positions_m, self.position_cov)
+
+    def estimate(self) -> Estimate:
+        """The filtered trajectory and map as the plain record evaluation reads (a filter's
+        estimate at each step is its final one)."""
+        return Estimate(
+            solver=self.name,
+            positions_m=self.positions_m,
+            online_positions_m=self.positions_m,
+            position_cov_m2=self.position_cov,
+            landmarks=self.landmarks,
+            step_times_s=self.step_times_s,
+            used_paths=self.used_paths,
+        )
 
 
 class SlamFilter:

@@ -15,8 +15,10 @@ import gtsam
 import numpy as np
 
 from fgslam.errors import FgslamError
+from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.estimate import estimate_of
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
@@ -84,6 +86,10 @@ class SolveResult:
             return self._covariance(key)
         except RuntimeError:
             return None
+
+    def estimate(self) -> Estimate:
+        """The trajectory and map as plain arrays: what evaluation reads (marginals included)."""
+        return estimate_of(self)
 
 
 class Isam2Backend:

@@ -12,6 +12,9 @@ import gtsam
 import numpy as np
 
 from fgslam.factors import mirror, models
+
+# The builder and the front end place new planes with it; it is plain geometry.
+from fgslam.geometry.planes import bisector_plane as bisector_plane
 from fgslam.types import rotation_from_ypr
 
 Pose = gtsam.Pose2 | gtsam.Pose3
@@ -65,16 +68,6 @@ def plane_normal_offset(value: PlaneValue) -> tuple[np.ndarray, float]:
     if isinstance(value, gtsam.OrientedPlane3):
         return mirror.plane_normal_offset(value)
     return mirror.line_normal(value[0]), float(value[1])
-
-
-def bisector_plane(anchor_m: np.ndarray, virtual_anchor_m: np.ndarray) -> tuple[np.ndarray, float]:
-    """The plane of which ``virtual_anchor_m`` is the mirror of ``anchor_m`` (thesis eq. 3.41).
-
-    The perpendicular bisector of the anchor–virtual anchor segment, its normal towards the anchor.
-    """
-    diff = np.asarray(anchor_m, float) - np.asarray(virtual_anchor_m, float)
-    n = diff / np.linalg.norm(diff)
-    return n, float(n @ (np.asarray(anchor_m) + np.asarray(virtual_anchor_m)) / 2.0)
 
 
 def get_pose(values: gtsam.Values, key: int, dimension: int) -> Pose:

@@ -131,9 +131,9 @@ ERROR_GRID_M = np.linspace(0.0, 2.0, 201)
 
 
 def _plt():
-    from fgslam.viz.plots import _pyplot
+    from fgslam.viz.plots import pyplot
 
-    return _pyplot()
+    return pyplot()
 
 
 def _scene(ctx: Context) -> tuple[KnownRoom, Paths]:

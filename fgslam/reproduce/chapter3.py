@@ -14,7 +14,7 @@ import numpy as np
 from fgslam.classic import mosaic
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.reproduce import DEVIATIONS, Context, Row, figure, write_csv
-from fgslam.viz.plots import _pyplot
+from fgslam.viz.plots import pyplot
 
 DEVIATIONS += mosaic.DEVIATIONS
 
@@ -115,7 +115,7 @@ def fig_3_6(ctx: Context) -> list[Row]:
 
     sweep = ctx.cached("fig-3.6", compute)
     names = list(next(iter(sweep.values())))
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, axc) = plt.subplots(1, 2, figsize=(11, 4.2))
     rows_csv = []
     x = np.array(HYBRID_AOA_DEG)
@@ -304,7 +304,7 @@ def fig_3_7(ctx: Context) -> list[Row]:
         return sweep, byk
 
     sweep, byk = ctx.cached("fig-3.7", compute)
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, axk) = plt.subplots(1, 2, figsize=(11, 4.2))
     rows_csv = []
     x = np.array(TDOA_NS)
@@ -649,7 +649,7 @@ def fig_3_8(ctx: Context) -> list[Row]:
     dropped_by_sigma = max(n for c in by_sigma.values() for v in c.values() for _, n in v)
     by_sigma = {M: {k: [m for m, _ in v] for k, v in c.items()} for M, c in by_sigma.items()}
     keys = ["AoA LoS proper", "AoA LoS thesis (3.52)", "AoA NLoS proper", "AoA NLoS thesis (3.51)"]
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     x = np.array(ANCHOR_COUNTS)
     _curves_plot(ax, x, curves, keys)
@@ -781,7 +781,7 @@ def fig_3_9(ctx: Context) -> list[Row]:
 
     mc = ctx.cached(f"fig-3.9-mc-{R}", monte_carlo)
     keys = ["TDoA proper", "TDoA thesis (3.56)", "RSS proper", "RSS thesis (3.60)"]
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.4))
     x = np.array(ANCHOR_COUNTS)
     _curves_plot(ax, x, curves, keys)
@@ -938,7 +938,7 @@ def fig_3_10(ctx: Context) -> list[Row]:
 
     by_sigma, by_m = ctx.cached(f"fig-3.10-{R}", compute)
     names = [n for n in next(iter(by_sigma.values())) if n != BOUND_DROPPED]
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for name in names:
         style = "--" if "bound" in name else "o-" if "ML" in name else "x:"
@@ -1203,7 +1203,7 @@ def fig_3_11(ctx: Context) -> list[Row]:
         return out
 
     maps = ctx.cached(f"fig-3.11-{R}", compute)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(13, 8.4))
     rng = np.random.default_rng(0)
     rows = []
@@ -1337,7 +1337,7 @@ def fig_3_12(ctx: Context) -> list[Row]:
         return out
 
     maps = ctx.cached(f"fig-3.12-{R}", compute)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
     rng = np.random.default_rng(0)
     rows = []

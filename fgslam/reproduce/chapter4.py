@@ -322,9 +322,9 @@ def _value(res: dict, s_deg: float, cat: str, q: str, col: int = 3) -> float:
 
 
 def _plot(ctx: Context, number: str, name: str, res: dict, title: str) -> None:
-    from fgslam.viz.plots import _pyplot
+    from fgslam.viz.plots import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(17, 4.2))
     for ax, q in zip(axes, QUANTITIES, strict=True):
         for cat in CATEGORIES:

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from fgslam.association import given_association
-from fgslam.compare import MethodRun, compare, por_inside
+from fgslam.compare import compare, por_inside
+from fgslam.estimate import MethodRun
 from fgslam.filters.measure import RANGE
 from fgslam.filters.por import track_pors
 from fgslam.filters.rays import world_rays
@@ -20,6 +21,7 @@ from fgslam.reproduce import DEVIATIONS, Context, Row, figure, write_csv
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 from fgslam.viz import compare_plots
+from fgslam.viz.plots import finish_plot, pyplot
 
 DEVIATIONS += [
     (
@@ -175,7 +177,7 @@ def _sweep_figure(ctx: Context, number: str, which: str, iterations: int) -> lis
 
 @figure("5.8", "RMSE of the points of reflection versus σ_t and σ_θ, with and without EKF")
 def fig_5_8(ctx: Context) -> list[Row]:
-    plt = compare_plots._pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     rows_csv = []
     summary = []
@@ -322,7 +324,7 @@ def fig_5_16(ctx: Context) -> list[Row]:
     from fgslam.compare import points_of_reflection
 
     runs, _, (data, truth, assoc) = _law_runs(ctx, "mixture")
-    plt = compare_plots._pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
     rows_csv = []
     for r in runs:
@@ -335,7 +337,7 @@ def fig_5_16(ctx: Context) -> list[Row]:
     ax.plot(true[:, 0], true[:, 1], "k.", ms=1, label="true PoR")
     ax.set_aspect("equal")
     ax.legend()
-    compare_plots._finish(plt, fig, ax, "x [m]", "y [m]", ctx.out / "fig_5_16.png")
+    finish_plot(plt, fig, ax, "x [m]", "y [m]", ctx.out / "fig_5_16.png")
     write_csv(ctx.out / "fig_5_16.csv", ["method", "path_row", "x_m", "y_m"], rows_csv)
     table, wins, losses = [], [], []
     for law in NOISE_LAWS:
@@ -483,12 +485,12 @@ def _cloud_csv(path, clouds: dict[str, dict[str, np.ndarray]]) -> None:
 
 def _error_figure(ctx: Context, number: str, aoa_deg: float, toa_ns: float, what: str) -> list[Row]:
     c = _por_cloud(ctx, aoa_deg, toa_ns)
-    plt = compare_plots._pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
     _cloud_panel(ax, c, f"fig. {number}: PoRs with {what}")
     ax.legend(fontsize=7, loc="center")
     name = f"fig_{number.replace('.', '_')}"
-    compare_plots._finish(plt, fig, ax, "x [m]", "y [m]", ctx.out / f"{name}.png")
+    finish_plot(plt, fig, ax, "x [m]", "y [m]", ctx.out / f"{name}.png")
     _cloud_csv(ctx.out / f"{name}.csv", {what: c})
     m = _cloud_numbers(c)
     eqs = "5.10–5.12" if aoa_deg else "5.13–5.15"
@@ -570,7 +572,7 @@ def _cloud_figure(ctx: Context, number: str, which: str) -> list[Row]:
     )
     clean, noisy = _por_cloud(ctx, 0.0, 0.0), _por_cloud(ctx, aoa, toa)
     name = f"fig_{number.replace('.', '_')}"
-    plt = compare_plots._pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(5, 9.5))
     _cloud_panel(
         axes[0],
@@ -655,7 +657,7 @@ def fig_5_7(ctx: Context) -> list[Row]:
         rays.rho_m, np.deg2rad(1.0), 0.5e-9 * 299_792_458.0, 2.0 * step,
     )  # fmt: skip
     after = {**c, "est": track.por_m, "predicted": track.por_m}
-    plt = compare_plots._pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 5))
     _cloud_panel(axes[0], c, "before the EKF (eqs. 5.1, 5.4, 3.44)", predicted=False)
     _cloud_panel(axes[1], after, "after the EKF (eqs. 5.16–5.22)", predicted=False)

@@ -11,10 +11,10 @@ import numpy as np
 
 from fgslam.filters.measure import CHANNEL_NAMES, RANGE
 from fgslam.filters.mec import parzen_density
-from fgslam.viz.plots import _finish, _pyplot
+from fgslam.viz.plots import finish_plot, pyplot
 
 if TYPE_CHECKING:
-    from fgslam.compare import MethodRun
+    from fgslam.estimate import MethodRun
     from fgslam.types import GroundTruth
 
 CHANNEL_UNITS = ("rad", "m", "rad")
@@ -22,7 +22,7 @@ CHANNEL_UNITS = ("rad", "m", "rad")
 
 def plot_error_over_time(runs: Sequence[MethodRun], truth: GroundTruth, path: Path) -> Path:
     """Online position error of each method per snapshot."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     for run in runs:
         if run.error:
@@ -31,7 +31,7 @@ def plot_error_over_time(runs: Sequence[MethodRun], truth: GroundTruth, path: Pa
         ax.plot(err, lw=0.9, label=run.name)
     ax.set_yscale("log")
     ax.legend()
-    return _finish(plt, fig, ax, "snapshot", "online position error [m]", path)
+    return finish_plot(plt, fig, ax, "snapshot", "online position error [m]", path)
 
 
 def plot_innovations(
@@ -39,7 +39,7 @@ def plot_innovations(
 ) -> Path:
     """Fig. 5.14's style: one channel's innovations over time, per filter (``column`` 2: the
     filter's innovation y; 3: the innovation its gain was applied to, y + v_pdf)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     for run in runs:
         inn = run.innovations
@@ -49,7 +49,7 @@ def plot_innovations(
         ax.plot(inn[sel, 0], inn[sel, column], ".", ms=1.5, label=run.name)
     ax.legend(markerscale=6)
     unit = CHANNEL_UNITS[channel]
-    return _finish(
+    return finish_plot(
         plt, fig, ax, "snapshot k", f"{CHANNEL_NAMES[channel]} innovation [{unit}]", path
     )
 
@@ -62,7 +62,7 @@ def plot_innovation_pdfs(
     column: int = 2,
 ) -> Path:
     """Fig. 5.15's style: Parzen estimate (eq. 5.23) of one channel's innovation PDF per filter."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     samples = [
         (r.name, r.innovations[r.innovations[:, 1] == channel, column])
@@ -78,7 +78,9 @@ def plot_innovation_pdfs(
             ax.plot(x, parzen_density(x, s, max(bw, 1e-12)), label=name)
         ax.legend()
     unit = CHANNEL_UNITS[channel]
-    return _finish(plt, fig, ax, f"{CHANNEL_NAMES[channel]} innovation [{unit}]", "density", path)
+    return finish_plot(
+        plt, fig, ax, f"{CHANNEL_NAMES[channel]} innovation [{unit}]", "density", path
+    )
 
 
 def plot_sweep(
@@ -90,7 +92,7 @@ def plot_sweep(
     title: str = "",
 ) -> Path:
     """Figs. 5.8–5.13's style: one value per σ and method (NaN: the method diverged there)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, y in curves.items():
         ax.plot(x, y, "o-", label=name)
@@ -98,4 +100,4 @@ def plot_sweep(
     if title:
         ax.set_title(title)
     ax.legend()
-    return _finish(plt, fig, ax, xlabel, ylabel, path)
+    return finish_plot(plt, fig, ax, xlabel, ylabel, path)

@@ -34,7 +34,8 @@ N_SIGMA = 2.0
 _DPI = 120
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the non-interactive Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -66,7 +67,7 @@ def plot_map(result: SolveResult, truth: GroundTruth | None, path: Path) -> Path
     """The map figure (see the module docstring)."""
     from fgslam.extents import map_geometry, plane_extents
 
-    plt = _pyplot()
+    plt = pyplot()
     dim = result.dimension
     views = [(0, 1)] if dim == 2 else [(0, 1), (0, 2)]
     fig, axes = plt.subplots(1, len(views), figsize=(7 * len(views), 6.5), squeeze=False)
@@ -164,7 +165,7 @@ def plot_errors(
     result: SolveResult, truth: GroundTruth, metrics: dict[str, Any] | None, out_dir: Path
 ) -> dict[str, Path]:
     """Error over time and error CDF figures."""
-    plt = _pyplot()
+    plt = pyplot()
     tp = truth.trajectory.positions_m
     smoothed = np.linalg.norm(result.positions_m() - tp, axis=1)
     online = np.linalg.norm(result.online_positions_m - tp, axis=1)
@@ -179,7 +180,7 @@ def plot_errors(
     if bound is not None:
         ax.plot(steps, bound, "--", color="k", lw=0.8, label="√CRLB")
     ax.set_yscale("log")
-    files["error_over_time.png"] = _finish(
+    files["error_over_time.png"] = finish_plot(
         plt, fig, ax, "snapshot", "position error [m]", out_dir / "error_over_time.png"
     )
 
@@ -192,13 +193,13 @@ def plot_errors(
         e = np.sort(bound[np.isfinite(bound)])
         ax.step(e, np.arange(1, e.size + 1) / e.size, "--", where="post", color="k", label="√CRLB")
     ax.set_xscale("log")
-    files["error_cdf.png"] = _finish(
+    files["error_cdf.png"] = finish_plot(
         plt, fig, ax, "position error [m]", "fraction of snapshots", out_dir / "error_cdf.png"
     )
     return files
 
 
-def _finish(plt, fig, ax, xlabel: str, ylabel: str, path: Path) -> Path:
+def finish_plot(plt, fig, ax, xlabel: str, ylabel: str, path: Path) -> Path:
     """Labels, grid and legend of an error figure; saved to ``path`` and closed."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)

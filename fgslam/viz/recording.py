@@ -720,7 +720,7 @@ def _plane_outline(points_m: np.ndarray, normal: np.ndarray, offset_m: float, di
         s = points_m @ t
         foot = offset_m * np.asarray(normal)
         return _xyz(np.stack([foot + s.min() * t, foot + s.max() * t]))
-    from fgslam.extents import _outline_2d
+    from fgslam.extents import outline_2d
 
     n = np.asarray(normal, float)
     helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -728,7 +728,7 @@ def _plane_outline(points_m: np.ndarray, normal: np.ndarray, offset_m: float, di
     e1 /= np.linalg.norm(e1)
     B = np.column_stack([e1, np.cross(n, e1)])
     origin = offset_m * n
-    ring = _outline_2d((points_m - origin) @ B)
+    ring = outline_2d((points_m - origin) @ B)
     outline = origin + ring @ B.T
     return np.vstack([outline, outline[:1]]) if len(outline) > 2 else outline
 
