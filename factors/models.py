@@ -222,7 +222,7 @@ def aoa_2d(poses: np.ndarray, points: np.ndarray, jacobians: bool = True) -> tup
     return az, H_pose, H_point
 
 
-def _azel_of_body(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def azel_of_body(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(az, el) [..., 2]`` and ``∂(az, el)/∂b [..., 2, 3]`` of body-frame vectors ``b``."""
     bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
     rho2 = bx**2 + by**2
@@ -256,7 +256,7 @@ def aoa_3d(poses: Pose3Batch, points: np.ndarray, jacobians: bool = True) -> tup
             None,
             None,
         )
-    azel, G = _azel_of_body(b)
+    azel, G = azel_of_body(b)
     H_pose = np.concatenate([G @ skew(b), -G], axis=-1)
     H_point = G @ Rt
     return azel, H_pose, H_point

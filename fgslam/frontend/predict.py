@@ -128,7 +128,7 @@ def _predict_3d(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """3D :func:`predict`: ``b = Rᵀd`` the candidate in the receiver's body frame
     (``d = p − t``), ``b' = R_cᵀ(−d)`` the receiver in each candidate's frame, both through
-    :func:`fgslam.factors.models._azel_of_body` at once (``G = ∂(az, el)/∂b``). AoA: ``∂/∂rx =
+    :func:`fgslam.factors.models.azel_of_body` at once (``G = ∂(az, el)/∂b``). AoA: ``∂/∂rx =
     [G·[b]×, −G]`` (the rows of ``G·[b]×`` are ``g × b``), ``∂/∂p = G Rᵀ``; range: ``∂/∂rx =
     [0, −uᵀR]``, ``∂/∂p = uᵀ``; AoD: the elevation row negated for odd orders
     (:func:`fgslam.factors.models.aod_3d`). A point Jacobian ``J`` becomes one of the tangent of
@@ -137,7 +137,7 @@ def _predict_3d(
     R, Rc = rx_rotation, cand.rotation
     d = cand.position_m - rx_position_m[None]
     b = np.concatenate([d @ R, -(d[:, None, :] @ Rc)[:, 0, :]])  # [2C, 3]
-    azel, G = models._azel_of_body(b)  # [2C, 2], [2C, 2, 3]
+    azel, G = models.azel_of_body(b)  # [2C, 2], [2C, 2, 3]
     # G·[b]× [2C, 2, 3]: per row g × b (written out: np.cross's checks cost more here).
     g0, g1, g2 = G[..., 0], G[..., 1], G[..., 2]
     b0, b1, b2 = b[:, None, 0], b[:, None, 1], b[:, None, 2]

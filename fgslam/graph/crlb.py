@@ -94,8 +94,8 @@ def truth_values(builder: GraphBuilder, like: gtsam.Values, truth: GroundTruth) 
         if c == "X":
             ypr = np.nan_to_num(traj.ypr_rad[i])
             out.insert(key, make_pose(traj.positions_m[i], ypr, dim))
-        elif c == "A":
-            out.insert(key, builder._anchor_pose[i])
+        elif c == "A":  # the anchors as given: the graph's initial values
+            out.insert(key, value_of(like, key, dim))
         elif c == "B":
             offset = 0.0 if traj.clock_offset_s is None else traj.clock_offset_s[i]
             out.insert(key, float(offset * SPEED_OF_LIGHT_M_S))
@@ -103,7 +103,7 @@ def truth_values(builder: GraphBuilder, like: gtsam.Values, truth: GroundTruth) 
             out.insert(key, like.atPoint3(key))
     for lm, state in builder.landmarks.items():
         anchor_id, faces = lm
-        anchor = builder._anchor_pose[anchor_id]
+        anchor = value_of(like, K.A(anchor_id), dim)
         if not like.exists(state.key):
             continue
         if len(faces) == 1:

@@ -145,7 +145,7 @@ class AnchorLayoutCfg(Strict):
     height_m: float | None = None  # 3D
 
 
-class _TrajBase(Strict):
+class TrajBase(Strict):
     #: Receiver heading: along the direction of motion, fixed, or random per snapshot.
     orientation: Literal["along", "fixed", "random"] = "along"
     yaw_rad: float = 0.0
@@ -153,7 +153,7 @@ class _TrajBase(Strict):
     roll_rad: float = 0.0
 
 
-class WaypointsTraj(_TrajBase):
+class WaypointsTraj(TrajBase):
     kind: Literal["waypoints"]
     waypoints_m: list[Vec]
     speed_m_s: PositiveFloat
@@ -161,7 +161,7 @@ class WaypointsTraj(_TrajBase):
     loop: bool = False
 
 
-class CircleTraj(_TrajBase):
+class CircleTraj(TrajBase):
     kind: Literal["circle"]
     center_m: Vec
     radius_m: PositiveFloat
@@ -170,7 +170,7 @@ class CircleTraj(_TrajBase):
     laps: PositiveFloat = 1.0
 
 
-class LawnmowerTraj(_TrajBase):
+class LawnmowerTraj(TrajBase):
     kind: Literal["lawnmower"]
     min_m: Vec
     max_m: Vec
@@ -180,7 +180,7 @@ class LawnmowerTraj(_TrajBase):
     z_m: float | None = None
 
 
-class RandomWalkTraj(_TrajBase):
+class RandomWalkTraj(TrajBase):
     kind: Literal["random_walk"]
     start_m: Vec
     steps: Annotated[int, Field(ge=1, le=10_000_000)]
@@ -189,13 +189,13 @@ class RandomWalkTraj(_TrajBase):
     margin_m: NonNegativeFloat = 0.2
 
 
-class PointsTraj(_TrajBase):
+class PointsTraj(TrajBase):
     kind: Literal["points"]
     points_m: list[Vec]
     rate_hz: PositiveFloat = 1.0
 
 
-class UniformTraj(_TrajBase):
+class UniformTraj(TrajBase):
     """Independent receiver positions drawn uniformly in the free space (Monte-Carlo snapshots)."""
 
     kind: Literal["uniform"]

@@ -34,7 +34,7 @@ def _polyline(points: np.ndarray, speed: float, rate: float) -> np.ndarray:
     return np.column_stack([np.interp(s, cum, points[:, d]) for d in range(points.shape[1])])
 
 
-def _headings(positions: np.ndarray, cfg: S._TrajBase, rng: np.random.Generator) -> np.ndarray:
+def _headings(positions: np.ndarray, cfg: S.TrajBase, rng: np.random.Generator) -> np.ndarray:
     k = positions.shape[0]
     ypr = np.zeros((k, 3))
     ypr[:, 1], ypr[:, 2] = cfg.pitch_rad, cfg.roll_rad
