@@ -36,14 +36,15 @@ class Estimate:
     plane_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: Unit normals ``[M, D]`` and offsets ``[M]`` (n·x = d) of those planes; NaN where the
     #: solver holds no value for one.
-    plane_normals: np.ndarray | None = None
+    plane_normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     plane_offsets_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     #: Final receiver orientations (yaw, pitch, roll), ``[K, 3]`` (None: not estimated).
     ypr_rad: np.ndarray | None = None
     #: The path-to-landmark labels the estimate was built on (row-aligned with the paths).
     association: Association | None = None
     #: First snapshot of every landmark the map held, retired ones included (-1: unknown), and
-    #: the snapshot at which each retired one left (-1: before the first).
+    #: the snapshot at which each retired one left (-1: before the first); empty where the
+    #: method keeps no such history (the filters).
     landmark_first_snapshots: np.ndarray = field(
         default_factory=lambda: np.zeros(0, dtype=np.int64)
     )

@@ -231,7 +231,6 @@ def map_ospa(
             for i in range(len(truth.planes))
             if int(truth.planes.id[i]) in faces_seen
         ]
-        assert estimate.plane_normals is not None
         ep = [
             float(d) * n
             for n, d in zip(estimate.plane_normals, estimate.plane_offsets_m, strict=True)

@@ -142,7 +142,7 @@ def _plane_errors(
 ) -> list[PlaneError]:
     """Each estimated plane against its true face (by id, or mapped by ``face_map``)."""
     planes = truth.planes
-    assert planes is not None and estimate.plane_normals is not None
+    assert planes is not None
     out = []
     for i in np.argsort(estimate.plane_ids, kind="stable"):
         fid = int(estimate.plane_ids[i])
