@@ -18,7 +18,7 @@ from fgslam.errors import FgslamError
 from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.estimate import map_fields, position_covariances
+from fgslam.graph.estimate import estimate_of
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
@@ -90,21 +90,7 @@ class SolveResult:
 
     def estimate(self) -> Estimate:
         """The trajectory and map as plain arrays: what evaluation reads (marginals included)."""
-        n, dim = self.builder.data.num_snapshots, self.dimension
-        return Estimate(
-            solver=self.solver,
-            positions_m=self.positions_m(),
-            online_positions_m=self.online_positions_m,
-            position_cov_m2=position_covariances(self.values, self.covariance, n, dim),
-            ypr_rad=self.ypr_rad(),
-            step_times_s=self.step_times_s,
-            total_time_s=self.total_time_s,
-            iterations=self.iterations,
-            used_paths=self.used_paths,
-            skipped_paths=self.skipped_paths,
-            warnings=tuple(self.warnings),
-            **map_fields(self.builder, self.values),
-        )
+        return estimate_of(self)
 
 
 class Isam2Backend:

@@ -8,11 +8,12 @@ positions, planes as (n, d) and position covariances in the world frame.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import gtsam
 import numpy as np
 
+from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.values import (
@@ -70,3 +71,46 @@ def map_fields(builder: GraphBuilder, values: gtsam.Values) -> dict[str, Any]:
         "landmark_first_snapshots": np.array(firsts, dtype=np.int64),
         "retired_snapshots": np.array([r.snapshot for r in builder.retired], dtype=np.int64),
     }
+
+
+class Solved(Protocol):
+    """What :func:`estimate_of` reads of a solve (``SolveResult``, without importing it)."""
+
+    solver: str
+    values: gtsam.Values
+    builder: GraphBuilder
+    online_positions_m: np.ndarray
+    step_times_s: np.ndarray
+    total_time_s: float
+    iterations: int
+    used_paths: int
+    skipped_paths: int
+    warnings: list[str]
+
+    @property
+    def dimension(self) -> int: ...
+
+    def positions_m(self) -> np.ndarray: ...
+
+    def ypr_rad(self) -> np.ndarray: ...
+
+    def covariance(self, key: int) -> np.ndarray | None: ...
+
+
+def estimate_of(result: Solved) -> Estimate:
+    """The plain record of a solve: what ``SolveResult.estimate()`` returns."""
+    n, dim = result.builder.data.num_snapshots, result.dimension
+    return Estimate(
+        solver=result.solver,
+        positions_m=result.positions_m(),
+        online_positions_m=result.online_positions_m,
+        position_cov_m2=position_covariances(result.values, result.covariance, n, dim),
+        ypr_rad=result.ypr_rad(),
+        step_times_s=result.step_times_s,
+        total_time_s=result.total_time_s,
+        iterations=result.iterations,
+        used_paths=result.used_paths,
+        skipped_paths=result.skipped_paths,
+        warnings=tuple(result.warnings),
+        **map_fields(result.builder, result.values),
+    )
