@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
+from fgslam.association import Association
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
 from fgslam.frontend.given import GivenAssociation
 from fgslam.frontend.prediction import Prediction
@@ -26,7 +27,6 @@ from fgslam.frontend.range_only import (
     RangeOnlyOptions,
     range_only_warnings,
 )
-from fgslam.graph.association import Association
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.labels import SnapshotLabels

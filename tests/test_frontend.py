@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.eval.association import score_association
 from fgslam.frontend import FrontEndOptions
 from fgslam.frontend.assign import INFEASIBLE, assign, pair_costs
 from fgslam.frontend.tentative import TentativeSet
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Pipeline
 from fgslam.scenario import load_scenario
@@ -283,6 +283,6 @@ def test_a_wall_that_appears_late_is_found() -> None:
     res = p.run(marginals=False)
     score = score_association(p.association, truth.labels, truth.planes)
     assert late in score.face_map.values()
-    counts = landmarks_over_time(res)
+    counts = landmarks_over_time(res.estimate())
     assert counts[-1] == len(res.builder.landmarks) and np.all(np.diff(counts) >= 0)
     assert counts[data.num_snapshots // 3] < counts[-1], "the map grows as walls come into view"

@@ -104,7 +104,7 @@ def test_bp_slam_targets_hold_on_every_sequence(seq: str):
     true_pos = truth.trajectory.positions_m
     online = np.sqrt(np.mean(np.sum((result.online_positions_m - true_pos)[1:] ** 2, axis=1)))
     assert online < 0.044
-    ospa = map_ospa(result, truth)
+    ospa = map_ospa(result.estimate(), data, truth)
     assert len(result.builder.landmarks) == 9 and ospa["virtual_anchor_ospa_m"] < 0.1
 
 
@@ -116,7 +116,7 @@ def test_a_window_shorter_than_a_virtual_anchors_birth_keeps_its_rows(associatio
     those poses were estimated. Without them the given association never made a virtual anchor
     (a window never spans the spread multilateration needs) and the front end's were held by
     their newest rows only (phantoms, metres of error)."""
-    from fgslam.run import given_association
+    from fgslam.association import given_association
 
     data, truth = _first("seed1", 320)
     given = given_association(data, truth) if association == "given" else None
@@ -142,8 +142,8 @@ def _bare_front_end(sigma_range_m: float, n_rows: int) -> ro.RangeOnlyFrontEnd:
     ``_birth`` while no wall is in the graph."""
     from types import SimpleNamespace
 
+    from fgslam.association import Association
     from fgslam.frontend.frontend import FrontEndStats
-    from fgslam.graph.association import Association
     from fgslam.graph.labels import LabelsDraft
     from fgslam.graph.values import make_pose
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fgslam.association import association_from_labels
 from fgslam.graph import keys as K
-from fgslam.graph.association import association_from_labels
 from fgslam.graph.backend import BatchBackend, Isam2Backend
 from fgslam.graph.labels import LabelsDraft, MotionPrior, SnapshotLabels
 from fgslam.graph.options import GraphOptions

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgslam.graph.association import Association
+from fgslam.association import Association
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.protocol import Backend, MapView
 from fgslam.types import ChannelData, Snapshot

@@ -15,8 +15,10 @@ import gtsam
 import numpy as np
 
 from fgslam.errors import FgslamError
+from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.estimate import estimate_of
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
@@ -85,6 +87,10 @@ class SolveResult:
             return self._covariance(key)
         except RuntimeError:
             return None
+
+    def estimate(self) -> Estimate:
+        """The trajectory and map as plain arrays: what evaluation reads (marginals included)."""
+        return estimate_of(self)
 
 
 class Isam2Backend:

@@ -3,7 +3,7 @@
 A front end (``fgslam.frontend``) returns one :class:`SnapshotLabels` per snapshot; the backend's
 builder consumes it before it makes the snapshot's factors (``GraphBuilder.snapshot_factors``).
 Nothing else passes from the front end to the graph: the association rows it decided are in
-``order``/``faces`` (and written into the run's :class:`~fgslam.graph.association.Association`),
+``order``/``faces`` (and written into the run's :class:`~fgslam.association.Association`),
 the rest is the initial values and priors those labels imply.
 
 Retirements are not deferred to this value: a front end retires a landmark through the backend
