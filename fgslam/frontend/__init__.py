@@ -1,5 +1,6 @@
-"""The front end: data association and the landmark life cycle for unlabeled paths."""
+"""Front ends: turn unlabeled paths into landmark observations."""
 
-from fgslam.frontend.frontend import FrontEnd, FrontEndOptions, FrontEndStats, empty_association
+from fgslam.frontend.frontend import FrontEnd
+from fgslam.frontend.options import FrontEndOptions, FrontEndStats, empty_association
 
 __all__ = ["FrontEnd", "FrontEndOptions", "FrontEndStats", "empty_association"]

@@ -41,7 +41,7 @@ import numpy as np
 
 from fgslam.errors import FgslamError
 from fgslam.frontend.assign import INFEASIBLE, assign
-from fgslam.frontend.frontend import FrontEndStats
+from fgslam.frontend.options import FrontEndStats
 from fgslam.frontend.prediction import Prediction
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder, refine_from_ranges
