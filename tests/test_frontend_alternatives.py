@@ -1,4 +1,4 @@
-"""The scored alternatives of a snapshot (``FrontEnd._rounds``, ``FrontEnd._independent_pose``):
+"""The scored alternatives of a snapshot (``Localizer.rounds``, ``Localizer.independent_pose``):
 a strong path nearer the LoS prediction than the earliest one, a clutter path on an image no
 path has shown left out, and an unrelated receiver's hypothesis against the rounds' LoS."""
 

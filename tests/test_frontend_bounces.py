@@ -172,7 +172,7 @@ def test_a_double_bounce_test_carries_the_walls_normal_errors(dim: int) -> None:
     departure, so the χ² must carry them as parameters (through the image alone it rejected
     8-10 % at the 0.999 gate)."""
     from fgslam.frontend.bounces import departure_chi2_of
-    from fgslam.frontend.frontend import _retract_plane
+    from fgslam.frontend.knowledge import retract_plane
     from fgslam.graph.values import (
         double_reflect_anchor,
         make_plane,
@@ -195,10 +195,10 @@ def test_a_double_bounce_test_carries_the_walls_normal_errors(dim: int) -> None:
     d_true = departure_directions(x, image, np.stack([na, nb]))
     rejected = []
     for _ in range(300):
-        est = [_retract_plane(p, rng.multivariate_normal(np.zeros(m), cov_p)) for p in true]
+        est = [retract_plane(p, rng.multivariate_normal(np.zeros(m), cov_p)) for p in true]
 
         def model(delta, est=est):
-            qa, qb = _retract_plane(est[0], delta[:m]), _retract_plane(est[1], delta[m:])
+            qa, qb = retract_plane(est[0], delta[:m]), retract_plane(est[1], delta[m:])
             v = pose_position(double_reflect_anchor(anchor, qa, qb, dim))
             return v, np.stack([plane_normal_offset(qa)[0], plane_normal_offset(qb)[0]])
 

@@ -221,7 +221,7 @@ def test_floor_and_ceiling_bounces_are_not_los_like_in_3d() -> None:
     fe = p.frontend
     level = np.eye(3)  # indoor-3d's receiver is level
     rows = np.arange(len(data.paths))
-    ok = fe._los_elevation_ok(rows, level)
+    ok = fe.los.elevation_ok(rows, level)
     lab = truth.labels
     assert ok[lab.order == 0].all()
     floor_ceiling = (lab.order == 1) & np.isin(lab.faces[:, 0], [4, 5])
@@ -240,7 +240,7 @@ def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:
     p = Pipeline(data, None, GraphOptions())
     p.run(marginals=False)
     fe = p.frontend
-    cand = fe._candidates(p.backend)
+    cand = fe.images.candidates(p.backend)
     recovered = 0
     for k in (20, 35, 50):
         rows = np.arange(data.rows_of(k).start, data.rows_of(k).stop)
@@ -249,7 +249,7 @@ def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:
         ypr = pose_ypr(true_pose)
         off = make_pose(truth.trajectory.positions_m[k], ypr + np.array([1.5, 0, 0]), 3)
         P = np.diag([0.05, 0.05, 0.3, 0.1, 0.1, 0.1]) ** 2
-        guess = fe._heading_guess(off, P, Z, data.paths.anchor[rows], cand)
+        guess = fe.localizer.heading_guess(off, P, Z, data.paths.anchor[rows], cand)
         if guess is not None:
             err = np.degrees(abs(np.angle(np.exp(1j * (pose_ypr(guess)[0] - ypr[0])))))
             recovered += err < 5.0

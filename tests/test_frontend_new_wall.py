@@ -1,5 +1,5 @@
-"""A wall found from its second-order images: ``FrontEnd._new_wall_from_image`` and its
-geometry (``_second_wall``, ``_two_bounces_valid``)."""
+"""A wall found from its second-order images: ``NewWalls.new_wall_from_image`` and its
+geometry (``second_wall``, ``two_bounces_valid``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from frontend_settings import STRESS, TARGET, scored_run
 
 from fgslam.eval.association import score_association, wall_detection
 from fgslam.frontend.bounces import departure_directions
-from fgslam.frontend.frontend import _second_wall, _two_bounces_valid
+from fgslam.frontend.new_wall import second_wall, two_bounces_valid
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import make_plane
 from fgslam.pipeline import Pipeline
@@ -48,7 +48,7 @@ def test_second_wall_recovers_the_unknown_wall(known, unknown, first):
     f, w = WALLS[known], WALLS[unknown]
     # first: anchor → w → f → receiver, v = M_f(M_w(a)); else anchor → f → w, v = M_w(M_f(a)).
     v = _reflect(_reflect(ANCHOR, *w), *f) if first else _reflect(_reflect(ANCHOR, *f), *w)
-    found = _second_wall(ANCHOR, make_plane(*f, 2), v, first)
+    found = second_wall(ANCHOR, make_plane(*f, 2), v, first)
     assert found is not None and _same_plane(found, w)
 
 
@@ -57,8 +57,8 @@ def test_the_mirrored_wall_makes_the_same_paths_and_only_validity_tells():
     and one departure per receiver; the points of reflection tell them apart."""
     f, w = WALLS["x8"], SLANTED  # (walls at right angles are their own mirror images)
     v = _reflect(_reflect(ANCHOR, *w), *f)  # anchor → slanted wall → x = 8 → receiver
-    true_w = _second_wall(ANCHOR, make_plane(*f, 2), v, True)
-    mirror_w = _second_wall(ANCHOR, make_plane(*f, 2), v, False)
+    true_w = second_wall(ANCHOR, make_plane(*f, 2), v, True)
+    mirror_w = second_wall(ANCHOR, make_plane(*f, 2), v, False)
     assert _same_plane(true_w, w)
     assert not _same_plane(mirror_w, w)
     normals_true = np.stack([true_w[0], f[0]])
@@ -68,15 +68,15 @@ def test_the_mirrored_wall_makes_the_same_paths_and_only_validity_tells():
         departure_directions(RECEIVERS, v, normals_mirror),
         atol=1e-12,
     )
-    assert _two_bounces_valid(ANCHOR, [true_w, f], v, RECEIVERS)
-    assert not _two_bounces_valid(ANCHOR, [f, mirror_w], v, RECEIVERS)
+    assert two_bounces_valid(ANCHOR, [true_w, f], v, RECEIVERS)
+    assert not two_bounces_valid(ANCHOR, [f, mirror_w], v, RECEIVERS)
 
 
 def test_receiver_on_the_images_side_of_the_last_wall_is_invalid():
     f, w = WALLS["x8"], WALLS["y6"]
     v = _reflect(_reflect(ANCHOR, *w), *f)
     behind = np.array([[9.0, 3.0]])  # beyond x = 8, where the image is
-    assert not _two_bounces_valid(ANCHOR, [w, f], v, behind)
+    assert not two_bounces_valid(ANCHOR, [w, f], v, behind)
 
 
 def test_a_face_seen_in_three_first_order_paths_is_found_from_its_second_order_ones():
@@ -220,18 +220,18 @@ def test_predicted_second_order_covariances_are_in_the_candidates_tangent():
     """The walls' marginals carried to a predicted image are a world-frame covariance; the
     candidate's is its pose's tangent (body-frame translation): ``Rᵀ Σ R``, else the gate is
     turned by the image's heading (found by review: d² 28–44 for a 1σ offset)."""
-    from fgslam.frontend.frontend import FrontEnd
+    from fgslam.frontend.candidates import CandidateImages
     from fgslam.graph.values import pose_rotation
 
     data, _ = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
     checked = []
-    original = FrontEnd._predicted_double_cov
+    original = CandidateImages._predicted_double_cov
 
     def spy(self, aid, fa, fb, planes, va):
         cov = original(self, aid, fa, fb, planes, va)
-        world = self._double_image_cov(self._anchor_pose[aid], fa, fb, planes)
+        world = self.kn.double_image_cov(self.kn.anchor_pose[aid], fa, fb, planes)
         if np.trace(world) < np.trace(
-            self._position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
+            self.kn.position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
         ):
             R = pose_rotation(va)
             e = np.sqrt(np.linalg.eigvalsh(world)[-1]) * np.linalg.eigh(world)[1][:, -1]
@@ -239,11 +239,11 @@ def test_predicted_second_order_covariances_are_in_the_candidates_tangent():
             checked.append(float(e @ np.linalg.solve(R @ cov[:2, :2] @ R.T, e)))
         return cov
 
-    FrontEnd._predicted_double_cov = spy
+    CandidateImages._predicted_double_cov = spy
     try:
         Pipeline(data, None, GraphOptions()).run(marginals=False)
     finally:
-        FrontEnd._predicted_double_cov = original
+        CandidateImages._predicted_double_cov = original
     # (1e-2 level differences: the covariance is cached until the marginals are refreshed.)
     assert checked and max(checked) == pytest.approx(1.0, rel=0.05)
 
@@ -277,7 +277,7 @@ def _hand_built_map(planes, landmarks, support):
     assoc = empty_association(len(data.paths))
     b = GraphBuilder(data, assoc, GraphOptions())
     fe, be = FrontEnd(b, None), _FakeBackend()
-    fe._backend = be
+    fe.knowledge.backend = be
     for fid, (n, d) in planes.items():
         b.plane_keys[fid] = K.P(fid)
         be.values[K.P(fid)] = make_plane(np.asarray(n, float), float(d), 2)
@@ -285,7 +285,7 @@ def _hand_built_map(planes, landmarks, support):
         key = K.V(100 + i)
         b.landmarks[(aid, faces)] = LandmarkState(key, aid, faces, 3)
         ps = [be.values[K.P(f)] for f in faces]
-        apose = fe._anchor_pose[aid]
+        apose = fe.knowledge.anchor_pose[aid]
         be.values[key] = (
             reflect_anchor(apose, ps[0], 2)
             if len(faces) == 1
@@ -294,7 +294,7 @@ def _hand_built_map(planes, landmarks, support):
         b.observations.append((5, row, (aid, faces)))
         assoc.order[row] = len(faces)
         assoc.faces[row] = list(faces) + [-1] * (2 - len(faces))
-    fe._support.update(support)
+    fe.knowledge.support.update(support)
     return b, fe, be, aid
 
 
@@ -303,7 +303,7 @@ def test_a_merge_keeps_the_other_wall_of_a_pair_it_moves():
     landmark, must stay for them (it was released with the retired landmark)."""
     planes = {0: ([1, 0], 0.0), 1: ([1, 0], 0.0), 2: ([0, 1], 0.0)}
     b, fe, be, aid = _hand_built_map(planes, [((0,), 10), ((1, 2), 11)], {0: 10, 1: 6, 2: 6})
-    fe._merge_duplicates(10, be)
+    fe.retirement._merge_duplicates(10, be)
     assert fe.stats.merged == 1 and set(b.plane_keys) == {0, 2}
     assert b.late_rows == {(aid, (0, 2)): [(5, 11)]}
     assert list(b.assoc.faces[11]) == [0, 2]
@@ -315,12 +315,12 @@ def test_merges_in_one_pass_leave_no_rows_on_a_dropped_wall():
     planes = {0: ([1, 0], 0.0), 1: ([1, 0], 0.0), 2: ([0, 1], 0.0), 3: ([0, 1], 0.0)}
     lms = [((0,), 10), ((1, 2), 11), ((3,), 12)]
     b, fe, be, _ = _hand_built_map(planes, lms, {0: 10, 1: 6, 2: 5, 3: 9})
-    fe._merge_duplicates(10, be)
+    fe.retirement._merge_duplicates(10, be)
     assert fe.stats.merged == 2
     planes = {0: ([1, 0], 0.0), 1: ([1, 0], 0.0), 2: ([1, 0], 0.0), 5: ([0, 1], 0.0)}
     lms = [((0, 5), 10), ((1,), 11), ((2,), 12), ((5,), 13)]
     b, fe, be, _ = _hand_built_map(planes, lms, {0: 10, 1: 3, 2: 20, 5: 10})
-    fe._merge_duplicates(10, be)
+    fe.retirement._merge_duplicates(10, be)
     assert not [lm for lm in b.late_rows if any(f not in b.plane_keys for f in lm[1])]
     for r in (10, 11, 12, 13):
         o = int(b.assoc.order[r])

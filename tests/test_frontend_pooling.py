@@ -1,5 +1,5 @@
 """One wall from several images (``fgslam.frontend.pooling``), walls at right angles, and the
-re-examination of second-order landmarks (``FrontEnd._reexplain_second_order``)."""
+re-examination of second-order landmarks (``Retirement._reexplain_second_order``)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from frontend_settings import scored_run
 
-from fgslam.frontend.frontend import _orders_of_rows, _second_wall
+from fgslam.frontend.new_wall import orders_of_rows, second_wall
 from fgslam.frontend.pooling import (
     fit_wall,
     perturb_plane,
@@ -104,12 +104,12 @@ def test_a_square_second_wall_is_at_a_right_angle_and_one_image_for_both_orders(
     image = _mirror(_mirror(ANCHOR, *CABINET), *wf)
     image_noisy = image + np.array([0.05, -0.08, 0.04])
     for first in (True, False):
-        n, d = _second_wall(ANCHOR, plane_f, image_noisy, first, square=True)
+        n, d = second_wall(ANCHOR, plane_f, image_noisy, first, square=True)
         assert abs(n @ wf[0]) < 1e-12
         a = _mirror(_mirror(ANCHOR, n, d), *wf)
         b = _mirror(_mirror(ANCHOR, *wf), n, d)
         assert np.allclose(a, b)
-        exact = _second_wall(ANCHOR, plane_f, image, first)
+        exact = second_wall(ANCHOR, plane_f, image, first)
         assert np.allclose(exact[0], CABINET[0], atol=1e-9)
         assert exact[1] == pytest.approx(CABINET[1])
 
@@ -120,7 +120,7 @@ def test_paths_of_both_orders_of_a_corner_are_told_apart_by_where_they_reach():
     wf, w = KNOWN[1], CABINET
     image = _mirror(_mirror(ANCHOR, *w), *wf)
     receivers = np.array([[8.5, 3.0, 1.2], [8.6, 2.5, 1.2], [6.0, 4.5, 1.2], [5.5, 4.6, 1.2]])
-    groups, either = _orders_of_rows(ANCHOR, w, wf, True, image, receivers, np.eye(3) * 0.01, 16)
+    groups, either = orders_of_rows(ANCHOR, w, wf, True, image, receivers, np.eye(3) * 0.01, 16)
     assert either
     masks = {order: sel for order, sel in groups}
     covered = np.zeros(len(receivers), bool)
@@ -132,7 +132,7 @@ def test_paths_of_both_orders_of_a_corner_are_told_apart_by_where_they_reach():
     # Walls not at right angles: one order only, and no receiver is reached in the other.
     tilted = (np.array([0.2, -1.0, 0.0]) / np.linalg.norm([0.2, -1.0, 0.0]), -4.5)
     image_t = _mirror(_mirror(ANCHOR, *tilted), *wf)
-    groups, either = _orders_of_rows(
+    groups, either = orders_of_rows(
         ANCHOR, tilted, wf, True, image_t, receivers, np.eye(3) * 0.01, 16
     )
     assert not either
@@ -176,13 +176,14 @@ def test_no_landmark_comes_back_or_takes_two_paths_of_a_snapshot(config, seed):
 
 def test_a_tentative_waiting_to_tell_one_bounce_from_two_is_not_pooled(monkeypatch):
     """A tentative one bounce off a new wall and as well two off a known wall and another
-    waits for its departures to tell (``FrontEnd._twice_as_well``); a pool took it meanwhile and
+    waits for its departures to tell (``LifeCycle._twice_as_well``); a pool took it meanwhile and
     decided it without them (the review: indoor-3d seed 4, four of face 2's first-order paths
     as second-order; seed 1 here, two pools)."""
-    from fgslam.frontend import frontend as F
+    from fgslam.frontend.lifecycle import LifeCycle
+    from fgslam.frontend.new_wall import NewWalls
 
     waited, pooled = [], []
-    twice, fit = F.FrontEnd._twice_as_well, F.FrontEnd._fit_pool
+    twice, fit = LifeCycle._twice_as_well, NewWalls._fit_pool
 
     def spy_twice(self, k, t):
         out = twice(self, k, t)
@@ -195,8 +196,8 @@ def test_a_tentative_waiting_to_tell_one_bounce_from_two_is_not_pooled(monkeypat
             pooled.extend(t.undecided for _, t in out[4])
         return out
 
-    monkeypatch.setattr(F.FrontEnd, "_twice_as_well", spy_twice)
-    monkeypatch.setattr(F.FrontEnd, "_fit_pool", spy_fit)
+    monkeypatch.setattr(LifeCycle, "_twice_as_well", spy_twice)
+    monkeypatch.setattr(NewWalls, "_fit_pool", spy_fit)
     scored_run("indoor-3d", 1)
     assert any(waited) and pooled
     assert not any(pooled)

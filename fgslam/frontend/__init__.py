@@ -1,4 +1,4 @@
-"""Front ends: turn unlabeled paths into landmark observations."""
+"""The front end: data association and the landmark life cycle for unlabeled paths."""
 
 from fgslam.frontend.frontend import FrontEnd
 from fgslam.frontend.options import FrontEndOptions, FrontEndStats, empty_association

@@ -1,0 +1,472 @@
+"""New walls no single first-order image shows: from a second-order image off a known wall
+(:meth:`NewWalls.new_wall_from_image`), or pooled from several images of one anchor
+(:meth:`NewWalls.pool_walls`), with the geometry of two bounces they rest on."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgslam.frontend.assign import chi2_quantile
+from fgslam.frontend.bounces import (
+    departure_chi2_of,
+    passes,
+)
+from fgslam.frontend.candidates import two_bounces_reach
+from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge, retract_plane
+from fgslam.frontend.options import FrontEndStats
+from fgslam.frontend.pooling import (
+    fit_wall,
+    known_arrays,
+    plane_distance2,
+    role_of,
+    tangent_basis,
+    wall_images,
+)
+from fgslam.frontend.tentative import Tentative, TentativeSet
+from fgslam.geometry.mirror import mirror_points
+from fgslam.graph.values import (
+    bisector_plane,
+    make_plane,
+    plane_normal_offset,
+)
+
+#: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
+#: from its second-order image (``FrontEnd._new_wall_from_image``), and between tries.
+NEW_WALL_HITS = 6
+#: Looseness of the first gate of a pooled wall's images: the seed image's covariance times this
+#: (its error moves the hypothesis, and so every image predicted from it, by about as much).
+POOL_LOOSE_FACTOR = 4.0
+#: A landmark in the graph is re-examined on its latest this many rows.
+AUDIT_ROWS = 20
+
+
+class NewWalls:
+    """Walls found from second-order and pooled images of the tentatives."""
+
+    def __init__(self, kn: MapKnowledge, tentatives: TentativeSet, stats: FrontEndStats) -> None:
+        self._anchor_m = kn.anchor_m
+        self._has_aod = kn.has_aod
+        self.builder = kn.builder
+        self.dim = kn.dim
+        self.opt = kn.opt
+        self.kn = kn
+        self.tentatives = tentatives
+        self.stats = stats
+
+    def new_wall_from_image(self, k: int, t: Tentative) -> bool:
+        """A tentative that is not one bounce off any wall may be two: off an established wall
+        ``f`` and a wall nobody has seen in a first-order path (mosaic-room-2d's face 13 shows in
+        3 first-order paths all run, in 22 second-order ones). With ``f`` known, the image ``v``
+        alone gives the new wall ``w``: ``v = M_w(M_f(a))`` makes ``w`` the bisector of ``M_f(a)``
+        and ``v`` (``f`` then ``w``), ``v = M_f(M_w(a))`` the bisector of ``a`` and ``M_f(v)``
+        (``w`` then ``f``). Each hypothesis is tested by the departures (both walls' errors
+        carried, ``bounces.departure_chi2_of``) and by the receivers being across the last wall
+        from the image; exactly one hypothesis must pass, on ``NEW_WALL_HITS`` snapshots or
+        more. Returns whether it became a landmark."""
+        if t.hits < NEW_WALL_HITS:
+            return False
+        planes = self.kn.established(self.kn.plane_values())
+        passing = self.image_walls(t, planes)
+        if len(passing) != 1:
+            return False
+        f, first, (n_new, d_new), square, _ = passing[0]
+        wall_cov = self.image_wall_cov(t, planes[f], f, first, square)
+        fid = self.kn.matching_plane(n_new, d_new, wall_cov)
+        new = fid is None
+        if new and not self.kn.clears_anchors(n_new, d_new):
+            return False
+        if new:
+            fid = self.kn.new_face_id()
+        if fid == f:
+            return False
+        lm = self.kn.second_order_landmark(t.anchor_id, (fid, f) if first else (f, fid))
+        if lm is None:
+            return True  # that image exists: the tentative was a transient
+        if new:
+            plane = make_plane(n_new, d_new, self.dim)
+            self.kn.batch_planes[fid] = plane
+            self.kn.draft.planes[fid] = plane
+            self.stats.events.append(
+                (k, f"step {k}: new wall {fid} from a second-order image with wall {f}")
+            )
+        self.stats.confirmed += 1
+        self.kn.draft.landmarks[lm] = t.mean_m
+        self.kn.adopt(k, t, lm)
+        return True
+
+    def pool_walls(self, k: int) -> None:
+        """Life cycle: a wall that no image confirms alone, confirmed by several (indoor-3d's
+        pillar side: two first-order paths, then two second-order pairs of two and three
+        snapshots). Each tentative seen now in two snapshots or more seeds hypotheses for a
+        new wall ``w`` — the bisector of anchor and image, or the wall that makes it two
+        bounces off an established wall (``second_wall``) — and every hypothesis predicts all
+        of ``w``'s images (``pooling.wall_images``). The tentatives of the same anchor that lie
+        there are fitted to one plane (``pooling.fit_wall``, the known walls' marginals carried
+        into the images) and kept if the fit's χ² passes; ``NEW_WALL_HITS`` snapshots of paths
+        between them, each tentative's departures those of its bounces and its receivers where
+        its bounces reach, and a plane that is not one already mapped
+        (``MapKnowledge.matching_plane``) make it a wall, every member the landmark of its image."""
+        if self.builder.opt.max_order < 2 or not self._has_aod:
+            return
+        planes = self.kn.established(self.kn.plane_values())
+        if not planes:
+            return
+        for aid in sorted({t.anchor_id for t in self.tentatives.items}):
+            # (Not one that waits for its departures to tell one bounce from two: a pool would
+            # decide it without them; indoor-3d seed 4, face 2's image.)
+            mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
+            if len(mine) < 2 or sum(t.hits for t in mine) < NEW_WALL_HITS:
+                continue
+            seeds = sorted(
+                (t for t in mine if t.last_seen == k and t.hits >= 2), key=lambda t: -t.hits
+            )
+            for seed in seeds:
+                if any(seed is t for t in self.tentatives.items):
+                    self._pooled_wall(k, aid, seed, planes)
+
+    def _pooled_wall(self, k: int, aid: int, seed: Tentative, planes: dict) -> bool:
+        """:meth:`pool_walls` for one seed; returns whether a wall was made."""
+        anchor = self._anchor_m[aid]
+        fids = sorted(planes)
+        known = known_arrays([plane_normal_offset(planes[f]) for f in fids], self.dim)
+        mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
+        means = np.stack([t.mean_m for t in mine])
+        covs = np.stack([t.cov for t in mine])
+        loose = np.linalg.inv(
+            covs + POOL_LOOSE_FACTOR * seed.cov[None] + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
+        )
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
+        hypotheses = []
+        if self.kn.single_bounce_consistent(seed):
+            hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
+        for j, f in enumerate(fids):
+            for first in (True, False):
+                w = second_wall(anchor, planes[f], seed.mean_m, first)
+                if w is None or self.kn.degenerate(make_plane(*w, self.dim), planes[f]):
+                    continue
+                hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
+        found = []
+        for n0, d0, seed_row in hypotheses:
+            images = wall_images(anchor, n0, d0, known)  # [R, D]
+            e = images[None, :, :] - means[:, None, :]  # [T, R, D]
+            d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
+            # One tentative per image (the nearest), the seed on its own.
+            taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
+            for i, t in enumerate(mine):
+                row = int(np.argmin(d2[i]))
+                if t is seed or d2[i, row] > gate or taken.get(row, (np.inf,))[0] <= d2[i, row]:
+                    continue
+                taken[row] = (float(d2[i, row]), t)
+            members = [(row, t) for row, (_, t) in taken.items()]
+            result = self._fit_pool(anchor, n0, d0, known, fids, planes, members, seed)
+            if result is not None:
+                found.append(result)
+        if not found:
+            return False
+        found.sort(key=lambda r: -r[0])
+        hits, n, d, cov, members = found[0]
+        for other in found[1:]:
+            if other[0] == hits and plane_distance2(n, d, cov, other[1], other[2], other[3]) > gate:
+                return False  # two walls explain the images equally well
+        if self.kn.matching_plane(n, d, cov) is not None:
+            return False  # a wall mapped already
+        if not self.kn.clears_anchors(n, d):
+            return False
+        fid = self.kn.new_face_id()
+        plane = make_plane(n, d, self.dim)
+        self.kn.batch_planes[fid] = plane
+        self.kn.draft.planes[fid] = plane
+        # The fit's covariance (normal isotropic in the tangent: the bases differ) gates the
+        # wall's images until its marginal: the default's 3° would let the cabinet front's
+        # images, 0.3 m from the pillar side's, join it.
+        a = float(np.trace(cov[:-1, :-1])) / (self.dim - 1)
+        self.kn.birth_cov[fid] = np.diag([a] * (self.dim - 1) + [float(cov[-1, -1])])
+        self.stats.events.append(
+            (k, f"step {k}: new wall {fid} from {len(members)} images of anchor {aid}")
+        )
+        adopted: set = set()
+        for row, t in members:
+            role = role_of(row)
+            if role is None:
+                lm = (aid, (fid,))
+            else:
+                f = fids[role[0]]
+                lm = self.kn.second_order_landmark(aid, (fid, f) if role[1] else (f, fid))
+            self.tentatives.items = [o for o in self.tentatives.items if o is not t]
+            if lm is None or lm in adopted or self._same_image_adopted(lm, adopted):
+                continue
+            adopted.add(lm)
+            self.stats.confirmed += 1
+            self.kn.draft.landmarks[lm] = t.mean_m
+            self.kn.adopt(k, t, lm)
+        return True
+
+    def _same_image_adopted(self, lm, adopted: set) -> bool:
+        """Is second-order ``lm``'s other order among ``adopted`` and the same image (walls at
+        right angles)?"""
+        if len(lm[1]) != 2 or (lm[0], lm[1][::-1]) not in adopted:
+            return False
+        return self.kn.one_image(lm[0], *lm[1])
+
+    def _fit_pool(self, anchor, n0, d0, known, fids, planes, members, seed):
+        """Fit ``members`` ``[(row of wall_images, tentative)]`` to one wall from ``(n0, d0)``,
+        dropping the worst-fitting non-seed member while the χ² fails; then each member's own
+        tests. Returns ``(hits, n, d, tangent covariance, members)`` or ``None``."""
+        members = list(members)
+        while len(members) >= 2 and sum(t.hits for _, t in members) >= NEW_WALL_HITS:
+            covs = [
+                self._pool_image_cov(anchor, n0, d0, row, t, fids, planes) for row, t in members
+            ]
+            n, d, chi, cov = fit_wall(
+                anchor,
+                n0,
+                d0,
+                known,
+                [(row, t.mean_m, c) for (row, t), c in zip(members, covs, strict=True)],
+            )
+            dof = self.dim * (len(members) - 1)
+            if chi <= chi2_quantile(self.opt.gate_probability, dof):
+                kept = [
+                    (row, t)
+                    for row, t in members
+                    if self._pool_member_ok(anchor, n, d, row, t, fids, planes)
+                ]
+                if len(kept) == len(members):
+                    return sum(t.hits for _, t in members), n, d, cov, members
+                if not any(t is seed for _, t in kept):
+                    return None
+                members = kept
+                continue
+            images = wall_images(anchor, n, d, known)
+            worst, worst_d2 = None, -1.0
+            for i, ((row, t), c) in enumerate(zip(members, covs, strict=True)):
+                e = images[row] - t.mean_m
+                d2 = float(e @ np.linalg.solve(c, e))
+                if t is not seed and d2 > worst_d2:
+                    worst, worst_d2 = i, d2
+            if worst is None:
+                return None
+            members.pop(worst)
+        return None
+
+    def _pool_image_cov(self, anchor, n, d, row: int, t: Tentative, fids, planes) -> np.ndarray:
+        """Covariance ``[D, D]`` of a pooled member's image about wall ``(n, d)``'s
+        prediction: the tentative's own, plus for a second-order image the known wall's
+        marginal carried through the reflections (finite differences) and the image floor."""
+        role = role_of(row)
+        if role is None:
+            return t.cov
+        j, _ = role
+        f = fids[j]
+        value = planes[f]
+        cov_f = self.kn.plane_tangent_cov(f)
+        m = cov_f.shape[0]
+        base = wall_images(anchor, n, d, [plane_normal_offset(value)])[1 + (row - 1) % 2]
+        J = np.empty((self.dim, m))
+        for i in range(m):
+            h = np.zeros(m)
+            h[i] = 1e-6
+            moved = plane_normal_offset(retract_plane(value, h))
+            J[:, i] = (wall_images(anchor, n, d, [moved])[1 + (row - 1) % 2] - base) / 1e-6
+        return t.cov + J @ cov_f @ J.T + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
+
+    def _pool_member_ok(self, anchor, n, d, row: int, t: Tentative, fids, planes) -> bool:
+        """A pooled member's own tests with the fitted wall ``(n, d)``: a first-order image's
+        receivers in front of the wall and its departures one bounce's; a second-order image's
+        bounces reaching its receivers (which also tells ``w`` from its mirror across ``f``)
+        and its departures those of the two bounces."""
+        receivers = np.stack(t.receivers_m[-AUDIT_ROWS:])
+        role = role_of(row)
+        if role is None:
+            side = float(anchor @ n - d)
+            return bool(np.all(np.sign(side) * (receivers @ n - d) > 0.0)) and (
+                self.kn.single_bounce_consistent(t)
+            )
+        j, w_first = role
+        f = fids[j]
+        nf = plane_normal_offset(planes[f])
+        walls = [(n, d), nf] if w_first else [nf, (n, d)]
+        if not two_bounces_valid(anchor, walls, t.mean_m, receivers):
+            return False
+        model, cov = self._new_wall_model(anchor, planes[f], f, t, w_first)
+        chi, dof = departure_chi2_of(
+            np.stack(t.departures[-AUDIT_ROWS:]),
+            receivers,
+            np.array(t.receiver_var_m2[-AUDIT_ROWS:]),
+            model,
+            cov,
+            self.builder.sigma_aod,
+        )
+        return not dof or passes(chi, dof, self.opt.gate_probability)
+
+    def image_walls(
+        self, t: Tentative, planes: dict
+    ) -> list[tuple[int, bool, tuple, bool, tuple[float, int]]]:
+        """The hypotheses of :meth:`new_wall_from_image` that pass: ``(f, w first, (n, d),
+        at a right angle to f, (departure χ², its degrees of freedom))``
+        per wall ``f`` of ``planes`` and order for which the image ``t`` is two bounces off ``f``
+        and the wall ``(n, d)`` — the receivers where those bounces reach, the departures
+        theirs (on the latest ``AUDIT_ROWS`` paths). Walls at right angles give one image in
+        either order (one hypothesis): each path may then have bounced in either
+        (:func:`orders_of_rows`)."""
+        if not planes:
+            return []
+        anchor = self._anchor_m[t.anchor_id]
+        last = slice(-AUDIT_ROWS, None)
+        receivers = np.stack(t.receivers_m[last])
+        deps = np.stack(t.departures[last])
+        var = np.array(t.receiver_var_m2[last])
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
+        right = np.sin(np.radians(self.opt.plane_match_deg))
+        passing = []
+        for f, value in planes.items():
+            wf = plane_normal_offset(value)
+            for first in (True, False):
+                w = second_wall(anchor, value, t.mean_m, first)
+                if w is None or self.kn.degenerate(make_plane(*w, self.dim), value):
+                    continue
+                # Within plane_match_deg of a right angle to f, also as at a right angle: one
+                # image for both orders then (a tilted estimate splits it 0.3 m at 10 m).
+                found, same = None, False
+                for square in (False, True)[: 1 + int(abs(w[0] @ wf[0]) < right)]:
+                    w = second_wall(anchor, value, t.mean_m, first, square)
+                    groups, either = orders_of_rows(
+                        anchor, w, wf, first, t.mean_m, receivers, t.cov, gate
+                    )
+                    chi, dof = 0.0, 0
+                    for order, sel in groups:
+                        model, cov = self._new_wall_model(anchor, value, f, t, order, square)
+                        c, n = departure_chi2_of(
+                            deps[sel], receivers[sel], var[sel], model, cov, self.builder.sigma_aod
+                        )
+                        chi, dof = chi + c, dof + n
+                    ok = bool(groups and dof and passes(chi, dof, self.opt.gate_probability))
+                    if ok:
+                        found = (f, first, w, square, (chi, dof))
+                    same |= either and (ok or not square)
+                if found is not None:
+                    passing.append(found)
+                if same:
+                    break  # the other order is the same hypothesis
+        return passing
+
+    def image_wall_cov(
+        self, t: Tentative, plane_f, f: int, first: bool, square: bool = False
+    ) -> np.ndarray:
+        """Tangent covariance ``[D, D]`` (normal angles [rad²], offset [m²]) of the wall
+        :func:`second_wall` gives from image ``t`` and known wall ``f``: the image's fused
+        covariance and ``f``'s marginal carried through by finite differences."""
+        anchor = self._anchor_m[t.anchor_id]
+        _, cov = self._new_wall_model(anchor, plane_f, f, t, first, square)
+        n0, d0 = second_wall(anchor, plane_f, t.mean_m, first, square)
+        B = tangent_basis(n0)
+        m = cov.shape[0]
+        J = np.empty((self.dim, m))
+        for i in range(m):
+            h = np.zeros(m)
+            h[i] = 1e-6
+            qf = retract_plane(plane_f, h[: m - self.dim])
+            w = second_wall(anchor, qf, t.mean_m + h[m - self.dim :], first, square)
+            if w is None:
+                return np.full((self.dim, self.dim), np.inf)
+            n, d = w
+            if n @ n0 < 0:
+                n, d = -n, -d
+            J[:-1, i] = B.T @ (n - n0) / 1e-6
+            J[-1, i] = (d - d0) / 1e-6
+        return J @ cov @ J.T
+
+    def _new_wall_model(
+        self, anchor, plane_f, f: int, t: Tentative, first: bool, square: bool = False
+    ):
+        """:meth:`new_wall_from_image`'s hypothesis as a function of a perturbation
+        ``[δf, δv]`` of the known wall's tangent and of the image, and that perturbation's
+        covariance (the wall's marginal, the image's fused covariance); ``square``: the new
+        wall at a right angle to ``f`` (:func:`second_wall`)."""
+        cov_f = self.kn.plane_tangent_cov(f)
+        m = cov_f.shape[0]
+
+        def model(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            qf = retract_plane(plane_f, delta[:m])
+            v = t.mean_m + delta[m:]
+            nf = plane_normal_offset(qf)[0]
+            nw = second_wall(anchor, qf, v, first, square)[0]
+            return v, np.stack([nw, nf] if first else [nf, nw])
+
+        cov = np.zeros((m + self.dim, m + self.dim))
+        cov[:m, :m] = cov_f
+        cov[m:, m:] = t.cov
+        return model, cov
+
+
+def two_bounces_valid(anchor_m, walls, image_m, receivers_m, margin_m: float = 0.0) -> bool:
+    """Do paths from ``anchor_m`` off ``walls`` ``[(n, d), (n, d)]`` (first bounce first) with
+    second-order image ``image_m`` reach every receiver ``[R, D]``? (:func:`two_bounces_reach`
+    for one pair of walls.) A wall ``w`` off known wall ``f`` and its mirror image across ``f``
+    give the same image and the same departures (``M_f M_w`` is ``M_{M_f w} M_f``); only this
+    tells them apart."""
+    (n1, d1), (n2, d2) = walls
+    return bool(
+        two_bounces_reach(
+            anchor_m,
+            np.asarray(n1, float)[None],
+            np.array([d1], float),
+            np.asarray(n2, float)[None],
+            np.array([d2], float),
+            np.asarray(image_m, float)[None],
+            receivers_m,
+            margin_m,
+        )[0]
+    )
+
+
+def orders_of_rows(anchor_m, w, wf, first: bool, image_m, receivers_m, image_cov, gate: float):
+    """Which paths, from receivers ``[R, D]``, bounced off new wall ``w`` and known wall
+    ``wf`` (``(n, d)`` each) in which order, for image ``image_m`` (covariance ``image_cov``
+    ``[D, D]``): ``([(w first, row mask)], either)``. All in the given order if its bounces
+    reach every receiver; else, if both orders give one image (within ``gate``, χ²; walls at
+    right angles, ``either`` True), each receiver in the order that reaches it;
+    ``[]`` when some receiver is reached by neither."""
+    R = len(receivers_m)
+    walls = [w, wf] if first else [wf, w]
+    n_w, d_w = w
+    w_then_f = mirror_points(mirror_points(anchor_m, n_w, d_w), *wf)
+    f_then_w = mirror_points(mirror_points(anchor_m, *wf), n_w, d_w)
+    e = w_then_f - f_then_w
+    either = bool(e @ np.linalg.solve(image_cov, e) <= gate)
+    if two_bounces_valid(anchor_m, walls, image_m, receivers_m):
+        return [(first, np.ones(R, bool))], either
+    if not either:
+        return [], False
+    ok = np.array([two_bounces_valid(anchor_m, walls, image_m, x[None]) for x in receivers_m])
+    back = np.array(
+        [two_bounces_valid(anchor_m, walls[::-1], image_m, x[None]) for x in receivers_m]
+    )
+    if not np.all(ok | back):
+        return [], True
+    groups = [(first, ok), (not first, ~ok)]
+    return [(o, sel) for o, sel in groups if sel.any()], True
+
+
+def second_wall(anchor_m, plane_f, image_m, first: bool, square: bool = False):
+    """``(n, d)`` of the wall ``w`` that makes ``image_m`` the second-order image of the anchor
+    off known wall ``plane_f`` and ``w``: ``w`` first (``v = M_f(M_w(a))``) or last
+    (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source).
+    ``square``: ``w`` at a right angle to ``f`` (its normal made perpendicular to ``f``'s, the
+    offset that of the bisector's midpoint)."""
+    nf, df = plane_normal_offset(plane_f)
+    a, b = (
+        (anchor_m, mirror_points(image_m, nf, df))
+        if first
+        else (mirror_points(anchor_m, nf, df), image_m)
+    )
+    if np.linalg.norm(b - a) < 1e-6:
+        return None
+    n, d = bisector_plane(a, b)
+    if square:
+        m = n - (n @ nf) * nf
+        if np.linalg.norm(m) < 1e-9:
+            return None
+        n = m / np.linalg.norm(m)
+        d = float(n @ (a + b) / 2.0)
+    return n, d
