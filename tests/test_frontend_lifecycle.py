@@ -188,8 +188,8 @@ def _ate(res, truth) -> float:
 
 @pytest.mark.parametrize("seed", [8, 10])
 def test_a_reflection_off_a_near_wall_does_not_stand_in_for_a_missed_los(seed: int) -> None:
-    """mosaic-room-2d turns a corner 0.1 m from a wall; with the LoS missed there, the
-    reflection off that wall passed for the LoS and the receiver stayed in the wall's mirror
+    """mosaic-room-2d, seeds 8 and 10, turns a corner 0.1 m from a wall; with the LoS missed there,
+    the reflection off that wall passed for the LoS and the receiver stayed in the wall's mirror
     world (ATE 0.56 and 0.52 m before; 1.8 m off for the rest of the run)."""
     data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, f"seed={seed}"]))
     p = Pipeline(data, None, GraphOptions())
@@ -201,8 +201,9 @@ def test_a_reflection_off_a_near_wall_does_not_stand_in_for_a_missed_los(seed: i
 
 
 def test_a_first_snapshot_without_its_los_starts_from_the_stated_start() -> None:
-    """Without the LoS the earliest path is a reflection; the fix it gives is checked against
-    where the data says the receiver starts."""
+    """mosaic-room-2d seed 10: without the LoS the earliest path is a reflection, and its fix
+    lay 3 m off in the mirror world; the fix is checked against where the data says the
+    receiver starts."""
     data, truth = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=10"]))
     first = np.flatnonzero(data.paths.snapshot == 0)
     assert not np.any(truth.labels.order[first] == 0), "the seed misses the first LoS"
@@ -215,7 +216,8 @@ def test_a_first_snapshot_without_its_los_starts_from_the_stated_start() -> None
 
 def test_floor_and_ceiling_bounces_are_not_los_like_in_3d() -> None:
     """A LoS arrives at minus its departure's elevation, whatever the heading; a floor or
-    ceiling bounce flips it, a wall bounce keeps it."""
+    ceiling bounce flips it, a wall bounce keeps it (indoor-3d seed 6: the ceiling 0.4 m above
+    the anchor, taken for the LoS at the first snapshot, put the receiver 1.3 m off)."""
     data, truth = simulate(load_scenario("indoor-3d", [*TARGET, "seed=6"]))
     p = Pipeline(data, None, GraphOptions())
     fe = p.frontend
@@ -232,7 +234,9 @@ def test_floor_and_ceiling_bounces_are_not_los_like_in_3d() -> None:
 
 def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:
     """The heading votes of (path, image) pairs whose ranges agree recover a heading 1.5 rad off
-    (what a receiver facing along its path turns at a corner), from the position alone."""
+    (what a receiver facing along its path turns at a corner), from the position alone
+    (indoor-3d seed 3, snapshot 50: pairs off in elevation outvoted the true heading until a
+    pair had to agree in elevation too)."""
     from fgslam.frontend.predict import path_measurements
     from fgslam.graph.values import make_pose, pose_ypr
 

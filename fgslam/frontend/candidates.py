@@ -188,8 +188,7 @@ class CandidateImages:
     def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, va) -> np.ndarray:
         """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
         to it (once per refresh of the marginals), no looser than a predicted image's default.
-        A fixed 0.5 m let the image of a wall pair 2 m away take the paths of a wall seen in two
-        (mosaic-room-2d, noise-free: face 5's paths went to face 14)."""
+        (A fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
         key = (aid, fa, fb)
         cached = self._double_cov_cache.get(key)
         if cached is None or cached[0] != self.kn.cov_epoch:

@@ -248,8 +248,7 @@ class MapKnowledge:
     def clears_anchors(self, n: np.ndarray, d: float) -> bool:
         """Does the wall ``n·x = d`` lie at least ``MIN_ANCHOR_WALL_M`` from every anchor? One
         through an anchor mirrors it onto itself: its second-order images are the other wall's
-        first-order ones, and it explains them all (indoor-3d seed 8: a wall pooled from two
-        images 2 cm from the anchor took 45 paths, 20 of them the floor's first-order ones)."""
+        first-order ones, and it explains them all."""
         return all(abs(float(a @ n) - d) >= MIN_ANCHOR_WALL_M for a in self.anchor_m.values())
 
     def second_order_landmark(self, aid: int, pair: tuple[int, int]):
@@ -292,8 +291,8 @@ class MapKnowledge:
     def matching_plane(self, n: np.ndarray, d: float, cov: np.ndarray | None = None) -> int | None:
         """The known wall ``(n, d)`` is: within ``plane_match_deg`` / ``plane_match_m`` of it
         (the nearest such), and — given the new wall's tangent covariance ``cov`` — within the
-        gate of both covariances (``pooling.plane_distance2``): thresholds alone take
-        indoor-3d's pillar side for the cabinet front 16 cm behind it."""
+        gate of both covariances (``pooling.plane_distance2``): thresholds alone take a wall
+        for a parallel one a few centimetres behind it."""
         best, best_err = None, np.inf
         gate = chi2_quantile(self.opt.gate_probability, 2)
         for fid, value in self.plane_values().items():

@@ -78,8 +78,7 @@ class LifeCycle:
                 pts.append(x + rng * u)
                 # Placed by a receiver whose rotation is known to no better than
                 # LOOSE_ROTATION_SIGMAS times the AoA noise, across the path. Without AoD only
-                # landmarks born of such points ever observe the rotation (street-canyon-3d
-                # measuring ToA, AoA and power mapped nothing, ATE 55 m): none is loose then.
+                # landmarks born of such points ever observe the rotation: none is loose then.
                 loose.append(
                     self._has_aod
                     and float(np.linalg.eigvalsh(turn)[-1])

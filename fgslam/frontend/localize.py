@@ -119,9 +119,7 @@ class Localizer:
                     self._motion_hint(k, backend, prev, ypr, q_rot)
             elif before is None:
                 # The first step: its motion unknown, but not its turn more than any later
-                # step's (min_turn_std_rad). The backend's 1 rad random walk left a 3D receiver's
-                # whole rotation free at snapshot 1 (street-canyon-3d seed 10: roll 184°), and
-                # the first walls tilted 15°.
+                # step's (min_turn_std_rad; the backend's 1 rad random walk leaves it free).
                 q_rot = min(q_rot, self.opt.min_turn_std_rad)
                 if self.opt.motion_prior:
                     self.kn.draft.motion = MotionPrior(prev.between(pose), q_pos, q_rot)
@@ -137,10 +135,9 @@ class Localizer:
         """The backend's motion prior for snapshot ``k``: the constant-velocity step, from the
         last (up to three) steps into snapshots that explained a path (looking back
         ``VELOCITY_LOOKBACK``; with none, standing still within the backend's plausible step).
-        An unobserved pose is its prediction: once two empty snapshots' estimates stood still
-        the step was zero, held with a 0.1 m prior (street-canyon-3d seeds 7 and 8: 8 m off at
-        the end against the given association's 0.3 m). The front end's own prediction (its
-        gate) keeps every step."""
+        An unobserved pose is its prediction: two empty snapshots' estimates would make a zero
+        step, held by a tight prior. The front end's own prediction (its gate) keeps every
+        step."""
         steps = self._recent_steps(k, backend, observed_only=True)
         velocity = np.median(np.stack(steps), axis=0) if steps else None
         if velocity is None or not np.linalg.norm(velocity) <= self.builder.motion_std_m:
@@ -229,10 +226,8 @@ class Localizer:
         most = max(counts)
         if most == 0:
             return None
-        # Hypotheses that explain as many paths (within one) are told apart by how well: each
-        # refined from its assignment and scored (thesis-room-2d seed 1, snapshot 53: the
-        # mirror world across the wall 0.2 m behind the anchor explains all nine paths at the
-        # hypotheses' 0.3 m, as the true pose does, and came first).
+        # Hypotheses that explain as many paths (within one) are told apart by how well (a
+        # mirror world across a wall near the anchor explains as many): each refined and scored.
         best, best_score = None, -np.inf
         for pose, n in zip(hypotheses, counts, strict=True):
             if n < most - 1:
@@ -407,9 +402,7 @@ class Localizer:
         pos_var = float(np.trace(P[:2, :2] if self.dim == 2 else P[3:, 3:])) / self.dim
         if self.dim == 3:
             # A turn about the vertical leaves the paths' world elevations as they are: a pair
-            # votes only if the path's elevation is the image's (indoor-3d seed 3, snapshot 50:
-            # with the pillar side and the cabinet front mapped, pairs off in elevation
-            # outvoted the true heading).
+            # votes only if the path's elevation is the image's.
             el = Z[:, 1]
             dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
             el_world = np.arcsin(np.clip(dirs @ pose_rotation(pose).T[:, 2], -1.0, 1.0))

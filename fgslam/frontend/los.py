@@ -85,8 +85,7 @@ class LosTests:
             mine = np.flatnonzero(p.anchor[rows] == aid)
             rng = Z[mine, 2 if self.dim == 3 else 1]
             # The earliest path that may be a LoS: one that fails the power or elevation test
-            # (a clutter detection 6 cm from the anchor, indoor-3d stress seed 5) does not hide
-            # the later ones.
+            # (clutter close to the anchor) does not hide the later ones.
             i = None
             for j in mine[np.argsort(np.where(np.isfinite(rng), rng, np.inf))]:
                 r = rows[j]
@@ -138,9 +137,8 @@ class LosTests:
         left: in the world frame, the arrival direction (``rx_rotation`` applied to the AoA) is
         minus the departure (the anchor's orientation applied to the AoD), and their vertical
         components are the same whatever the receiver's heading. A floor or ceiling bounce flips
-        the sign (indoor-3d seed 6: the ceiling 0.4 m above the anchor taken for the LoS at the
-        first snapshot put the receiver 1.3 m off); wall bounces keep it and pass. True in 2D,
-        and where an angle is not measured."""
+        the sign (taken for the LoS, it puts the receiver far off); wall bounces keep it and
+        pass. True in 2D, and where an angle is not measured."""
         if self.dim == 2:
             return np.ones(len(rows), dtype=bool)
         p = self.data.paths
@@ -196,10 +194,8 @@ class LosTests:
         one without its elevation in 3D). Without an AoD, that of a LoS to the snapshot's
         predicted receiver (data without AoD, one moving receiver: ``_receiver_m``), else None.
 
-        Without it a directional anchor's LoS was tested against the mean of all its LoS so far:
-        street-canyon-3d without AoD rejected the LoS once the receiver passed the anchor (its
-        side lobes, up to 20 dB below the main lobe), from snapshot 44 on, and the receiver,
-        left on reflections, drifted 90 m (ATE 39 m against 1.5 m with the true association)."""
+        Without it a directional anchor's LoS would be tested against the mean of all its LoS
+        so far, and rejected in its side lobes (up to 20 dB below the main lobe)."""
         p = self.data.paths
         if not np.isfinite(p.aod_az_rad[r]):
             if self.receiver_m is None:

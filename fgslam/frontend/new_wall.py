@@ -55,8 +55,8 @@ class NewWalls:
 
     def new_wall_from_image(self, k: int, t: Tentative) -> bool:
         """A tentative that is not one bounce off any wall may be two: off an established wall
-        ``f`` and a wall nobody has seen in a first-order path (mosaic-room-2d's face 13 shows in
-        3 first-order paths all run, in 22 second-order ones). With ``f`` known, the image ``v``
+        ``f`` and a wall nobody has seen in a first-order path (a wall may show in few
+        first-order paths and many second-order ones). With ``f`` known, the image ``v``
         alone gives the new wall ``w``: ``v = M_w(M_f(a))`` makes ``w`` the bisector of ``M_f(a)``
         and ``v`` (``f`` then ``w``), ``v = M_f(M_w(a))`` the bisector of ``a`` and ``M_f(v)``
         (``w`` then ``f``). Each hypothesis is tested by the departures (both walls' errors
@@ -95,16 +95,15 @@ class NewWalls:
         return True
 
     def pool_walls(self, k: int) -> None:
-        """Life cycle: a wall that no image confirms alone, confirmed by several (indoor-3d's
-        pillar side: two first-order paths, then two second-order pairs of two and three
-        snapshots). Each tentative seen now in two snapshots or more seeds hypotheses for a
-        new wall ``w`` — the bisector of anchor and image, or the wall that makes it two
-        bounces off an established wall (``second_wall``) — and every hypothesis predicts all
-        of ``w``'s images (``pooling.wall_images``). The tentatives of the same anchor that lie
-        there are fitted to one plane (``pooling.fit_wall``, the known walls' marginals carried
-        into the images) and kept if the fit's χ² passes; ``NEW_WALL_HITS`` snapshots of paths
-        between them, each tentative's departures those of its bounces and its receivers where
-        its bounces reach, and a plane that is not one already mapped
+        """Life cycle: a wall that no image confirms alone, confirmed by several (a few first-order
+        paths, then second-order pairs of a few snapshots each). Each tentative seen now in two
+        snapshots or more seeds hypotheses for a new wall ``w`` — the bisector of anchor and image,
+        or the wall that makes it two bounces off an established wall (``second_wall``) — and every
+        hypothesis predicts all of ``w``'s images (``pooling.wall_images``). The tentatives of the
+        same anchor that lie there are fitted to one plane (``pooling.fit_wall``, the known walls'
+        marginals carried into the images) and kept if the fit's χ² passes; ``NEW_WALL_HITS``
+        snapshots of paths between them, each tentative's departures those of its bounces and its
+        receivers where its bounces reach, and a plane that is not one already mapped
         (``MapKnowledge.matching_plane``) make it a wall, every member the landmark of its image."""
         if self.builder.opt.max_order < 2 or not self._has_aod:
             return
@@ -113,7 +112,7 @@ class NewWalls:
             return
         for aid in sorted({t.anchor_id for t in self.tentatives.items}):
             # (Not one that waits for its departures to tell one bounce from two: a pool would
-            # decide it without them; indoor-3d seed 4, face 2's image.)
+            # decide it without them.)
             mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
             if len(mine) < 2 or sum(t.hits for t in mine) < NEW_WALL_HITS:
                 continue

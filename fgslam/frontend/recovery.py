@@ -352,9 +352,9 @@ class Recovery:
         """Does the fix from the earliest paths at snapshot ``k``, while lost, agree with one of
         the earlier such fixes of the last ``LOST_AFTER`` snapshots, moved by the backend's
         plausible step per snapshot (χ² gate of both fixes' position covariances and the
-        motion)? A lost receiver with one or two paths a snapshot (street-canyon-3d, 45 m from
-        its anchor) never explains more than its fix's own LoS; a clutter path taken for the
-        LoS gives a fix anywhere, and two agree by chance only."""
+        motion)? A lost receiver with one or two paths a snapshot (far from its anchor) never
+        explains more than its fix's own LoS; a clutter path taken for the LoS gives a fix
+        anywhere, and two agree by chance only."""
         self._lost_fixes = [f for f in self._lost_fixes if 0 < k - f[0] <= LOST_AFTER]
         block = slice(0, 2) if self.dim == 2 else slice(3, 6)
         for j, before, before_P in self._lost_fixes:
@@ -374,11 +374,10 @@ class Recovery:
                 choice[i] = -1
 
     def _forget_mirror_world(self, k: int, backend) -> None:
-        """The snapshots before ``k`` explained in the mirror world lose their paths' factors:
-        from the last jump of the receiver beyond the backend's plausible step (the reflection
-        taken for the LoS, indoor-3d stress seeds 2 and 7: 2.4 m at the second snapshot) —
-        within ``MIRROR_LOOKBACK`` snapshots, else the contradicted ones — to ``k``. Their
-        poses then hang on their motion factors between the true poses on either side;
+        """The snapshots before ``k`` explained in the mirror world lose their paths' factors: from
+        the last jump of the receiver beyond the backend's plausible step (the reflection taken for
+        the LoS) — within ``MIRROR_LOOKBACK`` snapshots, else the contradicted ones — to ``k``.
+        Their poses then hang on their motion factors between the true poses on either side;
         landmarks only they had seen are retired."""
         b = self.builder
         if self.data.receiver_motion != "trajectory":

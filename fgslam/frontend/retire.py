@@ -76,9 +76,8 @@ class Retirement:
     def _retire_walls_at_anchors(self, k: int, backend) -> None:
         """A wall whose estimate came within ``MIN_ANCHOR_WALL_M`` of an anchor is no wall: it
         mirrors the anchor onto itself, and its second-order landmarks take the other walls'
-        first-order paths (indoor-3d seed 8: a wall pooled 0.17 m from the anchor slid onto it,
-        2 cm, and took 20 of the floor's). It is retired with every landmark through it, their
-        paths unassociated (``GraphBuilder.retire_landmark``)."""
+        first-order paths (a wall pooled near the anchor can slide onto it). It is retired with
+        every landmark through it, their paths unassociated (``GraphBuilder.retire_landmark``)."""
         b = self.builder
         self.kn.index_observations()
         for fid, value in self.kn.plane_values().items():
@@ -235,8 +234,8 @@ class Retirement:
         marginals) — become one. The wall with fewer paths is retired: every landmark through
         it is retired into the same landmark through the other wall (its rows move there;
         ``GraphBuilder.retire_landmark``), or into nothing if that would bounce twice off one
-        wall. indoor-3d seed 9: wall x = 9 found from a second-order image a snapshot before its
-        first-order image confirmed it again, two planes for one wall, all run."""
+        wall. (A wall found from a second-order image a snapshot before its first-order image
+        confirms it again is two planes for one wall.)"""
         b = self.builder
         self.kn.index_observations()
         planes = {f: v for f, v in self.kn.plane_values().items() if f in b.plane_keys}
@@ -285,10 +284,9 @@ class Retirement:
         off one of its walls and another (:meth:`NewWalls.image_walls`; kept is the wall more
         paths support, the image gives the other): they move to that pair's landmark
         (``GraphBuilder.retire_landmark``), through a known wall if one matches within its
-        marginal (:meth:`MapKnowledge.matching_plane`), else through a new one.
-        indoor-3d: a new wall, the pillar side, pooled at birth the first two images of the
-        cabinet front 16 cm behind it (the receivers then known to decimetres); twenty
-        snapshots on they lie 0.3 m off its prediction, and the cabinet front is found."""
+        marginal (:meth:`MapKnowledge.matching_plane`), else through a new one. (A wall pooled
+        at birth, while the receivers are known to decimetres, may take a parallel wall's images
+        a few centimetres behind it; later they lie outside its prediction.)"""
         b = self.builder
         if b.opt.max_order < 2:
             return
@@ -412,9 +410,9 @@ class Retirement:
     def _as_tentative(self, aid: int, value, key: int, rows, backend) -> Tentative | None:
         """A landmark in the graph re-examined as a :class:`Tentative`: its paths' points
         (pose + AoA + ToA, eq. 5.4) from the current pose estimates, fused as in
-        :meth:`LifeCycle.spawn`, with their receivers and departures. The points, not the landmark's
-        variable: one born from early, poorly localized snapshots can sit decimetres from its
-        paths' image with a marginal of centimetres (indoor-3d seed 10: 0.27 m, σ 2 cm)."""
+        :meth:`LifeCycle.spawn`, with their receivers and departures. The points, not the
+        landmark's variable: one born from early, poorly localized snapshots can sit decimetres
+        from its paths' image with a marginal of centimetres."""
         p = self.data.paths
         rng_col = 1 if self.dim == 2 else 2
         kept, xs = [], []

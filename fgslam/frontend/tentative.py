@@ -92,7 +92,34 @@ class TentativeSet:
             departures = np.full(points_m.shape, np.nan)
         if loose is None:
             loose = np.zeros(n, dtype=bool)
+        matched, seen_only = self._match(mine, points_m, covs, departures, loose)
+        confirmed = self._fuse(
+            k,
+            anchor_id,
+            mine,
+            matched,
+            points_m,
+            covs,
+            rows,
+            receiver_m,
+            departures,
+            receiver_var_m2,
+        )
+        if mine and n:
+            # Seen, not hit: marked after the fusion, lest a point fused into one of them now
+            # find it seen already and its hit go uncounted.
+            for j in seen_only:
+                mine[j].last_seen = k
+        self.items = [t for t in self.items if all(t is not c for c in confirmed)]
+        return confirmed
+
+    def _match(self, mine: list, points_m, covs, departures, loose):
+        """:meth:`update`'s matching of the points to the anchor's tentatives ``mine``:
+        ``(matched [N], seen_only)`` — per point its tentative's index (-1: a new one, -2: left
+        out, loose and ambiguous), and the tentatives such left-out points fit."""
+        n = len(points_m)
         matched = np.full(n, -1)
+        seen_only: set[int] = set()
         if mine and n:
             dim = points_m.shape[1]
             gate = chi2_quantile(self._gate_probability, dim)
@@ -126,7 +153,6 @@ class TentativeSet:
             # tentatives it fits counting as seen, unless it tells more than all of them (it
             # starts a tentative then).
             gated = np.isfinite(nll)
-            seen_only: set[int] = set()
             margin = 2.0 * np.log(AMBIGUITY_RATIO)
             for r in np.flatnonzero(loose & gated.any(axis=1)):
                 c = matched[r]
@@ -141,6 +167,24 @@ class TentativeSet:
                     continue
                 matched[r] = -2
                 seen_only.update(int(j) for j in fits)
+        return matched, seen_only
+
+    def _fuse(
+        self,
+        k,
+        anchor_id,
+        mine,
+        matched,
+        points_m,
+        covs,
+        rows,
+        receiver_m,
+        departures,
+        receiver_var_m2,
+    ) -> list[Tentative]:
+        """:meth:`update`'s fusion of each point into its tentative (or a new one); returns the
+        tentatives confirmed now."""
+        n = len(points_m)
         confirmed = []
         for i in range(n):
             if matched[i] == -2:
@@ -164,12 +208,6 @@ class TentativeSet:
             due = max(self.confirm_hits, t.needs_hits)
             if t.hits >= due and all(t is not c for c in confirmed):
                 confirmed.append(t)
-        if mine and n:
-            # Seen, not hit: marked after the fusion, lest a point fused into one of them now
-            # find it seen already and its hit go uncounted.
-            for j in seen_only:
-                mine[j].last_seen = k
-        self.items = [t for t in self.items if all(t is not c for c in confirmed)]
         return confirmed
 
     def prune(self, k: int) -> int:
