@@ -153,7 +153,7 @@ class FrontEnd:
         """The snapshot's chain: the prediction's explanation, the recovery guesses, the labels
         written, the life cycle of what stays unexplained."""
         if rows.size == 0:
-            self.recovery.contradicted = 0  # "snapshots running" means consecutive ones
+            self.recovery.nothing_to_explain()
             self._record(k)
             return
         s = SnapshotPaths(
@@ -166,12 +166,11 @@ class FrontEnd:
         )
         h = self._explain(s, prediction, backend)
         if h is None:
-            self.recovery.contradicted = 0
+            self.recovery.nothing_to_explain()
             self._record(k)
             return
         self.recovery.recover(s, h, prediction, backend)
-        if self.los.receiver_m is not None:
-            self.los.receiver_m = pose_position(h.pose)  # the LoS taken departed to the fix
+        self.los.departed_to_fix(pose_position(h.pose))
         self._write(rows, h.choice, h.cand)
         self.knowledge.draft.pose = h.pose
         self.lifecycle.spawn(k, rows, s.Z, h.choice, s.anchors, h.pose, h.cov)

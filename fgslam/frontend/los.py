@@ -71,6 +71,22 @@ class LosTests:
         self.receiver_m = receiver_m
         self.power_memo = {}
 
+    def departed_to_fix(self, receiver_m: np.ndarray) -> None:
+        """Without AoD, the LoS taken departed to the fix ``receiver_m`` (not the prediction)."""
+        if self.receiver_m is not None:
+            self.receiver_m = receiver_m
+
+    def about(self, rows: np.ndarray) -> None:
+        """The tests are about ``rows`` (another snapshot's), the LoS-like cache dropped."""
+        self.rows, self.like_rows = rows, None
+
+    def save(self) -> tuple:
+        """The per-snapshot state, for :meth:`restore`."""
+        return self.rows, self.rx_rotation, self.like_rows
+
+    def restore(self, saved: tuple) -> None:
+        self.rows, self.rx_rotation, self.like_rows = saved
+
     def orient(self, rotation: np.ndarray) -> None:
         """The receiver orientation the LoS-like test takes (its cache dropped)."""
         self.rx_rotation = rotation

@@ -107,6 +107,11 @@ class Recovery:
         #: at again.
         self.premap: dict[int, int] = {}
 
+    def nothing_to_explain(self) -> None:
+        """A snapshot without paths, or without a pose to start from: the contradictions
+        (consecutive snapshots) start again."""
+        self.contradicted = 0
+
     def recover(self, s: SnapshotPaths, h: Explanation, prediction, backend) -> None:
         """The other guesses, each kept when it explains clearly more (``h`` revised in
         place): the receiver stopped, or turned; then, with the LoS contradicted by an earlier
@@ -259,7 +264,7 @@ class Recovery:
         if not np.any(cand.order > 0):
             return
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
-        saved = self.los.rows, self.los.rx_rotation, self.los.like_rows
+        saved = self.los.save()
         for j in sorted(self.premap):
             # Tried again every covariance_every snapshots while the map grows, PREMAP_TRIES
             # times, and while the pose is in the solver's window.
@@ -271,7 +276,7 @@ class Recovery:
             x = backend.estimate(K.X(j))
             if rows.size == 0 or x is None:
                 continue
-            self.los.rows, self.los.like_rows = rows, None
+            self.los.about(rows)
             Z = path_measurements(self.data.paths, rows, self.dim)
             usable = np.isfinite(Z).any(axis=1)
             anchors = self.data.paths.anchor[rows]
@@ -294,7 +299,7 @@ class Recovery:
             if score <= now:
                 continue
             self._relocate(k, j, rows, found, cand, backend)
-        self.los.rows, self.los.rx_rotation, self.los.like_rows = saved
+        self.los.restore(saved)
 
     def _relocate(self, k: int, j: int, rows: np.ndarray, found: tuple, cand, backend) -> None:
         """Receiver ``j``'s path factors replaced by those of its new explanation ``found``
@@ -409,9 +414,7 @@ class Recovery:
         if not backend.drop_path_factors(snapshots):
             return
         b.forget_rows(snapshots)
-        self.kn.rows_of = {}
-        self.kn.obs_done = 0
-        self.kn.index_observations()
+        self.kn.forget_observations()
         self.stats.events.append(
             (k, f"step {k}: snapshots {start}–{k - 1} were in a mirror world: their paths dropped")
         )
