@@ -31,7 +31,7 @@ from fgslam.graph.values import (
 )
 
 #: Snapshots a tentative that is no single bounce must be seen in before a wall is sought for it
-#: from its second-order image (``FrontEnd._new_wall_from_image``), and between tries.
+#: from its second-order image (``NewWalls.new_wall_from_image``), and between tries.
 NEW_WALL_HITS = 6
 #: Looseness of the first gate of a pooled wall's images: the seed image's covariance times this
 #: (its error moves the hypothesis, and so every image predicted from it, by about as much).

@@ -28,7 +28,7 @@ from fgslam.graph.values import (
 )
 
 #: Probability mass inside the gate of a second-order landmark's re-examination
-#: (``FrontEnd._reexplain_second_order``).
+#: (``Retirement._reexplain_second_order``).
 AUDIT_PROBABILITY = 0.99
 
 

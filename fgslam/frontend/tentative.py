@@ -32,7 +32,7 @@ class Tentative:
     #: Hits before it is confirmed again, once it has been and was neither a wall's nor a pair's
     #: image (0: ``confirm_hits``).
     needs_hits: int = 0
-    #: One bounce off a new wall or two, undecided (``FrontEnd._twice_as_well``): it waits for
+    #: One bounce off a new wall or two, undecided (``LifeCycle._twice_as_well``): it waits for
     #: ``needs_hits``, and no pool takes it meanwhile.
     undecided: bool = False
     #: (snapshot, path row) of every path fused into it.
