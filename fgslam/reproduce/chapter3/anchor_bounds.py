@@ -24,7 +24,7 @@ from fgslam.reproduce.chapter3.common import (
     scene_with_anchors,
     wall_virtual_anchors,
 )
-from fgslam.viz.plots import _pyplot
+from fgslam.viz.plots import pyplot
 
 #: Fig. 3.8's curves (the AoA bounds) and fig. 3.9's (TDoA and RSS), of :func:`_bounds_vs_anchors`.
 AOA_KEYS = ["AoA LoS proper", "AoA LoS thesis (3.52)", "AoA NLoS proper", "AoA NLoS thesis (3.51)"]
@@ -128,7 +128,7 @@ def _aoa_bounds_vs_sigma(pos: np.ndarray) -> tuple[dict, int]:
 
 
 def _plot_fig_3_8(ctx: Context, curves: dict, by_sigma: dict, keys: list[str]) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     x = np.array(ANCHOR_COUNTS)
     _curves_plot(ax, x, curves, keys)
@@ -269,7 +269,7 @@ def _ml_vs_anchors(ctx: Context, R: int) -> dict[str, list[float]]:
 
 
 def _plot_fig_3_9(ctx: Context, curves: dict, mc: dict, keys: list[str], R: int) -> None:
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.4))
     x = np.array(ANCHOR_COUNTS)
     _curves_plot(ax, x, curves, keys)

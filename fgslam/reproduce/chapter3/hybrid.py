@@ -9,7 +9,7 @@ from fgslam.classic import mosaic
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.reproduce import Context, Row, figure, write_csv
 from fgslam.reproduce.chapter3.common import ROOM_M, realizations, rms, valid_fraction
-from fgslam.viz.plots import _pyplot
+from fgslam.viz.plots import pyplot
 
 #: Fig. 3.6: four anchors (fig. 3.5's count) in the room's corners, the first the thesis' pT.
 HYBRID_ANCHORS_M = np.array([[0.2, 0.2], [9.8, 0.2], [9.8, 9.8], [0.2, 9.8]])
@@ -81,7 +81,7 @@ def fig_3_6(ctx: Context) -> list[Row]:
 
     sweep = ctx.cached("fig-3.6", compute)
     names = list(next(iter(sweep.values())))
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, axc) = plt.subplots(1, 2, figsize=(11, 4.2))
     rows_csv = []
     x = np.array(HYBRID_AOA_DEG)

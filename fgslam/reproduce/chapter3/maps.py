@@ -8,7 +8,7 @@ import numpy as np
 from fgslam.reproduce import Context, Row, figure, write_csv
 from fgslam.reproduce.chapter3.common import ANCHOR_AOA_RAD, realizations, scene_with_anchors
 from fgslam.reproduce.chapter3.mapping import MAP_RECEIVERS, cluster_map, map_obstacle
-from fgslam.viz.plots import _pyplot
+from fgslam.viz.plots import pyplot
 
 MAP_COUNTS = (4, 8, 12, 18, 24, 30, 36, 42)
 MAP_FIG_3_12 = (("square", 0.05), ("hexagon", 0.1))  # σ_TDoA [ns] of section 3.6.4
@@ -53,7 +53,7 @@ def _map_plot(ax, result: dict, summary: dict, title: str, rng) -> list[list]:
 def fig_3_11(ctx: Context) -> list[Row]:
     R = realizations(ctx)
     maps = ctx.cached(f"fig-3.11-{R}", lambda: _triangle_maps(ctx, R))
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(13, 8.4))
     rng = np.random.default_rng(0)
     rows = []
@@ -210,7 +210,7 @@ def fig_3_12(ctx: Context) -> list[Row]:
         return out
 
     maps = ctx.cached(f"fig-3.12-{R}", compute)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
     rng = np.random.default_rng(0)
     rows = []

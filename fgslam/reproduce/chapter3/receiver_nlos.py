@@ -17,7 +17,7 @@ from fgslam.reproduce.chapter3.common import (
     scene_with_anchors,
     wall_virtual_anchors,
 )
-from fgslam.viz.plots import _pyplot
+from fgslam.viz.plots import pyplot
 
 #: The anchors of fig. 3.10's σ sweep (the left panel).
 SIGMA_PANEL_ANCHORS = 4
@@ -99,7 +99,7 @@ def _receiver_sweeps(ctx: Context, R: int) -> tuple[dict, dict]:
 
 def _plot_fig_3_10(ctx: Context, by_sigma: dict, by_m: dict, names: list[str], R: int) -> None:
     M0 = SIGMA_PANEL_ANCHORS
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for name in names:
         style = "--" if "bound" in name else "o-" if "ML" in name else "x:"

@@ -10,7 +10,7 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.reproduce import Context, Row, figure, write_csv
 from fgslam.reproduce.chapter3.common import TRANSMITTER_M, realizations, rms, valid_fraction
 from fgslam.scenario.load import load_scenario
-from fgslam.viz.plots import _pyplot
+from fgslam.viz.plots import pyplot
 
 #: Fig. 3.7: the walls' first-order virtual anchors of pT, the first 100 positions of the
 #: mosaic-room-2d trajectory, σ_TDoA [ns] and the numbers of positions of the second panel.
@@ -69,7 +69,7 @@ def fig_3_7(ctx: Context) -> list[Row]:
     R = realizations(ctx)
     pos = _trajectory_positions()
     sweep, byk = ctx.cached("fig-3.7", lambda: _tdoa_sweeps(ctx, R, pos))
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, axk) = plt.subplots(1, 2, figsize=(11, 4.2))
     rows_csv = _sigma_panel(ax, sweep, len(pos)) + _positions_panel(axk, byk)
     fig.suptitle(f"fig. 3.7: TDoA virtual anchors of the 4 walls, {R} realizations", fontsize=9)
