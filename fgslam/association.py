@@ -16,6 +16,9 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.types import CLUTTER, ChannelData, GroundTruth
 
+#: A landmark: ``(anchor id, faces from the anchor)``; ``faces == ()`` is the LoS.
+Landmark = tuple[int, tuple[int, ...]]
+
 
 @dataclass
 class Association:

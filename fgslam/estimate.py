@@ -12,10 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from fgslam.association import Association
-
-#: A landmark: ``(anchor id, faces)``; ``faces == ()`` the LoS (see :mod:`fgslam.association`).
-Landmark = tuple[int, tuple[int, ...]]
+from fgslam.association import Association, Landmark
 
 
 @dataclass(frozen=True, eq=False)

@@ -19,9 +19,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from fgslam.association import Landmark
 from fgslam.graph.values import PlaneValue, Pose
-
-Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
 
 
 @dataclass(frozen=True)
