@@ -155,7 +155,7 @@ def wall_detection(
     reflected a first-order path. Precision counts an estimated plane
     as a true detection when it maps to a true face that reflected some path, first or second
     order, and that no other estimated plane claimed: a wall found from its second-order images
-    alone (the front end does, ``FrontEnd._new_wall_from_image``) is a wall, not a phantom.
+    alone (the front end does, ``NewWalls.new_wall_from_image``) is a wall, not a phantom.
     Coplanar faces count as one wall. ``face_map`` must come from :func:`score_association`
     with the same planes."""
     labels = _canonical(truth.labels, truth.planes if coplanar else None)
