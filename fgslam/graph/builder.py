@@ -1,20 +1,11 @@
-"""The graph builder: variables, keys, noise and factors, one snapshot at a time.
+"""The graph builder: variables, keys and factors, one snapshot at a time.
 
-Per path (the hot path) only GTSAM's built-in C++ factors are used, so linearization costs the same
-however large the graph grows:
-
-- AoA + range (ToA): ``BearingRangeFactorPose2/3`` from the receiver pose ``X(k)`` to the virtual
-  anchor ``V(j)`` (or the anchor ``A(i)`` for the line of sight);
-- AoA alone: ``BearingFactorPose2`` (3D: ``BearingRangeFactorPose3`` with an uninformative range);
-- range alone: ``RangeFactorPose2/3``;
-- AoD: a bearing factor from the virtual anchor's pose to the receiver. A virtual anchor carries the
-  mirrored anchor frame as its orientation (``fgslam.factors.mirror``), so the AoD measured in the
-  anchor frame is a bearing seen from ``V(j)``.
-
-Python custom factors are used only where their number stays small — the mirror factor of each
-virtual anchor, which ties it to its plane(s) so that all anchors' reflections off one wall share
-one plane variable — and for the optional models that have no built-in counterpart (range with a
-clock offset, TDoA, RSS), documented as slower in BENCHMARKS.md.
+It owns the map's variables (anchors, virtual anchors, planes) and what entered the graph; the
+per-path factors are ``fgslam.graph.path_factors``'s, the noise models ``fgslam.graph.noise``'s,
+and where a landmark starts ``fgslam.graph.landmark_init``'s. Python custom factors are used only
+where their number stays small — the mirror factor of each virtual anchor, which ties it to its
+plane(s) so that all anchors' reflections off one wall share one plane variable — and for the
+optional models that have no built-in counterpart (range with a clock offset, TDoA, RSS).
 
 Initialization follows the thesis' geometry: the receiver from the LoS path (eq. 5.1, with the AoD
 giving the direction), a virtual anchor from the localized pose, the AoA and the ToA (eq. 5.4), a
@@ -30,16 +21,25 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
-from fgslam.factors import mirror as mirror_factors
 from fgslam.factors import motion as motion_factors
-from fgslam.factors import priors, ranging, rss
-from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
+from fgslam.factors import ranging
 from fgslam.graph import keys as K
+from fgslam.graph import noise
 from fgslam.graph.association import Association
 from fgslam.graph.gauge import gauge_directions, heard_anchors, unobserved_rotations
+from fgslam.graph.landmark_init import (
+    Landmark,
+    mirror_factor,
+    multilaterate,
+    refine_from_ranges,
+    refine_landmarks,
+    virtual_anchor_from_path,
+)
+from fgslam.graph.noise import Measurements
 from fgslam.graph.options import GraphOptions
+from fgslam.graph.path_factors import UNINFORMATIVE_RANGE_STD_M, PathFactors, angle_ok
+from fgslam.graph.path_factors import el_or_zero as _el
 from fgslam.graph.values import (
     PlaneValue,
     Pose,
@@ -47,7 +47,6 @@ from fgslam.graph.values import (
     direction_from_angles,
     double_reflect_anchor,
     get_plane,
-    get_pose,
     make_plane,
     make_pose,
     pose_position,
@@ -55,7 +54,17 @@ from fgslam.graph.values import (
     reflect_anchor,
     with_position,
 )
-from fgslam.types import ChannelData, PlaneTable, wrap_angle
+from fgslam.types import ChannelData, PlaneTable
+
+__all__ = [
+    "GraphBuilder",
+    "Landmark",
+    "LandmarkState",
+    "Retirement",
+    "SnapshotFactors",
+    "multilaterate",
+    "refine_from_ranges",
+]
 
 #: σ [rad] of the first pose's prior along the rotations no measurement observes
 #: (``fgslam.graph.gauge``): a choice of frame, so any σ well below the weak priors' holds it.
@@ -69,11 +78,6 @@ MAX_PENDING: int = 400
 #: The "auto" constant-velocity prior: σ of the velocity change per step, as a fraction of the
 #: data's nominal speed per step.
 CV_FRACTION_OF_SPEED: float = 0.05
-
-#: Range standard deviation [m] that makes a range row carry no information.
-UNINFORMATIVE_RANGE_STD_M: float = 1e6
-
-Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
 
 
 @dataclass
@@ -123,30 +127,7 @@ class GraphBuilder:
         options: GraphOptions,
         known_planes: PlaneTable | None = None,
     ) -> None:
-        if options.known_map and known_planes is None:
-            raise FgslamError("known-map localization needs the planes (a map or ground truth)")
-        if len(association.order) != len(data.paths):
-            raise FgslamError("the association does not match the data's paths row for row")
-        known = {a.id for a in data.anchors}
-        unknown = set(np.unique(data.paths.anchor).tolist()) - known
-        if unknown:
-            raise FgslamError(
-                f"paths refer to anchor ids {sorted(unknown)} that the data does not define"
-            )
-        order = association.order
-        for j in range(2):
-            bad = (order > j) & (association.faces[:, j] < 0)
-            if np.any(bad):
-                raise FgslamError(
-                    f"the association gives path row {int(np.argmax(bad))} a reflection of order "
-                    f"{int(order[np.argmax(bad)])} without its face id"
-                )
-        if options.known_map and known_planes is not None:
-            missing = set(np.unique(association.faces[association.faces >= 0]).tolist()) - set(
-                known_planes.id.tolist()
-            )
-            if missing:
-                raise FgslamError(f"the known map has no plane with face id(s) {sorted(missing)}")
+        _check_inputs(data, association, options, known_planes)
         self.data = data
         #: c·ToA of every path [m], computed once (``PathTable.range_m`` is a whole-array product).
         self._range_m = data.paths.range_m
@@ -171,7 +152,6 @@ class GraphBuilder:
         #: Initial values a front end may supply: a pose per snapshot, a position per new
         #: landmark (used once, when the landmark is created).
         self.pose_hints: dict[int, Pose] = {}
-        self._bearing_cov: dict[str, np.ndarray] | None = None
         self._snapshot = -1
         self.landmark_hints: dict[Landmark, np.ndarray] = {}
         self.plane_hints: dict[int, PlaneValue] = {}
@@ -189,22 +169,15 @@ class GraphBuilder:
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
         }
-        noise = data.noise
+        #: The measured quantities the graph uses and their σ (floored).
+        self.meas = meas = Measurements.of(data, options)
+        self.sigma_aoa, self.sigma_aod = meas.sigma_aoa, meas.sigma_aod
+        self.sigma_range, self.sigma_power = meas.sigma_range, meas.sigma_power
+        self.has_aoa, self.has_aod = meas.has_aoa, meas.has_aod
+        self.has_range, self.has_rss = meas.has_range, meas.has_rss
+        self.clock = meas.clock
+        self._paths = PathFactors(data.paths, self._range_m, meas, options, self.dim)
         o = options
-        self.sigma_aoa = max(noise.aoa_std_rad or 0.0, o.min_angle_std_rad)
-        self.sigma_aod = max(noise.aod_std_rad or 0.0, o.min_angle_std_rad)
-        self.sigma_range = max((noise.toa_std_s or 0.0) * SPEED_OF_LIGHT_M_S, o.min_range_std_m)
-        self.sigma_power = max(noise.power_std_db or 0.0, o.min_power_std_db)
-        kinds = set(data.paths.measured_kinds())
-        self.has_aoa = o.use_aoa and "aoa_az_rad" in kinds
-        self.has_aod = o.use_aod and "aod_az_rad" in kinds
-        self.has_range = o.use_range and "toa_s" in kinds
-        self.has_rss = o.use_rss and "power_dbm" in kinds
-        self.clock = data.clock == "offset" and self.has_range and not o.use_tdoa
-        if not (self.has_aoa or self.has_range):
-            raise FgslamError(
-                "the data measures neither AoA nor ToA/range: nothing to localize with"
-            )
         speed = data.nominal_speed_m_per_step
         self.motion_std_m = o.motion_std_m or (2.0 * speed if speed else 1.0)
         cv = o.constant_velocity_std_m
@@ -230,24 +203,15 @@ class GraphBuilder:
             )
 
     # ----------------------------------------------------------------------------- noise models
-    def _robust(self, model: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
-        if self.opt.robust in ("none", "auto"):
-            return model  # "auto" is resolved by the pipeline; a builder alone takes it as none
-        est = gtsam.noiseModel.mEstimator
-        m = (
-            est.Huber.Create(self.opt.robust_k)
-            if self.opt.robust == "huber"
-            else est.Cauchy.Create(self.opt.robust_k)
-        )
-        return gtsam.noiseModel.Robust.Create(m, model)
-
     def _pose_sigmas(self, pos: float, rot) -> gtsam.noiseModel.Base:
-        """σ of a pose's position [m] and rotation [rad]; in 3D ``rot`` may be per body axis
-        ``(roll, pitch, yaw)``."""
-        if self.dim == 2:
-            return gtsam.noiseModel.Diagonal.Sigmas(np.array([pos, pos, rot]))
-        rot = np.broadcast_to(np.asarray(rot, dtype=float), (3,))
-        return gtsam.noiseModel.Diagonal.Sigmas(np.array([*rot, pos, pos, pos]))
+        """σ of a pose's position [m] and rotation [rad] (``noise.pose_sigmas``)."""
+        return noise.pose_sigmas(pos, rot, self.dim)
+
+    def _prior(self, key: int, pose: Pose, model: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
+        return noise.pose_prior(key, pose, model, self.dim)
+
+    def _plane_prior(self, key: int, value, std_offset: float, std_angle: float):
+        return noise.plane_prior(key, value, std_offset, std_angle, self.dim)
 
     # ----------------------------------------------------------------------------- fixed part
     def initial_factors(self) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -279,22 +243,6 @@ class GraphBuilder:
                 )
             )
         return g, v
-
-    def _prior(self, key: int, pose: Pose, model: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
-        if self.dim == 2:
-            return gtsam.PriorFactorPose2(key, pose, model)
-        return gtsam.PriorFactorPose3(key, pose, model)
-
-    def _plane_prior(self, key: int, value, std_offset: float, std_angle: float):
-        if self.dim == 2:
-            return gtsam.PriorFactorPoint2(
-                key, value, gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_offset]))
-            )
-        return priors.make_plane_prior_factor(
-            key,
-            value,
-            gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_angle, std_offset])),
-        )
 
     # ----------------------------------------------------------------------------- per snapshot
     def snapshot_factors(self, k: int, estimate: Estimate) -> SnapshotFactors:
@@ -497,85 +445,19 @@ class GraphBuilder:
 
     # ----------------------------------------------------------------------------- batch init
     def refine_landmarks(self, values: gtsam.Values) -> gtsam.Values:
-        """Re-initialize the map from every observation, for a solver that has all the data.
-
-        Online, a landmark starts from the one path that first saw it; a plane is then the
-        bisector of anchor and that one virtual-anchor estimate (eq. 3.41), whose normal error is
-        the virtual anchor's error over the anchor–virtual anchor distance — tens of degrees for an
-        anchor near a wall. Here each virtual anchor's position is the mean of its paths' eq. 5.4
-        estimates (pose + AoA + ToA, poses as initialized), each plane the bisector fitted to all
-        its first-order virtual anchors (normal along the sum of the anchor–virtual anchor
-        vectors, offset the mean of their midpoints), and every virtual anchor is then put back on
-        its planes' reflection (a second-order one keeps its own mean position). Planes of a known
-        map and landmarks without AoA + ToA keep their values. Returns a new ``Values``.
-        """
-        out = gtsam.Values(values)
-        mean = self._mean_path_virtual_anchors(out)
-        if not self.opt.known_map:
-            pairs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
-            for (anchor_id, faces), va in mean.items():
-                if len(faces) == 1:
-                    a = pose_position(self._anchor_pose[anchor_id])
-                    pairs.setdefault(faces[0], []).append((a, va))
-            for fid, ab in pairs.items():
-                key = self.plane_keys.get(fid)
-                direction = sum(a - va for a, va in ab)
-                norm = float(np.linalg.norm(direction))
-                if key is None or not out.exists(key) or not norm > 1e-9:
-                    continue
-                n = direction / norm
-                d = float(np.mean([n @ (a + va) / 2.0 for a, va in ab]))
-                plane = make_plane(n, d, self.dim)
-                if self.dim == 2:
-                    # The line angle is a plain number to GTSAM (its weak prior too): stay on
-                    # the old value's branch.
-                    psi = float(out.atPoint2(key)[0])
-                    plane = np.array([psi + wrap_angle(plane[0] - psi), plane[1]])
-                out.update(key, plane)
-        for lm, state in self.landmarks.items():
-            planes = [get_plane(out, self.plane_keys[f], self.dim) for f in lm[1]]
-            anchor = self._anchor_pose[lm[0]]
-            if len(planes) == 1:
-                va = reflect_anchor(anchor, planes[0], self.dim)
-            else:
-                va = double_reflect_anchor(anchor, planes[0], planes[1], self.dim)
-                if lm in mean:
-                    va = with_position(va, mean[lm])
-            out.update(state.key, va)
-        return out
-
-    def _mean_path_virtual_anchors(self, values: gtsam.Values) -> dict[Landmark, np.ndarray]:
-        """Per reflected landmark, the mean over its paths of the eq. 5.4 position ``[D]``."""
-        obs = [
-            (k, r, lm)
-            for k, r, lm in self.observations
-            if lm[1] and lm in self.landmarks and values.exists(K.X(k))
-        ]
-        if not obs:
-            return {}
-        ks = np.array([o[0] for o in obs])
-        rs = np.array([o[1] for o in obs])
-        lms = list(dict.fromkeys(o[2] for o in obs))
-        index = {lm: i for i, lm in enumerate(lms)}
-        li = np.array([index[o[2]] for o in obs])
-        snaps = np.unique(ks)
-        poses = [get_pose(values, K.X(int(k)), self.dim) for k in snaps]
-        position = np.stack([pose_position(q) for q in poses])[np.searchsorted(snaps, ks)]
-        rotation = np.stack([pose_rotation(q) for q in poses])[np.searchsorted(snaps, ks)]
-        p = self.data.paths
-        az, el, rng = p.aoa_az_rad[rs], p.aoa_el_rad[rs], self._range_m[rs]
-        ok = np.isfinite(az) & np.isfinite(rng)
-        if self.dim == 2:
-            d_body = np.stack([np.cos(az), np.sin(az)], axis=-1)
-        else:
-            ok &= np.isfinite(el)
-            d_body = direction_from_azel(az, el)
-        va = position + rng[:, None] * np.einsum("nij,nj->ni", rotation, d_body)
-        sums = np.zeros((len(lms), self.dim))
-        counts = np.zeros(len(lms))
-        np.add.at(sums, li[ok], va[ok])
-        np.add.at(counts, li[ok], 1.0)
-        return {lm: sums[i] / counts[i] for i, lm in enumerate(lms) if counts[i] > 0}
+        """Re-initialize the map from every observation, for a solver that has all the data
+        (``landmark_init.refine_landmarks``). Returns a new ``Values``."""
+        return refine_landmarks(
+            values,
+            observations=self.observations,
+            landmarks=self.landmarks,
+            plane_keys=self.plane_keys,
+            anchor_pose=self._anchor_pose,
+            paths=self.data.paths,
+            range_m=self._range_m,
+            dim=self.dim,
+            known_map=self.opt.known_map,
+        )
 
     # ----------------------------------------------------------------------------- landmarks
     def retire_landmark(
@@ -738,11 +620,7 @@ class GraphBuilder:
 
     def _va_from_path(self, pose: Pose, r: int) -> np.ndarray | None:
         """Virtual anchor position from a localized pose, the AoA and the ToA (eq. 5.4)."""
-        p = self.data.paths
-        if not (self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r]) and np.isfinite(p.toa_s[r])):
-            return None
-        d_body = direction_from_angles(p.aoa_az_rad[r], _el(p.aoa_el_rad[r]), self.dim)
-        return pose_position(pose) + self._range_m[r] * (pose_rotation(pose) @ d_body)
+        return virtual_anchor_from_path(self.data.paths, self._range_m, r, pose, self.dim)
 
     def _plane_value(self, fid: int, v: gtsam.Values, estimate: Estimate):
         key = self.plane_keys.get(fid)
@@ -802,31 +680,10 @@ class GraphBuilder:
         key = self._new_va_key(lm)
         v.insert(key, va)
         self._constraint_factors.append(g.size())
-        g.add(self._mirror_factor(key, [self.plane_keys[f] for f in faces], lm[0]))
+        g.add(mirror_factor(key, [self.plane_keys[f] for f in faces], lm[0], self.dim))
         weak = self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad)
         g.add(self._prior(key, va, weak))
         return key
-
-    def _mirror_factor(self, va_key: int, plane_keys: list[int], anchor_id: int):
-        # The mirror relation is exact geometry; a small σ keeps it a soft but stiff constraint.
-        sigma = 1e-3
-        if self.dim == 2:
-            model = gtsam.noiseModel.Isotropic.Sigma(3, sigma)
-            if len(plane_keys) == 1:
-                return mirror_factors.make_mirror_factor_2d(
-                    va_key, plane_keys[0], K.A(anchor_id), model
-                )
-            return mirror_factors.make_double_mirror_factor_2d(
-                va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
-            )
-        model = gtsam.noiseModel.Isotropic.Sigma(6, sigma)
-        if len(plane_keys) == 1:
-            return mirror_factors.make_mirror_factor_3d(
-                va_key, plane_keys[0], K.A(anchor_id), model
-            )
-        return mirror_factors.make_double_mirror_factor_3d(
-            va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
-        )
 
     def _los_ranges(self, rows: range) -> dict[int, float]:
         """Range [m] of each anchor's LoS path in the snapshot (the TDoA reference)."""
@@ -838,27 +695,9 @@ class GraphBuilder:
                 out[lm[0]] = float(self._range_m[r])
         return out
 
-    def _bearing_covariances(self) -> dict[str, np.ndarray]:
-        """3D: every path's AoA and AoD covariance ``[P, 2, 2]`` in its Unit3's basis, computed
-        for all rows at once on first use (per path it was most of the cost of building a 3D
-        graph); ``aod_flipped`` is the AoD seen from a single-bounce VA (elevation negated)."""
-        if self._bearing_cov is None:
-            p = self.data.paths
-            aoa_el = np.nan_to_num(p.aoa_el_rad, nan=0.0)
-            aod_el = np.nan_to_num(p.aod_el_rad, nan=0.0)
-            aoa_az = np.nan_to_num(p.aoa_az_rad, nan=0.0)
-            aod_az = np.nan_to_num(p.aod_az_rad, nan=0.0)
-            sa, sd = self.sigma_aoa, self.sigma_aod
-            self._bearing_cov = {
-                "aoa": unit3_bearing_covariance(aoa_az, aoa_el, sa, sa),
-                "aod": unit3_bearing_covariance(aod_az, aod_el, sd, sd),
-                "aod_flipped": unit3_bearing_covariance(aod_az, -aod_el, sd, sd),
-            }
-        return self._bearing_cov
-
     def _angle_ok(self, az: float, el: float) -> bool:
         """A direction is usable: its azimuth, and in 3D its elevation too, were measured."""
-        return bool(np.isfinite(az) and (self.dim == 2 or np.isfinite(el)))
+        return angle_ok(az, el, self.dim)
 
     # ----------------------------------------------------------------------------- path factors
     def add_path_factors(self, r: int, snapshot: int, target: int, order: int, g) -> None:
@@ -868,132 +707,40 @@ class GraphBuilder:
         self._path_factors(r, K.X(snapshot), target, order, snapshot, g)
 
     def _path_factors(self, r: int, x: int, target: int, order: int, k: int, g) -> None:
-        p = self.data.paths
-        has_aoa = self.has_aoa and self._angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r])
-        has_range = self.has_range and np.isfinite(p.toa_s[r])
-        has_aod = self.has_aod and self._angle_ok(p.aod_az_rad[r], p.aod_el_rad[r])
-        has_aod = has_aod and (order == 0 or not self.opt.aod_los_only)
-        rng = float(self._range_m[r]) if has_range else 0.0
-        # With TDoA, ranges enter only as differences to the snapshot's LoS range (section 2.3.5).
-        plain_range = has_range and not self.clock and not self.opt.use_tdoa
-        if self.dim == 2:
-            if has_aoa and plain_range:
-                model = gtsam.noiseModel.Diagonal.Sigmas(
-                    np.array([self.sigma_aoa, self.sigma_range])
-                )
-                g.add(
-                    gtsam.BearingRangeFactorPose2(
-                        x, target, gtsam.Rot2(p.aoa_az_rad[r]), rng, self._robust(model)
-                    )
-                )
-            elif has_aoa:
-                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_aoa)
-                g.add(
-                    gtsam.BearingFactorPose2(
-                        x, target, gtsam.Rot2(p.aoa_az_rad[r]), self._robust(model)
-                    )
-                )
-            elif plain_range:
-                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_range)
-                g.add(gtsam.RangeFactorPose2(x, target, rng, self._robust(model)))
-            if has_aod:
-                # Single-bounce virtual anchors carry a flipped frame: the AoD changes sign.
-                aod = -p.aod_az_rad[r] if order == 1 else p.aod_az_rad[r]
-                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_aod)
-                g.add(gtsam.BearingFactorPose2(target, x, gtsam.Rot2(aod), self._robust(model)))
-        else:
-            bearing_cov = self._bearing_covariances()
-            if has_aoa:
-                az, el = p.aoa_az_rad[r], _el(p.aoa_el_rad[r])
-                cov = np.zeros((3, 3))
-                cov[:2, :2] = bearing_cov["aoa"][r]
-                cov[2, 2] = self.sigma_range**2 if plain_range else UNINFORMATIVE_RANGE_STD_M**2
-                model = gtsam.noiseModel.Gaussian.Covariance(cov)
-                measured = gtsam.Unit3(direction_from_angles(az, el, 3))
-                g.add(
-                    gtsam.BearingRangeFactorPose3(
-                        x, target, measured, rng if plain_range else 1.0, self._robust(model)
-                    )
-                )
-            elif plain_range:
-                model = gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_range)
-                g.add(gtsam.RangeFactorPose3(x, target, rng, self._robust(model)))
-            if has_aod:
-                az, el = p.aod_az_rad[r], _el(p.aod_el_rad[r])
-                d = direction_from_angles(az, el, 3)
-                flipped = order == 1
-                if flipped:
-                    d = d * np.array([1.0, 1.0, -1.0])
-                cov = np.zeros((3, 3))
-                cov[:2, :2] = bearing_cov["aod_flipped" if flipped else "aod"][r]
-                cov[2, 2] = UNINFORMATIVE_RANGE_STD_M**2
-                model = gtsam.noiseModel.Gaussian.Covariance(cov)
-                g.add(
-                    gtsam.BearingRangeFactorPose3(
-                        target, x, gtsam.Unit3(d), 1.0, self._robust(model)
-                    )
-                )
-        if has_range and self.opt.use_tdoa and order > 0:
-            anchor_id = int(p.anchor[r])
-            if anchor_id in self._los_range:
-                # Two ranges with σ each: the difference has σ√2 (the shared LoS term correlates
-                # the differences of one snapshot; that correlation is neglected).
-                model = self._robust(
-                    gtsam.noiseModel.Isotropic.Sigma(1, np.sqrt(2) * self.sigma_range)
-                )
-                g.add(
-                    ranging.make_tdoa_factor(
-                        x, target, K.A(anchor_id), rng - self._los_range[anchor_id], model, self.dim
-                    )
-                )
-        if has_range and self.clock:
-            model = self._robust(gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_range))
-            g.add(ranging.make_range_clock_factor(x, target, K.B(k), rng, model, self.dim))
-        if self.has_rss and np.isfinite(p.power_dbm[r]):
-            model = self._robust(gtsam.noiseModel.Isotropic.Sigma(1, self.sigma_power))
-            g.add(
-                rss.make_rss_factor(
-                    x, target, K.Q(0), float(p.power_dbm[r]), order, model, self.dim
-                )
+        self._paths.add(r, x, target, order, k, g, self._los_range)
+
+
+def _check_inputs(
+    data: ChannelData,
+    association: Association,
+    options: GraphOptions,
+    known_planes: PlaneTable | None,
+) -> None:
+    """Refuse data and an association that do not fit together (one clear error each)."""
+    if options.known_map and known_planes is None:
+        raise FgslamError("known-map localization needs the planes (a map or ground truth)")
+    if len(association.order) != len(data.paths):
+        raise FgslamError("the association does not match the data's paths row for row")
+    known = {a.id for a in data.anchors}
+    unknown = set(np.unique(data.paths.anchor).tolist()) - known
+    if unknown:
+        raise FgslamError(
+            f"paths refer to anchor ids {sorted(unknown)} that the data does not define"
+        )
+    order = association.order
+    for j in range(2):
+        bad = (order > j) & (association.faces[:, j] < 0)
+        if np.any(bad):
+            raise FgslamError(
+                f"the association gives path row {int(np.argmax(bad))} a reflection of order "
+                f"{int(order[np.argmax(bad)])} without its face id"
             )
-
-
-def multilaterate(
-    positions_m: np.ndarray, ranges_m: np.ndarray, iterations: int = 10
-) -> np.ndarray | None:
-    """The point at ranges ``[N]`` from positions ``[N, D]``: linear least squares on differences
-    of squared ranges (as in eqs. 2.26–2.28), refined by Gauss–Newton on the ranges themselves."""
-    A = 2.0 * (positions_m[1:] - positions_m[0])
-    b = (
-        (positions_m[1:] ** 2).sum(1)
-        - (positions_m[0] ** 2).sum()
-        - ranges_m[1:] ** 2
-        + ranges_m[0] ** 2
-    )
-    v = np.linalg.lstsq(A, b, rcond=None)[0]
-    return refine_from_ranges(v, positions_m, ranges_m, iterations)
-
-
-def refine_from_ranges(
-    v: np.ndarray, positions_m: np.ndarray, ranges_m: np.ndarray, iterations: int = 10
-) -> np.ndarray | None:
-    """Gauss–Newton from ``v`` on the ranges ``[N]`` from positions ``[N, D]`` (None if it
-    leaves the finite numbers)."""
-    for _ in range(iterations):
-        diff = v - positions_m
-        dist = np.linalg.norm(diff, axis=1)
-        if np.any(dist < 1e-9):
-            break
-        J = diff / dist[:, None]
-        step = np.linalg.lstsq(J, ranges_m - dist, rcond=None)[0]
-        v = v + step
-        if np.linalg.norm(step) < 1e-9:
-            break
-    return v if np.all(np.isfinite(v)) else None
-
-
-def _el(value: float) -> float:
-    return float(value) if np.isfinite(value) else 0.0
+    if options.known_map and known_planes is not None:
+        missing = set(np.unique(association.faces[association.faces >= 0]).tolist()) - set(
+            known_planes.id.tolist()
+        )
+        if missing:
+            raise FgslamError(f"the known map has no plane with face id(s) {sorted(missing)}")
 
 
 def _yaw(pose: Pose) -> float:

@@ -1,0 +1,213 @@
+"""Where a landmark's variables start, and the mirror factor that ties a virtual anchor to its
+planes.
+
+Online a virtual anchor starts from the localized pose, the AoA and the ToA of the path that
+first saw it (eq. 5.4), or, with ranges alone, from multilateration over the poses that saw it
+(as in eqs. 2.26–2.28). A solver that has all the data re-initializes the map from every
+observation (``refine_landmarks``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Protocol
+
+import gtsam
+import numpy as np
+
+from fgslam.factors import mirror as mirror_factors
+from fgslam.factors.models import direction_from_azel
+from fgslam.graph import keys as K
+from fgslam.graph.path_factors import angle_ok, el_or_zero
+from fgslam.graph.values import (
+    Pose,
+    direction_from_angles,
+    double_reflect_anchor,
+    get_plane,
+    get_pose,
+    make_plane,
+    pose_position,
+    pose_rotation,
+    reflect_anchor,
+    with_position,
+)
+from fgslam.types import PathTable, wrap_angle
+
+Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
+
+#: The mirror relation is exact geometry; a small σ keeps it a soft but stiff constraint.
+MIRROR_STD: float = 1e-3
+
+
+class _Keyed(Protocol):
+    key: int
+
+
+def virtual_anchor_from_path(
+    paths: PathTable, range_m: np.ndarray, r: int, pose: Pose, dim: int
+) -> np.ndarray | None:
+    """Virtual anchor position ``[D]`` from a localized pose, the AoA and the ToA of path row
+    ``r`` (eq. 5.4); None if the row lacks one of them."""
+    p = paths
+    if not (angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r], dim) and np.isfinite(p.toa_s[r])):
+        return None
+    d_body = direction_from_angles(p.aoa_az_rad[r], el_or_zero(p.aoa_el_rad[r]), dim)
+    return pose_position(pose) + range_m[r] * (pose_rotation(pose) @ d_body)
+
+
+def mirror_factor(
+    va_key: int, plane_keys: list[int], anchor_id: int, dim: int
+) -> gtsam.NonlinearFactor:
+    """The factor that holds virtual anchor ``va_key`` at the reflection of anchor ``anchor_id``
+    across its one or two planes."""
+    if dim == 2:
+        model = gtsam.noiseModel.Isotropic.Sigma(3, MIRROR_STD)
+        if len(plane_keys) == 1:
+            return mirror_factors.make_mirror_factor_2d(
+                va_key, plane_keys[0], K.A(anchor_id), model
+            )
+        return mirror_factors.make_double_mirror_factor_2d(
+            va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
+        )
+    model = gtsam.noiseModel.Isotropic.Sigma(6, MIRROR_STD)
+    if len(plane_keys) == 1:
+        return mirror_factors.make_mirror_factor_3d(va_key, plane_keys[0], K.A(anchor_id), model)
+    return mirror_factors.make_double_mirror_factor_3d(
+        va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
+    )
+
+
+def multilaterate(
+    positions_m: np.ndarray, ranges_m: np.ndarray, iterations: int = 10
+) -> np.ndarray | None:
+    """The point at ranges ``[N]`` from positions ``[N, D]``: linear least squares on differences
+    of squared ranges (as in eqs. 2.26–2.28), refined by Gauss–Newton on the ranges themselves."""
+    A = 2.0 * (positions_m[1:] - positions_m[0])
+    b = (
+        (positions_m[1:] ** 2).sum(1)
+        - (positions_m[0] ** 2).sum()
+        - ranges_m[1:] ** 2
+        + ranges_m[0] ** 2
+    )
+    v = np.linalg.lstsq(A, b, rcond=None)[0]
+    return refine_from_ranges(v, positions_m, ranges_m, iterations)
+
+
+def refine_from_ranges(
+    v: np.ndarray, positions_m: np.ndarray, ranges_m: np.ndarray, iterations: int = 10
+) -> np.ndarray | None:
+    """Gauss–Newton from ``v`` on the ranges ``[N]`` from positions ``[N, D]`` (None if it
+    leaves the finite numbers)."""
+    for _ in range(iterations):
+        diff = v - positions_m
+        dist = np.linalg.norm(diff, axis=1)
+        if np.any(dist < 1e-9):
+            break
+        J = diff / dist[:, None]
+        step = np.linalg.lstsq(J, ranges_m - dist, rcond=None)[0]
+        v = v + step
+        if np.linalg.norm(step) < 1e-9:
+            break
+    return v if np.all(np.isfinite(v)) else None
+
+
+def refine_landmarks(
+    values: gtsam.Values,
+    *,
+    observations: Sequence[tuple[int, int, Landmark]],
+    landmarks: Mapping[Landmark, _Keyed],
+    plane_keys: Mapping[int, int],
+    anchor_pose: Mapping[int, Pose],
+    paths: PathTable,
+    range_m: np.ndarray,
+    dim: int,
+    known_map: bool,
+) -> gtsam.Values:
+    """Re-initialize the map from every observation, for a solver that has all the data.
+
+    Online, a landmark starts from the one path that first saw it; a plane is then the
+    bisector of anchor and that one virtual-anchor estimate (eq. 3.41), whose normal error is
+    the virtual anchor's error over the anchor–virtual anchor distance — tens of degrees for an
+    anchor near a wall. Here each virtual anchor's position is the mean of its paths' eq. 5.4
+    estimates (pose + AoA + ToA, poses as initialized), each plane the bisector fitted to all
+    its first-order virtual anchors (normal along the sum of the anchor–virtual anchor
+    vectors, offset the mean of their midpoints), and every virtual anchor is then put back on
+    its planes' reflection (a second-order one keeps its own mean position). Planes of a known
+    map and landmarks without AoA + ToA keep their values. Returns a new ``Values``.
+    """
+    out = gtsam.Values(values)
+    mean = mean_path_virtual_anchors(out, observations, landmarks, paths, range_m, dim)
+    if not known_map:
+        pairs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        for (anchor_id, faces), va in mean.items():
+            if len(faces) == 1:
+                a = pose_position(anchor_pose[anchor_id])
+                pairs.setdefault(faces[0], []).append((a, va))
+        for fid, ab in pairs.items():
+            key = plane_keys.get(fid)
+            direction = sum(a - va for a, va in ab)
+            norm = float(np.linalg.norm(direction))
+            if key is None or not out.exists(key) or not norm > 1e-9:
+                continue
+            n = direction / norm
+            d = float(np.mean([n @ (a + va) / 2.0 for a, va in ab]))
+            plane = make_plane(n, d, dim)
+            if dim == 2:
+                # The line angle is a plain number to GTSAM (its weak prior too): stay on
+                # the old value's branch.
+                psi = float(out.atPoint2(key)[0])
+                plane = np.array([psi + wrap_angle(plane[0] - psi), plane[1]])
+            out.update(key, plane)
+    for lm, state in landmarks.items():
+        planes = [get_plane(out, plane_keys[f], dim) for f in lm[1]]
+        anchor = anchor_pose[lm[0]]
+        if len(planes) == 1:
+            va = reflect_anchor(anchor, planes[0], dim)
+        else:
+            va = double_reflect_anchor(anchor, planes[0], planes[1], dim)
+            if lm in mean:
+                va = with_position(va, mean[lm])
+        out.update(state.key, va)
+    return out
+
+
+def mean_path_virtual_anchors(
+    values: gtsam.Values,
+    observations: Sequence[tuple[int, int, Landmark]],
+    landmarks: Mapping[Landmark, object],
+    paths: PathTable,
+    range_m: np.ndarray,
+    dim: int,
+) -> dict[Landmark, np.ndarray]:
+    """Per reflected landmark, the mean over its paths of the eq. 5.4 position ``[D]``
+    (poses from ``values``; ``observations``: (snapshot, row, landmark) per path)."""
+    obs = [
+        (k, r, lm)
+        for k, r, lm in observations
+        if lm[1] and lm in landmarks and values.exists(K.X(k))
+    ]
+    if not obs:
+        return {}
+    ks = np.array([o[0] for o in obs])
+    rs = np.array([o[1] for o in obs])
+    lms = list(dict.fromkeys(o[2] for o in obs))
+    index = {lm: i for i, lm in enumerate(lms)}
+    li = np.array([index[o[2]] for o in obs])
+    snaps = np.unique(ks)
+    poses = [get_pose(values, K.X(int(k)), dim) for k in snaps]
+    position = np.stack([pose_position(q) for q in poses])[np.searchsorted(snaps, ks)]
+    rotation = np.stack([pose_rotation(q) for q in poses])[np.searchsorted(snaps, ks)]
+    p = paths
+    az, el, rng = p.aoa_az_rad[rs], p.aoa_el_rad[rs], range_m[rs]
+    ok = np.isfinite(az) & np.isfinite(rng)
+    if dim == 2:
+        d_body = np.stack([np.cos(az), np.sin(az)], axis=-1)
+    else:
+        ok &= np.isfinite(el)
+        d_body = direction_from_azel(az, el)
+    va = position + rng[:, None] * np.einsum("nij,nj->ni", rotation, d_body)
+    sums = np.zeros((len(lms), dim))
+    counts = np.zeros(len(lms))
+    np.add.at(sums, li[ok], va[ok])
+    np.add.at(counts, li[ok], 1.0)
+    return {lm: sums[i] / counts[i] for i, lm in enumerate(lms) if counts[i] > 0}

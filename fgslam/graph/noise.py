@@ -1,0 +1,102 @@
+"""Noise models of the graph: which measured quantities it uses and with which σ, the robust
+loss on per-path factors, and the Gaussian priors on poses and planes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import FgslamError
+from fgslam.factors import priors
+from fgslam.graph.options import GraphOptions
+from fgslam.graph.values import PlaneValue, Pose
+from fgslam.types import ChannelData
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """The measured quantities the graph uses and their σ, floored by ``GraphOptions``."""
+
+    sigma_aoa: float  # [rad]
+    sigma_aod: float  # [rad]
+    sigma_range: float  # [m]
+    sigma_power: float  # [dB]
+    has_aoa: bool
+    has_aod: bool
+    has_range: bool
+    has_rss: bool
+    #: Ranges carry the receiver's clock offset, estimated per snapshot (``B(k)``).
+    clock: bool
+
+    @classmethod
+    def of(cls, data: ChannelData, options: GraphOptions) -> Measurements:
+        """What ``data`` measures that ``options`` use (an error if neither AoA nor range)."""
+        noise, o = data.noise, options
+        kinds = set(data.paths.measured_kinds())
+        has_aoa = o.use_aoa and "aoa_az_rad" in kinds
+        has_range = o.use_range and "toa_s" in kinds
+        if not (has_aoa or has_range):
+            raise FgslamError(
+                "the data measures neither AoA nor ToA/range: nothing to localize with"
+            )
+        return cls(
+            sigma_aoa=max(noise.aoa_std_rad or 0.0, o.min_angle_std_rad),
+            sigma_aod=max(noise.aod_std_rad or 0.0, o.min_angle_std_rad),
+            sigma_range=max((noise.toa_std_s or 0.0) * SPEED_OF_LIGHT_M_S, o.min_range_std_m),
+            sigma_power=max(noise.power_std_db or 0.0, o.min_power_std_db),
+            has_aoa=has_aoa,
+            has_aod=o.use_aod and "aod_az_rad" in kinds,
+            has_range=has_range,
+            has_rss=o.use_rss and "power_dbm" in kinds,
+            clock=data.clock == "offset" and has_range and not o.use_tdoa,
+        )
+
+
+def robust(model: gtsam.noiseModel.Base, options: GraphOptions) -> gtsam.noiseModel.Base:
+    """``model`` under the robust loss ``options.robust`` selects (none: ``model`` itself)."""
+    if options.robust in ("none", "auto"):
+        return model  # "auto" is resolved by the pipeline; a builder alone takes it as none
+    est = gtsam.noiseModel.mEstimator
+    m = (
+        est.Huber.Create(options.robust_k)
+        if options.robust == "huber"
+        else est.Cauchy.Create(options.robust_k)
+    )
+    return gtsam.noiseModel.Robust.Create(m, model)
+
+
+def pose_sigmas(pos: float, rot, dim: int) -> gtsam.noiseModel.Base:
+    """σ of a pose's position [m] and rotation [rad]; in 3D ``rot`` may be per body axis
+    ``(roll, pitch, yaw)``."""
+    if dim == 2:
+        return gtsam.noiseModel.Diagonal.Sigmas(np.array([pos, pos, rot]))
+    rot = np.broadcast_to(np.asarray(rot, dtype=float), (3,))
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([*rot, pos, pos, pos]))
+
+
+def pose_prior(
+    key: int, pose: Pose, model: gtsam.noiseModel.Base, dim: int
+) -> gtsam.NonlinearFactor:
+    """A prior at ``pose`` on the Pose2 or Pose3 variable ``key``."""
+    if dim == 2:
+        return gtsam.PriorFactorPose2(key, pose, model)
+    return gtsam.PriorFactorPose3(key, pose, model)
+
+
+def plane_prior(
+    key: int, value: PlaneValue, std_offset: float, std_angle: float, dim: int
+) -> gtsam.NonlinearFactor:
+    """A prior at ``value`` on plane ``key``: σ ``std_offset`` [m] of its offset, ``std_angle``
+    [rad] of its normal's angle(s)."""
+    if dim == 2:
+        return gtsam.PriorFactorPoint2(
+            key, value, gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_offset]))
+        )
+    return priors.make_plane_prior_factor(
+        key,
+        value,
+        gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_angle, std_offset])),
+    )
