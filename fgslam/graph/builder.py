@@ -15,27 +15,25 @@ virtual anchor waits until both of its planes exist and then starts at their dou
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
-from fgslam.errors import FgslamError
 from fgslam.factors import motion as motion_factors
 from fgslam.factors import ranging
 from fgslam.graph import keys as K
 from fgslam.graph import noise
 from fgslam.graph.association import Association
 from fgslam.graph.gauge import gauge_directions, heard_anchors, unobserved_rotations
+from fgslam.graph.inputs import check_gauge, check_inputs
 from fgslam.graph.landmark_init import (
-    Landmark,
-    mirror_factor,
-    multilaterate,
+    RangeOnlyBirths,
     refine_from_ranges,
     refine_landmarks,
     virtual_anchor_from_path,
 )
+from fgslam.graph.landmarks import Estimate, Landmark, LandmarkState, MapVariables, Retirement
 from fgslam.graph.noise import Measurements
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.path_factors import UNINFORMATIVE_RANGE_STD_M, PathFactors, angle_ok
@@ -43,16 +41,11 @@ from fgslam.graph.path_factors import el_or_zero as _el
 from fgslam.graph.values import (
     PlaneValue,
     Pose,
-    bisector_plane,
     direction_from_angles,
-    double_reflect_anchor,
-    get_plane,
     make_plane,
     make_pose,
     pose_position,
     pose_rotation,
-    reflect_anchor,
-    with_position,
 )
 from fgslam.types import ChannelData, PlaneTable
 
@@ -62,7 +55,6 @@ __all__ = [
     "LandmarkState",
     "Retirement",
     "SnapshotFactors",
-    "multilaterate",
     "refine_from_ranges",
 ]
 
@@ -70,36 +62,9 @@ __all__ = [
 #: (``fgslam.graph.gauge``): a choice of frame, so any σ well below the weak priors' holds it.
 GAUGE_STD_RAD: float = 1e-3
 
-#: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
-MIN_RANGES: int = 8
-MIN_SPREAD_M: float = 0.15
-MAX_PENDING: int = 400
-
 #: The "auto" constant-velocity prior: σ of the velocity change per step, as a fraction of the
 #: data's nominal speed per step.
 CV_FRACTION_OF_SPEED: float = 0.05
-
-
-@dataclass
-class LandmarkState:
-    key: int
-    anchor_id: int
-    faces: tuple[int, ...]
-    #: The snapshot whose paths created it.
-    first_snapshot: int = -1
-
-
-@dataclass(frozen=True)
-class Retirement:
-    """A landmark a front end took out of the map (``GraphBuilder.retire_landmark``)."""
-
-    #: The snapshot being processed when it was retired.
-    snapshot: int
-    landmark: Landmark
-    #: The landmark its rows went to (None: they became unassociated).
-    into: Landmark | None
-    #: The snapshot whose paths had created it.
-    first_snapshot: int
 
 
 @dataclass
@@ -114,9 +79,6 @@ class SnapshotFactors:
     constraints: list[int] = field(default_factory=list)
 
 
-Estimate = Callable[[int], object | None]
-
-
 class GraphBuilder:
     """Turns channel data and an association into GTSAM factors and initial values."""
 
@@ -127,7 +89,7 @@ class GraphBuilder:
         options: GraphOptions,
         known_planes: PlaneTable | None = None,
     ) -> None:
-        _check_inputs(data, association, options, known_planes)
+        check_inputs(data, association, options, known_planes)
         self.data = data
         #: c·ToA of every path [m], computed once (``PathTable.range_m`` is a whole-array product).
         self._range_m = data.paths.range_m
@@ -135,11 +97,8 @@ class GraphBuilder:
         self.opt = options
         self.dim = data.dimension
         self.known_planes = known_planes
-        self.landmarks: dict[Landmark, LandmarkState] = {}
+        #: Indices in this snapshot's graph of its new mirror factors.
         self._constraint_factors: list[int] = []
-        self.plane_keys: dict[int, int] = {}
-        self._next_va = 0
-        self._pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
         self._los_range: dict[int, float] = {}
         #: Poses of snapshots before this have left the solver (a windowed iSAM2): no new
         #: factor may touch them.
@@ -169,6 +128,9 @@ class GraphBuilder:
         self._anchor_pose = {
             a.id: make_pose(a.position_m, a.ypr_rad, self.dim) for a in data.anchors
         }
+        #: The map's landmark and plane keys (``landmarks``, ``plane_keys``).
+        self.map = MapVariables(self._anchor_pose, options, self.dim)
+        self._births = RangeOnlyBirths(self._range_m, self.dim)
         #: The measured quantities the graph uses and their σ (floored).
         self.meas = meas = Measurements.of(data, options)
         self.sigma_aoa, self.sigma_aod = meas.sigma_aoa, meas.sigma_aod
@@ -194,13 +156,17 @@ class GraphBuilder:
         #: Axes of the world rotations about the first anchor that nothing observes (no AoD):
         #: the first pose's prior holds them (``fgslam.graph.gauge``).
         self.gauge_axes = unobserved_rotations(data, self.has_aoa, self.has_aod, o.known_map)
-        if len(self.gauge_axes) and not self.has_aoa:
-            about = "the anchor" if self.dim == 2 else "the line through anchor(s) and start"
-            raise FgslamError(
-                f"ranges alone leave the map's rotation about {about} unobserved (it changes no "
-                "range); measure angles, or add an anchor off that line"
-                + (" or state the start" if data.initial_position_m is None else "")
-            )
+        check_gauge(data, self.gauge_axes, self.has_aoa)
+
+    @property
+    def landmarks(self) -> dict[Landmark, LandmarkState]:
+        """The landmarks in the map and their state."""
+        return self.map.landmarks
+
+    @property
+    def plane_keys(self) -> dict[int, int]:
+        """Key of each wall's plane variable, by face id."""
+        return self.map.plane_keys
 
     # ----------------------------------------------------------------------------- noise models
     def _pose_sigmas(self, pos: float, rot) -> gtsam.noiseModel.Base:
@@ -559,37 +525,17 @@ class GraphBuilder:
         return self._from_ranges(lm, x, pose, r, g, v, estimate)
 
     def _from_ranges(self, lm: Landmark, x: int, pose: Pose, r: int, g, v, estimate) -> int | None:
-        """Range-only data: multilaterate a virtual anchor once enough snapshots have seen it.
-
-        The ranges from ``MIN_RANGES`` poses that span a non-degenerate area are solved by linear
-        least squares on differences of squared ranges (as in eqs. 2.26–2.28); the waiting
-        measurements then join the graph.
-        """
-        p = self.data.paths
-        if not np.isfinite(p.toa_s[r]):
+        """Range-only data: multilaterate a virtual anchor once enough snapshots have seen it
+        (``landmark_init.RangeOnlyBirths``); the waiting measurements then join the graph."""
+        if not np.isfinite(self.data.paths.toa_s[r]):
             return None
-        pending = self._pending.setdefault(lm, [])
-        pending.append((x, r, pose_position(pose)))
-        # Rows of poses that left a windowed solver stay: ranges alone need a path that bends,
-        # which can take longer than the window (bp-slam: a 100-snapshot window never spans
-        # MIN_SPREAD_M, and no virtual anchor was ever born); they join as ranges from points.
-        if len(pending) < MIN_RANGES:
+        born = self._births.add(lm, x, r, pose_position(pose))
+        if born is None:
             return None
-        pos = np.stack([q for _, _, q in pending])
-        # The poses must span an area (a volume in 3D): RMS extent in the thinnest direction.
-        spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) / np.sqrt(len(pending))
-        if len(spread) < self.dim or spread[self.dim - 1] < MIN_SPREAD_M:
-            if len(pending) > MAX_PENDING:
-                pending.pop(0)
-            return None
-        rng = np.array([self._range_m[rr] for _, rr, _ in pending])
-        va_pos = multilaterate(pos, rng)
-        if va_pos is None:
-            return None
+        va_pos, waiting = born
         key = self._single_bounce(lm, va_pos, g, v, estimate)
         # The current row gets its factors from the caller.
-        self._late_rows(lm, key, [(K.index_of(xk), rr) for xk, rr, _ in pending[:-1]], g)
-        del self._pending[lm]
+        self._late_rows(lm, key, waiting, g)
         return key
 
     def _late_rows(self, lm: Landmark, key: int, rows: list[tuple[int, int]], g) -> None:
@@ -623,67 +569,22 @@ class GraphBuilder:
         return virtual_anchor_from_path(self.data.paths, self._range_m, r, pose, self.dim)
 
     def _plane_value(self, fid: int, v: gtsam.Values, estimate: Estimate):
-        key = self.plane_keys.get(fid)
-        if key is None:
-            return None
-        if v.exists(key):
-            return get_plane(v, key, self.dim)
-        return estimate(key)
-
-    def _new_va_key(self, lm: Landmark) -> int:
-        key = K.V(self._next_va)
-        self._next_va += 1
-        self.landmarks[lm] = LandmarkState(key, lm[0], lm[1], self._snapshot)
-        return key
+        return self.map.plane_value(fid, v, estimate)
 
     def _single_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int:
-        anchor_id, (fid,) = lm
-        anchor = self._anchor_pose[anchor_id]
-        plane = self._plane_value(fid, v, estimate)
-        if plane is None:
-            assert va_pos is not None
-            n, d = bisector_plane(pose_position(anchor), va_pos)
-            plane = make_plane(n, d, self.dim)
-            self._new_plane(fid, plane, g, v)
-        return self._add_virtual_anchor(lm, reflect_anchor(anchor, plane, self.dim), [fid], g, v)
+        key, mirror = self.map.make_single_bounce(lm, va_pos, self._snapshot, g, v, estimate)
+        self._constraint_factors.append(mirror)
+        return key
 
     def _new_plane(self, fid: int, plane: PlaneValue, g, v) -> None:
-        """A new plane variable for wall ``fid``, with a weak prior at ``plane``."""
-        key = K.P(fid)
-        self.plane_keys[fid] = key
-        v.insert(key, plane)
-        g.add(
-            self._plane_prior(
-                key, plane, self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad
-            )
-        )
+        self.map.new_plane(fid, plane, g, v)
 
     def _double_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int | None:
-        """A second-order virtual anchor off two planes already in the graph.
-
-        Its orientation is the anchor's reflected twice by the current planes; its position is the
-        path's own (pose + AoA + ToA) when the path has them: planes known from a few snapshots have
-        normal errors that two reflections carry metres away (seen: initial errors 400× the
-        converged one on a 2,000-snapshot run, costing Levenberg–Marquardt two extra iterations).
-        """
-        anchor_id, (fa, fb) = lm
-        pa, pb = self._plane_value(fa, v, estimate), self._plane_value(fb, v, estimate)
-        if pa is None or pb is None:
+        made = self.map.make_double_bounce(lm, va_pos, self._snapshot, g, v, estimate)
+        if made is None:
             return None  # waits until both planes are in the graph
-        va = double_reflect_anchor(self._anchor_pose[anchor_id], pa, pb, self.dim)
-        if va_pos is not None:
-            va = with_position(va, va_pos)
-        return self._add_virtual_anchor(lm, va, [fa, fb], g, v)
-
-    def _add_virtual_anchor(self, lm: Landmark, va: Pose, faces: list[int], g, v) -> int:
-        """A new virtual-anchor variable, tied to its planes, with a weak prior."""
-        key = self._new_va_key(lm)
-        v.insert(key, va)
-        self._constraint_factors.append(g.size())
-        g.add(mirror_factor(key, [self.plane_keys[f] for f in faces], lm[0], self.dim))
-        weak = self._pose_sigmas(self.opt.landmark_prior_std_m, self.opt.landmark_prior_std_rad)
-        g.add(self._prior(key, va, weak))
-        return key
+        self._constraint_factors.append(made[1])
+        return made[0]
 
     def _los_ranges(self, rows: range) -> dict[int, float]:
         """Range [m] of each anchor's LoS path in the snapshot (the TDoA reference)."""
@@ -708,39 +609,6 @@ class GraphBuilder:
 
     def _path_factors(self, r: int, x: int, target: int, order: int, k: int, g) -> None:
         self._paths.add(r, x, target, order, k, g, self._los_range)
-
-
-def _check_inputs(
-    data: ChannelData,
-    association: Association,
-    options: GraphOptions,
-    known_planes: PlaneTable | None,
-) -> None:
-    """Refuse data and an association that do not fit together (one clear error each)."""
-    if options.known_map and known_planes is None:
-        raise FgslamError("known-map localization needs the planes (a map or ground truth)")
-    if len(association.order) != len(data.paths):
-        raise FgslamError("the association does not match the data's paths row for row")
-    known = {a.id for a in data.anchors}
-    unknown = set(np.unique(data.paths.anchor).tolist()) - known
-    if unknown:
-        raise FgslamError(
-            f"paths refer to anchor ids {sorted(unknown)} that the data does not define"
-        )
-    order = association.order
-    for j in range(2):
-        bad = (order > j) & (association.faces[:, j] < 0)
-        if np.any(bad):
-            raise FgslamError(
-                f"the association gives path row {int(np.argmax(bad))} a reflection of order "
-                f"{int(order[np.argmax(bad)])} without its face id"
-            )
-    if options.known_map and known_planes is not None:
-        missing = set(np.unique(association.faces[association.faces >= 0]).tolist()) - set(
-            known_planes.id.tolist()
-        )
-        if missing:
-            raise FgslamError(f"the known map has no plane with face id(s) {sorted(missing)}")
 
 
 def _yaw(pose: Pose) -> float:

@@ -1,5 +1,4 @@
-"""Where a landmark's variables start, and the mirror factor that ties a virtual anchor to its
-planes.
+"""Where a landmark's variables start.
 
 Online a virtual anchor starts from the localized pose, the AoA and the ToA of the path that
 first saw it (eq. 5.4), or, with ranges alone, from multilateration over the poses that saw it
@@ -10,14 +9,13 @@ observation (``refine_landmarks``).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Protocol
 
 import gtsam
 import numpy as np
 
-from fgslam.factors import mirror as mirror_factors
 from fgslam.factors.models import direction_from_azel
 from fgslam.graph import keys as K
+from fgslam.graph.landmarks import Landmark, LandmarkState
 from fgslam.graph.path_factors import angle_ok, el_or_zero
 from fgslam.graph.values import (
     Pose,
@@ -33,14 +31,10 @@ from fgslam.graph.values import (
 )
 from fgslam.types import PathTable, wrap_angle
 
-Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
-
-#: The mirror relation is exact geometry; a small σ keeps it a soft but stiff constraint.
-MIRROR_STD: float = 1e-3
-
-
-class _Keyed(Protocol):
-    key: int
+#: Range-only initialization: ranges needed, and the spread [m] of the poses they come from.
+MIN_RANGES: int = 8
+MIN_SPREAD_M: float = 0.15
+MAX_PENDING: int = 400
 
 
 def virtual_anchor_from_path(
@@ -53,28 +47,6 @@ def virtual_anchor_from_path(
         return None
     d_body = direction_from_angles(p.aoa_az_rad[r], el_or_zero(p.aoa_el_rad[r]), dim)
     return pose_position(pose) + range_m[r] * (pose_rotation(pose) @ d_body)
-
-
-def mirror_factor(
-    va_key: int, plane_keys: list[int], anchor_id: int, dim: int
-) -> gtsam.NonlinearFactor:
-    """The factor that holds virtual anchor ``va_key`` at the reflection of anchor ``anchor_id``
-    across its one or two planes."""
-    if dim == 2:
-        model = gtsam.noiseModel.Isotropic.Sigma(3, MIRROR_STD)
-        if len(plane_keys) == 1:
-            return mirror_factors.make_mirror_factor_2d(
-                va_key, plane_keys[0], K.A(anchor_id), model
-            )
-        return mirror_factors.make_double_mirror_factor_2d(
-            va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
-        )
-    model = gtsam.noiseModel.Isotropic.Sigma(6, MIRROR_STD)
-    if len(plane_keys) == 1:
-        return mirror_factors.make_mirror_factor_3d(va_key, plane_keys[0], K.A(anchor_id), model)
-    return mirror_factors.make_double_mirror_factor_3d(
-        va_key, plane_keys[0], plane_keys[1], K.A(anchor_id), model
-    )
 
 
 def multilaterate(
@@ -111,11 +83,54 @@ def refine_from_ranges(
     return v if np.all(np.isfinite(v)) else None
 
 
+class RangeOnlyBirths:
+    """Range-only data: the rows of a landmark not yet in the map wait until enough poses have
+    seen it, and their ranges then multilaterate its virtual anchor.
+
+    The ranges from ``MIN_RANGES`` poses that span a non-degenerate area are solved by linear
+    least squares on differences of squared ranges (as in eqs. 2.26–2.28).
+    """
+
+    def __init__(self, range_m: np.ndarray, dim: int) -> None:
+        #: c·ToA of every path [m], ``[P]``.
+        self.range_m = range_m
+        self.dim = dim
+        #: Waiting rows per landmark: (pose key, row of data.paths, pose position ``[D]``).
+        self.pending: dict[Landmark, list[tuple[int, int, np.ndarray]]] = {}
+
+    def add(
+        self, lm: Landmark, x: int, r: int, position_m: np.ndarray
+    ) -> tuple[np.ndarray, list[tuple[int, int]]] | None:
+        """Row ``r`` of pose ``x`` at ``position_m`` sees ``lm``: once its rows determine it, the
+        virtual anchor's position ``[D]`` and the earlier rows ``(snapshot, row)`` (which stop
+        waiting), else None."""
+        pending = self.pending.setdefault(lm, [])
+        pending.append((x, r, position_m))
+        # Rows of poses that left a windowed solver stay: ranges alone need a path that bends,
+        # which can take longer than the window (bp-slam: a 100-snapshot window never spans
+        # MIN_SPREAD_M, and no virtual anchor was ever born); they join as ranges from points.
+        if len(pending) < MIN_RANGES:
+            return None
+        pos = np.stack([q for _, _, q in pending])
+        # The poses must span an area (a volume in 3D): RMS extent in the thinnest direction.
+        spread = np.linalg.svd(pos - pos.mean(axis=0), compute_uv=False) / np.sqrt(len(pending))
+        if len(spread) < self.dim or spread[self.dim - 1] < MIN_SPREAD_M:
+            if len(pending) > MAX_PENDING:
+                pending.pop(0)
+            return None
+        rng = np.array([self.range_m[rr] for _, rr, _ in pending])
+        va_pos = multilaterate(pos, rng)
+        if va_pos is None:
+            return None
+        del self.pending[lm]
+        return va_pos, [(K.index_of(xk), rr) for xk, rr, _ in pending[:-1]]
+
+
 def refine_landmarks(
     values: gtsam.Values,
     *,
     observations: Sequence[tuple[int, int, Landmark]],
-    landmarks: Mapping[Landmark, _Keyed],
+    landmarks: Mapping[Landmark, LandmarkState],
     plane_keys: Mapping[int, int],
     anchor_pose: Mapping[int, Pose],
     paths: PathTable,
