@@ -36,7 +36,12 @@ from fgslam.graph.landmark_init import (
 from fgslam.graph.landmarks import Estimate, Landmark, LandmarkState, MapVariables, Retirement
 from fgslam.graph.noise import Measurements
 from fgslam.graph.options import GraphOptions
-from fgslam.graph.path_factors import UNINFORMATIVE_RANGE_STD_M, PathFactors, angle_ok
+from fgslam.graph.path_factors import (
+    UNINFORMATIVE_RANGE_STD_M,
+    PathFactors,
+    angle_ok,
+    los_ranges,
+)
 from fgslam.graph.path_factors import el_or_zero as _el
 from fgslam.graph.values import (
     PlaneValue,
@@ -174,9 +179,11 @@ class GraphBuilder:
         return noise.pose_sigmas(pos, rot, self.dim)
 
     def _prior(self, key: int, pose: Pose, model: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
+        """A prior at ``pose`` on pose ``key`` (``noise.pose_prior``)."""
         return noise.pose_prior(key, pose, model, self.dim)
 
     def _plane_prior(self, key: int, value, std_offset: float, std_angle: float):
+        """A prior at ``value`` on plane ``key`` (``noise.plane_prior``)."""
         return noise.plane_prior(key, value, std_offset, std_angle, self.dim)
 
     # ----------------------------------------------------------------------------- fixed part
@@ -494,17 +501,8 @@ class GraphBuilder:
 
     def tombstone_factors(self, keys: list[int], estimate: Estimate) -> gtsam.NonlinearFactorGraph:
         """Tight priors that hold retired variables at their estimates once their factors are
-        gone (iSAM2 cannot drop a variable; one without factors would leave it singular)."""
-        g = gtsam.NonlinearFactorGraph()
-        for key in keys:
-            value = estimate(key)
-            if value is None:
-                continue
-            if K.kind_of(key) == "P":
-                g.add(self._plane_prior(key, value, 1e-3, 1e-3))
-            else:
-                g.add(self._prior(key, value, self._pose_sigmas(1e-3, 1e-3)))
-        return g
+        gone (``noise.tombstone_priors``)."""
+        return noise.tombstone_priors(keys, estimate, self.dim)
 
     def _landmark_key(self, lm: Landmark, x: int, pose: Pose, r: int, g, v, estimate) -> int | None:
         """The key a path's factors attach to, creating the landmark when it is new."""
@@ -569,17 +567,21 @@ class GraphBuilder:
         return virtual_anchor_from_path(self.data.paths, self._range_m, r, pose, self.dim)
 
     def _plane_value(self, fid: int, v: gtsam.Values, estimate: Estimate):
+        """Wall ``fid``'s plane, new in ``v`` or as estimated (None: not in the graph)."""
         return self.map.plane_value(fid, v, estimate)
 
     def _single_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int:
+        """A new first-order virtual anchor (``MapVariables.make_single_bounce``)."""
         key, mirror = self.map.make_single_bounce(lm, va_pos, self._snapshot, g, v, estimate)
         self._constraint_factors.append(mirror)
         return key
 
     def _new_plane(self, fid: int, plane: PlaneValue, g, v) -> None:
+        """A new plane variable for wall ``fid``, with a weak prior at ``plane``."""
         self.map.new_plane(fid, plane, g, v)
 
     def _double_bounce(self, lm: Landmark, va_pos: np.ndarray | None, g, v, estimate) -> int | None:
+        """A new second-order virtual anchor (``MapVariables.make_double_bounce``)."""
         made = self.map.make_double_bounce(lm, va_pos, self._snapshot, g, v, estimate)
         if made is None:
             return None  # waits until both planes are in the graph
@@ -588,13 +590,7 @@ class GraphBuilder:
 
     def _los_ranges(self, rows: range) -> dict[int, float]:
         """Range [m] of each anchor's LoS path in the snapshot (the TDoA reference)."""
-        out = {}
-        p = self.data.paths
-        for r in rows:
-            lm = self.assoc.landmark(r, int(p.anchor[r]))
-            if lm is not None and lm[1] == () and np.isfinite(p.toa_s[r]):
-                out[lm[0]] = float(self._range_m[r])
-        return out
+        return los_ranges(self.data.paths, self._range_m, self.assoc, rows)
 
     def _angle_ok(self, az: float, el: float) -> bool:
         """A direction is usable: its azimuth, and in 3D its elevation too, were measured."""
@@ -608,6 +604,7 @@ class GraphBuilder:
         self._path_factors(r, K.X(snapshot), target, order, snapshot, g)
 
     def _path_factors(self, r: int, x: int, target: int, order: int, k: int, g) -> None:
+        """The factors of path row ``r`` of snapshot ``k`` (``PathFactors.add``)."""
         self._paths.add(r, x, target, order, k, g, self._los_range)
 
 

@@ -83,7 +83,7 @@ class MapVariables:
             return None
         if v.exists(key):
             return get_plane(v, key, self.dim)
-        return estimate(key)  # type: ignore[return-value]
+        return estimate(key)
 
     def new_plane(self, fid: int, plane: PlaneValue, g, v) -> None:
         """A new plane variable for wall ``fid``, with a weak prior at ``plane``."""

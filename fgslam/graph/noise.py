@@ -3,6 +3,7 @@ loss on per-path factors, and the Gaussian priors on poses and planes."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gtsam
@@ -11,6 +12,7 @@ import numpy as np
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import priors
+from fgslam.graph import keys as K
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import PlaneValue, Pose
 from fgslam.types import ChannelData
@@ -100,3 +102,20 @@ def plane_prior(
         value,
         gtsam.noiseModel.Diagonal.Sigmas(np.array([std_angle, std_angle, std_offset])),
     )
+
+
+def tombstone_priors(
+    keys: list[int], estimate: Callable[[int], object | None], dim: int
+) -> gtsam.NonlinearFactorGraph:
+    """Tight priors that hold retired variables at their estimates once their factors are
+    gone (iSAM2 cannot drop a variable; one without factors would leave it singular)."""
+    g = gtsam.NonlinearFactorGraph()
+    for key in keys:
+        value = estimate(key)
+        if value is None:
+            continue
+        if K.kind_of(key) == "P":
+            g.add(plane_prior(key, value, 1e-3, 1e-3, dim))
+        else:
+            g.add(pose_prior(key, value, pose_sigmas(1e-3, 1e-3, dim), dim))
+    return g

@@ -28,6 +28,7 @@ import numpy as np
 from fgslam.factors import ranging, rss
 from fgslam.factors.models import unit3_bearing_covariance
 from fgslam.graph import keys as K
+from fgslam.graph.association import Association
 from fgslam.graph.noise import Measurements, robust
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import direction_from_angles
@@ -73,6 +74,18 @@ def angle_ok(az: float, el: float, dim: int) -> bool:
 def el_or_zero(value: float) -> float:
     """A measured elevation [rad], 0 where it was not measured (2D data)."""
     return float(value) if np.isfinite(value) else 0.0
+
+
+def los_ranges(
+    paths: PathTable, range_m: np.ndarray, assoc: Association, rows: range
+) -> dict[int, float]:
+    """Range [m] of each anchor's LoS path among ``rows`` (the TDoA reference), by anchor id."""
+    out = {}
+    for r in rows:
+        lm = assoc.landmark(r, int(paths.anchor[r]))
+        if lm is not None and lm[1] == () and np.isfinite(paths.toa_s[r]):
+            out[lm[0]] = float(range_m[r])
+    return out
 
 
 class PathFactors:
