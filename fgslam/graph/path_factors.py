@@ -14,7 +14,8 @@ however large the graph grows:
 The optional models without a built-in counterpart (range with a clock offset, TDoA, RSS) are
 Python custom factors, documented as slower in BENCHMARKS.md. ``PathFactors.kinds`` says which
 kinds a row gets; they enter the graph in that order (the factor indices feed iSAM2, so the order
-is part of the result).
+is part of the result). A new measurement type is a new kind: its function per dimension in
+``PATH_FACTORS`` and its rule in ``PathFactors.kinds``.
 """
 
 from __future__ import annotations
@@ -109,7 +110,14 @@ class PathFactors:
         self._bearing_cov: dict[str, np.ndarray] | None = None
 
     def add(
-        self, r: int, x: int, target: int, order: int, k: int, g, los_range: dict[int, float]
+        self,
+        r: int,
+        x: int,
+        target: int,
+        order: int,
+        k: int,
+        g: gtsam.NonlinearFactorGraph,
+        los_range: dict[int, float],
     ) -> None:
         """Add the factors of path row ``r`` of snapshot ``k`` (pose key ``x``) on landmark key
         ``target`` to graph ``g``; ``los_range``: LoS range [m] per anchor id (TDoA)."""
