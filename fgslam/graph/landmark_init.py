@@ -15,7 +15,8 @@ import numpy as np
 
 from fgslam.factors.models import direction_from_azel
 from fgslam.graph import keys as K
-from fgslam.graph.landmarks import Landmark, LandmarkState
+from fgslam.graph.labels import Landmark
+from fgslam.graph.landmarks import LandmarkState
 from fgslam.graph.path_factors import angle_ok, el_or_zero
 from fgslam.graph.values import (
     Pose,

@@ -18,6 +18,7 @@ import numpy as np
 from fgslam.factors import mirror as mirror_factors
 from fgslam.graph import keys as K
 from fgslam.graph import noise
+from fgslam.graph.labels import Landmark
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import (
     PlaneValue,
@@ -30,8 +31,6 @@ from fgslam.graph.values import (
     reflect_anchor,
     with_position,
 )
-
-Landmark = tuple[int, tuple[int, ...]]  # (anchor id, faces from the anchor)
 
 Estimate = Callable[[int], object | None]
 
