@@ -26,7 +26,7 @@ from fgslam.factors import ranging
 from fgslam.graph import keys as K
 from fgslam.graph import noise
 from fgslam.graph.association import Association
-from fgslam.graph.gauge import gauge_directions, heard_anchors, unobserved_rotations
+from fgslam.graph.gauge import heard_anchors, unobserved_rotations
 from fgslam.graph.inputs import check_gauge, check_inputs
 from fgslam.graph.labels import Landmark, SnapshotLabels
 from fgslam.graph.landmark_init import (
@@ -49,25 +49,13 @@ from fgslam.graph.values import (
     PlaneValue,
     Pose,
     direction_from_angles,
-    make_plane,
     make_pose,
     pose_position,
     pose_rotation,
 )
 from fgslam.types import ChannelData, PlaneTable
 
-__all__ = [
-    "GraphBuilder",
-    "Landmark",
-    "LandmarkState",
-    "Retirement",
-    "SnapshotFactors",
-    "refine_from_ranges",
-]
-
-#: σ [rad] of the first pose's prior along the rotations no measurement observes
-#: (``fgslam.graph.gauge``): a choice of frame, so any σ well below the weak priors' holds it.
-GAUGE_STD_RAD: float = 1e-3
+__all__ = ["GraphBuilder", "LandmarkState", "Retirement", "SnapshotFactors", "refine_from_ranges"]
 
 #: The "auto" constant-velocity prior: σ of the velocity change per step, as a fraction of the
 #: data's nominal speed per step.
@@ -189,22 +177,9 @@ class GraphBuilder:
             v.insert(K.A(aid), pose)
             g.add(self._prior(K.A(aid), pose, prior))
         if self.opt.known_map and self.known_planes is not None:
-            kp = self.known_planes
-            for i in range(len(kp)):
-                fid = int(kp.id[i])
-                value = make_plane(kp.normal[i], float(kp.offset_m[i]), self.dim)
-                key = K.P(fid)
-                self.plane_keys[fid] = key
-                v.insert(key, value)
-                g.add(self._plane_prior(key, value, 1e-6, 1e-6))
+            self.map.add_known_planes(self.known_planes, g, v)
         if self.has_rss:
-            q0 = np.array([-40.0, 2.0, 6.0])
-            v.insert(K.Q(0), q0)
-            g.add(
-                gtsam.PriorFactorPoint3(
-                    K.Q(0), q0, gtsam.noiseModel.Diagonal.Sigmas(np.array([30.0, 2.0, 10.0]))
-                )
-            )
+            noise.add_rss_parameters(g, v)
         return g, v
 
     def _prior(self, key: int, pose: Pose, model: gtsam.noiseModel.Base) -> gtsam.NonlinearFactor:
@@ -340,17 +315,12 @@ class GraphBuilder:
         return make_pose(position, np.array([yaw, 0.0, 0.0]), self.dim)
 
     def _first_pose_model(self, pose: Pose) -> gtsam.noiseModel.Base:
-        """The first pose's prior: weak, keeping the pose regular whatever the data, and firm
-        (``GAUGE_STD_RAD``) along the rotations of the world that nothing observes."""
+        """The first pose's prior (``noise.first_pose_model``)."""
         weak = self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)
         if not len(self.gauge_axes):
             return weak
         center = pose_position(self._anchor_pose[heard_anchors(self.data)[0].id])
-        info = np.diag(1.0 / weak.sigmas() ** 2)
-        for u in gauge_directions(self.gauge_axes, pose, center, self.dim):
-            # ξ = θ·u for a rotation θ: this adds θ²/σ² (u·ξ/|u|² recovers θ).
-            info += np.outer(u, u) / (float(u @ u) ** 2 * GAUGE_STD_RAD**2)
-        return gtsam.noiseModel.Gaussian.Information(info)
+        return noise.first_pose_model(weak, self.gauge_axes, pose, center, self.dim)
 
     def odometry_step(self, prev: Pose, k: int) -> Pose:
         """``prev``, the pose at snapshot ``k − 1``, moved by the odometry of the step to ``k``

@@ -31,6 +31,7 @@ from fgslam.graph.values import (
     reflect_anchor,
     with_position,
 )
+from fgslam.types import PlaneTable
 
 Estimate = Callable[[int], object | None]
 
@@ -74,6 +75,16 @@ class MapVariables:
         self.landmarks: dict[Landmark, LandmarkState] = {}
         self.plane_keys: dict[int, int] = {}
         self._next_va = 0
+
+    def add_known_planes(self, planes: PlaneTable, g, v) -> None:
+        """The known map's planes, held by tight priors."""
+        for i in range(len(planes)):
+            fid = int(planes.id[i])
+            value = make_plane(planes.normal[i], float(planes.offset_m[i]), self.dim)
+            key = K.P(fid)
+            self.plane_keys[fid] = key
+            v.insert(key, value)
+            g.add(noise.plane_prior(key, value, 1e-6, 1e-6, self.dim))
 
     def plane_value(self, fid: int, v: gtsam.Values, estimate: Estimate) -> PlaneValue | None:
         """Wall ``fid``'s plane: new in ``v``, else as estimated (None: not in the graph)."""

@@ -13,9 +13,18 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import priors
 from fgslam.graph import keys as K
+from fgslam.graph.gauge import gauge_directions
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import PlaneValue, Pose
 from fgslam.types import ChannelData
+
+#: σ [rad] of the first pose's prior along the rotations no measurement observes
+#: (``fgslam.graph.gauge``): a choice of frame, so any σ well below the weak priors' holds it.
+GAUGE_STD_RAD: float = 1e-3
+
+#: The RSS model parameters' prior: mean and σ of ``[P0 dBm, η, L dB]`` (``fgslam.factors.rss``).
+RSS_PRIOR_MEAN: tuple[float, float, float] = (-40.0, 2.0, 6.0)
+RSS_PRIOR_STD: tuple[float, float, float] = (30.0, 2.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -119,3 +128,31 @@ def tombstone_priors(
         else:
             g.add(pose_prior(key, value, pose_sigmas(1e-3, 1e-3, dim), dim))
     return g
+
+
+def first_pose_model(
+    weak: gtsam.noiseModel.Diagonal,
+    gauge_axes: np.ndarray,
+    pose: Pose,
+    center_m: np.ndarray,
+    dim: int,
+) -> gtsam.noiseModel.Base:
+    """The first pose's prior: ``weak``, keeping the pose regular whatever the data, and firm
+    (``GAUGE_STD_RAD``) along the rotations ``gauge_axes`` about ``center_m`` that nothing
+    observes (``fgslam.graph.gauge``)."""
+    info = np.diag(1.0 / weak.sigmas() ** 2)
+    for u in gauge_directions(gauge_axes, pose, center_m, dim):
+        # ξ = θ·u for a rotation θ: this adds θ²/σ² (u·ξ/|u|² recovers θ).
+        info += np.outer(u, u) / (float(u @ u) ** 2 * GAUGE_STD_RAD**2)
+    return gtsam.noiseModel.Gaussian.Information(info)
+
+
+def add_rss_parameters(g: gtsam.NonlinearFactorGraph, v: gtsam.Values) -> None:
+    """The RSS model parameters ``Q(0)``, at the prior's mean, with their broad prior."""
+    q0 = np.array(RSS_PRIOR_MEAN)
+    v.insert(K.Q(0), q0)
+    g.add(
+        gtsam.PriorFactorPoint3(
+            K.Q(0), q0, gtsam.noiseModel.Diagonal.Sigmas(np.array(RSS_PRIOR_STD))
+        )
+    )
