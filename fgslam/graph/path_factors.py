@@ -20,6 +20,7 @@ is part of the result). A new measurement type is a new kind: its function per d
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -69,7 +70,8 @@ class PathRow(NamedTuple):
 
 def angle_ok(az: float, el: float, dim: int) -> bool:
     """A direction is usable: its azimuth, and in 3D its elevation too, were measured."""
-    return bool(np.isfinite(az) and (dim == 2 or np.isfinite(el)))
+    # (math.isfinite: per row on numpy scalars it is ten times numpy's.)
+    return math.isfinite(az) and (dim == 2 or math.isfinite(el))
 
 
 def el_or_zero(value: float) -> float:
@@ -131,7 +133,7 @@ class PathFactors:
         order; ``has_los_range``: its snapshot has a LoS range from its anchor (TDoA)."""
         p, m, o = self.paths, self.meas, self.opt
         has_aoa = m.has_aoa and angle_ok(p.aoa_az_rad[r], p.aoa_el_rad[r], self.dim)
-        has_range = m.has_range and np.isfinite(p.toa_s[r])
+        has_range = m.has_range and math.isfinite(p.toa_s[r])
         has_aod = m.has_aod and angle_ok(p.aod_az_rad[r], p.aod_el_rad[r], self.dim)
         has_aod = has_aod and (order == 0 or not o.aod_los_only)
         # With TDoA, ranges enter only as differences to the snapshot's LoS range (section 2.3.5).
@@ -149,7 +151,7 @@ class PathFactors:
             out.append(TDOA)
         if has_range and m.clock:
             out.append(RANGE_CLOCK)
-        if m.has_rss and np.isfinite(p.power_dbm[r]):
+        if m.has_rss and math.isfinite(p.power_dbm[r]):
             out.append(RSS)
         return out
 
