@@ -17,6 +17,7 @@ from fgslam.frontend.los import LosTests
 from fgslam.frontend.options import FrontEndStats
 from fgslam.frontend.predict import Candidates, path_measurements
 from fgslam.graph import keys as K
+from fgslam.graph import noise
 from fgslam.graph.values import (
     pose_position,
     pose_rotation,
@@ -321,7 +322,8 @@ class Recovery:
         # The solver's estimate is in the mirror world, metres off, where the new factors
         # linearize to nothing useful: a prior at the new fix takes it there (the fix is
         # what these paths give, to a centimetre: the prior adds little information).
-        g.add(b._prior(K.X(j), found[1], b._pose_sigmas(RELOCATED_STD_M, RELOCATED_STD_RAD)))
+        sigmas = noise.pose_sigmas(RELOCATED_STD_M, RELOCATED_STD_RAD, b.dim)
+        g.add(noise.pose_prior(K.X(j), found[1], sigmas, b.dim))
         if not backend.drop_path_factors([j], g):
             return
         self.premap.pop(j, None)
