@@ -11,8 +11,6 @@ import ast
 from collections.abc import Iterator
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 #: Where each top-level package's files live (pyproject's package-dir).
 PACKAGE_DIRS = {"fgslam": ROOT / "fgslam", "fgslam.factors": ROOT / "factors"}
@@ -238,7 +236,6 @@ def test_no_module_imports_another_modules_private_names() -> None:
     assert not bad, "private names used outside their module:\n" + "\n".join(bad)
 
 
-@pytest.mark.xfail(strict=False, reason="frontend.py/builder.py being carved: issue 18")
 def test_frontend_and_graph_modules_are_at_most_600_lines() -> None:
     long = []
     for folder in SIZE_CHECKED:
@@ -247,3 +244,19 @@ def test_frontend_and_graph_modules_are_at_most_600_lines() -> None:
             if n > MAX_LINES:
                 long.append(f"{path.relative_to(ROOT)}: {n} lines")
     assert not long, f"modules over {MAX_LINES} lines:\n" + "\n".join(long)
+
+
+#: No function in those packages over this many lines (issue 18: "no function over about 80").
+MAX_FUNCTION_LINES = 80
+
+
+def test_frontend_and_graph_functions_are_at_most_80_lines() -> None:
+    long = []
+    for folder in SIZE_CHECKED:
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    n = node.end_lineno - node.lineno + 1
+                    if n > MAX_FUNCTION_LINES:
+                        long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {n}")
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(long)

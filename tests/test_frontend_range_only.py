@@ -9,6 +9,7 @@ import pytest
 from conftest import BP_SLAM_DIR
 
 from fgslam.frontend import range_only as ro
+from fgslam.frontend import range_points as rp
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import get_pose, pose_position
 from fgslam.io import read_data, read_truth
@@ -66,16 +67,16 @@ def test_results_are_deterministic_and_empty_snapshots_only_predict():
 
 def test_geometry_helpers():
     p0, p1 = np.array([0.0, 0.0]), np.array([4.0, 0.0])
-    pts = ro._circle_intersections(p0, 5.0, p1, 5.0)
+    pts = rp.circle_intersections(p0, 5.0, p1, 5.0)
     assert len(pts) == 2 and np.allclose(sorted(p[1] for p in pts), [-np.sqrt(21), np.sqrt(21)])
-    assert ro._circle_intersections(p0, 1.0, p1, 1.0) == []
+    assert rp.circle_intersections(p0, 1.0, p1, 1.0) == []
     # Receivers along the x axis: a point and its mirror image across their path.
     P = np.stack([np.linspace(0, 3, 30), np.zeros(30)], axis=1)
-    assert np.allclose(ro._mirror_across_path(np.array([1.0, 2.0]), P), [1.0, -2.0])
+    assert np.allclose(rp.mirror_across_path(np.array([1.0, 2.0]), P), [1.0, -2.0])
     # A wall between anchor (y = 1) and image (y = 5) at y = 3: receivers at y = 0 are in front.
-    assert ro._receivers_in_front(np.array([0.0, 1.0]), np.array([0.0, 5.0]), P)
+    assert rp.receivers_in_front(np.array([0.0, 1.0]), np.array([0.0, 5.0]), P)
     # Image at y = -0.4: the wall at y = 0.3 has the receivers behind it.
-    assert not ro._receivers_in_front(np.array([0.0, 1.0]), np.array([0.0, -0.4]), P)
+    assert not rp.receivers_in_front(np.array([0.0, 1.0]), np.array([0.0, -0.4]), P)
 
 
 def test_scattered_agreement_is_not_support_enough():
@@ -87,8 +88,8 @@ def test_scattered_agreement_is_not_support_enough():
     v = np.array([2.0, 6.0])
     R_true = np.linalg.norm(P - v, axis=1) + rng.normal(0, 0.1, 200)
     R_clutter = rng.uniform(0, 30, 200)
-    assert ro._support(v, P, R_true, S, 0.33) > 190
-    assert ro._support(v, P, R_clutter, S, 0.33) < ro.RangeOnlyOptions().min_support
+    assert rp.support(v, P, R_true, S, 0.33) > 190
+    assert rp.support(v, P, R_clutter, S, 0.33) < ro.RangeOnlyOptions().min_support
 
 
 @needs_bp_slam
@@ -281,8 +282,8 @@ def test_ransac_pairs_drawn_and_intersected_at_once_are_those_of_one_pair_per_it
             i, j = one.integers(0, n, 2)
             if S[i] == S[j] or np.linalg.norm(P[i] - P[j]) < 0.3:
                 continue
-            expected += ro._circle_intersections(P[i], R[i], P[j], R[j])
-        got = ro._sampled_intersections(P, R, S, at_once.integers(0, n, (300, 2)), 0.3)
+            expected += rp.circle_intersections(P[i], R[i], P[j], R[j])
+        got = rp.sampled_intersections(P, R, S, at_once.integers(0, n, (300, 2)), 0.3)
         assert got.shape == (len(expected), 2)
         assert np.array_equal(got, np.reshape(expected, (-1, 2)))
         assert one.bit_generator.state == at_once.bit_generator.state
@@ -296,17 +297,17 @@ def test_inliers_take_the_best_fitting_row_of_a_snapshot_and_the_first_of_equal_
     S = np.array([0, 0, 1, 1, 2, 3])
     # Snapshot 0: residuals 0.25 and 0.125; 1: 0.25 and 0.25; 2: 0.5 (out); 3: 0.
     R = np.array([1.25, 2.125, 3.25, 2.75, 4.5, 5.0])
-    assert ro._inliers(v, P, R, S, 0.3).tolist() == [False, True, True, False, False, True]
-    assert not ro._inliers(v, P, R + 10.0, S, 0.3).any()
+    assert rp.inliers(v, P, R, S, 0.3).tolist() == [False, True, True, False, False, True]
+    assert not rp.inliers(v, P, R + 10.0, S, 0.3).any()
     rng = np.random.default_rng(0)
     P = rng.normal(0.0, 3.0, (300, 2))
     S = np.sort(rng.integers(0, 120, 300))
     V = rng.normal(0.0, 3.0, (40, 2))
     R = np.linalg.norm(P - V[0], axis=1) + rng.normal(0.0, 0.3, 300)
     for tol in (0.33, 1.0):
-        per_point = [ro._support(x, P, R, S, tol) for x in V]
-        assert ro._supports(V, P, R, S, tol).tolist() == per_point
-        best = ro._inliers(V[0], P, R, S, tol)
+        per_point = [rp.support(x, P, R, S, tol) for x in V]
+        assert rp.supports(V, P, R, S, tol).tolist() == per_point
+        best = rp.inliers(V[0], P, R, S, tol)
         res = np.abs(np.linalg.norm(P - V[0], axis=1) - R)
         for s in np.unique(S[res <= tol]):
             (mine,) = np.flatnonzero(best & np.equal(S, s))
@@ -360,5 +361,5 @@ def test_a_point_whose_rows_only_fall_within_the_tolerance_is_not_born():
     found = fe._resolve(k, 0, v, P, dist + rng.normal(0.0, 0.1, len(P)), S, tol)
     assert found is not None and np.linalg.norm(found[0] - v) < 0.3
     band = dist + rng.uniform(-0.95 * tol, 0.95 * tol, len(P))
-    assert ro._support(v, P, band, S, tol) == len(P)
+    assert rp.support(v, P, band, S, tol) == len(P)
     assert fe._resolve(k, 0, v, P, band, S, tol) is None

@@ -31,20 +31,18 @@ walls would be candidates in step 2 but are not enumerated yet.
 
 from __future__ import annotations
 
-import math
 from bisect import bisect_left
 from dataclasses import dataclass, field
-from functools import lru_cache
-from itertools import repeat
 
 import numpy as np
 
 from fgslam.errors import FgslamError
+from fgslam.frontend import range_points as rp
 from fgslam.frontend.assign import INFEASIBLE, assign
 from fgslam.frontend.options import FrontEndStats
 from fgslam.frontend.prediction import Prediction
 from fgslam.graph import keys as K
-from fgslam.graph.builder import GraphBuilder, refine_from_ranges
+from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.gauge import heard_anchors
 from fgslam.graph.labels import LabelsDraft, SnapshotLabels
 from fgslam.graph.protocol import Backend, MapView
@@ -375,9 +373,9 @@ class RangeOnlyFrontEnd:
         hyps: list[tuple[int, np.ndarray]] = []
         # The draws of all iterations at once: the same numbers as one pair per iteration.
         pairs = self._rng.integers(0, len(R), (o.ransac_iterations, 2))
-        V = _sampled_intersections(P, R, S, pairs, o.min_baseline_m)
+        V = rp.sampled_intersections(P, R, S, pairs, o.min_baseline_m)
         if len(V):
-            for support, v in zip(_supports(V, P, R, S, tol), V, strict=True):
+            for support, v in zip(rp.supports(V, P, R, S, tol), V, strict=True):
                 if support >= o.min_support:
                     hyps.append((int(support), v))
         # The best few distinct points, each against its mirror image: a wall whose image is
@@ -418,7 +416,7 @@ class RangeOnlyFrontEnd:
         # the young fit is off. Both rows stay unexplained in the buffer (the other image's
         # birth may take its own).
         # The current snapshot's row gives the landmark its first factor and is kept.
-        amb = _ambiguous(best, P, R, S, tol) & np.less(S, k)
+        amb = rp.ambiguous(best, P, R, S, tol) & np.less(S, k)
         take = inl & ~amb
         rows = [int(buf.row[i]) for i in np.flatnonzero(take)]
         past = []
@@ -437,25 +435,25 @@ class RangeOnlyFrontEnd:
         snapshot ``k``, and distinguishable from its mirror image across the receivers' path;
         else None."""
         o = self.opt
-        inl = _inliers(v, P, R, S, tol)
-        best = _refine(v, P[inl], R[inl])
-        inl = _inliers(best, P, R, S, tol)
+        inl = rp.inliers(v, P, R, S, tol)
+        best = rp.refine(v, P[inl], R[inl])
+        inl = rp.inliers(best, P, R, S, tol)
         support = len(set(S[inl].tolist()))
         if support < o.min_support:
             return None
         # Ranges from a nearly straight path cannot tell a point from its mirror image across it;
         # the wall can: the receivers must be on the anchor's side of the wall of a true image.
         anchor = self._anchor_m[aid]
-        best_ok = _receivers_in_front(anchor, best, P[inl])
+        best_ok = rp.receivers_in_front(anchor, best, P[inl])
         # A point kept as it is must pass the cheap tests below anyway: before its mirror's.
         if best_ok and not self._seen_lately(k, best, inl, P, R, S, tol):
             return None
-        mirror = _refine(_mirror_across_path(best, P[inl]), P[inl], R[inl])
-        mirror_ok = _receivers_in_front(anchor, mirror, P[inl])
-        mirror_support = _support(mirror, P, R, S, tol)
+        mirror = rp.refine(rp.mirror_across_path(best, P[inl]), P[inl], R[inl])
+        mirror_ok = rp.receivers_in_front(anchor, mirror, P[inl])
+        mirror_support = rp.support(mirror, P, R, S, tol)
         if not best_ok and mirror_ok and mirror_support >= o.min_support:
             best = mirror
-            inl = _inliers(best, P, R, S, tol)
+            inl = rp.inliers(best, P, R, S, tol)
             if not self._seen_lately(k, best, inl, P, R, S, tol):
                 return None
         elif not best_ok:
@@ -471,11 +469,11 @@ class RangeOnlyFrontEnd:
 
     def _seen_lately(self, k, best, inl, P, R, S, tol) -> bool:
         """The inliers ``inl`` include snapshot ``k``, scatter as one image's ranges do
-        (``_fits_like_one_image``), and fill most recent snapshots."""
+        (``fits_like_one_image``), and fill most recent snapshots."""
         o = self.opt
         if not np.any(S[inl] == k):
             return False
-        if o.fit_quantile is not None and not _fits_like_one_image(
+        if o.fit_quantile is not None and not rp.fits_like_one_image(
             best, P[inl], R[inl], tol / o.gate_sigma, o.fit_quantile
         ):
             return False
@@ -520,122 +518,3 @@ class RangeOnlyFrontEnd:
         fid = self._next_face
         self._new_planes[fid] = make_plane(n, d, self.dim)
         return fid
-
-
-def _circle_intersections(p0, r0, p1, r1) -> list[np.ndarray]:
-    """The 0 or 2 points at distance ``r0`` from ``p0`` and ``r1`` from ``p1`` (2D)."""
-    d = float(np.linalg.norm(p1 - p0))
-    if d <= 0 or d > r0 + r1 or d < abs(r0 - r1):
-        return []
-    a = (r0**2 - r1**2 + d**2) / (2 * d)
-    h2 = r0**2 - a**2
-    if h2 < 0:
-        return []
-    h = np.sqrt(h2)
-    u = (p1 - p0) / d
-    mid = p0 + a * u
-    perp = np.array([-u[1], u[0]])
-    return [mid + h * perp, mid - h * perp]
-
-
-def _sampled_intersections(P, R, S, pairs, min_baseline_m) -> np.ndarray:
-    """``[m, 2]``: in order, ``_circle_intersections`` of each pair ``(i, j)`` of ``pairs``
-    ``[N, 2]`` from different snapshots and receivers ``min_baseline_m`` apart, computed on
-    all pairs at once to the same bits (the distances as dot products, as
-    ``np.linalg.norm`` of one vector takes them; the squares with ``pow``, as Python and numpy
-    scalars take them: ``x * x`` differs from it in the last bit for about 0.1 % of ``x``)."""
-    i, j = pairs[:, 0], pairs[:, 1]
-    diff = P[j] - P[i]
-    d = np.sqrt((diff[:, None, :] @ diff[:, :, None])[:, 0, 0])
-    r0, r1 = R[i], R[j]
-    ok = (S[i] != S[j]) & ~(d < min_baseline_m)
-    ok &= ~((d <= 0) | (d > r0 + r1) | (d < np.abs(r0 - r1)))
-    d, r0, r1, p0, diff = d[ok], r0[ok], r1[ok], P[i[ok]], diff[ok]
-    a = (_pow2(r0) - _pow2(r1) + _pow2(d)) / (2 * d)
-    h2 = _pow2(r0) - _pow2(a)
-    ok = ~(h2 < 0)
-    h, u = np.sqrt(h2[ok])[:, None], diff[ok] / d[ok, None]
-    mid = p0[ok] + a[ok, None] * u
-    perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
-    return np.stack([mid + h * perp, mid - h * perp], axis=1).reshape(-1, P.shape[1])
-
-
-def _pow2(x: np.ndarray) -> np.ndarray:
-    """``x ** 2`` per element as the C library's ``pow`` takes it (as ``np.float64 ** 2`` does)."""
-    return np.fromiter(map(math.pow, x.tolist(), repeat(2.0)), float, len(x))
-
-
-def _inliers(v, P, R, S, tol) -> np.ndarray:
-    """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
-    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
-    ok = np.flatnonzero(res <= tol)
-    out = np.zeros(len(R), dtype=bool)
-    if ok.size:
-        # By snapshot, then residual, then row (lexsort is stable): the first of each snapshot.
-        ok = ok[np.lexsort((res[ok], S[ok]))]
-        out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
-    return out
-
-
-def _fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
-    """Whether the ranges ``R`` from receivers ``P`` scatter about ``v`` as one image's do: the
-    sum of their squared residuals over σ² (range and prediction, the gate's σ) at most the
-    ``quantile`` of χ² with one degree of freedom per range. Rows of several images (and
-    clutter) that each fall within the support tolerance of a point between them fill that
-    band about uniformly, more than the χ² of one image's Gaussian ranges, so a phantom as well
-    supported as a true image fails. Residuals are truncated at the tolerance, which only lowers
-    the sum."""
-    res = np.linalg.norm(P - v, axis=1) - R
-    return float(np.sum(res**2)) / sigma_m**2 <= _chi2_quantile(quantile, len(R))
-
-
-@lru_cache(maxsize=4096)
-def _chi2_quantile(quantile: float, dof: int) -> float:
-    from scipy.stats import chi2
-
-    return float(chi2.ppf(quantile, dof))
-
-
-def _ambiguous(v, P, R, S, tol) -> np.ndarray:
-    """Rows within ``tol`` [m] of the range ``v`` predicts whose snapshot has another such row
-    (ranges ``R`` [m] from receivers ``P`` [m], snapshots ``S``)."""
-    near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
-    snaps, counts = np.unique(S[near], return_counts=True)
-    return near & np.isin(S, snaps[counts > 1])
-
-
-def _supports(V, P, R, S, tol) -> np.ndarray:
-    """``_support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
-    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``."""
-    dx = P[None, :, 0] - V[:, 0, None]
-    dy = P[None, :, 1] - V[:, 1, None]
-    near = np.abs(np.sqrt(dx * dx + dy * dy) - R[None, :]) <= tol
-    starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
-    return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
-
-
-def _support(v, P, R, S, tol) -> int:
-    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
-    return len(set(S[res <= tol].tolist()))
-
-
-def _refine(v, P, R) -> np.ndarray:
-    """Gauss–Newton on the range residuals of the inliers, from ``v`` (so that a point stays on
-    its side of a nearly straight path, where a fresh multilateration would not)."""
-    out = refine_from_ranges(np.asarray(v, float), P, R)
-    return out if out is not None else np.asarray(v, float)
-
-
-def _receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
-    """All receivers ``P`` on the anchor's side of the wall that mirrors ``anchor`` to ``va``."""
-    n, d = bisector_plane(anchor, va)
-    return bool(np.all(P @ n - d > 0.0))
-
-
-def _mirror_across_path(v, P) -> np.ndarray:
-    """``v`` mirrored across the line through the receivers' mean along their main direction."""
-    mean = P.mean(axis=0)
-    _, _, Vt = np.linalg.svd(P - mean)
-    u = Vt[0]
-    w = v - mean
-    return mean + 2 * (w @ u) * u - w

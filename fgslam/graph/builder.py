@@ -22,10 +22,9 @@ import gtsam
 import numpy as np
 
 from fgslam.association import Association
-from fgslam.factors import motion as motion_factors
 from fgslam.factors import ranging
 from fgslam.graph import keys as K
-from fgslam.graph import noise
+from fgslam.graph import motion, noise
 from fgslam.graph.gauge import heard_anchors, unobserved_rotations
 from fgslam.graph.inputs import check_gauge, check_inputs
 from fgslam.graph.labels import Landmark, SnapshotLabels
@@ -333,6 +332,7 @@ class GraphBuilder:
         return prev.compose(step)
 
     def _motion_factors(self, k: int, g, v, pose: Pose, estimate: Estimate) -> None:
+        """The snapshot's motion factors (``fgslam.graph.motion``), in this order."""
         data = self.data
         x = K.X(k)
         if self.heading_held:
@@ -341,82 +341,25 @@ class GraphBuilder:
             # is in the world frame and the constant-velocity prior is linear.
             g.add(self._prior(x, pose, self._pose_sigmas(UNINFORMATIVE_RANGE_STD_M, 1e-6)))
         if k == 0:
-            std = data.initial_position_std_m
-            if data.initial_position_m is not None:
-                std = max(std or 0.0, 1e-3)
-                model = gtsam.noiseModel.Isotropic.Sigma(self.dim, std)
-                if self.dim == 2:
-                    g.add(gtsam.PoseTranslationPrior2D(x, data.initial_position_m, model))
-                else:
-                    g.add(gtsam.PoseTranslationPrior3D(x, data.initial_position_m, model))
+            start = motion.start_prior(data, x, self.dim)
+            if start is not None:
+                g.add(start)
             g.add(self._prior(x, pose, self._first_pose_model(pose)))
         elif data.receiver_motion == "independent":
             # Unrelated receivers (Monte-Carlo draws): no motion links them; each pose rests on
             # its own paths, a weak prior keeping one without any regular.
             g.add(self._prior(x, pose, self._pose_sigmas(self.opt.landmark_prior_std_m, np.pi)))
         else:
-            if data.odometry is not None:
-                o = data.odometry
-                if self.dim == 2:
-                    delta = gtsam.Pose2(*o.delta_position_m[k - 1], o.delta_yaw_rad[k - 1])
-                    model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
-                    g.add(gtsam.BetweenFactorPose2(K.X(k - 1), x, delta, model))
-                else:
-                    delta = gtsam.Pose3(
-                        gtsam.Rot3.Yaw(o.delta_yaw_rad[k - 1]), o.delta_position_m[k - 1]
-                    )
-                    model = self._pose_sigmas(o.position_std_m or 1e-3, o.yaw_std_rad or 1e-3)
-                    g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, delta, model))
-            elif self._labels is not None and self._labels.motion is not None:
-                # A front end's motion model (constant velocity): the step it predicted, with
-                # its uncertainty.
-                m = self._labels.motion
-                model = self._pose_sigmas(m.position_std_m, m.rotation_std_rad)
-                between = gtsam.BetweenFactorPose2 if self.dim == 2 else gtsam.BetweenFactorPose3
-                g.add(between(K.X(k - 1), x, m.step, model))
-            else:
-                model = self._pose_sigmas(self.motion_std_m, self.opt.motion_std_rad)
-                if self.dim == 2:
-                    g.add(gtsam.BetweenFactorPose2(K.X(k - 1), x, gtsam.Pose2(), model))
-                else:
-                    g.add(gtsam.BetweenFactorPose3(K.X(k - 1), x, gtsam.Pose3(), model))
-            cv = self.constant_velocity_std_m
-            if (
-                cv is not None
-                and data.odometry is None
-                and k >= 2
-                and data.receiver_motion == "trajectory"
-            ):
-                keys = (K.X(k - 2), K.X(k - 1), x)
-                older = [estimate(K.X(k - 2)), estimate(K.X(k - 1))]
-                if self.heading_held and None not in older:
-                    # No measurement turns the receiver: the linear (C++) form is exact.
-                    g.add(
-                        motion_factors.make_linear_constant_velocity_factor(
-                            keys, (*older, pose), cv
-                        )
-                    )
-                else:
-                    g.add(motion_factors.make_constant_velocity_factor(keys, cv, self.dim))
+            prior = self._labels.motion if self._labels is not None else None
+            walk = (self.motion_std_m, self.opt.motion_std_rad)
+            g.add(motion.step_factor(data, k, prior, walk, self.dim))
+            cv = motion.constant_velocity_factor(
+                data, k, self.constant_velocity_std_m, pose, estimate, self.heading_held, self.dim
+            )
+            if cv is not None:
+                g.add(cv)
         if self.clock:
-            b = K.B(k)
-            prev = estimate(K.B(k - 1)) if k > 0 else None
-            v.insert(b, float(prev) if prev is not None else 0.0)
-            if k == 0:
-                g.add(
-                    gtsam.PriorFactorDouble(
-                        b, 0.0, gtsam.noiseModel.Isotropic.Sigma(1, self.opt.clock_prior_std_m)
-                    )
-                )
-            else:
-                g.add(
-                    gtsam.BetweenFactorDouble(
-                        K.B(k - 1),
-                        b,
-                        0.0,
-                        gtsam.noiseModel.Isotropic.Sigma(1, self.opt.clock_walk_std_m),
-                    )
-                )
+            motion.add_clock(k, g, v, estimate, self.opt)
 
     # ----------------------------------------------------------------------------- batch init
     def refine_landmarks(self, values: gtsam.Values) -> gtsam.Values:

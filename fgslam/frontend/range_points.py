@@ -1,0 +1,138 @@
+"""The geometry of a range-only birth: points at given ranges from past receivers (RANSAC).
+
+Pure functions over receiver positions ``P`` ``[n, 2]``, ranges ``R`` ``[n]`` and snapshots
+``S`` ``[n]``, used by :class:`fgslam.frontend.range_only.RangeOnlyFrontEnd`: circle
+intersections of sampled pairs, inliers and support of a point, the χ² fit of one image's
+rows, the ambiguity of two rows at one range, the refinement of a point, and its mirror image
+across the receivers' path.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from itertools import repeat
+
+import numpy as np
+
+from fgslam.geometry.planes import bisector_plane
+from fgslam.graph.landmark_init import refine_from_ranges
+
+
+def circle_intersections(p0, r0, p1, r1) -> list[np.ndarray]:
+    """The 0 or 2 points at distance ``r0`` from ``p0`` and ``r1`` from ``p1`` (2D)."""
+    d = float(np.linalg.norm(p1 - p0))
+    if d <= 0 or d > r0 + r1 or d < abs(r0 - r1):
+        return []
+    a = (r0**2 - r1**2 + d**2) / (2 * d)
+    h2 = r0**2 - a**2
+    if h2 < 0:
+        return []
+    h = np.sqrt(h2)
+    u = (p1 - p0) / d
+    mid = p0 + a * u
+    perp = np.array([-u[1], u[0]])
+    return [mid + h * perp, mid - h * perp]
+
+
+def sampled_intersections(P, R, S, pairs, min_baseline_m) -> np.ndarray:
+    """``[m, 2]``: in order, ``circle_intersections`` of each pair ``(i, j)`` of ``pairs``
+    ``[N, 2]`` from different snapshots and receivers ``min_baseline_m`` apart, computed on
+    all pairs at once to the same bits (the distances as dot products, as
+    ``np.linalg.norm`` of one vector takes them; the squares with ``pow``, as Python and numpy
+    scalars take them: ``x * x`` differs from it in the last bit for about 0.1 % of ``x``)."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    diff = P[j] - P[i]
+    d = np.sqrt((diff[:, None, :] @ diff[:, :, None])[:, 0, 0])
+    r0, r1 = R[i], R[j]
+    ok = (S[i] != S[j]) & ~(d < min_baseline_m)
+    ok &= ~((d <= 0) | (d > r0 + r1) | (d < np.abs(r0 - r1)))
+    d, r0, r1, p0, diff = d[ok], r0[ok], r1[ok], P[i[ok]], diff[ok]
+    a = (pow2(r0) - pow2(r1) + pow2(d)) / (2 * d)
+    h2 = pow2(r0) - pow2(a)
+    ok = ~(h2 < 0)
+    h, u = np.sqrt(h2[ok])[:, None], diff[ok] / d[ok, None]
+    mid = p0[ok] + a[ok, None] * u
+    perp = np.stack([-u[:, 1], u[:, 0]], axis=1)
+    return np.stack([mid + h * perp, mid - h * perp], axis=1).reshape(-1, P.shape[1])
+
+
+def pow2(x: np.ndarray) -> np.ndarray:
+    """``x ** 2`` per element as the C library's ``pow`` takes it (as ``np.float64 ** 2`` does)."""
+    return np.fromiter(map(math.pow, x.tolist(), repeat(2.0)), float, len(x))
+
+
+def inliers(v, P, R, S, tol) -> np.ndarray:
+    """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
+    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    ok = np.flatnonzero(res <= tol)
+    out = np.zeros(len(R), dtype=bool)
+    if ok.size:
+        # By snapshot, then residual, then row (lexsort is stable): the first of each snapshot.
+        ok = ok[np.lexsort((res[ok], S[ok]))]
+        out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
+    return out
+
+
+def fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
+    """Whether the ranges ``R`` from receivers ``P`` scatter about ``v`` as one image's do: the
+    sum of their squared residuals over σ² (range and prediction, the gate's σ) at most the
+    ``quantile`` of χ² with one degree of freedom per range. Rows of several images (and
+    clutter) that each fall within the support tolerance of a point between them fill that
+    band about uniformly, more than the χ² of one image's Gaussian ranges, so a phantom as well
+    supported as a true image fails. Residuals are truncated at the tolerance, which only lowers
+    the sum."""
+    res = np.linalg.norm(P - v, axis=1) - R
+    return float(np.sum(res**2)) / sigma_m**2 <= chi2_quantile(quantile, len(R))
+
+
+@lru_cache(maxsize=4096)
+def chi2_quantile(quantile: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(quantile, dof))
+
+
+def ambiguous(v, P, R, S, tol) -> np.ndarray:
+    """Rows within ``tol`` [m] of the range ``v`` predicts whose snapshot has another such row
+    (ranges ``R`` [m] from receivers ``P`` [m], snapshots ``S``)."""
+    near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
+    snaps, counts = np.unique(S[near], return_counts=True)
+    return near & np.isin(S, snaps[counts > 1])
+
+
+def supports(V, P, R, S, tol) -> np.ndarray:
+    """``support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
+    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``."""
+    dx = P[None, :, 0] - V[:, 0, None]
+    dy = P[None, :, 1] - V[:, 1, None]
+    near = np.abs(np.sqrt(dx * dx + dy * dy) - R[None, :]) <= tol
+    starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
+    return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
+
+
+def support(v, P, R, S, tol) -> int:
+    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    return len(set(S[res <= tol].tolist()))
+
+
+def refine(v, P, R) -> np.ndarray:
+    """Gauss–Newton on the range residuals of the inliers, from ``v`` (so that a point stays on
+    its side of a nearly straight path, where a fresh multilateration would not)."""
+    out = refine_from_ranges(np.asarray(v, float), P, R)
+    return out if out is not None else np.asarray(v, float)
+
+
+def receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
+    """All receivers ``P`` on the anchor's side of the wall that mirrors ``anchor`` to ``va``."""
+    n, d = bisector_plane(anchor, va)
+    return bool(np.all(P @ n - d > 0.0))
+
+
+def mirror_across_path(v, P) -> np.ndarray:
+    """``v`` mirrored across the line through the receivers' mean along their main direction."""
+    mean = P.mean(axis=0)
+    _, _, Vt = np.linalg.svd(P - mean)
+    u = Vt[0]
+    w = v - mean
+    return mean + 2 * (w @ u) * u - w
