@@ -1,0 +1,84 @@
+"""``CandidateImages.candidates`` on a hand-made map (``stage_scene``): the anchor at (1.5, 2),
+walls x = 0 and y = 0 at right angles; the images it predicts are where the mirror geometry
+puts them, one candidate per distinct image."""
+
+from __future__ import annotations
+
+import numpy as np
+from stage_scene import ANCHOR_2D, ANCHOR_ID, RECEIVER_2D, WALLS_2D, PathSpec, make_scene
+
+from fgslam.frontend.options import FrontEndOptions
+from fgslam.geometry.mirror import mirror_points
+
+
+def _scene(support: int = 10):
+    s = make_scene([PathSpec(0, RECEIVER_2D)])
+    for fid in WALLS_2D:
+        s.add_wall(fid, support)
+    s.begin(0)
+    return s
+
+
+def _images() -> dict:
+    """Faces → the anchor's image off them (``mirror_points``, the walls in path order)."""
+    (n0, d0), (n1, d1) = WALLS_2D[0], WALLS_2D[1]
+    return {
+        (): ANCHOR_2D,
+        (0,): mirror_points(ANCHOR_2D, n0, d0),
+        (1,): mirror_points(ANCHOR_2D, n1, d1),
+        (0, 1): mirror_points(mirror_points(ANCHOR_2D, n0, d0), n1, d1),
+    }
+
+
+def _by_faces(cand) -> dict:
+    return {tuple(int(f) for f in cand.faces[j, : cand.order[j]]): j for j in range(len(cand))}
+
+
+def test_established_walls_predict_first_and_second_order_images_where_the_mirrors_put_them():
+    s = _scene()
+    cand = s.images.candidates(s.backend, RECEIVER_2D[0])
+    found = _by_faces(cand)
+    expected = _images()
+    assert set(found) == set(expected)
+    for faces, j in found.items():
+        np.testing.assert_allclose(cand.position_m[j], expected[faces], atol=1e-9)
+        assert cand.order[j] == len(faces)
+        assert cand.anchor[j] == ANCHOR_ID
+    # Only the LoS is a variable of the graph; the images are the walls' predictions.
+    assert cand.in_graph[found[()]] and not cand.in_graph[[found[(0,)], found[(1,)]]].any()
+
+
+def test_walls_at_right_angles_give_one_candidate_for_both_orders():
+    """M_y M_x a = M_x M_y a for perpendicular walls: one image, listed once."""
+    s = _scene()
+    cand = s.images.candidates(s.backend, RECEIVER_2D[0])
+    second = np.flatnonzero(cand.order == 2)
+    assert len(second) == 1
+    assert len(cand) == 4
+
+
+def test_walls_not_yet_established_predict_no_images():
+    """A wall re-observed fewer than ``establish_hits`` times predicts nothing no path showed."""
+    s = _scene(support=FrontEndOptions().establish_hits - 1)
+    cand = s.images.candidates(s.backend, RECEIVER_2D[0])
+    assert list(cand.order) == [0]
+
+
+def test_a_landmark_in_the_graph_stands_for_its_image():
+    """A first-order landmark in the graph is the candidate of its wall (its estimate, marked
+    in the graph), not a second prediction of the same image."""
+    s = _scene()
+    s.add_landmark((0,), row=0)
+    cand = s.images.candidates(s.backend, RECEIVER_2D[0])
+    found = _by_faces(cand)
+    assert len(cand) == 4
+    assert cand.in_graph[found[(0,)]] and not cand.in_graph[found[(1,)]]
+
+
+def test_a_second_order_image_the_receiver_cannot_be_reached_from_is_left_out():
+    """A receiver beyond the last wall (y < 0, the image's side of y = 0) gets no path of the
+    two bounces: the predicted (0, 1) image is not a candidate there."""
+    s = _scene()
+    cand = s.images.candidates(s.backend, np.array([5.0, -3.0]))
+    assert not np.any(cand.order == 2)
+    assert len(cand) == 3
