@@ -1,0 +1,125 @@
+"""``Localizer`` on a hand-made 2D scene (``stage_scene``): the anchor at (1.5, 2), walls
+x = 0 (id 0) and y = 0 (id 1), the receiver at (5, 3) heading 0.3 rad; noise-free paths. The
+prediction, the assignment rounds, ``plausible`` and ``score``."""
+
+from __future__ import annotations
+
+import numpy as np
+from stage_scene import RECEIVER_2D, WALLS_2D, PathSpec, make_scene
+
+from fgslam.graph import keys as K
+from fgslam.graph.values import make_pose, pose_position, pose_rotation
+
+TRUTH = make_pose(RECEIVER_2D[0], np.array([RECEIVER_2D[1], 0.0, 0.0]), 2)
+#: The prediction: 0.36 m and 0.1 rad off the truth, its covariance loose enough to hold it.
+PREDICTED = make_pose(RECEIVER_2D[0] + [0.3, -0.2], np.array([RECEIVER_2D[1] + 0.1, 0, 0]), 2)
+PREDICTED_P = np.diag([0.5**2, 0.5**2, 0.3**2])
+#: A wall no landmark or prediction knows (x = 8): its path is clutter to the map.
+WALLS = {**WALLS_2D, 7: (np.array([-1.0, 0.0]), -8.0)}
+
+
+def _rounds(specs, landmarks=((0,),)):
+    """The rounds from ``PREDICTED`` on snapshot 0 of ``specs``, walls 0 and 1 established and
+    ``landmarks`` in the graph: ``(scene, candidates, choice, pose, covariance)``."""
+    s = make_scene(specs, walls=WALLS)
+    s.add_wall(0)
+    s.add_wall(1)
+    for faces in landmarks:
+        s.add_landmark(faces, row=[sp.faces for sp in specs].index(faces))
+    rows = s.begin(0)
+    cand = s.images.candidates(s.backend, pose_position(PREDICTED))
+    s.los.orient(pose_rotation(PREDICTED))
+    extra = np.where(cand.in_graph, 0.0, s.kn.opt.predicted_landmark_cost)
+    anchors = s.data.paths.anchor[rows]
+    usable = np.ones(len(rows), dtype=bool)
+    Z = s.measurements(0)
+    choice, pose, P = s.localizer.rounds(PREDICTED, PREDICTED_P, Z, anchors, usable, cand, extra)
+    return s, cand, choice, pose, P
+
+
+def _faces_of(cand, choice) -> list:
+    """Per path the faces of its candidate (() the LoS), None when unexplained."""
+    return [
+        None if c < 0 else tuple(int(f) for f in cand.faces[c, : cand.order[c]]) for c in choice
+    ]
+
+
+def test_the_rounds_give_the_los_and_the_first_order_path_their_candidates():
+    specs = [PathSpec(0, RECEIVER_2D), PathSpec(0, RECEIVER_2D, (0,))]
+    _, cand, choice, _, _ = _rounds(specs)
+    assert _faces_of(cand, choice) == [(), (0,)]
+
+
+def test_the_rounds_move_the_pose_from_the_prediction_to_the_truth():
+    specs = [PathSpec(0, RECEIVER_2D), PathSpec(0, RECEIVER_2D, (0,))]
+    _, _, _, pose, P = _rounds(specs)
+    error = np.linalg.norm(pose_position(pose) - RECEIVER_2D[0])
+    assert error < 0.02 < np.linalg.norm(pose_position(PREDICTED) - RECEIVER_2D[0])
+    assert abs(pose.theta() - RECEIVER_2D[1]) < 0.01
+    # The covariance is the re-estimate's, tighter than the prediction's.
+    assert np.trace(P) < np.trace(PREDICTED_P) / 10
+
+
+def test_predicted_images_explain_paths_no_landmark_has_shown_yet():
+    """The images of established walls that no landmark holds yet (off y = 0, off both walls)
+    are candidates, and take their paths."""
+    specs = [PathSpec(0, RECEIVER_2D, f) for f in [(), (0,), (1,), (0, 1)]]
+    _, cand, choice, _, _ = _rounds(specs)
+    assert _faces_of(cand, choice) == [(), (0,), (1,), (0, 1)]
+    assert not cand.in_graph[choice[2:]].any()
+
+
+def test_a_path_off_a_wall_the_map_does_not_know_stays_unexplained():
+    specs = [PathSpec(0, RECEIVER_2D, f) for f in [(), (0,), (7,)]]
+    _, cand, choice, _, _ = _rounds(specs)
+    assert _faces_of(cand, choice) == [(), (0,), None]
+
+
+def test_the_first_snapshot_is_predicted_at_the_fix_of_its_earliest_path():
+    """No previous estimate: the earliest path is the LoS (AoD + ToA put the receiver, the
+    AoA its heading)."""
+    s = make_scene([PathSpec(0, RECEIVER_2D, (0,)), PathSpec(0, RECEIVER_2D)])
+    rows = s.begin(0)
+    pose, P = s.localizer.predict_pose(0, rows, s.measurements(0), s.backend)
+    np.testing.assert_allclose(pose_position(pose), RECEIVER_2D[0], atol=1e-9)
+    assert abs(pose.theta() - RECEIVER_2D[1]) < 1e-9
+    assert P.shape == (3, 3)
+
+
+def test_a_moving_receiver_is_predicted_one_step_on_at_constant_velocity():
+    """X(0) at (3, 3), X(1) at (4, 3): snapshot 2 is predicted at (5, 3)."""
+    s = make_scene([PathSpec(2, RECEIVER_2D)], num_snapshots=3)
+    s.backend.values[K.X(0)] = make_pose(np.array([3.0, 3.0]), np.zeros(3), 2)
+    s.backend.values[K.X(1)] = make_pose(np.array([4.0, 3.0]), np.zeros(3), 2)
+    rows = s.begin(2)
+    pose, _ = s.localizer.predict_pose(2, rows, s.measurements(2), s.backend)
+    np.testing.assert_allclose(pose_position(pose), [5.0, 3.0], atol=1e-12)
+    assert s.localizer.still is s.backend.values[K.X(1)]
+
+
+def test_plausible_takes_the_gate_in_the_predictions_own_frame():
+    """A prediction known to 1 m along its heading (here world +y) and 0.1 m across it: a fix
+    1 m along is plausible, one 1 m across is not."""
+    s = make_scene([PathSpec(0, RECEIVER_2D)])
+    predicted = make_pose(np.array([5.0, 3.0]), np.array([np.pi / 2, 0, 0]), 2)
+    P = np.diag([1.0**2, 0.1**2, 0.1**2])
+    along = make_pose(np.array([5.0, 4.0]), np.zeros(3), 2)
+    across = make_pose(np.array([6.0, 3.0]), np.zeros(3), 2)
+    assert s.localizer.plausible(predicted, P, along)
+    assert not s.localizer.plausible(predicted, P, across)
+
+
+def test_score_prefers_the_explained_paths_at_the_true_pose():
+    """Explaining the paths at the truth scores higher than explaining none there, and than
+    the same explanation at a pose half a metre off (its residuals larger)."""
+    specs = [PathSpec(0, RECEIVER_2D, f) for f in [(), (0,)]]
+    s, cand, choice, _, _ = _rounds(specs)
+    rows = s.rows(0)
+    args = (TRUTH, PREDICTED_P, s.measurements(0), s.data.paths.anchor[rows], np.ones(2, bool))
+    P = np.diag([0.05**2, 0.05**2, 0.01**2])
+    off = make_pose(RECEIVER_2D[0] + [0.5, 0.0], np.array([RECEIVER_2D[1], 0, 0]), 2)
+    explained = s.localizer.score((choice, TRUTH, P), *args, cand)
+    nothing = s.localizer.score((np.full(2, -1), TRUTH, P), *args, cand)
+    moved = s.localizer.score((choice, off, P), *args, cand)
+    assert nothing == 0.0  # at the prediction, nothing explained: no evidence either way
+    assert explained > moved and explained > nothing
