@@ -82,3 +82,20 @@ def test_an_image_one_bounce_cannot_explain_is_retired_unassociated_at_the_secon
     assert r.landmark == (ANCHOR_ID, (2,)) and r.into is None
     assert list(s.builder.assoc.order) == [-1] * len(RECEIVERS)
     assert not s.builder.late_rows
+
+
+def test_a_wall_that_slid_onto_the_anchor_is_retired_with_its_landmarks():
+    """A wall 5 cm from the anchor mirrors it onto itself: retired, with the landmark through
+    it, its rows unassociated."""
+    near = (np.array([1.0, 0.0]), 1.45)  # x = 1.45, the anchor at x = 1.5
+    s = make_scene([PathSpec(0, (RECEIVERS[0], 0.0))], walls={**WALLS, 4: near}, num_snapshots=11)
+    s.add_wall(4)
+    s.add_landmark((4,), row=0)
+    s.begin(10)
+    o = s.kn.opt
+    tentatives = TentativeSet(o.confirm_hits, o.confirm_window, o.gate_probability)
+    Retirement(s.kn, NewWalls(s.kn, tentatives, s.stats), s.stats).audit(10, s.backend)
+    assert s.stats.retired == 1
+    assert not s.builder.landmarks and 4 not in s.builder.plane_keys
+    assert set(s.backend.retired[0]) == {K.V(100), K.P(4)}
+    assert list(s.builder.assoc.order) == [-1]
