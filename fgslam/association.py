@@ -42,9 +42,9 @@ def given_association(data: ChannelData, truth: GroundTruth | None) -> Associati
     if truth is not None and truth.virtual_anchors is not None:
         return association_from_truth_geometry(data, truth)
     raise FgslamError(
-        "this data has no path labels and no ground truth to associate its paths with; "
-        "the association is taken from the truth in this version (truth/paths.csv, or "
-        "truth/virtual_anchors.csv for benchmark folders)"
+        "this data has no path labels and no ground truth to associate its paths with: the "
+        "given association needs truth/paths.csv, or truth/virtual_anchors.csv for benchmark "
+        "folders (without either, use the front end: --association auto)"
     )
 
 

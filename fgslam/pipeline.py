@@ -35,10 +35,9 @@ from fgslam.graph.protocol import Backend, MapView
 from fgslam.types import ChannelData, PlaneTable, Snapshot
 
 #: The robust loss ``GraphOptions.robust="auto"`` gives runs whose paths the (angle) front end
-#: associates (measured against Huber and none in BENCHMARKS.md, front end section). The
-#: range-only front end keeps Gaussian factors: on bp-slam Cauchy moved the online RMSE from
-#: 0.0427/0.0350/0.0353 m to 0.0372/0.0348/0.0417 m and doubled the virtual anchors' OSPA,
-#: Huber lost seed3 (0.0635 m, 11 virtual anchors).
+#: associates: a wrong association must not drag the map (docs/architecture.md, Association).
+#: The range-only front end keeps Gaussian factors: on bp-slam a robust loss lost accuracy and
+#: virtual anchors (``tools/bench_bpslam.py --robust cauchy|huber``).
 AUTO_ROBUST = "cauchy"
 
 

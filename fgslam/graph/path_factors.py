@@ -12,10 +12,10 @@ however large the graph grows:
   anchor frame is a bearing seen from ``V(j)``.
 
 The optional models without a built-in counterpart (range with a clock offset, TDoA, RSS) are
-Python custom factors, documented as slower in BENCHMARKS.md. ``PathFactors.kinds`` says which
-kinds a row gets; they enter the graph in that order (the factor indices feed iSAM2, so the order
-is part of the result). A new measurement type is a new kind: its function per dimension in
-``PATH_FACTORS`` and its rule in ``PathFactors.kinds``.
+Python custom factors (about 13 µs a linearization against 0.7 µs built-in).
+``PathFactors.kinds`` says which kinds a row gets; they enter the graph in that order (the
+factor indices feed iSAM2, so the order is part of the result). A new measurement type is a new
+kind: its function per dimension in ``PATH_FACTORS`` and its rule in ``PathFactors.kinds``.
 """
 
 from __future__ import annotations
