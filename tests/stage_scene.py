@@ -212,3 +212,31 @@ def make_scene(
     backend = FakeBackend()
     kn.backend = backend
     return Scene(data, builder, kn, backend, los, images, localizer, stats, walls, dim, specs)
+
+
+#: Two walls and x = 8 (face 7), and a pose covariance of a receiver known to a centimetre.
+WALLS_WITH_X8 = {**WALLS_2D, 7: (np.array([-1.0, 0.0]), -8.0)}
+POSE_P_CM = np.diag([0.01**2, 0.01**2, 0.001**2])
+
+
+def spawn_run(xs, faces: tuple[int, ...], known=(), walls=None):
+    """Snapshots ``k`` of a receiver at ``(xs[k], 3)`` heading 0, each with one path off
+    ``faces`` left unexplained and handed to the life cycle (``LifeCycle.spawn``), walls
+    ``known`` in the graph; returns the scene after the last snapshot and its tentatives."""
+    from fgslam.frontend.lifecycle import LifeCycle
+    from fgslam.frontend.new_wall import NewWalls
+    from fgslam.frontend.tentative import TentativeSet
+
+    specs = [PathSpec(k, (np.array([x, 3.0]), 0.0), faces) for k, x in enumerate(xs)]
+    s = make_scene(specs, walls=walls if walls is not None else WALLS_WITH_X8)
+    for fid in known:
+        s.add_wall(fid)
+    o = s.kn.opt
+    tentatives = TentativeSet(o.confirm_hits, o.confirm_window, o.gate_probability)
+    life = LifeCycle(s.kn, tentatives, NewWalls(s.kn, tentatives, s.stats), s.stats)
+    for k, x in enumerate(xs):
+        rows = s.begin(k)
+        pose = make_pose(np.array([x, 3.0]), np.zeros(3), 2)
+        anchors = s.data.paths.anchor[rows]
+        life.spawn(k, rows, s.measurements(k), np.array([-1]), anchors, pose, POSE_P_CM)
+    return s, tentatives

@@ -6,14 +6,11 @@ walls — unless a receiver stands behind that wall."""
 from __future__ import annotations
 
 import numpy as np
-from stage_scene import ANCHOR_2D, WALLS_2D, PathSpec, make_scene
+from stage_scene import ANCHOR_2D, WALLS_2D, spawn_run
 
-from fgslam.frontend.lifecycle import LifeCycle
-from fgslam.frontend.new_wall import NewWalls
 from fgslam.frontend.options import FrontEndOptions
-from fgslam.frontend.tentative import TentativeSet
 from fgslam.geometry.mirror import mirror_points
-from fgslam.graph.values import make_pose, plane_normal_offset
+from fgslam.graph.values import plane_normal_offset
 
 #: Wall x = 8 (id 7), normal into the room; walls 0 and 1 (x = 0, y = 0) as in stage_scene.
 WALLS = {**WALLS_2D, 7: (np.array([-1.0, 0.0]), -8.0)}
@@ -23,22 +20,8 @@ HITS = FrontEndOptions().confirm_hits
 
 
 def _run(xs, faces=(7,), known=()):
-    """Snapshots ``k`` of a receiver at ``(xs[k], 3)`` heading 0, each with one path off
-    ``faces`` left unexplained (``spawn``), walls ``known`` in the graph; returns the scene
-    as it stands after the last snapshot (its draft: what the graph is to receive)."""
-    specs = [PathSpec(k, (np.array([x, 3.0]), 0.0), faces) for k, x in enumerate(xs)]
-    s = make_scene(specs, walls=WALLS)
-    for fid in known:
-        s.add_wall(fid)
-    o = s.kn.opt
-    tentatives = TentativeSet(o.confirm_hits, o.confirm_window, o.gate_probability)
-    life = LifeCycle(s.kn, tentatives, NewWalls(s.kn, tentatives, s.stats), s.stats)
-    for k, x in enumerate(xs):
-        rows = s.begin(k)
-        pose = make_pose(np.array([x, 3.0]), np.zeros(3), 2)
-        anchors = s.data.paths.anchor[rows]
-        life.spawn(k, rows, s.measurements(k), np.array([-1]), anchors, pose, POSE_P)
-    return s, tentatives
+    """``spawn_run``: one path off ``faces`` per snapshot, walls ``known`` in the graph."""
+    return spawn_run(xs, faces, known, WALLS)
 
 
 def test_a_tentative_seen_in_confirm_hits_snapshots_becomes_a_landmark_off_its_bisector_wall():

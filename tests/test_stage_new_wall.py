@@ -7,13 +7,11 @@ the whole runs are in tests/test_frontend_new_wall.py.)"""
 from __future__ import annotations
 
 import numpy as np
-from stage_scene import ANCHOR_2D, WALLS_2D, PathSpec, make_scene
+from stage_scene import ANCHOR_2D, WALLS_2D, spawn_run
 
-from fgslam.frontend.lifecycle import LifeCycle
-from fgslam.frontend.new_wall import NEW_WALL_HITS, NewWalls
-from fgslam.frontend.tentative import TentativeSet
+from fgslam.frontend.new_wall import NEW_WALL_HITS
 from fgslam.geometry.mirror import mirror_points
-from fgslam.graph.values import make_pose, plane_normal_offset
+from fgslam.graph.values import plane_normal_offset
 
 WALLS = {**WALLS_2D, 7: (np.array([-1.0, 0.0]), -8.0)}
 POSE_P = np.diag([0.01**2, 0.01**2, 0.001**2])
@@ -22,20 +20,7 @@ POSE_P = np.diag([0.01**2, 0.01**2, 0.001**2])
 def _run(snapshots: int, known=(0,)):
     """Snapshots of a receiver at (3 + 0.4 k, 3), each with one path anchor → x = 0 → x = 8
     left unexplained, walls ``known`` in the graph; the scene after the last one."""
-    xs = [3.0 + 0.4 * k for k in range(snapshots)]
-    specs = [PathSpec(k, (np.array([x, 3.0]), 0.0), (0, 7)) for k, x in enumerate(xs)]
-    s = make_scene(specs, walls=WALLS)
-    for fid in known:
-        s.add_wall(fid)
-    o = s.kn.opt
-    tentatives = TentativeSet(o.confirm_hits, o.confirm_window, o.gate_probability)
-    life = LifeCycle(s.kn, tentatives, NewWalls(s.kn, tentatives, s.stats), s.stats)
-    for k, x in enumerate(xs):
-        rows = s.begin(k)
-        pose = make_pose(np.array([x, 3.0]), np.zeros(3), 2)
-        anchors = s.data.paths.anchor[rows]
-        life.spawn(k, rows, s.measurements(k), np.array([-1]), anchors, pose, POSE_P)
-    return s, tentatives
+    return spawn_run([3.0 + 0.4 * k for k in range(snapshots)], (0, 7), known, WALLS)
 
 
 def test_a_second_order_image_off_a_known_wall_makes_the_unknown_wall():
