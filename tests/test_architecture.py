@@ -36,6 +36,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("io", ("fgslam.io",)),
     ("factors", ("fgslam.factors",)),
     ("classic", ("fgslam.classic",)),
+    ("snapshot", ("fgslam.snapshot",)),
     ("graph", ("fgslam.graph",)),
     ("frontend", ("fgslam.frontend",)),
     ("filters", ("fgslam.filters",)),
@@ -60,7 +61,7 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
 
 #: No module in these packages over this many lines (issue 18).
 MAX_LINES = 600
-SIZE_CHECKED = ("fgslam/frontend", "fgslam/graph")
+SIZE_CHECKED = ("fgslam/frontend", "fgslam/graph", "fgslam/snapshot")
 
 
 def _modules() -> dict[str, Path]:

@@ -1,0 +1,191 @@
+"""Scoring a receiver state against every path, and its robust refinement (GNC with TLS).
+
+A path's cost under a state is its χ² under the model that explains it best, divided by that
+model's gate (the χ² quantile of its degrees of freedom), truncated at 1: an explained path
+costs almost nothing and an unexplained one 1, whatever its model (MSAC with one scale per
+model). At most one path per anchor can be the LoS: the one with the lowest LoS χ².
+
+The refinement minimizes the truncated-least-squares cost by graduated non-convexity (Yang et
+al., RA-L 2020: the TLS weights ``w = √(μ(μ+1))/r̄ − μ`` between the two thresholds, ``μ``
+growing by a factor each step), one Gauss–Newton step per ``μ``, with each single bounce's
+incidence point eliminated by its Schur complement, so the normal equations stay ``(D+2)²``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fgslam.snapshot.model import (
+    CLOCK,
+    HEADING,
+    SnapshotPaths,
+    los,
+    place_incidence,
+    schur_terms,
+    single_bounce,
+)
+
+#: Path classes, as :class:`~fgslam.types.PathLabels` numbers them.
+LOS, SINGLE, DOUBLE, OUTLIER = 0, 1, 2, -1
+
+
+@dataclass(frozen=True)
+class Gates:
+    """χ² gates of the path models at one probability, and what each path is worth.
+
+    A path explained under a model is worth the constraints it puts on the receiver: ``M`` for
+    a LoS or a double bounce (nothing of its own is fitted), ``M − D`` for a single bounce (its
+    point of incidence is), scaled by ``1 − χ²/gate`` (MSAC's truncation: a path at its gate is
+    worth nothing). A hypothesis' support is the sum; its cost ``N·M − support``. Every minimal
+    set holds the same number of constraints (the unknowns), so hypotheses from LoS and from
+    single-bounce sets compare fairly, and a double bounce, three independent checks, counts
+    for three.
+    """
+
+    los: float  # M degrees of freedom
+    bounce: float  # M − D degrees of freedom
+    M: int = 3
+    D: int = 2
+
+    def worth(self, cls: np.ndarray) -> np.ndarray:
+        return np.where(cls == SINGLE, self.M - self.D, np.where(cls >= 0, self.M, 0))
+
+    def support(self, cls: np.ndarray, normalized_chi2: np.ndarray) -> np.ndarray:
+        """Per path ``[..., N]``: its worth times ``1 − χ²/gate`` (0 for outliers)."""
+        fit = np.clip(1.0 - np.where(cls >= 0, normalized_chi2, 1.0), 0.0, 1.0)
+        return self.worth(cls) * fit
+
+    def cost(self, support: np.ndarray) -> np.ndarray:
+        return support.shape[-1] * self.M - support.sum(axis=-1)
+
+
+@dataclass
+class Scored:
+    """Every path under states ``[H]``: cost ``[H]``, class, χ² and incidence point per path."""
+
+    cost: np.ndarray  # [H]
+    cls: np.ndarray  # [H, N]
+    chi2: np.ndarray  # [H, N]
+    incidence_m: np.ndarray  # [H, N, D]
+
+
+def score(P: SnapshotPaths, theta: np.ndarray, gates: Gates) -> Scored:
+    """Cost, class and χ² of every path under each state ``θ [H, D+2]``."""
+    r_los, _ = los(P, theta)
+    chi_los = np.sum(r_los**2, axis=-1)
+    s, chi_sb, valid = place_incidence(P, theta)
+    s = np.where(valid[..., None], s, np.nan)
+    c_los = chi_los / gates.los
+    c_sb = chi_sb / gates.bounce
+    H, N = chi_los.shape
+    is_los = np.zeros((H, N), bool)
+    c_eligible = np.where(P.los_eligible, c_los, np.inf)
+    for a in np.unique(P.anchor_id):
+        cols = np.nonzero(P.anchor_id == a)[0]
+        best = cols[np.argmin(c_eligible[:, cols], axis=1)]
+        h = np.arange(H)
+        is_los[h, best] = (c_los[h, best] <= 1.0) & P.los_eligible[best]
+    cls = np.where(is_los, LOS, np.where(c_sb <= 1.0, SINGLE, OUTLIER))
+    chi2 = np.where(is_los, chi_los, chi_sb)
+    support = gates.support(cls, np.where(is_los, c_los, c_sb))
+    return Scored(gates.cost(support), cls, chi2, s)
+
+
+def tls_weights(r2: np.ndarray, mu: float) -> np.ndarray:
+    """GNC-TLS weights of normalized squared residuals ``r2`` (gate at 1) at control ``μ``."""
+    lo, hi = mu / (mu + 1.0), (mu + 1.0) / mu
+    mid = np.sqrt(mu * (mu + 1.0) / np.maximum(r2, 1e-12)) - mu
+    return np.where(r2 <= lo, 1.0, np.where(r2 >= hi, 0.0, np.clip(mid, 0.0, 1.0)))
+
+
+@dataclass
+class Refined:
+    theta: np.ndarray  # [D+2]
+    incidence_m: np.ndarray  # [N, D]
+    weight: np.ndarray  # [N]
+    #: Information matrix ``[D+2, D+2]`` of the free state components (zero rows for fixed ones).
+    information: np.ndarray
+
+
+def _normal_equations(
+    P: SnapshotPaths,
+    theta: np.ndarray,
+    s: np.ndarray,
+    los_row: int,
+    gates: Gates,
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Normalized χ² ``[N]`` and per-path ``(r, J_θ, P, pinv)`` at the state."""
+    r_sb, Jt, Js = single_bounce(P, theta[None], s[None])
+    Pm, pinv, chi_sb = schur_terms(r_sb[0], Jt[0], Js[0])
+    r2 = chi_sb / gates.bounce
+    r_l, J_l = los(P, theta[None])
+    r, J = r_sb[0].copy(), Jt[0].copy()
+    if los_row >= 0:
+        r[los_row], J[los_row] = r_l[0, los_row], J_l[0, los_row]
+        Pm[los_row] = np.eye(Pm.shape[-1])
+        pinv[los_row] = 0.0
+        r2[los_row] = np.sum(r_l[0, los_row] ** 2) / gates.los
+    return np.where(np.isfinite(r2), r2, np.inf), [r, J, Pm, pinv]
+
+
+def refine(
+    P: SnapshotPaths,
+    theta0: np.ndarray,
+    s0: np.ndarray,
+    los_row: int,
+    free: np.ndarray,
+    gates: Gates,
+    mu_factor: float = 1.4,
+    max_steps: int = 40,
+    graduated: bool = True,
+) -> Refined:
+    """GNC-TLS from ``θ0 [D+2]`` with incidence points ``s0 [N, D]``; ``los_row`` the path taken
+    as the LoS (−1: none); ``free [D+2]`` which state components are estimated. Without
+    ``graduated``, the TLS weights are 0 or 1 from the start (a polish of a known inlier set)."""
+    D = P.dim
+    theta, s = theta0.copy(), np.where(np.isfinite(s0), s0, 0.0)
+    usable = np.all(np.isfinite(s0), axis=-1)
+    if los_row >= 0:
+        usable[los_row] = True
+    r2, _ = _normal_equations(P, theta, s, los_row, gates)
+    r2 = np.where(usable, r2, np.inf)
+    worst = float(np.max(r2[np.isfinite(r2)], initial=0.0))
+    mu = 1.0 / max(2.0 * worst - 1.0, 1e-6) if worst > 1.0 and graduated else 1e6
+    w = np.zeros(P.count)
+    for _ in range(max_steps):
+        r2, (r, J, Pm, pinv) = _normal_equations(P, theta, s, los_row, gates)
+        r2 = np.where(usable, r2, np.inf)
+        w = np.where(np.isfinite(r2), tls_weights(r2, mu), 0.0)
+        Jf = J[..., free]
+        PJ = Pm @ Jf
+        Hm = np.einsum("n,nmi,nmj->ij", w, Jf, PJ)
+        g = np.einsum("n,nmi,nm->i", w, PJ, r)
+        delta = np.zeros(D + 2)
+        try:
+            delta[free] = np.linalg.solve(Hm + 1e-9 * np.eye(Hm.shape[0]), g)
+        except np.linalg.LinAlgError:
+            break
+        s = s + np.einsum("ndm,nm->nd", pinv, r - np.einsum("nmi,i->nm", J, delta))
+        theta = theta + delta
+        theta[D + HEADING] = (theta[D + HEADING] + np.pi) % (2 * np.pi) - np.pi
+        small = np.linalg.norm(delta[:D]) < 1e-4 and abs(delta[D + HEADING]) < 1e-6
+        # Done once every weight is 0 or 1 (TLS reached) and the step no longer moves the state.
+        if small and np.all((w == 0.0) | (w == 1.0)):
+            break
+        mu = min(mu * mu_factor, 1e6)
+    r2, (r, J, Pm, _) = _normal_equations(P, theta, s, los_row, gates)
+    w = np.where(usable & (r2 <= 1.0), 1.0, 0.0)
+    Jf = J[..., free]
+    info = np.zeros((D + 2, D + 2))
+    info[np.ix_(free, free)] = np.einsum("n,nmi,nmj->ij", w, Jf, Pm @ Jf)
+    return Refined(theta, s, w, info)
+
+
+def free_components(dim: int, heading_known: bool, clock: bool) -> np.ndarray:
+    """Which of ``(x [D], α, B)`` a snapshot estimates."""
+    free = np.ones(dim + 2, bool)
+    free[dim + HEADING] = not heading_known
+    free[dim + CLOCK] = clock
+    return free
