@@ -15,13 +15,16 @@ from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Sink, solve
 from fgslam.results import format_table, json_safe, write_results
+from fgslam.snapshot.sequence import SnapshotRun
+from fgslam.snapshot_run import run_snapshot
 from fgslam.summary import summarize_channel
 from fgslam.types import ChannelData, GroundTruth
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    solver: Literal["isam2", "batch"] = "isam2"
+    #: "snapshot": every snapshot solved on its own (:mod:`fgslam.snapshot_run`), no graph.
+    solver: Literal["isam2", "batch", "snapshot"] = "isam2"
     known_map: bool = False
     max_order: int = 2
     #: "auto": Cauchy with the front end, none with a given association (GraphOptions.robust).
@@ -41,7 +44,7 @@ class RunConfig:
 
 @dataclass
 class RunReport:
-    result: SolveResult
+    result: SolveResult | SnapshotRun
     metrics: dict | None
     table: str
     files: dict[str, Path]
@@ -70,6 +73,11 @@ def run_slam(
     ``sink`` receives every step and the final result (``fgslam.viz.recording.RerunSink`` streams
     them to rerun). With ``config.plots`` the report figures go into ``out_dir`` too.
     """
+    if config.solver == "snapshot":
+        if config.known_map or config.association != "auto":
+            raise FgslamError("--known-map and --association are for the graph solvers")
+        run, snap_metrics, table, snap_files = run_snapshot(data, truth, out_dir, progress, sink)
+        return RunReport(run, snap_metrics, table, snap_files)
     options = GraphOptions(
         solver=config.solver,
         known_map=config.known_map,

@@ -44,7 +44,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("eval", ("fgslam.eval",)),
     ("results", ("fgslam.extents", "fgslam.results", "fgslam.summary")),
     ("viz", ("fgslam.viz",)),
-    ("run", ("fgslam.run", "fgslam.compare")),
+    ("run", ("fgslam.run", "fgslam.compare", "fgslam.snapshot_run")),
     ("reproduce", ("fgslam.reproduce",)),
     ("cli", ("fgslam.cli", "fgslam.__main__")),
 ]

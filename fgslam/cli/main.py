@@ -289,6 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "examples:\n  fgslam run\n  fgslam run indoor-3d --out results/indoor --solver batch\n"
             "  fgslam run mosaic-room-2d --known-map\n"
+            "  fgslam run mosaic-room-2d --solver snapshot\n"
             "  fgslam run data/mosaic\n  fgslam run /path/to/fgslam-bench-folder\n"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -299,9 +300,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default: fgslam-out/NAME)")
     p.add_argument(
         "--solver",
-        choices=["isam2", "batch"],
+        choices=["isam2", "batch", "snapshot"],
         default="isam2",
-        help="iSAM2 online (one update per snapshot) or batch Levenberg-Marquardt (default isam2)",
+        help="iSAM2 online (one update per snapshot), batch Levenberg-Marquardt, or snapshot: "
+        "every snapshot solved on its own, no graph (default isam2)",
     )
     p.add_argument(
         "--known-map",

@@ -46,13 +46,15 @@ class Metrics:
     nees_interval: tuple[float, float] | None = None
     planes: list[PlaneError] = field(default_factory=list)
     virtual_anchor_rmse_m: float | None = None
+    #: Snapshots the ATE is over when some have no position (a snapshot solver's no-fix ones).
+    ate_snapshots: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "ate_rmse_m": self.ate_rmse_m,
             "online_rmse_m": self.online_rmse_m,
-            "max_position_error_m": float(np.max(self.position_errors_m))
-            if len(self.position_errors_m)
+            "max_position_error_m": float(np.max(finite))
+            if len(finite := self.position_errors_m[np.isfinite(self.position_errors_m)])
             else None,
             "crlb_rmse_m": self.crlb_rmse_m,
             "rmse_over_crlb": self.rmse_over_crlb,
@@ -83,6 +85,8 @@ class Metrics:
                 for p in self.planes
             ],
         }
+        if self.ate_snapshots is not None:
+            out["ate_snapshots"] = self.ate_snapshots
         if self.planes:
             out["plane_offset_rmse_m"] = rmse(np.array([p.offset_error_m for p in self.planes]))
             out["plane_normal_max_error_deg"] = max(p.normal_error_deg for p in self.planes)
@@ -105,10 +109,13 @@ def evaluate(
     true_pos = truth.trajectory.positions_m
     errors = estimate.positions_m - true_pos
     norms = np.linalg.norm(errors, axis=1)
+    # Over the snapshots with a position (all of them but for a snapshot solver's no-fix ones).
+    fixed = np.all(np.isfinite(estimate.positions_m), axis=1)
     m = Metrics(
-        ate_rmse_m=rmse(errors),
-        online_rmse_m=rmse(estimate.online_positions_m - true_pos),
+        ate_rmse_m=rmse(errors[fixed]),
+        online_rmse_m=rmse((estimate.online_positions_m - true_pos)[fixed]),
         position_errors_m=norms,
+        ate_snapshots=None if fixed.all() else int(fixed.sum()),
     )
     n = len(true_pos)
     if bound is not None:
@@ -116,11 +123,13 @@ def evaluate(
         m.crlb_rmse_m = float(np.sqrt(np.mean(traces)))
         m.crlb_position_std_m = np.sqrt(traces)
         m.rmse_over_crlb = m.ate_rmse_m / m.crlb_rmse_m if m.crlb_rmse_m > 0 else None
-    cov = estimate.position_cov_m2
-    if n > 0 and np.all(np.isfinite(cov)):
-        nees = [float(errors[k] @ np.linalg.solve(cov[k], errors[k])) for k in range(n)]
+    cov = estimate.position_cov_m2[fixed]
+    n_fixed = int(fixed.sum())
+    if n_fixed > 0 and np.all(np.isfinite(cov)):
+        e_fixed = errors[fixed]
+        nees = [float(e_fixed[k] @ np.linalg.solve(cov[k], e_fixed[k])) for k in range(n_fixed)]
         m.nees_mean = float(np.mean(nees))
-        lo, hi = chi2.ppf([0.025, 0.975], dim * n) / n
+        lo, hi = chi2.ppf([0.025, 0.975], dim * n_fixed) / n_fixed
         m.nees_interval = (float(lo), float(hi))
     if truth.planes is not None:
         m.planes = _plane_errors(estimate, truth, bound if face_map is None else None, face_map)
