@@ -126,7 +126,7 @@ def map_dict(run: SnapshotRun) -> dict[str, Any]:
                 f"(D dof); a plane has walls from at least {opt.min_snapshots} snapshots"
             ),
             "points": "incidence points of single bounces whose wall joined no plane",
-            "virtual_anchors": "the anchors seen in LoS, and mirrored across each plane",
+            "virtual_anchors": "each anchor mirrored across each plane its single bounces joined",
         },
         "planes": planes,
         "points": points,

@@ -19,7 +19,7 @@ from fgslam.types import Anchor, ChannelData, NominalNoise, PathTable
 
 # ----------------------------------------------------------------------------- the fused map
 
-ANCHOR = np.array([2.0, 3.0])
+ANCHOR = np.array([2.0, 3.0, 1.5])
 
 
 def _mirror(x: np.ndarray, n: np.ndarray, d: float) -> np.ndarray:
@@ -28,35 +28,47 @@ def _mirror(x: np.ndarray, n: np.ndarray, d: float) -> np.ndarray:
 
 def _hand_made(walls_per_snapshot: list[list[tuple[np.ndarray, float]]], rng) -> tuple:
     """Data and fixes of receivers at known states, each snapshot's paths single bounces off
-    the given walls ``(n, d)``, the paths off by noise within one stated σ (so that every wall
-    passes a 99 % gate: the test is of the fusion, not of the gate's 1 % of misses)."""
-    receivers = [np.array([1.0 + 0.7 * k, 2.0 + 0.3 * k]) for k in range(len(walls_per_snapshot))]
+    the given walls ``(n, d)`` (2D or 3D by the normals), the paths off by noise within one
+    stated σ (so that every wall passes a 99 % gate: the test is of the fusion, not of the
+    gate's 1 % of misses)."""
+    D = len(walls_per_snapshot[0][0][0])
+    anchor = ANCHOR[:D]
+    receivers = [
+        np.array([1.0 + 0.7 * k, 2.0 + 0.3 * k, 1.0 + 0.05 * k])[:D]
+        for k in range(len(walls_per_snapshot))
+    ]
     heading, clock = 0.3, 1.5
     sig_r, sig_a = 0.003, np.deg2rad(0.1)
-    cols: dict[str, list] = {k: [] for k in ("snapshot", "anchor", "toa_s", "aoa_az_rad")}
+    cols: dict[str, list] = {k: [] for k in ("snapshot", "anchor", "toa_s", "az", "el")}
     fixes = []
     for k, (x, walls) in enumerate(zip(receivers, walls_per_snapshot, strict=True)):
         P = len(walls)
-        va, inc = np.zeros((P, 2)), np.zeros((P, 2))
+        va, inc = np.zeros((P, D)), np.zeros((P, D))
         for i, (n, d) in enumerate(walls):
-            v = _mirror(ANCHOR, n, d)
-            rho = np.linalg.norm(v - x) + sig_r * np.clip(rng.normal(), -1, 1)
-            az = np.arctan2(*(v - x)[::-1]) + sig_a * np.clip(rng.normal(), -1, 1)
-            u = np.array([np.cos(az), np.sin(az)])
+            v = _mirror(anchor, n, d)
+            w = v - x
+            rho = np.linalg.norm(w) + sig_r * np.clip(rng.normal(), -1, 1)
+            az = np.arctan2(w[1], w[0]) + sig_a * np.clip(rng.normal(), -1, 1)
+            el = 0.0
+            if D == 3:
+                el = np.arcsin(w[2] / np.linalg.norm(w)) + sig_a * np.clip(rng.normal(), -1, 1)
+            u = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])[:D]
+            if D == 2:
+                u = np.array([np.cos(az), np.sin(az)])
             va[i] = x + rho * u
-            t = (d - n @ x) / (n @ u)  # the arrival ray meets the wall
-            inc[i] = x + t * u
+            inc[i] = x + (d - n @ x) / (n @ u) * u  # the arrival ray meets the wall
             cols["snapshot"].append(k)
             cols["anchor"].append(0)
             cols["toa_s"].append((rho + clock) / SPEED_OF_LIGHT_M_S)
-            cols["aoa_az_rad"].append(az - heading)
-        cov = np.diag([1e-6, 1e-6, 1e-8, 1e-6])
+            cols["az"].append(az - heading)
+            cols["el"].append(el if D == 3 else np.nan)
+        cov = np.diag([1e-6] * D + [1e-8, 1e-6])
         fixes.append(
             SnapshotFix(
                 index=k,
                 ok=True,
                 reason="",
-                dim=2,
+                dim=D,
                 position_m=x,
                 heading_rad=heading,
                 clock_offset_m=clock,
@@ -66,25 +78,24 @@ def _hand_made(walls_per_snapshot: list[list[tuple[np.ndarray, float]]], rng) ->
                 chi2=np.zeros(P),
                 incidence_m=inc,
                 virtual_anchor_m=va,
-                wall_normal=np.full((P, 2), np.nan),
+                wall_normal=np.full((P, D), np.nan),
                 wall_offset_m=np.full(P, np.nan),
             )
         )
-    n_rows = len(cols["snapshot"])
-    nan = np.full(n_rows, np.nan)
+    nan = np.full(len(cols["snapshot"]), np.nan)
     paths = PathTable(
         snapshot=np.array(cols["snapshot"], np.int64),
         anchor=np.array(cols["anchor"], np.int64),
         toa_s=np.array(cols["toa_s"]),
-        aoa_az_rad=np.array(cols["aoa_az_rad"]),
-        aoa_el_rad=nan,
-        aod_az_rad=nan.copy(),
+        aoa_az_rad=np.array(cols["az"]),
+        aoa_el_rad=np.array(cols["el"]),
+        aod_az_rad=nan,
         aod_el_rad=nan.copy(),
         power_dbm=nan.copy(),
     )
     data = ChannelData(
-        dimension=2,
-        anchors=[Anchor(0, ANCHOR)],
+        dimension=D,
+        anchors=[Anchor(0, anchor)],
         times_s=np.arange(len(receivers), dtype=float),
         paths=paths,
         noise=NominalNoise(toa_std_s=sig_r / SPEED_OF_LIGHT_M_S, aoa_std_rad=sig_a),
@@ -131,6 +142,23 @@ def test_a_parallel_wall_a_few_centimetres_off_is_a_plane_of_its_own() -> None:
     # With more snapshots demanded than saw them, no plane: every point stays a point.
     fused = fuse_walls(data, fixes, FusionOptions(min_snapshots=5))
     assert fused.planes == [] and len(fused.points_m) == 8
+
+
+def test_walls_fuse_in_3d_too() -> None:
+    rng = np.random.default_rng(5)
+    floor3 = (np.array([0.0, 0.0, 1.0]), 0.0)
+    side3 = (np.array([-1.0, 0.0, 0.0]), -8.0)
+    once3 = (np.array([0.0, 0.0, -1.0]), -3.0)  # the ceiling
+    seen = [[floor3, side3], [floor3, side3, once3], [floor3, side3], [side3, floor3]]
+    data, fixes = _hand_made(seen, rng)
+    fused = fuse_walls(data, fixes)
+    assert len(fused.planes) == 2 and len(fused.points_m) == 1
+    for plane in fused.planes:
+        n, d = min((floor3, side3), key=lambda w: -abs(plane.normal @ w[0]))
+        sign = np.sign(plane.normal @ n)
+        assert sign * plane.normal @ n > np.cos(np.deg2rad(0.5))
+        assert sign * plane.offset_m == pytest.approx(d, abs=0.02)
+        assert plane.snapshot_count == 4 and plane.covariance.shape == (3, 3)
 
 
 # ----------------------------------------------------------------------------- the CLI run

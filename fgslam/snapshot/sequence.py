@@ -116,15 +116,15 @@ class SnapshotRun:
 
     def landmarks(self) -> dict[Landmark, np.ndarray]:
         """The fused virtual anchors: each anchor mirrored across each plane its single bounces
-        joined (``(anchor id, (plane id,))``), and the anchors seen in LoS."""
+        joined, ``(anchor id, (plane id,))`` (the anchors themselves are no landmarks, as in
+        the graph)."""
         out: dict[Landmark, np.ndarray] = {}
-        anchors = {a.id: a.position_m[: self.dimension] for a in self.data.anchors}
-        los = {int(a) for a in self.data.paths.anchor[self.path_classes() == LOS]}
-        for a in sorted(los):
-            out[(a, ())] = np.asarray(anchors[a], float).copy()
+        anchors = {
+            a.id: np.asarray(a.position_m, float)[: self.dimension] for a in self.data.anchors
+        }
         for p in self.map.planes:
             for a in sorted(p.anchors):
-                x = np.asarray(anchors[a], float)
+                x = anchors[a]
                 out[(a, (p.id,))] = x + 2.0 * (p.offset_m - p.normal @ x) * p.normal
         return out
 
