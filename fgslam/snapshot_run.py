@@ -186,11 +186,9 @@ def format_snapshot_table(metrics: dict[str, Any], run: SnapshotRun) -> str:
     for key, label in (("los", "RMSE, LoS snapshots"), ("nlos", "RMSE, NLoS snapshots")):
         block = s.get(key)
         if block and block.get("snapshots"):
-            add(
-                label,
-                block.get("rmse_m"),
-                "{:.4g} m" + f" ({block['fixes']} fixed of {block['snapshots']})",
-            )
+            value = _number(block.get("rmse_m"))
+            text = "no fix" if value is None else f"{value:.4g} m"
+            rows.append((label, f"{text} ({block['fixes']} fixed of {block['snapshots']})"))
     add("max position error", metrics.get("max_position_error_m"), "{:.4g} m")
     add("heading RMSE", s.get("heading_rmse_deg"), "{:.3g}°")
     add("clock offset RMSE", s.get("clock_offset_rmse_ns"), "{:.3g} ns")
