@@ -55,7 +55,8 @@ def association_from_labels(truth: GroundTruth) -> Association:
             "the data has no path labels (truth/paths.csv) to take the association from"
         )
     order = truth.labels.order.astype(np.int64)
-    return Association(order=np.where(order == CLUTTER, -1, order), faces=truth.labels.faces.copy())
+    # Clutter, point scatterers and diffuse components (every negative label) are no landmark.
+    return Association(order=np.where(order <= CLUTTER, -1, order), faces=truth.labels.faces.copy())
 
 
 def association_from_truth_geometry(

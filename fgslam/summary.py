@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from fgslam.types import CLUTTER, ChannelData, GroundTruth
+from fgslam.types import CLUTTER, DIFFUSE, SCATTERER, ChannelData, GroundTruth
 
 
 def summarize_channel(data: ChannelData, truth: GroundTruth | None = None) -> dict[str, Any]:
@@ -32,6 +32,10 @@ def summarize_channel(data: ChannelData, truth: GroundTruth | None = None) -> di
             "double_bounce": int(np.count_nonzero(order == 2)),
             "clutter": int(np.count_nonzero(order == CLUTTER)),
         }
+        # Paths off no wall, counted only when the scenario makes them (older summaries unchanged).
+        for name, label in (("point_scatterer", SCATTERER), ("diffuse", DIFFUSE)):
+            if np.any(order == label):
+                out["paths_by_order"][name] = int(np.count_nonzero(order == label))
         los_snap = np.zeros(k, dtype=bool)
         los_snap[data.paths.snapshot[order == 0]] = True
         out["los_snapshot_fraction"] = float(los_snap.mean()) if k else 0.0

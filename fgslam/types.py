@@ -24,6 +24,10 @@ from fgslam.errors import DataFormatError
 
 #: Path order label of a clutter (false) detection.
 CLUTTER: int = -1
+#: Path order label of a bounce off a point scatterer (no wall); ``por_m[:, 0]`` is the point.
+SCATTERER: int = -2
+#: Path order label of a diffuse component delayed a little behind a specular path.
+DIFFUSE: int = -3
 
 #: Measurement columns of a path table, in the order they are written to disk.
 MEASUREMENT_COLUMNS: tuple[str, ...] = (
@@ -278,7 +282,8 @@ class ChannelData:
 class PathLabels:
     """Ground-truth labels of a :class:`PathTable`, row for row (never for estimators)."""
 
-    order: np.ndarray  # [P] int8: 0 LoS, 1 single bounce, 2 double bounce, -1 clutter
+    #: 0 LoS, 1/2 single/double bounce, -1 clutter, -2 point scatterer, -3 diffuse component
+    order: np.ndarray  # [P] int8
     faces: np.ndarray  # [P, 2] int: face ids hit in order from the anchor, -1 padded
     virtual_anchor_m: np.ndarray  # [P, D]: image of the anchor the path appears to come from
     por_m: np.ndarray  # [P, 2, D]: points of reflection in order from the anchor, NaN padded

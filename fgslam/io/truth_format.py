@@ -20,6 +20,7 @@ from fgslam.io.channel_header import HEADER_FILE, PATHS_FILE, Header
 from fgslam.io.csvio import Column, read_csv_table, write_csv_table
 from fgslam.io.validate import check_increasing, check_sequence
 from fgslam.types import (
+    DIFFUSE,
     MEASUREMENT_COLUMNS,
     ChannelData,
     GroundTruth,
@@ -216,10 +217,15 @@ def read_truth_labels(path: Path, header: Header, paths: PathTable) -> PathLabel
                     f"({int(getattr(paths, column)[row])}); the rows must be aligned",
                 )
     order = table["order"]
-    bad = (order < -1) | (order > 2)
+    bad = (order < DIFFUSE) | (order > 2)
     if np.any(bad):
         row = int(np.argmax(bad))
-        raise table.error(row, "order", f"must be -1 (clutter), 0, 1 or 2, got {int(order[row])}")
+        raise table.error(
+            row,
+            "order",
+            "must be 0, 1 or 2, or -1 (clutter), -2 (point scatterer), -3 (diffuse), "
+            f"got {int(order[row])}",
+        )
     faces = np.stack([table["face_1"], table["face_2"]], axis=1)
     used = np.arange(2)[None, :] < np.maximum(order, 0)[:, None]
     bad = np.any(np.where(used, faces < 0, faces != -1), axis=1)

@@ -19,7 +19,14 @@ from fgslam.geometry.faces import (
 )
 from fgslam.geometry.polygon import polygon_problem, signed_area
 from fgslam.scenario import schema as S
-from fgslam.scenario.scene import ITU_MATERIALS, Material, Obstacle, Scene, itu_permittivity
+from fgslam.scenario.scene import (
+    ITU_MATERIALS,
+    Material,
+    Obstacle,
+    Scatterer,
+    Scene,
+    itu_permittivity,
+)
 from fgslam.types import Anchor
 
 
@@ -269,4 +276,19 @@ def build_scene(cfg: S.ScenarioCfg) -> Scene:
             raise ScenarioError(
                 f"{key}.position_m: anchor {a.id} at {a.position_m.tolist()} is inside an obstacle"
             )
+    scene.scatterers = _scatterers(cfg, scene)
     return scene
+
+
+def _scatterers(cfg: S.ScenarioCfg, scene: Scene) -> list[Scatterer]:
+    """The scenario's point scatterers, each inside the room and outside every obstacle."""
+    out = []
+    for i, sc in enumerate(cfg.scene.scatterers):
+        key = f"scene.scatterers[{i}].position_m"
+        pos = _vec(sc.position_m, cfg.dimension, key)
+        if not scene.is_free(pos[None])[0]:
+            raise ScenarioError(
+                f"{key}: scatterer at {pos.tolist()} is outside the room or inside an obstacle"
+            )
+        out.append(Scatterer(sc.name or f"scatterer{i}", pos, sc.rcs_dbsm, sc.loss_db))
+    return out

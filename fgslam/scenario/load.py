@@ -20,6 +20,9 @@ from fgslam.scenario.trajectory import build_trajectory
 from fgslam.scenario.units import normalize_units
 from fgslam.types import Trajectory
 
+#: Generator stream (with the seed) of the heading steps of ``orientation = "turning"``.
+TURNING_STREAM: int = 14
+
 #: The scenario ``fgslam run`` uses when given none.
 DEFAULT_SCENARIO: str = "mosaic-room-2d"
 
@@ -176,7 +179,8 @@ def parse_scenario(tree: dict[str, Any], source: str = "<scenario>") -> Scenario
     try:
         scene = build_scene(cfg)
         rng = np.random.default_rng([cfg.seed, 1])
-        trajectory = build_trajectory(cfg.trajectory, scene, rng)
+        turn_rng = np.random.default_rng([cfg.seed, TURNING_STREAM])
+        trajectory = build_trajectory(cfg.trajectory, scene, rng, turn_rng)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
     return Scenario(cfg, scene, trajectory, source)

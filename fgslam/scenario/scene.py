@@ -52,6 +52,16 @@ class Obstacle:
     closed: bool  # a solid (polygon, box, prism, polyhedron) rather than a lone wall
 
 
+@dataclass(frozen=True)
+class Scatterer:
+    """A point scatterer: a single-bounce path anchor → point → receiver, off no wall."""
+
+    name: str
+    position_m: np.ndarray  # [D]
+    rcs_dbsm: float | None  # bistatic radar cross-section, or
+    loss_db: float | None  # a loss relative to the path-loss model over the two legs
+
+
 @dataclass
 class Scene:
     """Reflecting geometry plus the anchors that illuminate it."""
@@ -63,6 +73,7 @@ class Scene:
     room_footprint_m: np.ndarray | None = None  # [V, 2]
     room_z_m: tuple[float, float] | None = None  # 3D rooms: floor and ceiling height
     obstacles: list[Obstacle] = field(default_factory=list)
+    scatterers: list[Scatterer] = field(default_factory=list)
 
     def anchor(self, anchor_id: int) -> Anchor:
         for a in self.anchors:

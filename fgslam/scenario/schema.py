@@ -10,7 +10,15 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, NonNegativeFloat, PositiveFloat, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    field_validator,
+    model_validator,
+)
 
 Vec = list[float]
 
@@ -123,9 +131,32 @@ ObstacleCfg = Annotated[
 ]
 
 
+class ScattererCfg(Strict):
+    """A point scatterer (furniture, a person): one bounce anchor → point → receiver, off no wall.
+
+    Its power is the bistatic radar equation with ``rcs_dbsm``, or the path-loss model over the
+    two legs' length less ``loss_db``; give exactly one.
+    """
+
+    position_m: Vec
+    name: str = ""
+    #: Bistatic radar cross-section [dB relative to 1 m²].
+    rcs_dbsm: float | None = None
+    #: Loss [dB] relative to the path-loss model over the unfolded length.
+    loss_db: NonNegativeFloat | None = None
+
+    @model_validator(mode="after")
+    def _one_power_model(self) -> ScattererCfg:
+        if (self.rcs_dbsm is None) == (self.loss_db is None):
+            raise ValueError("a scatterer needs exactly one of 'rcs_dbsm' or 'loss_db'")
+        return self
+
+
 class SceneCfg(Strict):
     room: RoomCfg | None = None
     obstacles: list[ObstacleCfg] = []
+    #: Point scatterers; none by default.
+    scatterers: list[ScattererCfg] = []
 
 
 class AnchorCfg(Strict):
@@ -146,9 +177,13 @@ class AnchorLayoutCfg(Strict):
 
 
 class TrajBase(Strict):
-    #: Receiver heading: along the direction of motion, fixed, or random per snapshot.
-    orientation: Literal["along", "fixed", "random"] = "along"
+    #: Receiver heading: along the direction of motion, fixed, random per snapshot, or ``turning``:
+    #: a random walk from ``yaw_rad`` with steps of ``yaw_step_std_rad`` (a slowly turning heading).
+    orientation: Literal["along", "fixed", "random", "turning"] = "along"
     yaw_rad: float = 0.0
+    yaw_step_std_rad: NonNegativeFloat = 0.05
+    #: Whether the written data states the receiver's first position (``initial_position``).
+    start_known: bool = True
     pitch_rad: float = 0.0
     roll_rad: float = 0.0
 
@@ -284,12 +319,63 @@ class DetectionCfg(Strict):
     probability: Annotated[float, Field(ge=0.0, le=1.0)] = 1.0
 
 
+Probability = Annotated[float, Field(ge=0.0, le=1.0)]
+
+
 class ClutterCfg(Strict):
-    """False paths: Poisson number per anchor and snapshot, uniform in delay and direction."""
+    """False paths: Poisson number per anchor and snapshot.
+
+    ``uniform``: uniform in delay (up to ``max_delay_s``), direction and power (``power_span_db``
+    above the threshold). ``like_paths``: like the snapshot's real detected paths — delays uniform
+    in the span of their delays, powers uniform in the span of their powers, and with probability
+    ``near_path_probability`` the angles of one of them perturbed by ``angle_spread_rad``
+    (Gaussian), otherwise uniform directions. A snapshot without real paths falls back to uniform.
+    """
 
     mean_per_anchor: NonNegativeFloat = 0.0
     max_delay_s: PositiveFloat = 200e-9
     power_span_db: PositiveFloat = 10.0
+    kind: Literal["uniform", "like_paths"] = "uniform"
+    near_path_probability: Probability = 0.5
+    angle_spread_rad: NonNegativeFloat = 0.17453292519943295
+
+
+class DiffuseCfg(Strict):
+    """Diffuse components near each specular path (LoS and wall bounces), labelled ``-3``.
+
+    With ``probability`` per specular path, 1..``max_count`` (uniform) extra paths, each delayed
+    by an exponential excess delay of mean ``excess_delay_mean_s``, its four angles perturbed by
+    Gaussian ``angle_spread_rad``, its power ``power_offset_db`` below the specular path's
+    noise-free power with Gaussian spread ``power_spread_db``; then measured, thresholded and
+    missed like any path.
+    """
+
+    probability: Probability = 0.0
+    max_count: Annotated[int, Field(ge=1, le=100)] = 1
+    excess_delay_mean_s: PositiveFloat = 2e-9
+    angle_spread_rad: NonNegativeFloat = 0.08726646259971647
+    power_offset_db: NonNegativeFloat = 10.0
+    power_spread_db: NonNegativeFloat = 3.0
+
+
+class BlockageCfg(Strict):
+    """LoS blockage: each anchor's LoS is absent from the data while its link is blocked.
+
+    The first ``blocked_first`` snapshots are blocked; after them a two-state Markov chain
+    (Gilbert–Elliott) with geometric sojourns of mean ``mean_blocked_snapshots`` (0: no random
+    blockage) and ``mean_clear_snapshots``, started in the clear state.
+    """
+
+    blocked_first: Annotated[int, Field(ge=0)] = 0
+    mean_blocked_snapshots: NonNegativeFloat = 0.0
+    mean_clear_snapshots: Annotated[float, Field(ge=1.0)] = 20.0
+
+    @field_validator("mean_blocked_snapshots")
+    @classmethod
+    def _off_or_at_least_one(cls, value: float) -> float:
+        if 0.0 < value < 1.0:
+            raise ValueError("must be 0 (no random blockage) or at least 1 snapshot")
+        return value
 
 
 MeasurementKind = Literal["toa", "aoa", "aod", "power"]
@@ -307,6 +393,8 @@ class RadioCfg(Strict):
     noise: NoiseCfg = NoiseCfg()
     detection: DetectionCfg = DetectionCfg()
     clutter: ClutterCfg = ClutterCfg()
+    diffuse: DiffuseCfg = DiffuseCfg()
+    blockage: BlockageCfg = BlockageCfg()
     #: Which quantities each path reports; the others are written as missing.
     measure: list[MeasurementKind] = ["toa", "aoa", "aod", "power"]
 

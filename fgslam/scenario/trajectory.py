@@ -34,7 +34,12 @@ def _polyline(points: np.ndarray, speed: float, rate: float) -> np.ndarray:
     return np.column_stack([np.interp(s, cum, points[:, d]) for d in range(points.shape[1])])
 
 
-def _headings(positions: np.ndarray, cfg: S.TrajBase, rng: np.random.Generator) -> np.ndarray:
+def _headings(
+    positions: np.ndarray,
+    cfg: S.TrajBase,
+    rng: np.random.Generator,
+    turn_rng: np.random.Generator | None,
+) -> np.ndarray:
     k = positions.shape[0]
     ypr = np.zeros((k, 3))
     ypr[:, 1], ypr[:, 2] = cfg.pitch_rad, cfg.roll_rad
@@ -42,6 +47,12 @@ def _headings(positions: np.ndarray, cfg: S.TrajBase, rng: np.random.Generator) 
         ypr[:, 0] = cfg.yaw_rad
     elif cfg.orientation == "random":
         ypr[:, 0] = rng.uniform(-np.pi, np.pi, k)
+    elif cfg.orientation == "turning":
+        # Own stream: a turning heading must not reshuffle the positions' draws.
+        turn = turn_rng if turn_rng is not None else np.random.default_rng(0)
+        steps = turn.normal(0.0, cfg.yaw_step_std_rad, k)
+        steps[0] = 0.0
+        ypr[:, 0] = wrap_angle(cfg.yaw_rad + np.cumsum(steps))
     else:
         vel = np.zeros((k, 2))
         if k > 1:
@@ -95,8 +106,16 @@ def _random_walk(scene: Scene, cfg: S.RandomWalkTraj, rng: np.random.Generator) 
     return pos
 
 
-def build_trajectory(cfg: S.TrajectoryCfg, scene: Scene, rng: np.random.Generator) -> Trajectory:
-    """Sample the receiver trajectory and check it stays in the free space."""
+def build_trajectory(
+    cfg: S.TrajectoryCfg,
+    scene: Scene,
+    rng: np.random.Generator,
+    turn_rng: np.random.Generator | None = None,
+) -> Trajectory:
+    """Sample the receiver trajectory and check it stays in the free space.
+
+    ``turn_rng`` draws the heading steps of ``orientation = "turning"`` (its own stream).
+    """
     dim = scene.dimension
     rate = cfg.rate_hz
     if dim == 2 and (cfg.pitch_rad or cfg.roll_rad):
@@ -159,4 +178,4 @@ def build_trajectory(cfg: S.TrajectoryCfg, scene: Scene, rng: np.random.Generato
             "is outside the room or inside an obstacle"
         )
     times = np.arange(pos.shape[0]) / rate
-    return Trajectory(times, pos, _headings(pos, cfg, rng))
+    return Trajectory(times, pos, _headings(pos, cfg, rng, turn_rng))

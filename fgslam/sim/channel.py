@@ -20,12 +20,17 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.geometry.image_tree import build_image_tree
 from fgslam.geometry.trace import trace_image
 from fgslam.scenario.load import Scenario
-from fgslam.scenario.schema import PatternCfg
+from fgslam.sim import extras
 from fgslam.sim.detection import detection_threshold_dbm, noise_floor_dbm, uniform_directions
+from fgslam.sim.frames import az_el, pattern, unit
+from fgslam.sim.measure import Observables, PathBlock, measure
 from fgslam.sim.noise import draw_noise
-from fgslam.sim.power import fresnel_gain_db, path_gain_db, pattern_gain_db
+from fgslam.sim.power import fresnel_gain_db, path_gain_db
+from fgslam.sim.scatter import scatterer_paths
 from fgslam.types import (
     CLUTTER,
+    DIFFUSE,
+    SCATTERER,
     ChannelData,
     GroundTruth,
     NominalNoise,
@@ -125,31 +130,6 @@ def trace_scenario(scenario: Scenario, progress: bool = False) -> GeometricPaths
     )
 
 
-def _az_el(direction_world: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Azimuth and elevation [rad] of unit world directions ``[P, D]`` in frames ``[P, D, D]``."""
-    local = np.einsum("pji,pj->pi", rotation, direction_world)  # R^T d
-    az = np.arctan2(local[:, 1], local[:, 0])
-    if direction_world.shape[1] == 2:
-        return az, np.zeros_like(az)
-    return az, np.arcsin(np.clip(local[:, 2], -1.0, 1.0))
-
-
-def _off_angle(direction_world: np.ndarray, reference_world: np.ndarray) -> np.ndarray:
-    cosang = np.einsum("pd,pd->p", direction_world, reference_world)
-    return np.arccos(np.clip(cosang, -1.0, 1.0))
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _pattern(
-    cfg: PatternCfg, direction: np.ndarray, boresight: np.ndarray, los: np.ndarray
-) -> np.ndarray:
-    reference = los if cfg.steer == "los" else boresight
-    return pattern_gain_db(_off_angle(direction, reference), cfg)
-
-
 @dataclass
 class NoiseFreePaths:
     """Per-path noise-free observables and labels (``[P]`` arrays)."""
@@ -177,11 +157,11 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
     r_tx = np.stack([a.rotation for a in scene.anchors])[row_of]  # [P, D, D]
     r_rx = rotation_in_dimension(traj.ypr_rad[geo.snapshot], dim)  # [P, D, D]
     length = np.linalg.norm(geo.virtual_anchor_m - rx, axis=1)  # unfolded path length [m]
-    arrive = _unit(geo.virtual_anchor_m - rx)  # towards the last vertex before the receiver
+    arrive = unit(geo.virtual_anchor_m - rx)  # towards the last vertex before the receiver
     first = np.where((geo.order > 0)[:, None], geo.por_m[:, 0], rx)  # first vertex after the anchor
-    depart = _unit(first - anchor_pos)
-    aoa_az, aoa_el = _az_el(arrive, r_rx)
-    aod_az, aod_el = _az_el(depart, r_tx)
+    depart = unit(first - anchor_pos)
+    aoa_az, aoa_el = az_el(arrive, r_rx)
+    aod_az, aod_el = az_el(depart, r_tx)
     radio = cfg.radio
     power = path_gain_db(length, radio.path_loss, radio.carrier_hz, radio.tx_power_dbm)
     if radio.reflection.model != "none":
@@ -209,11 +189,11 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
                     assert m.loss_db is not None
                     loss[sel] = -m.loss_db
             power[has] += loss
-    los_rx = _unit(anchor_pos - rx)  # direction from receiver to anchor
+    los_rx = unit(anchor_pos - rx)  # direction from receiver to anchor
     boresight_rx = r_rx[:, :, 0]
     boresight_tx = r_tx[:, :, 0]
-    power += _pattern(radio.rx_pattern, arrive, boresight_rx, los_rx)
-    power += _pattern(radio.tx_pattern, depart, boresight_tx, -los_rx)
+    power += pattern(radio.rx_pattern, arrive, boresight_rx, los_rx)
+    power += pattern(radio.tx_pattern, depart, boresight_tx, -los_rx)
     return NoiseFreePaths(geo, length / SPEED_OF_LIGHT_M_S, aoa_az, aoa_el, aod_az, aod_el, power)
 
 
@@ -243,6 +223,150 @@ def _odometry(scenario: Scenario, rng: np.random.Generator) -> Odometry | None:
     return Odometry(delta, dyaw, odo.position_std_m, odo.yaw_std_rad)
 
 
+def _clean_observables(clean: NoiseFreePaths, dim: int) -> Observables:
+    """The noise-free observables as labelled: elevations NaN in 2D."""
+    none = np.full(clean.toa_s.shape[0], np.nan)
+    aoa_el, aod_el = (clean.aoa_el_rad, clean.aod_el_rad) if dim == 3 else (none, none.copy())
+    return Observables(
+        clean.toa_s, clean.aoa_az_rad, aoa_el, clean.aod_az_rad, aod_el, clean.power_dbm
+    )
+
+
+def _clutter(
+    scenario: Scenario, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, Observables]:
+    """Uniform clutter: Poisson count per anchor and snapshot, uniform in delay and direction."""
+    radio, dim = scenario.cfg.radio, scenario.cfg.dimension
+    k = len(scenario.trajectory)
+    n_anchor = len(scenario.scene.anchors)
+    lam = radio.clutter.mean_per_anchor
+    counts = rng.poisson(lam, (k, n_anchor)) if lam > 0 else np.zeros((k, n_anchor), dtype=int)
+    n_clutter = int(counts.sum())
+    c_snap = np.repeat(np.repeat(np.arange(k), n_anchor), counts.ravel())
+    anchor_ids = np.array([a.id for a in scenario.scene.anchors])
+    c_anchor = np.repeat(np.tile(anchor_ids, k), counts.ravel())
+    c_toa = rng.uniform(0.0, radio.clutter.max_delay_s, n_clutter)
+    c_aoa_az, c_aoa_el = uniform_directions(n_clutter, dim, rng)
+    c_aod_az, c_aod_el = uniform_directions(n_clutter, dim, rng)
+    threshold = detection_threshold_dbm(radio)
+    base = (
+        threshold
+        if threshold is not None
+        else noise_floor_dbm(radio.bandwidth_hz, radio.noise_figure_db)
+    )
+    c_power = rng.uniform(base, base + radio.clutter.power_span_db, n_clutter)
+    if dim == 2:
+        c_aoa_el = c_aod_el = np.full(n_clutter, np.nan)
+    return c_snap, c_anchor, Observables(c_toa, c_aoa_az, c_aoa_el, c_aod_az, c_aod_el, c_power)
+
+
+def _extra_real_paths(
+    scenario: Scenario,
+    clean: Observables,
+    geo: GeometricPaths,
+    live: np.ndarray,
+    clock: np.ndarray | None,
+) -> list[PathBlock]:
+    """Detected scatterer paths and diffuse components (empty lists when the features are off)."""
+    cfg = scenario.cfg
+    radio, dim = cfg.radio, cfg.dimension
+    out: list[PathBlock] = []
+    if scenario.scene.scatterers:
+        rng = np.random.default_rng([cfg.seed, extras.SCATTERER_STREAM])
+        sp = scatterer_paths(scenario)
+        got, det = measure(sp.clean, sp.snapshot, radio, clock, dim, rng)
+        block = PathBlock.no_wall(sp.snapshot, sp.anchor, got, sp.clean, SCATTERER, dim)
+        block.por_m[:, 0] = sp.point_m  # the point of the single bounce
+        out.append(block.take(det))
+    if radio.diffuse.probability > 0:
+        rng = np.random.default_rng([cfg.seed, extras.DIFFUSE_STREAM])
+        rows = np.flatnonzero(live)  # specular paths that exist (a blocked LoS scatters nothing)
+        parent, dc = extras.diffuse_components(radio.diffuse, clean.take(rows), dim, rng)
+        snap, anchor = geo.snapshot[rows][parent], geo.anchor[rows][parent]
+        got, det = measure(dc, snap, radio, clock, dim, rng)
+        out.append(PathBlock.no_wall(snap, anchor, got, dc, DIFFUSE, dim).take(det))
+    return out
+
+
+def _spurious_like_paths(
+    scenario: Scenario, clutter: PathBlock, real: list[PathBlock]
+) -> PathBlock:
+    """Clutter redrawn like the real detected paths (``radio.clutter.kind = "like_paths"``)."""
+    cfg = scenario.cfg
+    if cfg.radio.clutter.kind == "uniform" or len(clutter) == 0:
+        return clutter
+    rng = np.random.default_rng([cfg.seed, extras.SPURIOUS_STREAM])
+    n_anchor = max(len(scenario.scene.anchors), 1)
+    ids = sorted(a.id for a in scenario.scene.anchors)
+
+    def key(b: PathBlock) -> np.ndarray:
+        return b.snapshot * n_anchor + np.searchsorted(ids, b.anchor)
+
+    allreal = PathBlock.concat(real)
+    clutter.measured = extras.paths_like_real(
+        cfg.radio.clutter,
+        clutter.measured,
+        key(clutter),
+        allreal.measured,
+        key(allreal),
+        cfg.dimension,
+        rng,
+    )
+    return clutter
+
+
+def _blocked_los(scenario: Scenario, geo: GeometricPaths) -> np.ndarray:
+    """``[P]`` bool: specular paths removed by LoS blockage (all False when it is off)."""
+    cfg = scenario.cfg
+    ids = sorted(a.id for a in scenario.scene.anchors)
+    rng = np.random.default_rng([cfg.seed, extras.BLOCKAGE_STREAM])
+    state = extras.blocked_links(cfg.radio.blockage, len(scenario.trajectory), len(ids), rng)
+    if state is None:
+        return np.zeros(geo.snapshot.shape[0], dtype=bool)
+    return (geo.order == 0) & state[np.searchsorted(ids, geo.anchor), geo.snapshot]
+
+
+def _assemble(
+    blocks: PathBlock, n_base: int, rng: np.random.Generator, seed: int, measured: set[str]
+) -> tuple[PathTable, PathLabels]:
+    """Sort by snapshot, shuffled within each snapshot: the first ``n_base`` rows' keys from the
+    main stream (as ever), the added rows' from their own."""
+    keys = rng.random(n_base)
+    extra = len(blocks) - n_base
+    if extra:
+        more = np.random.default_rng([seed, extras.SHUFFLE_STREAM]).random(extra)
+        keys = np.concatenate([keys, more])
+    order = np.lexsort((keys, blocks.snapshot))
+    m, c = blocks.measured.take(order), blocks.clean.take(order)
+
+    def meas(kind: str, values: np.ndarray) -> np.ndarray:
+        return values if kind in measured else np.full(order.shape[0], np.nan)
+
+    table = PathTable(
+        snapshot=blocks.snapshot[order].astype(np.int64),
+        anchor=blocks.anchor[order].astype(np.int64),
+        toa_s=meas("toa", m.toa_s),
+        aoa_az_rad=meas("aoa", m.aoa_az_rad),
+        aoa_el_rad=meas("aoa", m.aoa_el_rad),
+        aod_az_rad=meas("aod", m.aod_az_rad),
+        aod_el_rad=meas("aod", m.aod_el_rad),
+        power_dbm=meas("power", m.power_dbm),
+    )
+    labels = PathLabels(
+        order=blocks.order[order].astype(np.int8),
+        faces=blocks.faces[order],
+        virtual_anchor_m=blocks.virtual_anchor_m[order],
+        por_m=blocks.por_m[order],
+        toa_s=c.toa_s,
+        aoa_az_rad=c.aoa_az_rad,
+        aoa_el_rad=c.aoa_el_rad,
+        aod_az_rad=c.aod_az_rad,
+        aod_el_rad=c.aod_el_rad,
+        power_dbm=c.power_dbm,
+    )
+    return table, labels
+
+
 def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, GroundTruth]:
     """Simulate the channel measurements of a scenario.
 
@@ -257,93 +381,26 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     rng = np.random.default_rng([cfg.seed, 2])
 
     geo = trace_scenario(scenario, progress)
-    clean = observe(scenario, geo)
-    p = len(geo.snapshot)
+    clean = _clean_observables(observe(scenario, geo), dim)
     clock = _clock_offsets(scenario, rng)
+    got, detected = measure(clean, geo.snapshot, radio, clock, dim, rng)
+    live = ~_blocked_los(scenario, geo)
+    detected &= live
+    c_snap, c_anchor, c_obs = _clutter(scenario, rng)
 
-    # Measurement noise (sections 2.3, 3.2, 5.2.4): Gaussian angles, ToA and log-normal shadowing,
-    # plus constant biases and the receiver's clock offset.
-    law = noise.distribution
-    toa = clean.toa_s + draw_noise(rng, noise.toa_std_s, p, law) + noise.toa_bias_s
-    if clock is not None:
-        toa = toa + clock[geo.snapshot]
-    aoa_az = wrap_angle(
-        clean.aoa_az_rad + draw_noise(rng, noise.aoa_std_rad, p, law) + noise.aoa_bias_rad
+    specular = PathBlock(
+        geo.snapshot, geo.anchor, got, clean, geo.order, geo.faces, geo.virtual_anchor_m, geo.por_m
+    ).take(detected)
+    n_clutter = c_snap.shape[0]
+    clutter = PathBlock.no_wall(
+        c_snap, c_anchor, c_obs, Observables.missing(n_clutter), CLUTTER, dim
     )
-    aod_az = wrap_angle(clean.aod_az_rad + draw_noise(rng, noise.aod_std_rad, p, law))
-    aoa_el_noise = draw_noise(rng, noise.aoa_std_rad, p, law)
-    aod_el_noise = draw_noise(rng, noise.aod_std_rad, p, law)
-    if dim == 3:
-        aoa_el = np.clip(clean.aoa_el_rad + aoa_el_noise, -np.pi / 2, np.pi / 2)
-        aod_el = np.clip(clean.aod_el_rad + aod_el_noise, -np.pi / 2, np.pi / 2)
-    else:
-        aoa_el = aod_el = np.full(p, np.nan)
-    power = clean.power_dbm + rng.normal(0.0, noise.power_std_db, p)
-
-    # Detection: power threshold (eq. 4.2), then independent misses.
-    threshold = detection_threshold_dbm(radio)
-    detected = np.ones(p, dtype=bool) if threshold is None else power >= threshold
-    detected &= rng.random(p) < radio.detection.probability
-
-    # Clutter: Poisson count per anchor and snapshot, uniform in delay and direction.
-    k = len(traj)
-    n_anchor = len(scenario.scene.anchors)
-    lam = radio.clutter.mean_per_anchor
-    counts = rng.poisson(lam, (k, n_anchor)) if lam > 0 else np.zeros((k, n_anchor), dtype=int)
-    n_clutter = int(counts.sum())
-    c_snap = np.repeat(np.repeat(np.arange(k), n_anchor), counts.ravel())
-    anchor_ids = np.array([a.id for a in scenario.scene.anchors])
-    c_anchor = np.repeat(np.tile(anchor_ids, k), counts.ravel())
-    c_toa = rng.uniform(0.0, radio.clutter.max_delay_s, n_clutter)
-    c_aoa_az, c_aoa_el = uniform_directions(n_clutter, dim, rng)
-    c_aod_az, c_aod_el = uniform_directions(n_clutter, dim, rng)
-    base = (
-        threshold
-        if threshold is not None
-        else noise_floor_dbm(radio.bandwidth_hz, radio.noise_figure_db)
-    )
-    c_power = rng.uniform(base, base + radio.clutter.power_span_db, n_clutter)
-    if dim == 2:
-        c_aoa_el = c_aod_el = np.full(n_clutter, np.nan)
-
-    sel = np.nonzero(detected)[0]
-
-    def cat(real: np.ndarray, fake: np.ndarray) -> np.ndarray:
-        return np.concatenate([real[sel], fake])
-
-    snapshot = cat(geo.snapshot, c_snap)
-    # Deliver in arbitrary order: sort by snapshot, shuffled within each snapshot.
-    order = np.lexsort((rng.random(snapshot.shape[0]), snapshot))
+    added = _extra_real_paths(scenario, clean, geo, live, clock)
+    clutter = _spurious_like_paths(scenario, clutter, [specular, *added])
+    blocks = PathBlock.concat([specular, clutter, *added])
     measured = set(radio.measure)
+    table, labels = _assemble(blocks, len(specular) + n_clutter, rng, cfg.seed, measured)
 
-    def meas(kind: str, values: np.ndarray) -> np.ndarray:
-        return values[order] if kind in measured else np.full(order.shape[0], np.nan)
-
-    table = PathTable(
-        snapshot=snapshot[order].astype(np.int64),
-        anchor=cat(geo.anchor, c_anchor)[order].astype(np.int64),
-        toa_s=meas("toa", cat(toa, c_toa)),
-        aoa_az_rad=meas("aoa", cat(aoa_az, c_aoa_az)),
-        aoa_el_rad=meas("aoa", cat(aoa_el, c_aoa_el)),
-        aod_az_rad=meas("aod", cat(aod_az, c_aod_az)),
-        aod_el_rad=meas("aod", cat(aod_el, c_aod_el)),
-        power_dbm=meas("power", cat(power, c_power)),
-    )
-    nan_c = np.full(n_clutter, np.nan)
-    labels = PathLabels(
-        order=cat(geo.order, np.full(n_clutter, CLUTTER))[order].astype(np.int8),
-        faces=np.concatenate([geo.faces[sel], np.full((n_clutter, 2), -1)])[order],
-        virtual_anchor_m=np.concatenate(
-            [geo.virtual_anchor_m[sel], np.full((n_clutter, dim), np.nan)]
-        )[order],
-        por_m=np.concatenate([geo.por_m[sel], np.full((n_clutter, 2, dim), np.nan)])[order],
-        toa_s=cat(clean.toa_s, nan_c)[order],
-        aoa_az_rad=cat(clean.aoa_az_rad, nan_c)[order],
-        aoa_el_rad=cat(clean.aoa_el_rad if dim == 3 else np.full(p, np.nan), nan_c)[order],
-        aod_az_rad=cat(clean.aod_az_rad, nan_c)[order],
-        aod_el_rad=cat(clean.aod_el_rad if dim == 3 else np.full(p, np.nan), nan_c)[order],
-        power_dbm=cat(clean.power_dbm, nan_c)[order],
-    )
     faces = scenario.scene.faces
     planes = PlaneTable(faces.ids.copy(), faces.normals.copy(), faces.offsets.copy())
     truth = GroundTruth(
@@ -358,6 +415,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
         aod_std_rad=noise.aod_std_rad if "aod" in measured else None,
         power_std_db=noise.power_std_db if "power" in measured else None,
     )
+    start_known = cfg.trajectory.start_known
     data = ChannelData(
         dimension=dim,
         anchors=list(scenario.scene.anchors),
@@ -369,12 +427,13 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
         # Uniform draws are unrelated receivers, not a path: no motion model links them.
         receiver_motion="independent" if cfg.trajectory.kind == "uniform" else "trajectory",
         odometry=_odometry(scenario, rng),
-        initial_position_m=traj.positions_m[0].copy(),
-        initial_position_std_m=0.0,
+        # A campaign without a surveyed start states none (trajectory.start_known = false).
+        initial_position_m=traj.positions_m[0].copy() if start_known else None,
+        initial_position_std_m=0.0 if start_known else None,
         carrier_hz=radio.carrier_hz,
         bandwidth_hz=radio.bandwidth_hz,
         detection_probability=radio.detection.probability,
-        clutter_mean_per_anchor=lam,
+        clutter_mean_per_anchor=radio.clutter.mean_per_anchor,
         name=cfg.name,
     )
     return data, truth
