@@ -327,12 +327,12 @@ def _blocked_los(scenario: Scenario, geo: GeometricPaths) -> np.ndarray:
 
 
 def _assemble(
-    blocks: PathBlock, n_base: int, rng: np.random.Generator, seed: int, measured: set[str]
+    blocks: PathBlock, base_keys: np.ndarray, seed: int, measured: set[str]
 ) -> tuple[PathTable, PathLabels]:
-    """Sort by snapshot, shuffled within each snapshot: the first ``n_base`` rows' keys from the
-    main stream (as ever), the added rows' from their own."""
-    keys = rng.random(n_base)
-    extra = len(blocks) - n_base
+    """Sort by snapshot, shuffled within each snapshot: the first rows' keys ``base_keys`` from
+    the main stream (as ever), the added rows' from their own."""
+    keys = base_keys
+    extra = len(blocks) - base_keys.shape[0]
     if extra:
         more = np.random.default_rng([seed, extras.SHUFFLE_STREAM]).random(extra)
         keys = np.concatenate([keys, more])
@@ -385,13 +385,16 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     clock = _clock_offsets(scenario, rng)
     got, detected = measure(clean, geo.snapshot, radio, clock, dim, rng)
     live = ~_blocked_los(scenario, geo)
-    detected &= live
     c_snap, c_anchor, c_obs = _clutter(scenario, rng)
+    n_clutter = c_snap.shape[0]
+    # Shuffle keys for every row the data had before blockage, so blockage consumes no draw.
+    base_keys = rng.random(int(detected.sum()) + n_clutter)
+    base_keys = base_keys[np.concatenate([live[detected], np.ones(n_clutter, dtype=bool)])]
+    detected &= live
 
     specular = PathBlock(
         geo.snapshot, geo.anchor, got, clean, geo.order, geo.faces, geo.virtual_anchor_m, geo.por_m
     ).take(detected)
-    n_clutter = c_snap.shape[0]
     clutter = PathBlock.no_wall(
         c_snap, c_anchor, c_obs, Observables.missing(n_clutter), CLUTTER, dim
     )
@@ -399,7 +402,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     clutter = _spurious_like_paths(scenario, clutter, [specular, *added])
     blocks = PathBlock.concat([specular, clutter, *added])
     measured = set(radio.measure)
-    table, labels = _assemble(blocks, len(specular) + n_clutter, rng, cfg.seed, measured)
+    table, labels = _assemble(blocks, base_keys, cfg.seed, measured)
 
     faces = scenario.scene.faces
     planes = PlaneTable(faces.ids.copy(), faces.normals.copy(), faces.offsets.copy())
