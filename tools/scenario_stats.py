@@ -6,7 +6,8 @@ Usage:
 For each seed (``--set seed=S``, S = 0..seeds-1) the scenario is simulated and, from the truth
 labels, the mean number of paths per snapshot, the fraction of the paths that are spurious by
 kind (point scatterer, diffuse component, clutter / spurious detection) and the fraction of
-snapshots with a LoS path are printed as a Markdown table, with the mean over the seeds last.
+snapshots with a LoS path are printed as a Markdown table, with the minimum, maximum and mean over
+the seeds last.
 """
 
 from __future__ import annotations
@@ -71,7 +72,9 @@ def main() -> None:
 
     for row in rows:
         print(fmt(row))
-    print(fmt(list(np.mean(np.asarray(rows, dtype=float), axis=0)), "mean"))
+    table = np.asarray(rows, dtype=float)
+    for label, fn in (("min", np.min), ("max", np.max), ("mean", np.mean)):
+        print(fmt(list(fn(table, axis=0)), label))
 
 
 if __name__ == "__main__":
