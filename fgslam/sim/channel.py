@@ -6,6 +6,10 @@ For every anchor and every receiver pose, all specular paths up to the scenario'
 and received power; noise, detection, missed detections and clutter are then applied, and the paths
 are delivered unlabeled in arbitrary order, with the labels kept apart as ground truth.
 
+Optional, each off by default and drawn from its own generator stream (:mod:`fgslam.sim.extras`):
+point scatterers (:mod:`fgslam.sim.scatter`), diffuse components behind specular paths, clutter
+drawn like the real paths, and LoS blockage.
+
 The work is vectorized over snapshots: one pass per image source over all receiver positions.
 """
 
