@@ -15,8 +15,8 @@ A LoS path fixes the heading (its arrival opposes its departure: ``α = ∠(−u
 puts the receiver at ``x = a + (ρ − B)·u_d``; with the clock unknown one single bounce (S1)
 fixes ``B``. Without LoS the minimal sets at a heading are: 2D, three bounces with the clock
 (three equations, three unknowns ``x, y, B``) or two without; 3D, two bounces (four equations
-for ``x, y, z, B``, or three unknowns when synchronized). The heading itself is searched on a grid
-(1D), each cell scored by how many of the other paths satisfy (S1) at that cell's solution.
+for ``x, y, z, B``, or three unknowns when synchronized). The heading itself is where a set one
+row larger than minimal agrees exactly (:func:`exact_heading_hypotheses`).
 """
 
 from __future__ import annotations
@@ -29,15 +29,19 @@ from fgslam.snapshot.model import SnapshotPaths
 
 
 def _perp_basis(w: np.ndarray) -> np.ndarray:
-    """Unit vectors ``[..., D−1, D]`` orthogonal to ``w [..., D]``."""
+    """Unit vectors ``[..., D−1, D]`` orthogonal to ``w [..., D]``, continuous in ``w``.
+
+    In 3D the first is horizontal (``w × e_z``), so that a determinant of these rows changes
+    sign only where the rows' span does, not where a basis choice would switch.
+    """
     if w.shape[-1] == 2:
         n = np.stack([-w[..., 1], w[..., 0]], axis=-1)
         return (n / np.linalg.norm(n, axis=-1, keepdims=True).clip(1e-12))[..., None, :]
     u = w / np.linalg.norm(w, axis=-1, keepdims=True).clip(1e-12)
-    # Cross with the axis least aligned with w, so the first normal is never degenerate.
-    axis = np.eye(3)[np.argmin(np.abs(u), axis=-1)]
-    n1 = np.cross(u, axis)
-    n1 /= np.linalg.norm(n1, axis=-1, keepdims=True).clip(1e-12)
+    n1 = np.cross(u, np.array([0.0, 0.0, 1.0]))
+    size = np.linalg.norm(n1, axis=-1, keepdims=True)
+    # A vertical w (a floor or ceiling bounce seen straight up) has any horizontal normal.
+    n1 = np.where(size > 1e-9, n1 / size.clip(1e-12), np.array([1.0, 0.0, 0.0]))
     return np.stack([n1, np.cross(u, n1)], axis=-2)
 
 
@@ -70,60 +74,26 @@ def heading_grid(step_rad: float) -> np.ndarray:
     return -np.pi + (np.arange(count) + 0.5) * (2 * np.pi / count)
 
 
-def nlos_hypotheses(
-    P: SnapshotPaths,
-    headings_rad: np.ndarray,
-    sigma_heading_rad: float,
-    with_clock: bool,
-    gate: float,
-    keep: int,
-    max_sets: int = 60,
-) -> np.ndarray:
-    """States ``θ [K, D+2]`` from minimal sets of single bounces, the ``keep`` best headings.
-
-    At every heading each minimal set is solved from (S1) and scored by its support: the rows of
-    the other paths inside ``gate`` standard deviations (a path counts when all its rows are),
-    ties broken by the truncated squared residuals (MSAC). Each heading keeps its best set; the
-    headings that are local maxima of that score are returned, best first.
-    """
+def known_heading_hypotheses(P: SnapshotPaths, with_clock: bool, max_sets: int = 80) -> np.ndarray:
+    """States ``θ [K, D+2]`` (heading 0: the AoA is world-frame) from minimal sets of bounces:
+    ``U`` rows of (S1) solved for ``(x, B)``."""
     D = P.dim
-    size = (3 if with_clock else 2) if D == 2 else 2
-    if P.count < size + 1:
+    U = D + (1 if with_clock else 0)
+    size = -(-U // (D - 1))
+    if P.count < size:
         return np.zeros((0, D + 2))
-    rows, rhs, std = bounce_equations(P, headings_rad, sigma_heading_rad)
-    if not with_clock:
-        rows = rows[..., :D]
-    sets = np.array(list(combinations(range(P.count), size)))  # [T, size]
+    sets = np.array(list(combinations(range(P.count), size)))
     if sets.shape[0] > max_sets:
-        # RANSAC's count for 99 % confidence at half inliers is ~35 sets of three; take a fixed
-        # spread of the exhaustive list (deterministic) beyond that.
         sets = sets[np.linspace(0, sets.shape[0] - 1, max_sets).round().astype(int)]
-    G, T = headings_rad.shape[0], sets.shape[0]
-    A = rows[:, sets].reshape(G, T, -1, rows.shape[-1])  # [G, T, size·(D−1), U]
-    b = rhs[:, sets].reshape(G, T, -1)
-    w = 1.0 / std[:, sets].reshape(G, T, -1)
-    Aw, bw = A * w[..., None], b * w
-    AtA = np.swapaxes(Aw, -1, -2) @ Aw
-    ok = np.abs(np.linalg.det(AtA)) > 1e-12
-    AtA[~ok] = np.eye(AtA.shape[-1])
-    z = np.linalg.solve(AtA, (np.swapaxes(Aw, -1, -2) @ bw[..., None]))[..., 0]  # [G, T, U]
-    e = (np.einsum("gnku,gtu->gtnk", rows, z) - rhs[:, None]) / std[:, None]  # [G, T, N, D-1]
-    e2 = np.sum(e**2, axis=-1) / (D - 1)
-    inlier = e2 <= gate**2
-    support = inlier.sum(-1) - np.minimum(e2, gate**2).sum(-1) / (gate**2 * (P.count + 1))
-    support = np.where(ok, support, -np.inf)
-    best = np.argmax(support, axis=1)  # [G]
-    score = support[np.arange(G), best]
-    # Local maxima over the (circular) heading grid, best first.
-    peak = (score >= np.roll(score, 1)) & (score >= np.roll(score, -1)) & np.isfinite(score)
-    order = [g for g in np.argsort(-score, kind="stable") if peak[g]][:keep]
-    out = np.zeros((len(order), D + 2))
-    for i, g in enumerate(order):
-        zg = z[g, best[g]]
-        out[i, :D] = zg[:D]
-        out[i, D] = headings_rad[g]
-        out[i, D + 1] = zg[D] if with_clock else 0.0
-    return out
+    M = _rows_of_sets(_augmented(P, np.zeros(1), with_clock), sets, U - 1)[0]  # [T, U, U+1]
+    A, b = M[:, :U, :U].copy(), -M[:, :U, U]
+    ok = np.abs(np.linalg.det(A)) > 1e-12
+    A[~ok] = np.eye(U)
+    sol = np.linalg.solve(A, b[..., None])[..., 0]
+    out = np.zeros((sets.shape[0], D + 2))
+    out[:, :D] = sol[:, :D]
+    out[:, D + 1] = sol[:, D] if with_clock else 0.0
+    return out[ok]
 
 
 def los_hypotheses(P: SnapshotPaths, known_heading: bool, with_clock: bool) -> np.ndarray:
@@ -165,60 +135,78 @@ def _augmented(P: SnapshotPaths, heading_rad: np.ndarray, sets: np.ndarray, with
     return M[:, sets]
 
 
+def _set_shape(dim: int, with_clock: bool) -> tuple[int, int]:
+    """Unknowns ``U`` and bounces per set: ``U + 1`` rows of (S1), ``D − 1`` per bounce (the last
+    bounce gives what is left)."""
+    U = dim + (1 if with_clock else 0)
+    return U, -(-(U + 1) // (dim - 1))
+
+
+def _rows_of_sets(M: np.ndarray, sets: np.ndarray, U: int) -> np.ndarray:
+    """The square ``[..., U+1, U+1]`` of each set's first ``U + 1`` rows (path by path)."""
+    rows = M[..., sets, :, :]  # [..., T, size, D-1, U+1]
+    flat = rows.reshape(*rows.shape[:-3], -1, rows.shape[-1])
+    return flat[..., : U + 1, :]
+
+
+def _augmented(P: SnapshotPaths, heading_rad: np.ndarray, with_clock: bool) -> np.ndarray:
+    """``[rows | −rhs]`` of (S1) for every path at each heading: ``[G, N, D−1, U + 1]``."""
+    rows, rhs, _ = bounce_equations(P, heading_rad, 0.0)
+    if not with_clock:
+        rows = rows[..., : P.dim]
+    return np.concatenate([rows, -rhs[..., None]], axis=-1)
+
+
+def _square_at(P: SnapshotPaths, heading_rad: np.ndarray, sets: np.ndarray, with_clock: bool):
+    """Set ``k``'s square matrix at its own heading ``k``: ``[K, U+1, U+1]``."""
+    U, _ = _set_shape(P.dim, with_clock)
+    M = _augmented(P, heading_rad, with_clock)  # [K, N, D-1, U+1]
+    rows = M[np.arange(heading_rad.shape[0])[:, None], sets]  # [K, size, D-1, U+1]
+    return rows.reshape(rows.shape[0], -1, rows.shape[-1])[:, : U + 1, :]
+
+
 def exact_heading_hypotheses(
     P: SnapshotPaths, with_clock: bool, grid: int = 90, max_sets: int = 80, iterations: int = 14
 ) -> np.ndarray:
-    """2D: states ``θ [K, 4]`` from sets of single bounces one larger than minimal, at the
-    headings where they agree exactly.
+    """States ``θ [K, D+2]`` from sets of single bounces, at the headings where they agree
+    exactly.
 
-    At a heading ``α`` each bounce is one row ``r_j(α)·[x, y, B, 1] = 0`` of (S1); ``U + 1``
-    bounces agree on one receiver where the square matrix of their rows is singular:
-    ``det M(α) = 0``, a smooth function of ``α``. Its sign changes on a grid bracket the roots,
-    which bisection refines to any precision: no grid error reaches the hypotheses.
+    At a heading ``α`` each bounce gives ``D − 1`` rows ``r(α)·[x, B, 1] = 0`` of (S1); ``U + 1``
+    rows of a set (2D: four bounces with the clock, three without; 3D: three bounces and two)
+    agree on one receiver where their square matrix is singular: ``det M(α) = 0``, a smooth
+    function of ``α``. Its sign changes on a grid bracket the roots, which bisection refines:
+    no grid error reaches the hypotheses. In 3D the set's last row left out is its check.
     """
-    U = 3 if with_clock else 2
-    if P.dim != 2 or P.count < U + 1:
-        return np.zeros((0, P.dim + 2))
-    sets = np.array(list(combinations(range(P.count), U + 1)))
+    D = P.dim
+    U, size = _set_shape(D, with_clock)
+    if P.count < size:
+        return np.zeros((0, D + 2))
+    sets = np.array(list(combinations(range(P.count), size)))
     if sets.shape[0] > max_sets:
         sets = sets[np.linspace(0, sets.shape[0] - 1, max_sets).round().astype(int)]
     g = heading_grid(2 * np.pi / grid)
-    det = np.linalg.det(_augmented(P, g, sets, with_clock))  # [G, T]
-    nxt = np.roll(det, -1, axis=0)
-    gi, ti = np.nonzero(det * nxt < 0)
+    det = np.linalg.det(_rows_of_sets(_augmented(P, g, with_clock), sets, U))  # [G, T]
+    gi, ti = np.nonzero(det * np.roll(det, -1, axis=0) < 0)
     if gi.size == 0:
-        return np.zeros((0, 4))
+        return np.zeros((0, D + 2))
     lo, hi = g[gi], g[gi] + 2 * np.pi / grid
     f_lo = det[gi, ti]
     chosen = sets[ti]
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        f_mid = _det_at(P, mid, chosen, with_clock)
+        f_mid = np.linalg.det(_square_at(P, mid, chosen, with_clock))
         left = np.sign(f_mid) == np.sign(f_lo)
         lo, f_lo = np.where(left, mid, lo), np.where(left, f_mid, f_lo)
         hi = np.where(left, hi, mid)
     heading = 0.5 * (lo + hi)
-    # The receiver: the null vector of the (now singular) matrix, from its first U rows.
-    M = _augmented_one(P, heading, chosen, with_clock)  # [K, U+1, U+1]
-    A, b = M[:, :U, :U], -M[:, :U, U]
+    # The receiver from the first U rows of the (now singular) matrix.
+    M = _square_at(P, heading, chosen, with_clock)
+    A, b = M[:, :U, :U].copy(), -M[:, :U, U]
     ok = np.abs(np.linalg.det(A)) > 1e-12
     A[~ok] = np.eye(U)
     sol = np.linalg.solve(A, b[..., None])[..., 0]
-    out = np.zeros((heading.shape[0], 4))
-    out[:, :2] = sol[:, :2]
-    out[:, 2] = (heading + np.pi) % (2 * np.pi) - np.pi
-    out[:, 3] = sol[:, 2] if with_clock else 0.0
+    out = np.zeros((heading.shape[0], D + 2))
+    out[:, :D] = sol[:, :D]
+    out[:, D] = (heading + np.pi) % (2 * np.pi) - np.pi
+    out[:, D + 1] = sol[:, D] if with_clock else 0.0
     return out[ok]
-
-
-def _augmented_one(P: SnapshotPaths, heading_rad: np.ndarray, sets: np.ndarray, with_clock: bool):
-    """``[rows | −rhs]`` of set ``k`` at its own heading ``k``: ``[K, size, U + 1]``."""
-    rows, rhs, _ = bounce_equations(P, heading_rad, 0.0)  # [K, N, 1, ...]
-    if not with_clock:
-        rows = rows[..., : P.dim]
-    M = np.concatenate([rows[..., 0, :], -rhs[..., 0:1]], axis=-1)  # [K, N, U+1]
-    return M[np.arange(heading_rad.shape[0])[:, None], sets]
-
-
-def _det_at(P: SnapshotPaths, heading_rad: np.ndarray, sets: np.ndarray, with_clock: bool):
-    return np.linalg.det(_augmented_one(P, heading_rad, sets, with_clock))

@@ -50,15 +50,11 @@ from fgslam.types import ChannelData, Snapshot
 class SnapshotOptions:
     #: Probability mass inside each path model's χ² gate.
     gate_probability: float = 0.99
-    #: Heading grid step [deg] of the NLoS-only hypotheses.
-    heading_step_deg: float = 4.0
-    #: NLoS hypotheses kept from the grid (the best local maxima) for full scoring.
-    nlos_keep: int = 6
     #: A distinct receiver whose support is within this many constraints of the best: no fix
     #: (two: more than a single bounce's worth in 2D, a LoS path's azimuths in 3D).
     ambiguity_constraints: float = 2.0
-    #: Constraints beyond the unknowns the consensus must hold for a fix.
-    min_redundancy: int = 1
+    #: Paths beyond a minimal set of its kind the consensus must hold for a fix.
+    min_confirming_paths: int = 1
     #: GNC's factor on μ per step.
     gnc_factor: float = 1.4
     #: Distinct refined receivers compared per snapshot (the fix and its rivals).
@@ -75,10 +71,10 @@ class SnapshotOptions:
     def __post_init__(self) -> None:
         require_probability(self, "gate_probability", above=0.5)
         require_positive(
-            self, "heading_step_deg", "ambiguity_constraints", "gnc_factor", "max_position_std_m"
+            self, "ambiguity_constraints", "gnc_factor", "max_position_std_m"
         )
-        require_at_least(self, 1, "nlos_keep", "candidates", "rerank")
-        require_at_least(self, 0, "min_redundancy")
+        require_at_least(self, 1, "candidates", "rerank")
+        require_at_least(self, 0, "min_confirming_paths")
 
 
 @dataclass
@@ -213,20 +209,9 @@ class SnapshotSolver:
         found.sort(key=lambda c: c.cost)
         best = found[0]
         runner = found[1].cost if len(found) > 1 else float("nan")
-        constraints = int(
-            np.sum(best.cls == LOS) * (2 * P.angles + 1)
-            + np.sum(best.cls == SINGLE) * self.per_bounce
-            + np.sum(best.cls == DOUBLE) * (2 * P.angles + 1)
-        )
-        if constraints < self.unknowns + self.opt.min_redundancy:
-            return _no_fix(
-                k,
-                n_rows,
-                self.dim,
-                f"no redundancy ({constraints} constraints from the consensus for "
-                f"{self.unknowns} unknowns)",
-                theta.shape[0],
-            )
+        reason = self._unconfirmed(best, P)
+        if reason:
+            return _no_fix(k, n_rows, self.dim, reason, theta.shape[0])
         spread = float(np.sqrt(np.trace(best.covariance[: self.dim, : self.dim])))
         if spread > self.opt.max_position_std_m:
             return _no_fix(
@@ -240,29 +225,49 @@ class SnapshotSolver:
 
     # ------------------------------------------------------------------ steps
 
+    def _unconfirmed(self, best: Candidate, P: SnapshotPaths) -> str:
+        """Why the consensus does not confirm itself ("" when it does): it must hold more
+        constraints than unknowns, and more paths than the minimal set of its kind — a path in
+        the minimal set fits whatever it is, so only a path beyond it checks the fix."""
+        cls = best.cls
+        constraints = int(
+            np.sum(cls == LOS) * (2 * P.angles + 1)
+            + np.sum(cls == SINGLE) * self.per_bounce
+            + np.sum(cls == DOUBLE) * (2 * P.angles + 1)
+        )
+        if constraints < self.unknowns + 1:
+            return (
+                f"no redundancy ({constraints} constraints from the consensus for "
+                f"{self.unknowns} unknowns)"
+            )
+        if np.any(cls == LOS):
+            minimal = 2 if self.clock else 1
+        elif self.heading_known:
+            minimal = -(-(self.unknowns) // (self.dim - 1))
+        else:
+            minimal = -(-(self.unknowns + 1) // (self.dim - 1))
+        paths = int(np.sum(cls >= 0))
+        if paths < minimal + self.opt.min_confirming_paths:
+            return f"unconfirmed ({paths} paths explained, a minimal set is {minimal})"
+        return ""
+
     def _hypotheses(self, P: SnapshotPaths) -> np.ndarray:
         los_theta = hyp.los_hypotheses(P, self.heading_known, self.clock)
-        step = np.deg2rad(self.opt.heading_step_deg)
-        headings = np.zeros(1) if self.heading_known else hyp.heading_grid(step)
-        half = 0.0 if self.heading_known else step / 2
-        gate = float(np.sqrt(chi2_dist.ppf(self.opt.gate_probability, 1)))
-        if self.dim == 2 and not self.heading_known:
-            nlos = hyp.exact_heading_hypotheses(P, self.clock)
+        if self.heading_known:
+            nlos = hyp.known_heading_hypotheses(P, self.clock)
         else:
-            nlos = hyp.nlos_hypotheses(P, headings, half, self.clock, gate, self.opt.nlos_keep)
+            nlos = hyp.exact_heading_hypotheses(P, self.clock)
         self._n_los = los_theta.shape[0]
         return np.concatenate([los_theta, nlos], axis=0)
 
     def _visit_order(self, P, theta, cost: np.ndarray, walls) -> list[int]:
         """Hypotheses by their full cost (double bounces included) among the ``rerank`` best by
-        the cheap cost, then the rest; the best grid hypotheses early (3D: a grid heading is up
-        to half a cell off, which precise angles punish before the refinement repairs it)."""
+        the cheap cost, then the rest."""
         order = [int(h) for h in np.argsort(cost, kind="stable")]
         top = np.array(order[: self.opt.rerank])
         full = full_score(P, theta[top], self.gates, walls).cost
         head = [int(h) for h in top[np.argsort(full, kind="stable")]]
-        grid = [h for h in order if h >= self._n_los and h not in head][:2] if self.dim == 3 else []
-        return head + grid + [h for h in order if h not in head and h not in grid]
+        return head + [h for h in order if h not in head]
 
     def _candidates(self, P, theta, scored, walls) -> list[Candidate]:
         """The best hypotheses refined, each distinct from those before (outside their 99 %
@@ -306,12 +311,7 @@ class SnapshotSolver:
         cls = scored.cls[h]
         los_rows = np.nonzero(cls == LOS)[0]
         los_row = int(los_rows[0]) if los_rows.size else -1
-        if h >= self._n_los and self.dim == 3:
-            # A grid hypothesis: every path whose rays meet starts in, GNC sorts them out.
-            s0 = scored.incidence_m[h].copy()
-            los_row = -1
-        else:
-            s0 = np.where((cls == SINGLE)[:, None], scored.incidence_m[h], np.nan)
+        s0 = np.where((cls == SINGLE)[:, None], scored.incidence_m[h], np.nan)
         return refine(P, theta0, s0, los_row, self.free, self.gates, self.opt.gnc_factor)
 
     def _fix(self, k, n_rows, P, best: Candidate, hypotheses: int, runner: float) -> SnapshotFix:
