@@ -309,7 +309,8 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     steps = np.asarray(result.step_times_s, float)
     time_text = f"{result.total_time_s:.3g} s"
     if steps.size:
-        time_text += f" (median step {1e3 * float(np.median(steps)):.3g} ms)"
+        median, mean = 1e3 * float(np.median(steps)), 1e3 * float(np.mean(steps))
+        time_text += f" (median step {median:.3g} ms, mean {mean:.3g} ms)"
     rows.append(("time", time_text))
 
     def add(label: str, key: str, fmt: str) -> None:
@@ -319,6 +320,7 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
 
     add("ATE RMSE", "ate_rmse_m", "{:.4g} m")
     add("online RMSE", "online_rmse_m", "{:.4g} m")
+    add("online max error", "online_max_position_error_m", "{:.4g} m")
     add("CRLB RMSE", "crlb_rmse_m", "{:.4g} m")
     add("RMSE / √CRLB", "rmse_over_crlb", "{:.3g}")
     nees = _number(m.get("nees_mean"))
@@ -329,9 +331,12 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
             lo, hi = _number(interval[0]), _number(interval[1])
             if lo is not None and hi is not None:
                 text += f" (95% interval {lo:.3g}–{hi:.3g})"
+        if isinstance(m.get("nees_verdict"), str):
+            text += f": {m['nees_verdict']}"
         rows.append(("NEES", text))
     rows.append(("planes", str(len(result.builder.plane_keys))))
-    add("plane offset RMSE", "plane_offset_rmse_m", "{:.4g} m")
+    matched = " (planes matched geometrically)" if m.get("plane_matching") == "geometric" else ""
+    add("plane offset RMSE", "plane_offset_rmse_m", "{:.4g} m" + matched)
     add("plane max normal error", "plane_normal_max_error_deg", "{:.3g}°")
     rows.append(("virtual anchors", str(len(result.builder.landmarks))))
     add("virtual anchor RMSE", "virtual_anchor_rmse_m", "{:.4g} m")
@@ -341,6 +346,9 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     add("wall precision", "wall_precision", "{:.3f}")
     add("wall recall", "wall_recall", "{:.3f} (walls in view in 3 snapshots or more)")
     add("wall recall, any", "wall_recall_any", "{:.3f} (every face of a first-order path)")
+    if m.get("truth_labels") == "derived":
+        rows.append(("truth", "path labels and bound from the true planes (no labels given)"))
+    rows += [("note", str(note)) for note in m.get("truth_notes") or []]
     width = max(len(label) for label, _ in rows)
     return "\n".join(f"  {label:<{width}}  {value}" for label, value in rows)
 

@@ -10,6 +10,7 @@ from typing import Literal
 from fgslam.association import given_association
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
+from fgslam.eval.truth_labels import complete_truth
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
@@ -77,6 +78,13 @@ def run_slam(
         robust=config.robust,
         isam2_window=config.isam2_window,
     )
+    notes: list[str] = []
+    labels_source = None
+    if truth is not None:
+        # Truth with planes but no path labels (a benchmark folder): labels and virtual anchors
+        # derived from the true planes, for the bound, the given association and the scores.
+        derived = complete_truth(data, truth, config.max_order)
+        truth, labels_source, notes = derived.truth, derived.labels_source, derived.notes
     source = resolve_association(data, config)
     frontend = source == "frontend"
     if frontend and config.known_map:
@@ -90,10 +98,14 @@ def run_slam(
     if truth is not None:
         bound = None
         if config.bound and truth.planes is not None:
-            # The bound assumes the true association (what a perfect front end would give).
-            true_assoc = given_association(data, truth) if frontend else association
-            bound = scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
-        metrics = run_metrics(result.estimate(), data, truth, bound, source)
+            if labels_source == "none" and truth.virtual_anchors is None:
+                notes.append("no Cramér–Rao bound: the paths could not be labelled")
+            else:
+                # The bound assumes the true association (what a perfect front end would give).
+                true_assoc = given_association(data, truth) if frontend else association
+                bound = scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
+        metrics = run_metrics(result.estimate(), data, truth, bound, source, labels_source)
+        metrics["truth_notes"] = notes
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}

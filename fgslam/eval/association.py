@@ -92,7 +92,8 @@ def coplanar_faces(planes: PlaneTable, angle_deg: float = 0.5, offset_m: float =
     return out
 
 
-def _canonical(labels: PathLabels, planes: PlaneTable | None) -> PathLabels:
+def canonical_labels(labels: PathLabels, planes: PlaneTable | None) -> PathLabels:
+    """``labels`` with each face id replaced by its coplanar group's (:func:`coplanar_faces`)."""
     if planes is None:
         return labels
     canon = coplanar_faces(planes)
@@ -100,6 +101,9 @@ def _canonical(labels: PathLabels, planes: PlaneTable | None) -> PathLabels:
         labels.faces
     )
     return dataclasses.replace(labels, faces=faces)
+
+
+_canonical = canonical_labels
 
 
 def score_association(

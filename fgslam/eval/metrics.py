@@ -2,7 +2,10 @@
 
 ATE is the RMSE of receiver positions in the anchors' frame (no alignment: the known anchors fix the
 frame). Plane errors are the angle between normals and the offset difference, with the estimate's
-orientation of the plane. NEES uses each pose's marginal position covariance.
+orientation of the plane; each estimated plane is compared with the true plane of its id when the
+ids name true faces (an association taken from the truth), else with the true plane it matches
+geometrically (:func:`fgslam.eval.planes.match_planes`). NEES uses each pose's marginal position
+covariance; its verdict compares the mean with the two-sided 95 % interval of χ²(D·K)/K.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from scipy.stats import chi2
 
 from fgslam.bounds import Bound
 from fgslam.estimate import Estimate
+from fgslam.eval.planes import match_planes, unique_planes
 from fgslam.types import GroundTruth
 
 
@@ -32,6 +36,20 @@ class PlaneError:
     normal_error_deg: float
     offset_error_m: float
     offset_bound_m: float | None = None
+    #: The true face it is compared with (the same id unless matched geometrically).
+    true_id: int | None = None
+
+
+def nees_verdict(nees_mean: float | None, interval: tuple[float, float] | None) -> str | None:
+    """ "consistent" when the mean NEES lies in its interval, "overconfident" above it (errors
+    larger than the covariance claims), "underconfident" below it; None without a NEES."""
+    if nees_mean is None or interval is None or not np.isfinite(nees_mean):
+        return None
+    if nees_mean > interval[1]:
+        return "overconfident"
+    if nees_mean < interval[0]:
+        return "underconfident"
+    return "consistent"
 
 
 @dataclass
@@ -46,6 +64,12 @@ class Metrics:
     nees_interval: tuple[float, float] | None = None
     planes: list[PlaneError] = field(default_factory=list)
     virtual_anchor_rmse_m: float | None = None
+    online_errors_m: np.ndarray | None = None  # [K]
+    step_times_s: np.ndarray | None = None  # [K]
+    #: "id" or "geometric": how estimated planes were paired with true ones.
+    plane_matching: str = "id"
+    #: Estimated planes (finite) with no true plane: no such id, or none within the gate.
+    planes_unmatched: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -58,6 +82,12 @@ class Metrics:
             "rmse_over_crlb": self.rmse_over_crlb,
             "nees_mean": self.nees_mean,
             "nees_95_interval": list(self.nees_interval) if self.nees_interval else None,
+            "nees_verdict": nees_verdict(self.nees_mean, self.nees_interval),
+            "online_max_position_error_m": _max_or_none(self.online_errors_m),
+            "step_time_mean_s": _stat_or_none(self.step_times_s, np.mean),
+            "step_time_median_s": _stat_or_none(self.step_times_s, np.median),
+            "plane_matching": self.plane_matching,
+            "planes_unmatched": self.planes_unmatched,
             "virtual_anchor_rmse_m": self.virtual_anchor_rmse_m,
             # Per receiver position: the error, its bound (root of the trace of the position
             # block of the CRLB) and their ratio.
@@ -73,6 +103,7 @@ class Metrics:
             "planes": [
                 {
                     "id": p.face_id,
+                    "true_id": p.true_id,
                     "normal_error_deg": p.normal_error_deg,
                     "offset_error_m": p.offset_error_m,
                     "offset_crlb_m": p.offset_bound_m,
@@ -89,18 +120,31 @@ class Metrics:
         return out
 
 
+def _max_or_none(values: np.ndarray | None) -> float | None:
+    return _stat_or_none(values, np.max)
+
+
+def _stat_or_none(values: np.ndarray | None, fn) -> float | None:
+    if values is None or len(values) == 0:
+        return None
+    return float(fn(np.asarray(values, float)))
+
+
 def evaluate(
     estimate: Estimate,
     truth: GroundTruth,
     bound: Bound | None = None,
     face_map: dict[int, int] | None = None,
+    geometric: bool = False,
 ) -> Metrics:
     """Compare an estimate with the truth (and the bound, when given).
 
     ``face_map`` (estimated face id → true face id, from :func:`fgslam.eval.association
     .face_mapping`) is for a map the front end built with its own face ids: planes are then
     compared with the true face they map to, and only the pose part of the bound is used (the
-    bound's graph, built from the true association, has other landmarks)."""
+    bound's graph, built from the true association, has other landmarks). ``geometric`` (for
+    such a map too; it overrides ``face_map`` for the planes) pairs each estimated plane with
+    the true plane it matches geometrically, one to one, and takes that plane's offset bound."""
     dim = estimate.dimension
     true_pos = truth.trajectory.positions_m
     errors = estimate.positions_m - true_pos
@@ -109,6 +153,8 @@ def evaluate(
         ate_rmse_m=rmse(errors),
         online_rmse_m=rmse(estimate.online_positions_m - true_pos),
         position_errors_m=norms,
+        online_errors_m=np.linalg.norm(estimate.online_positions_m - true_pos, axis=1),
+        step_times_s=np.asarray(estimate.step_times_s, float),
     )
     n = len(true_pos)
     if bound is not None:
@@ -122,10 +168,16 @@ def evaluate(
         m.nees_mean = float(np.mean(nees))
         lo, hi = chi2.ppf([0.025, 0.975], dim * n) / n
         m.nees_interval = (float(lo), float(hi))
-    if truth.planes is not None:
+    if truth.planes is not None and geometric:
+        m.planes = _matched_plane_errors(estimate, truth, bound)
+        m.plane_matching = "geometric"
+    elif truth.planes is not None:
         m.planes = _plane_errors(estimate, truth, bound if face_map is None else None, face_map)
+    if truth.planes is not None:
+        finite = int(np.count_nonzero(np.all(np.isfinite(estimate.plane_normals), axis=1)))
+        m.planes_unmatched = finite - len(m.planes)
     va_err = []
-    if bound is not None and face_map is None:
+    if bound is not None and face_map is None and not geometric:
         for lm, position in estimate.landmarks.items():
             if lm in bound.virtual_anchors_m:
                 va_err.append(position - bound.virtual_anchors_m[lm])
@@ -155,8 +207,42 @@ def _plane_errors(
         if n_est @ n_true < 0:
             n_true, d_true = -n_true, -d_true
         angle = float(np.degrees(np.arccos(np.clip(n_est @ n_true, -1.0, 1.0))))
-        pe = PlaneError(fid, angle, d_est - d_true)
+        pe = PlaneError(fid, angle, d_est - d_true, true_id=int(true_fid))
         if bound is not None and fid in bound.plane_offset_std_m:
             pe.offset_bound_m = bound.plane_offset_std_m[fid]
         out.append(pe)
     return out
+
+
+def _matched_plane_errors(
+    estimate: Estimate, truth: GroundTruth, bound: Bound | None
+) -> list[PlaneError]:
+    """Each estimated plane against the true plane it matches geometrically (coplanar true
+    faces as one), sorted by estimated id; the offset bound is that true face's."""
+    planes = truth.planes
+    assert planes is not None
+    rows = unique_planes(planes)
+    finite = np.flatnonzero(np.all(np.isfinite(estimate.plane_normals), axis=1))
+    reference = np.mean(truth.trajectory.positions_m, axis=0)
+    pairs = match_planes(
+        estimate.plane_normals[finite],
+        estimate.plane_offsets_m[finite],
+        planes.normal[rows],
+        planes.offset_m[rows],
+        reference,
+    )
+    out = []
+    for p in pairs:
+        i, j = int(finite[p.estimated]), int(rows[p.true])
+        true_fid = int(planes.id[j])
+        d_true = p.sign * float(planes.offset_m[j])
+        pe = PlaneError(
+            int(estimate.plane_ids[i]),
+            p.angle_deg,
+            float(estimate.plane_offsets_m[i]) - d_true,
+            true_id=true_fid,
+        )
+        if bound is not None:
+            pe.offset_bound_m = bound.plane_offset_std_m.get(true_fid)
+        out.append(pe)
+    return sorted(out, key=lambda pe: pe.face_id)

@@ -13,6 +13,7 @@ from fgslam.eval.association import (
     wall_detection,
 )
 from fgslam.eval.metrics import evaluate
+from fgslam.eval.planes import wall_detection_geometric
 from fgslam.types import ChannelData, GroundTruth
 
 
@@ -22,21 +23,31 @@ def run_metrics(
     truth: GroundTruth,
     bound: Bound | None = None,
     association: str = "truth",
+    labels_source: str | None = None,
 ) -> dict[str, Any]:
     """Trajectory, map, bound and consistency metrics of ``estimate``; with
-    ``association="frontend"`` (the labels were estimated) also the association's score and the
-    walls found, the estimated faces mapped to true ones by the labels."""
+    ``association="frontend"`` (the labels were estimated, the faces have the front end's ids)
+    also the association's score against the truth's labels, and the planes and walls matched
+    to the true planes geometrically. ``labels_source`` ("given", "derived", "none"; default
+    from ``truth``) says where the truth's path labels come from
+    (:func:`fgslam.eval.truth_labels.complete_truth`)."""
     labels, score = estimate.association, None
     if association == "frontend" and truth.labels is not None and labels is not None:
         score = score_association(labels, truth.labels, truth.planes)
+    frontend = association == "frontend"
     face_map = score.face_map if score is not None else None
-    metrics = evaluate(estimate, truth, bound, face_map).to_dict()
+    metrics = evaluate(estimate, truth, bound, face_map, geometric=frontend).to_dict()
     metrics["solver"] = estimate.solver
     metrics["association"] = association
+    metrics["truth_labels"] = labels_source or ("given" if truth.labels is not None else "none")
     metrics["total_time_s"] = estimate.total_time_s
     if score is not None:
         metrics.update(score.to_dict())
-        metrics.update(wall_detection(estimate, data, truth, score.face_map))
+        by_labels = wall_detection(estimate, data, truth, score.face_map)
+        for key in ("wall_precision", "wall_recall", "wall_recall_any"):
+            metrics[f"{key}_by_labels"] = by_labels[key]
+    if frontend and truth.planes is not None:
+        metrics.update(wall_detection_geometric(estimate, data, truth))
     metrics.update(map_ospa(estimate, data, truth))
     metrics["landmarks_over_time"] = landmarks_over_time(estimate).tolist()
     metrics["landmarks_retired"] = len(estimate.retired_snapshots)
