@@ -111,7 +111,7 @@ def run_slam(
     files: dict[str, Path] = {}
     if out_dir is not None:
         files = write_results(out_dir, result, metrics)
-        summary = summarize_channel(data, truth)
+        summary = summarize_channel(data, truth, labels_source)
         path = Path(out_dir) / "summary.json"
         path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
         files["summary.json"] = path

@@ -8,11 +8,11 @@ compared with the true plane turned to the estimate's side (sign-invariant).
 Cost of pairing estimated plane i with true plane j (both unit normals)::
 
     c_ij = (θ_ij / σ_θ)² + (Δ_ij / σ_d)²,   θ_ij = arccos |n_i·n_j|,
-    Δ_ij = (n_i·r − d_i) − s_ij (n_j·r − d_j),   s_ij = sign(n_i·n_j)
+    Δ_ij = (d_i − n_i·r) − s_ij (d_j − n_j·r),   s_ij = sign(n_i·n_j)
 
-``Δ_ij`` is the difference of the two planes' signed distances from a reference point ``r`` (the
-true trajectory's centroid by default, so that a small tilt of a wall far from the world origin
-does not read as a large offset). The assignment minimizing the total cost is found with
+``Δ_ij`` is the difference of the two planes' offsets measured from a reference point ``r`` (the
+true trajectory's centroid in the metrics, so that a small tilt of a wall far from the world
+origin does not read as a large offset). The assignment minimizing the total cost is found with
 ``scipy.optimize.linear_sum_assignment``; a pair whose cost exceeds the gate is no match (a wall
 estimated that far from every true wall is a false wall, not a badly estimated one). Assumption
 named: the scales are the tolerance of "the same wall", an angle of ``σ_θ`` = 5° and an offset of
@@ -49,7 +49,8 @@ class PlanePair:
     #: +1 when the true plane's (n, d) is the estimate's orientation, -1 when flipped.
     sign: float
     angle_deg: float
-    #: Difference of signed distances from the reference point, estimate minus true [m].
+    #: Offset of the estimate minus that of the (turned) true plane, both from the reference
+    #: point ``r`` (``d − n·r``) [m]; with ``r`` at the origin, the difference of the ``d``.
     offset_diff_m: float
     cost: float
 
@@ -69,9 +70,9 @@ def match_cost(
     dot = ne @ nt.T
     sign = np.where(dot < 0.0, -1.0, 1.0)
     angle = np.degrees(np.arccos(np.clip(np.abs(dot), 0.0, 1.0)))
-    dist_e = ne @ r - np.asarray(est_offsets_m, float)  # signed distance of r, [M]
-    dist_t = nt @ r - np.asarray(true_offsets_m, float)  # [N]
-    diff = dist_e[:, None] - sign * dist_t[None, :]
+    off_e = np.asarray(est_offsets_m, float) - ne @ r  # offsets from r, [M]
+    off_t = np.asarray(true_offsets_m, float) - nt @ r  # [N]
+    diff = off_e[:, None] - sign * off_t[None, :]
     cost = (angle / MATCH_ANGLE_SCALE_DEG) ** 2 + (diff / MATCH_OFFSET_SCALE_M) ** 2
     return cost, sign, angle, diff
 
