@@ -347,7 +347,7 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     add("wall recall", "wall_recall", "{:.3f} (walls in view in 3 snapshots or more)")
     add("wall recall, any", "wall_recall_any", "{:.3f} (every face of a first-order path)")
     if m.get("truth_labels") == "derived":
-        rows.append(("truth", "path labels and bound from the true planes (no labels given)"))
+        rows.append(("truth", "path labels derived from the true planes (none given)"))
     rows += [("note", str(note)) for note in m.get("truth_notes") or []]
     width = max(len(label) for label, _ in rows)
     return "\n".join(f"  {label:<{width}}  {value}" for label, value in rows)

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from fgslam.association import given_association
+from fgslam.association import Association, given_association
+from fgslam.bounds import Bound
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
 from fgslam.eval.truth_labels import complete_truth
@@ -17,7 +18,7 @@ from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Sink, solve
 from fgslam.results import format_table, json_safe, write_results
 from fgslam.summary import summarize_channel
-from fgslam.types import ChannelData, GroundTruth
+from fgslam.types import ChannelData, GroundTruth, PlaneTable
 
 
 @dataclass(frozen=True)
@@ -101,9 +102,9 @@ def run_slam(
             if labels_source == "none" and truth.virtual_anchors is None:
                 notes.append("no Cramér–Rao bound: the paths could not be labelled")
             else:
-                # The bound assumes the true association (what a perfect front end would give).
-                true_assoc = given_association(data, truth) if frontend else association
-                bound = scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
+                bound = _bound(
+                    data, truth, association, options, known_planes, labels_source, notes
+                )
         metrics = run_metrics(result.estimate(), data, truth, bound, source, labels_source)
         metrics["truth_notes"] = notes
     if sink is not None:
@@ -120,3 +121,26 @@ def run_slam(
 
             files.update(write_run_plots(out_dir, result, truth, metrics))
     return RunReport(result, metrics, format_table(metrics, result), files)
+
+
+def _bound(
+    data: ChannelData,
+    truth: GroundTruth,
+    association: Association | None,
+    options: GraphOptions,
+    known_planes: PlaneTable | None,
+    labels_source: str | None,
+    notes: list[str],
+) -> Bound | None:
+    """The Cramér–Rao bound at the true association (what a perfect front end would give; the
+    truth's when ``association`` is None). With labels derived from the true planes a bound that
+    cannot be computed is a note, not a failed run: the derived labels may be what is wrong."""
+    true_assoc = given_association(data, truth) if association is None else association
+    try:
+        return scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
+    except FgslamError as exc:
+        if labels_source != "derived":
+            raise
+        first = " ".join(str(exc).split()).split(". ")[0].rstrip(".")  # GTSAM's first sentence
+        notes.append(f"no Cramér–Rao bound with the derived labels: {first}")
+        return None

@@ -166,7 +166,7 @@ def test_a_bench_folder_with_planes_only_runs_with_the_bound(tmp_path: Path) -> 
         assert p["true_id"] in ROOM and p["normal_error_deg"] < 5.0
         assert abs(p["offset_error_m"]) < 0.2
     assert m["wall_precision"] == 1.0
-    assert "path labels and bound from the true planes" in report.table
+    assert "path labels derived from the true planes" in report.table
     assert "online max error" in report.table and "mean" in report.table
     assert m["nees_verdict"] in ("consistent", "overconfident", "underconfident")
 
@@ -192,3 +192,22 @@ def test_bench_labels_from_angles_alone_or_with_toa(tmp_path: Path, with_toa: bo
     assert labels is not None
     agree = np.mean(labels.order == np.array(orders))
     assert agree >= (0.99 if with_toa else 0.9)
+
+
+def test_a_bound_that_fails_on_derived_labels_is_a_note(tmp_path: Path, monkeypatch) -> None:
+    import fgslam.run as run_module
+    from fgslam.errors import FgslamError
+
+    def singular(*args, **kwargs):
+        raise FgslamError("the Fisher information is singular at the truth: \nIndeterminate. More")
+
+    monkeypatch.setattr(run_module, "scenario_bound", singular)
+    folder = tmp_path / "bench"
+    _write_bench(folder, np.random.default_rng(7))
+    report = run_slam(read_data(folder), read_truth(folder), RunConfig(plots=False))
+    m = report.metrics
+    assert m["crlb_rmse_m"] is None and m["ate_rmse_m"] < 0.1
+    assert m["truth_notes"][-1] == (
+        "no Cramér–Rao bound with the derived labels: the Fisher information is singular at "
+        "the truth: Indeterminate"
+    )

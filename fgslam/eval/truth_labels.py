@@ -267,6 +267,12 @@ def derive_labels(
         f"path labels derived from the true planes: {n_lab} of {n_paths} paths matched a "
         f"virtual anchor (χ² gate at {LABEL_GATE_QUANTILE}), {n_paths - n_lab} clutter"
     )
+    if n_paths and n_lab < 0.5 * n_paths:
+        # Most paths unexplained: more likely a frame or noise mismatch than mostly clutter.
+        notes.append(
+            "fewer than half of the paths matched a virtual anchor of the true planes: check the "
+            "truth's frames (anchor orientations, receiver heading) and the nominal noise"
+        )
     return labels, notes
 
 
