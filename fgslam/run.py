@@ -80,12 +80,13 @@ def run_slam(
         isam2_window=config.isam2_window,
     )
     notes: list[str] = []
-    labels_source = None
+    labels_source = va_source = None
     if truth is not None:
         # Truth with planes but no path labels (a benchmark folder): labels and virtual anchors
         # derived from the true planes, for the bound, the given association and the scores.
         derived = complete_truth(data, truth, config.max_order)
         truth, labels_source, notes = derived.truth, derived.labels_source, derived.notes
+        va_source = derived.virtual_anchors_source
     source = resolve_association(data, config)
     frontend = source == "frontend"
     if frontend and config.known_map:
@@ -106,6 +107,7 @@ def run_slam(
                     data, truth, association, options, known_planes, labels_source, notes
                 )
         metrics = run_metrics(result.estimate(), data, truth, bound, source, labels_source)
+        metrics["truth_virtual_anchors"] = va_source
         metrics["truth_notes"] = notes
     if sink is not None:
         sink.finish(result, metrics)

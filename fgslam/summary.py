@@ -14,9 +14,9 @@ def summarize_channel(
 ) -> dict[str, Any]:
     """Counts and rates of a channel-data set, with the truth's path labels when given.
 
-    ``labels_source="derived"``: the labels (and virtual anchors) were derived from the true
-    planes (:func:`fgslam.eval.truth_labels.complete_truth`); the summary says so, and counts as
-    seen only the virtual anchors some path was matched to."""
+    ``labels_source`` ("given", "derived", "none"), when given, is said as ``path_labels``:
+    "derived" when the labels and virtual anchors were derived from the true planes
+    (:func:`fgslam.eval.truth_labels.complete_truth`)."""
     k = data.num_snapshots
     per_snapshot = np.bincount(data.paths.snapshot, minlength=k) if k else np.zeros(0, int)
     out: dict[str, Any] = {
@@ -43,15 +43,7 @@ def summarize_channel(
         out["los_snapshot_fraction"] = float(los_snap.mean()) if k else 0.0
     if labels_source is not None:
         out["path_labels"] = labels_source
-    if labels_source == "derived" and truth is not None and truth.labels is not None:
-        lab = truth.labels
-        seen = {
-            (int(a), tuple(int(f) for f in faces[:o]))
-            for a, faces, o in zip(data.paths.anchor, lab.faces, lab.order, strict=True)
-            if o > 0
-        }
-        out["virtual_anchors_seen"] = len(seen)
-    elif truth is not None and truth.virtual_anchors is not None:
+    if truth is not None and truth.virtual_anchors is not None:
         out["virtual_anchors_seen"] = int(np.count_nonzero(truth.virtual_anchors.order > 0))
     return out
 

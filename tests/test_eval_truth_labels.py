@@ -211,3 +211,12 @@ def test_a_bound_that_fails_on_derived_labels_is_a_note(tmp_path: Path, monkeypa
         "no Cramér–Rao bound with the derived labels: the Fisher information is singular at "
         "the truth: Indeterminate"
     )
+
+
+def test_the_derived_truth_keeps_the_images_some_path_came_from(tmp_path: Path) -> None:
+    folder = tmp_path / "bench"
+    _write_bench(folder, np.random.default_rng(8))
+    derived = complete_truth(read_data(folder), read_truth(folder))
+    vat = derived.truth.virtual_anchors
+    got = {(int(vat.index[i] == 0), tuple(vat.faces[i, : vat.order[i]])) for i in range(len(vat))}
+    assert got == {(1, ()), (0, (0,)), (0, (1,)), (0, (2,)), (0, (3,))}

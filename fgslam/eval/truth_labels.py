@@ -6,7 +6,8 @@ anchors' mirror images nor which path came from where. Both follow from the geom
 - **Virtual anchors**: each anchor mirrored across every true plane (first order) and each of
   those across every other plane (second order, first bounce first;
   :func:`fgslam.geometry.mirror.mirror_points`), coplanar faces counted once
-  (:func:`fgslam.eval.association.coplanar_faces`).
+  (:func:`fgslam.eval.association.coplanar_faces`); the truth then keeps those some path was
+  labelled with, as a simulator's table does.
 - **Path labels**: at the true pose, each image predicts a path — ToA ``|v − p| / c`` (plus the
   true clock offset), AoA towards ``v``, AoD towards the first point of reflection — when it
   exists on the planes (traced back from the receiver, every leg crossing its plane; the planes
@@ -347,5 +348,29 @@ def complete_truth(data: ChannelData, truth: GroundTruth, max_order: int = 2) ->
     vas, va_source = truth.virtual_anchors, "given"
     if vas is None:
         vas, va_source = derive_virtual_anchors(data.anchors, truth.planes, max_order), "derived"
+        if labels is not None:
+            vas = _seen_images(vas, data, labels)
     out = dataclasses.replace(truth, labels=labels, virtual_anchors=vas)
     return DerivedTruth(out, "derived" if labels is not None else "none", va_source, notes)
+
+
+def _seen_images(
+    vas: VirtualAnchorTable, data: ChannelData, labels: PathLabels
+) -> VirtualAnchorTable:
+    """The anchors and the images some path was labelled with (as the simulator's table holds)."""
+    seen = {
+        (int(a), tuple(int(f) for f in faces[:o]))
+        for a, faces, o in zip(data.paths.anchor, labels.faces, labels.order, strict=True)
+        if o > 0
+    }
+    keep = np.array(
+        [
+            vas.index[i] == 0
+            or (int(vas.anchor[i]), tuple(int(f) for f in vas.faces[i, : vas.order[i]])) in seen
+            for i in range(len(vas))
+        ],
+        dtype=bool,
+    )
+    return VirtualAnchorTable(
+        vas.anchor[keep], vas.index[keep], vas.order[keep], vas.faces[keep], vas.position_m[keep]
+    )
