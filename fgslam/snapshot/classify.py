@@ -103,6 +103,21 @@ def full_score(
     )
 
 
+def candidate(fs: FullScore, h: int, theta: np.ndarray, covariance: np.ndarray) -> Candidate:
+    """State ``h`` of a :class:`FullScore` as a :class:`Candidate`."""
+    return Candidate(
+        theta=theta,
+        covariance=covariance,
+        cost=float(fs.cost[h]),
+        cls=fs.cls[h],
+        chi2=fs.chi2[h],
+        incidence_m=fs.incidence_m[h],
+        wall_normal=fs.wall_normal[h],
+        wall_offset_m=fs.wall_offset_m[h],
+        double_pair=fs.double_pair[h],
+    )
+
+
 def classify(
     P: SnapshotPaths,
     theta: np.ndarray,
@@ -111,15 +126,4 @@ def classify(
     walls: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Candidate:
     """The refined state ``θ [D+2]`` with its covariance and every path's class."""
-    fs = full_score(P, theta[None], gates, walls)
-    return Candidate(
-        theta=theta,
-        covariance=covariance,
-        cost=float(fs.cost[0]),
-        cls=fs.cls[0],
-        chi2=fs.chi2[0],
-        incidence_m=fs.incidence_m[0],
-        wall_normal=fs.wall_normal[0],
-        wall_offset_m=fs.wall_offset_m[0],
-        double_pair=fs.double_pair[0],
-    )
+    return candidate(full_score(P, theta[None], gates, walls), 0, theta, covariance)

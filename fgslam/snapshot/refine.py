@@ -93,8 +93,9 @@ def score(P: SnapshotPaths, theta: np.ndarray, gates: Gates) -> Scored:
     return Scored(gates.cost(support), cls, chi2, s)
 
 
-def tls_weights(r2: np.ndarray, mu: float) -> np.ndarray:
-    """GNC-TLS weights of normalized squared residuals ``r2`` (gate at 1) at control ``μ``."""
+def tls_weights(r2: np.ndarray, mu: np.ndarray | float) -> np.ndarray:
+    """GNC-TLS weights of normalized squared residuals ``r2`` (gate at 1) at control ``μ``
+    (broadcast: one ``μ`` per hypothesis ``[H, 1]``)."""
     lo, hi = mu / (mu + 1.0), (mu + 1.0) / mu
     mid = np.sqrt(mu * (mu + 1.0) / np.maximum(r2, 1e-12)) - mu
     return np.where(r2 <= lo, 1.0, np.where(r2 >= hi, 0.0, np.clip(mid, 0.0, 1.0)))
@@ -102,84 +103,91 @@ def tls_weights(r2: np.ndarray, mu: float) -> np.ndarray:
 
 @dataclass
 class Refined:
-    theta: np.ndarray  # [D+2]
-    incidence_m: np.ndarray  # [N, D]
-    weight: np.ndarray  # [N]
-    #: Information matrix ``[D+2, D+2]`` of the free state components (zero rows for fixed ones).
+    """States ``[H]`` refined at once."""
+
+    theta: np.ndarray  # [H, D+2]
+    incidence_m: np.ndarray  # [H, N, D]
+    weight: np.ndarray  # [H, N]
+    #: Information matrices ``[H, D+2, D+2]`` of the free components (zero rows elsewhere).
     information: np.ndarray
 
 
-def _normal_equations(
-    P: SnapshotPaths,
-    theta: np.ndarray,
-    s: np.ndarray,
-    los_row: int,
-    gates: Gates,
-) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Normalized χ² ``[N]`` and per-path ``(r, J_θ, P, pinv)`` at the state."""
-    r_sb, Jt, Js = single_bounce(P, theta[None], s[None])
-    Pm, pinv, chi_sb = schur_terms(r_sb[0], Jt[0], Js[0])
+def _linearize(P: SnapshotPaths, theta, s, los_row, gates: Gates):
+    """Normalized χ² ``[H, N]`` and per-path ``(r, J_θ, P, pinv)`` at the states, each path
+    under its hypothesis' model (the LoS row under the LoS model, the others single bounces)."""
+    r, Jt, Js = single_bounce(P, theta, s)
+    Pm, pinv, chi_sb = schur_terms(r, Jt, Js)
     r2 = chi_sb / gates.bounce
-    r_l, J_l = los(P, theta[None])
-    r, J = r_sb[0].copy(), Jt[0].copy()
-    if los_row >= 0:
-        r[los_row], J[los_row] = r_l[0, los_row], J_l[0, los_row]
-        Pm[los_row] = np.eye(Pm.shape[-1])
-        pinv[los_row] = 0.0
-        r2[los_row] = np.sum(r_l[0, los_row] ** 2) / gates.los
-    return np.where(np.isfinite(r2), r2, np.inf), [r, J, Pm, pinv]
+    H = theta.shape[0]
+    has = los_row >= 0
+    if np.any(has):
+        r_l, J_l = los(P, theta)
+        h = np.nonzero(has)[0]
+        i = los_row[h]
+        r[h, i], Jt[h, i] = r_l[h, i], J_l[h, i]
+        Pm[h, i] = np.eye(Pm.shape[-1])
+        pinv[h, i] = 0.0
+        r2[h, i] = np.sum(r_l[h, i] ** 2, axis=-1) / gates.los
+    del H
+    return np.where(np.isfinite(r2), r2, np.inf), r, Jt, Pm, pinv
 
 
 def refine(
     P: SnapshotPaths,
     theta0: np.ndarray,
     s0: np.ndarray,
-    los_row: int,
+    los_row: np.ndarray,
     free: np.ndarray,
     gates: Gates,
     mu_factor: float = 1.4,
     max_steps: int = 40,
     graduated: bool = True,
 ) -> Refined:
-    """GNC-TLS from ``θ0 [D+2]`` with incidence points ``s0 [N, D]``; ``los_row`` the path taken
-    as the LoS (−1: none); ``free [D+2]`` which state components are estimated. Without
-    ``graduated``, the TLS weights are 0 or 1 from the start (a polish of a known inlier set)."""
+    """GNC-TLS from states ``θ0 [H, D+2]`` with incidence points ``s0 [H, N, D]`` (NaN: the
+    path is not a bounce of that hypothesis); ``los_row [H]`` each one's LoS path (−1: none);
+    ``free [D+2]`` which state components are estimated. Without ``graduated`` the TLS weights
+    are 0 or 1 from the start (a polish of a known inlier set)."""
     D = P.dim
+    H = theta0.shape[0]
     theta, s = theta0.copy(), np.where(np.isfinite(s0), s0, 0.0)
     usable = np.all(np.isfinite(s0), axis=-1)
-    if los_row >= 0:
-        usable[los_row] = True
-    r2, _ = _normal_equations(P, theta, s, los_row, gates)
-    r2 = np.where(usable, r2, np.inf)
-    worst = float(np.max(r2[np.isfinite(r2)], initial=0.0))
-    mu = 1.0 / max(2.0 * worst - 1.0, 1e-6) if worst > 1.0 and graduated else 1e6
-    w = np.zeros(P.count)
+    usable[np.arange(H)[los_row >= 0], los_row[los_row >= 0]] = True
+    r2 = np.where(usable, _linearize(P, theta, s, los_row, gates)[0], np.inf)
+    worst = np.max(np.where(np.isfinite(r2), r2, 0.0), axis=1)
+    mu = np.where((worst > 1.0) & graduated, 1.0 / np.maximum(2.0 * worst - 1.0, 1e-6), 1e6)
+    active = np.ones(H, bool)
+    eye = 1e-9 * np.eye(int(free.sum()))
     for _ in range(max_steps):
-        r2, (r, J, Pm, pinv) = _normal_equations(P, theta, s, los_row, gates)
+        r2, r, J, Pm, pinv = _linearize(P, theta, s, los_row, gates)
         r2 = np.where(usable, r2, np.inf)
-        w = np.where(np.isfinite(r2), tls_weights(r2, mu), 0.0)
+        w = np.where(np.isfinite(r2), tls_weights(r2, mu[:, None]), 0.0)
         Jf = J[..., free]
         PJ = Pm @ Jf
-        Hm = np.einsum("n,nmi,nmj->ij", w, Jf, PJ)
-        g = np.einsum("n,nmi,nm->i", w, PJ, r)
-        delta = np.zeros(D + 2)
-        try:
-            delta[free] = np.linalg.solve(Hm + 1e-9 * np.eye(Hm.shape[0]), g)
-        except np.linalg.LinAlgError:
-            break
-        s = s + np.einsum("ndm,nm->nd", pinv, r - np.einsum("nmi,i->nm", J, delta))
+        Hm = np.einsum("hn,hnmi,hnmj->hij", w, Jf, PJ) + eye
+        g = np.einsum("hn,hnmi,hnm->hi", w, PJ, r)
+        ok = np.abs(np.linalg.det(Hm)) > 1e-300
+        Hm[~ok] = np.eye(Hm.shape[-1])
+        delta = np.zeros((H, D + 2))
+        delta[:, free] = np.linalg.solve(Hm, g[..., None])[..., 0]
+        delta[~(ok & active)] = 0.0
+        s = s + np.einsum("hndm,hnm->hnd", pinv, r - np.einsum("hnmi,hi->hnm", J, delta))
         theta = theta + delta
-        theta[D + HEADING] = (theta[D + HEADING] + np.pi) % (2 * np.pi) - np.pi
-        small = np.linalg.norm(delta[:D]) < 1e-4 and abs(delta[D + HEADING]) < 1e-6
-        # Done once every weight is 0 or 1 (TLS reached) and the step no longer moves the state.
-        if small and np.all((w == 0.0) | (w == 1.0)):
+        theta[:, D + HEADING] = (theta[:, D + HEADING] + np.pi) % (2 * np.pi) - np.pi
+        small = (np.linalg.norm(delta[:, :D], axis=1) < 1e-4) & (
+            np.abs(delta[:, D + HEADING]) < 1e-6
+        )
+        # Done once every weight is 0 or 1 (TLS reached) and the step no longer moves it.
+        active &= ~(small & np.all((w == 0.0) | (w == 1.0), axis=1))
+        if not np.any(active):
             break
-        mu = min(mu * mu_factor, 1e6)
-    r2, (r, J, Pm, _) = _normal_equations(P, theta, s, los_row, gates)
+        mu = np.where(active, np.minimum(mu * mu_factor, 1e6), mu)
+    r2, r, J, Pm, _ = _linearize(P, theta, s, los_row, gates)
     w = np.where(usable & (r2 <= 1.0), 1.0, 0.0)
     Jf = J[..., free]
-    info = np.zeros((D + 2, D + 2))
-    info[np.ix_(free, free)] = np.einsum("n,nmi,nmj->ij", w, Jf, Pm @ Jf)
+    info = np.zeros((H, D + 2, D + 2))
+    info[:, free[:, None] & free[None, :]] = np.einsum("hn,hnmi,hnmj->hij", w, Jf, Pm @ Jf).reshape(
+        H, -1
+    )
     return Refined(theta, s, w, info)
 
 

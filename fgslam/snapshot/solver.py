@@ -31,7 +31,7 @@ from scipy.stats import norm
 from fgslam.errors import DataFormatError
 from fgslam.options import require_at_least, require_positive, require_probability
 from fgslam.snapshot import hypotheses as hyp
-from fgslam.snapshot.classify import Candidate, classify, full_score
+from fgslam.snapshot.classify import Candidate, candidate, full_score
 from fgslam.snapshot.model import CLOCK, HEADING, SnapshotPaths, snapshot_paths
 from fgslam.snapshot.refine import (
     DOUBLE,
@@ -59,6 +59,8 @@ class SnapshotOptions:
     gnc_factor: float = 1.4
     #: Distinct refined receivers compared per snapshot (the fix and its rivals).
     candidates: int = 3
+    #: Hypotheses refined (together) to find them, the best of the re-ranked.
+    refined: int = 8
     #: Hypotheses (best by the single-bounce cost) ranked again with double bounces counted.
     rerank: int = 24
     #: Only a path within the shadowing margin of its anchor's strongest may be the LoS
@@ -70,10 +72,8 @@ class SnapshotOptions:
 
     def __post_init__(self) -> None:
         require_probability(self, "gate_probability", above=0.5)
-        require_positive(
-            self, "ambiguity_constraints", "gnc_factor", "max_position_std_m"
-        )
-        require_at_least(self, 1, "candidates", "rerank")
+        require_positive(self, "ambiguity_constraints", "gnc_factor", "max_position_std_m")
+        require_at_least(self, 1, "candidates", "rerank", "refined")
         require_at_least(self, 0, "min_confirming_paths")
 
 
@@ -270,49 +270,62 @@ class SnapshotSolver:
         return head + [h for h in order if h not in head]
 
     def _candidates(self, P, theta, scored, walls) -> list[Candidate]:
-        """The best hypotheses refined, each distinct from those before (outside their 99 %
-        position regions), with their full cost (double bounces included)."""
+        """The best hypotheses refined together, classified (double bounces counted), polished
+        and classified again; then, by cost, each distinct from those before it (outside their
+        99 % position regions)."""
         D = self.dim
+        h = self._diverse(theta, self._visit_order(P, theta, scored.cost, walls))
+        cls = scored.cls[h]
+        s0 = np.where((cls == SINGLE)[..., None], scored.incidence_m[h], np.nan)
+        first = self._refined_candidates(P, theta[h], s0, _los_rows(cls), walls, True)
+        if not first:
+            return []
+        th = np.stack([c.theta for c in first])
+        cls = np.stack([c.cls for c in first])
+        s0 = np.where((cls == SINGLE)[..., None], np.stack([c.incidence_m for c in first]), np.nan)
+        found = self._refined_candidates(P, th, s0, _los_rows(cls), walls, False)
+        found.sort(key=lambda c: c.cost)
         region = chi2_dist.ppf(0.99, D)
         out: list[Candidate] = []
-        tried = 0
-        for h in self._visit_order(P, theta, scored.cost, walls):
-            if len(out) >= self.opt.candidates or tried >= 3 * self.opt.candidates:
+        for c in found:
+            if any(o.mahalanobis2(c.theta[:D]) <= region for o in out):
+                continue
+            out.append(c)
+            if len(out) >= self.opt.candidates:
                 break
-            if any(c.mahalanobis2(theta[h, :D]) <= region for c in out):
-                continue
-            tried += 1
-            refined = self._refine(P, theta[h], scored, h)
-            cov = _covariance(refined.information, self.free)
-            if cov is None:
-                continue
-            cand = classify(P, refined.theta, cov, self.gates, walls)
-            cand = self._polish(P, cand, walls)
-            if cand is None:
-                continue
-            if any(c.mahalanobis2(cand.theta[:D]) <= region for c in out):
-                continue
-            out.append(cand)
         return out
 
-    def _polish(self, P, cand: Candidate, walls) -> Candidate | None:
-        """Gauss–Newton on the classified LoS and single bounces, then the classes again (the
-        hypothesis' inliers may hold a double bounce that fits a single bounce's one dof)."""
-        los_rows = np.nonzero(cand.cls == LOS)[0]
-        s0 = np.where((cand.cls == SINGLE)[:, None], cand.incidence_m, np.nan)
-        los_row = int(los_rows[0]) if los_rows.size else -1
-        out = refine(P, cand.theta, s0, los_row, self.free, self.gates, graduated=False)
-        cov = _covariance(out.information, self.free)
-        if cov is None:
-            return None
-        return classify(P, out.theta, cov, self.gates, walls)
+    def _diverse(self, theta: np.ndarray, order: list[int]) -> np.ndarray:
+        """Up to ``refined`` hypotheses in ``order``, each farther than three range σ from those
+        taken before: near-copies of one receiver would refine to it and hide its rivals."""
+        D, far = self.dim, 3.0 * float(self.sigma[-1])
+        taken: list[int] = []
+        for h in order:
+            if all(np.linalg.norm(theta[h, :D] - theta[t, :D]) > far for t in taken):
+                taken.append(h)
+                if len(taken) >= self.opt.refined:
+                    break
+        return np.array(taken, dtype=int)
 
-    def _refine(self, P, theta0, scored, h):
-        cls = scored.cls[h]
-        los_rows = np.nonzero(cls == LOS)[0]
-        los_row = int(los_rows[0]) if los_rows.size else -1
-        s0 = np.where((cls == SINGLE)[:, None], scored.incidence_m[h], np.nan)
-        return refine(P, theta0, s0, los_row, self.free, self.gates, self.opt.gnc_factor)
+    def _refined_candidates(self, P, theta0, s0, los_row, walls, graduated) -> list[Candidate]:
+        """Refine states ``[H]`` at once (GNC, or a polish), then classify each with its
+        covariance; those the consensus leaves undetermined drop out."""
+        ref = refine(
+            P,
+            theta0,
+            s0,
+            los_row,
+            self.free,
+            self.gates,
+            self.opt.gnc_factor,
+            graduated=graduated,
+        )
+        covs = [_covariance(info, self.free) for info in ref.information]
+        keep = [i for i, c in enumerate(covs) if c is not None]
+        if not keep:
+            return []
+        fs = full_score(P, ref.theta[keep], self.gates, walls)
+        return [candidate(fs, j, ref.theta[i], covs[i]) for j, i in enumerate(keep)]
 
     def _fix(self, k, n_rows, P, best: Candidate, hypotheses: int, runner: float) -> SnapshotFix:
         D, theta, cls = self.dim, best.theta, best.cls
@@ -342,6 +355,12 @@ class SnapshotSolver:
         inside = (pair >= 0) & (pair < P.count)
         out.double_walls[rows[db]] = np.where(inside, rows[np.clip(pair, 0, P.count - 1)], -1)
         return out
+
+
+def _los_rows(cls: np.ndarray) -> np.ndarray:
+    """Each hypothesis' LoS path ``[H]`` (−1: none) from its classes ``[H, N]``."""
+    is_los = cls == LOS
+    return np.where(is_los.any(axis=1), np.argmax(is_los, axis=1), -1)
 
 
 def _covariance(information: np.ndarray, free: np.ndarray) -> np.ndarray | None:
