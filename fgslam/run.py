@@ -7,9 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from fgslam.association import given_association
+from fgslam.association import Association, given_association
+from fgslam.bounds import Bound
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
+from fgslam.eval.truth_labels import complete_truth
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
@@ -18,7 +20,7 @@ from fgslam.results import format_table, json_safe, write_results
 from fgslam.snapshot.sequence import SnapshotRun
 from fgslam.snapshot_run import run_snapshot
 from fgslam.summary import summarize_channel
-from fgslam.types import ChannelData, GroundTruth
+from fgslam.types import ChannelData, GroundTruth, PlaneTable
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,9 @@ def run_slam(
     if config.solver == "snapshot":
         if config.known_map or config.association != "auto":
             raise FgslamError("--known-map and --association are for the graph solvers")
-        run, snap_metrics, table, snap_files = run_snapshot(data, truth, out_dir, progress, sink)
+        run, snap_metrics, table, snap_files = run_snapshot(
+            data, truth, out_dir, progress, sink, config.max_order
+        )
         return RunReport(run, snap_metrics, table, snap_files)
     options = GraphOptions(
         solver=config.solver,
@@ -85,6 +89,14 @@ def run_slam(
         robust=config.robust,
         isam2_window=config.isam2_window,
     )
+    notes: list[str] = []
+    labels_source = va_source = None
+    if truth is not None:
+        # Truth with planes but no path labels (a benchmark folder): labels and virtual anchors
+        # derived from the true planes, for the bound, the given association and the scores.
+        derived = complete_truth(data, truth, config.max_order)
+        truth, labels_source, notes = derived.truth, derived.labels_source, derived.notes
+        va_source = derived.virtual_anchors_source
     source = resolve_association(data, config)
     frontend = source == "frontend"
     if frontend and config.known_map:
@@ -98,16 +110,21 @@ def run_slam(
     if truth is not None:
         bound = None
         if config.bound and truth.planes is not None:
-            # The bound assumes the true association (what a perfect front end would give).
-            true_assoc = given_association(data, truth) if frontend else association
-            bound = scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
-        metrics = run_metrics(result.estimate(), data, truth, bound, source)
+            if labels_source == "none" and truth.virtual_anchors is None:
+                notes.append("no Cramér–Rao bound: the paths could not be labelled")
+            else:
+                bound = _bound(
+                    data, truth, association, options, known_planes, labels_source, notes
+                )
+        metrics = run_metrics(result.estimate(), data, truth, bound, source, labels_source)
+        metrics["truth_virtual_anchors"] = va_source
+        metrics["truth_notes"] = notes
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}
     if out_dir is not None:
         files = write_results(out_dir, result, metrics)
-        summary = summarize_channel(data, truth)
+        summary = summarize_channel(data, truth, labels_source)
         path = Path(out_dir) / "summary.json"
         path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
         files["summary.json"] = path
@@ -116,3 +133,26 @@ def run_slam(
 
             files.update(write_run_plots(out_dir, result, truth, metrics))
     return RunReport(result, metrics, format_table(metrics, result), files)
+
+
+def _bound(
+    data: ChannelData,
+    truth: GroundTruth,
+    association: Association | None,
+    options: GraphOptions,
+    known_planes: PlaneTable | None,
+    labels_source: str | None,
+    notes: list[str],
+) -> Bound | None:
+    """The Cramér–Rao bound at the true association (what a perfect front end would give; the
+    truth's when ``association`` is None). With labels derived from the true planes a bound that
+    cannot be computed is a note, not a failed run: the derived labels may be what is wrong."""
+    true_assoc = given_association(data, truth) if association is None else association
+    try:
+        return scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
+    except FgslamError as exc:
+        if labels_source != "derived":
+            raise
+        first = " ".join(str(exc).split()).split(". ")[0].rstrip(".")  # GTSAM's first sentence
+        notes.append(f"no Cramér–Rao bound with the derived labels: {first}")
+        return None

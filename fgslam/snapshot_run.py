@@ -28,6 +28,7 @@ import numpy as np
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
 from fgslam.eval.snapshot import snapshot_metrics
+from fgslam.eval.truth_labels import complete_truth
 from fgslam.results import json_safe, write_metrics_json
 from fgslam.snapshot.sequence import SnapshotRun, solve_sequence
 from fgslam.summary import summarize_channel
@@ -212,15 +213,23 @@ def run_snapshot(
     out_dir: str | Path | None = None,
     progress: bool = False,
     sink: object | None = None,
+    max_order: int = 2,
 ) -> tuple[SnapshotRun, dict[str, Any], str, dict[str, Path]]:
-    """Solve every snapshot of ``data`` on its own; evaluate against ``truth`` when given; write
-    the files into ``out_dir``. Returns ``(run, metrics, table, files)``."""
+    """Solve every snapshot of ``data`` on its own; evaluate against ``truth`` when given (labels
+    derived up to ``max_order`` where it has none); write the files into ``out_dir``. Returns
+    ``(run, metrics, table, files)``."""
     if sink is not None:
         raise FgslamError("the rerun recording (--rerun, --save, ...) is for the graph solvers")
     run = solve_sequence(data, progress=progress)
     metrics: dict[str, Any] = {"solver": run.solver}
+    labels_source = None
     if truth is not None:
-        metrics = run_metrics(run.estimate(), data, truth, None, "frontend")
+        # Truth with planes but no path labels (a benchmark folder): labels derived from them.
+        derived = complete_truth(data, truth, max_order)
+        truth, labels_source = derived.truth, derived.labels_source
+        metrics = run_metrics(run.estimate(), data, truth, None, "frontend", labels_source)
+        metrics["truth_virtual_anchors"] = derived.virtual_anchors_source
+        metrics["truth_notes"] = derived.notes
     metrics["snapshot"] = snapshot_metrics(run, truth)
     metrics.setdefault("total_time_s", run.total_time_s)
     metrics.setdefault("warnings", list(run.warnings))
@@ -228,6 +237,6 @@ def run_snapshot(
     if out_dir is not None:
         files = write_snapshot_results(out_dir, run, metrics)
         files["summary.json"] = _write_json(
-            Path(out_dir) / "summary.json", summarize_channel(data, truth)
+            Path(out_dir) / "summary.json", summarize_channel(data, truth, labels_source)
         )
     return run, metrics, format_snapshot_table(metrics, run), files

@@ -6,11 +6,17 @@ from typing import Any
 
 import numpy as np
 
-from fgslam.types import CLUTTER, ChannelData, GroundTruth
+from fgslam.types import CLUTTER, DIFFUSE, SCATTERER, ChannelData, GroundTruth
 
 
-def summarize_channel(data: ChannelData, truth: GroundTruth | None = None) -> dict[str, Any]:
-    """Counts and rates of a channel-data set, with the truth's path labels when given."""
+def summarize_channel(
+    data: ChannelData, truth: GroundTruth | None = None, labels_source: str | None = None
+) -> dict[str, Any]:
+    """Counts and rates of a channel-data set, with the truth's path labels when given.
+
+    ``labels_source`` ("given", "derived", "none"), when given, is said as ``path_labels``:
+    "derived" when the labels and virtual anchors were derived from the true planes
+    (:func:`fgslam.eval.truth_labels.complete_truth`)."""
     k = data.num_snapshots
     per_snapshot = np.bincount(data.paths.snapshot, minlength=k) if k else np.zeros(0, int)
     out: dict[str, Any] = {
@@ -32,9 +38,15 @@ def summarize_channel(data: ChannelData, truth: GroundTruth | None = None) -> di
             "double_bounce": int(np.count_nonzero(order == 2)),
             "clutter": int(np.count_nonzero(order == CLUTTER)),
         }
+        # Paths off no wall, counted only when the scenario makes them (older summaries unchanged).
+        for name, label in (("point_scatterer", SCATTERER), ("diffuse", DIFFUSE)):
+            if np.any(order == label):
+                out["paths_by_order"][name] = int(np.count_nonzero(order == label))
         los_snap = np.zeros(k, dtype=bool)
         los_snap[data.paths.snapshot[order == 0]] = True
         out["los_snapshot_fraction"] = float(los_snap.mean()) if k else 0.0
+    if labels_source is not None:
+        out["path_labels"] = labels_source
     if truth is not None and truth.virtual_anchors is not None:
         out["virtual_anchors_seen"] = int(np.count_nonzero(truth.virtual_anchors.order > 0))
     return out

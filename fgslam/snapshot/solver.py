@@ -31,7 +31,7 @@ from scipy.stats import norm
 from fgslam.errors import DataFormatError
 from fgslam.options import require_at_least, require_positive, require_probability
 from fgslam.snapshot import hypotheses as hyp
-from fgslam.snapshot.classify import Candidate, classify, full_score
+from fgslam.snapshot.classify import Candidate, candidate, full_score
 from fgslam.snapshot.model import CLOCK, HEADING, SnapshotPaths, snapshot_paths
 from fgslam.snapshot.refine import (
     DOUBLE,
@@ -50,19 +50,17 @@ from fgslam.types import ChannelData, Snapshot
 class SnapshotOptions:
     #: Probability mass inside each path model's χ² gate.
     gate_probability: float = 0.99
-    #: Heading grid step [deg] of the NLoS-only hypotheses.
-    heading_step_deg: float = 4.0
-    #: NLoS hypotheses kept from the grid (the best local maxima) for full scoring.
-    nlos_keep: int = 6
     #: A distinct receiver whose support is within this many constraints of the best: no fix
     #: (two: more than a single bounce's worth in 2D, a LoS path's azimuths in 3D).
     ambiguity_constraints: float = 2.0
-    #: Constraints beyond the unknowns the consensus must hold for a fix.
-    min_redundancy: int = 1
+    #: Paths beyond a minimal set of its kind the consensus must hold for a fix.
+    min_confirming_paths: int = 1
     #: GNC's factor on μ per step.
     gnc_factor: float = 1.4
     #: Distinct refined receivers compared per snapshot (the fix and its rivals).
     candidates: int = 3
+    #: Hypotheses refined (together) to find them, the best of the re-ranked.
+    refined: int = 8
     #: Hypotheses (best by the single-bounce cost) ranked again with double bounces counted.
     rerank: int = 24
     #: Only a path within the shadowing margin of its anchor's strongest may be the LoS
@@ -74,11 +72,9 @@ class SnapshotOptions:
 
     def __post_init__(self) -> None:
         require_probability(self, "gate_probability", above=0.5)
-        require_positive(
-            self, "heading_step_deg", "ambiguity_constraints", "gnc_factor", "max_position_std_m"
-        )
-        require_at_least(self, 1, "nlos_keep", "candidates", "rerank")
-        require_at_least(self, 0, "min_redundancy")
+        require_positive(self, "ambiguity_constraints", "gnc_factor", "max_position_std_m")
+        require_at_least(self, 1, "candidates", "rerank", "refined")
+        require_at_least(self, 0, "min_confirming_paths")
 
 
 @dataclass
@@ -213,20 +209,9 @@ class SnapshotSolver:
         found.sort(key=lambda c: c.cost)
         best = found[0]
         runner = found[1].cost if len(found) > 1 else float("nan")
-        constraints = int(
-            np.sum(best.cls == LOS) * (2 * P.angles + 1)
-            + np.sum(best.cls == SINGLE) * self.per_bounce
-            + np.sum(best.cls == DOUBLE) * (2 * P.angles + 1)
-        )
-        if constraints < self.unknowns + self.opt.min_redundancy:
-            return _no_fix(
-                k,
-                n_rows,
-                self.dim,
-                f"no redundancy ({constraints} constraints from the consensus for "
-                f"{self.unknowns} unknowns)",
-                theta.shape[0],
-            )
+        reason = self._unconfirmed(best, P)
+        if reason:
+            return _no_fix(k, n_rows, self.dim, reason, theta.shape[0])
         spread = float(np.sqrt(np.trace(best.covariance[: self.dim, : self.dim])))
         if spread > self.opt.max_position_std_m:
             return _no_fix(
@@ -240,79 +225,107 @@ class SnapshotSolver:
 
     # ------------------------------------------------------------------ steps
 
+    def _unconfirmed(self, best: Candidate, P: SnapshotPaths) -> str:
+        """Why the consensus does not confirm itself ("" when it does): it must hold more
+        constraints than unknowns, and more paths than the minimal set of its kind — a path in
+        the minimal set fits whatever it is, so only a path beyond it checks the fix."""
+        cls = best.cls
+        constraints = int(
+            np.sum(cls == LOS) * (2 * P.angles + 1)
+            + np.sum(cls == SINGLE) * self.per_bounce
+            + np.sum(cls == DOUBLE) * (2 * P.angles + 1)
+        )
+        if constraints < self.unknowns + 1:
+            return (
+                f"no redundancy ({constraints} constraints from the consensus for "
+                f"{self.unknowns} unknowns)"
+            )
+        if np.any(cls == LOS):
+            minimal = 2 if self.clock else 1
+        elif self.heading_known:
+            minimal = -(-(self.unknowns) // (self.dim - 1))
+        else:
+            minimal = -(-(self.unknowns + 1) // (self.dim - 1))
+        paths = int(np.sum(cls >= 0))
+        if paths < minimal + self.opt.min_confirming_paths:
+            return f"unconfirmed ({paths} paths explained, a minimal set is {minimal})"
+        return ""
+
     def _hypotheses(self, P: SnapshotPaths) -> np.ndarray:
         los_theta = hyp.los_hypotheses(P, self.heading_known, self.clock)
-        step = np.deg2rad(self.opt.heading_step_deg)
-        headings = np.zeros(1) if self.heading_known else hyp.heading_grid(step)
-        half = 0.0 if self.heading_known else step / 2
-        gate = float(np.sqrt(chi2_dist.ppf(self.opt.gate_probability, 1)))
-        if self.dim == 2 and not self.heading_known:
-            nlos = hyp.exact_heading_hypotheses(P, self.clock)
+        if self.heading_known:
+            nlos = hyp.known_heading_hypotheses(P, self.clock)
         else:
-            nlos = hyp.nlos_hypotheses(P, headings, half, self.clock, gate, self.opt.nlos_keep)
+            nlos = hyp.exact_heading_hypotheses(P, self.clock)
         self._n_los = los_theta.shape[0]
         return np.concatenate([los_theta, nlos], axis=0)
 
     def _visit_order(self, P, theta, cost: np.ndarray, walls) -> list[int]:
         """Hypotheses by their full cost (double bounces included) among the ``rerank`` best by
-        the cheap cost, then the rest; the best grid hypotheses early (3D: a grid heading is up
-        to half a cell off, which precise angles punish before the refinement repairs it)."""
+        the cheap cost, then the rest."""
         order = [int(h) for h in np.argsort(cost, kind="stable")]
         top = np.array(order[: self.opt.rerank])
         full = full_score(P, theta[top], self.gates, walls).cost
         head = [int(h) for h in top[np.argsort(full, kind="stable")]]
-        grid = [h for h in order if h >= self._n_los and h not in head][:2] if self.dim == 3 else []
-        return head + grid + [h for h in order if h not in head and h not in grid]
+        return head + [h for h in order if h not in head]
 
     def _candidates(self, P, theta, scored, walls) -> list[Candidate]:
-        """The best hypotheses refined, each distinct from those before (outside their 99 %
-        position regions), with their full cost (double bounces included)."""
+        """The best hypotheses refined together, classified (double bounces counted), polished
+        and classified again; then, by cost, each distinct from those before it (outside their
+        99 % position regions)."""
         D = self.dim
+        h = self._diverse(theta, self._visit_order(P, theta, scored.cost, walls))
+        cls = scored.cls[h]
+        s0 = np.where((cls == SINGLE)[..., None], scored.incidence_m[h], np.nan)
+        first = self._refined_candidates(P, theta[h], s0, _los_rows(cls), walls, True)
+        if not first:
+            return []
+        th = np.stack([c.theta for c in first])
+        cls = np.stack([c.cls for c in first])
+        s0 = np.where((cls == SINGLE)[..., None], np.stack([c.incidence_m for c in first]), np.nan)
+        found = self._refined_candidates(P, th, s0, _los_rows(cls), walls, False)
+        found.sort(key=lambda c: c.cost)
         region = chi2_dist.ppf(0.99, D)
         out: list[Candidate] = []
-        tried = 0
-        for h in self._visit_order(P, theta, scored.cost, walls):
-            if len(out) >= self.opt.candidates or tried >= 3 * self.opt.candidates:
+        for c in found:
+            if any(o.mahalanobis2(c.theta[:D]) <= region for o in out):
+                continue
+            out.append(c)
+            if len(out) >= self.opt.candidates:
                 break
-            if any(c.mahalanobis2(theta[h, :D]) <= region for c in out):
-                continue
-            tried += 1
-            refined = self._refine(P, theta[h], scored, h)
-            cov = _covariance(refined.information, self.free)
-            if cov is None:
-                continue
-            cand = classify(P, refined.theta, cov, self.gates, walls)
-            cand = self._polish(P, cand, walls)
-            if cand is None:
-                continue
-            if any(c.mahalanobis2(cand.theta[:D]) <= region for c in out):
-                continue
-            out.append(cand)
         return out
 
-    def _polish(self, P, cand: Candidate, walls) -> Candidate | None:
-        """Gauss–Newton on the classified LoS and single bounces, then the classes again (the
-        hypothesis' inliers may hold a double bounce that fits a single bounce's one dof)."""
-        los_rows = np.nonzero(cand.cls == LOS)[0]
-        s0 = np.where((cand.cls == SINGLE)[:, None], cand.incidence_m, np.nan)
-        los_row = int(los_rows[0]) if los_rows.size else -1
-        out = refine(P, cand.theta, s0, los_row, self.free, self.gates, graduated=False)
-        cov = _covariance(out.information, self.free)
-        if cov is None:
-            return None
-        return classify(P, out.theta, cov, self.gates, walls)
+    def _diverse(self, theta: np.ndarray, order: list[int]) -> np.ndarray:
+        """Up to ``refined`` hypotheses in ``order``, each farther than three range σ from those
+        taken before: near-copies of one receiver would refine to it and hide its rivals."""
+        D, far = self.dim, 3.0 * float(self.sigma[-1])
+        taken: list[int] = []
+        for h in order:
+            if all(np.linalg.norm(theta[h, :D] - theta[t, :D]) > far for t in taken):
+                taken.append(h)
+                if len(taken) >= self.opt.refined:
+                    break
+        return np.array(taken, dtype=int)
 
-    def _refine(self, P, theta0, scored, h):
-        cls = scored.cls[h]
-        los_rows = np.nonzero(cls == LOS)[0]
-        los_row = int(los_rows[0]) if los_rows.size else -1
-        if h >= self._n_los and self.dim == 3:
-            # A grid hypothesis: every path whose rays meet starts in, GNC sorts them out.
-            s0 = scored.incidence_m[h].copy()
-            los_row = -1
-        else:
-            s0 = np.where((cls == SINGLE)[:, None], scored.incidence_m[h], np.nan)
-        return refine(P, theta0, s0, los_row, self.free, self.gates, self.opt.gnc_factor)
+    def _refined_candidates(self, P, theta0, s0, los_row, walls, graduated) -> list[Candidate]:
+        """Refine states ``[H]`` at once (GNC, or a polish), then classify each with its
+        covariance; those the consensus leaves undetermined drop out."""
+        ref = refine(
+            P,
+            theta0,
+            s0,
+            los_row,
+            self.free,
+            self.gates,
+            self.opt.gnc_factor,
+            graduated=graduated,
+        )
+        covs = [_covariance(info, self.free) for info in ref.information]
+        keep = [i for i, c in enumerate(covs) if c is not None]
+        if not keep:
+            return []
+        fs = full_score(P, ref.theta[keep], self.gates, walls)
+        return [candidate(fs, j, ref.theta[i], covs[i]) for j, i in enumerate(keep)]
 
     def _fix(self, k, n_rows, P, best: Candidate, hypotheses: int, runner: float) -> SnapshotFix:
         D, theta, cls = self.dim, best.theta, best.cls
@@ -342,6 +355,12 @@ class SnapshotSolver:
         inside = (pair >= 0) & (pair < P.count)
         out.double_walls[rows[db]] = np.where(inside, rows[np.clip(pair, 0, P.count - 1)], -1)
         return out
+
+
+def _los_rows(cls: np.ndarray) -> np.ndarray:
+    """Each hypothesis' LoS path ``[H]`` (−1: none) from its classes ``[H, N]``."""
+    is_los = cls == LOS
+    return np.where(is_los.any(axis=1), np.argmax(is_los, axis=1), -1)
 
 
 def _covariance(information: np.ndarray, free: np.ndarray) -> np.ndarray | None:
