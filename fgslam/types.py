@@ -195,6 +195,26 @@ class NominalNoise:
     power_std_db: float | None = None
 
 
+@dataclass(frozen=True)
+class ClockNoise:
+    """The receiver clock offset's statistics stated by the data (``receiver.clock_*`` header
+    keys), in metres (c·seconds); None where not stated (the estimator's defaults apply).
+
+    ``B(0) ~ N(0, initial_std_m²)``, ``B(k) = B(k−1) + D(k−1)·Δt_k + N(0, random_walk_std_m²)``;
+    the drift ``D`` [m/s] is estimated only when ``drift_random_walk_std_m_per_s`` is stated:
+    ``D(0) ~ N(0, drift_initial_std_m_per_s²)``, ``D(k) = D(k−1) + N(0, drift_random_walk²)``.
+    """
+
+    initial_std_m: float | None = None
+    random_walk_std_m: float | None = None  # per snapshot
+    drift_initial_std_m_per_s: float | None = None
+    drift_random_walk_std_m_per_s: float | None = None  # per snapshot
+
+    def stated(self) -> bool:
+        """Any key stated."""
+        return any(v is not None for v in vars(self).values())
+
+
 @dataclass
 class Odometry:
     """Relative motion between consecutive snapshots, in the body frame of the earlier pose.
@@ -226,6 +246,8 @@ class ChannelData:
     noise: NominalNoise = field(default_factory=NominalNoise)
     receiver_orientation: Literal["known", "unknown"] = "unknown"
     clock: Literal["synchronized", "offset"] = "synchronized"
+    #: The clock offset's stated statistics (with ``clock == "offset"``).
+    clock_noise: ClockNoise = field(default_factory=ClockNoise)
     receiver_motion: Literal["trajectory", "independent"] = "trajectory"
     odometry: Odometry | None = None
     initial_position_m: np.ndarray | None = None  # [D]

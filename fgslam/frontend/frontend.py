@@ -46,20 +46,21 @@ from __future__ import annotations
 import numpy as np
 
 from fgslam.errors import FgslamError
-from fgslam.frontend.candidates import CandidateImages
+from fgslam.frontend.candidates import CandidateImages, subset
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.lifecycle import LifeCycle
 from fgslam.frontend.localize import Localizer
 from fgslam.frontend.los import LosTests
 from fgslam.frontend.new_wall import NewWalls
 from fgslam.frontend.options import FrontEndOptions, FrontEndStats, empty_association
-from fgslam.frontend.predict import Candidates, path_measurements
+from fgslam.frontend.predict import Candidates, path_measurements, predict
 from fgslam.frontend.prediction import Prediction
 from fgslam.frontend.recovery import Explanation, Recovery, SnapshotPaths
 from fgslam.frontend.retire import Retirement
 from fgslam.frontend.tentative import TentativeSet
+from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.labels import SnapshotLabels
+from fgslam.graph.labels import SnapshotFix, SnapshotLabels
 from fgslam.graph.protocol import Backend, MapView
 from fgslam.graph.values import pose_position, pose_rotation
 from fgslam.types import Snapshot
@@ -94,6 +95,18 @@ class FrontEnd:
         self._rows = np.zeros(0, dtype=np.int64)  # the snapshot's rows
         self._Z: np.ndarray | None = None  # their measurements
         self._retired_from = 0  # builder.retired before the snapshot
+        self._fixes: dict[int, SnapshotFix] = {}  # set_fix's, by snapshot
+
+    def set_fix(self, fix: SnapshotFix) -> None:
+        """An absolute fix of snapshot ``fix.snapshot`` (a snapshot solver's, or a user's start):
+        the front end predicts that snapshot from it instead of from the track (its pose and
+        covariance, and ``B(k)`` when it states the clock), and the backend receives it as
+        priors (``SnapshotLabels.fix``). Call before the snapshot's :meth:`predict`; for the
+        start, before the first. A later one re-anchors a lost track."""
+        self._fixes[fix.snapshot] = fix
+        clock = fix.clock
+        if clock is not None:
+            self.knowledge.clock.set_fix(fix.snapshot, *clock)
 
     # ----------------------------------------------------------------- the step
     def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
@@ -122,10 +135,22 @@ class FrontEnd:
         rows = self._rows
         if rows.size == 0:
             return None
-        self._Z = Z = path_measurements(self.data.paths, rows, self.dim)
+        k = snapshot.index
+        clock = self.knowledge.clock
+        clock.begin(k, backend)
+        # Every stage tests clock-corrected ranges (``fgslam.frontend.clock``).
+        self._Z = Z = clock.correct(path_measurements(self.data.paths, rows, self.dim))
         draft = self.knowledge.draft
         motion = draft.motion
-        pose, P = self.localizer.predict_pose(snapshot.index, rows, Z, backend)
+        fix = self._fixes.get(k)
+        if fix is not None:
+            # A fix from outside the tracking (a snapshot solver's start or re-anchoring).
+            draft.fix = fix
+            self.localizer.prev = backend.estimate(K.X(k - 1)) if k > 0 else None
+            self.localizer.still = None
+            pose, P = fix.pose, np.asarray(fix.covariance, float)
+        else:
+            pose, P = self.localizer.predict_pose(k, rows, Z, backend)
         loc = self.localizer
         prediction = Prediction(pose, P, loc.prev, loc.still, draft.motion)
         draft.motion = motion
@@ -173,6 +198,7 @@ class FrontEnd:
         self.los.departed_to_fix(pose_position(h.pose))
         self._write(rows, h.choice, h.cand)
         self.knowledge.draft.pose = h.pose
+        self._clock_update(k, s, h)
         self.lifecycle.spawn(k, rows, s.Z, h.choice, s.anchors, h.pose, h.cov)
         self.stats.dropped_tentatives += self.tentatives.prune(k)
         self._record(k)
@@ -212,6 +238,36 @@ class FrontEnd:
                 choice, pose, P = hypothesis
                 self.los.orient(pose_rotation(pose))
         return Explanation(choice, pose, P, cand, extra, pred_pose, pred_P)
+
+    def _clock_update(self, k: int, s: SnapshotPaths, h: Explanation) -> None:
+        """``B(k)`` from the assigned paths' corrected ranges at the localized pose
+        (``ClockTracker.update``): the graph's initial value, and the ranges the life cycle
+        places new landmarks with (``ClockTracker.settle``)."""
+        clock = self.knowledge.clock
+        if not clock.active:
+            return
+        ri = 1 if self.dim == 2 else 2
+        idx = np.flatnonzero((h.choice >= 0) & np.isfinite(s.Z[:, ri]))
+        if idx.size == 0:
+            mean, var = clock.update(k, np.zeros(0), np.zeros(0))
+        else:
+            mean, var = self._clock_residuals(k, s, h, idx)
+        clock.settle(s.Z, mean, var)
+        self.knowledge.draft.clock_m = mean
+
+    def _clock_residuals(self, k: int, s: SnapshotPaths, h: Explanation, idx: np.ndarray):
+        """``ClockTracker.update`` from the paths ``idx``' range residuals at ``h.pose``."""
+        clock = self.knowledge.clock
+        ri = 1 if self.dim == 2 else 2
+        cand = subset(h.cand, h.choice[idx])
+        z, H_rx, H_c = predict(pose_position(h.pose), pose_rotation(h.pose), cand)
+        h_rx, h_c = H_rx[:, ri, :], H_c[:, ri, :]
+        var = (
+            self.builder.sigma_range**2
+            + np.einsum("ci,ij,cj->c", h_rx, h.cov, h_rx)
+            + np.einsum("ci,cij,cj->c", h_c, cand.cov, h_c)
+        )
+        return clock.update(k, s.Z[idx, ri] - z[:, ri], var)
 
     def _write(self, rows: np.ndarray, choice: np.ndarray, cand: Candidates) -> None:
         """The association of ``rows``: path ``i`` to candidate ``choice[i]`` (-1: none), each

@@ -17,6 +17,7 @@ from fgslam.frontend.bounces import (
     departures_consistent,
     first_order_normals,
 )
+from fgslam.frontend.clock import ClockTracker
 from fgslam.frontend.options import FrontEndOptions
 from fgslam.frontend.pooling import (
     plane_distance2,
@@ -84,6 +85,9 @@ class MapKnowledge:
             sig = [builder.sigma_aoa, builder.sigma_aoa, builder.sigma_range]
             sig += [builder.sigma_aod] * 2
         self.R = np.array(sig) ** 2
+        #: The receiver clock's offset: the stages' ranges corrected by its prediction, its
+        #: variance in ``R``'s range entry (``fgslam.frontend.clock``).
+        self.clock = ClockTracker(builder, self.R, 1 if self.dim == 2 else 2)
 
     def begin(self, k: int, backend) -> None:
         """Snapshot ``k`` starts: a new draft, and no walls made in it yet (the last

@@ -87,7 +87,8 @@ class LifeCycle:
                 )
                 covs.append(
                     P_pos
-                    + self.builder.sigma_range**2 * np.outer(u, u)
+                    # (R's range entry: σ_range², plus the clock offset's variance)
+                    + self.kn.R[rng_col] * np.outer(u, u)
                     + (rng * self.builder.sigma_aoa) ** 2 * across
                     + rng**2 * turn
                 )

@@ -18,7 +18,8 @@ from fgslam.frontend.candidates import subset
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.los import START_STD_FLOOR_M, LosTests
 from fgslam.frontend.options import FrontEndStats
-from fgslam.frontend.predict import Candidates, predict, residuals
+from fgslam.frontend.predict import Candidates, predict
+from fgslam.frontend.refine import refine_pose
 from fgslam.graph import keys as K
 from fgslam.graph.labels import MotionPrior
 from fgslam.graph.protocol import MapView
@@ -31,10 +32,6 @@ from fgslam.graph.values import (
 )
 from fgslam.types import wrap_angle
 
-#: Gauss–Newton iterations of the per-snapshot pose re-estimate, and the step [m, rad] at which
-#: it stops early (the start is the prediction or the previous round's pose).
-REFINE_ITERATIONS = 2
-REFINE_CONVERGED = 1e-4
 #: A LoS that moves the receiver beyond this χ² quantile (of the position, inside the 0.999
 #: gate) from the prediction is weighed against the hypothesis that it is no LoS.
 FAR_PROBABILITY = 0.99
@@ -277,7 +274,10 @@ class Localizer:
         # snapshots is overconfident, and a lone LoS is what corrects it.
         lone = np.count_nonzero(best[0] >= 0) <= 1 and not self.builder.plane_keys
         far = chi2_quantile(self.opt.lone_far_probability if lone else FAR_PROBABILITY, self.dim)
-        if los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far:
+        moved = los_rows.any() and self._mahalanobis2(predicted, predicted_P, best[1]) > far
+        # With a clock offset a reflection taken for the LoS need not move the receiver: the
+        # offset takes up its longer range. Then the other paths, not the move, tell.
+        if moved or (los_rows.any() and self.kn.clock.active):
             best = self._not_los_alternative(
                 best,
                 predicted,
@@ -288,7 +288,7 @@ class Localizer:
                 cand,
                 extra,
                 not_los | los_rows,
-                lone,
+                lone and moved,
             )
         elif not los_rows.any() and np.count_nonzero(best[0] >= 0) >= 2:
             best = self._without_predicted_alternatives(
@@ -407,14 +407,18 @@ class Localizer:
             dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
             el_world = np.arcsin(np.clip(dirs @ pose_rotation(pose).T[:, 2], -1.0, 1.0))
             tilt_var = float(P[0, 0] + P[1, 1])
-        offsets = []
+        offsets: list[float] = []
+        clock = self.kn.clock.active
+        resid: list[float] = []  # with a clock: each pair's range residual [m] ...
+        tight: list[float] = []  # ... and how near another's is the same offset's [m]
         for j in range(len(cand)):
             d = cand.position_m[j] - x
             r_c = float(np.linalg.norm(d))
             cand_var = float(
                 np.trace(cand.cov[j][:2, :2] if self.dim == 2 else cand.cov[j][3:, 3:])
             )
-            tol = 3.0 * np.sqrt(self.builder.sigma_range**2 + pos_var + cand_var / self.dim)
+            # (R's range entry: σ_range², plus the clock offset's variance)
+            tol = 3.0 * np.sqrt(self._R[rng_col] + pos_var + cand_var / self.dim)
             ok = (anchors == cand.anchor[j]) & np.isfinite(rng) & np.isfinite(az)
             ok &= np.abs(rng - r_c) <= tol
             if self.dim == 3:
@@ -423,12 +427,21 @@ class Localizer:
                 ok &= np.abs(el_world - el_c) <= 3.0 * np.sqrt(el_var)
             bearing = float(np.arctan2(d[1], d[0]))
             offsets.extend(wrap_angle(bearing - az[ok] - yaw).tolist())
+            if clock:
+                resid.extend((rng[ok] - r_c).tolist())
+                sync_var = self.builder.sigma_range**2 + pos_var + cand_var / self.dim
+                tight.extend([3.0 * np.sqrt(2.0 * sync_var)] * int(np.count_nonzero(ok)))
         if len(offsets) < HEADING_VOTES:
             return None
         offsets = np.asarray(offsets)
         width = np.radians(HEADING_BIN_DEG)
         # Votes within one bin of each offset (a circular kernel): the densest offset wins.
         near = np.abs(wrap_angle(offsets[:, None] - offsets[None, :])) <= width / 2
+        if clock:
+            # With a clock offset the right pairs share their range residual (the offset's
+            # error, common to the snapshot) too: a vote is for a heading and an offset.
+            res = np.asarray(resid)
+            near &= np.abs(res[:, None] - res[None, :]) <= np.asarray(tight)[:, None]
         votes = near.sum(axis=1)
         best = int(np.argmax(votes))
         if votes[best] < HEADING_VOTES:
@@ -509,48 +522,12 @@ class Localizer:
         return assign(cost, np.full(len(Z), 1e9))
 
     def _refine_pose(self, pose, P, Z, choice, cand: Candidates):
-        """Gauss–Newton on the receiver pose from the assigned paths, the prediction a prior."""
-        idx = np.flatnonzero(choice >= 0)
-        if idx.size == 0:
-            return pose, P
-        sub = subset(cand, choice[idx])
-        z = Z[idx]
-        try:
-            prior_info = np.linalg.inv(P)
-        except np.linalg.LinAlgError:
-            return pose, P
-        x = pose
-        last = self._last_prediction
-        for it in range(REFINE_ITERATIONS):
-            if it == 0 and last is not None and last[0] is pose and last[1] is cand:
-                z_pred, H_rx, H_c = (a[choice[idx]] for a in last[2:])
-            else:
-                z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
-            e = residuals(z, z_pred, self.dim)
-            ok = np.isfinite(e)
-            # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
-            # predicted image is known to decimetres, not to the measurement's precision);
-            # unmeasured quantities get no weight.
-            # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
-            S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2) + np.diag(self._R)[None]
-            S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(S.shape[-1])[None])
-            L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
-            e = (L_inv @ np.where(ok, e, 0.0)[..., None])[..., 0]
-            H = L_inv @ np.where(ok[..., None], H_rx, 0.0)
-            w = self.opt.huber_k / np.maximum(np.abs(e), self.opt.huber_k)
-            n = H.shape[-1]
-            Hw = (H * w[..., None]).reshape(-1, n)
-            A = Hw.T @ H.reshape(-1, n) + prior_info
-            d_prior = pose.localCoordinates(x)
-            g = Hw.T @ e.ravel() - prior_info @ d_prior
-            try:
-                delta = np.linalg.solve(A, g)
-            except np.linalg.LinAlgError:
-                return pose, P
-            x = x.retract(delta)
-            if np.max(np.abs(delta)) < REFINE_CONVERGED:
-                break
-        return x, np.linalg.inv(A)
+        """Gauss–Newton on the receiver pose from the assigned paths, the prediction a prior
+        (``fgslam.frontend.refine``)."""
+        return refine_pose(
+            pose, P, Z, choice, cand, self._R, self.kn.clock, self.builder.sigma_range,
+            self.dim, self.opt.huber_k, self._last_prediction,
+        )  # fmt: skip
 
 
 def _ypr(pose) -> np.ndarray:

@@ -424,7 +424,7 @@ class Retirement:
         if not kept:
             return None
         r_idx = np.array([r for _, r in kept])
-        z = path_measurements(p, r_idx, self.dim)
+        z = self.kn.clock.correct_rows(path_measurements(p, r_idx, self.dim), r_idx, backend)
         az = p.aoa_az_rad[r_idx]
         el = p.aoa_el_rad[r_idx] if self.dim == 3 else np.zeros(len(r_idx))
         ok = np.isfinite(z[:, rng_col]) & np.isfinite(az) & np.isfinite(el)

@@ -36,7 +36,7 @@ def value_of(values: gtsam.Values, key: int, dimension: int):
         return get_pose(values, key, dimension)
     if c == "P":
         return get_plane(values, key, dimension)
-    if c == "B":
+    if c in "BD":
         return values.atDouble(key)
     return values.atPoint3(key)
 
@@ -167,7 +167,7 @@ class Isam2Backend:
             # No typed single-variable accessor for planes; needed only when a new virtual anchor
             # starts off a plane that already exists, so the full estimate is affordable.
             return isam.calculateEstimate().atOrientedPlane3(key)
-        if c == "B":
+        if c in "BD":
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
 
@@ -187,7 +187,7 @@ class Isam2Backend:
         stamps = {}
         for key in values.keys():
             c = K.kind_of(key)
-            if c in "XB":
+            if c in "XBD":
                 stamps[key] = float((K.index_of(key) // self.chunk) * self.chunk)
             else:
                 self._landmark_keys.add(key)

@@ -25,6 +25,7 @@ from fgslam.association import Association
 from fgslam.factors import ranging
 from fgslam.graph import keys as K
 from fgslam.graph import motion, noise
+from fgslam.graph.clock import ClockModel, add_clock
 from fgslam.graph.gauge import heard_anchors, unobserved_rotations
 from fgslam.graph.inputs import check_gauge, check_inputs
 from fgslam.graph.labels import Landmark, SnapshotLabels
@@ -128,6 +129,8 @@ class GraphBuilder:
         self.has_aoa, self.has_aod = meas.has_aoa, meas.has_aod
         self.has_range, self.has_rss = meas.has_range, meas.has_rss
         self.clock = meas.clock
+        #: The clock offset's statistics (``fgslam.graph.clock``), with a clock offset.
+        self.clock_model = ClockModel.of(data, options) if self.clock else None
         self._paths = PathFactors(data.paths, self._range_m, meas, options, self.dim)
         o = options
         speed = data.nominal_speed_m_per_step
@@ -277,6 +280,8 @@ class GraphBuilder:
     def _initial_pose(self, k: int, rows: range, estimate: Estimate) -> Pose:
         if self._labels is not None and self._labels.pose is not None:
             return self._labels.pose
+        if self._labels is not None and self._labels.fix is not None:
+            return self._labels.fix.pose
         data = self.data
         prev = estimate(K.X(k - 1)) if k > 0 else None
         if prev is not None and data.odometry is not None:
@@ -358,8 +363,13 @@ class GraphBuilder:
             )
             if cv is not None:
                 g.add(cv)
-        if self.clock:
-            motion.add_clock(k, g, v, estimate, self.opt)
+        fix = self._labels.fix if self._labels is not None else None
+        if fix is not None and fix.snapshot == k:
+            g.add(self._prior(x, fix.pose, gtsam.noiseModel.Gaussian.Covariance(fix.covariance)))
+        if self.clock_model is not None:
+            initial = self._labels.clock_m if self._labels is not None else None
+            clock_fix = fix.clock if fix is not None and fix.snapshot == k else None
+            add_clock(k, g, v, estimate, self.clock_model, data, initial, clock_fix)
 
     # ----------------------------------------------------------------------------- batch init
     def refine_landmarks(self, values: gtsam.Values) -> gtsam.Values:

@@ -101,6 +101,8 @@ def truth_values(builder: GraphBuilder, like: gtsam.Values, truth: GroundTruth) 
             out.insert(key, float(offset * SPEED_OF_LIGHT_M_S))
         elif c == "Q":
             out.insert(key, like.atPoint3(key))
+        elif c == "D":  # the truth states no drift: the estimate's
+            out.insert(key, like.atDouble(key))
     for lm, state in builder.landmarks.items():
         anchor_id, faces = lm
         anchor = value_of(like, K.A(anchor_id), dim)

@@ -1,6 +1,7 @@
 """The one place variable keys come from.
 
-``X(k)`` receiver pose at snapshot k, ``B(k)`` receiver clock offset [m] at snapshot k, ``A(i)``
+``X(k)`` receiver pose at snapshot k, ``B(k)`` receiver clock offset [m] at snapshot k, ``D(k)``
+its drift [m/s] (when estimated), ``A(i)``
 anchor (transmitter) pose of anchor id i, ``V(j)`` virtual anchor j, ``P(m)`` reflecting plane m,
 ``Q(0)`` the RSS model parameters [P0_dbm, η, loss_db].
 """
@@ -8,13 +9,14 @@ anchor (transmitter) pose of anchor id i, ``V(j)`` virtual anchor j, ``P(m)`` re
 from __future__ import annotations
 
 import gtsam
-from gtsam.symbol_shorthand import A, B, P, Q, V, X
+from gtsam.symbol_shorthand import A, B, D, P, Q, V, X
 
-__all__ = ["A", "B", "P", "Q", "V", "X", "index_of", "kind_of", "label"]
+__all__ = ["A", "B", "D", "P", "Q", "V", "X", "index_of", "kind_of", "label"]
 
 
 def kind_of(key: int) -> str:
-    """The variable kind of a key: ``"X"``, ``"B"``, ``"A"``, ``"V"``, ``"P"`` or ``"Q"``."""
+    """The variable kind of a key: ``"X"``, ``"B"``, ``"D"``, ``"A"``, ``"V"``, ``"P"`` or
+    ``"Q"``."""
     return chr(gtsam.Symbol(key).chr()).upper()
 
 

@@ -34,6 +34,30 @@ class MotionPrior:
     rotation_std_rad: float | tuple[float, float, float]
 
 
+@dataclass(frozen=True)
+class SnapshotFix:
+    """An absolute fix of one snapshot's receiver, from outside the tracking (a snapshot
+    solver's): the start, or a re-anchoring after the receiver was lost. The builder adds it as
+    priors on ``X(k)`` (and ``B(k)``); the front end predicts from it (``FrontEnd.set_fix``).
+
+    ``pose``: the receiver pose; ``covariance``: its tangent covariance ``[n, n]`` (Pose2
+    ``[x, y, θ]`` body, Pose3 ``[ω, v]``); ``clock_offset_m`` / ``clock_std_m``: ``B(k)`` and its
+    σ [m] (None: the fix says nothing of the clock)."""
+
+    snapshot: int
+    pose: Pose
+    covariance: np.ndarray
+    clock_offset_m: float | None = None
+    clock_std_m: float | None = None
+
+    @property
+    def clock(self) -> tuple[float, float] | None:
+        """``(B(k) [m], σ [m])``, or None."""
+        if self.clock_offset_m is None:
+            return None
+        return float(self.clock_offset_m), float(self.clock_std_m or 0.0)
+
+
 def _frozen(mapping: Mapping | None) -> Mapping:
     return MappingProxyType(dict(mapping or {}))
 
@@ -52,7 +76,9 @@ class SnapshotLabels:
     end recognized late; their factors join once the landmark exists. ``second_order_last``:
     make second-order rows after first-order ones (a wall confirmed in this snapshot must be in
     the graph before a pair's image through it). ``retired``: landmarks taken out of the map
-    while the snapshot was associated.
+    while the snapshot was associated. ``clock_m``: the front end's estimate of the clock
+    offset ``B(k)`` [m] (its initial value; None: the previous estimate). ``fix``: an absolute
+    fix of the snapshot (``SnapshotFix``: priors on its pose and clock).
     """
 
     snapshot: int
@@ -66,6 +92,8 @@ class SnapshotLabels:
     late_rows: Mapping[Landmark, tuple[tuple[int, int], ...]] = field(default_factory=dict)
     second_order_last: bool = False
     retired: tuple = ()
+    clock_m: float | None = None
+    fix: SnapshotFix | None = None
 
     def __post_init__(self) -> None:
         for name in ("rows", "order", "faces"):
@@ -92,6 +120,8 @@ class LabelsDraft:
     planes: dict[int, PlaneValue] = field(default_factory=dict)
     landmarks: dict[Landmark, np.ndarray] = field(default_factory=dict)
     late_rows: dict[Landmark, list[tuple[int, int]]] = field(default_factory=dict)
+    clock_m: float | None = None
+    fix: SnapshotFix | None = None
 
     def freeze(
         self, rows: np.ndarray, order: np.ndarray, faces: np.ndarray, second_order_last: bool,
@@ -99,5 +129,5 @@ class LabelsDraft:
     ) -> SnapshotLabels:  # fmt: skip
         return SnapshotLabels(
             self.snapshot, rows, order, faces, self.pose, self.motion, self.planes,
-            self.landmarks, self.late_rows, second_order_last, retired,
+            self.landmarks, self.late_rows, second_order_last, retired, self.clock_m, self.fix,
         )  # fmt: skip

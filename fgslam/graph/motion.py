@@ -1,6 +1,6 @@
 """The motion factors of one snapshot: the first pose's priors, the step from the previous
-pose (odometry, a front end's motion prior, or the random walk), the constant-velocity prior and
-the clock offset's random walk."""
+pose (odometry, a front end's motion prior, or the random walk) and the constant-velocity prior
+(the clock offset's are ``fgslam.graph.clock``'s)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ from fgslam.factors import motion as motion_factors
 from fgslam.graph import keys as K
 from fgslam.graph import noise
 from fgslam.graph.labels import MotionPrior
-from fgslam.graph.options import GraphOptions
 from fgslam.graph.values import Pose
 from fgslam.types import ChannelData
 
@@ -77,17 +76,3 @@ def constant_velocity_factor(
     if linear and None not in older:
         return motion_factors.make_linear_constant_velocity_factor(keys, (*older, pose), std_m)
     return motion_factors.make_constant_velocity_factor(keys, std_m, dim)
-
-
-def add_clock(k: int, g, v, estimate, opt: GraphOptions) -> None:
-    """The clock offset ``B(k)`` [m]: its initial value the previous estimate, a prior at 0 at
-    the first snapshot, a random walk after."""
-    b = K.B(k)
-    prev = estimate(K.B(k - 1)) if k > 0 else None
-    v.insert(b, float(prev) if prev is not None else 0.0)
-    if k == 0:
-        model = gtsam.noiseModel.Isotropic.Sigma(1, opt.clock_prior_std_m)
-        g.add(gtsam.PriorFactorDouble(b, 0.0, model))
-    else:
-        model = gtsam.noiseModel.Isotropic.Sigma(1, opt.clock_walk_std_m)
-        g.add(gtsam.BetweenFactorDouble(K.B(k - 1), b, 0.0, model))

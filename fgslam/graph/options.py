@@ -51,9 +51,15 @@ class GraphOptions:
     #: constant-velocity prior on, hold it at its start (a gauge prior) so that the prior can be
     #: a linear C++ factor. The Cramér–Rao bound turns it off (a gauge is not information).
     hold_unobservable_heading: bool = True
-    #: Clock offset random walk [m] (c·Δb) and initial prior [m].
+    #: Clock offset random walk per snapshot [m] (c·Δb) and initial prior [m]: the defaults
+    #: when the data's header states none (``receiver.clock_random_walk_std_m``,
+    #: ``receiver.clock_initial_std_m``; ``fgslam.graph.clock``).
     clock_walk_std_m: float = 0.3
     clock_prior_std_m: float = 3.0
+    #: The clock drift's initial prior [m/s] when the header turns the drift on
+    #: (``receiver.clock_drift_random_walk_std_m_per_s``) without stating it: c·1 ppm, a
+    #: free-running oscillator's (wide: the data determine it).
+    clock_drift_prior_std_m_per_s: float = 300.0
     #: Floors for stated measurement noise.
     min_angle_std_rad: float = 1e-3
     min_range_std_m: float = 1e-3
@@ -94,6 +100,12 @@ class GraphOptions:
             raise FgslamError("constant_velocity_std_m must be positive, 'auto' or None")
         if self.motion_std_m is not None and not self.motion_std_m > 0:
             raise FgslamError("motion_std_m must be positive")
-        for name in ("motion_std_rad", "clock_walk_std_m", "robust_k"):
+        for name in (
+            "motion_std_rad",
+            "clock_walk_std_m",
+            "clock_prior_std_m",
+            "clock_drift_prior_std_m_per_s",
+            "robust_k",
+        ):
             if not getattr(self, name) > 0:
                 raise FgslamError(f"{name} must be positive")

@@ -155,6 +155,7 @@ def read_channel_data(folder: PathLike) -> ChannelData:
         receiver_orientation=header.receiver_orientation,  # type: ignore[arg-type]
         receiver_motion=header.receiver_motion,  # type: ignore[arg-type]
         clock=header.clock,  # type: ignore[arg-type]
+        clock_noise=header.clock_noise,
         odometry=odometry,
         initial_position_m=header.initial_position_m,
         initial_position_std_m=header.initial_position_std_m,

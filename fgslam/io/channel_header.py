@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from fgslam.io.jsonio import JsonObject, check_anchor_ids, check_format, read_json_object
-from fgslam.types import Anchor, ChannelData, NominalNoise
+from fgslam.types import Anchor, ChannelData, ClockNoise, NominalNoise
 
 #: The ``format`` value of ``header.json`` written and read by this package.
 FORMAT: str = "fgslam-channel/1"
@@ -82,6 +82,7 @@ class Header:
     noise: NominalNoise
     receiver_orientation: str
     clock: str
+    clock_noise: ClockNoise
     receiver_motion: str
     initial_position_m: np.ndarray | None
     initial_position_std_m: float | None
@@ -155,13 +156,22 @@ def read_header(folder: Path) -> Header:
 
     orientation, clock, motion = "unknown", "synchronized", "trajectory"
     initial_position = initial_std = None
+    clock_noise = ClockNoise()
     r = h.obj("receiver", required=False)
     if r is not None:
         r.check_keys(
-            ("orientation", "clock", "motion", "initial_position_m", "initial_position_std_m")
+            (
+                "orientation",
+                "clock",
+                "motion",
+                "initial_position_m",
+                "initial_position_std_m",
+                *CLOCK_KEYS.values(),
+            )
         )
         orientation = r.string("orientation", False, ("known", "unknown")) or orientation
         clock = r.string("clock", False, ("synchronized", "offset")) or clock
+        clock_noise = _read_clock_noise(r, clock)
         motion = r.string("motion", False, ("trajectory", "independent")) or motion
         initial_position = r.vector(
             "initial_position_m", dimension, required=False, note=f"dimension is {dimension}"
@@ -191,6 +201,7 @@ def read_header(folder: Path) -> Header:
         noise=noise,
         receiver_orientation=orientation,
         clock=clock,
+        clock_noise=clock_noise,
         receiver_motion=motion,
         initial_position_m=initial_position,
         initial_position_std_m=initial_std,
@@ -202,6 +213,33 @@ def read_header(folder: Path) -> Header:
         clutter_mean_per_anchor=h.number("clutter_mean_per_anchor", required=False, minimum=0.0),
         odometry=odometry,
     )
+
+
+#: The ``receiver`` keys of the clock offset's statistics, by ``ClockNoise`` field
+#: (``docs/data-format.md``).
+CLOCK_KEYS: dict[str, str] = {
+    "initial_std_m": "clock_initial_std_m",
+    "random_walk_std_m": "clock_random_walk_std_m",
+    "drift_initial_std_m_per_s": "clock_drift_initial_std_m_per_s",
+    "drift_random_walk_std_m_per_s": "clock_drift_random_walk_std_m_per_s",
+}
+
+
+def _read_clock_noise(r: JsonObject, clock: str) -> ClockNoise:
+    """The ``receiver.clock_*`` keys (σ ≥ 0, floored by the estimator), only with an offset."""
+    values = {}
+    for name, key in CLOCK_KEYS.items():
+        values[name] = r.number(key, required=False, minimum=0.0)
+        if values[name] is not None and clock != "offset":
+            raise r.error(key, 'is stated but "clock" is not "offset" (a synchronized clock)')
+    if values["drift_initial_std_m_per_s"] is not None and (
+        values["drift_random_walk_std_m_per_s"] is None
+    ):
+        raise r.error(
+            "clock_drift_initial_std_m_per_s",
+            "needs clock_drift_random_walk_std_m_per_s (which turns the drift state on)",
+        )
+    return ClockNoise(**values)
 
 
 def _finite_list(values: np.ndarray, what: str) -> list[float]:
@@ -257,6 +295,12 @@ def header_dict(data: ChannelData) -> dict[str, Any]:
             "initial_position_std_m": _optional_float(
                 data.initial_position_std_m, "initial_position_std_m"
             ),
+            # Only the stated clock keys: a synchronized header stays as it was.
+            **{
+                key: _optional_float(getattr(data.clock_noise, name), key)
+                for name, key in CLOCK_KEYS.items()
+                if getattr(data.clock_noise, name) is not None
+            },
         },
         "radio": {
             "carrier_hz": _optional_float(data.carrier_hz, "carrier_hz"),

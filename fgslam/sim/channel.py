@@ -27,6 +27,7 @@ from fgslam.sim.power import fresnel_gain_db, path_gain_db, pattern_gain_db
 from fgslam.types import (
     CLUTTER,
     ChannelData,
+    ClockNoise,
     GroundTruth,
     NominalNoise,
     Odometry,
@@ -227,6 +228,17 @@ def _clock_offsets(scenario: Scenario, rng: np.random.Generator) -> np.ndarray |
     return np.cumsum(steps)
 
 
+def _clock_noise(scenario: Scenario) -> ClockNoise:
+    """The header's statement of the simulated clock offset's statistics [m]."""
+    clock = scenario.cfg.radio.noise.clock
+    if clock is None:
+        return ClockNoise()
+    c = SPEED_OF_LIGHT_M_S
+    return ClockNoise(
+        initial_std_m=clock.initial_std_s * c, random_walk_std_m=clock.random_walk_std_s * c
+    )
+
+
 def _odometry(scenario: Scenario, rng: np.random.Generator) -> Odometry | None:
     odo = scenario.cfg.odometry
     traj = scenario.trajectory
@@ -366,6 +378,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
         noise=nominal,
         receiver_orientation="unknown",
         clock="offset" if clock is not None else "synchronized",
+        clock_noise=_clock_noise(scenario),
         # Uniform draws are unrelated receivers, not a path: no motion model links them.
         receiver_motion="independent" if cfg.trajectory.kind == "uniform" else "trajectory",
         odometry=_odometry(scenario, rng),

@@ -1,0 +1,102 @@
+"""The per-snapshot pose re-estimate: Gauss–Newton on the receiver pose from the assigned paths,
+the prediction a prior, Huber weights.
+
+With a clock offset (``fgslam.frontend.clock``) the state is the pose and the offset's
+correction ``δb`` (prior ``N(0, var(B̂))``, each range's Jacobian 1): the offset is common to the
+snapshot's ranges, which this weighs as such (the gates' ``R`` takes it per path); the pose's
+marginal is returned."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fgslam.frontend.candidates import subset
+from fgslam.frontend.clock import ClockTracker
+from fgslam.frontend.predict import Candidates, predict, residuals
+from fgslam.graph.values import pose_position, pose_rotation
+
+#: Gauss–Newton iterations of the per-snapshot pose re-estimate, and the step [m, rad] at which
+#: it stops early (the start is the prediction or the previous round's pose).
+REFINE_ITERATIONS = 2
+#: ... with a clock offset, whose unknown leaves the ranges less say in the first steps from a
+#: loose heading (a corner's 1 rad): more of them, still stopping once converged.
+REFINE_ITERATIONS_CLOCK = 5
+REFINE_CONVERGED = 1e-4
+
+
+def refine_pose(
+    pose,
+    P: np.ndarray,
+    Z: np.ndarray,
+    choice: np.ndarray,
+    cand: Candidates,
+    R_diag: np.ndarray,
+    clock: ClockTracker,
+    sigma_range_m: float,
+    dim: int,
+    huber_k: float,
+    last: tuple | None,
+):
+    """The pose and its covariance re-estimated from the paths ``choice [P]`` assigns (-1:
+    none) to ``cand``; ``Z [P, m]`` their measurements, ``R_diag [m]`` the measurement
+    variances (the range's with the clock's), ``last``: the last assignment's ``(pose, cand,
+    z, H_rx, H_c)``, reused when it was made at ``pose`` among ``cand``."""
+    idx = np.flatnonzero(choice >= 0)
+    if idx.size == 0:
+        return pose, P
+    sub = subset(cand, choice[idx])
+    z = Z[idx]
+    try:
+        prior_info = np.linalg.inv(P)
+    except np.linalg.LinAlgError:
+        return pose, P
+    R, n = R_diag, P.shape[0]
+    ri = 1 if dim == 2 else 2
+    if clock.active:
+        R = R.copy()
+        R[ri] = sigma_range_m**2
+        info = np.zeros((n + 1, n + 1))
+        info[:n, :n] = prior_info
+        info[n, n] = 1.0 / clock.var
+        prior_info = info
+    x, db = pose, 0.0
+    for it in range(REFINE_ITERATIONS_CLOCK if clock.active else REFINE_ITERATIONS):
+        if it == 0 and last is not None and last[0] is pose and last[1] is cand:
+            z_pred, H_rx, H_c = (a[choice[idx]] for a in last[2:])
+        else:
+            z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
+        if clock.active:
+            z_pred = z_pred.copy()
+            z_pred[:, ri] += db
+            col = np.zeros((*H_rx.shape[:2], 1))
+            col[:, ri, 0] = 1.0
+            H_rx = np.concatenate([H_rx, col], axis=-1)
+        e = residuals(z, z_pred, dim)
+        ok = np.isfinite(e)
+        # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
+        # predicted image is known to decimetres, not to the measurement's precision);
+        # unmeasured quantities get no weight.
+        # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
+        S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2) + np.diag(R)[None]
+        S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(S.shape[-1])[None])
+        L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
+        e = (L_inv @ np.where(ok, e, 0.0)[..., None])[..., 0]
+        H = L_inv @ np.where(ok[..., None], H_rx, 0.0)
+        w = huber_k / np.maximum(np.abs(e), huber_k)
+        m = H.shape[-1]
+        Hw = (H * w[..., None]).reshape(-1, m)
+        A = Hw.T @ H.reshape(-1, m) + prior_info
+        d_prior = pose.localCoordinates(x)
+        if clock.active:
+            d_prior = np.append(d_prior, db)
+        g = Hw.T @ e.ravel() - prior_info @ d_prior
+        try:
+            delta = np.linalg.solve(A, g)
+        except np.linalg.LinAlgError:
+            return pose, P
+        x = x.retract(delta[:n])
+        if clock.active:
+            db += float(delta[n])
+        if np.max(np.abs(delta)) < REFINE_CONVERGED:
+            break
+    return x, np.linalg.inv(A)[:n, :n]
