@@ -36,7 +36,7 @@ from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import solve
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
-from fgslam.types import ChannelData, GroundTruth, NominalNoise, Trajectory, wrap_angle
+from fgslam.types import ChannelData, ClockNoise, GroundTruth, NominalNoise, Trajectory, wrap_angle
 
 NOISE_FREE = [
     "radio.noise.aoa_std_deg=0",
@@ -110,7 +110,11 @@ CASES = [
 
 @functools.cache
 def simulated(name: str, overrides: tuple[str, ...]) -> tuple[ChannelData, GroundTruth]:
-    return simulate(load_scenario(name, list(overrides)))
+    data, truth = simulate(load_scenario(name, list(overrides)))
+    # The clock's walk as the weak default prior, not the simulator's stated σ (0.09 m here, whose
+    # prior the true walk's steps pull against by a millimetre): these tests are about what the
+    # data determine.
+    return replace(data, clock_noise=ClockNoise()), truth
 
 
 def _pose_errors(result, truth: GroundTruth) -> tuple[np.ndarray, np.ndarray]:

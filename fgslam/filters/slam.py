@@ -151,6 +151,16 @@ class SlamFilter:
         self.data, self.assoc, self.opt = data, association, options
         self.dim = data.dimension
         self.layout = StateLayout(self.dim, clock=data.clock == "offset")
+        # The clock offset's σ: the header's (receiver.clock_*), else the options' defaults.
+        # (The filters model no drift state.)
+        cn = data.clock_noise
+        self.clock_prior_std_m = max(
+            cn.initial_std_m if cn.initial_std_m is not None else options.clock_prior_std_m, 1e-3
+        )
+        self.clock_walk_std_m = max(
+            cn.random_walk_std_m if cn.random_walk_std_m is not None else options.clock_walk_std_m,
+            1e-3,
+        )
         self.known_orientation = data.receiver_orientation == "known"
         n = data.noise
         self.sigma_aoa = max(n.aoa_std_rad or 0.0, options.min_angle_std_rad)
@@ -323,7 +333,7 @@ class SlamFilter:
             # Right perturbation at a yawed, level pose: body x/y tilt, body z yaw.
             P[3:6, 3:6] = np.diag([tilt**2, tilt**2, yaw_std**2])
         if lay.clock:
-            P[lay.clock_index, lay.clock_index] = self.opt.clock_prior_std_m**2
+            P[lay.clock_index, lay.clock_index] = self.clock_prior_std_m**2
         if self.opt.method == "ekf":
             self.kf = ExtendedKalmanFilter(x, P, lay.boxplus, lay.boxminus)
         else:
@@ -356,7 +366,7 @@ class SlamFilter:
         else:
             Q[3:6, 3:6] = np.eye(3) * s_r**2
         if lay.clock:
-            Q[lay.clock_index, lay.clock_index] = self.opt.clock_walk_std_m**2
+            Q[lay.clock_index, lay.clock_index] = self.clock_walk_std_m**2
         if isinstance(kf, ExtendedKalmanFilter):
             F = np.eye(n)
             R = lay.rotation(kf.x)

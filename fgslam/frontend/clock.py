@@ -11,7 +11,8 @@ stages then works on clock-corrected ranges with the clock's uncertainty in its 
 offset is common to a snapshot's paths (its relative delays are exact); treating its error as
 independent per path overstates what a snapshot's ranges say together, which the estimate after
 the association (:meth:`ClockTracker.update`) does not: it is one scalar Kalman update of
-``B(k)`` from the assigned paths' range residuals at the localized pose, robust (Huber weights).
+``B(k)`` from the assigned paths' range residuals at the localized pose, robust (Cauchy
+weights from their median).
 
 The start: ``B(0) ~ N(0, σ_B0²)`` (the header's ``receiver.clock_initial_std_m``, else the
 graph's default) unless a fix states it (:meth:`ClockTracker.set_fix`, the lead's snapshot
@@ -29,9 +30,10 @@ import numpy as np
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 
-#: Huber threshold [σ] of the clock update's residuals (a wrongly assigned path's range is
-#: down-weighted, not averaged in).
-HUBER_K: float = 1.345
+#: Cauchy scale [σ] of the clock update's residuals (95 % efficiency at the Gaussian): a wrongly
+#: assigned path's range is weighted out, not averaged in; iterations of the reweighting.
+CAUCHY_K: float = 2.3849
+REWEIGHTINGS: int = 5
 
 
 class ClockTracker:
@@ -140,17 +142,18 @@ class ClockTracker:
     ) -> tuple[float, float]:
         """``B(k)``'s estimate from the assigned paths' range residuals ``[A]`` (corrected
         measured range less the range predicted at the localized pose, each of variance
-        ``variance_m2`` without the clock's): one Kalman update of the prediction, Huber-weighted
-        (iterated). Returns the estimate's mean [m] and variance [m²]."""
+        ``variance_m2`` without the clock's): one Kalman update of the prediction, Cauchy-weighted
+        (iterated from the median). Returns the estimate's mean [m] and variance [m²]."""
         e = np.asarray(residual_m, float)
         v = np.asarray(variance_m2, float)
         ok = np.isfinite(e) & np.isfinite(v) & (v > 0)
         e, v = e[ok], v[ok]
-        delta, var = 0.0, self.var
-        for _ in range(3):
+        # From the residuals' median (a wrong path cannot start it off), Cauchy-reweighted.
+        delta, var = (float(np.median(e)) if e.size else 0.0), self.var
+        for _ in range(REWEIGHTINGS):
             # Each residual against the offset's current estimate, in its own σ.
-            z = np.abs(e - delta) / np.sqrt(v)
-            w = np.where(z <= HUBER_K, 1.0, HUBER_K / np.maximum(z, 1e-12))
+            z = (e - delta) / np.sqrt(v)
+            w = 1.0 / (1.0 + (z / CAUCHY_K) ** 2)
             info = 1.0 / self.var + float(np.sum(w / v))
             delta = float(np.sum(w * e / v)) / info
             var = 1.0 / info

@@ -416,8 +416,9 @@ class BatchBackend:
     """The whole graph, solved once by Levenberg–Marquardt.
 
     Initial values come from the geometry of each snapshot (the LoS path with its AoD and ToA fixes
-    the receiver). Data without AoD or ToA gives no such fix, so there an incremental iSAM2 pass
-    provides the initial values instead, and Levenberg–Marquardt polishes the whole graph.
+    the receiver). Data without AoD or ToA, or with a clock offset, gives no such fix, so there an
+    incremental iSAM2 pass provides the initial values instead, and Levenberg–Marquardt polishes
+    the whole graph.
     """
 
     name = "batch"
@@ -427,9 +428,11 @@ class BatchBackend:
 
     def __init__(self, builder: GraphBuilder) -> None:
         self.builder = builder
+        # With a clock offset no snapshot's geometry fixes the receiver either (its ranges
+        # carry the unknown offset, which a map initialized at them inherits): the same pass.
         self._incremental = (
             Isam2Backend(builder, windowed=False)
-            if not (builder.has_aod and builder.has_range)
+            if not (builder.has_aod and builder.has_range) or builder.clock
             else None
         )
         if self._incremental is None:
@@ -531,7 +534,10 @@ class BatchBackend:
             values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
-        cov = gtsam.Marginals(self.graph, values).marginalCovariance if marginals else None
+        try:
+            cov = gtsam.Marginals(self.graph, values).marginalCovariance if marginals else None
+        except RuntimeError as exc:
+            raise FgslamError(f"batch marginals failed: {_first_paragraph(exc)}") from None
         total += time.perf_counter() - t0
         res = SolveResult(
             self.name,

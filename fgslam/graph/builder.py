@@ -375,6 +375,18 @@ class GraphBuilder:
     def refine_landmarks(self, values: gtsam.Values) -> gtsam.Values:
         """Re-initialize the map from every observation, for a solver that has all the data
         (``landmark_init.refine_landmarks``). Returns a new ``Values``."""
+        range_m = self._range_m
+        if self.clock:
+            # Pseudoranges: each less its snapshot's offset as initialized (a map placed at the
+            # raw ranges is metres off, and the solve starts from there).
+            snap = self.data.paths.snapshot
+            offset = np.array(
+                [
+                    values.atDouble(K.B(j)) if values.exists(K.B(j)) else 0.0
+                    for j in range(self.data.num_snapshots)
+                ]
+            )
+            range_m = range_m - offset[snap]
         return refine_landmarks(
             values,
             observations=self.observations,
@@ -382,7 +394,7 @@ class GraphBuilder:
             plane_keys=self.plane_keys,
             anchor_pose=self._anchor_pose,
             paths=self.data.paths,
-            range_m=self._range_m,
+            range_m=range_m,
             dim=self.dim,
             known_map=self.opt.known_map,
         )
