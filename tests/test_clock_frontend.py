@@ -134,3 +134,47 @@ def test_past_rows_are_corrected_by_their_snapshots_offsets():
     rows = s.rows(1)
     Z = clock.correct_rows(s.measurements(1), rows, s.backend)
     np.testing.assert_allclose(Z[:, 1], s.measurements(1)[:, 1] - OFFSET_M)
+
+
+def test_a_snapshot_fix_reaches_the_graph_as_priors_on_pose_and_clock():
+    """``SnapshotLabels.fix`` (what ``FrontEnd.set_fix`` hands on): the builder starts the pose
+    and ``B(k)`` at the fix and holds them with its covariance; solved alone, they stay there."""
+    import gtsam
+
+    from fgslam.graph.labels import SnapshotFix, SnapshotLabels
+
+    s = _scene()
+    rows = s.rows(0)
+    pose = make_pose(np.array([4.0, 2.5]), np.array([0.2, 0.0, 0.0]), 2)
+    fix = SnapshotFix(0, pose, np.diag([0.01, 0.01, 0.001]), clock_offset_m=6.0, clock_std_m=0.1)
+    empty = np.full(len(rows), -1)
+    labels = SnapshotLabels(0, rows, empty, np.full((len(rows), 2), -1), fix=fix)
+    sf = s.builder.snapshot_factors(0, lambda key: None, labels)
+    assert sf.values.atDouble(K.B(0)) == 6.0
+    assert sf.values.atPose2(K.X(0)).equals(pose, 1e-12)
+    out = gtsam.LevenbergMarquardtOptimizer(sf.graph, sf.values).optimize()
+    assert out.atDouble(K.B(0)) == pytest.approx(6.0)
+    np.testing.assert_allclose(out.atPose2(K.X(0)).translation(), [4.0, 2.5], atol=1e-9)
+    marg = gtsam.Marginals(sf.graph, out)
+    assert marg.marginalCovariance(K.B(0))[0, 0] == pytest.approx(0.01, rel=1e-6)
+
+
+def test_the_front_end_predicts_a_fixed_snapshot_from_its_fix():
+    from fgslam.frontend.frontend import FrontEnd
+    from fgslam.graph.labels import SnapshotFix
+    from fgslam.types import Snapshot
+
+    s = _scene()
+    fe = FrontEnd(s.builder)
+    pose = make_pose(RECEIVER_2D[0], np.array([RECEIVER_2D[1], 0.0, 0.0]), 2)
+    fe.set_fix(SnapshotFix(1, pose, np.diag([0.01, 0.01, 0.001]), OFFSET_M, 0.05))
+    snap = Snapshot(1, 1.0, s.data.paths)
+    fe.maintain(snap, s.backend)
+    prediction = fe.predict(snap, s.backend)
+    assert prediction.pose.equals(pose, 1e-12)
+    assert fe.knowledge.clock.b == OFFSET_M
+    labels = fe.associate(snap, prediction, s.backend)
+    assert labels.fix is not None and labels.fix.snapshot == 1
+    # The corrected ranges explain the LoS and both bounces; the offset comes back.
+    assert sorted(labels.order.tolist()) == [0, 1, 1]
+    assert labels.clock_m == pytest.approx(OFFSET_M, abs=0.05)

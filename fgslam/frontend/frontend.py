@@ -198,8 +198,6 @@ class FrontEnd:
         self.los.departed_to_fix(pose_position(h.pose))
         self._write(rows, h.choice, h.cand)
         self.knowledge.draft.pose = h.pose
-        if self.knowledge.clock.active:
-            self.localizer.fix_cov[k] = h.cov
         self._clock_update(k, s, h)
         self.lifecycle.spawn(k, rows, s.Z, h.choice, s.anchors, h.pose, h.cov)
         self.stats.dropped_tentatives += self.tentatives.prune(k)

@@ -62,9 +62,6 @@ class Localizer:
         self.stats = stats
         self.still = None  # the previous pose, when the prediction moved it
         self.prev = None  # the previous snapshot's pose estimate
-        #: With a clock offset, each snapshot's own fix covariance (``FrontEnd``): what the
-        #: prediction starts from when the backend keeps no marginals (batch).
-        self.fix_cov: dict[int, np.ndarray] = {}
         #: The last :meth:`_assign`'s (pose, candidates, prediction): the refinement after it
         #: starts from that pose and takes its rows of the prediction.
         self._last_prediction: tuple | None = None
@@ -173,9 +170,6 @@ class Localizer:
 
     def _pose_cov(self, backend: MapView, key: int) -> np.ndarray:
         cov = backend.marginal_covariance(key)
-        if cov is None and K.index_of(key) in self.fix_cov:
-            # (with a clock the fix is decimetres loose along the ranges: not the default's 0.1 m)
-            return self.fix_cov[K.index_of(key)]
         return cov if cov is not None else np.eye(self._n) * 0.1**2
 
     def independent_pose(self, rows, Z, anchors, usable, cand: Candidates, extra):

@@ -18,7 +18,7 @@ from fgslam.errors import FgslamError
 from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.estimate import estimate_of
+from fgslam.graph.estimate import estimate_of, marginals_of
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
@@ -416,9 +416,8 @@ class BatchBackend:
     """The whole graph, solved once by Levenberg–Marquardt.
 
     Initial values come from the geometry of each snapshot (the LoS path with its AoD and ToA fixes
-    the receiver). Data without AoD or ToA, or with a clock offset, gives no such fix, so there an
-    incremental iSAM2 pass provides the initial values instead, and Levenberg–Marquardt polishes
-    the whole graph.
+    the receiver). Data without AoD or ToA, or with a clock offset, gives no such fix: an iSAM2
+    pass provides the initial values instead, and Levenberg–Marquardt polishes the whole graph.
     """
 
     name = "batch"
@@ -428,8 +427,6 @@ class BatchBackend:
 
     def __init__(self, builder: GraphBuilder) -> None:
         self.builder = builder
-        # With a clock offset no snapshot's geometry fixes the receiver either (its ranges
-        # carry the unknown offset, which a map initialized at them inherits): the same pass.
         self._incremental = (
             Isam2Backend(builder, windowed=False)
             if not (builder.has_aod and builder.has_range) or builder.clock
@@ -439,6 +436,8 @@ class BatchBackend:
             self.graph, self.values = builder.initial_factors()
         self.used = self.skipped = 0
         self._last_factors = None
+        #: With a clock the pass's marginals go to the front end (its offset's prediction).
+        self.marginals_online = self._incremental is not None and builder.clock
 
     def estimate(self, key: int):
         if self._incremental is not None:
@@ -460,7 +459,9 @@ class BatchBackend:
         return self._last_factors
 
     def marginal_covariance(self, key: int) -> np.ndarray | None:
-        """None: the batch solver has no marginals before its solve."""
+        """None before the solve (with a clock, the iSAM2 pass's: ``marginals_online``)."""
+        if self.marginals_online and self._incremental is not None:
+            return self._incremental.marginal_covariance(key)
         return None
 
     def add(self, k: int, labels: SnapshotLabels | None = None) -> None:
@@ -534,10 +535,7 @@ class BatchBackend:
             values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
-        try:
-            cov = gtsam.Marginals(self.graph, values).marginalCovariance if marginals else None
-        except RuntimeError as exc:
-            raise FgslamError(f"batch marginals failed: {_first_paragraph(exc)}") from None
+        cov = marginals_of(self.graph, values) if marginals else None
         total += time.perf_counter() - t0
         res = SolveResult(
             self.name,

@@ -13,6 +13,7 @@ from typing import Any, Protocol
 import gtsam
 import numpy as np
 
+from fgslam.errors import FgslamError
 from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
@@ -114,3 +115,13 @@ def estimate_of(result: Solved) -> Estimate:
         warnings=tuple(result.warnings),
         **map_fields(result.builder, result.values),
     )
+
+
+def marginals_of(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> Callable:
+    """The marginal covariance function of ``graph`` at ``values`` (a singular system: one
+    ``FgslamError`` line, naming the variable, not a traceback)."""
+    try:
+        return gtsam.Marginals(graph, values).marginalCovariance
+    except RuntimeError as exc:
+        first = " ".join(str(exc).strip().split("\n\n")[0].split())
+        raise FgslamError(f"batch marginals failed: {first}") from None
