@@ -18,7 +18,7 @@ from fgslam.errors import FgslamError
 from fgslam.estimate import Estimate
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.estimate import estimate_of
+from fgslam.graph.estimate import estimate_of, marginals_of
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
 
@@ -36,7 +36,7 @@ def value_of(values: gtsam.Values, key: int, dimension: int):
         return get_pose(values, key, dimension)
     if c == "P":
         return get_plane(values, key, dimension)
-    if c == "B":
+    if c in "BD":
         return values.atDouble(key)
     return values.atPoint3(key)
 
@@ -167,7 +167,7 @@ class Isam2Backend:
             # No typed single-variable accessor for planes; needed only when a new virtual anchor
             # starts off a plane that already exists, so the full estimate is affordable.
             return isam.calculateEstimate().atOrientedPlane3(key)
-        if c == "B":
+        if c in "BD":
             return isam.calculateEstimateDouble(key)
         return isam.calculateEstimatePoint3(key)
 
@@ -187,7 +187,7 @@ class Isam2Backend:
         stamps = {}
         for key in values.keys():
             c = K.kind_of(key)
-            if c in "XB":
+            if c in "XBD":
                 stamps[key] = float((K.index_of(key) // self.chunk) * self.chunk)
             else:
                 self._landmark_keys.add(key)
@@ -416,8 +416,8 @@ class BatchBackend:
     """The whole graph, solved once by Levenberg–Marquardt.
 
     Initial values come from the geometry of each snapshot (the LoS path with its AoD and ToA fixes
-    the receiver). Data without AoD or ToA gives no such fix, so there an incremental iSAM2 pass
-    provides the initial values instead, and Levenberg–Marquardt polishes the whole graph.
+    the receiver). Data without AoD or ToA, or with a clock offset, gives no such fix: an iSAM2
+    pass provides the initial values instead, and Levenberg–Marquardt polishes the whole graph.
     """
 
     name = "batch"
@@ -429,13 +429,15 @@ class BatchBackend:
         self.builder = builder
         self._incremental = (
             Isam2Backend(builder, windowed=False)
-            if not (builder.has_aod and builder.has_range)
+            if not (builder.has_aod and builder.has_range) or builder.clock
             else None
         )
         if self._incremental is None:
             self.graph, self.values = builder.initial_factors()
         self.used = self.skipped = 0
         self._last_factors = None
+        #: With a clock the pass's marginals go to the front end (its offset's prediction).
+        self.marginals_online = self._incremental is not None and builder.clock
 
     def estimate(self, key: int):
         if self._incremental is not None:
@@ -457,7 +459,9 @@ class BatchBackend:
         return self._last_factors
 
     def marginal_covariance(self, key: int) -> np.ndarray | None:
-        """None: the batch solver has no marginals before its solve."""
+        """None before the solve (with a clock, the iSAM2 pass's: ``marginals_online``)."""
+        if self.marginals_online and self._incremental is not None:
+            return self._incremental.marginal_covariance(key)
         return None
 
     def add(self, k: int, labels: SnapshotLabels | None = None) -> None:
@@ -531,7 +535,7 @@ class BatchBackend:
             values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
-        cov = gtsam.Marginals(self.graph, values).marginalCovariance if marginals else None
+        cov = marginals_of(self.graph, values) if marginals else None
         total += time.perf_counter() - t0
         res = SolveResult(
             self.name,

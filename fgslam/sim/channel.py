@@ -36,6 +36,7 @@ from fgslam.types import (
     DIFFUSE,
     SCATTERER,
     ChannelData,
+    ClockNoise,
     GroundTruth,
     NominalNoise,
     Odometry,
@@ -209,6 +210,17 @@ def _clock_offsets(scenario: Scenario, rng: np.random.Generator) -> np.ndarray |
     steps = rng.normal(0.0, clock.random_walk_std_s, k)
     steps[0] = rng.normal(0.0, clock.initial_std_s)
     return np.cumsum(steps)
+
+
+def _clock_noise(scenario: Scenario) -> ClockNoise:
+    """The header's statement of the simulated clock offset's statistics [m]."""
+    clock = scenario.cfg.radio.noise.clock
+    if clock is None:
+        return ClockNoise()
+    c = SPEED_OF_LIGHT_M_S
+    return ClockNoise(
+        initial_std_m=clock.initial_std_s * c, random_walk_std_m=clock.random_walk_std_s * c
+    )
 
 
 def _odometry(scenario: Scenario, rng: np.random.Generator) -> Odometry | None:
@@ -431,6 +443,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
         noise=nominal,
         receiver_orientation="unknown",
         clock="offset" if clock is not None else "synchronized",
+        clock_noise=_clock_noise(scenario),
         # Uniform draws are unrelated receivers, not a path: no motion model links them.
         receiver_motion="independent" if cfg.trajectory.kind == "uniform" else "trajectory",
         odometry=_odometry(scenario, rng),
