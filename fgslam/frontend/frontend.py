@@ -46,6 +46,7 @@ from __future__ import annotations
 import numpy as np
 
 from fgslam.errors import FgslamError
+from fgslam.frontend.anchoring import Anchoring
 from fgslam.frontend.candidates import CandidateImages, subset
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.lifecycle import LifeCycle
@@ -96,6 +97,7 @@ class FrontEnd:
         self._Z: np.ndarray | None = None  # their measurements
         self._retired_from = 0  # builder.retired before the snapshot
         self._fixes: dict[int, SnapshotFix] = {}  # set_fix's, by snapshot
+        self.anchoring = Anchoring(self.data, self.stats)
 
     def set_fix(self, fix: SnapshotFix) -> None:
         """An absolute fix of snapshot ``fix.snapshot`` (a snapshot solver's, or a user's start):
@@ -143,12 +145,29 @@ class FrontEnd:
         draft = self.knowledge.draft
         motion = draft.motion
         fix = self._fixes.get(k)
+        predicted = None
+        if fix is None and self.anchoring.wanted():
+            # No start yet, or a suspect track: the snapshot solved on its own decides.
+            if self.anchoring.started:
+                predicted = self.localizer.predict_pose(k, rows, Z, backend)
+            fix = self.anchoring.fix_for(snapshot, *(predicted or (None, None)))
+            if fix is not None:
+                self.set_fix(fix)
+                clock.begin(k, backend)
+                self._Z = clock.correct(path_measurements(self.data.paths, rows, self.dim))
+            elif not self.anchoring.started:
+                if not self.anchoring.los_start:
+                    return Prediction(None, None, None, None, motion)
+                # Synchronized: the thesis' start, the earliest path as the LoS (AoD + ToA).
+                self.anchoring.started = True
         if fix is not None:
             # A fix from outside the tracking (a snapshot solver's start or re-anchoring).
             draft.fix = fix
             self.localizer.prev = backend.estimate(K.X(k - 1)) if k > 0 else None
             self.localizer.still = None
             pose, P = fix.pose, np.asarray(fix.covariance, float)
+        elif predicted is not None:
+            pose, P = predicted
         else:
             pose, P = self.localizer.predict_pose(k, rows, Z, backend)
         loc = self.localizer
@@ -201,6 +220,7 @@ class FrontEnd:
         self._clock_update(k, s, h)
         self.lifecycle.spawn(k, rows, s.Z, h.choice, s.anchors, h.pose, h.cov)
         self.stats.dropped_tentatives += self.tentatives.prune(k)
+        self.anchoring.after(k, int(np.sum(h.choice >= 0)), int(np.sum(s.usable)))
         self._record(k)
 
     def _explain(self, s: SnapshotPaths, prediction, backend) -> Explanation | None:
