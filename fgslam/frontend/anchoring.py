@@ -91,6 +91,14 @@ class Anchoring:
         self.los_start = data.clock == "synchronized"
         self.suspect = False
         self.fixes: dict[int, SnapshotFix] = {}
+        #: The snapshot the track started at from a fix (None: not from a fix).
+        self.start_k: int | None = None
+
+    def holds_velocity(self, k: int) -> bool:
+        """Does a constant-velocity prior link snapshot ``k`` to the two before it? For the
+        poses before the start, which nothing else observes, and the two that tie them to it: a
+        receiver moving smoothly (σ: the front end's ``min_motion_std_m`` per step)."""
+        return self.start_k is not None and self.start_k > 0 and k <= self.start_k + 1
 
     def wanted(self) -> bool:
         """Is the snapshot to be solved on its own (no start yet, or a suspect track)?"""
@@ -110,6 +118,7 @@ class Anchoring:
             return None
         if not self.started:
             self.started = True
+            self.start_k = k
             self.stats.events.append((k, f"step {k}: started from a snapshot fix{_spread(fix)}"))
             return graph_fix(fix, self.data.clock == "offset")
         self.suspect = False

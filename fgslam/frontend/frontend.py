@@ -157,9 +157,12 @@ class FrontEnd:
                 self._Z = clock.correct(path_measurements(self.data.paths, rows, self.dim))
             elif not self.anchoring.started:
                 if not self.anchoring.los_start:
+                    draft.held_velocity_std_m = self.opt.min_motion_std_m
                     return Prediction(None, None, None, None, motion)
                 # Synchronized: the thesis' start, the earliest path as the LoS (AoD + ToA).
                 self.anchoring.started = True
+        if self.anchoring.holds_velocity(k):
+            draft.held_velocity_std_m = self.opt.min_motion_std_m
         if fix is not None:
             # A fix from outside the tracking (a snapshot solver's start or re-anchoring).
             draft.fix = fix

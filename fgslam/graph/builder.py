@@ -363,6 +363,9 @@ class GraphBuilder:
             )
             if cv is not None:
                 g.add(cv)
+            held = self._labels.held_velocity_std_m if self._labels is not None else None
+            if held is not None and cv is None and k >= 2:
+                g.add(motion.held_velocity_factor(k, held, self.dim))
         fix = self._labels.fix if self._labels is not None else None
         if fix is not None and fix.snapshot == k:
             g.add(self._prior(x, fix.pose, gtsam.noiseModel.Gaussian.Covariance(fix.covariance)))

@@ -78,7 +78,9 @@ class SnapshotLabels:
     the graph before a pair's image through it). ``retired``: landmarks taken out of the map
     while the snapshot was associated. ``clock_m``: the front end's estimate of the clock
     offset ``B(k)`` [m] (its initial value; None: the previous estimate). ``fix``: an absolute
-    fix of the snapshot (``SnapshotFix``: priors on its pose and clock).
+    fix of the snapshot (``SnapshotFix``: priors on its pose and clock). ``held_velocity_std_m``:
+    a constant-velocity prior on poses ``k − 2 … k`` with this σ of the velocity change [m] (the
+    poses before the track's start, which nothing else observes; None: none).
     """
 
     snapshot: int
@@ -94,6 +96,7 @@ class SnapshotLabels:
     retired: tuple = ()
     clock_m: float | None = None
     fix: SnapshotFix | None = None
+    held_velocity_std_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("rows", "order", "faces"):
@@ -122,6 +125,7 @@ class LabelsDraft:
     late_rows: dict[Landmark, list[tuple[int, int]]] = field(default_factory=dict)
     clock_m: float | None = None
     fix: SnapshotFix | None = None
+    held_velocity_std_m: float | None = None
 
     def freeze(
         self, rows: np.ndarray, order: np.ndarray, faces: np.ndarray, second_order_last: bool,
@@ -130,4 +134,5 @@ class LabelsDraft:
         return SnapshotLabels(
             self.snapshot, rows, order, faces, self.pose, self.motion, self.planes,
             self.landmarks, self.late_rows, second_order_last, retired, self.clock_m, self.fix,
+            self.held_velocity_std_m,
         )  # fmt: skip

@@ -54,6 +54,13 @@ def step_factor(
     return gtsam.BetweenFactorPose3(x0, x, gtsam.Pose3(), model)
 
 
+def held_velocity_factor(k: int, std_m: float, dim: int) -> gtsam.NonlinearFactor:
+    """A constant-velocity prior on poses ``k − 2, k − 1, k`` (σ ``std_m`` of the velocity
+    change per step) for poses nothing else observes (before the track's start)."""
+    keys = (K.X(k - 2), K.X(k - 1), K.X(k))
+    return motion_factors.make_constant_velocity_factor(keys, std_m, dim)
+
+
 def constant_velocity_factor(
     data: ChannelData,
     k: int,
