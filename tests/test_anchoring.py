@@ -88,23 +88,34 @@ def test_a_suspect_track_is_re_anchored_only_by_a_fix_that_contradicts_it() -> N
     from fgslam.scenario.load import load_scenario
 
     tiny = ["radio.noise.aoa_std_deg=0.01", "radio.noise.aod_std_deg=0.01"]
-    data, truth = simulate(load_scenario("mosaic-room-2d", [*tiny, "radio.noise.toa_std_ns=0.003"]))
+    tiny += ["radio.noise.toa_std_ns=0.003"]
+    clock = ["radio.noise.clock.initial_std_ns=30", "radio.noise.clock.random_walk_std_ns=3"]
+    k = 8  # a snapshot the solver fixes
+    synced, _ = simulate(load_scenario("mosaic-room-2d", tiny))
+    plain = Anchoring(synced, FrontEndStats())
+    plain.after(k - 1, explained=0, usable=8)
+    # A stated start and synchronized ranges: the front end's own recovery, never this one.
+    assert plain.started and not plain.reanchors and not plain.wanted()
+
+    data, truth = simulate(load_scenario("mosaic-room-2d", [*tiny, *clock]))
     stats = FrontEndStats()
     anchoring = Anchoring(data, stats)
-    assert anchoring.started and not anchoring.wanted()  # the data states the start
-    k = 8
+    assert anchoring.started and anchoring.reanchors and not anchoring.wanted()
     x, y = truth.trajectory.positions_m[k, :2]
     near = gtsam.Pose2(x + 0.05, y, truth.trajectory.ypr_rad[k, 0])
     far = gtsam.Pose2(x + 3.0, y - 2.0, 0.0)
     cov = np.diag([0.1**2, 0.1**2, 0.05**2])
+    anchoring.after(k - 2, explained=4, usable=8)
+    assert not anchoring.wanted()
     anchoring.after(k - 1, explained=1, usable=8)  # one path of eight: suspect
     assert anchoring.wanted()
     assert anchoring.fix_for(data.snapshot(k), near, cov) is None  # the track was right
-    assert not anchoring.wanted()  # and is trusted again
-    anchoring.after(k - 1, explained=0, usable=8)
-    fix = anchoring.fix_for(data.snapshot(k), far, cov)
-    assert fix is not None and fix.snapshot == k
-    assert np.hypot(fix.pose.x() - x, fix.pose.y() - y) < 0.05
-    assert any("re-anchored" in text for _, text in stats.events)
-    anchoring.after(k, explained=4, usable=8)
-    assert not anchoring.wanted()
+    assert not anchoring.wanted() and anchoring.jumped_at is None  # and is trusted again
+    j = next(j for j in range(k + 1, k + 20) if anchoring.solver.solve(data.snapshot(j)).ok)
+    anchoring.after(j - 1, explained=0, usable=8)
+    fix = anchoring.fix_for(data.snapshot(j), far, cov)
+    assert fix is not None and fix.snapshot == j
+    assert anchoring.jumped_at == j and anchoring.lost_since == j - 1
+    x1, y1 = truth.trajectory.positions_m[j, :2]
+    assert np.hypot(fix.pose.x() - x1, fix.pose.y() - y1) < 0.05
+    assert "lost since" in stats.events[-1][1] and "re-anchored" in stats.events[-1][1]

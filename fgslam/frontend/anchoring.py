@@ -6,10 +6,14 @@
   (:class:`fgslam.graph.labels.SnapshotFix`). Without a fix a synchronized receiver starts as
   before, its earliest path taken for the LoS; with a clock offset, snapshots before the first
   fix have no prediction: their paths stay unexplained (their poses rest on the motion model).
-- **Re-anchoring.** A snapshot the track explains at most one path of, out of more than a
-  minimal set, makes the track suspect; the next snapshot is then solved on its own too, and a
-  fix outside the prediction's 99.9 % region (its position part) replaces the prediction: the
-  receiver was lost. Each start and re-anchoring is an event of the front end's log.
+- **Re-anchoring**, for a track the solver started or ranges with a clock offset (measured
+  data; a track from a stated start keeps the front end's own recovery: mirror worlds, turned
+  headings). A snapshot the track explains at most one path of, out of five or more, makes the
+  track suspect; the next snapshot is then solved on its own too, and a fix outside the
+  prediction's 99.9 % region (its position part) replaces the prediction: the receiver was
+  lost. The suspect snapshots then lose their few paths' factors (``Recovery.forget``:
+  explained where the receiver was not). Each start and re-anchoring is an event of the front
+  end's log.
 
 The snapshot solver assumes a level receiver: the roll and pitch of a 3D fix get
 ``LEVEL_STD_RAD``. The fix's cross-covariance between pose and clock is dropped (the backend takes
@@ -93,6 +97,18 @@ class Anchoring:
         self.fixes: dict[int, SnapshotFix] = {}
         #: The snapshot the track started at from a fix (None: not from a fix).
         self.start_k: int | None = None
+        #: The first snapshot of the suspect stretch, and the snapshot a fix re-anchored at,
+        #: outside the prediction (the stretch's paths were explained where the receiver was not).
+        self.lost_since = 0
+        self.jumped_at: int | None = None
+
+    @property
+    def reanchors(self) -> bool:
+        """Is a suspect track re-anchored? For a track the snapshot solver started (no stated
+        start), or ranges with a clock offset (the LoS range then fixes no position): measured
+        data. A track from a stated start keeps the front end's own recovery (mirror worlds,
+        turned headings), which holds its own there."""
+        return self.solver is not None and (self.start_k is not None or self.data.clock == "offset")
 
     def holds_velocity(self, k: int) -> bool:
         """Does a constant-velocity prior link snapshot ``k`` to the two before it? For the
@@ -122,16 +138,28 @@ class Anchoring:
             self.stats.events.append((k, f"step {k}: started from a snapshot fix{_spread(fix)}"))
             return graph_fix(fix, self.data.clock == "offset")
         self.suspect = False
-        if prediction_pose is None or not _far(fix, prediction_pose, prediction_cov):
+        # Only a fix outside the prediction's region takes over: the receiver was lost. One
+        # inside it adds little to a track that explained the snapshots before (a snapshot fix
+        # is often the less precise), and its prior would count the prediction twice.
+        if prediction_pose is not None and not _far(fix, prediction_pose, prediction_cov):
             return None
+        self.jumped_at = k
         self.stats.events.append(
-            (k, f"step {k}: lost, re-anchored at a snapshot fix{_spread(fix)}")
+            (
+                k,
+                f"step {k}: lost since {self.lost_since}, re-anchored at a snapshot fix"
+                + _spread(fix),
+            )
         )
         return graph_fix(fix, self.data.clock == "offset")
 
     def after(self, k: int, explained: int, usable: int) -> None:
         """The track explained ``explained`` of ``usable`` paths at snapshot ``k``."""
+        if not self.reanchors:
+            return
         if self.started and usable >= SUSPECT_USABLE and explained <= SUSPECT_EXPLAINED:
+            if not self.suspect:
+                self.lost_since = k
             self.suspect = True
 
 

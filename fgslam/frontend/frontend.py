@@ -187,6 +187,8 @@ class FrontEnd:
         rows = self._rows
         draft = self.knowledge.draft
         draft.motion = None if prediction is None else prediction.motion
+        if self.anchoring.jumped_at == k:
+            self.recovery.forget(k, self.anchoring.lost_since, backend)
         self._associate(k, rows, prediction, backend)
         return draft.freeze(
             rows,

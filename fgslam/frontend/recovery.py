@@ -397,15 +397,23 @@ class Recovery:
             if np.linalg.norm(pose_position(a) - pose_position(c)) > b.motion_std_m:
                 start = j
                 break
-        snapshots = list(range(start, k))
+        if self.forget(k, start, backend):
+            what = f"snapshots {start}–{k - 1} were in a mirror world: their paths dropped"
+            self.stats.events.append((k, f"step {k}: {what}"))
+
+    def forget(self, k: int, start: int, backend) -> bool:
+        """Snapshots ``start … k − 1`` lose their paths' factors (explained where the receiver
+        was not); landmarks only they had seen are retired. False if nothing was dropped."""
+        b = self.builder
+        snapshots = list(range(max(start, 1), k))
         if not snapshots:
-            return
+            return False
         # Landmarks only the mirror world saw go first (their factors replaced by tight priors):
         # without their paths they would rest on their weak priors alone.
         orphans = b.seen_only_in(snapshots)
         keys = [b.landmarks[lm].key for lm in orphans]
         if not backend.can_retire(keys):
-            return
+            return False
         keys = []
         for lm in orphans:
             state = b.landmarks[lm]
@@ -414,12 +422,10 @@ class Recovery:
         if keys:
             backend.retire(keys)
         if not backend.drop_path_factors(snapshots):
-            return
+            return False
         b.forget_rows(snapshots)
         self.kn.forget_observations()
-        self.stats.events.append(
-            (k, f"step {k}: snapshots {start}–{k - 1} were in a mirror world: their paths dropped")
-        )
+        return True
 
 
 def _identity_like(pose):
