@@ -156,3 +156,19 @@ def test_bad_clock_keys_are_one_clear_error(tmp_path: Path, receiver: dict, mess
     path.write_text(json.dumps(header))
     with pytest.raises(DataFormatError, match=message):
         read_channel_data(tmp_path)
+
+
+def test_a_clock_offset_without_any_delay_is_a_one_line_error(tmp_path: Path) -> None:
+    """Data whose header says the clock is offset but whose paths carry no delay: nothing holds
+    the offset, so the header is a mistake (named), not a model."""
+    clocked = ["radio.noise.clock.initial_std_ns=30", 'radio.measure=["aoa", "aod", "power"]']
+    data, _ = simulate(load_scenario("mosaic-room-2d", clocked))
+    # The simulator says synchronized where it measures no delay.
+    assert data.clock == "synchronized"
+    write_channel_data(tmp_path, data)
+    header = json.loads((tmp_path / "header.json").read_text())
+    header["receiver"]["clock"] = "offset"
+    (tmp_path / "header.json").write_text(json.dumps(header))
+    with pytest.raises(DataFormatError, match="needs delays") as err:
+        read_channel_data(tmp_path)
+    assert "header.json" in str(err.value) and "\n" not in str(err.value)

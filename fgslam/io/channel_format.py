@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fgslam.errors import DataFormatError
 from fgslam.io.channel_header import (
     HEADER_FILE,
     ODOMETRY_FILE,
@@ -135,6 +136,12 @@ def read_channel_data(folder: PathLike) -> ChannelData:
     )
     check_increasing(snaps, "time_s")
     paths = _read_paths(root, header)
+    if header.clock == "offset" and not np.any(np.isfinite(paths.toa_s)):
+        # An offset is what the delays carry; with none the key is a mistake, not a model.
+        raise DataFormatError(
+            f"{root / HEADER_FILE}: receiver.clock is \"offset\" but {PATHS_FILE} has no delay "
+            "(toa_s or range_m): a clock offset needs delays; say \"synchronized\""
+        )
     odometry = None
     if header.odometry is not None:
         odo = header.odometry

@@ -442,8 +442,9 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
         paths=table,
         noise=nominal,
         receiver_orientation="unknown",
-        clock="offset" if clock is not None else "synchronized",
-        clock_noise=_clock_noise(scenario),
+        # Without delays nothing carries the offset: the data is synchronized as far as it goes.
+        clock="offset" if clock is not None and "toa" in measured else "synchronized",
+        clock_noise=_clock_noise(scenario) if "toa" in measured else ClockNoise(),
         # Uniform draws are unrelated receivers, not a path: no motion model links them.
         receiver_motion="independent" if cfg.trajectory.kind == "uniform" else "trajectory",
         odometry=_odometry(scenario, rng),
