@@ -213,7 +213,8 @@ def test_run_writes_the_files_and_the_fixes_are_centimetres_off(snapshot_run: Pa
     assert len(tum) == len(fixed)
     metrics = json.loads((snapshot_run / "metrics.json").read_text())
     s = metrics["snapshot"]
-    assert s["fixes"] == len(fixed) and metrics["ate_snapshots"] == len(fixed)
+    # (``ate_snapshots`` is written only when some snapshot has no position.)
+    assert s["fixes"] == len(fixed) and metrics.get("ate_snapshots", len(rows)) == len(fixed)
     assert metrics["ate_rmse_m"] < 0.05 and s["clock_offset_rmse_ns"] < 0.3
     assert s["heading_rmse_deg"] < 0.5
     assert s["path_class"]["confusion"]["los"]["los"] > 0

@@ -12,7 +12,15 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import DataFormatError
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
-from fgslam.snapshot import DOUBLE, LOS, OUTLIER, SINGLE, SnapshotSolver, solve_snapshot
+from fgslam.snapshot import (
+    DOUBLE,
+    LOS,
+    OUTLIER,
+    SINGLE,
+    SnapshotOptions,
+    SnapshotSolver,
+    solve_snapshot,
+)
 from fgslam.snapshot.hypotheses import exact_heading_hypotheses
 from fgslam.snapshot.model import los, single_bounce, snapshot_paths
 from fgslam.types import ChannelData, PathTable, Snapshot
@@ -216,3 +224,15 @@ def test_synchronized_known_heading_data_solves_with_fewer_unknowns() -> None:
     assert fix.ok and fix.heading_rad == 0.0 and fix.clock_offset_m == 0.0
     assert np.linalg.norm(fix.position_m - truth.trajectory.positions_m[5, :2]) < 0.02
     assert np.all(fix.covariance[2:, :] == 0.0)
+
+
+def test_a_receiver_collapsed_onto_its_anchor_is_no_fix_by_the_path_powers() -> None:
+    """campaign-2d seed 4, snapshot 19: 0.29 m from the anchor every bounce fits the angles
+    (the fix was 9.3 m off with a 0.2 m std, NEES 3111); its bounces are then far stronger
+    than spreading from a 0.29 m LoS allows."""
+    data, truth = simulate(load_scenario("campaign-2d", ["seed=4"]))
+    fix = SnapshotSolver(data).solve(data.snapshot(19))
+    true = truth.trajectory.positions_m[19]
+    assert not fix.ok or np.linalg.norm(fix.position_m - true) < 1.0
+    blind = SnapshotSolver(data, SnapshotOptions(los_power_test=False)).solve(data.snapshot(19))
+    assert blind.ok and np.linalg.norm(blind.position_m - true) > 5.0  # what it was

@@ -17,7 +17,7 @@ import numpy as np
 
 from fgslam.snapshot.double import bounce_walls, double_bounce_chi2
 from fgslam.snapshot.model import SnapshotPaths
-from fgslam.snapshot.refine import DOUBLE, LOS, SINGLE, Gates, score
+from fgslam.snapshot.refine import DOUBLE, LOS, OUTLIER, SINGLE, Gates, score, too_strong
 
 
 @dataclass
@@ -91,6 +91,11 @@ def full_score(
         src = wall_of.copy()
         src[N:] = N + np.arange(E)  # a map's wall i is N + i
         pair = np.where(take[..., None], src[np.maximum(db_pair, 0)], pair)
+    weak = too_strong(P, theta, cls)
+    if np.any(weak):
+        cls = np.where(weak, OUTLIER, cls)
+        support = np.where(weak, 0.0, support)
+        pair = np.where(weak[..., None], -1, pair)
     sb = cls == SINGLE
     return FullScore(
         cost=gates.cost(support),

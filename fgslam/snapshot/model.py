@@ -55,6 +55,8 @@ class SnapshotPaths:
     los_eligible: np.ndarray  # [N] bool
     #: The anchors' yaws ``[N]`` [rad] (2D: the frame is its yaw).
     anchor_yaw: np.ndarray
+    #: The shadowing margin [dB] of the power tests (None: no power test).
+    power_margin_db: float | None = None
 
     @property
     def count(self) -> int:
@@ -132,6 +134,7 @@ def snapshot_paths(
         u_departure=u_d,
         los_eligible=los_by_power(t.power_dbm[rows], ids, power_margin_db),
         anchor_yaw=np.arctan2(rot[:, 1, 0], rot[:, 0, 0]),
+        power_margin_db=power_margin_db,
     )
 
 

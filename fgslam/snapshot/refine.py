@@ -88,9 +88,42 @@ def score(P: SnapshotPaths, theta: np.ndarray, gates: Gates) -> Scored:
         h = np.arange(H)
         is_los[h, best] = (c_los[h, best] <= 1.0) & P.los_eligible[best]
     cls = np.where(is_los, LOS, np.where(c_sb <= 1.0, SINGLE, OUTLIER))
+    cls = np.where(too_strong(P, theta, cls), OUTLIER, cls)
     chi2 = np.where(is_los, chi_los, chi_sb)
     support = gates.support(cls, np.where(is_los, c_los, c_sb))
     return Scored(gates.cost(support), cls, chi2, s)
+
+
+def too_strong(P: SnapshotPaths, theta: np.ndarray, cls: np.ndarray) -> np.ndarray:
+    """Paths ``[H, N]`` classed as reflections that are stronger than a reflection can be next to
+    their anchor's LoS: a bounce of length ``L`` loses at least the spreading from the LoS
+    distance ``d`` to ``L`` (``20·log10(L/d)`` dB, free space) and a reflection's loss (≥ 0), so
+    ``P_j ≤ P_LoS − 20·log10(L_j/d) + margin`` (the margin of
+    :func:`~fgslam.snapshot.model.los_by_power`: the two paths' shadowing). It catches the
+    receiver collapsed onto its anchor, where any bounce fits the angles. Without a margin (no
+    power or no stated shadowing), nothing is."""
+    out = np.zeros(cls.shape, bool)
+    if P.power_margin_db is None:
+        return out
+    D = P.dim
+    length = P.range_m[None] - theta[:, None, D + CLOCK]  # [H, N]
+    dist = np.linalg.norm(theta[:, None, :D] - P.anchor_m[None], axis=-1)  # [H, N]
+    for a in np.unique(P.anchor_id):
+        mine = P.anchor_id == a
+        los_here = (cls == LOS) & mine[None]
+        h = np.nonzero(los_here.any(axis=1))[0]
+        if h.size == 0:
+            continue
+        li = np.argmax(los_here[h], axis=1)
+        p_los, d_los = P.power_dbm[li], dist[h, li]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = p_los[:, None] - 20.0 * np.log10(
+                np.maximum(length[h], 1e-3) / np.maximum(d_los, 1e-3)[:, None]
+            )
+        strong = P.power_dbm[None] > bound + P.power_margin_db
+        reflected = (cls[h] == SINGLE) | (cls[h] == DOUBLE)
+        out[h] = strong & reflected & mine[None] & np.isfinite(P.power_dbm)[None]
+    return out
 
 
 def tls_weights(r2: np.ndarray, mu: np.ndarray | float) -> np.ndarray:
