@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from fgslam.snapshot.model import SnapshotPaths, los, place_incidence, schur_terms, single_bounce
+from fgslam.snapshot.refine import covariance_of
 
 
 def snapshot_bound(
@@ -36,9 +37,4 @@ def snapshot_bound(
     for i in np.nonzero(is_bounce & valid[0])[0]:
         if np.all(np.isfinite(Pm[i])):
             info += Jt[0, i].T @ Pm[i] @ Jt[0, i]
-    sub = info[np.ix_(free, free)]
-    if not np.all(np.isfinite(sub)) or np.linalg.cond(sub) > 1e12:
-        return None
-    cov = np.zeros_like(info)
-    cov[np.ix_(free, free)] = np.linalg.inv(sub)
-    return cov
+    return covariance_of(info, free)

@@ -86,14 +86,7 @@ def known_heading_hypotheses(P: SnapshotPaths, with_clock: bool, max_sets: int =
     if sets.shape[0] > max_sets:
         sets = sets[np.linspace(0, sets.shape[0] - 1, max_sets).round().astype(int)]
     M = _rows_of_sets(_augmented(P, np.zeros(1), with_clock), sets, U - 1)[0]  # [T, U, U+1]
-    A, b = M[:, :U, :U].copy(), -M[:, :U, U]
-    ok = np.abs(np.linalg.det(A)) > 1e-12
-    A[~ok] = np.eye(U)
-    sol = np.linalg.solve(A, b[..., None])[..., 0]
-    out = np.zeros((sets.shape[0], D + 2))
-    out[:, :D] = sol[:, :D]
-    out[:, D + 1] = sol[:, D] if with_clock else 0.0
-    return out[ok]
+    return _receivers(M, np.zeros(sets.shape[0]), D, with_clock)
 
 
 def los_hypotheses(P: SnapshotPaths, known_heading: bool, with_clock: bool) -> np.ndarray:
@@ -200,13 +193,19 @@ def exact_heading_hypotheses(
         hi = np.where(left, hi, mid)
     heading = 0.5 * (lo + hi)
     # The receiver from the first U rows of the (now singular) matrix.
-    M = _square_at(P, heading, chosen, with_clock)
+    return _receivers(_square_at(P, heading, chosen, with_clock), heading, D, with_clock)
+
+
+def _receivers(M: np.ndarray, heading_rad: np.ndarray, dim: int, with_clock: bool) -> np.ndarray:
+    """States ``[K, D+2]`` from the first ``U`` rows ``[K, ≥U, U+1]`` of (S1) at each heading
+    (the sets whose rows leave the receiver undetermined dropped)."""
+    U = dim + (1 if with_clock else 0)
     A, b = M[:, :U, :U].copy(), -M[:, :U, U]
     ok = np.abs(np.linalg.det(A)) > 1e-12
     A[~ok] = np.eye(U)
     sol = np.linalg.solve(A, b[..., None])[..., 0]
-    out = np.zeros((heading.shape[0], D + 2))
-    out[:, :D] = sol[:, :D]
-    out[:, D] = (heading + np.pi) % (2 * np.pi) - np.pi
-    out[:, D + 1] = sol[:, D] if with_clock else 0.0
+    out = np.zeros((heading_rad.shape[0], dim + 2))
+    out[:, :dim] = sol[:, :dim]
+    out[:, dim] = (heading_rad + np.pi) % (2 * np.pi) - np.pi
+    out[:, dim + 1] = sol[:, dim] if with_clock else 0.0
     return out[ok]

@@ -224,6 +224,17 @@ def refine(
     return Refined(theta, s, w, info)
 
 
+def covariance_of(information: np.ndarray, free: np.ndarray) -> np.ndarray | None:
+    """The covariance ``[D+2, D+2]`` of the ``free`` components (zero elsewhere) from their
+    information, or None where it leaves them undetermined (condition number > 10¹²)."""
+    sub = information[np.ix_(free, free)]
+    if not np.all(np.isfinite(sub)) or np.linalg.cond(sub) > 1e12:
+        return None
+    cov = np.zeros_like(information)
+    cov[np.ix_(free, free)] = np.linalg.inv(sub)
+    return cov
+
+
 def free_components(dim: int, heading_known: bool, clock: bool) -> np.ndarray:
     """Which of ``(x [D], α, B)`` a snapshot estimates."""
     free = np.ones(dim + 2, bool)

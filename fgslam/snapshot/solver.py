@@ -39,6 +39,7 @@ from fgslam.snapshot.refine import (
     OUTLIER,
     SINGLE,
     Gates,
+    covariance_of,
     free_components,
     refine,
     score,
@@ -320,7 +321,7 @@ class SnapshotSolver:
             self.opt.gnc_factor,
             graduated=graduated,
         )
-        covs = [_covariance(info, self.free) for info in ref.information]
+        covs = [covariance_of(info, self.free) for info in ref.information]
         keep = [i for i, c in enumerate(covs) if c is not None]
         if not keep:
             return []
@@ -361,15 +362,6 @@ def _los_rows(cls: np.ndarray) -> np.ndarray:
     """Each hypothesis' LoS path ``[H]`` (−1: none) from its classes ``[H, N]``."""
     is_los = cls == LOS
     return np.where(is_los.any(axis=1), np.argmax(is_los, axis=1), -1)
-
-
-def _covariance(information: np.ndarray, free: np.ndarray) -> np.ndarray | None:
-    sub = information[np.ix_(free, free)]
-    if not np.all(np.isfinite(sub)) or np.linalg.cond(sub) > 1e12:
-        return None
-    cov = np.zeros_like(information)
-    cov[np.ix_(free, free)] = np.linalg.inv(sub)
-    return cov
 
 
 def solve_snapshot(
