@@ -45,27 +45,15 @@ def _perp_basis(w: np.ndarray) -> np.ndarray:
     return np.stack([n1, np.cross(u, n1)], axis=-2)
 
 
-def bounce_equations(
-    P: SnapshotPaths, heading_rad: np.ndarray, sigma_heading_rad: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(S1) at each heading: rows ``[G, N, D−1, D+1]`` over ``(x, B)``, right sides
-    ``[G, N, D−1]`` and each row's standard deviation ``[G, N, D−1]`` [m].
-
-    The deviation is first order: the range noise along the row, and each angle's noise (the
-    heading cell's half width added to the AoA's) times half the path length, a stand-in for the
-    unknown distances to the incidence point — generous, as it only ranks hypotheses.
-    """
-    D = P.dim
+def bounce_equations(P: SnapshotPaths, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S1) at each heading: rows ``[G, N, D−1, D+1]`` over ``(x, B)`` and right sides
+    ``[G, N, D−1]``."""
     u_r = P.arrival(heading_rad)  # [G, N, D]
     n = _perp_basis(P.u_departure[None] + u_r)  # [G, N, D-1, D]
     nu = np.einsum("gnkd,gnd->gnk", n, u_r)
     rows = np.concatenate([n, -nu[..., None]], axis=-1)
     rhs = np.einsum("gnkd,gnd->gnk", n, P.anchor_m[None] - P.range_m[None, :, None] * u_r)
-    A = P.angles
-    s_ang2 = P.sigma[0] ** 2 + P.sigma[A] ** 2 + sigma_heading_rad**2
-    std = np.sqrt((nu * P.sigma[-1]) ** 2 + 0.25 * P.range_m[None, :, None] ** 2 * s_ang2)
-    assert rows.shape[-1] == D + 1
-    return rows, rhs, std
+    return rows, rhs
 
 
 def heading_grid(step_rad: float) -> np.ndarray:
@@ -121,7 +109,7 @@ def los_hypotheses(P: SnapshotPaths, known_heading: bool, with_clock: bool) -> n
 
 def _augmented(P: SnapshotPaths, heading_rad: np.ndarray, sets: np.ndarray, with_clock: bool):
     """``[rows | −rhs]`` of (S1) for each set at each heading: ``[G, T, size, U + 1]`` (2D)."""
-    rows, rhs, _ = bounce_equations(P, heading_rad, 0.0)
+    rows, rhs = bounce_equations(P, heading_rad)
     if not with_clock:
         rows = rows[..., : P.dim]
     M = np.concatenate([rows[..., 0, :], -rhs[..., 0:1]], axis=-1)  # [G, N, U+1]
@@ -144,7 +132,7 @@ def _rows_of_sets(M: np.ndarray, sets: np.ndarray, U: int) -> np.ndarray:
 
 def _augmented(P: SnapshotPaths, heading_rad: np.ndarray, with_clock: bool) -> np.ndarray:
     """``[rows | −rhs]`` of (S1) for every path at each heading: ``[G, N, D−1, U + 1]``."""
-    rows, rhs, _ = bounce_equations(P, heading_rad, 0.0)
+    rows, rhs = bounce_equations(P, heading_rad)
     if not with_clock:
         rows = rows[..., : P.dim]
     return np.concatenate([rows, -rhs[..., None]], axis=-1)

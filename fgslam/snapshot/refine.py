@@ -151,7 +151,6 @@ def _linearize(P: SnapshotPaths, theta, s, los_row, gates: Gates):
     r, Jt, Js = single_bounce(P, theta, s)
     Pm, pinv, chi_sb = schur_terms(r, Jt, Js)
     r2 = chi_sb / gates.bounce
-    H = theta.shape[0]
     has = los_row >= 0
     if np.any(has):
         r_l, J_l = los(P, theta)
@@ -161,7 +160,6 @@ def _linearize(P: SnapshotPaths, theta, s, los_row, gates: Gates):
         Pm[h, i] = np.eye(Pm.shape[-1])
         pinv[h, i] = 0.0
         r2[h, i] = np.sum(r_l[h, i] ** 2, axis=-1) / gates.los
-    del H
     return np.where(np.isfinite(r2), r2, np.inf), r, Jt, Pm, pinv
 
 
