@@ -14,7 +14,10 @@ percentile time per snapshot (one thread). ``bound`` is the snapshot's own Cram�
 (``fgslam.snapshot.bound``: LoS and single bounces at the truth, the RMS position standard
 deviation): its median over the snapshots (inf where the true paths leave the receiver
 undetermined), and the share of snapshots where it is below 0.3 m — no unbiased
-solver of one snapshot does better than it. ``--timing-paths N`` adds a row of times on
+solver of one snapshot does better than it. ``true classes`` checks that bound with an estimator
+that is told every path's true class (LoS, single bounce, or left out) and starts at the truth:
+the median of its position errors and the share of snapshots under 0.3 m — what perfect
+classification would reach on these snapshots. ``--timing-paths N`` adds a row of times on
 ``mosaic-room-2d`` snapshots cut to their N first paths (the issue's "10 paths in 2D").
 """
 
@@ -34,7 +37,8 @@ from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
 from fgslam.snapshot import SnapshotSolver
 from fgslam.snapshot.bound import snapshot_bound
-from fgslam.snapshot.model import snapshot_paths
+from fgslam.snapshot.model import SnapshotPaths, place_incidence, snapshot_paths
+from fgslam.snapshot.refine import Gates, refine
 from fgslam.types import SCATTERER, Snapshot
 
 
@@ -42,12 +46,25 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def true_class_error(
+    P: SnapshotPaths, theta: np.ndarray, is_los: np.ndarray, is_bounce: np.ndarray, solver
+) -> float:
+    """Position error [m] of the least-squares fit with the true classes, from the truth."""
+    s, _, valid = place_incidence(P, theta[None], iterations=4)
+    s0 = np.where((is_bounce & valid[0])[None, :, None], s, np.nan)
+    los_row = np.array([int(np.argmax(is_los)) if is_los.any() else -1])
+    keep_all = Gates(los=np.inf, bounce=np.inf, M=solver.gates.M, D=solver.gates.D)
+    with np.errstate(invalid="ignore"):  # inf / inf where a path is no bounce: left out
+        ref = refine(P, theta[None], s0, los_row, solver.free, keep_all, graduated=False)
+    return float(np.linalg.norm(ref.theta[0, : P.dim] - theta[: P.dim]))
+
+
 def run_one(scenario: str, seed: int, overrides: list[str]) -> dict:
     data, truth = simulate(load_scenario(scenario, [*overrides, f"seed={seed}"]))
     solver = SnapshotSolver(data)
     D, tr = data.dimension, truth.trajectory
     clock = np.zeros(data.num_snapshots) if tr.clock_offset_s is None else tr.clock_offset_s
-    out = {k: [] for k in ("err", "los", "dh", "db", "nees", "t", "bound")}
+    out = {k: [] for k in ("err", "los", "dh", "db", "nees", "t", "bound", "oracle")}
     out.update(fixes=0, snapshots=data.num_snapshots, direct=0, direct_ok=0, fake=0, fake_out=0)
     for k in range(data.num_snapshots):
         snap = data.snapshot(k)
@@ -57,10 +74,11 @@ def run_one(scenario: str, seed: int, overrides: list[str]) -> dict:
         lab = truth.labels.order[data.rows_of(k)]
         theta = np.r_[tr.positions_m[k, :D], tr.ypr_rad[k, 0], clock[k] * SPEED_OF_LIGHT_M_S]
         P = snapshot_paths(data, snap, solver.sigma)
-        cov = snapshot_bound(
-            P, theta, lab[P.rows] == 0, np.isin(lab[P.rows], [1, SCATTERER]), solver.free
-        )
+        is_los, is_bounce = lab[P.rows] == 0, np.isin(lab[P.rows], [1, SCATTERER])
+        cov = snapshot_bound(P, theta, is_los, is_bounce, solver.free)
         out["bound"].append(np.inf if cov is None else float(np.sqrt(np.trace(cov[:D, :D]))))
+        if cov is not None:
+            out["oracle"].append(true_class_error(P, theta, is_los, is_bounce, solver))
         direct = (lab == 0) | (lab == 1) | (lab == SCATTERER)
         fake = (lab < 0) & (lab != SCATTERER)
         if not fix.ok:
@@ -110,6 +128,7 @@ def summarize(name: str, runs: list[dict]) -> str:
         f"{sum(r['direct_ok'] for r in runs) / max(sum(r['direct'] for r in runs), 1):.2f}",
         f"{sum(r['fake_out'] for r in runs) / max(sum(r['fake'] for r in runs), 1):.2f}",
         f"{np.median(b):.2f} / {np.mean(finite & (b < 0.3)):.2f}",
+        f"{np.median(cat['oracle']):.2f} / {np.mean(cat['oracle'] < 0.3):.2f}",
         f"{t.mean():.0f} / {np.percentile(t, 99):.0f}",
     ]
     return "| " + " | ".join(cells) + " |"
@@ -155,9 +174,10 @@ def main() -> None:
     print(
         "| scenario | fix rate | RMSE [m] | LoS / NLoS RMSE [m] | worst seed RMSE [m] "
         "| heading RMSE [deg] | clock RMSE [ns] | NEES | direct explained | spurious rejected "
-        "| bound median [m] / share < 0.3 m | time mean / p99 [ms] |"
+        "| bound median [m] / share < 0.3 m | true classes median [m] / share < 0.3 m "
+        "| time mean / p99 [ms] |"
     )
-    print("|" + " --- |" * 12)
+    print("|" + " --- |" * 13)
     for name in args.scenarios:
         runs = [run_one(name, seed, args.set) for seed in range(args.seeds)]
         print(summarize(name, runs), flush=True)
