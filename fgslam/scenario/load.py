@@ -19,6 +19,7 @@ from fgslam.scenario.schema import ScenarioCfg
 from fgslam.scenario.trajectory import build_trajectory
 from fgslam.scenario.units import normalize_units
 from fgslam.types import Trajectory
+from fgslam.values import check_finite_tree
 
 #: Generator stream (with the seed) of the heading steps of ``orientation = "turning"``.
 TURNING_STREAM: int = 14
@@ -108,9 +109,25 @@ def apply_overrides(tree: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return tree
 
 
+#: The tags pydantic puts in an error's location for a member of a union (``float``,
+#: ``literal['none']``): no key of the file.
+_UNION_TAGS = ("float", "int", "str", "bool", "none")
+
+#: Messages of pydantic's type errors, in this project's words.
+_TYPE_MESSAGES = {
+    "float_type": "must be a number (written without quotes)",
+    "int_type": "must be an integer (digits only, no decimal point)",
+    "finite_number": "must be a finite number",
+    "bool_type": "must be true or false",
+    "string_type": "must be a string (in quotes)",
+}
+
+
 def _loc_to_key(loc: tuple[Any, ...], renamed: dict[str, str]) -> str:
     key = ""
     for part in loc:
+        if isinstance(part, str) and (part in _UNION_TAGS or part.startswith("literal[")):
+            continue  # a union member pydantic tried, not a key
         if isinstance(part, int):
             key += f"[{part}]"
         elif part in (
@@ -155,6 +172,8 @@ def format_validation_error(
         msg = "unknown key (check its spelling and unit suffix)"
     elif err["type"] == "missing":
         msg = "required key is missing"
+    elif err["type"] in _TYPE_MESSAGES:
+        msg = _TYPE_MESSAGES[err["type"]]
     elif msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     got = _lookup(raw, key)
@@ -169,6 +188,7 @@ def format_validation_error(
 def parse_scenario(tree: dict[str, Any], source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a TOML-like dict and build its scene and trajectory."""
     try:
+        check_finite_tree(tree, "", ScenarioError)  # every key, known or new, before the schema
         si, renamed = normalize_units(tree)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None

@@ -20,11 +20,17 @@ from pydantic import (
     model_validator,
 )
 
+from fgslam.values import is_integer
+
 Vec = list[float]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Every model of the schema: no unknown key; a value of the key's own type, never coerced
+    (``"0.1"`` is no number, ``2.0`` no integer); every float finite. The loader checks every
+    number of the file for finiteness before (:func:`fgslam.values.check_finite_tree`)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 ItuMaterial = Literal[
@@ -47,6 +53,11 @@ class MaterialCfg(Strict):
     permittivity: tuple[PositiveFloat, NonNegativeFloat] | None = None
     #: Fixed reflection loss per bounce [dB], used by the ``fixed`` reflection model.
     loss_db: NonNegativeFloat | None = None
+
+    @field_validator("permittivity", mode="before")
+    @classmethod
+    def _pair(cls, value: object) -> object:
+        return tuple(value) if isinstance(value, list) else value  # TOML has arrays, no tuples
 
     @model_validator(mode="after")
     def _one_model(self) -> MaterialCfg:
@@ -421,6 +432,13 @@ class ScenarioCfg(Strict):
     trajectory: TrajectoryCfg
     radio: RadioCfg = RadioCfg()
     odometry: OdometryCfg = OdometryCfg()
+
+    @field_validator("dimension", mode="before")
+    @classmethod
+    def _integer_dimension(cls, value: object) -> object:
+        if not is_integer(value):  # a Literal takes 2.0 as 2 even when strict
+            raise ValueError("must be the integer 2 or 3")
+        return value
 
     @model_validator(mode="after")
     def _some_anchor(self) -> ScenarioCfg:

@@ -1,4 +1,8 @@
-"""Unit suffixes of scenario keys: ``_deg``, ``_ns``, ``_ghz`` ... become the schema's SI keys."""
+"""Unit suffixes of scenario keys: ``_deg``, ``_ns``, ``_ghz`` ... become the schema's SI keys.
+
+A unit key takes a finite number (or a list of them): a string such as ``"0.1"`` is not converted
+but rejected, with the key as the user wrote it (:mod:`fgslam.values` decides what a number is).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import math
 from typing import Any
 
 from fgslam.errors import ScenarioError
+from fgslam.values import finite_number, is_number, show
 
 #: suffix -> (SI suffix, factor)
 _CONVERSIONS: dict[str, tuple[str, float]] = {
@@ -21,14 +26,16 @@ _CONVERSIONS: dict[str, tuple[str, float]] = {
 }
 
 
-def _scale(value: Any, factor: float) -> Any:
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, int | float):
-        return value * factor
+def _scale(value: Any, factor: float, where: str) -> Any:
+    """A number (or nested list of numbers) in the key's unit, in SI; anything else is an error."""
     if isinstance(value, list):
-        return [_scale(v, factor) for v in value]
-    return value  # left for the schema to reject with the user's own value in the message
+        return [_scale(v, factor, f"{where}[{i}]") for i, v in enumerate(value)]
+    if not is_number(value):
+        raise ScenarioError(
+            f"{where}: takes a number in the unit its suffix names, got {show(value)}"
+            + (" (write it without quotes)" if isinstance(value, str) else "")
+        )
+    return finite_number(value, where, ScenarioError) * factor
 
 
 def normalize_units(tree: Any, path: str = "") -> tuple[Any, dict[str, str]]:
@@ -54,7 +61,7 @@ def normalize_units(tree: Any, path: str = "") -> tuple[Any, dict[str, str]]:
         for suffix, (si_suffix, factor) in _CONVERSIONS.items():
             if isinstance(key, str) and key.endswith(suffix):
                 new_key = key[: -len(suffix)] + si_suffix
-                new_value = _scale(value, factor)
+                new_value = _scale(value, factor, f"{path}.{key}" if path else key)
                 break
         where = f"{path}.{new_key}" if path else new_key
         if new_key in out:
