@@ -370,6 +370,19 @@ BAD: list[tuple[str, Callable[[Path], None], str, list[str]]] = [
         M,
         ["line 3", "no measurement"],
     ),
+    (
+        "negative range with a synchronized clock",
+        lambda f: _line(f, M, 3, "0,0,-3.0"),
+        M,
+        ["line 3", "'range_m'", "must be ≥ -1, got -3.0", "synchronized"],
+    ),
+    ("integer step as a float", lambda f: _line(f, M, 3, "0.0,0,2.8"), M, ["line 3", "'step'"]),
+    (
+        "header line only",
+        lambda f: (f / M).write_text("step,anchor,range_m\n"),
+        M,
+        ["no detections"],
+    ),
     ("unsorted steps", lambda f: _swap(f, M, 2, 40), M, ["line 3", "'step'", "sorted"]),
     (
         "step out of range",

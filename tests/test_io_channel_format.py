@@ -238,6 +238,7 @@ def test_floats_keep_full_precision(tmp_path: Path) -> None:
             toa_s=values,
             **{c: np.full(5, np.nan) for c in MEASUREMENT_COLUMNS if c != "toa_s"},
         ),
+        clock="offset",  # which lets a delay be negative
     )
     write_channel_data(tmp_path, data)
     back = read_channel_data(tmp_path)
@@ -408,6 +409,29 @@ def _cells(folder: Path, name: str, lineno: int, **cells: str) -> None:
         row[names.index(column)] = value
     lines[lineno - 1] = ",".join(row)
     path.write_text("\n".join(lines) + "\n")
+
+
+def _add_column(folder: Path, name: str, column: str, cells: dict[int, str]) -> None:
+    """Append an empty column, with ``cells`` (line number -> text) filled in."""
+    path = folder / name
+    lines = path.read_text().splitlines()
+    lines = [f"{lines[0]},{column}"] + [
+        f"{line},{cells.get(i, '')}" for i, line in enumerate(lines[1:], start=2)
+    ]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _line_count(folder: Path, name: str, count: int) -> None:
+    path = folder / name
+    path.write_text("\n".join(path.read_text().splitlines()[:count]) + "\n")
+
+
+def _bytes(folder: Path, name: str, lineno: int, raw: bytes) -> None:
+    """Prefix line ``lineno`` with raw bytes."""
+    path = folder / name
+    lines = path.read_bytes().split(b"\n")
+    lines[lineno - 1] = raw + lines[lineno - 1]
+    path.write_bytes(b"\n".join(lines))
 
 
 def _swap_lines(folder: Path, name: str, a: int, b: int) -> None:
@@ -713,6 +737,72 @@ BAD_CSV: list[tuple[str, Callable[[Path], None], str, list[str]]] = [
         ["line 3", "empty line"],
     ),
     (
+        "overflowing delay",
+        lambda f: _cells(f, "paths.csv", 4, toa_s="1e309"),
+        "paths.csv",
+        ["line 4", "'toa_s'", "not a finite number (got '1e309')"],
+    ),
+    (
+        "overflowing time",
+        lambda f: _cells(f, "snapshots.csv", 6, time_s="-2e308"),
+        "snapshots.csv",
+        ["line 6", "'time_s'", "not a finite number (got '-2e308')"],
+    ),
+    (
+        "integer written as a float",
+        lambda f: _cells(f, "paths.csv", 3, anchor="0.0"),
+        "paths.csv",
+        ["line 3", "'anchor'", "not an integer (got '0.0')"],
+    ),
+    (
+        "integer with an exponent",
+        lambda f: _cells(f, "snapshots.csv", 2, snapshot="0e0"),
+        "snapshots.csv",
+        ["line 2", "'snapshot'", "not an integer"],
+    ),
+    (
+        "underscore in a number",
+        lambda f: _cells(f, "paths.csv", 4, toa_s="1_000"),
+        "paths.csv",
+        ["line 4", "'toa_s'", "not a number (got '1_000')"],
+    ),
+    (
+        "hexadecimal number",
+        lambda f: _cells(f, "paths.csv", 5, aoa_az_rad="0x1"),
+        "paths.csv",
+        ["line 5", "'aoa_az_rad'", "not a number"],
+    ),
+    (
+        "unit sign in a cell",
+        lambda f: _cells(f, "paths.csv", 5, aoa_az_rad="0.5°"),
+        "paths.csv",
+        ["line 5", "'aoa_az_rad'", "not a number"],
+    ),
+    (
+        "carriage return inside a line",  # a line end, as editors count it
+        lambda f: _cells(f, "paths.csv", 5, toa_s="1e-8\r"),
+        "paths.csv",
+        ["line 5", "3 cells, expected 4"],
+    ),
+    (
+        "elevation in 2d",
+        lambda f: _add_column(f, "paths.csv", "aoa_el_rad", {3: "0.2"}),
+        "paths.csv",
+        ["line 3", "'aoa_el_rad'", "2D data has no elevation"],
+    ),
+    (
+        "paths header only",
+        lambda f: _line_count(f, "paths.csv", 1),
+        "paths.csv",
+        ["no detections", "header line only"],
+    ),
+    (
+        "bytes that are not utf-8",
+        lambda f: _bytes(f, "paths.csv", 7, b"\xe9"),
+        "paths.csv",
+        ["line 7", "not UTF-8"],
+    ),
+    (
         "odometry row missing",
         lambda f: _line(f, "odometry.csv", 2, None),
         "odometry.csv",
@@ -817,6 +907,25 @@ def test_bad_truth_is_one_line_naming_file(folder: Path, corrupt, file, expected
     assert msg.startswith(str(folder / "truth" / file) + ": ")
     for part in expected:
         assert part in msg
+
+
+def test_a_crlf_folder_reads_as_its_lf_twin(folder: Path, tmp_path: Path) -> None:
+    before = read_channel_data(folder)
+    for path in folder.rglob("*.csv"):
+        path.write_bytes(path.read_bytes().replace(b"\n", b"\r\n"))
+    assert_same_data(read_channel_data(folder), before)
+
+
+def test_an_empty_elevation_column_in_2d_is_read_as_absent(folder: Path) -> None:
+    before = read_channel_data(folder)
+    _add_column(folder, "paths.csv", "aod_el_rad", {})
+    assert_same_data(read_channel_data(folder), before)
+
+
+def test_integers_may_carry_a_sign_and_spaces(folder: Path) -> None:
+    before = read_channel_data(folder)
+    _cells(folder, "snapshots.csv", 2, snapshot=" +0 ")
+    assert_same_data(read_channel_data(folder), before)
 
 
 def test_read_data_names_folder_without_any_header(tmp_path: Path) -> None:

@@ -39,7 +39,7 @@ from fgslam.io.csvio import Column, read_csv_table
 from fgslam.io.files import PathLike, existing_folder
 from fgslam.io.jsonio import JsonObject, check_anchor_ids, check_format, read_json_object
 from fgslam.io.truth_format import AXES, TRUTH_DIR, TRUTH_TRAJECTORY_FILE, assemble_ground_truth
-from fgslam.io.validate import check_sequence, path_columns, validate_path_rows
+from fgslam.io.validate import check_sequence, delay_bounds, path_columns, validate_path_rows
 from fgslam.types import (
     MEASUREMENT_COLUMNS,
     Anchor,
@@ -186,8 +186,25 @@ def _read_measurements(folder: Path, scene: _Scene) -> PathTable:
                 f"{path}: line 1: column {KIND_COLUMNS[kind][0]!r} is missing, though "
                 f"{SCENE_FILE} measurements.kinds includes {kind!r}"
             )
+    toa_std = scene.noise.toa_std_s
+    std_source = f"{SCENE_FILE} measurements.range_std_m or toa_std_s"
     validate_path_rows(
-        table, "step", scene.steps, scene.anchor_ids, _BENCH_MEASUREMENT_COLUMNS, SCENE_FILE
+        table,
+        "step",
+        scene.steps,
+        scene.anchor_ids,
+        _BENCH_MEASUREMENT_COLUMNS,
+        SCENE_FILE,
+        scene.dimension,
+        {
+            "toa_s": delay_bounds(scene.clock, toa_std, "s", std_source),
+            "range_m": delay_bounds(
+                scene.clock,
+                None if toa_std is None else toa_std * SPEED_OF_LIGHT_M_S,
+                "m",
+                std_source,
+            ),
+        },
     )
     toa = table["range_m"] / SPEED_OF_LIGHT_M_S if "range_m" in table else table.get_float("toa_s")
     return PathTable(

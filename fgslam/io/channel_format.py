@@ -56,6 +56,7 @@ from fgslam.io.validate import (
     ANGLE_TOLERANCE_RAD,
     check_increasing,
     check_sequence,
+    delay_bounds,
     path_columns,
     validate_path_rows,
 )
@@ -103,6 +104,12 @@ def _read_paths(folder: Path, header: Header) -> PathTable:
         header.anchor_ids,
         MEASUREMENT_COLUMNS,
         HEADER_FILE,
+        header.dimension,
+        {
+            "toa_s": delay_bounds(
+                header.clock, header.noise.toa_std_s, "s", f"{HEADER_FILE} noise.toa_std_s"
+            )
+        },
     )
     return PathTable(
         snapshot=table["snapshot"],
@@ -139,8 +146,8 @@ def read_channel_data(folder: PathLike) -> ChannelData:
     if header.clock == "offset" and not np.any(np.isfinite(paths.toa_s)):
         # An offset is what the delays carry; with none the key is a mistake, not a model.
         raise DataFormatError(
-            f"{root / HEADER_FILE}: receiver.clock is \"offset\" but {PATHS_FILE} has no delay "
-            "(toa_s or range_m): a clock offset needs delays; say \"synchronized\""
+            f'{root / HEADER_FILE}: receiver.clock is "offset" but {PATHS_FILE} has no delay '
+            '(toa_s or range_m): a clock offset needs delays; say "synchronized"'
         )
     odometry = None
     if header.odometry is not None:

@@ -3,13 +3,14 @@
 Owns :class:`Column` (what a column must hold), :class:`Table` (the parsed columns, with errors
 located by line and column), :func:`read_csv_table` (vectorized parsing; a slow per-cell pass,
 ``_diagnose``, runs only to name the first bad cell) and :func:`write_csv_table` (shortest
-round-trip floats, NaN as an empty cell). What the rows mean is checked by the callers
-(:mod:`fgslam.io.validate` and the format modules).
+round-trip floats, NaN as an empty cell). The parsed values are checked by :mod:`fgslam.values`
+(finite, within the column's :class:`~fgslam.values.Range`); what the rows mean together is
+checked by the callers (:mod:`fgslam.io.validate` and the format modules).
 """
 
 from __future__ import annotations
 
-import math
+import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,11 +18,19 @@ from pathlib import Path
 
 import numpy as np
 
+from fgslam import values
 from fgslam.errors import DataFormatError
 from fgslam.io.files import read_text, show_value
 
-#: Integers beyond this are not exact in float64, the type the parser reads every cell as.
-_MAX_EXACT_INT = 2.0**53
+#: A number as a cell may write it (what NumPy's parser reads, less ``nan``/``inf``): ASCII digits
+#: only, no ``_`` separators, no hexadecimal.
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+#: An integer cell: digits only, so ``0.0`` or ``1e0`` in an integer column is an error.
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+_INT64_MAX = 2**63 - 1
+#: Every character a well-formed body may hold; any other sends the file to ``_diagnose``.
+_BODY_CHARS = b"0123456789eE+-., \t\n"
+_NOT_FINITE = {f"{s}{w}" for s in ("", "+", "-") for w in ("nan", "inf", "infinity")}
 
 
 @dataclass(frozen=True)
@@ -29,13 +38,15 @@ class Column:
     """The expected column of a numeric CSV file.
 
     ``optional``: the column may be absent from the file. ``cells_optional``: cells may be empty
-    (read as NaN). Integer columns never allow empty cells.
+    (read as NaN). Integer columns never allow empty cells. ``bounds``: the range every value
+    must lie in (every value is finite in any case).
     """
 
     name: str
     integer: bool = False
     optional: bool = False
     cells_optional: bool = False
+    bounds: values.Range | None = None
 
 
 @dataclass
@@ -64,9 +75,53 @@ class Table:
     def line(row: int) -> int:
         return row + 2
 
-    def error(self, row: int, column: str | None, message: str) -> DataFormatError:
+    def where(self, row: int, column: str | None) -> str:
+        """``file: line N, column 'name'`` of row ``row`` (line 1 is the header)."""
         col = f", column '{column}'" if column else ""
-        return DataFormatError(f"{self.path}: line {self.line(row)}{col}: {message}")
+        return f"{self.path}: line {self.line(row)}{col}"
+
+    def error(self, row: int, column: str | None, message: str) -> DataFormatError:
+        return DataFormatError(f"{self.where(row, column)}: {message}")
+
+    def check(self, column: str, bounds: values.Range) -> None:
+        """Every value of ``column`` (when present) within ``bounds``; NaN (empty) passes."""
+        if column in self.columns:
+            values.check_array(
+                self.columns[column],
+                lambda i: self.where(i, column),
+                DataFormatError,
+                bounds,
+            )
+
+
+def _missing_hint(spec: Column) -> str:
+    return "; leave the cell empty for a missing value" if spec.cells_optional else ""
+
+
+def _cell_problem(cell: str, spec: Column) -> str | None:
+    """What is wrong with one cell as written, or None (ranges are checked after parsing)."""
+    if not cell:
+        required = spec.integer or not spec.cells_optional
+        return "empty cell in a required column" if required else None
+    text = cell.strip(" \t")
+    if not text:
+        return "the cell holds only spaces (a missing value is an empty cell)"
+    if text.lower() in _NOT_FINITE:
+        return f"not a finite number (got {show_value(cell)}){_missing_hint(spec)}"
+    if spec.integer:
+        if _INTEGER.fullmatch(text):
+            return None if abs(int(text)) <= _INT64_MAX else f"integer out of range (got {text})"
+        if _NUMBER.fullmatch(text):
+            return (
+                f"not an integer (got {show_value(cell)}); an integer column holds digits "
+                "only, without a decimal point or exponent"
+            )
+        return f"not an integer (got {show_value(cell)})"
+    if not _NUMBER.fullmatch(text):
+        return f"not a number (got {show_value(cell)})"
+    if abs(float(text)) == float("inf"):  # overflows float64, e.g. 1e309
+        return f"not a finite number (got {show_value(cell)}){_missing_hint(spec)}"
+    return None
 
 
 def _diagnose(path: Path, names: list[str], specs: list[Column], body: str, why: str) -> None:
@@ -82,43 +137,14 @@ def _diagnose(path: Path, names: list[str], specs: list[Column], body: str, why:
                 f"({','.join(names)})"
             )
         for cell, spec in zip(cells, specs, strict=True):
-            where = f"{path}: line {lineno}, column '{spec.name}'"
-            text = cell.strip()
-            if not cell:
-                if spec.integer or not spec.cells_optional:
-                    raise DataFormatError(f"{where}: empty cell in a required column")
-                continue
-            if not text:
-                raise DataFormatError(
-                    f"{where}: the cell holds only spaces (a missing value is an empty cell)"
-                )
-            try:
-                value = float(text)
-            except ValueError:
-                raise DataFormatError(f"{where}: not a number (got {show_value(cell)})") from None
-            if not math.isfinite(value):
-                hint = "; leave the cell empty for a missing value" if spec.cells_optional else ""
-                raise DataFormatError(
-                    f"{where}: not a finite number (got {show_value(cell)}){hint}"
-                )
-            if spec.integer and value != round(value):
-                raise DataFormatError(f"{where}: not an integer (got {show_value(cell)})")
+            problem = _cell_problem(cell, spec)
+            if problem is not None:
+                raise DataFormatError(f"{path}: line {lineno}, column '{spec.name}': {problem}")
     raise DataFormatError(f"{path}: cannot parse the file ({why})")
 
 
-def read_csv_table(path: Path, columns: Sequence[Column]) -> Table:
-    """Read a numeric CSV file with a header line, strictly and fast.
-
-    Columns may come in any order; unknown, duplicate or missing (non-optional) columns are errors.
-    Empty cells are NaN where ``cells_optional``; literal ``nan``/``inf`` are rejected everywhere
-    (a missing value is an empty cell). Parsing is vectorized (about 0.5 s per 10⁶ cells); a slow
-    per-cell pass runs only to locate an error.
-
-    Raises:
-        DataFormatError: naming the file, the line and the column of the first problem.
-    """
-    text = read_text(path)
-    header_line, _, body = text.partition("\n")
+def _check_header(path: Path, header_line: str, columns: Sequence[Column]) -> list[Column]:
+    """The specs of the header's columns, in the file's order."""
     names = [n.strip() for n in header_line.split(",")]
     by_name = {c.name: c for c in columns}
     expected = ",".join(c.name for c in columns)
@@ -136,59 +162,84 @@ def read_csv_table(path: Path, columns: Sequence[Column]) -> Table:
             raise DataFormatError(
                 f"{path}: line 1: required column {c.name!r} is missing (columns: {expected})"
             )
-    specs = [by_name[n] for n in names]
-    body = body.rstrip()
-    if not body:
-        empty = {s.name: np.zeros(0, dtype=np.int64 if s.integer else float) for s in specs}
-        return Table(path, empty, 0)
+    return [by_name[n] for n in names]
+
+
+def _parse(path: Path, specs: list[Column], body: str) -> np.ndarray:
+    """The body as a structured array, one field ``c{j}`` per column (int64 or float64)."""
+    names = [s.name for s in specs]
     n_lines = body.count("\n") + 1
-    lowered = body.lower()
-    if "nan" in lowered or "inf" in lowered or "\n\n" in body:
-        _diagnose(path, names, specs, body, "non-finite or empty line")
+    if not body.isascii() or body.encode("ascii").translate(None, _BODY_CHARS) or "\n\n" in body:
+        _diagnose(path, names, specs, body, "a character that no number holds, or an empty line")
     filled = body.replace(",,", ",nan,").replace(",,", ",nan,")
     filled = filled.replace(",\n", ",nan\n").replace("\n,", "\nnan,")
     if filled.startswith(","):
         filled = "nan" + filled
     if filled.endswith(","):
         filled += "nan"
+    dtype = [(f"c{j}", np.int64 if s.integer else np.float64) for j, s in enumerate(specs)]
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            values = np.loadtxt(
+            parsed = np.loadtxt(
                 filled.split("\n"),
                 delimiter=",",
-                dtype=float,
+                dtype=dtype,
                 comments=None,
-                ndmin=2,
+                ndmin=1,
                 quotechar=None,
             )
     except (ValueError, UserWarning) as exc:
         _diagnose(path, names, specs, body, str(exc))
         raise  # unreachable: _diagnose always raises
-    if values.shape != (n_lines, len(names)):
-        _diagnose(path, names, specs, body, f"parsed shape {values.shape}")
-    out: dict[str, np.ndarray] = {}
+    if parsed.shape != (n_lines,):
+        _diagnose(path, names, specs, body, f"parsed shape {parsed.shape}")
+    return parsed
+
+
+def read_csv_table(path: Path, columns: Sequence[Column]) -> Table:
+    """Read a numeric CSV file with a header line, strictly and fast.
+
+    Columns may come in any order; unknown, duplicate or missing (non-optional) columns are errors.
+    Empty cells are NaN where ``cells_optional``; literal ``nan``/``inf`` are rejected everywhere
+    (a missing value is an empty cell), and so is a number that overflows to infinity. Integer
+    columns hold digits only (``0.0`` is not an integer). Every parsed value is finite and within
+    its column's bounds. Parsing is vectorized (about 0.5 s per 10⁶ cells); a slow per-cell pass
+    runs only to locate an error.
+
+    Raises:
+        DataFormatError: naming the file, the line and the column of the first problem.
+    """
+    text = read_text(path)  # universal newlines: CRLF and CR line ends read as LF
+    header_line, _, body = text.partition("\n")
+    specs = _check_header(path, header_line, columns)
+    body = body.rstrip()
+    if not body:
+        empty = {s.name: np.zeros(0, dtype=np.int64 if s.integer else float) for s in specs}
+        return Table(path, empty, 0)
+    parsed = _parse(path, specs, body)
+    table = Table(path, {}, parsed.shape[0])
+    lines: list[str] = []
+
+    def cell(row: int, j: int) -> str:
+        if not lines:
+            lines.extend(body.split("\n"))
+        return show_value(lines[row].split(",")[j])
+
     for j, spec in enumerate(specs):
-        col = np.ascontiguousarray(values[:, j])
-        empty = np.isnan(col)
-        if (spec.integer or not spec.cells_optional) and np.any(empty):
-            row = int(np.argmax(empty))
-            raise DataFormatError(
-                f"{path}: line {row + 2}, column '{spec.name}': empty cell in a required column"
-            )
-        if spec.integer:
-            bad = (col != np.round(col)) | (np.abs(col) > _MAX_EXACT_INT)
-            if np.any(bad):
-                row = int(np.argmax(bad))
-                cell = body.split("\n")[row].split(",")[j]
-                raise DataFormatError(
-                    f"{path}: line {row + 2}, column '{spec.name}': not an integer "
-                    f"(got {show_value(cell)})"
-                )
-            out[spec.name] = col.astype(np.int64)
-        else:
-            out[spec.name] = col
-    return Table(path, out, n_lines)
+        col = np.ascontiguousarray(parsed[f"c{j}"])
+        if not spec.integer and not spec.cells_optional and np.any(np.isnan(col)):
+            row = int(np.argmax(np.isnan(col)))
+            raise table.error(row, spec.name, "empty cell in a required column")
+        values.check_array(
+            col,
+            lambda i, name=spec.name: table.where(i, name),
+            DataFormatError,
+            spec.bounds,
+            shown=lambda i, j=j: cell(i, j),  # only an overflow gets here: the text was a number
+        )
+        table.columns[spec.name] = col
+    return table
 
 
 def _format_column(values: np.ndarray, name: str, path: Path) -> list[str]:

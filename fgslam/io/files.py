@@ -39,7 +39,13 @@ def read_text(path: Path) -> str:
         raise DataFormatError(f"{path}: file not found")
     try:
         return path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        line = exc.object.count(b"\n", 0, exc.start) + 1
+        raise DataFormatError(
+            f"{path}: line {line}: not UTF-8 text (byte {exc.object[exc.start]:#04x}); "
+            "save the file as UTF-8"
+        ) from None
+    except OSError as exc:
         raise DataFormatError(f"{path}: cannot read the file ({exc})") from None
 
 

@@ -3,19 +3,20 @@
 Owns :func:`read_json_object` (strict JSON: no NaN/Infinity, an object at the top level),
 :class:`JsonObject` (typed access to the keys of one object, every error naming the file and the
 dotted key) and the checks both formats' headers share: :func:`check_format` and
-:func:`check_anchor_ids`. Every problem raises :class:`fgslam.errors.DataFormatError` in one line.
+:func:`check_anchor_ids`. Every problem raises :class:`fgslam.errors.DataFormatError` in one line;
+numbers, integers and vectors are checked by :mod:`fgslam.values`, as scenarios and CSV tables are.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from fgslam import values
 from fgslam.errors import DataFormatError
 from fgslam.io.files import read_text, show_value
 from fgslam.types import Anchor
@@ -59,8 +60,12 @@ class JsonObject:
     def where(self, key: str) -> str:
         return f"{self.prefix}{key}"
 
+    def located(self, key: str) -> str:
+        """``file: key 'dotted.key'``, the start of every message about ``key``."""
+        return f"{self.path}: key '{self.where(key)}'"
+
     def error(self, key: str, message: str) -> DataFormatError:
-        return DataFormatError(f"{self.path}: key '{self.where(key)}': {message}")
+        return DataFormatError(f"{self.located(key)}: {message}")
 
     def has(self, key: str) -> bool:
         return key in self.data and self.data[key] is not None
@@ -84,11 +89,7 @@ class JsonObject:
         value = self.raw(key, required)
         if value is None:
             return None
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"must be an integer, got {show_value(value)}")
-        if minimum is not None and value < minimum:
-            raise self.error(key, f"must be ≥ {minimum}, got {value}")
-        return value
+        return values.integer(value, self.located(key), DataFormatError, minimum)
 
     def number(
         self,
@@ -101,18 +102,8 @@ class JsonObject:
         value = self.raw(key, required)
         if value is None:
             return None
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"must be a number, got {show_value(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(key, f"must be finite, got {value}")
-        if positive and value <= 0.0:
-            raise self.error(key, f"must be > 0, got {value!r}")
-        if minimum is not None and value < minimum:
-            raise self.error(key, f"must be ≥ {minimum:g}, got {value!r}")
-        if maximum is not None and value > maximum:
-            raise self.error(key, f"must be ≤ {maximum:g}, got {value!r}")
-        return value
+        bounds = values.Range(minimum=minimum, maximum=maximum, above=0.0 if positive else None)
+        return values.finite_number(value, self.located(key), DataFormatError, bounds)
 
     def string(
         self, key: str, required: bool = True, choices: Sequence[str] | None = None
@@ -133,17 +124,7 @@ class JsonObject:
         value = self.raw(key, required)
         if value is None:
             return None
-        if not isinstance(value, list) or not all(
-            isinstance(v, int | float) and not isinstance(v, bool) for v in value
-        ):
-            raise self.error(key, f"must be a list of {length} numbers, got {show_value(value)}")
-        if len(value) != length:
-            why = f" ({note})" if note else ""
-            raise self.error(key, f"must have {length} elements{why}, got {len(value)}")
-        out = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(out)):
-            raise self.error(key, f"must be finite, got {show_value(value)}")
-        return out
+        return values.finite_vector(value, length, self.located(key), DataFormatError, note)
 
     def obj(self, key: str, required: bool = True) -> JsonObject | None:
         value = self.raw(key, required)
