@@ -46,6 +46,11 @@ class Measurements:
     def of(cls, data: ChannelData, options: GraphOptions) -> Measurements:
         """What ``data`` measures that ``options`` use (an error if neither AoA nor range)."""
         noise, o = data.noise, options
+        if len(data.paths) == 0:  # the cause, not its consequence "measures neither"
+            where = f"channel data {data.name!r}" if data.name else "the channel data"
+            raise FgslamError(
+                f"{where}: no detections (no snapshot has a path): nothing to localize with"
+            )
         kinds = set(data.paths.measured_kinds())
         has_aoa = o.use_aoa and "aoa_az_rad" in kinds
         has_range = o.use_range and "toa_s" in kinds

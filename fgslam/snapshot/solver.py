@@ -146,6 +146,8 @@ class SnapshotSolver:
         kinds = set(data.paths.measured_kinds())
         have = {"toa": "toa_s" in kinds, "aoa": "aoa_az_rad" in kinds, "aod": "aod_az_rad" in kinds}
         where = f"channel data {data.name!r}" if data.name else "channel data"
+        if len(data.paths) == 0:  # the cause, not its consequence "has no delay"
+            raise DataFormatError(f"{where}: no detections (no snapshot has a path)")
         if not have["toa"]:
             raise DataFormatError(
                 f"{where}: the snapshot solver needs each path's delay (toa_s or range_m); "
