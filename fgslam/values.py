@@ -114,19 +114,31 @@ def finite_number(
     return number
 
 
+#: The range of the int64 arrays every integer ends up in.
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
 def integer(
-    value: Any, where: str, error: ErrorType = FgslamError, minimum: int | None = None
+    value: Any,
+    where: str,
+    error: ErrorType = FgslamError,
+    minimum: int | None = None,
+    maximum: int | None = None,
 ) -> int:
-    """``value`` as an int of at least ``minimum``.
+    """``value`` as an int in ``[minimum, maximum]`` (and in the int64 range in any case).
 
     Raises:
-        error: not an integer (``2.0`` and ``"2"`` included) or below ``minimum``.
+        error: not an integer (``2.0`` and ``"2"`` included) or out of range.
     """
     if not is_integer(value):
         raise error(f"{where}: must be an integer, got {show(value)}")
     number = int(value)
     if minimum is not None and number < minimum:
         raise error(f"{where}: must be ≥ {minimum}, got {number}")
+    if maximum is not None and number > maximum:
+        raise error(f"{where}: must be ≤ {maximum}, got {number}")
+    if not INT64_MIN <= number <= INT64_MAX:
+        raise error(f"{where}: must fit in 64 bits, got {show(value)}")
     return number
 
 

@@ -371,6 +371,12 @@ BAD: list[tuple[str, Callable[[Path], None], str, list[str]]] = [
         ["line 3", "no measurement"],
     ),
     (
+        "steps beyond any data",
+        lambda f: _scene(f, lambda s: s.update(steps=10**12)),
+        "scene.json",
+        ["'steps'", "must be ≤ 10000000"],
+    ),
+    (
         "negative range with a synchronized clock",
         lambda f: _line(f, M, 3, "0,0,-3.0"),
         M,

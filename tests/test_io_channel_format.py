@@ -512,6 +512,26 @@ BAD_HEADER: list[tuple[str, Callable[[Path], None], list[str]]] = [
         ["'anchors[0].position_m'", "finite"],
     ),
     (
+        "anchor id beyond 64 bits",
+        lambda f: _header(f, lambda h: h["anchors"][0].update(id="BIG"), "1" + "0" * 30),
+        ["'anchors[0].id'", "must fit in 64 bits"],
+    ),
+    (
+        "number beyond the float range as an integer literal",
+        lambda f: _header(f, lambda h: h["noise"].update(toa_std_s="BIG"), "1" + "0" * 400),
+        ["'noise.toa_std_s'", "must be a finite number"],
+    ),
+    (
+        "std given as a string",
+        lambda f: _header(f, lambda h: h["noise"].update(toa_std_s="1e-10")),
+        ["'noise.toa_std_s'", "must be a number, got '1e-10'"],
+    ),
+    (
+        "json nested too deeply",
+        lambda f: (f / "header.json").write_text("[" * 100_000),
+        ["nested too deeply"],
+    ),
+    (
         "duplicate anchor id",
         lambda f: _header(f, lambda h: h["anchors"].append(dict(h["anchors"][0]))),
         ["'anchors[1].id'", "duplicate"],
@@ -885,6 +905,12 @@ BAD_TRUTH: list[tuple[str, Callable[[Path], None], str, list[str]]] = [
         lambda f: _cells(f, "truth/virtual_anchors.csv", 3, is_physical="1"),
         "virtual_anchors.csv",
         ["line 3", "'is_physical'"],
+    ),
+    (
+        "plane normal overflowing its norm",
+        lambda f: _cells(f, "truth/planes.csv", 2, nx="1e300"),
+        "planes.csv",
+        ["line 2", "'nx'", "1e+300 is outside [-1, 1]"],
     ),
     (
         "plane normal not unit",

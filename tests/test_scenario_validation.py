@@ -168,3 +168,53 @@ def test_shipped_files_are_valid_toml_with_a_description() -> None:
     for path in shipped_scenarios().values():
         tree = tomllib.loads(path.read_text())
         assert tree["description"], path
+
+
+# Values checked after parsing (issue 20): a number is a number, finite, never a string.
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "needle"),
+    [
+        ("radio.noise.toa_std_ns", '"0.1"', "radio.noise.toa_std_ns: takes a number"),
+        ("radio.noise.aoa_std_deg", "true", "radio.noise.aoa_std_deg: takes a number"),
+        ("radio.noise.toa_std_ns", "inf", "radio.noise.toa_std_ns: must be a finite number"),
+        ("radio.noise.toa_std_ns", "nan", "radio.noise.toa_std_ns: must be a finite number"),
+        ("radio.carrier_ghz", "1e300", "radio.carrier_ghz: 1e+300 is beyond the float range"),
+        ("radio.tx_power_dbm", '"20"', "radio.tx_power_dbm: must be a number"),
+        ("radio.tx_power_dbm", "inf", "radio.tx_power_dbm: must be a finite number"),
+        ("trajectory.points_m", "[[1.0, 3.0], [nan, 3.0]]", "trajectory.points_m[1][0]: must be"),
+        ("seed", "1.0", "seed: must be an integer"),
+        ("dimension", "2.0", "dimension: must be the integer 2 or 3"),
+        ("radio.detection.threshold_dbm", '"-80"', "radio.detection.threshold_dbm: must be a"),
+        ("radio.detection.threshold_dbm", "-inf", "radio.detection.threshold_dbm: must be a fin"),
+        ("odometry.enabled", "1", "odometry.enabled: must be true or false"),
+    ],
+)
+def test_values_are_checked_under_the_users_key(key: str, value: str, needle: str) -> None:
+    msg = _error(_with(key, value))
+    assert needle in msg
+    assert msg.startswith(f"room.toml: {key}"), "the key as written, not its SI twin"
+
+
+def test_a_new_key_cannot_skip_the_finiteness_check() -> None:
+    """The tree is checked before the schema: even a key the schema does not know."""
+    tree = copy.deepcopy(BASE)
+    tree["radio"]["noise"]["future_std_m"] = float("inf")
+    assert "radio.noise.future_std_m: must be a finite number" in _error(tree)
+
+
+def test_unit_lists_convert_element_by_element() -> None:
+    tree = copy.deepcopy(BASE)
+    tree["scene"]["room"] = {"size_cm": [600, 400]}
+    assert parse_scenario(tree).cfg.scene.room.size_m == [6.0, 4.0]
+    tree["scene"]["room"] = {"size_cm": [600, "400"]}
+    assert "scene.room.size_cm[1]: takes a number" in _error(tree)
+
+
+def test_a_permittivity_pair_is_read_from_a_toml_array() -> None:
+    tree = copy.deepcopy(BASE)
+    tree["materials"] = {"concrete": {"permittivity": [5.3, 0.1]}}
+    assert parse_scenario(tree).cfg.materials["concrete"].permittivity == (5.3, 0.1)
+    tree["materials"] = {"concrete": {"permittivity": [5.3, "0.1"]}}
+    assert "materials.concrete.permittivity[1]: must be a number" in _error(tree)

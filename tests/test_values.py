@@ -85,6 +85,11 @@ def test_integers_are_written_as_integers() -> None:
             integer(bad, "k")
     with pytest.raises(FgslamError, match="must be ≥ 1, got 0"):
         integer(0, "k", minimum=1)
+    with pytest.raises(FgslamError, match="must be ≤ 10, got 11"):
+        integer(11, "k", maximum=10)
+    assert integer(2**63 - 1, "k") == 2**63 - 1
+    with pytest.raises(FgslamError, match="must fit in 64 bits"):
+        integer(2**63, "k")  # every integer ends in an int64 array
 
 
 def test_number_and_integer_predicates() -> None:

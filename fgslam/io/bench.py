@@ -54,6 +54,10 @@ from fgslam.types import (
 BENCH_FORMAT: str = "fgslam-bench/1"
 BENCH_FORMAT_FAMILY: str = "fgslam-bench/"
 
+#: Most steps a folder may state: the times are built from the count alone, so a count beyond
+#: any data (``1e12``) would allocate without bound; the scenario schema's limit on snapshots.
+MAX_STEPS = 10_000_000
+
 SCENE_FILE = "scene.json"
 MEASUREMENTS_FILE = "measurements.csv"
 ODOMETRY_FILE = "odometry.csv"
@@ -81,7 +85,7 @@ class _Scene:
         if dim not in (2, 3):
             raise s.error("dimension", f"must be 2 or 3, got {dim}")
         self.dimension: int = dim
-        self.steps: int = s.integer("steps", minimum=1)  # type: ignore[assignment]
+        self.steps: int = s.integer("steps", minimum=1, maximum=MAX_STEPS)  # type: ignore[assignment]
         self.step_period_s: float = s.number("step_period_s", positive=True)  # type: ignore[assignment]
         self.name: str = s.string("name", required=False) or ""
         self.anchors: list[Anchor] = []

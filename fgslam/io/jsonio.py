@@ -36,6 +36,8 @@ def read_json_object(path: Path) -> dict[str, Any]:
     text = read_text(path)
     try:
         tree = json.loads(text, parse_constant=_reject_constant)
+    except RecursionError:
+        raise DataFormatError(f"{path}: not valid JSON (nested too deeply)") from None
     except json.JSONDecodeError as exc:
         raise DataFormatError(
             f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
@@ -85,11 +87,17 @@ class JsonObject:
             raise self.error(key, "must not be null")
         return value
 
-    def integer(self, key: str, required: bool = True, minimum: int | None = None) -> int | None:
+    def integer(
+        self,
+        key: str,
+        required: bool = True,
+        minimum: int | None = None,
+        maximum: int | None = None,
+    ) -> int | None:
         value = self.raw(key, required)
         if value is None:
             return None
-        return values.integer(value, self.located(key), DataFormatError, minimum)
+        return values.integer(value, self.located(key), DataFormatError, minimum, maximum)
 
     def number(
         self,

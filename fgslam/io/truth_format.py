@@ -30,6 +30,7 @@ from fgslam.types import (
     Trajectory,
     VirtualAnchorTable,
 )
+from fgslam.values import Range
 
 TRUTH_DIR = "truth"
 TRUTH_TRAJECTORY_FILE = "trajectory.csv"
@@ -41,6 +42,11 @@ TRUTH_FILES = (
     TRUTH_PATHS_FILE,
     TRUTH_VIRTUAL_ANCHORS_FILE,
     TRUTH_PLANES_FILE,
+)
+
+#: A component of a unit normal (|n| = 1 within 10⁻⁴, checked on the norm after it).
+_NORMAL_COMPONENT = Range(
+    minimum=-1.0 - 1e-4, maximum=1.0 + 1e-4, text="[-1, 1]", why="n is a unit normal"
 )
 
 #: Names of the position columns, ``AXES[:dimension]``.
@@ -82,8 +88,7 @@ def read_virtual_anchors_csv(
         if np.any(bad):
             row = int(np.argmax(bad))
             raise table.error(row, column, message)
-    keys = anchor * (int(index.max(initial=0)) + 1) + index
-    _, first = np.unique(keys, return_index=True)
+    _, first = np.unique(np.stack([anchor, index], axis=1), axis=0, return_index=True)
     if first.shape[0] != table.n_rows:
         dup = np.setdiff1d(np.arange(table.n_rows), first)[0]
         raise table.error(
@@ -119,7 +124,12 @@ def read_planes_csv(path: Path, dimension: int) -> PlaneTable:
     """Read ``id,nx,ny(,nz),d`` (n·x = d, n a unit normal)."""
     normals = ["nx", "ny", "nz"][:dimension]
     table = read_csv_table(
-        path, [Column("id", integer=True), *(Column(n) for n in normals), Column("d")]
+        path,
+        [
+            Column("id", integer=True),
+            *(Column(n, bounds=_NORMAL_COMPONENT) for n in normals),
+            Column("d"),
+        ],
     )
     normal = np.stack([table[n] for n in normals], axis=1).reshape(-1, dimension)
     bad = np.abs(np.linalg.norm(normal, axis=1) - 1.0) > 1e-4

@@ -35,7 +35,10 @@ def _scale(value: Any, factor: float, where: str) -> Any:
             f"{where}: takes a number in the unit its suffix names, got {show(value)}"
             + (" (write it without quotes)" if isinstance(value, str) else "")
         )
-    return finite_number(value, where, ScenarioError) * factor
+    si = finite_number(value, where, ScenarioError) * factor
+    if not math.isfinite(si):
+        raise ScenarioError(f"{where}: {show(value)} is beyond the float range in SI units")
+    return si
 
 
 def normalize_units(tree: Any, path: str = "") -> tuple[Any, dict[str, str]]:
