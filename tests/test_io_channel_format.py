@@ -781,6 +781,12 @@ BAD_CSV: list[tuple[str, Callable[[Path], None], str, list[str]]] = [
         ["line 2", "'snapshot'", "not an integer"],
     ),
     (
+        "integer beyond 64 bits",
+        lambda f: _cells(f, "paths.csv", 6, anchor="99999999999999999999"),
+        "paths.csv",
+        ["line 6", "'anchor'", "beyond 64 bits"],
+    ),
+    (
         "underscore in a number",
         lambda f: _cells(f, "paths.csv", 4, toa_s="1_000"),
         "paths.csv",

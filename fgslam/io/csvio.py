@@ -27,7 +27,6 @@ from fgslam.io.files import read_text, show_value
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 #: An integer cell: digits only, so ``0.0`` or ``1e0`` in an integer column is an error.
 _INTEGER = re.compile(r"[+-]?[0-9]+")
-_INT64_MAX = 2**63 - 1
 #: Every character a well-formed body may hold; any other sends the file to ``_diagnose``.
 _BODY_CHARS = b"0123456789eE+-., \t\n"
 _NOT_FINITE = {f"{s}{w}" for s in ("", "+", "-") for w in ("nan", "inf", "infinity")}
@@ -110,7 +109,8 @@ def _cell_problem(cell: str, spec: Column) -> str | None:
         return f"not a finite number (got {show_value(cell)}){_missing_hint(spec)}"
     if spec.integer:
         if _INTEGER.fullmatch(text):
-            return None if abs(int(text)) <= _INT64_MAX else f"integer out of range (got {text})"
+            fits = values.INT64_MIN <= int(text) <= values.INT64_MAX
+            return None if fits else f"integer beyond 64 bits (got {show_value(cell)})"
         if _NUMBER.fullmatch(text):
             return (
                 f"not an integer (got {show_value(cell)}); an integer column holds digits "
