@@ -218,3 +218,10 @@ def test_a_permittivity_pair_is_read_from_a_toml_array() -> None:
     assert parse_scenario(tree).cfg.materials["concrete"].permittivity == (5.3, 0.1)
     tree["materials"] = {"concrete": {"permittivity": [5.3, "0.1"]}}
     assert "materials.concrete.permittivity[1]: must be a number" in _error(tree)
+
+
+def test_a_scenario_that_is_not_utf8_names_its_line(tmp_path: Path) -> None:
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('name = "t"\ndescription = "caf\u00e9"\n'.encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"latin1\.toml: line 2: not UTF-8 text \(byte 0xe9\)"):
+        load_scenario(bad)

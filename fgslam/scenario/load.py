@@ -211,7 +211,13 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     path = resolve_scenario_path(str(name_or_path))
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        line = exc.object.count(b"\n", 0, exc.start) + 1
+        raise ScenarioError(
+            f"{path}: line {line}: not UTF-8 text (byte {exc.object[exc.start]:#04x}); "
+            "save the file as UTF-8"
+        ) from None
+    except OSError as exc:
         raise ScenarioError(f"{path}: cannot read the file ({exc})") from None
     try:
         tree = tomllib.loads(text)
