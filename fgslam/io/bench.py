@@ -39,7 +39,7 @@ from fgslam.io.csvio import Column, read_csv_table
 from fgslam.io.files import PathLike, existing_folder
 from fgslam.io.jsonio import JsonObject, check_anchor_ids, check_format, read_json_object
 from fgslam.io.truth_format import AXES, TRUTH_DIR, TRUTH_TRAJECTORY_FILE, assemble_ground_truth
-from fgslam.io.validate import check_sequence, path_columns, validate_path_rows
+from fgslam.io.validate import check_sequence, delay_bounds, path_columns, validate_path_rows
 from fgslam.types import (
     MEASUREMENT_COLUMNS,
     Anchor,
@@ -53,6 +53,10 @@ from fgslam.types import (
 #: The ``format`` value of ``scene.json``.
 BENCH_FORMAT: str = "fgslam-bench/1"
 BENCH_FORMAT_FAMILY: str = "fgslam-bench/"
+
+#: Most steps a folder may state: the times are built from the count alone, so a count beyond
+#: any data (``1e12``) would allocate without bound; the scenario schema's limit on snapshots.
+MAX_STEPS = 10_000_000
 
 SCENE_FILE = "scene.json"
 MEASUREMENTS_FILE = "measurements.csv"
@@ -81,7 +85,7 @@ class _Scene:
         if dim not in (2, 3):
             raise s.error("dimension", f"must be 2 or 3, got {dim}")
         self.dimension: int = dim
-        self.steps: int = s.integer("steps", minimum=1)  # type: ignore[assignment]
+        self.steps: int = s.integer("steps", minimum=1, maximum=MAX_STEPS)  # type: ignore[assignment]
         self.step_period_s: float = s.number("step_period_s", positive=True)  # type: ignore[assignment]
         self.name: str = s.string("name", required=False) or ""
         self.anchors: list[Anchor] = []
@@ -186,8 +190,25 @@ def _read_measurements(folder: Path, scene: _Scene) -> PathTable:
                 f"{path}: line 1: column {KIND_COLUMNS[kind][0]!r} is missing, though "
                 f"{SCENE_FILE} measurements.kinds includes {kind!r}"
             )
+    toa_std = scene.noise.toa_std_s
+    std_source = f"{SCENE_FILE} measurements.range_std_m or toa_std_s"
     validate_path_rows(
-        table, "step", scene.steps, scene.anchor_ids, _BENCH_MEASUREMENT_COLUMNS, SCENE_FILE
+        table,
+        "step",
+        scene.steps,
+        scene.anchor_ids,
+        _BENCH_MEASUREMENT_COLUMNS,
+        SCENE_FILE,
+        scene.dimension,
+        {
+            "toa_s": delay_bounds(scene.clock, toa_std, "s", std_source),
+            "range_m": delay_bounds(
+                scene.clock,
+                None if toa_std is None else toa_std * SPEED_OF_LIGHT_M_S,
+                "m",
+                std_source,
+            ),
+        },
     )
     toa = table["range_m"] / SPEED_OF_LIGHT_M_S if "range_m" in table else table.get_float("toa_s")
     return PathTable(
