@@ -10,9 +10,13 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from fgslam import __version__
 from fgslam.errors import FgslamError
+
+if TYPE_CHECKING:
+    from fgslam.io.outputs import OutputSet
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -125,14 +129,98 @@ def _load_input(args: argparse.Namespace):
     return data, truth, sc.cfg.name, sc
 
 
+def _note_removed(out: Path, staged: OutputSet) -> None:
+    """Say which files of an earlier set the commit removed (the user may have expected them)."""
+    if staged.removed:
+        names = ", ".join(staged.removed)
+        print(f"removed from {out}/ the files of an earlier run this one does not write: {names}")
+
+
+def _staged_save(args: argparse.Namespace, out: Path, staged: OutputSet) -> str | None:
+    """``--save`` redirected into the staging folder when it lies inside ``--out`` (so the
+    recording is switched into place with the other outputs); returns the original value."""
+    original = args.save
+    if original:
+        try:
+            rel = Path(original).resolve().relative_to(out.resolve())
+        except ValueError:  # outside --out: written where asked, as rerun does
+            return original
+        args.save = str(staged.path / rel)
+        Path(args.save).parent.mkdir(parents=True, exist_ok=True)
+    return original
+
+
+#: The result files ``fgslam run`` may write, relative to ``--out``: in a folder an older
+#: fgslam wrote without a manifest, those this run does not write are kept and listed as stale
+#: in summary.json.
+RUN_FILES = (
+    *("trajectory.csv", "trajectory.tum", "map.json", "por.csv", "map.ply", "metrics.json"),
+    *("summary.json", "map.png", "error_over_time.png", "error_cdf.png"),
+)
+
+
+def _list_stale(staged: OutputSet) -> list[str]:
+    """Files of an earlier run kept (see :data:`RUN_FILES`), added to the staged summary.json
+    under ``stale_files``."""
+    import json
+
+    stale = staged.unlisted_earlier()
+    summary = staged.path / "summary.json"
+    if stale and summary.is_file():
+        doc = json.loads(summary.read_text())
+        doc["stale_files"] = stale
+        summary.write_text(json.dumps(doc, indent=2) + "\n")
+    return stale
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from fgslam.run import RunConfig, run_slam
+    from fgslam.io.channel_format import channel_files
+    from fgslam.io.outputs import OutputSet
 
     t0 = time.perf_counter()
     data, truth, name, sc = _load_input(args)
-    as_data = sc is None
     out = Path(args.out) if args.out else Path("fgslam-out") / name
-    out.mkdir(parents=True, exist_ok=True)
+    # A run of a scenario writes a data/ copy: the format's files there are its own.
+    data_files = [] if sc is None else [f"data/{name}" for name in channel_files()]
+    known = [*RUN_FILES, *(f"data/{name}" for name in channel_files())]
+    with OutputSet(out, owned=data_files, known=known) as staged:
+        save = _staged_save(args, out, staged)
+        try:
+            report, rec = _run_into(args, staged.path, data, truth, sc)
+        finally:
+            args.save = save
+        stale = _list_stale(staged)
+    as_data = sc is None
+    what = f"data folder {args.input}" if as_data else f"scenario {name}"
+    for warning in report.result.warnings:
+        print(f"fgslam: warning: {warning}", file=sys.stderr)
+    print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
+    print(report.table)
+    written = ", ".join(sorted(p.name for p in report.files.values()))
+    print(f"outputs in {out}/: {written}" + ("" if as_data else ", data/ (channel data and truth)"))
+    _note_removed(out, staged)
+    if stale:
+        print(
+            f"kept in {out}/ files of an earlier run this one does not write (listed as "
+            f"stale_files in summary.json): {', '.join(stale)}"
+        )
+    if rec is not None:
+        from fgslam.viz import recording
+
+        if args.save:
+            print(f"rerun recording in {args.save} (fgslam review {args.save}; rerun {args.save})")
+        if args.serve:
+            print("serving the recording to the web viewer; Ctrl-C to stop")
+        recording.stop(args, rec)
+    return EXIT_OK
+
+
+def _run_into(args: argparse.Namespace, out: Path, data, truth, sc):
+    """``(report, recording or None)`` of ``fgslam run`` with every output written into ``out``
+    (the staging folder); a recording is flushed, so its file is complete before the commit."""
+    from fgslam.run import RunConfig, run_slam
+
+    as_data = sc is None
     if not as_data:
         _write_outputs(out / "data", data, truth)
     config = RunConfig(
@@ -152,52 +240,44 @@ def cmd_run(args: argparse.Namespace) -> int:
         rec = recording.start(args, data.dimension)
         sink = recording.RerunSink(rec, data, truth, None if as_data else sc.scene)
     report = run_slam(data, truth, config, out, progress=not args.quiet, sink=sink)
-    what = f"data folder {args.input}" if as_data else f"scenario {name}"
-    for warning in report.result.warnings:
-        print(f"fgslam: warning: {warning}", file=sys.stderr)
-    print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
-    print(report.table)
-    written = ", ".join(sorted(p.name for p in report.files.values()))
-    print(f"outputs in {out}/: {written}" + ("" if as_data else ", data/ (channel data and truth)"))
     if rec is not None:
-        if args.save:
-            print(f"rerun recording in {args.save} (fgslam review {args.save}; rerun {args.save})")
-        if args.serve:
-            print("serving the recording to the web viewer; Ctrl-C to stop")
-        recording.stop(args, rec)
-    return EXIT_OK
+        rec.flush()
+    return report, rec
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from fgslam.association import given_association
     from fgslam.compare import METHODS, compare, format_comparison, sweep, write_comparison
+    from fgslam.io.outputs import OutputSet
 
     t0 = time.perf_counter()
     methods = args.methods.split(",") if args.methods else list(METHODS)
     data, truth, name, sc = _load_input(args)
     as_data = sc is None
     out = Path(args.out) if args.out else Path("fgslam-out") / f"compare-{name}"
+    if args.sweep and as_data:
+        raise FgslamError("--sweep re-simulates: it needs a scenario, not a data folder")
     association = given_association(data, truth)
     result = compare(data, association, truth, methods)
-    files = write_comparison(out, result, truth)
-    print(f"fgslam compare: {name}, {data.num_snapshots} snapshots, same association and rows")
-    print(format_comparison(result.metrics))
-    if args.sweep:
-        if as_data:
-            raise FgslamError("--sweep re-simulates: it needs a scenario, not a data folder")
-        from fgslam.viz.compare_plots import plot_sweep
+    with OutputSet(out) as staged:
+        files = write_comparison(staged.path, result, truth)
+        print(f"fgslam compare: {name}, {data.num_snapshots} snapshots, same association and rows")
+        print(format_comparison(result.metrics))
+        if args.sweep:
+            from fgslam.viz.compare_plots import plot_sweep
 
-        for key, values in _sweeps(args.sweep):
-            res = sweep(args.input or name, key, values, methods, args.overrides)
-            for metric, curves in res.curves.items():
-                path = out / f"sweep_{key.split('.')[-1]}_{metric}.png"
-                files[path.name] = plot_sweep(values, curves, key, metric, path)
-            for m, st in res.statuses.items():
-                for v, status in zip(values, st, strict=True):
-                    if status != "ok":
-                        print(f"  {m} at {key}={v:g}: {status}")
+            for key, values in _sweeps(args.sweep):
+                res = sweep(args.input or name, key, values, methods, args.overrides)
+                for metric, curves in res.curves.items():
+                    path = staged.path / f"sweep_{key.split('.')[-1]}_{metric}.png"
+                    files[path.name] = plot_sweep(values, curves, key, metric, path)
+                for m, st in res.statuses.items():
+                    for v, status in zip(values, st, strict=True):
+                        if status != "ok":
+                            print(f"  {m} at {key}={v:g}: {status}")
     written = ", ".join(sorted(files))
     print(f"outputs in {out}/: {written} ({time.perf_counter() - t0:.1f} s)")
+    _note_removed(out, staged)
     return EXIT_OK
 
 

@@ -42,8 +42,10 @@ from fgslam.io.channel_header import (
 )
 from fgslam.io.csvio import Column, read_csv_table, write_csv_table
 from fgslam.io.files import PathLike, existing_folder
+from fgslam.io.outputs import OutputSet
 from fgslam.io.truth_format import (
     TRUTH_DIR,
+    TRUTH_FILES,
     TRUTH_PATHS_FILE,
     TRUTH_TRAJECTORY_FILE,
     assemble_ground_truth,
@@ -139,8 +141,8 @@ def read_channel_data(folder: PathLike) -> ChannelData:
     if header.clock == "offset" and not np.any(np.isfinite(paths.toa_s)):
         # An offset is what the delays carry; with none the key is a mistake, not a model.
         raise DataFormatError(
-            f"{root / HEADER_FILE}: receiver.clock is \"offset\" but {PATHS_FILE} has no delay "
-            "(toa_s or range_m): a clock offset needs delays; say \"synchronized\""
+            f'{root / HEADER_FILE}: receiver.clock is "offset" but {PATHS_FILE} has no delay '
+            '(toa_s or range_m): a clock offset needs delays; say "synchronized"'
         )
     odometry = None
     if header.odometry is not None:
@@ -247,14 +249,23 @@ def _check_writable(data: ChannelData, truth: GroundTruth | None) -> None:
             raise ValueError(f"truth labels must have {len(p)} rows, one per path")
 
 
+def channel_files() -> tuple[str, ...]:
+    """Every file of this format a folder may hold, relative to it (the truth files too)."""
+    files = (HEADER_FILE, SNAPSHOTS_FILE, PATHS_FILE, ODOMETRY_FILE)
+    return files + tuple(f"{TRUTH_DIR}/{name}" for name in TRUTH_FILES)
+
+
 def write_channel_data(
     folder: PathLike, data: ChannelData, truth: GroundTruth | None = None
 ) -> None:
     """Write channel data (and optionally its ground truth) as an ``fgslam-channel/1`` folder.
 
-    The folder is created if needed. Files of this format that the new data does not produce
-    (``odometry.csv``, ``truth/*.csv``) are removed so that no stale file survives; other files are
-    left alone. Measurement columns that are NaN in every row are left out of ``paths.csv``.
+    The folder is created if needed. The files are written as one set
+    (:class:`fgslam.io.outputs.OutputSet`): an interrupted write leaves the folder's previous
+    files, ``header.json`` is switched into place last, and files of this format that the new
+    data does not produce (``odometry.csv``, ``truth/*.csv``) are removed so that no stale file
+    survives, as are files an earlier set listed in its manifest; other files are left alone.
+    Measurement columns that are NaN in every row are left out of ``paths.csv``.
 
     Args:
         folder: destination folder.
@@ -266,8 +277,12 @@ def write_channel_data(
             a path without any measurement, non-finite header values).
     """
     _check_writable(data, truth)
-    root = Path(folder)
-    root.mkdir(parents=True, exist_ok=True)
+    with OutputSet(folder, owned=channel_files(), last=(HEADER_FILE,)) as staged:
+        _write_channel_files(staged.path, data, truth)
+
+
+def _write_channel_files(root: Path, data: ChannelData, truth: GroundTruth | None) -> None:
+    """The files of :func:`write_channel_data` into the (new, empty) folder ``root``."""
     header = header_dict(data)
     (root / HEADER_FILE).write_text(
         json.dumps(header, indent=2, allow_nan=False) + "\n", encoding="utf-8"
@@ -284,9 +299,7 @@ def write_channel_data(
             cols[c] = values
     write_csv_table(root / PATHS_FILE, cols)
     odo = data.odometry
-    if odo is None:
-        (root / ODOMETRY_FILE).unlink(missing_ok=True)
-    else:
+    if odo is not None:
         names = ["dx_m", "dy_m", "dz_m"][: data.dimension]
         write_csv_table(
             root / ODOMETRY_FILE,

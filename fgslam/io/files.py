@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from fgslam.errors import DataFormatError
+from fgslam.io.outputs import COMMIT_DIR
 
 PathLike = str | os.PathLike[str]
 
@@ -21,11 +22,15 @@ def existing_folder(folder: PathLike) -> Path:
     """``folder`` as a :class:`~pathlib.Path`.
 
     Raises:
-        DataFormatError: no such folder.
+        DataFormatError: no such folder, or a folder (or one it is in) whose outputs an
+            interrupted fgslam command left half-switched (:mod:`fgslam.io.outputs`).
     """
     path = Path(folder)
     if not path.is_dir():
         raise DataFormatError(f"{path}: no such folder")
+    for place in (path, *path.resolve().parents):
+        if (place / COMMIT_DIR).is_dir():  # a commit of fgslam outputs not finished
+            raise DataFormatError(f"{path}: incomplete (an interrupted write?)")
     return path
 
 

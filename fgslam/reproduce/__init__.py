@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from fgslam.errors import FgslamError
+from fgslam.io.outputs import OutputSet
 
 
 @dataclass
@@ -130,17 +131,22 @@ def reproduce(
     except OSError as exc:
         raise FgslamError(f"cannot create the output folder {out}: {exc.strerror}") from exc
     bar = tqdm(total=len(wanted), desc="reproduce", unit="figure", disable=not progress)
-    ctx = Context(out, quick=quick, progress=lambda msg: bar.set_postfix_str(msg, refresh=True))
     rows: list[Row] = []
     times: dict[str, float] = {}
-    for n in sorted(wanted, key=_order):
-        bar.set_description(f"fig. {n}")
-        t0 = time.perf_counter()
-        rows.extend(FIGURES[n][1](ctx))
-        times[n] = time.perf_counter() - t0
-        bar.update(1)
-    bar.close()
-    write_report(out / "REPRODUCTION.md", rows, times, command or " ".join(sys.argv), out)
+    # Staged, then switched into place as one set: an interrupted reproduction keeps the last.
+    with OutputSet(out) as staged:
+        ctx = Context(
+            staged.path, quick=quick, progress=lambda msg: bar.set_postfix_str(msg, refresh=True)
+        )
+        for n in sorted(wanted, key=_order):
+            bar.set_description(f"fig. {n}")
+            t0 = time.perf_counter()
+            rows.extend(FIGURES[n][1](ctx))
+            times[n] = time.perf_counter() - t0
+            bar.update(1)
+        bar.close()
+        report = staged.path / "REPRODUCTION.md"
+        write_report(report, rows, times, command or " ".join(sys.argv), out)
     return rows, times
 
 
