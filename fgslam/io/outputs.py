@@ -150,7 +150,7 @@ def finish_commit(folder: Path) -> bool:
         if _inside(folder, rel) and not path.is_dir():
             path.unlink(missing_ok=True)
             _remove_empty_parents(folder, path)
-    manifest = {"format": MANIFEST_FORMAT, "files": files}
+    manifest = {"format": MANIFEST_FORMAT, "files": sorted(files)}
     write_text_atomic(folder / MANIFEST_FILE, json.dumps(manifest, indent=1) + "\n")
     shutil.rmtree(commit, ignore_errors=True)
     _fsync_dir(folder)
