@@ -38,7 +38,7 @@ def tree(folder: Path) -> dict[str, bytes]:
 
 
 def write_set(folder: Path, files: dict[str, str], **kw) -> O.OutputSet:
-    with O.OutputSet(folder, **kw) as staged:
+    with O.OutputSet(folder, kw.pop("name", "test"), **kw) as staged:
         for rel, text in files.items():
             (staged.path / rel).parent.mkdir(parents=True, exist_ok=True)
             (staged.path / rel).write_text(text)
@@ -69,7 +69,7 @@ def test_a_commit_replaces_the_set_removes_stale_files_and_keeps_the_users(tmp_p
         "sub/c.txt": b"new c",
         "sub/mine.txt": b"mine too",
     }
-    assert json.loads((out / O.MANIFEST_FILE).read_text())["files"] == ["a.txt", "sub/c.txt"]
+    assert O.read_manifest(out) == {"test": ["a.txt", "sub/c.txt"]}
     assert staged.removed == ["old_only.txt", "sub/b.txt"]
     write_set(out, {"a.txt": "a"})
     assert not (out / "sub" / "c.txt").exists() and (out / "sub" / "mine.txt").exists()
@@ -79,12 +79,30 @@ def test_a_commit_replaces_the_set_removes_stale_files_and_keeps_the_users(tmp_p
     assert not (out / "other").exists()  # emptied by the stale removal, so removed
 
 
+def test_sets_sharing_a_folder_remove_only_their_own_files(tmp_path: Path) -> None:
+    """A run written into its data folder must not remove the data (another set's files); a
+    file belongs to the set that wrote it last."""
+    out = tmp_path / "data"
+    write_set(out, {"header.json": "h", "paths.csv": "p"}, name="channel")
+    write_set(out, {"trajectory.csv": "t", "map.png": "m"}, name="run")
+    write_set(out, {"trajectory.csv": "t2"}, name="run")
+    assert sorted(tree(out)) == [O.MANIFEST_FILE, "header.json", "paths.csv", "trajectory.csv"]
+    assert O.read_manifest(out) == {
+        "channel": ["header.json", "paths.csv"],
+        "run": ["trajectory.csv"],
+    }
+    write_set(out, {"a.txt": "a", "shared.txt": "from a"}, name="a")
+    write_set(out, {"shared.txt": "from b"}, name="b")
+    write_set(out, {"a.txt": "a"}, name="a")
+    assert (out / "shared.txt").read_text() == "from b"
+
+
 def test_an_interrupt_while_writing_keeps_the_previous_set(tmp_path: Path) -> None:
     out = tmp_path / "out"
     write_set(out, {"a.txt": "old a", "b.txt": "old b"})
     (out / "notes.txt").write_text("mine")
     before = tree(out)
-    with pytest.raises(KeyboardInterrupt), O.OutputSet(out) as staged:
+    with pytest.raises(KeyboardInterrupt), O.OutputSet(out, "test") as staged:
         (staged.path / "a.txt").write_text("new a")  # half of the new set
         raise KeyboardInterrupt
     assert tree(out) == before
@@ -104,11 +122,11 @@ def test_known_names_without_a_manifest_are_kept_and_listed(tmp_path: Path) -> N
     out = tmp_path / "out"
     out.mkdir()
     (out / "map.png").write_text("an older fgslam's figure")
-    with O.OutputSet(out, known=("map.png", "map.json")) as staged:
+    with O.OutputSet(out, "test", known=("map.png", "map.json")) as staged:
         (staged.path / "map.json").write_text("{}")
         assert staged.unlisted_earlier() == ["map.png"]
     assert (out / "map.png").exists()
-    with O.OutputSet(out, known=("map.png", "map.json")) as staged:
+    with O.OutputSet(out, "test", known=("map.png", "map.json")) as staged:
         assert staged.unlisted_earlier() == []  # a manifest now says map.png is not fgslam's
 
 
@@ -116,7 +134,7 @@ def test_a_manifest_cannot_remove_files_outside_the_folder(tmp_path: Path) -> No
     out = tmp_path / "out"
     (tmp_path / "outside.txt").write_text("keep")
     out.mkdir()
-    manifest = {"format": O.MANIFEST_FORMAT, "files": ["../outside.txt", "/etc/hostname"]}
+    manifest = {"format": O.MANIFEST_FORMAT, "sets": {"test": ["../outside.txt", "/etc/hostname"]}}
     (out / O.MANIFEST_FILE).write_text(json.dumps(manifest))
     write_set(out, {"a.txt": "a"})
     assert (tmp_path / "outside.txt").read_text() == "keep"
@@ -151,11 +169,14 @@ def test_a_commit_cut_half_way_is_refused_by_readers_and_finished_by_the_next_wr
             existing_folder(folder)
     with pytest.raises(DataFormatError, match="incomplete"):
         read_data(data_dir)
-    with pytest.raises(Killed), O.OutputSet(out):  # the next write finishes the commit first
+    with (
+        pytest.raises(Killed),
+        O.OutputSet(out, "test"),
+    ):  # the next write finishes the commit first
         assert (out / "b.txt").read_text() == "new b" and not (out / "stale.txt").exists()
         assert not (out / O.COMMIT_DIR).exists()
         raise Killed
-    assert json.loads((out / O.MANIFEST_FILE).read_text())["files"] == ["a.txt", "b.txt"]
+    assert O.read_manifest(out) == {"test": ["a.txt", "b.txt"]}
     read_data(data_dir)
 
 
@@ -236,8 +257,7 @@ def test_a_channel_rewrite_removes_the_formats_stale_files_and_keeps_others(tmp_
     (src / "notes.txt").write_text("mine")
     write_channel_data(src, dataclasses.replace(read_data(src), odometry=None))
     assert not (src / "odometry.csv").exists() and (src / "notes.txt").exists()
-    manifest = json.loads((src / O.MANIFEST_FILE).read_text())
-    assert manifest["files"] == ["header.json", "paths.csv", "snapshots.csv"]
+    assert O.read_manifest(src) == {"channel": ["header.json", "paths.csv", "snapshots.csv"]}
 
 
 # --------------------------------------------------------------------------- interrupting runs
@@ -322,7 +342,7 @@ def test_interrupting_a_run_at_any_moment_leaves_the_old_or_the_new_outputs(
         assert server.run(["run", *SHORT, "--seed", "1", "--out", str(old)])[0] == "0"
         (old / "stale.csv").write_text("an earlier run's file")
         manifest = json.loads((old / O.MANIFEST_FILE).read_text())
-        manifest["files"].append("stale.csv")
+        manifest["sets"]["run"].append("stale.csv")
         (old / O.MANIFEST_FILE).write_text(json.dumps(manifest))
         (old / "notes.txt").write_text("the user's")
         new_run = ["run", *SHORT, "--seed", "2", "--no-plots", "--out"]

@@ -183,7 +183,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # A run of a scenario writes a data/ copy: the format's files there are its own.
     data_files = [] if sc is None else [f"data/{name}" for name in channel_files()]
     known = [*RUN_FILES, *(f"data/{name}" for name in channel_files())]
-    with OutputSet(out, owned=data_files, known=known) as staged:
+    with OutputSet(out, "run", owned=data_files, known=known) as staged:
         save = _staged_save(args, out, staged)
         try:
             report, rec = _run_into(args, staged.path, data, truth, sc)
@@ -259,7 +259,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise FgslamError("--sweep re-simulates: it needs a scenario, not a data folder")
     association = given_association(data, truth)
     result = compare(data, association, truth, methods)
-    with OutputSet(out) as staged:
+    with OutputSet(out, "compare") as staged:
         files = write_comparison(staged.path, result, truth)
         print(f"fgslam compare: {name}, {data.num_snapshots} snapshots, same association and rows")
         print(format_comparison(result.metrics))

@@ -277,7 +277,7 @@ def write_channel_data(
             a path without any measurement, non-finite header values).
     """
     _check_writable(data, truth)
-    with OutputSet(folder, owned=channel_files(), last=(HEADER_FILE,)) as staged:
+    with OutputSet(folder, "channel", owned=channel_files(), last=(HEADER_FILE,)) as staged:
         _write_channel_files(staged.path, data, truth)
 
 

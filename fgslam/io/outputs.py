@@ -8,16 +8,17 @@ folder, then switches the files into place in one commit:
 2. the staging folder is renamed to ``.fgslam-commit`` — from then on the commit is decided;
 3. each file is renamed onto its place (``os.replace``, atomic per file; the folder stays the
    same, so unrelated files the user keeps in it are untouched), stale files are removed, the
-   manifest ``.fgslam-manifest.json`` (every file this set wrote) is replaced, and
+   manifest ``.fgslam-manifest.json`` (the files of each set written into the folder, by the
+   set's name) is replaced, and
    ``.fgslam-commit`` is removed.
 
 SIGINT, SIGTERM and SIGHUP are held back during steps 2–3 (a millisecond) and delivered after,
 so an interrupt leaves the previous set (before step 2) or the new one (after). A process killed
 outright during step 3 leaves ``.fgslam-commit``: the next :class:`OutputSet` on the folder
 finishes the commit from its journal, and :func:`fgslam.io.files.existing_folder` refuses the
-folder until then. "Stale" is a file the previous manifest lists that this set does not write,
-or one of the names the caller owns (a format's own files, e.g. ``odometry.csv``): those are
-removed; nothing else in the folder is touched.
+folder until then. "Stale" is a file the manifest lists under this set's name that this set
+does not write, or one of the names the caller owns (a format's own files, e.g.
+``odometry.csv``): those are removed; nothing else in the folder is touched.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ def write_text_atomic(path: Path, text: str) -> None:
     sees the old content or the new, never a part."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # as open() would create it, not mkstemp's 0600
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
             fh.flush()
@@ -72,6 +74,12 @@ def write_text_atomic(path: Path, text: str) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 @contextlib.contextmanager
@@ -99,19 +107,24 @@ def _relative_files(root: Path) -> list[str]:
     return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if not p.is_dir())
 
 
-def read_manifest(folder: Path) -> list[str]:
-    """The files the last committed set of ``folder`` wrote ([] without a readable manifest)."""
+def read_manifest(folder: Path) -> dict[str, list[str]]:
+    """``{set name: files}`` of the sets committed into ``folder`` ({} without a readable
+    manifest; names that point outside the folder are dropped)."""
     try:
         doc = json.loads((folder / MANIFEST_FILE).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return []
-    files = doc.get("files") if isinstance(doc, dict) else None
-    if not isinstance(files, list):
-        return []
-    return [f for f in files if isinstance(f, str) and _inside(folder, f)]
+        return {}
+    sets = doc.get("sets") if isinstance(doc, dict) else None
+    if not isinstance(sets, dict):
+        return {}
+    return {
+        str(name): [f for f in files if isinstance(f, str) and _inside(f)]
+        for name, files in sets.items()
+        if isinstance(files, list)
+    }
 
 
-def _inside(folder: Path, rel: str) -> bool:
+def _inside(rel: str) -> bool:
     """``rel`` names a file strictly inside ``folder`` (a manifest cannot point elsewhere)."""
     parts = Path(rel).parts
     return bool(parts) and not Path(rel).is_absolute() and ".." not in parts
@@ -135,6 +148,7 @@ def finish_commit(folder: Path) -> bool:
     try:
         journal = json.loads((commit / JOURNAL_FILE).read_text(encoding="utf-8"))
         files, stale = list(journal["files"]), list(journal["stale"])
+        sets = dict(journal["sets"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise FgslamError(
             f"{commit}: an interrupted write's journal is unreadable ({exc}); "
@@ -147,10 +161,10 @@ def finish_commit(folder: Path) -> bool:
             os.replace(src, dst)
     for rel in stale:
         path = folder / rel
-        if _inside(folder, rel) and not path.is_dir():
+        if _inside(rel) and not path.is_dir():
             path.unlink(missing_ok=True)
             _remove_empty_parents(folder, path)
-    manifest = {"format": MANIFEST_FORMAT, "files": sorted(files)}
+    manifest = {"format": MANIFEST_FORMAT, "sets": sets}
     write_text_atomic(folder / MANIFEST_FILE, json.dumps(manifest, indent=1) + "\n")
     shutil.rmtree(commit, ignore_errors=True)
     _fsync_dir(folder)
@@ -178,7 +192,9 @@ def _remove_dead_stages(folder: Path) -> None:
 class OutputSet:
     """Stage a command's outputs and commit them into ``folder`` as one set (module docstring).
 
-    Use as a context manager: write into :attr:`path`; on a normal exit the set is committed, on
+    ``name`` tells the sets that share a folder apart (``"channel"``, ``"run"``, ...): a run
+    written into its data folder removes none of the data's files. Use as a context manager:
+    write into :attr:`path`; on a normal exit the set is committed, on
     an exception (KeyboardInterrupt included) the staged files are dropped and ``folder`` keeps
     its previous set. ``owned`` names (relative to ``folder``) are files the caller's format owns:
     removed when this set does not write them, even without a manifest. ``last`` names are
@@ -188,11 +204,13 @@ class OutputSet:
     def __init__(
         self,
         folder: str | os.PathLike[str],
+        name: str,
         owned: Iterable[str] = (),
         last: Iterable[str] = (),
         known: Iterable[str] = (),
     ):
         self.folder = Path(folder)
+        self.name = name
         self.owned = tuple(owned)
         self.last = tuple(last)
         #: Names an fgslam command of this kind writes: in a folder without a manifest (written
@@ -250,7 +268,7 @@ class OutputSet:
     def unlisted_earlier(self) -> list[str]:
         """Files of an earlier run this set does not write, kept: in a folder without a manifest,
         the :attr:`known` names present there that are neither staged nor owned."""
-        if (self.folder / MANIFEST_FILE).is_file():
+        if self.name in read_manifest(self.folder):
             return []
         staged = set(_relative_files(self.path))
         return [
@@ -266,15 +284,19 @@ class OutputSet:
         order = sorted(files, key=lambda rel: (Path(rel).name in self.last, rel))
         self._check_places(files)
         written = set(files)
-        candidates = dict.fromkeys([*read_manifest(folder), *self.owned])
+        sets = read_manifest(folder)
+        candidates = dict.fromkeys([*sets.get(self.name, []), *self.owned])
         stale = [
             rel
             for rel in candidates
             if rel not in written and rel != MANIFEST_FILE and (folder / rel).is_file()
         ]
+        # This set's files are its own now, whichever set wrote them before.
+        sets = {n: [f for f in fs if f not in written] for n, fs in sets.items() if n != self.name}
+        sets[self.name] = files
         for rel in files:
             _fsync_file(stage / rel)
-        journal = {"files": order, "stale": stale}
+        journal = {"files": order, "stale": stale, "sets": sets}
         (stage / JOURNAL_FILE).write_text(json.dumps(journal, indent=1) + "\n", encoding="utf-8")
         _fsync_file(stage / JOURNAL_FILE)
         with _signals_held():

@@ -134,7 +134,7 @@ def reproduce(
     rows: list[Row] = []
     times: dict[str, float] = {}
     # Staged, then switched into place as one set: an interrupted reproduction keeps the last.
-    with OutputSet(out) as staged:
+    with OutputSet(out, "reproduce") as staged:
         ctx = Context(
             staged.path, quick=quick, progress=lambda msg: bar.set_postfix_str(msg, refresh=True)
         )
