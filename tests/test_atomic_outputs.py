@@ -171,8 +171,8 @@ def test_a_commit_cut_half_way_is_refused_by_readers_and_finished_by_the_next_wr
         read_data(data_dir)
     with (
         pytest.raises(Killed),
-        O.OutputSet(out, "test"),
-    ):  # the next write finishes the commit first
+        O.OutputSet(data_dir, "channel"),
+    ):  # finished first by the next write into the folder or into one inside it
         assert (out / "b.txt").read_text() == "new b" and not (out / "stale.txt").exists()
         assert not (out / O.COMMIT_DIR).exists()
         raise Killed

@@ -232,7 +232,8 @@ class OutputSet:
             raise FgslamError(
                 f"{self.folder}: cannot create the output folder ({exc.strerror})"
             ) from None
-        finish_commit(self.folder)
+        for place in (*reversed(self.folder.resolve().parents), self.folder):
+            finish_commit(place)  # a folder this one is in too: its commit would overwrite ours
         _remove_dead_stages(self.folder)
         self.path = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{os.getpid()}-", dir=self.folder))
         return self
