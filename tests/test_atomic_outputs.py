@@ -226,6 +226,24 @@ def test_a_file_where_a_folder_goes_fails_before_anything_moves(tmp_path: Path) 
     assert (out / "a.txt").read_text() == "old" and not (out / O.COMMIT_DIR).exists()
 
 
+def test_a_folder_on_another_disk_is_refused_before_anything_moves(tmp_path: Path) -> None:
+    elsewhere = Path("/dev/shm")
+    if not elsewhere.is_dir() or os.stat(elsewhere).st_dev == os.stat(tmp_path).st_dev:
+        pytest.skip("no second file system to link to")
+    out = tmp_path / "out"
+    write_set(out, {"a.txt": "old"})
+    target = elsewhere / f"fgslam-test-{os.getpid()}"
+    target.mkdir()
+    try:
+        (out / "sub").symlink_to(target)
+        with pytest.raises(FgslamError, match="on another disk"):
+            write_set(out, {"a.txt": "new", "sub/b.txt": "b"})
+        assert (out / "a.txt").read_text() == "old" and not (out / O.COMMIT_DIR).exists()
+    finally:
+        (out / "sub").unlink()
+        target.rmdir()
+
+
 # --------------------------------------------------------------------------- the channel writer
 
 

@@ -254,8 +254,10 @@ class OutputSet:
             raise
 
     def _check_places(self, files: list[str]) -> None:
-        """Each file's place is free for a file (not a folder, no file where a folder must be),
-        checked before the commit is decided so that it cannot fail half-way."""
+        """Each file's place is free for a file (not a folder, no file where a folder must be)
+        and on the staging folder's disk (a rename cannot cross disks), checked before the commit
+        is decided so that it cannot fail half-way."""
+        device = os.stat(self.path).st_dev
         for rel in files:
             dst = self.folder / rel
             if dst.is_dir():
@@ -265,6 +267,12 @@ class OutputSet:
                     break
                 if parent.exists() and not parent.is_dir():
                     raise FgslamError(f"{parent}: is a file where fgslam writes a folder")
+            place = next(p for p in dst.parents if p.exists())  # the rename is in there
+            if os.stat(place).st_dev != device:
+                raise FgslamError(
+                    f"{place}: on another disk than {self.folder} (a link or a mount point); "
+                    "fgslam switches its outputs into place by renaming, within one disk"
+                )
 
     def unlisted_earlier(self) -> list[str]:
         """Files of an earlier run this set does not write, kept: in a folder without a manifest,
