@@ -19,6 +19,8 @@ import numpy as np
 from tqdm import tqdm
 
 from fgslam.association import Association
+from fgslam.caveats import RANGES_ONE_ANCHOR, RunWarnings
+from fgslam.errors import FgslamError
 from fgslam.frontend import FrontEnd, FrontEndOptions, empty_association
 from fgslam.frontend.given import GivenAssociation
 from fgslam.frontend.prediction import Prediction
@@ -29,6 +31,7 @@ from fgslam.frontend.range_only import (
 )
 from fgslam.graph.backend import SolveResult, get_backend
 from fgslam.graph.builder import GraphBuilder
+from fgslam.graph.inputs import check_start, solver_used, underdetermined_start
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.protocol import Backend, MapView
@@ -102,17 +105,25 @@ class Pipeline:
             auto = AUTO_ROBUST if (association is None and angles) else "none"
             options = replace(options, robust=auto)
         self.builder = GraphBuilder(data, self.association, options, known_planes)
-        #: What the run should say alongside its results (one line each).
+        #: What the run should say alongside its results (one line each), and the same as the
+        #: run-warnings record's caveats (``fgslam.caveats``).
         self.warnings: list[str] = []
+        self.caveats = RunWarnings()
+        b = self.builder
+        #: The solver as it runs (batch may start from an iSAM2 pass), for its messages.
+        self.solver = solver_used(options, b.has_aod, b.has_range, b.clock)
         self.frontend: AssociationStage
         if association is not None:
             self.frontend = GivenAssociation(data, self.association)
         elif self.builder.has_aoa:
+            check_start(data, b.has_aod, b.has_range, b.gauge_axes, self.solver)
             self.frontend = FrontEnd(self.builder, frontend)
         else:
             # Ranges alone: no angles to place a virtual anchor from one path.
             self.frontend = RangeOnlyFrontEnd(self.builder, range_only)
             self.warnings += range_only_warnings(data)
+            for w in self.warnings:
+                self.caveats.add(RANGES_ONE_ANCHOR, w)
         self.backend: Backend = get_backend(self.builder)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)
@@ -126,10 +137,16 @@ class Pipeline:
         prediction = self.frontend.predict(snapshot, self.backend)
         # Associate: each path's landmark (LoS, virtual anchor, new, clutter).
         self.labels = self.frontend.associate(snapshot, prediction, self.backend)
-        # Add factors: the builder's, from the labels (new poses and landmarks initialized).
-        self.backend.add(snapshot.index, self.labels)
-        # Update: one iSAM2 step (the batch backend solves at the end).
-        self.backend.update(snapshot.index)
+        try:
+            # Add factors: the builder's, from the labels (new poses and landmarks initialized).
+            self.backend.add(snapshot.index, self.labels)
+            # Update: one iSAM2 step (the batch backend solves at the end).
+            self.backend.update(snapshot.index)
+        except FgslamError as exc:
+            if self.builder.observations or "Indeterminate" not in str(exc):
+                raise
+            # No path in the graph yet: what failed is the start, which nothing determines.
+            raise FgslamError(underdetermined_start(self.data, self.solver, str(exc))) from None
         self.step_times_s[snapshot.index] = time.perf_counter() - t0
         # Log.
         self.sink.log(snapshot, self)
@@ -152,6 +169,7 @@ class Pipeline:
         bar.close()
         result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
         result.warnings = list(self.warnings)
+        result.caveats = list(self.caveats)
         return result
 
 

@@ -7,8 +7,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from fgslam import caveats
 from fgslam.association import Association, given_association
 from fgslam.bounds import Bound
+from fgslam.caveats import RunWarnings
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
 from fgslam.eval.truth_labels import complete_truth
@@ -17,6 +19,7 @@ from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Sink, solve
 from fgslam.results import format_table, json_safe, write_results
+from fgslam.screening import check_data, check_result, screen_paths
 from fgslam.snapshot.sequence import SnapshotRun
 from fgslam.snapshot_run import run_snapshot
 from fgslam.summary import summarize_channel
@@ -50,6 +53,9 @@ class RunReport:
     metrics: dict | None
     table: str
     files: dict[str, Path]
+    #: What the run says beside its results (``fgslam.caveats``): in metrics.json and
+    #: summary.json under "warnings"; ``fgslam run --strict`` exits 2 on the first.
+    warnings: RunWarnings | None = None
 
 
 def resolve_association(data: ChannelData, config: RunConfig) -> str:
@@ -74,21 +80,29 @@ def run_slam(
 
     ``sink`` receives every step and the final result (``fgslam.viz.recording.RerunSink`` streams
     them to rerun). With ``config.plots`` the report figures go into ``out_dir`` too.
+
+    Before the solve, paths outside physics are dropped (``fgslam.screening``); what the data
+    and the result give to doubt is in ``RunReport.warnings``.
     """
-    if config.solver == "snapshot":
-        if config.known_map or config.association != "auto":
-            raise FgslamError("--known-map and --association are for the graph solvers")
-        run, snap_metrics, table, snap_files = run_snapshot(
-            data, truth, out_dir, progress, sink, config.max_order
-        )
-        return RunReport(run, snap_metrics, table, snap_files)
+    warnings = RunWarnings()
     options = GraphOptions(
-        solver=config.solver,
+        solver="batch" if config.solver == "batch" else "isam2",
         known_map=config.known_map,
         max_order=config.max_order,
         robust=config.robust,
         isam2_window=config.isam2_window,
     )
+    before = len(data.paths)
+    data, truth = screen_paths(data, truth, options, warnings)
+    dropped = before - len(data.paths)
+    check_data(data, options, warnings)
+    if config.solver == "snapshot":
+        if config.known_map or config.association != "auto":
+            raise FgslamError("--known-map and --association are for the graph solvers")
+        run, snap_metrics, table, snap_files = run_snapshot(
+            data, truth, out_dir, progress, sink, config.max_order, warnings
+        )
+        return RunReport(run, snap_metrics, table, snap_files, warnings)
     notes: list[str] = []
     labels_source = va_source = None
     if truth is not None:
@@ -99,6 +113,8 @@ def run_slam(
         va_source = derived.virtual_anchors_source
     source = resolve_association(data, config)
     frontend = source == "frontend"
+    if config.association == "auto" and not frontend and not config.known_map:
+        _no_toa(truth, warnings)
     if frontend and config.known_map:
         raise FgslamError("--known-map takes the true planes, whose ids the front end does not use")
     association = None if frontend else given_association(data, truth)
@@ -106,6 +122,8 @@ def run_slam(
     if config.known_map and known_planes is None:
         raise FgslamError("--known-map needs the true planes (truth/planes.csv)")
     result = solve(data, association, options, known_planes, progress=progress, sink=sink)
+    warnings.extend(result.caveats)
+    check_result(data, result.used_paths, result.skipped_paths, dropped, warnings)
     metrics = None
     if truth is not None:
         bound = None
@@ -119,12 +137,14 @@ def run_slam(
         metrics = run_metrics(result.estimate(), data, truth, bound, source, labels_source)
         metrics["truth_virtual_anchors"] = va_source
         metrics["truth_notes"] = notes
+        metrics["warnings"] = warnings.to_list()
     if sink is not None:
         sink.finish(result, metrics)
     files: dict[str, Path] = {}
     if out_dir is not None:
         files = write_results(out_dir, result, metrics)
         summary = summarize_channel(data, truth, labels_source)
+        summary["warnings"] = warnings.to_list()
         path = Path(out_dir) / "summary.json"
         path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
         files["summary.json"] = path
@@ -132,7 +152,23 @@ def run_slam(
             from fgslam.viz.plots import write_run_plots
 
             files.update(write_run_plots(out_dir, result, truth, metrics))
-    return RunReport(result, metrics, format_table(metrics, result), files)
+    return RunReport(result, metrics, format_table(metrics, result), files, warnings)
+
+
+def _no_toa(truth: GroundTruth | None, warnings: RunWarnings) -> None:
+    """ "auto" fell back to the truth's association because no path has a ToA: said, or an
+    error without a truth to take it from."""
+    why = "no path has a ToA (toa_s empty or absent), which the front end needs"
+    if truth is None or (truth.labels is None and truth.virtual_anchors is None):
+        raise FgslamError(
+            f"nothing to associate the paths with: {why} (with AoA, or ranges alone), and the "
+            "folder has no truth/ labels to take the association from instead"
+        )
+    warnings.add(
+        caveats.ASSOCIATION_FROM_TRUTH,
+        f"{why}: the paths are associated by the ground truth instead (a diagnosis of the "
+        "backend, not an estimate from unlabeled paths)",
+    )
 
 
 def _bound(

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from fgslam.caveats import SNAPSHOT_NO_FIX, Caveat, RunWarnings
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
 from fgslam.eval.snapshot import snapshot_metrics
@@ -214,10 +215,12 @@ def run_snapshot(
     progress: bool = False,
     sink: object | None = None,
     max_order: int = 2,
+    warnings: RunWarnings | None = None,
 ) -> tuple[SnapshotRun, dict[str, Any], str, dict[str, Path]]:
     """Solve every snapshot of ``data`` on its own; evaluate against ``truth`` when given (labels
     derived up to ``max_order`` where it has none); write the files into ``out_dir``. Returns
-    ``(run, metrics, table, files)``."""
+    ``(run, metrics, table, files)``. ``warnings``: the run's caveats so far (the snapshot
+    solver's own no-fix count joins them), written under "warnings"."""
     if sink is not None:
         raise FgslamError("the rerun recording (--rerun, --save, ...) is for the graph solvers")
     run = solve_sequence(data, progress=progress)
@@ -232,11 +235,16 @@ def run_snapshot(
         metrics["truth_notes"] = derived.notes
     metrics["snapshot"] = snapshot_metrics(run, truth)
     metrics.setdefault("total_time_s", run.total_time_s)
-    metrics.setdefault("warnings", list(run.warnings))
+    if warnings is None:
+        metrics.setdefault("warnings", list(run.warnings))
+    else:
+        warnings.extend(Caveat(SNAPSHOT_NO_FIX, w) for w in run.warnings)
+        metrics["warnings"] = warnings.to_list()
     files: dict[str, Path] = {}
     if out_dir is not None:
         files = write_snapshot_results(out_dir, run, metrics)
-        files["summary.json"] = _write_json(
-            Path(out_dir) / "summary.json", summarize_channel(data, truth, labels_source)
-        )
+        summary = summarize_channel(data, truth, labels_source)
+        if warnings is not None:
+            summary["warnings"] = warnings.to_list()
+        files["summary.json"] = _write_json(Path(out_dir) / "summary.json", summary)
     return run, metrics, format_snapshot_table(metrics, run), files

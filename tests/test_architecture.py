@@ -28,7 +28,7 @@ PACKAGE_DIRS = {"fgslam": ROOT / "fgslam", "fgslam.factors": ROOT / "factors"}
 #: - ``run`` and ``compare`` are the library's jobs: they solve, evaluate and write figures, so
 #:   they sit above ``viz``; ``reproduce`` runs them; ``cli`` calls everything.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("fgslam", "fgslam.constants", "fgslam.errors")),
+    ("base", ("fgslam", "fgslam.constants", "fgslam.errors", "fgslam.caveats")),
     ("types", ("fgslam.types",)),
     ("records", ("fgslam.association", "fgslam.estimate", "fgslam.bounds")),
     ("geometry", ("fgslam.geometry",)),
@@ -40,7 +40,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("graph", ("fgslam.graph",)),
     ("frontend", ("fgslam.frontend",)),
     ("filters", ("fgslam.filters",)),
-    ("pipeline", ("fgslam.pipeline",)),
+    ("pipeline", ("fgslam.pipeline", "fgslam.screening")),
     ("eval", ("fgslam.eval",)),
     ("results", ("fgslam.extents", "fgslam.results", "fgslam.summary")),
     ("viz", ("fgslam.viz",)),

@@ -153,10 +153,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         sink = recording.RerunSink(rec, data, truth, None if as_data else sc.scene)
     report = run_slam(data, truth, config, out, progress=not args.quiet, sink=sink)
     what = f"data folder {args.input}" if as_data else f"scenario {name}"
-    for warning in report.result.warnings:
-        print(f"fgslam: warning: {warning}", file=sys.stderr)
+    caveats = list(report.warnings or [])
+    for caveat in caveats:
+        print(f"fgslam: warning: {caveat}", file=sys.stderr)
     print(f"fgslam run: {what}, {args.solver} ({time.perf_counter() - t0:.2f} s)")
     print(report.table)
+    if caveats:
+        codes = ", ".join(dict.fromkeys(c.code for c in caveats))
+        print(f"  warnings: {len(caveats)} ({codes}; in metrics.json and summary.json)")
     written = ", ".join(sorted(p.name for p in report.files.values()))
     print(f"outputs in {out}/: {written}" + ("" if as_data else ", data/ (channel data and truth)"))
     if rec is not None:
@@ -165,6 +169,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.serve:
             print("serving the recording to the web viewer; Ctrl-C to stop")
         recording.stop(args, rec)
+    if args.strict and caveats:
+        # The outputs are written (to be looked at); the exit code says they are not to be
+        # trusted.
+        more = f" (and {len(caveats) - 1} more)" if len(caveats) > 1 else ""
+        raise FgslamError(f"--strict: a warning: {caveats[0]}{more}")
     return EXIT_OK
 
 
@@ -344,6 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-bound", action="store_true", help="skip the Cramer-Rao bound (faster on long runs)"
     )
     p.add_argument("--no-plots", action="store_true", help="do not write the report figures (PNG)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 2 if the run has a warning (paths dropped as outside physics, no path used, "
+        "a start the data contradicts, a noise sigma defaulted, ...), after writing the outputs",
+    )
     _add_common_scenario_args(p)
     _add_rerun_args(p)
     p.set_defaults(func=cmd_run)

@@ -62,6 +62,8 @@ class SolveResult:
     cache: dict = field(default_factory=dict, repr=False)
     #: What the run should say alongside its results (one line each; the pipeline sets them).
     warnings: list[str] = field(default_factory=list)
+    #: The same as :class:`fgslam.caveats.Caveat` records (code and message).
+    caveats: list = field(default_factory=list)
 
     @property
     def dimension(self) -> int:

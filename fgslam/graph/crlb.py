@@ -154,5 +154,7 @@ def scenario_bound(
     try:
         marginals = gtsam.Marginals(graph, at_truth)
     except RuntimeError as exc:
-        raise FgslamError(f"the Fisher information is singular at the truth: {exc}") from None
+        # GTSAM's first paragraph on one line (its message runs over several).
+        first = " ".join(str(exc).strip().split("\n\n")[0].split()) or type(exc).__name__
+        raise FgslamError(f"the Fisher information is singular at the truth: {first}") from None
     return GraphBound(marginals, at_truth, builder)

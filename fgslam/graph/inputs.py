@@ -54,3 +54,47 @@ def check_gauge(data: ChannelData, gauge_axes: np.ndarray, has_aoa: bool) -> Non
             "range); measure angles, or add an anchor off that line"
             + (" or state the start" if data.initial_position_m is None else "")
         )
+
+
+def solver_used(options: GraphOptions, has_aod: bool, has_range: bool, clock: bool) -> str:
+    """The solver a run actually uses, said as such: batch Levenberg–Marquardt takes its initial
+    values from an iSAM2 pass where the data give no LoS fix (no AoD or ToA) or have a clock
+    offset (``fgslam.graph.backend.BatchBackend``), and that pass is what fails first."""
+    if options.solver == "batch" and (not (has_aod and has_range) or clock):
+        return "batch (its initial values from an iSAM2 pass: no AoD with ToA, or a clock offset)"
+    return options.solver
+
+
+def underdetermined_start(data: ChannelData, solver: str, cause: str) -> str:
+    """The message of a start the data do not determine: what is missing, the keys that would
+    determine it, and the solver used (``cause``: how it showed)."""
+    what = []
+    if data.initial_position_m is None:
+        what.append("no receiver.initial_position_m")
+    if data.receiver_orientation != "known":
+        what.append('receiver.orientation "unknown" (AoA in the body frame)')
+    if "aod_az_rad" not in data.paths.measured_kinds():
+        what.append("no AoD (aod_az_rad)")
+    return (
+        f"the start is underdetermined: {', '.join(what) or 'nothing'} leave the first receiver "
+        "pose x0 free (a LoS's ToA and AoA alone put it anywhere on a circle about the anchor); "
+        "state receiver.initial_position_m (with receiver.initial_position_std_m) in header.json "
+        '(scene.json: initial_position), and receiver.orientation "known" if the AoA is in world '
+        f"coordinates, or measure the AoD; solver {solver}: {cause}"
+    )
+
+
+def check_start(
+    data: ChannelData, has_aod: bool, has_range: bool, gauge_axes: np.ndarray, solver: str
+) -> None:
+    """Refuse, before any solve, a start nothing determines (the front end's own rules): no
+    stated start, no path with both AoD and ToA (the LoS fix, thesis eq. 5.1, and the snapshot
+    solver both need them), and a rotation about the anchor left unobserved (``gauge_axes``:
+    the AoA in the body frame, one anchor position). The first pose then rests on the weak
+    landmark prior and the gauge's alone, which iSAM2 finds indeterminate."""
+    if data.initial_position_m is not None or len(gauge_axes) == 0:
+        return
+    p = data.paths
+    if has_aod and has_range and np.any(np.isfinite(p.aod_az_rad) & np.isfinite(p.toa_s)):
+        return
+    raise FgslamError(underdetermined_start(data, solver, "checked before the solve"))
