@@ -22,10 +22,13 @@ two priors); a start is loose enough that this does not matter.
 
 from __future__ import annotations
 
+import math
+
 import gtsam
 import numpy as np
 from scipy.stats import chi2
 
+from fgslam.frontend.guards import mahalanobis2
 from fgslam.frontend.options import FrontEndStats
 from fgslam.graph.labels import SnapshotFix as GraphFix
 from fgslam.snapshot import SnapshotFix, SnapshotSolver
@@ -181,4 +184,6 @@ def _far(fix: SnapshotFix, pose, cov: np.ndarray) -> bool:
         P = R @ np.asarray(cov)[3:, 3:] @ R.T
     e = fix.position_m - t
     S = P + fix.position_covariance
-    return float(e @ np.linalg.solve(S, e)) > chi2.ppf(LOST_PROBABILITY, D)
+    # A degenerate covariance is no evidence of a jump: not far (the fix is not taken).
+    d2 = mahalanobis2(e, S)
+    return math.isfinite(d2) and d2 > chi2.ppf(LOST_PROBABILITY, D)

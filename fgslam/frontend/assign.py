@@ -18,6 +18,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
+from fgslam.frontend.guards import batch_inverse
 from fgslam.frontend.predict import residuals
 
 #: Cost of an infeasible pair (beyond any gate).
@@ -80,7 +81,7 @@ def pair_costs(
             continue
         S = S_full[:, mask][:, :, mask]  # [C, q, q]
         sign, logdet = np.linalg.slogdet(S)
-        S_inv = np.linalg.inv(S)
+        S_inv = batch_inverse(S)  # a singular S: NaN distances, infeasible pairs
         e = residuals(z_meas[rows][:, None, :], z_pred[None, :, :], dim)[..., mask]  # [p, C, q]
         dd = np.sum((e[:, :, None, :] @ S_inv[None])[:, :, 0, :] * e, axis=-1)
         ok = (dd <= gate[rows, None]) & (sign[None, :] > 0)

@@ -29,6 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from fgslam.frontend.assign import chi2_quantile
+from fgslam.frontend.guards import mahalanobis2
 
 #: Finite-difference step of the parameters (metres of the image position, or a plane's tangent)
 #: in the Jacobian of the departures.
@@ -142,7 +143,7 @@ def departure_chi2_of(
     S.reshape(R, D, R, D)[rows, :, rows, :] += (
         var[:, None, None] * tangent + d[:, :, None] * d[:, None, :]
     )
-    return float(e @ np.linalg.solve(S, e)), R * (D - 1)
+    return mahalanobis2(e, S), R * (D - 1)
 
 
 def departures_consistent(

@@ -11,6 +11,7 @@ from fgslam.frontend.bounces import (
     departure_chi2_of,
     passes,
 )
+from fgslam.frontend.guards import inverse, mahalanobis2
 from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge, retract_plane
 from fgslam.frontend.tentative import Tentative
 from fgslam.graph.values import (
@@ -53,7 +54,9 @@ def explained_twice(
     gate = chi2_quantile(kn.opt.gate_probability, kn.dim)
     # A loose gate first (each pair's image known to predicted_landmark_std_m), then the
     # propagated covariance for the few pairs left.
-    loose = np.linalg.inv(t.cov + np.eye(kn.dim) * kn.opt.predicted_landmark_std_m**2)
+    loose = inverse(t.cov + np.eye(kn.dim) * kn.opt.predicted_landmark_std_m**2)
+    if loose is None:
+        return None  # a degenerate tentative: explained by nothing
     shortlist = []
     for fa, fb, v in images:
         if fa not in planes or fb not in planes:
@@ -65,7 +68,7 @@ def explained_twice(
     for _, fa, fb, v in shortlist:
         cov_v = kn.double_image_cov(apose, fa, fb, planes)
         e = v - t.mean_m
-        if float(e @ np.linalg.solve(t.cov + cov_v, e)) > gate:
+        if mahalanobis2(e, t.cov + cov_v) > gate:
             continue
         # The departures through both walls' tangents (their normal errors enter every row's
         # departure, not only through the image), and the image's floor.

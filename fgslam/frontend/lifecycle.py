@@ -15,6 +15,7 @@ from fgslam.frontend.bounces import (
     first_order_normals,
 )
 from fgslam.frontend.explain import explained_twice
+from fgslam.frontend.guards import regular
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.new_wall import AUDIT_ROWS, NEW_WALL_HITS, NewWalls
 from fgslam.frontend.options import FrontEndStats
@@ -76,7 +77,17 @@ class LifeCycle:
                     # an unknown roll about the LoS leaves a reflection's point metres off.
                     J = -R @ skew(d_body)
                     turn = J @ P[:3, :3] @ J.T
-                pts.append(x + rng * u)
+                point = x + rng * u
+                cov = (
+                    P_pos
+                    # (R's range entry: σ_range², plus the clock offset's variance)
+                    + self.kn.R[rng_col] * np.outer(u, u)
+                    + (rng * self.builder.sigma_aoa) ** 2 * across
+                    + rng**2 * turn
+                )
+                if not (np.all(np.isfinite(point)) and regular(cov)):
+                    continue  # a degenerate point (a delay at the edge of the data): no tentative
+                pts.append(point)
                 # Placed by a receiver whose rotation is known to no better than
                 # LOOSE_ROTATION_SIGMAS times the AoA noise, across the path. Without AoD only
                 # landmarks born of such points ever observe the rotation: none is loose then.
@@ -85,13 +96,7 @@ class LifeCycle:
                     and float(np.linalg.eigvalsh(turn)[-1])
                     > (LOOSE_ROTATION_SIGMAS * self.builder.sigma_aoa) ** 2
                 )
-                covs.append(
-                    P_pos
-                    # (R's range entry: σ_range², plus the clock offset's variance)
-                    + self.kn.R[rng_col] * np.outer(u, u)
-                    + (rng * self.builder.sigma_aoa) ** 2 * across
-                    + rng**2 * turn
-                )
+                covs.append(cov)
                 rr.append(r)
                 deps.append(self.kn.departure(int(aid), r))
             if not pts:

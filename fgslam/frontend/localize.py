@@ -15,6 +15,7 @@ import numpy as np
 
 from fgslam.frontend.assign import assign, chi2_quantile, pair_costs
 from fgslam.frontend.candidates import subset
+from fgslam.frontend.guards import mahalanobis2
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.los import START_STD_FLOOR_M, LosTests
 from fgslam.frontend.options import FrontEndStats
@@ -467,7 +468,7 @@ class Localizer:
         R = pose_rotation(predicted)
         block = P[:2, :2] if self.dim == 2 else P[3:, 3:]
         e = pose_position(pose) - pose_position(predicted)
-        return float(e @ np.linalg.solve(R @ block @ R.T, e))
+        return mahalanobis2(e, R @ block @ R.T)
 
     def score(self, hypothesis, predicted, predicted_P, Z, anchors, usable, cand) -> float:
         """A snapshot hypothesis' log-likelihood ratio, in χ² units: per explained path its
@@ -495,9 +496,7 @@ class Localizer:
         block = P[:2, :2] if self.dim == 2 else P[3:, 3:]
         cov = R @ block @ R.T
         e = pose_position(fix) - pose_position(predicted)
-        return float(e @ np.linalg.solve(cov, e)) <= chi2_quantile(
-            self.opt.gate_probability, self.dim
-        )
+        return mahalanobis2(e, cov) <= chi2_quantile(self.opt.gate_probability, self.dim)
 
     def _assign(
         self, pose, P, Z, anchors, usable, cand: Candidates, extra, not_los=None, los_like=None

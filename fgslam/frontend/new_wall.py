@@ -12,6 +12,7 @@ from fgslam.frontend.bounces import (
     passes,
 )
 from fgslam.frontend.candidates import two_bounces_reach
+from fgslam.frontend.guards import batch_inverse, mahalanobis2
 from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge, retract_plane
 from fgslam.frontend.options import FrontEndStats
 from fgslam.frontend.pooling import (
@@ -131,7 +132,7 @@ class NewWalls:
         mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
         means = np.stack([t.mean_m for t in mine])
         covs = np.stack([t.cov for t in mine])
-        loose = np.linalg.inv(
+        loose = batch_inverse(
             covs + POOL_LOOSE_FACTOR * seed.cov[None] + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
         )
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
@@ -240,7 +241,7 @@ class NewWalls:
             worst, worst_d2 = None, -1.0
             for i, ((row, t), c) in enumerate(zip(members, covs, strict=True)):
                 e = images[row] - t.mean_m
-                d2 = float(e @ np.linalg.solve(c, e))
+                d2 = mahalanobis2(e, c)  # inf for a degenerate member: the first to go
                 if t is not seed and d2 > worst_d2:
                     worst, worst_d2 = i, d2
             if worst is None:
@@ -432,7 +433,7 @@ def orders_of_rows(anchor_m, w, wf, first: bool, image_m, receivers_m, image_cov
     w_then_f = mirror_points(mirror_points(anchor_m, n_w, d_w), *wf)
     f_then_w = mirror_points(mirror_points(anchor_m, *wf), n_w, d_w)
     e = w_then_f - f_then_w
-    either = bool(e @ np.linalg.solve(image_cov, e) <= gate)
+    either = bool(mahalanobis2(e, image_cov) <= gate)
     if two_bounces_valid(anchor_m, walls, image_m, receivers_m):
         return [(first, np.ones(R, bool))], either
     if not either:

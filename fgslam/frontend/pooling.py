@@ -94,7 +94,11 @@ def fit_wall(
     known = known if isinstance(known, tuple) else known_arrays(known, dim)
     idx = np.array([m[0] for m in members])
     means = np.array([m[1] for m in members])
-    whiten = np.array([np.linalg.cholesky(np.linalg.inv(m[2])).T for m in members])
+    try:
+        whiten = np.array([np.linalg.cholesky(np.linalg.inv(m[2])).T for m in members])
+    except np.linalg.LinAlgError:
+        # A member's covariance is degenerate: no fit (an infinite χ² rejects it).
+        return n, d, np.inf, np.full((dim, dim), np.inf)
 
     def residuals(n_, d_):
         pred = wall_images(anchor_m, n_, d_, known)[idx]
@@ -109,7 +113,7 @@ def fit_wall(
             h[j] = FIT_STEP
             J[:, j] = (residuals(*perturb_plane(n, d, h)) - r0) / FIT_STEP
         info = J.T @ J
-        if np.linalg.cond(info) > 1e12:
+        if not np.linalg.cond(info) <= 1e12:  # (NaN too: a residual was not finite)
             return n, d, np.inf, np.full((dim, dim), np.inf)
         cov = np.linalg.inv(info)
         step = -cov @ J.T @ r0

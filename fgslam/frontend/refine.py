@@ -12,6 +12,7 @@ import numpy as np
 
 from fgslam.frontend.candidates import subset
 from fgslam.frontend.clock import ClockTracker
+from fgslam.frontend.guards import inverse
 from fgslam.frontend.predict import Candidates, predict, residuals
 from fgslam.graph.values import pose_position, pose_rotation
 
@@ -79,7 +80,10 @@ def refine_pose(
         # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
         S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2) + np.diag(R)[None]
         S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(S.shape[-1])[None])
-        L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
+        try:
+            L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
+        except np.linalg.LinAlgError:
+            return pose, P  # a degenerate innovation: the pose stays the prediction
         e = (L_inv @ np.where(ok, e, 0.0)[..., None])[..., 0]
         H = L_inv @ np.where(ok[..., None], H_rx, 0.0)
         w = huber_k / np.maximum(np.abs(e), huber_k)
@@ -99,4 +103,5 @@ def refine_pose(
             db += float(delta[n])
         if np.max(np.abs(delta)) < REFINE_CONVERGED:
             break
-    return x, np.linalg.inv(A)[:n, :n]
+    cov = inverse(A)
+    return (x, cov[:n, :n]) if cov is not None else (pose, P)

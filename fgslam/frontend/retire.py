@@ -5,10 +5,13 @@ stop explaining (re-explained) leave the map through the backend's ``retire``.""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fgslam.frontend.assign import chi2_quantile
 from fgslam.frontend.explain import double_images, explained_twice
+from fgslam.frontend.guards import batch_inverse, mahalanobis2
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.new_wall import AUDIT_ROWS, NEW_WALL_HITS, NewWalls
 from fgslam.frontend.options import FrontEndStats
@@ -320,10 +323,8 @@ class Retirement:
         apose = self._anchor_pose[aid]
         v = pose_position(double_reflect_anchor(apose, planes[fa], planes[fb], self.dim))
         e = v - t.mean_m
-        if (
-            float(e @ np.linalg.solve(t.cov + self.kn.double_image_cov(apose, fa, fb, planes), e))
-            <= gate
-        ):
+        d2 = mahalanobis2(e, t.cov + self.kn.double_image_cov(apose, fa, fb, planes))
+        if not math.isfinite(d2) or d2 <= gate:  # (degenerate: no case to re-explain)
             return None
         return state, t, rows
 
@@ -444,10 +445,15 @@ class Retirement:
             + (rng * self.builder.sigma_aoa)[:, None, None] ** 2 * across
             + np.eye(self.dim)[None] * self.opt.audit_receiver_std_m**2
         )
-        info = np.linalg.inv(cov)
+        info = batch_inverse(cov)
         points = pos + rng[:, None] * u
         total = info.sum(axis=0)
-        mean = np.linalg.solve(total, np.einsum("kij,kj->i", info, points))
+        try:
+            mean = np.linalg.solve(total, np.einsum("kij,kj->i", info, points))
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(mean)):
+            return None
         t = Tentative(aid, mean, total, -1)
         t.rows = list(kept)
         t.receivers_m = list(pos)

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from fgslam.frontend.assign import chi2_quantile
+from fgslam.frontend.guards import batch_inverse, inverse
 
 #: A point joins a tentative when any other explanation in the gate is this many times less
 #: likely (a margin of 2 ln 10 ≈ 4.6 in −2 log-likelihood).
@@ -46,7 +47,10 @@ class Tentative:
 
     @property
     def cov(self) -> np.ndarray:
-        return np.linalg.inv(self.info)
+        """The mean's covariance [D, D] (NaN where the information is singular: every gate
+        then rejects it)."""
+        cov = inverse(self.info)
+        return cov if cov is not None else np.full(self.info.shape, np.nan)
 
 
 class TentativeSet:
@@ -124,10 +128,11 @@ class TentativeSet:
             dim = points_m.shape[1]
             gate = chi2_quantile(self._gate_probability, dim)
             # Every (point, tentative) pair at once: [n, m] of the sums of their covariances.
-            t_cov = np.linalg.inv(np.stack([t.info for t in mine]))
+            # (A singular block gives NaN distances: that pair is outside every gate.)
+            t_cov = batch_inverse(np.stack([t.info for t in mine]))
             S = covs[:, None] + t_cov[None]
             e = points_m[:, None, :] - np.stack([t.mean_m for t in mine])[None]
-            d2 = np.sum((e[..., None, :] @ np.linalg.inv(S))[..., 0, :] * e, axis=-1)
+            d2 = np.sum((e[..., None, :] @ batch_inverse(S))[..., 0, :] * e, axis=-1)
             ok = d2 <= gate
             last = np.stack(
                 [t.departures[-1] if t.departures else np.full(dim, np.nan) for t in mine]
@@ -189,11 +194,17 @@ class TentativeSet:
         for i in range(n):
             if matched[i] == -2:
                 continue
-            info_i = np.linalg.inv(covs[i])
+            info_i = inverse(covs[i])
+            if info_i is None or not np.all(np.isfinite(points_m[i])):
+                continue  # a degenerate point: rejected, fused into nothing
             if matched[i] >= 0:
                 t = mine[matched[i]]
                 info = t.info + info_i
-                t.mean_m = np.linalg.solve(info, t.info @ t.mean_m + info_i @ points_m[i])
+                try:
+                    mean = np.linalg.solve(info, t.info @ t.mean_m + info_i @ points_m[i])
+                except np.linalg.LinAlgError:
+                    continue
+                t.mean_m = mean
                 t.info = info
                 if t.last_seen != k:
                     t.hits += 1
