@@ -18,7 +18,8 @@ import numpy as np
 def mahalanobis2(e: np.ndarray, S: np.ndarray) -> float:
     """``eᵀ S⁻¹ e``; inf where ``S`` is singular (no gate passes it)."""
     try:
-        return float(e @ np.linalg.solve(S, e))
+        with np.errstate(over="ignore"):  # absurd coordinates: an infinite distance, said so
+            return float(e @ np.linalg.solve(S, e))
     except np.linalg.LinAlgError:
         return math.inf
 
