@@ -20,6 +20,8 @@ PACKAGE_DIRS = {"fgslam": ROOT / "fgslam", "fgslam.factors": ROOT / "factors"}
 #: module belongs to the layer of its longest matching prefix.
 #:
 #: Where this list departs from the design sketch, the code is the reason:
+#: - ``caveats`` (the run-warnings record) is in the base layer: any layer may record into it.
+#: - ``screening`` (the run's checks of its data and result) is the pipeline's, below ``run``.
 #: - ``records`` (``association``, ``estimate``, ``bounds``) are plain data on ``types``: what the
 #:   front end, the backend, the filters and evaluation hand each other (issue 18, item 3).
 #: - ``eval`` and ``filters`` sit above the graph in the list, but must not import it (FORBIDDEN).
