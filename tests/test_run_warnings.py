@@ -276,3 +276,42 @@ def test_an_indeterminate_first_update_is_said_as_the_start(folder: Path) -> Non
     pipeline.backend.add = fail
     with pytest.raises(FgslamError, match=r"the start is underdetermined.*solver isam2: iSAM2"):
         pipeline.step(data.snapshot(0))
+
+
+def test_3d_angles_without_their_elevation_are_said() -> None:
+    """Case 5: 3D data without elevation columns ran (ATE 2.1 m instead of 0.03 m) silently."""
+    from fgslam.types import Anchor, ChannelData, PathTable
+
+    nan = np.full(2, np.nan)
+    paths = PathTable(
+        snapshot=np.array([0, 1]),
+        anchor=np.array([0, 0]),
+        toa_s=np.array([1e-8, 1.1e-8]),
+        aoa_az_rad=np.array([0.1, 0.2]),
+        aoa_el_rad=nan,
+        aod_az_rad=np.array([0.3, 0.4]),
+        aod_el_rad=np.array([0.01, 0.02]),
+        power_dbm=nan,
+    )
+    noise = NominalNoise(0.1e-9, 0.01, 0.01, None)
+    data = ChannelData(3, [Anchor(0, np.zeros(3))], np.arange(2.0), paths, noise=noise)
+    warnings = RunWarnings()
+    check_data(data, GraphOptions(), warnings)
+    assert warnings.codes() == [C.ELEVATION_MISSING]
+    assert "aoa_az_rad but no aoa_el_rad" in warnings.items[0].message
+    warnings = RunWarnings()
+    check_data(
+        replace(data, dimension=2, anchors=[Anchor(0, np.zeros(2))]), GraphOptions(), warnings
+    )
+    assert not warnings  # 2D data has no elevations to miss
+
+
+def test_a_caveat_is_one_line_with_its_code() -> None:
+    w = RunWarnings()
+    w.add(C.NO_PATH_USED, "no path\n  entered the graph")
+    w.extend(["a plain message"])
+    assert [str(c) for c in w] == [
+        "no-path-used: no path entered the graph",
+        "warning: a plain message",
+    ]
+    assert w.to_list()[0] == {"code": "no-path-used", "message": "no path entered the graph"}
