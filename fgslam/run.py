@@ -156,8 +156,8 @@ def run_slam(
 
 
 def _no_toa(truth: GroundTruth | None, warnings: RunWarnings) -> None:
-    """ "auto" fell back to the truth's association because no path has a ToA: said, or an
-    error without a truth to take it from."""
+    """Say that ``--association auto`` fell back to the truth's association because no path has
+    a ToA; without a truth to take it from, an error."""
     why = "no path has a ToA (toa_s empty or absent), which the front end needs"
     if truth is None or (truth.labels is None and truth.virtual_anchors is None):
         raise FgslamError(
