@@ -214,8 +214,11 @@ def test_no_toa_says_the_association_is_the_truths(folder: Path, tmp_path: Path,
 
 
 def test_every_toa_negative_exits_2_naming_it(folder: Path, tmp_path: Path, capsys) -> None:
+    """At -7 σ each delay passes the reader (which refuses below -10 σ, a file error) and is
+    dropped by the screening (below -5 σ, per path): all of them is an error too."""
     path = _copy(folder, tmp_path)
-    _edit_cells(path / "paths.csv", "toa_s", lambda n, v: repr(-float(v)))
+    sigma = json.loads((path / "header.json").read_text())["noise"]["toa_std_s"]
+    _edit_cells(path / "paths.csv", "toa_s", lambda n, v: repr(-7.0 * sigma))
     code, _, err, _ = _run(path, tmp_path, capsys)
     assert code == EXIT_USAGE and err.count("\n") == 1
     assert "every path is outside physics" in err and "256 with a negative delay" in err
