@@ -322,8 +322,10 @@ def run_example(
     work: Path,
     timeout_s: float = 30.0,
     memory_bytes: int = 4 << 30,
+    plots: bool = False,
 ) -> Outcome:
-    """Write ``files`` into ``work/data``, run ``fgslam run`` on it in-process, classify."""
+    """Write ``files`` into ``work/data``, run ``fgslam run`` on it in-process, classify.
+    ``plots``: also draw the report figures (about 1.5 s more per run)."""
     from fgslam.cli.main import main
 
     data, out = work / "data", work / "out"
@@ -333,7 +335,9 @@ def run_example(
         (data / rel).parent.mkdir(parents=True, exist_ok=True)
         (data / rel).write_bytes(raw)
     data.mkdir(parents=True, exist_ok=True)
-    argv = ["run", str(data), "--out", str(out), "--quiet", "--no-plots", *flags]
+    argv = ["run", str(data), "--out", str(out), "--quiet", *flags]
+    if not plots:
+        argv.append("--no-plots")
     stdout, stderr = io.StringIO(), io.StringIO()
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:

@@ -1,16 +1,19 @@
 """The fuzzer (issue #20): mutated small data folders end in exit 0 with finite outputs, or exit 2
 with one line naming a file; never a traceback, a hang or a non-finite output.
 
-The seeds, mutations and the property are in ``fuzz_strategies.py``. ``FGSLAM_FUZZ_EXAMPLES``
-(default 40) sets the number of derandomized examples of each property test, so CI runs the same
-fixed set every time (about 20 s on one core). The 500-example local run, which counts every
-outcome and reduces each distinct failure: ``python tools/fuzz.py --examples 500``; or
+The seeds and the property are in ``fuzz_property.py``, the mutations in ``fuzz_strategies.py``.
+``FGSLAM_FUZZ_EXAMPLES`` (default 40) sets the number of derandomized examples of the property
+test (the values-only one runs half as many), so CI runs the same fixed set every time (about
+20 s on one core), after the issue's cases (``ISSUE_EXAMPLES``). The 500-example local run,
+which counts every outcome and reduces each distinct failure: ``python tools/fuzz.py
+--examples 500``; or
 ``FGSLAM_FUZZ_EXAMPLES=500 pytest tests/test_fuzz.py``, which stops at the first failure
 (``FGSLAM_FUZZ_SHRINK=1`` also shrinks it).
 
 Until the fixes of the readers (val20) and the front end (guard20) are merged, the failures main
-has (``KNOWN``, numbered as in the findings note of issue #20) are tolerated and counted as a
-hypothesis event; any other failure fails. ``FGSLAM_FUZZ_STRICT=1`` tolerates none.
+has (``KNOWN``, numbered as in the fuzz20 findings note of issue #20) are tolerated and counted
+as a hypothesis event; any other failure fails. ``FGSLAM_FUZZ_STRICT=1`` tolerates none; empty
+``KNOWN`` once the fixes are merged.
 """
 
 from __future__ import annotations
@@ -31,14 +34,19 @@ STRICT = os.environ.get("FGSLAM_FUZZ_STRICT") == "1"
 #: Failures of main, by signature (``Outcome.signature``), tolerated until the fixes are merged.
 #: Empty this (or set FGSLAM_FUZZ_STRICT=1) once they are.
 KNOWN: tuple[tuple[str, str], ...] = (
-    ("A1", r"^traceback LinAlgError at fgslam/frontend/"),  # an absurd ToA: Singular matrix
-    ("A2", r"^traceback OverflowError at fgslam/frontend/"),  # a noise sigma of 1.8e308
+    # the front end (guard20): absurd but finite values reach its linear algebra
+    ("A1", r"^traceback LinAlgError at fgslam/frontend/"),  # tentative, pooling: singular, SVD
+    ("A2", r"^traceback OverflowError at fgslam/frontend/"),  # bounces, los: a value of 1e264
+    # the readers (val20)
     ("B1", r"^message names no line: .*cannot parse the file"),  # 1_000: "row 20, column 3"
     ("B2", r"^message names no file: fgslam: error: iSAMN (estimate|update) failed"),
-    ("C1", r"^message not one line: fgslam: error: the Fisher information is singular"),
-    ("C2", r"^message names no file: fgslam: error: the ground truth has no plane"),
+    ("B3", r"^traceback OverflowError at fgslam/io/"),  # an anchor id of 10^200
     ("R1", r"^non-finite output trajectory\.csv line N column 'time_s'"),  # time_s 1e309
     ("R5", r"^message names no file: fgslam: error: the data measures neither"),  # no paths
+    ("B4", r"^message names no file: fgslam: error: ranges alone leave"),  # no start stated
+    # the bound (fgslam/graph/crlb.py)
+    ("C1", r"^message not one line: fgslam: error: the Fisher information is singular"),
+    ("C2", r"^message names no file: fgslam: error: the ground truth has no plane"),
 )
 
 

@@ -13,7 +13,8 @@ file). Unlike ``tests/test_fuzz.py`` it does not stop at the first failure: it r
 the failures by signature (exception and innermost fgslam frame, or the message's shape),
 reduces the first example of each by dropping mutations while the signature stays, and prints a
 Markdown report; ``--save DIR`` writes each reduced folder so that the printed command
-reproduces it. Derandomized (the same N examples every time) unless ``--random``.
+reproduces it. The same N examples every time (hypothesis seed ``--seed``, default 20) unless
+``--random``.
 ``FGSLAM_FUZZ_EXAMPLES=500 pytest tests/test_fuzz.py`` runs the same examples as a test, which
 stops (and shrinks) at the first failure instead.
 """
@@ -40,14 +41,14 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import fuzz_property as P  # noqa: E402
 import fuzz_strategies as F  # noqa: E402
-from hypothesis import HealthCheck, Phase, given, settings  # noqa: E402
+from hypothesis import HealthCheck, Phase, given, seed, settings  # noqa: E402
 
 
-def _reduce(seeds, example: F.Example, signature: str, timeout: float) -> F.Example:
+def _reduce(seeds, example: F.Example, signature: str, **kw) -> F.Example:
     """Drop mutations, measurement edits and flags while the failure's signature stays."""
 
     def same(ex: F.Example) -> bool:
-        return P.run_in_temp(seeds[ex.seed], ex, timeout_s=timeout)[0].signature() == signature
+        return P.run_in_temp(seeds[ex.seed], ex, **kw)[0].signature() == signature
 
     changed = True
     while changed:
@@ -89,15 +90,21 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--examples", type=int, default=500)
     p.add_argument("--values-only", action="store_true", help="only measurement-value mutations")
-    p.add_argument("--seeds", default=",".join(P.SEED_NAMES), help="comma-separated seed names")
-    p.add_argument("--random", action="store_true", help="new random examples (not derandomized)")
+    p.add_argument(
+        "--folders", default=",".join(P.SEED_NAMES), help="comma-separated seed folder names"
+    )
+    p.add_argument(
+        "--seed", type=int, default=20, help="hypothesis seed: the same examples every time"
+    )
+    p.add_argument("--random", action="store_true", help="new random examples (ignore --seed)")
     p.add_argument("--timeout", type=float, default=30.0, help="seconds per example (a hang)")
+    p.add_argument("--plots", action="store_true", help="draw the report figures too (slower)")
     p.add_argument("--save", type=Path, help="write each reduced failing folder here")
     p.add_argument("--report", type=Path, help="write the Markdown report here too")
     p.add_argument("--json", type=Path, help="write the counts and signatures as JSON")
     args = p.parse_args(argv)
 
-    names = args.seeds.split(",")
+    names = args.folders.split(",")
     if args.save:  # the reduced folders of an earlier run would be taken for this run's
         for old in args.save.glob("[0-9][0-9]-*"):
             shutil.rmtree(old)
@@ -109,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
 
     @settings(
         max_examples=args.examples,
-        derandomize=not args.random,
+        derandomize=False,
         database=None,
         deadline=None,
         phases=[Phase.generate],
@@ -119,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     def one(example: F.Example) -> None:
         # A hang inside compiled code never returns to the SIGALRM handler: dump and exit.
         faulthandler.dump_traceback_later(3 * args.timeout, exit=True)
-        outcome, steps = P.run_in_temp(seeds[example.seed], example, timeout_s=args.timeout)
+        outcome, steps = P.run_in_temp(
+            seeds[example.seed], example, timeout_s=args.timeout, plots=args.plots
+        )
         faulthandler.cancel_dump_traceback_later()
         records.append((example, outcome, steps))
         if len(records) % 25 == 0:
@@ -127,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             el = time.perf_counter() - t0
             print(f"  {len(records)} examples, {el:.0f} s: {dict(kinds)}", file=sys.stderr)
 
-    one()
+    (one if args.random else seed(args.seed)(one))()
     elapsed = time.perf_counter() - t0
     kinds = Counter(o.kind for _, o, _ in records)
     failures: dict[str, list[tuple[F.Example, P.Outcome, list[str]]]] = {}
@@ -138,10 +147,10 @@ def main(argv: list[str] | None = None) -> int:
 
     lines = [
         f"## Fuzz run: {len(records)} examples ({'values only' if args.values_only else 'all'} "
-        f"mutations, seeds {', '.join(names)}; {'random' if args.random else 'derandomized'})",
+        f"mutations, seeds {', '.join(names)}; "
+        f"{'random' if args.random else f'hypothesis seed {args.seed}'})",
         "",
-        f"`python tools/fuzz.py --examples {args.examples}"
-        + (" --values-only" if args.values_only else "")
+        f"`python tools/fuzz.py {' '.join(sys.argv[1:] if argv is None else argv)}"
         + f"`: {elapsed:.0f} s, mean {elapsed / max(len(records), 1):.2f} s per example, "
         f"slowest {max((o.seconds for _, o, _ in records), default=0.0):.2f} s.",
         "",
@@ -161,9 +170,10 @@ def main(argv: list[str] | None = None) -> int:
         for sig in by_group[group]:
             n += 1
             recs = failures[sig]
-            example = _reduce(seeds, recs[0][0], sig, args.timeout)
+            kw = {"timeout_s": args.timeout, "plots": args.plots}
+            example = _reduce(seeds, recs[0][0], sig, **kw)
             mutated, steps = example.mutate(seeds[example.seed])
-            outcome, _ = P.run_in_temp(seeds[example.seed], example, timeout_s=args.timeout)
+            outcome, _ = P.run_in_temp(seeds[example.seed], example, **kw)
             folder = "DIR"
             if args.save:
                 folder_path = args.save / f"{n:02d}-{example.seed}" / "data"
@@ -179,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"- seed `{example.seed}` ({P.SEEDS[example.seed][0]} "
                 f"`{' '.join('--set ' + o for o in P.SEEDS[example.seed][1])}`)",
                 *(f"- mutation: {s}" for s in steps),
-                f"- command: `fgslam run {folder} --out /tmp/o --quiet --no-plots"
+                f"- command: `fgslam run {folder} --out /tmp/o --quiet"
+                + ("" if args.plots else " --no-plots")
                 + "".join(f" {f}" for f in example.flags)
                 + "`",
                 f"- result: {outcome.kind}: {outcome.message[:300]}",
