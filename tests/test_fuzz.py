@@ -50,6 +50,40 @@ KNOWN: tuple[tuple[str, str], ...] = (
 )
 
 
+_C, _J = F.CellEdit, F.JsonOp
+
+
+def _toa(row: int, value: str, file: str = "paths.csv") -> F.CellEdit:
+    return _C(file, row, "toa_s", value)
+
+
+#: The reduced failures of the 500-example runs on main (named as in the findings note), run
+#: first, every time: tolerated by KNOWN today, checked once KNOWN is emptied.
+FINDING_EXAMPLES: dict[str, F.Example] = {
+    "A1a": F.Example("channel-3d", (_toa(8, "2.0"),)),
+    "A1b": F.Example("channel-2d", (_J("header.json", "set", "noise.toa_std_s", "3.2"),)),
+    "A1c": F.Example("channel-2d-clock", (_toa(19, "9.302631496829773e+182"),)),
+    "A1d": F.Example(
+        "channel-2d", (_toa(42, "6.725947796271848e+16"), _C("paths.csv", 10, "aod_az_rad", "0.0"))
+    ),
+    "A2a": F.Example(
+        "channel-2d-clock",
+        (_J("header.json", "set", "noise.aod_std_rad", "1.7976931348623157e+308"),),
+    ),
+    "A2b": F.Example("channel-2d", (_C("paths.csv", 32, "power_dbm", "-1.9192107213620663e+264"),)),
+    "B1": F.Example("bench-3d", (_toa(1, "1_000", "measurements.csv"),)),
+    "B2a": F.Example("bench-2d", (_C("odometry.csv", 3, "dy_m", "-1e309"),)),
+    "B2b": F.Example("channel-2d", (_toa(19, "1.7976931348623157e+308"),)),
+    "B2c": F.Example("channel-3d", (_toa(21, "7.88747484022991e-15"),), ("--association", "truth")),
+    "B2d": F.Example("channel-2d", (_toa(33, "1.0282049319502446e+16"),)),
+    "B2e": F.Example("bench-3d", (_J("scene.json", "drop", "initial_position", ""),)),
+    "B3": F.Example("channel-3d", (_J("header.json", "set", "anchors.0.id", "1" + "0" * 250),)),
+    "B4": F.Example("bench-2d", (_J("scene.json", "drop", "initial_position", ""),)),
+    "C1a": F.Example("channel-3d", (_toa(0, "276676.0"),)),
+    "C2": F.Example("channel-2d", (F.RowOp("truth/planes.csv", "keep_one", 4, 0),)),
+}
+
+
 def _known(signature: str) -> str | None:
     if STRICT:
         return None
@@ -89,8 +123,8 @@ def _check(seeds: dict[str, dict[str, bytes]], example: F.Example) -> None:
 
 
 def _with_issue_examples(test):
-    """The cases of issue #20 (``ISSUE_EXAMPLES``) run first, every time."""
-    for case in F.ISSUE_EXAMPLES.values():
+    """The cases of issue #20 (``ISSUE_EXAMPLES``) and the findings run first, every time."""
+    for case in [*F.ISSUE_EXAMPLES.values(), *FINDING_EXAMPLES.values()]:
         test = example(example=case)(test)
     return test
 
