@@ -257,13 +257,15 @@ def _json_problems(path: Path) -> list[str]:
 
 
 def output_problems(out: Path) -> list[str]:
-    """Non-finite or missing numbers in a run's outputs (empty strings: none)."""
+    """Non-finite or missing numbers in a run's outputs, one line each (none: an empty list)."""
     bad: list[str] = []
     traj = out / "trajectory.csv"
     if not traj.is_file():
         return ["trajectory.csv missing"]
     with traj.open(newline="") as fh:
         rows = list(csv.reader(fh))
+    if not rows:
+        return ["trajectory.csv is empty"]
     header = rows[0]
     for i, cells in enumerate(rows[1:], start=2):
         row = dict(zip(header, cells, strict=False))
