@@ -291,3 +291,15 @@ def test_an_elevation_in_2d_data(tmp_path: Path, capsys) -> None:
     lines = [lines[0] + ",aoa_el_rad", *(line + ",0.1" for line in lines[1:])]
     path.write_text("\n".join(lines) + "\n")
     _run_fails(tmp_path, folder, capsys, "paths.csv: line 2, column 'aoa_el_rad'", "2D")
+
+
+def test_truth_planes_missing_a_face_the_virtual_anchors_name(tmp_path: Path, capsys) -> None:
+    """A fuzzed truth/planes.csv cut to one row: the bound said "no plane with id 0", no file."""
+    toml = _scenario(tmp_path)
+    data = tmp_path / "d"
+    assert main(_simulate(tmp_path, toml)) == EXIT_OK
+    capsys.readouterr()
+    planes = data / "truth" / "planes.csv"
+    lines = planes.read_text().splitlines()
+    planes.write_text("\n".join([lines[0], lines[-1]]) + "\n")
+    _run_fails(tmp_path, data, capsys, f"{planes}: no plane with id 0", "face_1 / face_2")

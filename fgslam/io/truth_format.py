@@ -270,14 +270,20 @@ def assemble_ground_truth(
     ``virtual_anchors.csv`` and ``planes.csv``, the same in both, are read here when present.
     """
     va_path, planes_path = truth / TRUTH_VIRTUAL_ANCHORS_FILE, truth / TRUTH_PLANES_FILE
-    return GroundTruth(
-        trajectory=trajectory,
-        labels=labels,
-        virtual_anchors=(
-            read_virtual_anchors_csv(va_path, dimension, anchor_ids) if va_path.exists() else None
-        ),
-        planes=read_planes_csv(planes_path, dimension) if planes_path.exists() else None,
-    )
+    vas = read_virtual_anchors_csv(va_path, dimension, anchor_ids) if va_path.exists() else None
+    planes = read_planes_csv(planes_path, dimension) if planes_path.exists() else None
+    if planes is not None:
+        named = [("the virtual anchors (" + TRUTH_VIRTUAL_ANCHORS_FILE + ")", vas)]
+        named.append(("the path labels", labels))
+        for who, table in named:
+            faces = None if table is None else table.faces
+            missing = [] if faces is None else np.setdiff1d(faces[faces >= 0], planes.id)
+            if len(missing):
+                raise DataFormatError(
+                    f"{planes_path}: no plane with id {int(missing[0])}, which {who} name in "
+                    "face_1 / face_2 (the truth's files disagree)"
+                )
+    return GroundTruth(trajectory=trajectory, labels=labels, virtual_anchors=vas, planes=planes)
 
 
 def write_truth(truth_dir: Path, data: ChannelData, truth: GroundTruth | None) -> None:
