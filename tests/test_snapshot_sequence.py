@@ -242,6 +242,21 @@ def test_a_snapshot_with_too_few_paths_is_a_no_fix_row(snapshot_run: Path, tmp_p
     assert "no fix" in report.table and "bound" in report.table
 
 
+def test_a_warning_only_when_no_snapshot_has_a_fix(snapshot_run: Path) -> None:
+    """Declining a snapshot is the solver's answer, not a doubt on the run (so --strict passes
+    a run with some no-fix rows); a run with no fix at all gave nothing and says so."""
+    from fgslam.io import read_data
+    from fgslam.snapshot.sequence import SnapshotRun
+    from fgslam.snapshot.solver import _no_fix
+
+    data = read_data(snapshot_run / "data")
+    fixes = [_no_fix(k, 1, 2, "too few paths (1)") for k in range(3)]
+    run = SnapshotRun(data, fixes, np.zeros(3), 0.0, None)  # type: ignore[arg-type]
+    assert run.warnings == ("snapshot solver: no fix on any of the 3 snapshots (3 too few paths)",)
+    fixes[1] = dataclasses.replace(fixes[1], ok=True)
+    assert run.warnings == ()
+
+
 def test_data_without_delays_is_one_line_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -62,11 +62,13 @@ class SnapshotRun:
 
     @property
     def warnings(self) -> tuple[str, ...]:
-        K, missing = len(self.fixes), len(self.fixes) - self.fix_count
-        if missing == 0:
+        """A warning when no snapshot has a fix: the run gave nothing. Declining some snapshots is
+        the solver's answer for them (counted by reason in the metrics), not a doubt on the rest."""
+        K = len(self.fixes)
+        if K == 0 or self.fix_count > 0:
             return ()
         why = ", ".join(f"{n} {r}" for r, n in self.no_fix_reasons().items())
-        return (f"snapshot solver: no fix on {missing} of {K} snapshots ({why})",)
+        return (f"snapshot solver: no fix on any of the {K} snapshots ({why})",)
 
     def positions_m(self) -> np.ndarray:
         """Fixed positions ``[K, D]``, NaN rows without a fix."""
