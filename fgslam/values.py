@@ -82,6 +82,25 @@ NONNEGATIVE = Range(minimum=0.0)
 POSITIVE = Range(above=0.0)
 PROBABILITY = Range(minimum=0.0, maximum=1.0)
 
+#: The largest standard deviation a key of each unit can mean (beyond it the measurement says
+#: nothing, and its square overflows the arithmetic downstream), by the key's unit suffix.
+_SIGMA_LIMITS: tuple[tuple[str, float, str], ...] = (
+    ("_rad", 2.0 * math.pi, "an angle's σ beyond 2π rad says nothing of the angle"),
+    ("_m_per_s", 3.0e8, "a rate's σ beyond the speed of light says nothing"),
+    ("_s", 1.0, "a delay's σ beyond 1 s is 300,000 km of path"),
+    ("_m", 3.0e8, "a length's σ beyond a light-second says nothing indoors or out"),
+    ("_db", 100.0, "a power's σ beyond 100 dB says nothing"),
+)
+
+
+def sigma_range(key: str) -> Range:
+    """The :class:`Range` of a standard-deviation key by its unit suffix (``≥ 0`` and at most
+    its unit's limit, with the reason in the message)."""
+    for suffix, largest, why in _SIGMA_LIMITS:
+        if key.endswith(suffix):
+            return Range(minimum=0.0, maximum=largest, why=why)
+    return NONNEGATIVE
+
 
 def is_number(value: Any) -> bool:
     """An int or a float (NumPy scalars included), not a bool and not a string."""

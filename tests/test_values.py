@@ -18,6 +18,7 @@ from fgslam.values import (
     integer,
     is_integer,
     is_number,
+    sigma_range,
 )
 
 
@@ -134,3 +135,23 @@ def test_arrays_name_their_first_bad_element() -> None:
         check_array(np.array([1.0, np.nan, -3.0]), where, bounds=NONNEGATIVE)
     with pytest.raises(FgslamError, match=r"line 2, column 'c': must be ≥ 0, got -1$"):
         check_array(np.array([-1, 2]), where, bounds=NONNEGATIVE)
+
+
+@pytest.mark.parametrize(
+    ("key", "largest"),
+    [
+        ("aoa_std_rad", 2 * np.pi),
+        ("toa_std_s", 1.0),
+        ("clock_drift_random_walk_std_m_per_s", 3e8),
+        ("range_std_m", 3e8),
+        ("power_std_db", 100.0),
+    ],
+)
+def test_a_sigma_is_bounded_by_its_unit(key: str, largest: float) -> None:
+    """A σ of 1e300 (fuzzed) passed as finite and overflowed its square downstream."""
+    bounds = sigma_range(key)
+    assert finite_number(largest, key, DataFormatError, bounds) == largest
+    with pytest.raises(DataFormatError, match=f"^{key}: must be ≤ .*(says nothing|km of path)"):
+        finite_number(largest * 1.01, key, DataFormatError, bounds)
+    with pytest.raises(DataFormatError):
+        finite_number(-1.0, key, DataFormatError, bounds)

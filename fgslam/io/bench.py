@@ -116,8 +116,8 @@ class _Scene:
         if "range" in kinds and "toa" in kinds:
             raise m.error("kinds", "give 'range' or 'toa', not both")
         self.kinds: list[str] = kinds
-        range_std = m.number("range_std_m", required=False, minimum=0.0)
-        toa_std = m.number("toa_std_s", required=False, minimum=0.0)
+        range_std = m.sigma("range_std_m")
+        toa_std = m.sigma("toa_std_s")
         if range_std is not None:
             from_range = range_std / SPEED_OF_LIGHT_M_S
             if toa_std is not None and not np.isclose(toa_std, from_range, rtol=1e-6, atol=0.0):
@@ -125,9 +125,9 @@ class _Scene:
             toa_std = from_range
         self.noise = NominalNoise(
             toa_std_s=toa_std,
-            aoa_std_rad=m.number("aoa_std_rad", required=False, minimum=0.0),
-            aod_std_rad=m.number("aod_std_rad", required=False, minimum=0.0),
-            power_std_db=m.number("power_std_db", required=False, minimum=0.0),
+            aoa_std_rad=m.sigma("aoa_std_rad"),
+            aod_std_rad=m.sigma("aod_std_rad"),
+            power_std_db=m.sigma("power_std_db"),
         )
         for holder in (s, m):
             holder.string("power_reference", required=False, choices=("absolute", "relative"))
@@ -148,9 +148,7 @@ class _Scene:
         self.initial_position_m = s.vector(
             "initial_position", dim, required=False, note=f"dimension is {dim}"
         )
-        self.initial_position_std_m = s.number(
-            "initial_position_std_m", required=False, minimum=0.0
-        )
+        self.initial_position_std_m = s.sigma("initial_position_std_m")
         self.carrier_hz = s.number("carrier_hz", required=False, positive=True)
         self.bandwidth_hz = s.number("bandwidth_hz", required=False, positive=True)
         motion = s.obj("motion", required=False)
@@ -161,8 +159,8 @@ class _Scene:
             )
         self.odometry = s.obj("odometry", required=False)
         if self.odometry is not None:
-            self.odometry.number("position_std_m", minimum=0.0)
-            self.odometry.number("yaw_std_rad", minimum=0.0)
+            self.odometry.sigma("position_std_m", required=True)
+            self.odometry.sigma("yaw_std_rad", required=True)
 
     @property
     def anchor_ids(self) -> list[int]:

@@ -152,7 +152,7 @@ def read_header(folder: Path) -> Header:
     if n is not None:
         fields = ("toa_std_s", "aoa_std_rad", "aod_std_rad", "power_std_db")
         n.check_keys(fields)
-        noise = NominalNoise(**{f: n.number(f, required=False, minimum=0.0) for f in fields})
+        noise = NominalNoise(**{f: n.sigma(f) for f in fields})
 
     orientation, clock, motion = "unknown", "synchronized", "trajectory"
     initial_position = initial_std = None
@@ -176,7 +176,7 @@ def read_header(folder: Path) -> Header:
         initial_position = r.vector(
             "initial_position_m", dimension, required=False, note=f"dimension is {dimension}"
         )
-        initial_std = r.number("initial_position_std_m", required=False, minimum=0.0)
+        initial_std = r.sigma("initial_position_std_m")
 
     carrier = bandwidth = None
     radio = h.obj("radio", required=False)
@@ -189,8 +189,8 @@ def read_header(folder: Path) -> Header:
     if odometry is not None:
         odometry.check_keys(("file", "position_std_m", "yaw_std_rad"))
         odometry.string("file")
-        odometry.number("position_std_m", minimum=0.0)
-        odometry.number("yaw_std_rad", minimum=0.0)
+        odometry.sigma("position_std_m", required=True)
+        odometry.sigma("yaw_std_rad", required=True)
 
     return Header(
         json=h,
@@ -229,7 +229,7 @@ def _read_clock_noise(r: JsonObject, clock: str) -> ClockNoise:
     """The ``receiver.clock_*`` keys (σ ≥ 0, floored by the estimator), only with an offset."""
     values = {}
     for name, key in CLOCK_KEYS.items():
-        values[name] = r.number(key, required=False, minimum=0.0)
+        values[name] = r.sigma(key)
         if values[name] is not None and clock != "offset":
             raise r.error(key, 'is stated but "clock" is not "offset" (a synchronized clock)')
     if values["drift_initial_std_m_per_s"] is not None and (

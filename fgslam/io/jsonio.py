@@ -113,6 +113,15 @@ class JsonObject:
         bounds = values.Range(minimum=minimum, maximum=maximum, above=0.0 if positive else None)
         return values.finite_number(value, self.located(key), DataFormatError, bounds)
 
+    def sigma(self, key: str, required: bool = False) -> float | None:
+        """A standard deviation: ``≥ 0`` and within its unit's limit (``values.sigma_range``)."""
+        value = self.raw(key, required)
+        if value is None:
+            return None
+        return values.finite_number(
+            value, self.located(key), DataFormatError, values.sigma_range(key)
+        )
+
     def string(
         self, key: str, required: bool = True, choices: Sequence[str] | None = None
     ) -> str | None:
