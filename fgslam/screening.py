@@ -102,9 +102,11 @@ def screen_paths(
     """``data`` (and ``truth``'s row-aligned labels) without the paths whose delay is outside
     physics; the count is a warning. Valid data comes back as the same objects."""
     rng = data.paths.range_m
+    # NaN: no delay measured; ±inf: a finite delay whose range overflows (τ ≈ 1e300 s), far.
+    present = ~np.isnan(rng)
     finite = np.isfinite(rng)
     bound = plausible_range_m(data, options)
-    far = finite & (np.abs(np.where(finite, rng, 0.0)) > bound)
+    far = present & ~(np.abs(np.where(present, rng, 0.0)) <= bound)
     negative = np.zeros_like(far)
     if data.clock == "synchronized":
         sigma = (data.noise.toa_std_s or 0.0) * SPEED_OF_LIGHT_M_S

@@ -102,6 +102,21 @@ def test_absurd_and_negative_delays_are_dropped_with_the_truth_rows(folder: Path
     assert "line 5 of paths.csv" in message  # row 3 below the header line
 
 
+def test_a_delay_whose_range_overflows_is_dropped_as_far(folder: Path) -> None:
+    """A fuzzed toa_s of 2e300 s is finite, but c·τ is inf: it was taken as no measurement and
+    reached the graph ("iSAM2 estimate failed ... a0", no file named)."""
+    data, truth = read_data(folder), read_truth(folder)
+    toa = data.paths.toa_s.copy()
+    toa[5] = 1.9860940636394577e300
+    bad = replace(data, paths=replace(data.paths, toa_s=toa))
+    warnings = RunWarnings()
+    with np.errstate(over="ignore"):
+        out, _ = screen_paths(bad, truth, GraphOptions(), warnings)
+    assert len(out.paths) == len(data.paths) - 1 and np.all(np.isfinite(out.paths.range_m))
+    assert warnings.codes() == [C.PATHS_DROPPED]
+    assert "1 with a range beyond" in warnings.items[0].message
+
+
 def test_the_plausible_range_follows_the_scene(folder: Path) -> None:
     data = read_data(folder)
     bound = plausible_range_m(data, GraphOptions())

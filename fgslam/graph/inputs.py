@@ -52,7 +52,12 @@ def check_gauge(data: ChannelData, gauge_axes: np.ndarray, has_aoa: bool) -> Non
         raise FgslamError(
             f"ranges alone leave the map's rotation about {about} unobserved (it changes no "
             "range); measure angles, or add an anchor off that line"
-            + (" or state the start" if data.initial_position_m is None else "")
+            + (
+                " or state the start (receiver.initial_position_m in header.json; scene.json: "
+                "initial_position)"
+                if data.initial_position_m is None
+                else ""
+            )
         )
 
 
