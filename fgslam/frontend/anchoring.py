@@ -28,7 +28,8 @@ from scipy.stats import chi2
 
 from fgslam.frontend.options import FrontEndStats
 from fgslam.graph.labels import SnapshotFix as GraphFix
-from fgslam.snapshot import SnapshotFix, SnapshotSolver
+from fgslam.graph.values import pose_position, pose_rotation
+from fgslam.snapshot import LOS, Receiver, SnapshotFix, SnapshotSolver
 from fgslam.types import ChannelData, Snapshot
 
 #: σ [rad] of a 3D fix's roll and pitch (the snapshot solver takes the receiver as level).
@@ -39,6 +40,9 @@ LOST_PROBABILITY = 0.999
 SUSPECT_EXPLAINED = 1
 #: ... of at least this many usable ones.
 SUSPECT_USABLE = 5
+#: A stated start's check takes the snapshot's receivers inside this χ² quantile of the
+#: prediction (position; both covariances) as the rivals of a lone LoS.
+START_REGION_PROBABILITY = 0.99
 
 
 def can_anchor(data: ChannelData) -> bool:
@@ -163,22 +167,160 @@ class Anchoring:
             self.suspect = True
 
 
+class StartCheck:
+    """A stated start's lone LoS, while the heading is unobserved, confirmed by the snapshot
+    solved on its own.
+
+    A stated start gives the position, not the heading. Until a LoS fixes the heading (its AoA)
+    and before any wall is known, a snapshot is explained by a LoS alone, and a reflection taken
+    for the LoS (the LoS missed, P_d < 1) explains itself exactly: its AoA checks nothing with the
+    heading unknown, and the gate, which the first steps' unknown motion makes metres wide, holds
+    a wall's mirror receiver. So such a LoS is taken only where the snapshot's other paths
+    confirm it: the snapshot solver (:meth:`SnapshotSolver.solve`, every path classed as LoS,
+    single or double bounce, or clutter, by MSAC consensus over minimal sets) restricted to the
+    prediction's ``START_REGION_PROBABILITY`` region gives a fix — redundant, unambiguous among
+    the receivers in the region, precise — that classes the path as the LoS. Assumed: the
+    receiver is inside that region (the stated start, the motion model), and the paths follow
+    the solver's models (flat walls, at most two bounces, clutter). The stated start's own
+    snapshot is not checked: its gate (the start's σ, ``START_STD_FLOOR_M``) is tight."""
+
+    def __init__(self, data: ChannelData) -> None:
+        self.data = data
+        # A stated start without a heading: a stated position, the heading unknown.
+        applies = data.initial_position_m is not None and data.receiver_orientation != "known"
+        self.solver = SnapshotSolver(data) if applies and can_anchor(data) else None
+        self.observed = self.solver is None  # a LoS was taken (or nothing to check)
+        self.start_k = 0  # the snapshot of the first LoS
+        self._fix: tuple[int, SnapshotFix] | None = None  # the last snapshot's
+        self._receivers: tuple[int, list[Receiver]] | None = None  # the last snapshot's
+
+    def active(self, k: int, order: np.ndarray) -> bool:
+        """Is a lone LoS at snapshot ``k`` (after the first) to be confirmed? Not once a
+        snapshot before ``k`` explained a LoS (``order``: the association's, per row)."""
+        return k > 0 and self.heading_unknown(self.data.rows_of(k).start, order)
+
+    def heading_unknown(self, stop: int, order: np.ndarray) -> bool:
+        """Is the heading still unobserved after the rows before ``stop`` (no LoS among
+        them)? Then a path's image, placed along its AoA (in the receiver's frame), is nowhere:
+        :meth:`LifeCycle.spawn` spawns no tentative."""
+        if not self.observed:
+            los = np.flatnonzero(order[:stop] == 0)
+            self.observed = los.size > 0
+            if self.observed:
+                self.start_k = int(self.data.paths.snapshot[los[0]])
+        return not self.observed
+
+    def holds_velocity(self, k: int, order: np.ndarray) -> bool:
+        """Does a constant-velocity prior link snapshot ``k`` to the two before it? For the
+        poses while the heading is unknown, which nothing observes, and the one after the first
+        LoS (as :meth:`Anchoring.holds_velocity` for a track the solver starts): a receiver
+        moving smoothly, not one standing at its start and jumping to the first LoS."""
+        if self.heading_unknown(self.data.rows_of(k).start, order):
+            return k > 0
+        return self.start_k > 0 and k <= self.start_k + 1
+
+    def checked(self, k: int, best, order, not_los, again, predicted, events: list):
+        """The rounds' hypothesis ``best`` ``(choice [P], pose, P)`` at snapshot ``k`` with a
+        stated start's lone LoS checked: only the path the snapshot solved on its own confirms
+        (:meth:`los_row`) is the LoS — taken if the rounds let it — and one it contradicts
+        (:meth:`contradicts`) is not, the snapshot assigned again without it (another path may
+        then take the LoS). ``order [C]``: the candidates' orders; ``not_los [P]``: paths that
+        may not be the LoS; ``again(not_los, los_like=None)``: the rounds from the prediction
+        (``predicted``: pose, covariance); ``events``: the front end's log."""
+        if predicted is None:
+            return best
+        j = self.los_row(k, *predicted)
+        for _ in range(len(not_los)):
+            explained = np.flatnonzero(best[0] >= 0)
+            lone = explained.size == 1 and order[best[0][explained[0]]] == 0
+            i = int(explained[0]) if lone else -1
+            if i == j:
+                return best
+            if j is not None:
+                los_like = np.zeros(len(not_los), dtype=bool)
+                los_like[j] = True
+                alt = again(~los_like, los_like)
+                if alt[0][j] >= 0 and order[alt[0][j]] == 0:
+                    events.append((k, f"step {k}: the LoS the snapshot solved on its own confirms"))
+                    return alt
+                j = None  # the rounds do not let it (outside the gates): none confirmed
+            if not lone or not self.contradicts(k, i, best[1], *predicted):
+                return best
+            events.append(
+                (
+                    k,
+                    f"step {k}: a lone path taken for the LoS with the heading unknown is "
+                    "contradicted by the snapshot solved on its own: not the LoS",
+                )
+            )
+            not_los = not_los.copy()
+            not_los[i] = True
+            best = again(not_los)
+        return best
+
+    def los_row(self, k: int, predicted, predicted_cov: np.ndarray) -> int | None:
+        """The path (the snapshot's ``i``-th row) the snapshot solved on its own, inside the
+        prediction's region, takes for the LoS; None without such a fix or without a LoS."""
+        fix = self._region_fix(k, predicted, predicted_cov)
+        los = np.flatnonzero(fix.path_class == LOS) if fix.ok else ()
+        return int(los[0]) if len(los) else None
+
+    def contradicts(self, k: int, i: int, los_pose, predicted, predicted_cov) -> bool:
+        """Is the LoS of path ``i``, which puts the receiver at ``los_pose``, contradicted: does
+        a receiver in the prediction's region that takes ``i`` for no LoS explain the snapshot
+        better (a lower cost) than the best receiver that takes it for the LoS — the LoS pose
+        itself, or one the solver refined?"""
+        rivals, with_los = [], []
+        t, P = _world_position(predicted, predicted_cov)
+        for r in self._region_receivers(k):
+            if not _outside(r.position_m, r.position_covariance, t, P, START_REGION_PROBABILITY):
+                (with_los if r.path_class[i] == LOS else rivals).append(r.cost)
+        if not rivals:
+            return False
+        R = pose_rotation(los_pose)
+        heading = float(np.arctan2(R[1, 0], R[0, 0]))
+        snapshot = self.data.snapshot(k)
+        with_los.append(self.solver.cost_at(snapshot, pose_position(los_pose), heading))
+        return min(rivals) < min(with_los)
+
+    def _region_fix(self, k: int, predicted, predicted_cov: np.ndarray) -> SnapshotFix:
+        if self._fix is None or self._fix[0] != k:
+            t, P = _world_position(predicted, predicted_cov)
+            within = (t, P, START_REGION_PROBABILITY)
+            self._fix = (k, self.solver.solve(self.data.snapshot(k), within=within))
+        return self._fix[1]
+
+    def _region_receivers(self, k: int) -> list[Receiver]:
+        if self._receivers is None or self._receivers[0] != k:
+            self._receivers = (k, self.solver.receivers(self.data.snapshot(k)))
+        return self._receivers[1]
+
+
 def _spread(fix: SnapshotFix) -> str:
     return f" (position std {np.sqrt(np.trace(fix.position_covariance)):.2f} m)"
 
 
 def _far(fix: SnapshotFix, pose, cov: np.ndarray) -> bool:
     """Is the fix's position outside the prediction's region (both covariances)?"""
-    D = fix.dim
-    if D == 2:
+    t, P = _world_position(pose, cov)
+    return _outside(fix.position_m, fix.position_covariance, t, P, LOST_PROBABILITY)
+
+
+def _outside(position_m, position_cov, t, P: np.ndarray, probability: float) -> bool:
+    """Is ``position_m [D]`` (covariance ``[D, D]``) outside the ``probability`` region of a
+    position ``t [D]`` with covariance ``P [D, D]`` (both covariances)?"""
+    e = position_m - t
+    S = P + position_cov
+    return float(e @ np.linalg.solve(S, e)) > chi2.ppf(probability, position_m.shape[0])
+
+
+def _world_position(pose, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pose's position ``[D]`` and its covariance in the world frame ``[D, D]`` from the
+    tangent covariance ``cov`` (Pose2 ``[x, y, θ]`` body, Pose3 ``[ω, v]``)."""
+    if isinstance(pose, gtsam.Pose2):
         t = np.array([pose.x(), pose.y()])
         c, s = np.cos(pose.theta()), np.sin(pose.theta())
         R = np.array([[c, -s], [s, c]])
-        P = R @ np.asarray(cov)[:2, :2] @ R.T
-    else:
-        t = np.asarray(pose.translation())
-        R = pose.rotation().matrix()
-        P = R @ np.asarray(cov)[3:, 3:] @ R.T
-    e = fix.position_m - t
-    S = P + fix.position_covariance
-    return float(e @ np.linalg.solve(S, e)) > chi2.ppf(LOST_PROBABILITY, D)
+        return t, R @ np.asarray(cov)[:2, :2] @ R.T
+    R = pose.rotation().matrix()
+    return np.asarray(pose.translation()), R @ np.asarray(cov)[3:, 3:] @ R.T

@@ -12,6 +12,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from fgslam.frontend.anchoring import StartCheck
 from fgslam.frontend.assign import chi2_quantile
 from fgslam.frontend.bounces import (
     departures_consistent,
@@ -88,6 +89,8 @@ class MapKnowledge:
         #: The receiver clock's offset: the stages' ranges corrected by its prediction, its
         #: variance in ``R``'s range entry (``fgslam.frontend.clock``).
         self.clock = ClockTracker(builder, self.R, 1 if self.dim == 2 else 2)
+        #: A stated start's heading, unknown until a LoS: its lone LoS checked, no tentatives.
+        self.start_check = StartCheck(self.data)
 
     def begin(self, k: int, backend) -> None:
         """Snapshot ``k`` starts: a new draft, and no walls made in it yet (the last

@@ -49,6 +49,10 @@ class LifeCycle:
         self.stats = stats
 
     def spawn(self, k, rows, Z, choice, anchors, pose, P) -> None:
+        """Tentatives from the unexplained paths of snapshot ``k`` at the localized pose; none
+        while a stated start's heading is unknown (no LoS yet: an AoA places nothing)."""
+        if self.kn.start_check.heading_unknown(int(rows[-1]) + 1, self.kn.assoc.order):
+            return
         p = self.data.paths
         x = pose_position(pose)
         R = pose_rotation(pose)

@@ -65,10 +65,21 @@ class Localizer:
         #: The last :meth:`_assign`'s (pose, candidates, prediction): the refinement after it
         #: starts from that pose and takes its rows of the prediction.
         self._last_prediction: tuple | None = None
+        #: A stated start's lone LoS checked against the snapshot solver (``kn.start_check``),
+        #: in the region of the snapshot's prediction (pose, covariance).
+        self.start_check = kn.start_check
+        self.predicted: tuple | None = None
 
     def predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
-        """The predicted pose and its covariance; sets ``_still``, the previous pose when the
-        prediction moved it by a constant velocity (the other guess at a corner)."""
+        """The predicted pose and its covariance (kept in :attr:`predicted`); sets ``_still``,
+        the previous pose when the prediction moved it by a constant velocity (the other guess
+        at a corner)."""
+        self.predicted = self._predict_pose(k, rows, Z, backend)
+        if self.start_check.holds_velocity(k, self.assoc.order):
+            self.kn.draft.held_velocity_std_m = self.opt.min_motion_std_m
+        return self.predicted
+
+    def _predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         b = self.builder
         self.still = None
@@ -294,6 +305,17 @@ class Localizer:
             best = self._without_predicted_alternatives(
                 best, predicted, predicted_P, Z, anchors, usable, cand, extra, not_los
             )
+        k = self.kn.k
+        if not self.builder.plane_keys and self.start_check.active(k, self.assoc.order):
+            # A stated start's lone LoS, its heading unknown: the snapshot solver's say.
+            def again(no_los, los_like=None):
+                return self._assign_rounds(
+                    predicted, predicted_P, Z, anchors, usable, cand, extra, no_los, los_like
+                )
+
+            best = self.start_check.checked(
+                k, best, cand.order, not_los, again, self.predicted, self.stats.events
+            )
         return best
 
     def _los_first(self, pose, P, Z, anchors, usable, cand: Candidates):
@@ -346,9 +368,19 @@ class Localizer:
     ):
         """The LoS moved the receiver far within the prediction's gate: the reflection off a
         wall near the missed LoS passes for it and puts the receiver in the wall's mirror world.
-        The hypothesis that those paths (``not_los``) are no LoS, from the prediction, wins if
-        it scores better (paths explained against the motion), or always for a ``lone`` one."""
+        The hypothesis that those paths (``not_los``) are no LoS, from the prediction — or, when
+        it moved the previous pose, from that pose (a receiver turning a corner with its LoS
+        blocked: the constant velocity overshoots) — wins if it scores better (paths explained
+        against the motion), or always for a ``lone`` one."""
         alt = self._assign_rounds(predicted, predicted_P, Z, anchors, usable, cand, extra, not_los)
+        if self.still is not None and not lone:
+            still = self._assign_rounds(
+                self.still, predicted_P, Z, anchors, usable, cand, extra, not_los
+            )
+            alt = max(
+                (alt, still),
+                key=lambda h: self.score(h, predicted, predicted_P, Z, anchors, usable, cand),
+            )
         scores = [
             self.score(h, predicted, predicted_P, Z, anchors, usable, cand) for h in (best, alt)
         ]

@@ -132,8 +132,15 @@ class Recovery:
         self.contradicted = self.contradicted + 1 if earlier else 0
         if self.contradicted >= CONTRADICTED_AFTER:
             self._contradicted_los(s, h, backend)
-        elif self.lost >= LOST_AFTER or no_los:
+        elif (self.lost >= LOST_AFTER or no_los) and not self._start_unknown(s.k):
             self._redetect(s, h, backend)
+
+    def _start_unknown(self, k: int) -> bool:
+        """Is the heading of a stated start still unknown (``StartCheck``)? Then the receiver is
+        not lost: it was never localized in heading, the earliest path taken for the LoS
+        whatever the prediction (``_redetect``) is the rule that puts it in a mirror world, and
+        the rounds already tried every LoS-like path in the gate and the solver's LoS."""
+        return self.kn.start_check.active(k, self.assoc.order)
 
     def _still_guess(self, s: SnapshotPaths, h: Explanation, prediction) -> None:
         """No LoS under the constant-velocity guess: the receiver may have stopped or turned a

@@ -7,13 +7,20 @@ models in :mod:`~fgslam.snapshot.model`, the minimal-set hypotheses in
 """
 
 from fgslam.snapshot.refine import DOUBLE, LOS, OUTLIER, SINGLE
-from fgslam.snapshot.solver import SnapshotFix, SnapshotOptions, SnapshotSolver, solve_snapshot
+from fgslam.snapshot.solver import (
+    Receiver,
+    SnapshotFix,
+    SnapshotOptions,
+    SnapshotSolver,
+    solve_snapshot,
+)
 
 __all__ = [
     "DOUBLE",
     "LOS",
     "OUTLIER",
     "SINGLE",
+    "Receiver",
     "SnapshotFix",
     "SnapshotOptions",
     "SnapshotSolver",

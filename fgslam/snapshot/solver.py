@@ -115,6 +115,25 @@ class SnapshotFix:
         return int(np.sum(self.path_class >= 0))
 
 
+@dataclass(frozen=True)
+class Receiver:
+    """One refined receiver of a snapshot (:meth:`SnapshotSolver.receivers`): its position
+    ``[D]``, heading, cost (constraints unexplained, as :class:`SnapshotFix`'s), the class of
+    every row of the snapshot ``[P]`` (OUTLIER for a row without AoD, AoA and delay) and the
+    covariance ``[D+2, D+2]`` of ``(x, α, B)``."""
+
+    position_m: np.ndarray
+    heading_rad: float
+    cost: float
+    path_class: np.ndarray
+    covariance: np.ndarray
+
+    @property
+    def position_covariance(self) -> np.ndarray:
+        D = self.position_m.shape[0]
+        return self.covariance[:D, :D]
+
+
 def _no_fix(k: int, P: int, dim: int, reason: str, hypotheses: int = 0) -> SnapshotFix:
     nan = np.full((P, dim), np.nan)
     return SnapshotFix(
@@ -192,22 +211,23 @@ class SnapshotSolver:
         self.per_bounce = M - self.dim
 
     def solve(
-        self, snapshot: Snapshot, walls: tuple[np.ndarray, np.ndarray] | None = None
+        self,
+        snapshot: Snapshot,
+        walls: tuple[np.ndarray, np.ndarray] | None = None,
+        within: tuple[np.ndarray, np.ndarray, float] | None = None,
     ) -> SnapshotFix:
         """The fix of one snapshot; ``walls`` ``(normals [W, D], offsets [W])`` known from a map
-        (double bounces off them count too)."""
+        (double bounces off them count too). ``within`` ``(position [D], covariance [D, D],
+        probability)``: a prior region the receiver is known to be in (a stated start, carried
+        by a motion model); receivers outside it (both covariances, the χ² quantile) are no
+        rivals and no fix, every other check the same."""
         k, n_rows = snapshot.index, len(snapshot.paths)
-        P = snapshot_paths(self.data, snapshot, self.sigma, self.power_margin_db)
-        if P.count * self.per_bounce + 2 * P.angles + 1 - self.per_bounce < self.unknowns + 1:
-            return _no_fix(k, n_rows, self.dim, f"too few paths ({P.count} usable)")
-        theta = self._hypotheses(P)
-        if theta.shape[0] == 0:
-            return _no_fix(k, n_rows, self.dim, "no hypothesis from the paths")
-        scored = score(P, theta, self.gates)
-        found = self._candidates(P, theta, scored, walls)
-        if not found:
-            return _no_fix(k, n_rows, self.dim, "the consensus leaves the receiver undetermined")
-        found.sort(key=lambda c: c.cost)
+        P, theta, found, reason = self._search(snapshot, walls)
+        if within is not None and not reason:
+            found = [c for c in found if _inside(c, *within)]
+            reason = "" if found else "no receiver inside the given region"
+        if reason:
+            return _no_fix(k, n_rows, self.dim, reason)
         best = found[0]
         runner = found[1].cost if len(found) > 1 else float("nan")
         reason = self._unconfirmed(best, P)
@@ -224,7 +244,60 @@ class SnapshotSolver:
             )
         return self._fix(k, n_rows, P, best, theta.shape[0], runner)
 
+    def receivers(
+        self, snapshot: Snapshot, walls: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> list[Receiver]:
+        """The distinct refined receivers the snapshot's paths support, best (lowest cost)
+        first: those :meth:`solve` decides among, before its checks (redundancy, ambiguity,
+        precision). Empty where it finds none. A caller with a prior on the receiver (a stated
+        start) can condition on it, which the solver alone cannot."""
+        P, _, found, _ = self._search(snapshot, walls)
+        n_rows, D = len(snapshot.paths), self.dim
+        out = []
+        for c in found:
+            cls = np.full(n_rows, OUTLIER, np.int8)
+            cls[P.rows] = c.cls
+            out.append(
+                Receiver(c.theta[:D].copy(), float(c.theta[D + HEADING]), c.cost, cls, c.covariance)
+            )
+        return out
+
+    def cost_at(
+        self,
+        snapshot: Snapshot,
+        position_m: np.ndarray,
+        heading_rad: float,
+        clock_offset_m: float = 0.0,
+        walls: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> float:
+        """The cost (as :meth:`receivers`') of the snapshot's paths at a given receiver
+        ``(x [D], α, B)``, every path classed at it: how another method's pose compares with the
+        solver's receivers."""
+        P = snapshot_paths(self.data, snapshot, self.sigma, self.power_margin_db)
+        D = self.dim
+        theta = np.zeros((1, D + 2))
+        theta[0, :D] = position_m
+        theta[0, D + HEADING] = heading_rad
+        theta[0, D + CLOCK] = clock_offset_m
+        return float(full_score(P, theta, self.gates, walls).cost[0])
+
     # ------------------------------------------------------------------ steps
+
+    def _search(self, snapshot: Snapshot, walls):
+        """The snapshot's paths, hypotheses and distinct refined receivers (by cost), or the
+        reason there are none: ``(P, theta, found, reason)``."""
+        P = snapshot_paths(self.data, snapshot, self.sigma, self.power_margin_db)
+        if P.count * self.per_bounce + 2 * P.angles + 1 - self.per_bounce < self.unknowns + 1:
+            return P, None, [], f"too few paths ({P.count} usable)"
+        theta = self._hypotheses(P)
+        if theta.shape[0] == 0:
+            return P, theta, [], "no hypothesis from the paths"
+        scored = score(P, theta, self.gates)
+        found = self._candidates(P, theta, scored, walls)
+        if not found:
+            return P, theta, [], "the consensus leaves the receiver undetermined"
+        found.sort(key=lambda c: c.cost)
+        return P, theta, found, ""
 
     def _unconfirmed(self, best: Candidate, P: SnapshotPaths) -> str:
         """Why the consensus does not confirm itself ("" when it does): it must hold more
@@ -356,6 +429,15 @@ class SnapshotSolver:
         inside = (pair >= 0) & (pair < P.count)
         out.double_walls[rows[db]] = np.where(inside, rows[np.clip(pair, 0, P.count - 1)], -1)
         return out
+
+
+def _inside(c: Candidate, center_m: np.ndarray, cov: np.ndarray, probability: float) -> bool:
+    """Is the receiver ``c`` inside the ``probability`` region of ``center_m [D]`` with
+    covariance ``cov [D, D]`` (both covariances)?"""
+    D = center_m.shape[0]
+    e = c.theta[:D] - center_m
+    S = np.asarray(cov) + c.covariance[:D, :D]
+    return float(e @ np.linalg.solve(S, e)) <= float(chi2_dist.ppf(probability, D))
 
 
 def _los_rows(cls: np.ndarray) -> np.ndarray:
