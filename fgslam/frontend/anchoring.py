@@ -232,6 +232,8 @@ class StartCheck:
         j = self.los_row(k, *predicted)
         for _ in range(len(not_los)):
             explained = np.flatnonzero(best[0] >= 0)
+            if explained.size > 1:
+                return best  # LoS of several anchors: they check one another
             lone = explained.size == 1 and order[best[0][explained[0]]] == 0
             i = int(explained[0]) if lone else -1
             if i == j:
