@@ -14,6 +14,8 @@
   lost. The suspect snapshots then lose their few paths' factors (``Recovery.forget``:
   explained where the receiver was not). Each start and re-anchoring is an event of the front
   end's log.
+- **A stated start without a heading** (:class:`StartCheck`): until its first LoS, a lone LoS
+  is confirmed or contradicted by the snapshot solved on its own inside the prediction's region.
 
 The snapshot solver assumes a level receiver: the roll and pitch of a 3D fix get
 ``LEVEL_STD_RAD``. The fix's cross-covariance between pose and clock is dropped (the backend takes
@@ -168,21 +170,29 @@ class Anchoring:
 
 
 class StartCheck:
-    """A stated start's lone LoS, while the heading is unobserved, confirmed by the snapshot
+    """A stated start's lone LoS, while the heading is unobserved, checked by the snapshot
     solved on its own.
 
     A stated start gives the position, not the heading. Until a LoS fixes the heading (its AoA)
     and before any wall is known, a snapshot is explained by a LoS alone, and a reflection taken
     for the LoS (the LoS missed, P_d < 1) explains itself exactly: its AoA checks nothing with the
     heading unknown, and the gate, which the first steps' unknown motion makes metres wide, holds
-    a wall's mirror receiver. So such a LoS is taken only where the snapshot's other paths
-    confirm it: the snapshot solver (:meth:`SnapshotSolver.solve`, every path classed as LoS,
-    single or double bounce, or clutter, by MSAC consensus over minimal sets) restricted to the
-    prediction's ``START_REGION_PROBABILITY`` region gives a fix — redundant, unambiguous among
-    the receivers in the region, precise — that classes the path as the LoS. Assumed: the
-    receiver is inside that region (the stated start, the motion model), and the paths follow
-    the solver's models (flat walls, at most two bounces, clutter). The stated start's own
-    snapshot is not checked: its gate (the start's σ, ``START_STD_FLOOR_M``) is tight."""
+    a wall's mirror receiver. The snapshot's other paths tell, through the snapshot solver (every
+    path classed as LoS, single or double bounce, or clutter, by MSAC consensus over minimal
+    sets) restricted to the prediction's ``START_REGION_PROBABILITY`` region:
+
+    - the path its fix there (:meth:`SnapshotSolver.solve` ``within``: redundant, unambiguous
+      among the receivers in the region, precise) classes as the LoS is the LoS;
+    - another lone LoS is rejected when a receiver in the region that takes it for no LoS has a
+      lower cost than the best receiver that takes it for the LoS (:meth:`contradicts`): the
+      likelihood-ratio test between the two associations, in the solver's units.
+
+    Meanwhile nothing is spawned (:meth:`heading_unknown`) and the unobserved poses are held by a
+    constant velocity (:meth:`holds_velocity`). Assumed: the receiver is inside that region (the
+    stated start, the motion model), and the paths follow the solver's models (flat walls, at
+    most two bounces, clutter). The stated start's own snapshot is not checked: its gate (the
+    start's σ, ``START_STD_FLOOR_M``) is tight. Off (``solver`` None) for a known heading, no
+    stated start, or data the solver cannot take."""
 
     def __init__(self, data: ChannelData) -> None:
         self.data = data
