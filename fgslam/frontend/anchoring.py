@@ -185,7 +185,8 @@ class StartCheck:
       among the receivers in the region, precise) classes as the LoS is the LoS;
     - another lone LoS is rejected when a receiver in the region that takes it for no LoS has a
       lower cost than the best receiver that takes it for the LoS (:meth:`contradicts`): the
-      likelihood-ratio test between the two associations, in the solver's units.
+      likelihood-ratio test between the two associations, in the solver's units, with equal
+      priors.
 
     Meanwhile nothing is spawned (:meth:`heading_unknown`) and the unobserved poses are held by a
     constant velocity (:meth:`holds_velocity`). Assumed: the receiver is inside that region (the
@@ -281,7 +282,9 @@ class StartCheck:
         """Is the LoS of path ``i``, which puts the receiver at ``los_pose``, contradicted: does
         a receiver in the prediction's region that takes ``i`` for no LoS explain the snapshot
         better (a lower cost) than the best receiver that takes it for the LoS — the LoS pose
-        itself, or one the solver refined?"""
+        itself, or one the solver refined? Equal priors on the two associations: the better
+        explanation wins (the solver's ambiguity margin decides whether to give a fix at all,
+        not which of two associations a track takes)."""
         rivals, with_los = [], []
         t, P = _world_position(predicted, predicted_cov)
         for r in self._region_receivers(k):
