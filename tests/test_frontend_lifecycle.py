@@ -312,14 +312,18 @@ def test_the_first_step_turns_no_more_than_later_ones(seed: int) -> None:
     assert err.max() < 0.15
 
 
-def test_a_lost_receivers_fix_is_tested_with_its_own_orientation() -> None:
+def test_a_lost_receivers_fix_is_tested_with_its_own_orientation(monkeypatch) -> None:
     """indoor-3d stress, seed 18: the LoS missed at the first two snapshots, a reflection taken
     for it at the second put the receiver in a mirror world, rolled by tens of degrees; lost, it
     was fixed right from the earliest path from snapshot 5, but under the mirror world's
     orientation the true LoS failed the LoS-like test and the fix explained nothing, not even
     its own LoS, for 30 snapshots (10 m off, ATE 5.9 m). The fix's rounds now take its own
-    orientation. (That lone reflection is no longer taken for the LoS by default, below: the
-    test keeps the gate it passed.)"""
+    orientation. (That lone reflection is no longer taken for the LoS by default, below, nor
+    once the snapshot solver checks a stated start's lone LoS, ``StartCheck``: the test keeps
+    the gate it passed and turns the check off, a start the solver cannot take.)"""
+    import fgslam.frontend.anchoring as anchoring
+
+    monkeypatch.setattr(anchoring, "can_anchor", lambda data: False)
     data, truth = simulate(load_scenario("indoor-3d", [*STRESS, "seed=18"]))
     options = FrontEndOptions(lone_far_probability=0.99)
     res = Pipeline(data, None, GraphOptions(), frontend=options).run(marginals=False)
