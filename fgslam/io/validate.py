@@ -37,6 +37,12 @@ _ANGLE_RANGES: dict[str, Range] = {
     )
     for c, limit, what in ANGLE_LIMITS
 }
+#: A received power [dBm] no receiver measures: below −300 dBm is far under thermal noise in
+#: any bandwidth (−174 dBm in 1 Hz), above +100 dBm is 10 MW into the antenna.
+POWER_RANGE_DBM = Range(
+    minimum=-300.0, maximum=100.0, why="a received power in dBm is within [-300, 100]"
+)
+_COLUMN_RANGES: dict[str, Range] = {**_ANGLE_RANGES, "power_dbm": POWER_RANGE_DBM}
 #: With a synchronized clock a delay is ≥ 0, and a measured one falls below 0 by its noise only:
 #: a value below ``-DELAY_NOISE_Z`` stated standard deviations is no noisy delay (for Gaussian
 #: noise that tail has probability ~10⁻²³; a Student-t of 3 degrees of freedom ~10⁻⁴).
@@ -100,7 +106,7 @@ def path_columns(snapshot_column: str, measurement_columns: Sequence[str]) -> li
         Column(snapshot_column, integer=True),
         Column("anchor", integer=True),
         *(
-            Column(c, optional=True, cells_optional=True, bounds=_ANGLE_RANGES.get(c))
+            Column(c, optional=True, cells_optional=True, bounds=_COLUMN_RANGES.get(c))
             for c in measurement_columns
         ),
     ]
