@@ -27,6 +27,7 @@ NO_PATH_USED = "no-path-used"
 RANGES_ONE_ANCHOR = "ranges-one-anchor"
 SNAPSHOT_NO_FIX = "snapshot-no-fix"
 ASSOCIATION_FROM_TRUTH = "association-from-truth"
+BOUND_UNAVAILABLE = "bound-unavailable"
 OTHER = "warning"
 
 

@@ -132,7 +132,14 @@ def run_slam(
                 notes.append("no Cramér–Rao bound: the paths could not be labelled")
             else:
                 bound = _bound(
-                    data, truth, association, options, known_planes, labels_source, notes
+                    data,
+                    truth,
+                    association,
+                    options,
+                    known_planes,
+                    labels_source,
+                    notes,
+                    warnings,
                 )
         metrics = run_metrics(result.estimate(), data, truth, bound, source, labels_source)
         metrics["truth_virtual_anchors"] = va_source
@@ -179,16 +186,24 @@ def _bound(
     known_planes: PlaneTable | None,
     labels_source: str | None,
     notes: list[str],
+    warnings: RunWarnings,
 ) -> Bound | None:
     """The Cramér–Rao bound at the true association (what a perfect front end would give; the
-    truth's when ``association`` is None). With labels derived from the true planes a bound that
-    cannot be computed is a note, not a failed run: the derived labels may be what is wrong."""
+    truth's when ``association`` is None). A bound that cannot be computed fails no run — the
+    estimate stands, only its comparison is missing: with labels derived from the true planes it
+    is a note (the derived labels may be what is wrong), with given labels a warning (the truth
+    and the data disagree, e.g. an anchor the truth puts out of reach of every path)."""
     true_assoc = given_association(data, truth) if association is None else association
     try:
         return scenario_bound(data, true_assoc, options, truth, known_planes).to_bound()
     except FgslamError as exc:
-        if labels_source != "derived":
-            raise
         first = " ".join(str(exc).split()).split(". ")[0].rstrip(".")  # GTSAM's first sentence
-        notes.append(f"no Cramér–Rao bound with the derived labels: {first}")
+        if labels_source == "derived":
+            notes.append(f"no Cramér–Rao bound with the derived labels: {first}")
+        else:
+            warnings.add(
+                caveats.BOUND_UNAVAILABLE,
+                f"no Cramér–Rao bound at the truth ({first}): the truth and the data disagree; "
+                "the estimate is written without its bound",
+            )
         return None

@@ -333,3 +333,21 @@ def test_a_caveat_is_one_line_with_its_code() -> None:
         "warning: a plain message",
     ]
     assert w.to_list()[0] == {"code": "no-path-used", "message": "no path entered the graph"}
+
+
+def test_a_bound_that_fails_at_the_truth_is_a_warning_not_a_failed_run(
+    folder: Path, tmp_path: Path, capsys
+) -> None:
+    """A fuzzed anchor at 1e300 left the bound singular at the truth, and the whole run exited 2
+    naming no file; the estimate is written, the missing bound is said, --strict exits 2."""
+    path = _copy(folder, tmp_path)
+    _edit_header(path, lambda h: h["anchors"][0].__setitem__("position_m", [1e300, 0.2]))
+    out = tmp_path / "out"
+    with np.errstate(all="ignore"):
+        code = main(["run", str(path), "--out", str(out), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == EXIT_OK, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    codes = [w["code"] for w in metrics["warnings"]]
+    assert C.BOUND_UNAVAILABLE in codes and metrics["crlb_rmse_m"] is None
+    assert "fgslam: warning: bound-unavailable: no Cramér–Rao bound at the truth" in err
