@@ -144,12 +144,20 @@ class Pipeline:
             self.backend.update(snapshot.index)
         except FgslamError as exc:
             if self.builder.observations or "Indeterminate" not in str(exc):
-                raise
+                raise FgslamError(f"{self._where(snapshot)}: {exc}") from None
             # No path in the graph yet: what failed is the start, which nothing determines.
             raise FgslamError(underdetermined_start(self.data, self.solver, str(exc))) from None
         self.step_times_s[snapshot.index] = time.perf_counter() - t0
         # Log.
         self.sink.log(snapshot, self)
+
+    def _where(self, snapshot: Snapshot) -> str:
+        """Where a failed update comes from: the snapshot (paths the screening dropped shift the
+        rows, so no line is named)."""
+        return (
+            f"snapshot {snapshot.index} of paths.csv (measurements.csv in a benchmark folder) "
+            "holds a measurement the model cannot take"
+        )
 
     def run(self, progress: bool = False, marginals: bool = True) -> SolveResult:
         t0 = time.perf_counter()
@@ -167,7 +175,13 @@ class Pipeline:
             self.step(snapshot)
             bar.update(1)
         bar.close()
-        result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+        try:
+            result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+        except FgslamError as exc:
+            raise FgslamError(
+                f"after the last snapshot, paths.csv (measurements.csv in a benchmark folder) "
+                f"holds a measurement the model cannot take: {exc}"
+            ) from None
         result.warnings = list(self.warnings)
         result.caveats = list(self.caveats)
         return result
