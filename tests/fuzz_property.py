@@ -144,7 +144,8 @@ def build_seed(name: str, folder: Path) -> dict[str, bytes]:
     return {
         p.relative_to(folder).as_posix(): p.read_bytes()
         for p in sorted(folder.rglob("*"))
-        if p.is_file()
+        # fgslam's own bookkeeping (the outputs' manifest) is no part of a user's data folder
+        if p.is_file() and not p.name.startswith(".fgslam")
     }
 
 

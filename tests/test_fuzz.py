@@ -10,16 +10,13 @@ which counts every outcome and reduces each distinct failure: ``python tools/fuz
 ``FGSLAM_FUZZ_EXAMPLES=500 pytest tests/test_fuzz.py``, which stops at the first failure
 (``FGSLAM_FUZZ_SHRINK=1`` also shrinks it).
 
-Until the fixes of the readers (val20) and the front end (guard20) are merged, the failures main
-has (``KNOWN``, numbered as in the fuzz20 findings note of issue #20) are tolerated and counted
-as a hypothesis event; any other failure fails. ``FGSLAM_FUZZ_STRICT=1`` tolerates none; empty
-``KNOWN`` once the fixes are merged.
+Every failure fails: the failures the first 500-example runs found (``FINDING_EXAMPLES``, named
+as in issue #20's note) are fixed and run first, every time, as explicit examples.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import time
 from pathlib import Path
 
@@ -29,26 +26,6 @@ import pytest
 from hypothesis import HealthCheck, Phase, event, example, given, note, settings
 
 EXAMPLES = int(os.environ.get("FGSLAM_FUZZ_EXAMPLES", "40"))
-STRICT = os.environ.get("FGSLAM_FUZZ_STRICT") == "1"
-
-#: Failures of main, by signature (``Outcome.signature``), tolerated until the fixes are merged.
-#: Empty this (or set FGSLAM_FUZZ_STRICT=1) once they are.
-KNOWN: tuple[tuple[str, str], ...] = (
-    # the front end (guard20): absurd but finite values reach its linear algebra
-    ("A1", r"^traceback LinAlgError at fgslam/frontend/"),  # tentative, pooling: singular, SVD
-    ("A2", r"^traceback OverflowError at fgslam/frontend/"),  # bounces, los: a value of 1e264
-    # the readers (val20)
-    ("B1", r"^message names no line: .*cannot parse the file"),  # 1_000: "row 20, column 3"
-    ("B2", r"^message names no file: fgslam: error: iSAMN (estimate|update) failed"),
-    ("B3", r"^traceback OverflowError at fgslam/io/"),  # an anchor id of 10^200
-    ("R1", r"^non-finite output trajectory\.csv line N column 'time_s'"),  # time_s 1e309
-    ("R5", r"^message names no file: fgslam: error: the data measures neither"),  # no paths
-    ("B4", r"^message names no file: fgslam: error: ranges alone leave"),  # no start stated
-    # the bound (fgslam/graph/crlb.py)
-    ("C1", r"^message not one line: fgslam: error: the Fisher information is singular"),
-    ("C2", r"^message names no file: fgslam: error: the ground truth has no plane"),
-)
-
 
 _C, _J = F.CellEdit, F.JsonOp
 
@@ -57,8 +34,8 @@ def _toa(row: int, value: str, file: str = "paths.csv") -> F.CellEdit:
     return _C(file, row, "toa_s", value)
 
 
-#: The reduced failures of the 500-example runs on main (named as in the findings note), run
-#: first, every time: tolerated by KNOWN today, checked once KNOWN is emptied.
+#: The reduced failures of the first 500-example runs (named as in the findings note), fixed
+#: since; run first, every time.
 FINDING_EXAMPLES: dict[str, F.Example] = {
     "A1a": F.Example("channel-3d", (_toa(8, "2.0"),)),
     "A1b": F.Example("channel-2d", (_J("header.json", "set", "noise.toa_std_s", "3.2"),)),
@@ -84,12 +61,6 @@ FINDING_EXAMPLES: dict[str, F.Example] = {
 }
 
 
-def _known(signature: str) -> str | None:
-    if STRICT:
-        return None
-    return next((name for name, pattern in KNOWN if re.search(pattern, signature)), None)
-
-
 FUZZ_SETTINGS = settings(
     max_examples=EXAMPLES,
     derandomize=True,
@@ -112,11 +83,6 @@ def _check(seeds: dict[str, dict[str, bytes]], example: F.Example) -> None:
     for s in steps:
         note(s)
     event(outcome.kind)
-    if outcome.failed:
-        known = _known(outcome.signature())
-        if known is not None:
-            event(f"tolerated {known}")
-            return
     assert not outcome.failed, (
         f"{outcome.signature()}\n{outcome.message}\n{outcome.detail}\nmutations: {steps}"
     )
