@@ -20,6 +20,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Integral, Real
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,21 @@ import numpy as np
 from fgslam.errors import FgslamError
 
 ErrorType = type[FgslamError]
+
+
+def read_utf8(path: Path, error: ErrorType = FgslamError, encoding: str = "utf-8") -> str:
+    """The text of a UTF-8 file; a byte that is not UTF-8 or an unreadable file is ``error``
+    naming the file and the line."""
+    try:
+        return path.read_text(encoding=encoding)
+    except UnicodeDecodeError as exc:
+        line = exc.object.count(b"\n", 0, exc.start) + 1
+        raise error(
+            f"{path}: line {line}: not UTF-8 text (byte {exc.object[exc.start]:#04x}); "
+            "save the file as UTF-8"
+        ) from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the file ({exc})") from None
 
 
 def show(value: Any) -> str:

@@ -7,11 +7,10 @@ of an offending value that the JSON and CSV error messages quote.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
-from typing import Any
 
+from fgslam import values
 from fgslam.errors import DataFormatError
 from fgslam.io.outputs import COMMIT_DIR
 
@@ -42,23 +41,8 @@ def read_text(path: Path) -> str:
     """
     if not path.is_file():
         raise DataFormatError(f"{path}: file not found")
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = exc.object.count(b"\n", 0, exc.start) + 1
-        raise DataFormatError(
-            f"{path}: line {line}: not UTF-8 text (byte {exc.object[exc.start]:#04x}); "
-            "save the file as UTF-8"
-        ) from None
-    except OSError as exc:
-        raise DataFormatError(f"{path}: cannot read the file ({exc})") from None
+    return values.read_utf8(path, DataFormatError, encoding="utf-8-sig")
 
 
-def show_value(value: Any) -> str:
-    """A short one-line rendering of a value for error messages."""
-    try:
-        text = repr(value) if isinstance(value, str) else json.dumps(value)
-    except (TypeError, ValueError):
-        text = repr(value)
-    text = text.replace("\n", " ")
-    return text if len(text) <= 60 else text[:57] + "..."
+#: The short one-line rendering of an offending value that the error messages quote.
+show_value = values.show

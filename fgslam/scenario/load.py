@@ -19,7 +19,7 @@ from fgslam.scenario.schema import ScenarioCfg
 from fgslam.scenario.trajectory import build_trajectory
 from fgslam.scenario.units import normalize_units
 from fgslam.types import Trajectory
-from fgslam.values import check_finite_tree
+from fgslam.values import check_finite_tree, read_utf8
 
 #: Generator stream (with the seed) of the heading steps of ``orientation = "turning"``.
 TURNING_STREAM: int = 14
@@ -209,16 +209,7 @@ def parse_scenario(tree: dict[str, Any], source: str = "<scenario>") -> Scenario
 def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
     """Load a shipped scenario by name or a TOML file by path, with ``KEY=VALUE`` overrides."""
     path = resolve_scenario_path(str(name_or_path))
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        line = exc.object.count(b"\n", 0, exc.start) + 1
-        raise ScenarioError(
-            f"{path}: line {line}: not UTF-8 text (byte {exc.object[exc.start]:#04x}); "
-            "save the file as UTF-8"
-        ) from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the file ({exc})") from None
+    text = read_utf8(path, ScenarioError)
     try:
         tree = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
