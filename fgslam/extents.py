@@ -176,15 +176,10 @@ def plane_polygons(
     """3D: one polygon ``[V, 3]`` per DBSCAN cluster of the PoRs (``[]`` without clusters)."""
     if len(points_m) == 0:
         return []
-    import open3d as o3d
-
     B = plane.basis
     origin = plane.offset_m * plane.normal
     uv = (points_m - origin) @ B
-    cloud = o3d.geometry.PointCloud(
-        o3d.utility.Vector3dVector(np.column_stack([uv, np.zeros(len(uv))]))
-    )
-    labels = np.asarray(cloud.cluster_dbscan(eps=eps_m, min_points=min_points))
+    labels = dbscan_labels(uv, eps_m, min_points)
     ccw = float(np.cross(B[:, 0], B[:, 1]) @ plane.normal) > 0
     polygons = []
     for label in range(int(labels.max(initial=-1)) + 1):
@@ -193,6 +188,38 @@ def plane_polygons(
             ring = ring[::-1]
         polygons.append(origin + ring @ B.T)
     return polygons
+
+
+def dbscan_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
+    """DBSCAN cluster labels ``[N]`` of ``points`` ``[N, D]`` (-1: noise), as open3d's
+    ``cluster_dbscan`` gives them: a point is core with at least ``min_points`` points (itself
+    included) within ``eps``; clusters are numbered in the order of their first core point, and
+    a border point within reach of two clusters goes to the earlier one."""
+    from scipy.spatial import cKDTree
+
+    neighbours = cKDTree(points).query_ball_point(points, eps)
+    core = np.array([len(nb) >= min_points for nb in neighbours], dtype=bool)
+    labels = np.full(len(points), -2, dtype=int)
+    cluster = 0
+    for seed in range(len(points)):
+        if labels[seed] != -2:
+            continue
+        if not core[seed]:
+            labels[seed] = -1
+            continue
+        labels[seed] = cluster
+        todo = list(neighbours[seed])
+        while todo:
+            nb = todo.pop()
+            if labels[nb] == -1:  # noise so far: a border point of this cluster
+                labels[nb] = cluster
+            if labels[nb] != -2:
+                continue
+            labels[nb] = cluster
+            if core[nb]:
+                todo.extend(neighbours[nb])
+        cluster += 1
+    return labels
 
 
 def outline_2d(uv: np.ndarray) -> np.ndarray:
@@ -271,16 +298,15 @@ def extent_faces(
     return out
 
 
-def extent_mesh(
+def mesh_arrays(
     extents: dict[int, list[np.ndarray]], dimension: int, wall_height_m: float = WALL_HEIGHT_M
-):
-    """An ``open3d.geometry.TriangleMesh`` of the extents, fan-triangulated, both windings.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The extents fan-triangulated, both windings: vertices ``[N, 3]`` (m), triangles
+    ``[M, 3]`` (int32 vertex indices) and vertex colours ``[N, 3]`` (0–1).
 
     Every polygon appears twice (front and back, each with its own vertices so normals stay
     well defined), so any viewer shows it from both sides; vertices are coloured per plane.
     """
-    import open3d as o3d
-
     vertices, triangles, colours = [], [], []
     order = {fid: i for i, fid in enumerate(sorted(extents))}
     count = 0
@@ -293,10 +319,40 @@ def extent_mesh(
             triangles.append(tris + count)
             colours.append(np.tile(colour, (m, 1)))
             count += m
+    if not vertices:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros((0, 3))
+    V = np.concatenate(vertices)
+    return V, np.concatenate(triangles).astype(np.int32), np.concatenate(colours)
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit vertex normals ``[N, 3]``: the sum of the adjacent triangles' cross products
+    (added in triangle order), normalized; ``(0, 0, 1)`` where the sum is zero (open3d's
+    ``compute_vertex_normals``)."""
+    v0, v1, v2 = (vertices[triangles[:, i]] for i in range(3))
+    tri = np.cross(v1 - v0, v2 - v0)
+    acc = np.zeros_like(vertices)
+    for i in range(3):
+        np.add.at(acc, triangles[:, i], tri)
+    norm = np.sqrt(acc[:, 0] * acc[:, 0] + acc[:, 1] * acc[:, 1] + acc[:, 2] * acc[:, 2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = acc / norm[:, None]
+    out[~np.isfinite(out).all(axis=1)] = (0.0, 0.0, 1.0)
+    return out
+
+
+def extent_mesh(
+    extents: dict[int, list[np.ndarray]], dimension: int, wall_height_m: float = WALL_HEIGHT_M
+):
+    """An ``open3d.geometry.TriangleMesh`` of :func:`mesh_arrays` (the viz extra's open3d)."""
+    from fgslam.extras import require
+
+    o3d = require("open3d", "viz", "an open3d mesh of the plane extents")
+    V, T, C = mesh_arrays(extents, dimension, wall_height_m)
     mesh = o3d.geometry.TriangleMesh()
-    if vertices:
-        mesh.vertices = o3d.utility.Vector3dVector(np.concatenate(vertices))
-        mesh.triangles = o3d.utility.Vector3iVector(np.concatenate(triangles).astype(np.int32))
-        mesh.vertex_colors = o3d.utility.Vector3dVector(np.concatenate(colours))
+    if len(V):
+        mesh.vertices = o3d.utility.Vector3dVector(V)
+        mesh.triangles = o3d.utility.Vector3iVector(T)
+        mesh.vertex_colors = o3d.utility.Vector3dVector(C)
         mesh.compute_vertex_normals()
     return mesh

@@ -13,7 +13,7 @@
 - ``metrics.json`` when metrics are given.
 
 Every number written is finite, or an empty CSV cell / JSON ``null``. open3d is imported only
-when the mesh or 3D extents are computed, never by importing this module.
+when 3D extents are clustered, never by importing this module.
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ from fgslam.extents import (
     DBSCAN_MIN_POINTS,
     WALL_HEIGHT_M,
     PointsOfReflection,
-    extent_mesh,
     map_geometry,
+    mesh_arrays,
     plane_extents,
+    vertex_normals,
 )
 from fgslam.graph import keys as K
 from fgslam.graph.backend import SolveResult
@@ -264,21 +265,38 @@ _EMPTY_PLY = (
 )
 
 
+def _ply_header(num_vertices: int, num_faces: int) -> bytes:
+    return (
+        "ply\nformat binary_little_endian 1.0\ncomment Created by Open3D\n"
+        f"element vertex {num_vertices}\n"
+        + "".join(f"property double {a}\n" for a in ("x", "y", "z", "nx", "ny", "nz"))
+        + "".join(f"property uchar {c}\n" for c in ("red", "green", "blue"))
+        + f"element face {num_faces}\nproperty list uchar uint vertex_indices\nend_header\n"
+    ).encode()
+
+
 def write_map_ply(
     path: Path,
     extents: dict[int, list[np.ndarray]],
     dimension: int,
     wall_height_m: float = WALL_HEIGHT_M,
 ) -> Path:
-    """``map.ply``: the extents as a triangle mesh (2D walls as quads from z = 0 to 2.5 m)."""
-    mesh = extent_mesh(extents, dimension, wall_height_m)
-    if len(mesh.triangles) == 0:
-        path.write_text(_EMPTY_PLY)  # open3d refuses to write an empty mesh
-        return path
-    import open3d as o3d
+    """``map.ply``: the extents as a triangle mesh (2D walls as quads from z = 0 to 2.5 m).
 
-    if not o3d.io.write_triangle_mesh(str(path), mesh):
-        raise OSError(f"could not write {path}")
+    Binary PLY written with numpy, byte for byte what open3d's ``write_triangle_mesh`` writes
+    for :func:`fgslam.extents.extent_mesh` (the core install has no open3d).
+    """
+    V, T, C = mesh_arrays(extents, dimension, wall_height_m)
+    if len(T) == 0:
+        path.write_text(_EMPTY_PLY)  # as before: open3d refused to write an empty mesh
+        return path
+    vertex = np.dtype([("p", "<f8", 3), ("n", "<f8", 3), ("c", "u1", 3)])
+    rows = np.empty(len(V), vertex)
+    rows["p"], rows["n"] = V, vertex_normals(V, T)
+    rows["c"] = np.floor(np.clip(C, 0.0, 1.0) * 255.0 + 0.5)  # std::round of open3d
+    faces = np.empty(len(T), np.dtype([("k", "u1"), ("i", "<u4", 3)]))
+    faces["k"], faces["i"] = 3, T
+    path.write_bytes(_ply_header(len(V), len(T)) + rows.tobytes() + faces.tobytes())
     return path
 
 

@@ -30,7 +30,17 @@ PACKAGE_DIRS = {"fgslam": ROOT / "fgslam", "fgslam.factors": ROOT / "factors"}
 #: - ``run`` and ``compare`` are the library's jobs: they solve, evaluate and write figures, so
 #:   they sit above ``viz``; ``reproduce`` runs them; ``cli`` calls everything.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("fgslam", "fgslam.constants", "fgslam.errors", "fgslam.values", "fgslam.caveats")),
+    (
+        "base",
+        (
+            "fgslam",
+            "fgslam.constants",
+            "fgslam.errors",
+            "fgslam.values",
+            "fgslam.caveats",
+            "fgslam.extras",
+        ),
+    ),
     ("types", ("fgslam.types",)),
     ("records", ("fgslam.association", "fgslam.estimate", "fgslam.bounds")),
     ("geometry", ("fgslam.geometry",)),

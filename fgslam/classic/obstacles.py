@@ -295,7 +295,9 @@ def fit_sides(point_m: np.ndarray, valid: np.ndarray | None = None, ransac_m: fl
 def _ransac_inliers(pts: np.ndarray, ok: np.ndarray, threshold_m: float) -> np.ndarray:
     """open3d's RANSAC plane per realization (a loop over realizations: open3d works on one cloud
     at a time; used for 3D CoRPs with outliers only)."""
-    import open3d as o3d  # heavy: imported only here
+    from fgslam.extras import require
+
+    o3d = require("open3d", "viz", "RANSAC of 3D CoRPs with outliers")  # heavy: only here
 
     o3d.utility.random.seed(0)
     keep = np.zeros_like(ok)

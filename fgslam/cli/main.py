@@ -178,6 +178,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from fgslam.io.outputs import OutputSet
 
     t0 = time.perf_counter()
+    _check_run_extras(args)
     data, truth, name, sc = _load_input(args)
     out = Path(args.out) if args.out else Path("fgslam-out") / name
     # A run of a scenario writes a data/ copy: the format's files there are its own.
@@ -224,6 +225,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _check_run_extras(args: argparse.Namespace) -> None:
+    """Before any work: a recording without rerun is a one-line error; figures without
+    matplotlib are left out with a warning (the run's results do not need them)."""
+    from fgslam.extras import available, require
+
+    if _rerun_wanted(args):
+        flag = next(
+            f for f in ("save", "rerun", "connect", "serve", "headless") if getattr(args, f)
+        )
+        require("rerun", "viz", f"fgslam run --{flag}")
+    if not args.no_plots and not available("matplotlib"):
+        print(
+            "fgslam: warning: no figures: they need the viz extra (matplotlib): "
+            "pip install 'fgslam[viz]' (--no-plots silences this)",
+            file=sys.stderr,
+        )
+        args.no_plots = True
+
+
 def _run_into(args: argparse.Namespace, out: Path, data, truth, sc):
     """``(report, recording or None)`` of ``fgslam run`` with every output written into ``out``
     (the staging folder); a recording is flushed, so its file is complete before the commit."""
@@ -266,6 +286,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("fgslam-out") / f"compare-{name}"
     if args.sweep and as_data:
         raise FgslamError("--sweep re-simulates: it needs a scenario, not a data folder")
+    if args.sweep:
+        from fgslam.extras import require
+
+        require("matplotlib", "viz", "fgslam compare --sweep")  # before the sweep's runs
     association = given_association(data, truth)
     result = compare(data, association, truth, methods)
     with OutputSet(out, "compare") as staged:
@@ -309,6 +333,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         for number, title in available().items():
             print(f"{number:>6}  {title}")
         return EXIT_OK
+    from fgslam.extras import require
+
+    require("matplotlib", "viz", "fgslam reproduce")  # every figure is drawn: before the runs
     out = Path(args.out)
     command = "fgslam reproduce " + " ".join([*args.figures, "--out", str(out)])
     if args.quick:
@@ -330,6 +357,9 @@ def _rerun_wanted(args: argparse.Namespace) -> bool:
 
 
 def cmd_review(args: argparse.Namespace) -> int:
+    from fgslam.extras import require
+
+    require("rerun", "viz", "fgslam review")
     from fgslam.viz.recording import format_review, open_in_viewer, read_recording
 
     review = read_recording(args.recording)

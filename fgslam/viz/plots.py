@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fgslam.extras import require
 from fgslam.graph import keys as K
 from fgslam.graph.values import get_pose, pose_position, pose_rotation
 
@@ -35,13 +36,11 @@ _DPI = 120
 
 
 def pyplot():
-    """matplotlib's pyplot on the non-interactive Agg backend (imported on first use)."""
-    import matplotlib
-
+    """matplotlib's pyplot on the non-interactive Agg backend (imported on first use; without
+    the viz extra a one-line error naming it)."""
+    matplotlib = require("matplotlib", "viz", "drawing figures")
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    return require("matplotlib.pyplot", "viz", "drawing figures")
 
 
 def _ellipse_xy(center: np.ndarray, cov: np.ndarray, n_sigma: float = N_SIGMA) -> np.ndarray:

@@ -21,11 +21,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
+from fgslam.extras import require
 from fgslam.factors.models import direction_from_azel
 from fgslam.graph import keys as K
 from fgslam.graph.values import (
@@ -40,6 +39,9 @@ if TYPE_CHECKING:
     from fgslam.scenario.scene import Scene
     from fgslam.types import ChannelData, GroundTruth, Snapshot
 
+# rerun is the viz extra's: without it, importing this module is a one-line error naming it.
+rr = require("rerun", "viz", "a rerun recording (fgslam.viz.recording)")
+rrb = require("rerun.blueprint", "viz", "a rerun recording (fgslam.viz.recording)")
 APPLICATION_ID = "fgslam"
 
 # --------------------------------------------------------------------------- entity paths
@@ -797,7 +799,7 @@ def read_recording(path: str | Path) -> Review:
     """Read an ``.rrd`` back with ``rerun.chunk.RrdReader``: entities, steps, events, metrics."""
     import warnings
 
-    import rerun.chunk as rc
+    rc = require("rerun.chunk", "viz", "reading a rerun recording")
 
     path = Path(path)
     if not path.is_file():
