@@ -18,3 +18,141 @@ def test_every_package_directory_is_listed_in_pyproject() -> None:
     assert found <= listed, f"not installed: {sorted(found - listed)}"
     assert cfg["package-dir"]["fgslam.factors"] == "factors"
     assert cfg["package-dir"]["fgslam.scenarios"] == "scenarios"
+
+
+# --------------------------------------------------------------------------- the core install
+
+#: The extras' packages: none is imported by the core path (``simulate``, ``run --no-plots``).
+EXTRA_PACKAGES = (
+    "rerun",
+    "open3d",
+    "matplotlib",
+    "dask",
+    "distributed",
+    "sionna",
+    "mitsuba",
+    "drjit",
+    "pyarrow",
+)
+#: Modules that are the extra's own front door: importing them needs the extra (one line).
+NEEDS_AN_EXTRA = {"fgslam.viz.recording"}
+
+#: Run in a subprocess with the extras' packages made unimportable (``sys.modules[name] = None``
+#: makes ``import name`` raise ModuleNotFoundError and ``find_spec`` return None, as when they are
+#: not installed): import every fgslam module, then the core commands through ``main``.
+_PROBE = """
+import importlib, json, pkgutil, sys, contextlib, io
+for name in {blocked!r}:
+    sys.modules[name] = None
+import fgslam
+failed = {{}}
+for info in pkgutil.walk_packages(fgslam.__path__, "fgslam."):
+    if info.name in {needs!r} or info.name.endswith("__main__"):  # __main__ runs the CLI
+        continue
+    try:
+        importlib.import_module(info.name)
+    except Exception as exc:
+        failed[info.name] = repr(exc)
+from fgslam.cli.main import main
+out = {{"failed": failed, "exits": {{}}, "stderr": {{}}}}
+for label, argv in {commands!r}:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        out["exits"][label] = main(argv)
+    out["stderr"][label] = err.getvalue()
+print(json.dumps(out))
+"""
+
+
+def test_core_path_imports_no_extra_and_names_the_extra(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    data, res = str(tmp_path / "data"), str(tmp_path / "out")
+    commands = [
+        ("simulate", ["simulate", "mosaic-room-2d", "--out", data]),
+        ("run", ["run", data, "--no-plots", "--no-bound", "--quiet", "--out", res]),
+        ("save", ["run", data, "--quiet", "--save", str(tmp_path / "r.rrd")]),
+        ("review", ["review", str(tmp_path / "r.rrd")]),
+        ("plots", ["run", str(tmp_path / "missing"), "--quiet"]),
+        ("reproduce", ["reproduce", "3.6", "--quick", "--out", str(tmp_path / "rep")]),
+    ]
+    probe = _PROBE.format(blocked=EXTRA_PACKAGES, needs=NEEDS_AN_EXTRA, commands=commands)
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, check=False, cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout.splitlines()[-1])
+    assert out["failed"] == {}, f"modules that import an extra at import time: {out['failed']}"
+    exits, stderr = out["exits"], out["stderr"]
+    assert exits["simulate"] == 0 and exits["run"] == 0, stderr
+    assert (Path(res) / "map.ply").is_file() and (Path(res) / "map.json").is_file()
+    install = "pip install 'fgslam[viz]'"
+    expected = {
+        "save": f"fgslam: error: fgslam run --save needs the viz extra (rerun): {install}\n",
+        "review": f"fgslam: error: fgslam review needs the viz extra (rerun): {install}\n",
+        "reproduce": (
+            f"fgslam: error: fgslam reproduce needs the viz extra (matplotlib): {install}\n"
+        ),
+    }
+    for label, line in expected.items():
+        assert exits[label] == 2 and stderr[label] == line, (label, stderr[label])
+    # Figures without matplotlib: a warning, and the run goes on (here to its missing input).
+    first = stderr["plots"].splitlines()[0]
+    assert first.startswith("fgslam: warning: no figures: they need the viz extra (matplotlib)")
+    assert not (tmp_path / "r.rrd").exists()
+
+
+def test_require_names_the_extra_an_old_version_and_a_broken_import(monkeypatch) -> None:
+    import pytest
+
+    from fgslam import extras
+    from fgslam.errors import FgslamError
+
+    with pytest.raises(FgslamError) as err:
+        extras.require("no_such_module_xyz.sub", "viz", "fgslam thing")
+    assert str(err.value) == (
+        "fgslam thing needs the viz extra (no_such_module_xyz): pip install 'fgslam[viz]'"
+    )
+    assert extras.require("json", "viz", "x").__name__ == "json"  # present: the module
+    monkeypatch.setitem(extras.EXTRA_MODULES, "json", ("json-dist", "viz", "0.41"))
+    monkeypatch.setattr(extras, "_installed_version", lambda module, dist: "0.20.3")
+    with pytest.raises(FgslamError, match=r"needs json-dist >= 0.41 \(installed: 0.20.3\)"):
+        extras.require("json", "viz", "fgslam run --save")
+    monkeypatch.setattr(extras, "_installed_version", lambda module, dist: "0.41.0")
+    assert extras.require("json", "viz", "x").__name__ == "json"
+
+    def broken(name: str):
+        raise OSError("libusb-1.0.so.0: cannot open shared object file")
+
+    monkeypatch.setattr(extras.importlib, "import_module", broken)
+    with pytest.raises(FgslamError, match=r"does not import: libusb.*apt-get install libusb"):
+        extras.require("json", "viz", "x")
+
+
+def _requirements(specs: list[str]) -> dict[str, str]:
+    """``name -> minimum`` of ``name>=minimum`` requirement strings (markers dropped)."""
+    out = {}
+    for spec in specs:
+        name, _, rest = spec.split(";")[0].partition(">=")
+        out[name.strip()] = rest.strip()
+    return out
+
+
+def test_core_dependencies_and_extras() -> None:
+    from fgslam.extras import EXTRA_MODULES
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    core = _requirements(project["dependencies"])
+    assert set(core) == {"numpy", "scipy", "gtsam", "pydantic", "tqdm"}
+    extras = project["optional-dependencies"]
+    assert {"viz", "sionna", "dask", "dev"} <= set(extras)
+    viz = _requirements(extras["viz"])
+    # rerun-sdk 0.20 crashes fgslam run --save and review: the pin admits only what works.
+    assert viz["rerun-sdk"] == "0.41"
+    for module, (dist, extra, minimum) in EXTRA_MODULES.items():
+        pins = _requirements(extras[extra])
+        names = [n for n in pins if n == dist or n == f"{dist}-cpu"]
+        assert names, f"{dist} ({module}) is not in the {extra} extra"
+        assert all(pins[n] == minimum for n in names), (module, pins, minimum)
