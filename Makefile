@@ -4,10 +4,14 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_OUT := fgslam-out/demo
+# The extras the venv gets: the demo's figures and recording (viz), sweeps (dask), the tests (dev).
+# The Sionna RT bridge is left out by default (its LLVM system need): EXTRAS=viz,dask,sionna,dev.
+EXTRAS ?= viz,dask,dev
 
 .PHONY: demo test lint format bench system-deps venv clean
 
-# open3d needs Debian's libusb-1.0-0 at import time; install it when we are root, else say how.
+# open3d (the viz extra) needs Debian's libusb-1.0-0 at import time; install it when we are root,
+# else say how.
 system-deps:
 	@if ! (dpkg -s libusb-1.0-0 >/dev/null 2>&1 || /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'); then \
 	  if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
@@ -22,7 +26,7 @@ system-deps:
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install -q --disable-pip-version-check -e '.[dev]'
+	$(BIN)/pip install -q --disable-pip-version-check -e '.[$(EXTRAS)]'
 	@touch $(STAMP)
 
 venv: system-deps $(STAMP)

@@ -18,7 +18,7 @@ from fgslam.errors import FgslamError
 #: Top-level module -> (distribution, extra, minimum version that works with fgslam).
 EXTRA_MODULES: dict[str, tuple[str, str, str]] = {
     "rerun": ("rerun-sdk", "viz", "0.41"),  # Points3D.from_fields and rerun.chunk
-    "matplotlib": ("matplotlib", "viz", "3.8"),
+    "matplotlib": ("matplotlib", "viz", "3.9"),
     "open3d": ("open3d", "viz", "0.18"),
 }
 
