@@ -156,3 +156,54 @@ def test_core_dependencies_and_extras() -> None:
         names = [n for n in pins if n == dist or n == f"{dist}-cpu"]
         assert names, f"{dist} ({module}) is not in the {extra} extra"
         assert all(pins[n] == minimum for n in names), (module, pins, minimum)
+
+
+# --------------------------------------------------------------- open3d's work, in numpy
+
+
+def test_dbscan_labels_by_hand_and_as_open3d() -> None:
+    import numpy as np
+    import pytest
+
+    from fgslam.extents import dbscan_labels
+
+    # Two clusters of one core point each (1, 4); point 0 is in reach of both cores but not a core
+    # itself: noise when first visited, then the earlier cluster's. Point 7 stays noise.
+    pts = np.array(
+        [[0, 0], [-0.5, 0], [-0.5, 0.3], [-0.5, -0.3], [0.5, 0], [0.5, 0.3], [0.5, -0.3], [5, 5]]
+    )
+    assert dbscan_labels(pts, 0.55, 4).tolist() == [0, 0, 0, 0, 1, 1, 1, -1]
+    # Reversed, the right cluster is found first and takes the shared point (last now).
+    assert dbscan_labels(pts[::-1], 0.55, 4).tolist() == [-1, 0, 0, 0, 1, 1, 1, 0]
+    o3d = pytest.importorskip("open3d")
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        n, k = int(rng.integers(1, 200)), int(rng.integers(1, 5))
+        centres = rng.uniform(-3, 3, size=(k, 2))
+        uv = centres[rng.integers(0, k, n)] + rng.normal(size=(n, 2)) * rng.uniform(0.05, 0.8)
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.c_[uv, np.zeros(n)]))
+        expected = np.asarray(cloud.cluster_dbscan(eps=0.3, min_points=3))
+        assert dbscan_labels(uv, 0.3, 3).tolist() == expected.tolist()
+
+
+def test_map_ply_is_open3d_byte_for_byte(tmp_path: Path) -> None:
+    import numpy as np
+    import pytest
+
+    from fgslam.results import write_map_ply
+
+    square = np.array([[0, 0, 1.0], [2, 0, 1], [2, 1, 1], [0, 1, 1]])
+    extents = {3: [square], 7: [square[:3] + np.array([0, 0, 0.5])]}
+    path = write_map_ply(tmp_path / "map.ply", extents, 3)
+    data = path.read_bytes()
+    header, body = data.split(b"end_header\n")
+    assert b"element vertex 14\n" in header and b"element face 6\n" in header
+    # 14 vertices of 3 + 3 doubles and 3 bytes, then 6 faces of a count byte and 3 uint32.
+    assert len(body) == 14 * 51 + 6 * 13
+    first = np.frombuffer(body[:51], dtype=[("p", "<f8", 3), ("n", "<f8", 3), ("c", "u1", 3)])
+    assert first["n"].tolist() == [[0.0, 0.0, 1.0]] and first["c"].tolist() == [[31, 120, 181]]
+    o3d = pytest.importorskip("open3d")
+    from fgslam.extents import extent_mesh
+
+    o3d.io.write_triangle_mesh(str(tmp_path / "o3d.ply"), extent_mesh(extents, 3))
+    assert (tmp_path / "o3d.ply").read_bytes() == data
