@@ -102,7 +102,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     sc = _load(args, args.scenario)
-    data, truth = simulate(sc, progress=not args.quiet)
+    tracer = None
+    if args.engine == "sionna":
+        from fgslam.io.sionna_engine import sionna_tracer as tracer
+    data, truth = simulate(sc, progress=not args.quiet, tracer=tracer)
     out = Path(args.out)
     _write_outputs(out, data, truth)
     print(f"simulated {sc.cfg.name} in {time.perf_counter() - t0:.2f} s")
@@ -364,11 +367,19 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "examples:\n  fgslam simulate mosaic-room-2d --out data/mosaic\n"
             "  fgslam simulate indoor-3d --out data/indoor --set radio.clutter.mean_per_anchor=1\n"
+            "  fgslam simulate indoor-3d --out data/indoor-rt --engine sionna\n"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("scenario", help="a shipped scenario's name or a scenario .toml file")
     p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument(
+        "--engine",
+        choices=("image", "sionna"),
+        default="image",
+        help="paths by fgslam's image method (default) or ray-traced by Sionna RT "
+        "(3D scenarios; the extra fgslam[sionna])",
+    )
     _add_common_scenario_args(p)
     p.set_defaults(func=cmd_simulate)
 

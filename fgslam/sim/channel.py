@@ -15,6 +15,7 @@ The work is vectorized over snapshots: one pass per image source over all receiv
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -383,11 +384,26 @@ def _assemble(
     return table, labels
 
 
-def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, GroundTruth]:
+#: A ray tracer in place of the image method: ``(scenario, progress) -> (geometry, observables)``.
+Tracer = Callable[[Scenario, bool], tuple[GeometricPaths, NoiseFreePaths]]
+
+
+def image_method(
+    scenario: Scenario, progress: bool = False
+) -> tuple[GeometricPaths, NoiseFreePaths]:
+    """The specular paths and their noise-free observables by the image method."""
+    geo = trace_scenario(scenario, progress)
+    return geo, observe(scenario, geo)
+
+
+def simulate(
+    scenario: Scenario, progress: bool = False, tracer: Tracer | None = None
+) -> tuple[ChannelData, GroundTruth]:
     """Simulate the channel measurements of a scenario.
 
     Deterministic for the scenario's seed. Returns what an estimator may read and, separately,
-    the ground truth.
+    the ground truth. ``tracer`` replaces the image method (``fgslam.io.sionna_engine``); the
+    noise, detection and clutter on top are the same.
     """
     cfg = scenario.cfg
     radio = cfg.radio
@@ -396,8 +412,8 @@ def simulate(scenario: Scenario, progress: bool = False) -> tuple[ChannelData, G
     traj = scenario.trajectory
     rng = np.random.default_rng([cfg.seed, 2])
 
-    geo = trace_scenario(scenario, progress)
-    clean = _clean_observables(observe(scenario, geo), dim)
+    geo, noise_free = (tracer or image_method)(scenario, progress)
+    clean = _clean_observables(noise_free, dim)
     clock = _clock_offsets(scenario, rng)
     got, detected = measure(clean, geo.snapshot, radio, clock, dim, rng)
     live = ~_blocked_los(scenario, geo)

@@ -1,0 +1,89 @@
+"""The Sionna RT bridge: conversions on a hand-made case (always), Sionna itself when installed."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.io.sionna import SionnaArrays, from_sionna
+from fgslam.types import DIFFUSE, Anchor, PlaneTable, Trajectory
+
+C = SPEED_OF_LIGHT_M_S
+TILT = math.atan(0.5)  # the floor bounce's depression angle: 1 m down over 2 m
+
+
+def _hand_case() -> tuple[SionnaArrays, list[Anchor], Trajectory, PlaneTable]:
+    """Anchor at (0, 0, 1) facing +y, receiver at (4, 0, 1) facing −x, the floor z = 0 (face 7,
+    Sionna object 3). Slots: LoS, floor bounce, a diffuse path, an invalid slot."""
+    anchor = Anchor(0, np.array([0.0, 0.0, 1.0]), np.array([math.pi / 2, 0.0, 0.0]))
+    traj = Trajectory(np.array([0.0]), np.array([[4.0, 0.0, 1.0]]), np.array([[math.pi, 0.0, 0.0]]))
+    planes = PlaneTable(np.array([7]), np.array([[0.0, 0.0, 1.0]]), np.array([0.0]))
+    down = math.pi / 2 + TILT  # zenith angle of a ray going down at TILT
+    shape = (1, 1, 4)
+    arr = SionnaArrays(
+        tau_s=np.array([4.0, math.sqrt(20.0), 5.0, 1.0]).reshape(shape) / C,
+        theta_t_rad=np.array([math.pi / 2, down, 1.0, 0.0]).reshape(shape),
+        phi_t_rad=np.array([0.0, 0.0, 0.3, 0.0]).reshape(shape),
+        theta_r_rad=np.array([math.pi / 2, down, 1.0, 0.0]).reshape(shape),
+        phi_r_rad=np.array([math.pi, math.pi, 0.3, 0.0]).reshape(shape),
+        a=np.array([1e-4, 0.5e-4 + 0.5e-4j, 1e-6, 1.0]).reshape(shape),
+        interactions=np.array([[0, 1, 2, 1], [0, 0, 0, 0]]).reshape(2, *shape),
+        objects=np.array([[-1, 3, 3, 3], [-1, -1, -1, -1]]).reshape(2, *shape),
+        vertices_m=np.zeros((2, *shape, 3)),
+        valid=np.array([True, True, True, False]).reshape(shape),
+    )
+    arr.vertices_m[0, 0, 0, 1] = [2.0, 0.0, 0.0]
+    return arr, [anchor], traj, planes
+
+
+def test_conversion_by_hand() -> None:
+    arr, anchors, traj, planes = _hand_case()
+    data, truth = from_sionna(arr, anchors, traj, planes, {3: 7}, tx_power_dbm=30.0)
+    p = data.paths
+    assert p.snapshot.tolist() == [0, 0, 0]  # the invalid slot is gone
+    np.testing.assert_allclose(p.toa_s[:2], [4.0 / C, math.sqrt(20.0) / C], rtol=1e-12)
+    # AoD in the anchor's frame (yaw 90°): world +x is the anchor's −y.
+    np.testing.assert_allclose(p.aod_az_rad[:2], [-math.pi / 2, -math.pi / 2], atol=1e-12)
+    # Elevation = π/2 − zenith: the floor bounce leaves and arrives from below.
+    np.testing.assert_allclose(p.aod_el_rad[:2], [0.0, -TILT], atol=1e-12)
+    # AoA in the receiver's frame (yaw 180°): towards world −x is straight ahead.
+    np.testing.assert_allclose(np.cos(p.aoa_az_rad[:2]), [1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(p.aoa_el_rad[:2], [0.0, -TILT], atol=1e-12)
+    np.testing.assert_allclose(p.power_dbm[:2], [-50.0, 30.0 - 80.0 - 10 * math.log10(2)])
+    lab = truth.labels
+    assert lab.order.tolist() == [0, 1, DIFFUSE]
+    assert lab.faces[1].tolist() == [7, -1] and lab.faces[2].tolist() == [-1, -1]
+    np.testing.assert_allclose(lab.virtual_anchor_m[1], [0.0, 0.0, -1.0])
+    np.testing.assert_allclose(lab.por_m[1, 0], [2.0, 0.0, 0.0])
+    assert np.isnan(lab.virtual_anchor_m[2]).all()
+    vat = truth.virtual_anchors
+    assert vat.order.tolist() == [0, 1] and vat.faces.tolist() == [[-1, -1], [7, -1]]
+    np.testing.assert_allclose(vat.position_m, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+
+
+def test_virtual_anchor_without_planes_from_the_arrival_ray() -> None:
+    arr, anchors, traj, _ = _hand_case()
+    _, truth = from_sionna(arr, anchors, traj, None, {3: 7})
+    np.testing.assert_allclose(truth.labels.virtual_anchor_m[1], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def test_arrays_from_a_paths_object_sum_the_antenna_pairs() -> None:
+    arr, anchors, traj, planes = _hand_case()
+    a = np.repeat(arr.a[:, None, :, None, :], 2, axis=1)  # [R, 2 rx antennas, T, 1, N]
+    paths = SimpleNamespace(
+        tau=arr.tau_s,
+        theta_t=arr.theta_t_rad,
+        phi_t=arr.phi_t_rad,
+        theta_r=arr.theta_r_rad,
+        phi_r=arr.phi_r_rad,
+        a=(a.real, a.imag),
+        interactions=arr.interactions,
+        objects=arr.objects,
+        vertices=arr.vertices_m,
+        valid=arr.valid,
+    )
+    data, _ = from_sionna(paths, anchors, traj, planes, {3: 7})
+    np.testing.assert_allclose(data.paths.power_dbm[0], -80.0 + 10 * math.log10(2))
