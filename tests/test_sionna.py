@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.io.sionna import SionnaArrays, from_sionna
@@ -87,3 +90,101 @@ def test_arrays_from_a_paths_object_sum_the_antenna_pairs() -> None:
     )
     data, _ = from_sionna(paths, anchors, traj, planes, {3: 7})
     np.testing.assert_allclose(data.paths.power_dbm[0], -80.0 + 10 * math.log10(2))
+
+
+# -- With Sionna RT installed (the extra fgslam[sionna] and LLVM >= 16) ----------------------------
+
+#: indoor-3d at a few snapshots: the shipped 3D room with box and pillar obstacles.
+FEW = ["trajectory.rate_hz=0.5"]
+#: Low measurement noise for the end-to-end run: the map's error is then the bridge's geometry
+#: (frames, angles, delays, labels), not the estimator's noise (assumption of the test).
+LOW_NOISE = [
+    "radio.noise.aoa_std_deg=0.1",
+    "radio.noise.aod_std_deg=0.1",
+    "radio.noise.toa_std_ns=0.01",
+]
+#: A path whose point of reflection lies this close to a face's edge may be found by one tracer
+#: and not the other (Sionna traces in float32): the path sets are compared away from edges.
+EDGE_M = 0.01
+
+
+def _sionna_or_skip() -> None:
+    from fgslam.io.sionna_engine import SionnaUnavailableError, import_sionna
+
+    try:
+        import_sionna()
+    except SionnaUnavailableError as exc:
+        pytest.skip(f"Sionna RT not usable here: {exc}")
+
+
+@pytest.fixture(scope="module")
+def traced():
+    _sionna_or_skip()
+    from fgslam.io.sionna_engine import match_paths, sionna_tracer
+    from fgslam.scenario.load import load_scenario
+    from fgslam.sim.channel import image_method
+
+    sc = load_scenario("indoor-3d", FEW)
+    geo_s, clean_s = sionna_tracer(sc)
+    geo_i, clean_i = image_method(sc)
+    return sc, (geo_i, clean_i), (geo_s, clean_s), match_paths(geo_i, geo_s)
+
+
+def _edge_distance_m(sc, face_id: int, point_m: np.ndarray) -> float:
+    v = sc.scene.faces.face(face_id).vertices_m
+    a, b = v, np.roll(v, -1, axis=0)
+    t = np.clip(
+        np.einsum("ij,ij->i", point_m - a, b - a) / np.einsum("ij,ij->i", b - a, b - a), 0, 1
+    )
+    return float(np.min(np.linalg.norm(point_m - (a + t[:, None] * (b - a)), axis=1)))
+
+
+def test_sionna_and_image_method_find_the_same_paths(traced) -> None:
+    sc, (geo_i, _), (geo_s, _), (rows_i, _, only_i, only_s) = traced
+    assert rows_i.size > 100
+    for geo, only in ((geo_i, only_i), (geo_s, only_s)):
+        for r in only:  # a path one tracer alone finds must graze an edge
+            d = min(
+                _edge_distance_m(sc, int(geo.faces[r, j]), geo.por_m[r, j])
+                for j in range(int(geo.order[r]))
+            )
+            assert d < EDGE_M, (geo.snapshot[r], geo.faces[r])
+
+
+def test_sionna_and_image_method_agree_on_delays_and_angles(traced) -> None:
+    _, (_, clean_i), (_, clean_s), (rows_i, rows_s, _, _) = traced
+    assert np.max(np.abs(clean_i.toa_s[rows_i] - clean_s.toa_s[rows_s])) < 1e-12
+    for name in ("aoa_az_rad", "aoa_el_rad", "aod_az_rad", "aod_el_rad"):
+        diff = getattr(clean_i, name)[rows_i] - getattr(clean_s, name)[rows_s]
+        assert np.degrees(np.max(np.abs(np.angle(np.exp(1j * diff))))) < 0.01, name
+
+
+@pytest.mark.parametrize(
+    "order",
+    [
+        0,
+        1,
+        # Until the simulator is polarimetric (issue 21, item 2): one polarization for every face.
+        pytest.param(2, marks=pytest.mark.xfail(reason="one polarization (TE) for every face")),
+    ],
+)
+def test_sionna_and_image_method_agree_on_power(traced, order: int) -> None:
+    _, (geo_i, clean_i), (_, clean_s), (rows_i, rows_s, _, _) = traced
+    sel = geo_i.order[rows_i] == order
+    diff = clean_i.power_dbm[rows_i][sel] - clean_s.power_dbm[rows_s][sel]
+    assert abs(float(np.median(diff))) < 1.0
+
+
+def test_a_sionna_trace_runs_end_to_end_and_maps_the_planes(tmp_path: Path) -> None:
+    _sionna_or_skip()
+    from fgslam.cli.main import EXIT_OK, main
+
+    sets = [x for kv in FEW + LOW_NOISE for x in ("--set", kv)]
+    data = tmp_path / "data"
+    assert main(["simulate", "indoor-3d", "--out", str(data), "--engine", "sionna", *sets]) == 0
+    out = tmp_path / "run"
+    assert main(["run", str(data), "--out", str(out), "--no-plots", "--quiet"]) == EXIT_OK
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert len(metrics["planes"]) >= 4
+    for p in metrics["planes"]:
+        assert p["normal_error_deg"] < 0.5 and abs(p["offset_error_m"]) < 0.02, p

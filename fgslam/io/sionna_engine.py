@@ -241,3 +241,25 @@ def tracer_output(
         geo, rows.toa_s, rows.aoa_az_rad, rows.aoa_el_rad, rows.aod_az_rad, rows.aod_el_rad, power
     )
     return geo, clean
+
+
+def match_paths(
+    geo_a: GeometricPaths, geo_b: GeometricPaths
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of the paths two tracers share, by (snapshot, anchor, order, faces), and the rows
+    each has alone: ``(rows_a, rows_b, only_a, only_b)``."""
+
+    def keys(g: GeometricPaths) -> list[tuple[int, ...]]:
+        return [
+            (int(s), int(a), int(o), int(f[0]), int(f[1]))
+            for s, a, o, f in zip(g.snapshot, g.anchor, g.order, g.faces, strict=True)
+        ]
+
+    ka, kb = keys(geo_a), keys(geo_b)
+    where_b = {k: i for i, k in enumerate(kb)}
+    both = [(i, where_b[k]) for i, k in enumerate(ka) if k in where_b]
+    rows_a = np.array([i for i, _ in both], dtype=np.int64)
+    rows_b = np.array([j for _, j in both], dtype=np.int64)
+    only_a = np.setdiff1d(np.arange(len(ka)), rows_a)
+    only_b = np.setdiff1d(np.arange(len(kb)), rows_b)
+    return rows_a, rows_b, only_a, only_b
