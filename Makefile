@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_OUT := fgslam-out/demo
 
-.PHONY: demo test lint format bench system-deps venv clean
+.PHONY: demo test lint format bench system-deps venv clean sionna
 
 # open3d needs Debian's libusb-1.0-0 at import time; install it when we are root, else say how.
 system-deps:
@@ -50,6 +50,16 @@ bench: venv
 	cd tools && ../$(BIN)/python bench_accuracy.py --runs 30 --scenario indoor-3d
 	cd tools && ../$(BIN)/python bench_rerun.py
 	cd tools && ../$(BIN)/python bench_frontend.py
+
+# Sionna RT (fgslam[sionna]) runs on Dr.Jit's LLVM backend: it needs LLVM >= 16 (Debian's libllvm19).
+sionna: venv
+	@if ! ls /usr/lib/*/libLLVM-19.so >/dev/null 2>&1 && [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null; \
+	elif ! ls /usr/lib/*/libLLVM-19.so >/dev/null 2>&1; then \
+	  echo "Sionna RT needs LLVM >= 16: on Debian run 'sudo apt-get install libllvm19'"; \
+	fi
+	$(BIN)/pip install -q --disable-pip-version-check -e '.[dev,sionna]'
+	@echo "fgslam finds Debian's libLLVM-19.so itself; elsewhere set DRJIT_LIBLLVM_PATH=$$(ls /usr/lib/*/libLLVM-19.so 2>/dev/null || echo /path/to/libLLVM.so)"
 
 clean:
 	rm -rf $(VENV) fgslam-out .pytest_cache .ruff_cache *.egg-info
