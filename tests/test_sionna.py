@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -90,6 +91,20 @@ def test_arrays_from_a_paths_object_sum_the_antenna_pairs() -> None:
     )
     data, _ = from_sionna(paths, anchors, traj, planes, {3: 7})
     np.testing.assert_allclose(data.paths.power_dbm[0], -80.0 + 10 * math.log10(2))
+
+
+def test_without_sionna_simulate_says_what_to_install(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from fgslam.cli.main import EXIT_USAGE, main
+
+    monkeypatch.setitem(sys.modules, "mitsuba", None)  # import mitsuba raises ImportError
+    out = tmp_path / "data"
+    assert main(["simulate", "indoor-3d", "--out", str(out), "--engine", "sionna"]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "fgslam[sionna]" in err and "libllvm19" in err and "DRJIT_LIBLLVM_PATH" in err
+    assert not out.exists()
 
 
 # -- With Sionna RT installed (the extra fgslam[sionna] and LLVM >= 16) ----------------------------
