@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import DataFormatError
 from fgslam.io.sionna import SionnaArrays, from_sionna
 from fgslam.types import DIFFUSE, Anchor, PlaneTable, Trajectory
 
@@ -72,6 +73,12 @@ def test_virtual_anchor_without_planes_from_the_arrival_ray() -> None:
     arr, anchors, traj, _ = _hand_case()
     _, truth = from_sionna(arr, anchors, traj, None, {3: 7})
     np.testing.assert_allclose(truth.labels.virtual_anchor_m[1], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def test_an_object_without_a_face_id_is_named() -> None:
+    arr, anchors, traj, planes = _hand_case()
+    with pytest.raises(DataFormatError, match="object_faces: no face id for Sionna object 3"):
+        from_sionna(arr, anchors, traj, planes, {4: 7})
 
 
 def test_arrays_from_a_paths_object_sum_the_antenna_pairs() -> None:

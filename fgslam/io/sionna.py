@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgslam.constants import SPEED_OF_LIGHT_M_S
+from fgslam.errors import DataFormatError
 from fgslam.types import (
     DIFFUSE,
     Anchor,
@@ -153,6 +154,9 @@ def sionna_rows(
         on = specular & hit[:, j]
         ids = objs[on, j]
         if object_faces is not None:
+            unknown = sorted({int(o) for o in ids} - set(object_faces))
+            if unknown:
+                raise DataFormatError(f"object_faces: no face id for Sionna object {unknown[0]}")
             ids = np.array([object_faces[int(o)] for o in ids], dtype=np.int64)
         faces[on, j] = ids
         por[on, j] = verts[on, j]

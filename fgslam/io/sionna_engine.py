@@ -149,7 +149,10 @@ def trace_arrays(
 ) -> tuple[SionnaArrays, dict[int, int]]:
     """Sionna RT's paths of every (anchor, snapshot) of a 3D scenario, as arrays."""
     if scenario.cfg.dimension != 3:
-        raise SimulationError("--engine sionna traces 3D scenarios only (dimension = 3)")
+        raise SimulationError(
+            f"{scenario.source}: dimension = {scenario.cfg.dimension}; "
+            "--engine sionna traces 3D scenarios only (dimension = 3)"
+        )
     rt = import_sionna()
     traj = scenario.trajectory
     with tempfile.TemporaryDirectory(prefix="fgslam-sionna-") as tmp:
