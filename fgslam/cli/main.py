@@ -324,6 +324,20 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_import(args: argparse.Namespace) -> int:
+    from fgslam.io.importer import import_file, write_import
+    from fgslam.summary import format_summary, summarize_channel
+
+    data, truth = import_file(args.file, args.map)
+    out = Path(args.out)
+    write_import(out, data, truth)
+    print(f"imported {args.file} through {args.map}")
+    print(format_summary(summarize_channel(data, truth)))
+    extra = "" if truth is None else f"; ground truth in {out}/truth/ (also trajectory.tum)"
+    print(f"channel data written to {out}/ (header.json, paths.csv{extra})")
+    return EXIT_OK
+
+
 def _rerun_wanted(args: argparse.Namespace) -> bool:
     """``--rerun``, or any of rerun's own output flags, asks for a recording."""
     return bool(args.rerun or args.save or args.connect or args.serve or args.headless)
@@ -485,6 +499,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a fast look: 100 receiver positions instead of 500"
     )
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser(
+        "import",
+        help="import measured data (.mat, .npz, .csv, .parquet) through a mapping TOML",
+        epilog=(
+            "examples:\n  fgslam import campaign.mat --map mapping.toml --out data/campaign\n"
+            "  fgslam run data/campaign\n"
+            "the mapping's keys: docs/data-format.md, 'Importing measured data'\n"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("file", help="the measurement file: .mat, .npz, .csv or .parquet")
+    p.add_argument("--map", required=True, metavar="MAPPING.toml", help="the mapping TOML")
+    p.add_argument("--out", required=True, help="output folder (fgslam-channel/1, created)")
+    p.set_defaults(func=cmd_import)
 
     p = sub.add_parser(
         "review",
