@@ -244,7 +244,7 @@ def mapping_from_dict(doc: dict[str, Any], where: str = "mapping") -> Mapping:
         for key in ("aoa_el", "aod_el"):
             if key in quantities:
                 raise paths.err(key, "dimension 2 has no elevation")
-    snapshot = _quantity(paths, "snapshot", {"": 1.0}) if layout == "table" else None
+    snapshot = _quantity(paths, "snapshot", None) if layout == "table" else None
     if layout == "table" and (snapshot is None or snapshot.field is None):
         raise paths.err("snapshot", 'layout = "table" needs snapshot = { field = NAME }')
     nan_is_missing = paths.get("nan_is_missing", False)
