@@ -424,3 +424,21 @@ def test_npz_object_array_is_not_unpickled(tmp_path) -> None:
     }
     with pytest.raises(DataFormatError, match=r"object array.*pickle"):
         import_file(path, mapping)
+
+
+def test_the_documented_example(tmp_path, monkeypatch) -> None:
+    """docs/import-example: its script's campaign.mat through its mapping gives back the
+    simulated paths (the 2.5 ns calibration removed, compass world-frame azimuths converted)."""
+    import runpy
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "import-example"
+    mat = tmp_path / "campaign.mat"
+    monkeypatch.setattr(sys, "argv", ["make_campaign.py", str(mat)])
+    made = runpy.run_path(str(root / "make_campaign.py"))
+    data, truth = made["data"], made["truth"]
+    got, got_truth = import_file(mat, root / "campaign-mapping.toml")
+    np.testing.assert_allclose(got.paths.toa_s, data.paths.toa_s, rtol=0, atol=1e-18)
+    _angle_close(got.paths.aod_az_rad, data.paths.aod_az_rad)
+    _angle_close(got.paths.aoa_az_rad, _world_aoa(data, truth))
+    _angle_close(got_truth.trajectory.yaw_rad, truth.trajectory.yaw_rad)
+    assert got.name == "campaign" and got.noise.power_std_db == 2.0
