@@ -442,3 +442,68 @@ def test_the_documented_example(tmp_path, monkeypatch) -> None:
     _angle_close(got.paths.aoa_az_rad, _world_aoa(data, truth))
     _angle_close(got_truth.trajectory.yaw_rad, truth.trajectory.yaw_rad)
     assert got.name == "campaign" and got.noise.power_std_db == 2.0
+
+
+def _save_mat73(path: Path, variables: dict) -> None:
+    """A MATLAB v7.3 file as MATLAB writes one: HDF5 behind a 512-byte MAT header, arrays
+    stored transposed (column-major), a cell array as references into ``#refs#``."""
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w", userblock_size=512) as h5:
+        refs = h5.create_group("#refs#")
+        for name, value in variables.items():
+            if isinstance(value, list):  # a cell {1×K}
+                ds = [
+                    refs.create_dataset(f"{name}{i}", data=np.asarray(v, float).T)
+                    for i, v in enumerate(value)
+                ]
+                cell = np.array([[d.ref for d in ds]], dtype=h5py.ref_dtype)  # [1, K]
+                h5.create_dataset(name, data=cell.T).attrs["MATLAB_class"] = np.bytes_("cell")
+            else:
+                h5.create_dataset(name, data=np.atleast_2d(np.asarray(value, float)).T)
+    with path.open("r+b") as fh:
+        fh.write(MAT73_HEADER)
+
+
+#: The 128-byte header of a MATLAB v7.3 file (version 0x0200), which scipy refuses to read.
+MAT73_HEADER = (
+    b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Tue Dec 22 08:00:00 2026 HDF5".ljust(116)
+    + b"\x00" * 8
+    + b"\x00\x02IM"
+)
+
+
+def test_mat_v73_through_h5py(sim, tmp_path) -> None:
+    data, truth = sim
+    p, K = data.paths, data.num_snapshots
+    cells = [
+        np.column_stack([p.toa_s[data.rows_of(k)] * C, np.degrees(p.aoa_az_rad[data.rows_of(k)])])
+        for k in range(K)
+    ]
+    path = tmp_path / "campaign73.mat"
+    _save_mat73(
+        path,
+        {
+            "paths": cells,
+            "t": data.times_s.reshape(1, -1),
+            "bs_pos": np.array([[0.5, 0.5]]),
+            "pos": truth.trajectory.positions_m,
+        },
+    )
+    mapping = _write_mapping(
+        tmp_path, MAT_TOML + '[truth]\nposition = { field = "pos", unit = "m" }\n'
+    )
+    mapping.write_text(mapping.read_text().replace("column = 2", "column = 1"))
+    got, got_truth = import_file(path, mapping)
+    np.testing.assert_array_equal(got.paths.snapshot, p.snapshot)
+    np.testing.assert_allclose(got.paths.toa_s, p.toa_s, rtol=1e-15)
+    _angle_close(got.paths.aoa_az_rad, p.aoa_az_rad)
+    np.testing.assert_array_equal(got_truth.trajectory.positions_m, truth.trajectory.positions_m)
+
+
+def test_mat_v73_without_h5py(tmp_path, capsys, monkeypatch) -> None:
+    path = tmp_path / "campaign73.mat"
+    path.write_bytes(MAT73_HEADER + bytes(384))
+    monkeypatch.setitem(sys.modules, "h5py", None)
+    mapping = _write_mapping(tmp_path, MAT_TOML)
+    err = _cli_error(capsys, ["import", str(path), "--map", str(mapping), "--out", str(tmp_path)])
+    assert "campaign73.mat" in err and "-v7" in err and "h5py" in err
