@@ -239,12 +239,14 @@ def _check_table(data, truth, got, got_truth) -> None:
 
 
 def test_csv_table_with_heading(sim, tmp_path) -> None:
+    """The rows written last snapshot first: the import sorts them by the snapshot column."""
     data, truth = sim
     cols = _table(data, truth)
     path = tmp_path / "campaign.csv"
-    rows = [",".join(cols)] + [
-        ",".join(repr(float(cols[c][i])) for c in cols) for i in range(len(data.paths))
-    ]
+    order = np.concatenate(
+        [np.arange(len(data.paths))[data.rows_of(k)] for k in reversed(range(data.num_snapshots))]
+    )
+    rows = [",".join(cols)] + [",".join(repr(float(cols[c][i])) for c in cols) for i in order]
     path.write_text("\n".join(rows) + "\n")
     got, got_truth = import_file(path, _table_mapping(data))
     _check_table(data, truth, got, got_truth)

@@ -226,6 +226,8 @@ def mapping_from_dict(doc: dict[str, Any], where: str = "mapping") -> Mapping:
     paths_field = paths.get("field")
     if layout == "cells" and not isinstance(paths_field, str):
         raise paths.err("field", "names the per-snapshot path matrices (a cell array); required")
+    if layout == "table" and paths_field is not None:
+        raise paths.err("field", "a table has no cell array; name each column { field = NAME }")
     quantities = {}
     for key, (_, units) in PATH_QUANTITIES.items():
         q = _quantity(paths, key, units if units is not None else POWER_UNITS)

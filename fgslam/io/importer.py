@@ -105,8 +105,8 @@ class _Importer:
         in a table the per-row values of each snapshot must agree."""
         arr = self.array(q)
         k = self.k
-        if self.rows is not None and arr.shape[0] == len(self.rows) != k:
-            arr = self._reduce_rows(q, arr)
+        if self.rows is not None and arr.ndim and arr.shape[0] == len(self.rows):
+            arr = self._reduce_rows(q, arr)  # in a table a column of P values is per row
         if width is None:
             if arr.size != k:
                 raise self.err(q, f"shape {arr.shape} does not fit: {k} snapshots, one value each")
@@ -242,6 +242,9 @@ class _Importer:
                     "paths.nan_is_missing = true if NaN means not measured",
                 )
             nan_rows |= np.isnan(values)
+        if not len(snapshot):
+            key = "paths.field" if m.layout == "cells" else "paths.snapshot"
+            raise self.err(key, "no path at all: nothing to localize with")
         anchor = self.anchor()
         cols = self.columns(raw, anchor)
         times = self.times()
