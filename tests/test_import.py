@@ -509,3 +509,79 @@ def test_mat_v73_without_h5py(tmp_path, capsys, monkeypatch) -> None:
     mapping = _write_mapping(tmp_path, MAT_TOML)
     err = _cli_error(capsys, ["import", str(path), "--map", str(mapping), "--out", str(tmp_path)])
     assert "campaign73.mat" in err and "-v7" in err and "h5py" in err
+
+
+ROOM_3D = """
+name = "import-room-3d"
+dimension = 3
+seed = 4
+max_order = 1
+
+[scene.room]
+size_m = [6.0, 4.0, 3.0]
+
+[[anchors]]
+id = 0
+position_m = [0.5, 0.5, 2.5]
+yaw_deg = 30.0
+pitch_deg = 10.0
+
+[trajectory]
+kind = "waypoints"
+waypoints_m = [[1.5, 1.5, 1.2], [4.5, 1.5, 1.2]]
+speed_m_s = 0.5
+rate_hz = 1.0
+
+[radio]
+measure = ["toa", "aoa", "aod"]
+"""
+
+
+def test_3d_world_aod_and_zenith_angles(tmp_path) -> None:
+    """3D: the AoD given in the world frame as (azimuth, zenith θ) in radians comes back in the
+    yawed and pitched anchor's frame, as elevations."""
+    from fgslam.types import rotation_from_ypr
+
+    scenario = tmp_path / "room3d.toml"
+    scenario.write_text(ROOM_3D)
+    data, _ = simulate(load_scenario(scenario), progress=False)
+    p = data.paths
+    az, el = p.aod_az_rad, p.aod_el_rad
+    local = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    world = local @ rotation_from_ypr(data.anchors[0].ypr_rad).T
+    table = {
+        "k": p.snapshot.astype(float),
+        "toa": p.toa_s,
+        "aod_az": np.arctan2(world[:, 1], world[:, 0]),
+        "aod_zenith": np.arccos(np.clip(world[:, 2], -1, 1)),
+        "aoa_az": p.aoa_az_rad,
+        "aoa_zenith": 0.5 * math.pi - p.aoa_el_rad,
+    }
+    path = tmp_path / "rays.npz"
+    np.savez(path, **table)
+    pos = data.anchors[0].position_m.tolist()
+    mapping = {
+        "dimension": 3,
+        "time": {"value": 1.0, "unit": "s"},
+        "paths": {
+            "layout": "table",
+            "snapshot": {"field": "k"},
+            "toa": {"field": "toa", "unit": "s"},
+            "aod_az": {"field": "aod_az", "unit": "rad"},
+            "aod_el": {"field": "aod_zenith", "unit": "rad"},
+            "aoa_az": {"field": "aoa_az", "unit": "rad"},
+            "aoa_el": {"field": "aoa_zenith", "unit": "rad"},
+        },
+        "angles": {"elevation": "zenith", "aod_frame": "world"},
+        "anchor": {
+            "position": {"value": pos, "unit": "m"},
+            "yaw": {"value": 30.0, "unit": "deg"},
+            "pitch": {"value": 10.0, "unit": "deg"},
+        },
+    }
+    got, _ = import_file(path, mapping)
+    np.testing.assert_allclose(got.paths.aod_el_rad, el, atol=1e-9)
+    _angle_close(got.paths.aod_az_rad, az)
+    np.testing.assert_allclose(got.paths.aoa_el_rad, p.aoa_el_rad, atol=1e-12)
+    np.testing.assert_array_equal(got.paths.toa_s, p.toa_s)
+    assert got.receiver_orientation == "unknown"
