@@ -585,3 +585,18 @@ def test_3d_world_aod_and_zenith_angles(tmp_path) -> None:
     np.testing.assert_allclose(got.paths.aoa_el_rad, p.aoa_el_rad, atol=1e-12)
     np.testing.assert_array_equal(got.paths.toa_s, p.toa_s)
     assert got.receiver_orientation == "unknown"
+
+
+def test_cli_empty_csv_cell_names_the_row(tmp_path, capsys) -> None:
+    path = tmp_path / "rays.csv"
+    path.write_text("k,toa_ns,aoa_deg\n1,20.0,10.0\n2,21.0,\n2,30.0,40.0\n")
+    mapping = _write_mapping(
+        tmp_path,
+        'dimension = 2\ntime = { value = 0.1, unit = "s" }\n[paths]\nlayout = "table"\n'
+        'snapshot = { field = "k" }\ntoa = { field = "toa_ns", unit = "ns" }\n'
+        'aoa_az = { field = "aoa_deg", unit = "deg" }\n'
+        '[anchor]\nposition = { value = [0, 0], unit = "m" }\n',
+    )
+    args = ["import", str(path), "--map", str(mapping), "--out", str(tmp_path / "o")]
+    err = _cli_error(capsys, args)
+    assert "rays.csv" in err and "'aoa_deg'" in err and "paths.aoa_az" in err and "row 2" in err

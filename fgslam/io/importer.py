@@ -231,17 +231,20 @@ class _Importer:
     def build(self) -> tuple[ChannelData, GroundTruth | None]:
         m = self.m
         snapshot, raw = self.paths()
-        nan_rows = np.zeros(len(snapshot), dtype=bool)
         for key, values in raw.items():
             bad = np.isinf(values) | (np.isnan(values) & (not m.nan_is_missing))
             if np.any(bad):
                 i = int(np.argmax(bad))
+                where = (
+                    f"snapshot {int(snapshot[i]) + 1} (1-based)"
+                    if self.rows is None
+                    else f"row {int(self.rows[i]) + 1} of the table"
+                )
                 raise self.err(
                     m.quantities[key],
-                    f"a NaN or infinite value in snapshot {int(snapshot[i]) + 1}; set "
-                    "paths.nan_is_missing = true if NaN means not measured",
+                    f"a NaN or infinite value in {where}; set paths.nan_is_missing = true if "
+                    "NaN means not measured",
                 )
-            nan_rows |= np.isnan(values)
         if not len(snapshot):
             key = "paths.field" if m.layout == "cells" else "paths.snapshot"
             raise self.err(key, "no path at all: nothing to localize with")
