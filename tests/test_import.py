@@ -599,4 +599,4 @@ def test_cli_empty_csv_cell_names_the_row(tmp_path, capsys) -> None:
     )
     args = ["import", str(path), "--map", str(mapping), "--out", str(tmp_path / "o")]
     err = _cli_error(capsys, args)
-    assert "rays.csv" in err and "'aoa_deg'" in err and "paths.aoa_az" in err and "row 2" in err
+    assert "rays.csv" in err and "'aoa_deg'" in err and "paths.aoa_az" in err and "line 3" in err

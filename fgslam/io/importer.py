@@ -235,11 +235,12 @@ class _Importer:
             bad = np.isinf(values) | (np.isnan(values) & (not m.nan_is_missing))
             if np.any(bad):
                 i = int(np.argmax(bad))
-                where = (
-                    f"snapshot {int(snapshot[i]) + 1} (1-based)"
-                    if self.rows is None
-                    else f"row {int(self.rows[i]) + 1} of the table"
-                )
+                if self.rows is None:
+                    where = f"snapshot {int(snapshot[i]) + 1} (1-based)"
+                elif self.f.path.suffix.lower() == ".csv":  # the header is line 1
+                    where = f"line {int(self.rows[i]) + 2}"
+                else:
+                    where = f"row {int(self.rows[i]) + 1} of the table"
                 raise self.err(
                     m.quantities[key],
                     f"a NaN or infinite value in {where}; set paths.nan_is_missing = true if "
