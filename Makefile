@@ -5,8 +5,8 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_OUT := fgslam-out/demo
 # The extras the venv gets: the demo's figures and recording (viz), sweeps (dask), the tests (dev).
-# The Sionna RT bridge is left out by default (its LLVM system need): EXTRAS=viz,dask,sionna,dev.
-EXTRAS ?= viz,dask,dev
+# The Sionna RT bridge is left out by default (its LLVM system need): EXTRAS=viz,dask,import,sionna,dev.
+EXTRAS ?= viz,dask,import,dev
 
 .PHONY: demo test lint format bench system-deps venv clean sionna
 
