@@ -46,7 +46,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("eval", ("fgslam.eval",)),
     ("results", ("fgslam.extents", "fgslam.results", "fgslam.summary")),
     ("viz", ("fgslam.viz",)),
-    ("run", ("fgslam.run", "fgslam.compare", "fgslam.snapshot_run")),
+    ("run", ("fgslam.run", "fgslam.compare", "fgslam.snapshot_run", "fgslam.sweep")),
     ("reproduce", ("fgslam.reproduce",)),
     ("cli", ("fgslam.cli", "fgslam.__main__")),
 ]

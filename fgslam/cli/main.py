@@ -33,6 +33,7 @@ EPILOG_MAIN = """examples:
   fgslam run --save run.rrd              ... and record it for rerun
   fgslam review run.rrd                  what a recording holds
   fgslam compare                         iSAM2, batch, EKF, UKF, UKF-PDF side by side
+  fgslam sweep mosaic-room-2d --set radio.noise.aoa_std_deg=1,2,4 --seeds 20 --out s
 """
 
 
@@ -324,6 +325,49 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from fgslam.sweep import PLOT_METRICS, parse_seeds, parse_sets, plan_runs, run_sweep
+
+    specs = plan_runs(
+        args.scenarios,
+        parse_sets(args.overrides),
+        parse_seeds(args.seeds),
+        [s.strip() for s in args.solver.split(",")],
+        args.data,
+        bound=not args.no_bound,
+    )
+    where = (
+        "in order, without Dask"
+        if args.sequential
+        else f"on {args.scheduler}"
+        if args.scheduler
+        else f"on a local cluster of {args.workers} worker(s)"
+    )
+    print(f"fgslam sweep: {len(specs)} run(s) {where}")
+    plots = args.plot_metrics.split(",") if args.plot_metrics else PLOT_METRICS
+    res = run_sweep(
+        specs,
+        args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        sequential=args.sequential,
+        progress=not args.quiet,
+        plot_metrics=[] if args.no_plots else plots,
+    )
+    failed = [r for r in res.rows if r.get("status") != "ok"]
+    print(
+        f"{res.executed} run(s) executed, {res.skipped} finished earlier and skipped, "
+        f"{len(failed)} failed ({res.wall_time_s:.1f} s)"
+    )
+    for r in failed[:5]:
+        print(f"  failed {r['key']}: {r['status']}")
+    for note in res.notes:
+        print(f"  note: {note}")
+    written = ", ".join(sorted(res.files))
+    print(f"outputs in {args.out}/: {written}; each run's result in {args.out}/runs/KEY.json")
+    return EXIT_OK
+
+
 def _rerun_wanted(args: argparse.Namespace) -> bool:
     """``--rerun``, or any of rerun's own output flags, asks for a recording."""
     return bool(args.rerun or args.save or args.connect or args.serve or args.headless)
@@ -485,6 +529,58 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a fast look: 100 receiver positions instead of 500"
     )
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser(
+        "sweep",
+        help="many runs (scenarios x --set values x seeds, or data folders) on Dask: one table",
+        epilog=(
+            "examples:\n"
+            "  fgslam sweep mosaic-room-2d --set radio.noise.aoa_std_deg=0.5,1,2,4,8 --seeds 20 "
+            "--out sweeps/aoa\n"
+            "  fgslam sweep --data 'campaign/*' --solver isam2,batch --out sweeps/campaign\n"
+            "  fgslam sweep indoor-3d --seeds 3,7 --scheduler tcp://10.0.0.5:8786 --out s\n"
+            "a re-run with the same --out skips the runs finished there (docs/sweeps.md)\n"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenario names or .toml files")
+    p.add_argument("--out", required=True, help="output folder (the table, plots and runs/)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a scenario key and its values, swept as a grid with the other --set keys "
+        "(repeatable; one value: fixed)",
+    )
+    p.add_argument(
+        "--seeds", help="a count N (seeds 0..N-1) or a list 3,7,11 (default: the scenario's seed)"
+    )
+    p.add_argument(
+        "--data",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="channel-data or benchmark folders to run instead of simulating (repeatable)",
+    )
+    p.add_argument(
+        "--solver", default="isam2", help="isam2, batch or snapshot; a list sweeps them too"
+    )
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask cluster at ADDRESS")
+    p.add_argument(
+        "--workers", type=int, default=2, help="workers of the local cluster (default 2)"
+    )
+    p.add_argument(
+        "--sequential", action="store_true", help="run in order in this process, without Dask"
+    )
+    p.add_argument("--no-bound", action="store_true", help="skip the Cramer-Rao bound")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the summary plots")
+    p.add_argument(
+        "--plot-metrics", metavar="M1,M2", help="metrics to plot (default: the headline ones)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser(
         "review",
