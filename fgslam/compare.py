@@ -361,22 +361,38 @@ def sweep(
     overrides: Sequence[str] = (),
     metrics: Sequence[str] = ("por_mse_m2", "ate_final_m"),
     progress: Callable[[str], None] | None = None,
+    client: Any = None,
 ) -> SweepResult:
-    """Re-simulate ``scenario`` at each value of ``key`` and compare the methods each time."""
-    from fgslam.scenario.load import load_scenario
-    from fgslam.sim.channel import simulate
+    """Re-simulate ``scenario`` at each value of ``key`` and compare the methods each time.
 
+    The values are tasks of :func:`fgslam.sweep.map_tasks`: in order in this process by
+    default, or on the Dask cluster of ``client``; ``progress`` hears of each value done."""
+    from fgslam.sweep import map_tasks
+
+    tasks = [(scenario, (*overrides, f"{key}={v}"), tuple(methods)) for v in values]
+
+    def done(i: int, _result: object) -> None:
+        if progress is not None:
+            progress(f"{key}={values[i]:g}")
+
+    points = map_tasks(sweep_point, tasks, client, on_result=done)
     curves = {m: {name: [] for name in methods} for m in metrics}
     statuses: dict[str, list[str]] = {name: [] for name in methods}
-    for v in values:
-        if progress is not None:
-            progress(f"{key}={v:g}")
-        sc = load_scenario(scenario, [*overrides, f"{key}={v}"])
-        data, truth = simulate(sc)
-        result = compare(data, given_association(data, truth), truth, list(methods))
+    for point in points:
         for name in methods:
-            m = result.metrics[name]
+            m = point[name]
             statuses[name].append(m["status"])
             for metric in metrics:
                 curves[metric][name].append(float(m.get(metric, np.nan)))
     return SweepResult(key, [float(v) for v in values], curves, statuses)
+
+
+def sweep_point(task: tuple[str, Sequence[str], Sequence[str]]) -> dict[str, dict[str, Any]]:
+    """One value of :func:`sweep`: ``(scenario, overrides, methods)`` simulated and compared;
+    every method's metrics."""
+    from fgslam.scenario.load import load_scenario
+    from fgslam.sim.channel import simulate
+
+    scenario, overrides, methods = task
+    data, truth = simulate(load_scenario(scenario, list(overrides)))
+    return compare(data, given_association(data, truth), truth, list(methods)).metrics

@@ -422,7 +422,8 @@ def load_finished(out: Path, spec: RunSpec) -> dict[str, Any] | None:
     return row if isinstance(row, dict) and row.get("status") == "ok" else None
 
 
-def _store(out: Path, spec: RunSpec, row: dict[str, Any]) -> None:
+def store_result(out: Path, spec: RunSpec, row: dict[str, Any]) -> None:
+    """Store ``row`` as the result of ``spec`` in ``out/runs/KEY.json`` (atomically)."""
     from fgslam.io.outputs import write_text_atomic
     from fgslam.results import json_safe
 
@@ -457,7 +458,7 @@ def run_sweep(
     def arrived(j: int, row: dict[str, Any]) -> None:
         i = todo[j]
         rows[i] = row
-        _store(out, specs[i], row)
+        store_result(out, specs[i], row)
 
     def lost(j: int, exc: BaseException) -> dict[str, Any]:
         return {**specs[todo[j]].columns(), "status": one_line(exc)}

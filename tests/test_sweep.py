@@ -193,3 +193,24 @@ def test_cli_sequential_and_resume(tmp_path, capsys):
     assert "0 run(s) executed, 2 finished earlier and skipped" in capsys.readouterr().out
     doc = json.loads(next((tmp_path / "runs").glob("*.json")).read_text())
     assert doc["format"] == sweep.ROW_FORMAT and doc["row"]["status"] == "ok"
+
+
+def test_compare_sweep_is_the_loop_in_order_and_on_a_cluster(client):
+    """``fgslam compare --sweep`` through the runner: the same numbers as the loop it replaced
+    (in order: to the bit), and on a cluster."""
+    from fgslam.association import given_association
+    from fgslam.compare import compare, sweep
+    from fgslam.scenario.load import load_scenario
+    from fgslam.sim.channel import simulate
+
+    key, values, methods = "radio.noise.aoa_std_deg", (1.0, 5.0), ["ekf", "isam2"]
+    loop = []
+    for v in values:
+        data, truth = simulate(load_scenario("mosaic-room-2d", [SHORT, f"{key}={v}"]))
+        m = compare(data, given_association(data, truth), truth, methods).metrics
+        loop.append([m[n].get("ate_final_m", float("nan")) for n in methods])
+    for c in (None, client):
+        res = sweep("mosaic-room-2d", key, values, methods, [SHORT], client=c)
+        got = [[res.curves["ate_final_m"][n][i] for n in methods] for i in range(len(values))]
+        assert got == loop
+        assert res.statuses == {n: ["ok", "ok"] for n in methods}

@@ -276,8 +276,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.sweep:
             from fgslam.viz.compare_plots import plot_sweep
 
-            for key, values in _sweeps(args.sweep):
-                res = sweep(args.input or name, key, values, methods, args.overrides)
+            sweeps = _sweeps(args.sweep)
+            with _sweep_client(args) as client:
+                found = [
+                    sweep(args.input or name, key, values, methods, args.overrides, client=client)
+                    for key, values in sweeps
+                ]
+            for (key, values), res in zip(sweeps, found, strict=True):
                 for metric, curves in res.curves.items():
                     path = staged.path / f"sweep_{key.split('.')[-1]}_{metric}.png"
                     files[path.name] = plot_sweep(values, curves, key, metric, path)
@@ -289,6 +294,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f"outputs in {out}/: {written} ({time.perf_counter() - t0:.1f} s)")
     _note_removed(out, staged)
     return EXIT_OK
+
+
+def _sweep_client(args: argparse.Namespace):
+    """The Dask client ``--workers N`` / ``--scheduler`` ask for, else none (values in order)."""
+    import contextlib
+
+    if not (args.workers or args.scheduler):
+        return contextlib.nullcontext(None)
+    from fgslam.sweep import dask_client
+
+    return dask_client(args.scheduler, args.workers or 2)
 
 
 #: ``--sweep`` presets: the thesis' σ grids of figs. 5.8–5.13.
@@ -314,9 +330,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     command = "fgslam reproduce " + " ".join([*args.figures, "--out", str(out)])
     if args.quick:
         command += " --quick"
-    rows, times = reproduce(
-        args.figures, out, progress=not args.quiet, quick=args.quick, command=command
-    )
+    with _sweep_client(args) as client:
+        rows, times = reproduce(
+            args.figures,
+            out,
+            progress=not args.quiet,
+            quick=args.quick,
+            command=command,
+            client=client,
+        )
     for r in rows:
         print(f"fig. {r.figure}: {r.ours}")
     print(
@@ -508,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["toa", "aoa", "both"],
         help="also re-simulate at σ_ToA 0.5/2/4/8 ns or σ_AoA 1/5/15/25° and plot MSE versus σ",
     )
+    _add_dask_args(p, "--sweep's values")
     _add_common_scenario_args(p)
     p.set_defaults(func=cmd_compare)
 
@@ -528,6 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--quick", action="store_true", help="a fast look: 100 receiver positions instead of 500"
     )
+    _add_dask_args(p, "the σ sweeps' values (figs. 5.8-5.13)")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser(
@@ -596,6 +620,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_review)
     return parser
+
+
+def _add_dask_args(p: argparse.ArgumentParser, what: str) -> None:
+    """``--workers`` / ``--scheduler``: run ``what`` on Dask (default: in order, no Dask)."""
+    g = p.add_argument_group("Dask (the dask extra; docs/sweeps.md)")
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        metavar="N",
+        help=f"run {what} on a local Dask cluster of N workers (default 0: in order)",
+    )
+    g.add_argument("--scheduler", metavar="ADDRESS", help=f"run {what} on the cluster at ADDRESS")
 
 
 def _add_rerun_args(p: argparse.ArgumentParser) -> None:

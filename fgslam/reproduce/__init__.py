@@ -41,6 +41,8 @@ class Context:
     quick: bool = False
     cache: dict[str, Any] = field(default_factory=dict)
     progress: Callable[[str], None] = lambda _msg: None
+    #: A Dask client for the Monte-Carlo loops (``fgslam.sweep.map_tasks``); None: in order.
+    client: Any = None
 
     def cached(self, key: str, compute: Callable[[], Any]) -> Any:
         if key not in self.cache:
@@ -110,9 +112,11 @@ def reproduce(
     progress: bool = True,
     quick: bool = False,
     command: str = "",
+    client: Any = None,
 ) -> tuple[list[Row], dict[str, float]]:
     """Regenerate the given figures (all when ``numbers`` is empty) into ``out_dir``; writes
-    ``REPRODUCTION.md`` there. Returns the report rows and each figure's time [s]."""
+    ``REPRODUCTION.md`` there. Returns the report rows and each figure's time [s]. The σ
+    sweeps' values run on the Dask cluster of ``client`` when one is given."""
     from tqdm import tqdm
 
     _load_figures()
@@ -136,7 +140,10 @@ def reproduce(
     # Staged, then switched into place as one set: an interrupted reproduction keeps the last.
     with OutputSet(out, "reproduce") as staged:
         ctx = Context(
-            staged.path, quick=quick, progress=lambda msg: bar.set_postfix_str(msg, refresh=True)
+            staged.path,
+            quick=quick,
+            progress=lambda msg: bar.set_postfix_str(msg, refresh=True),
+            client=client,
         )
         for n in sorted(wanted, key=_order):
             bar.set_description(f"fig. {n}")

@@ -20,6 +20,7 @@ from fgslam.filters.rays import world_rays
 from fgslam.reproduce import DEVIATIONS, Context, Row, figure, write_csv
 from fgslam.scenario.load import load_scenario
 from fgslam.sim.channel import simulate
+from fgslam.sweep import map_tasks
 from fgslam.viz import compare_plots
 from fgslam.viz.plots import finish_plot, pyplot
 
@@ -76,9 +77,12 @@ def _overrides(ctx: Context, *extra: str) -> list[str]:
     return [*(QUICK if ctx.quick else ()), *extra]
 
 
-def _sweep_point(ctx: Context, key: str, value: float) -> dict[str, float]:
-    """PoR MSE [m²] of every method at one σ."""
-    data, truth = simulate(load_scenario(SCENARIO, _overrides(ctx, f"{key}={value}")))
+def _sweep_point(task: tuple[bool, str, float]) -> dict[str, float]:
+    """PoR MSE [m²] of every method at one σ: ``(quick, key, value)`` (a task of
+    :func:`fgslam.sweep.map_tasks`)."""
+    quick, key, value = task
+    overrides = [*(QUICK if quick else ()), f"{key}={value}"]
+    data, truth = simulate(load_scenario(SCENARIO, overrides))
     assoc = given_association(data, truth)
     rays = world_rays(data, assoc, truth.trajectory.ypr_rad[:, 0])
     pT = data.anchors[0].position_m
@@ -119,9 +123,13 @@ def _sweep(ctx: Context, which: str) -> tuple[tuple[float, ...], dict[str, list[
 
     def compute():
         curves: dict[str, list[float]] = {}
-        for v in values:
-            ctx.progress(f"{key}={v:g}")
-            for name, value in _sweep_point(ctx, key, v).items():
+        tasks = [(ctx.quick, key, v) for v in values]
+
+        def done(i: int, _result: object) -> None:
+            ctx.progress(f"{key}={values[i]:g}")
+
+        for point in map_tasks(_sweep_point, tasks, ctx.client, on_result=done):
+            for name, value in point.items():
                 curves.setdefault(name, []).append(value)
         return values, curves
 
