@@ -340,7 +340,7 @@ def dask_client(scheduler: str | None = None, workers: int = 2) -> Iterator[Any]
             threads_per_worker=1,
             processes=True,
             env=BLAS_ENV,
-            dashboard_address=None,
+            dashboard_address=":0",  # any free port: several sweeps may run at once
             silence_logs=logging.ERROR,
         )
         client = Client(cluster)
