@@ -195,7 +195,15 @@ def test_cli_sequential_and_resume(tmp_path, capsys):
     assert doc["format"] == sweep.ROW_FORMAT and doc["row"]["status"] == "ok"
 
 
-def test_compare_sweep_is_the_loop_in_order_and_on_a_cluster(client):
+def test_compare_sweep_is_the_loop_in_order():
+    _compare_sweep_is_the_loop([None])
+
+
+def test_compare_sweep_on_a_cluster(client):
+    _compare_sweep_is_the_loop([client])
+
+
+def _compare_sweep_is_the_loop(clients):
     """``fgslam compare --sweep`` through the runner: the same numbers as the loop it replaced
     (in order: to the bit), and on a cluster."""
     from fgslam.association import given_association
@@ -209,7 +217,7 @@ def test_compare_sweep_is_the_loop_in_order_and_on_a_cluster(client):
         data, truth = simulate(load_scenario("mosaic-room-2d", [SHORT, f"{key}={v}"]))
         m = compare(data, given_association(data, truth), truth, methods).metrics
         loop.append([m[n].get("ate_final_m", float("nan")) for n in methods])
-    for c in (None, client):
+    for c in clients:
         res = sweep("mosaic-room-2d", key, values, methods, [SHORT], client=c)
         got = [[res.curves["ate_final_m"][n][i] for n in methods] for i in range(len(values))]
         assert got == loop
