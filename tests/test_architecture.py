@@ -46,7 +46,16 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("eval", ("fgslam.eval",)),
     ("results", ("fgslam.extents", "fgslam.results", "fgslam.summary")),
     ("viz", ("fgslam.viz",)),
-    ("run", ("fgslam.run", "fgslam.compare", "fgslam.snapshot_run", "fgslam.sweep")),
+    (
+        "run",
+        (
+            "fgslam.run",
+            "fgslam.compare",
+            "fgslam.snapshot_run",
+            "fgslam.sweep",
+            "fgslam.sweep_table",
+        ),
+    ),
     ("reproduce", ("fgslam.reproduce",)),
     ("cli", ("fgslam.cli", "fgslam.__main__")),
 ]

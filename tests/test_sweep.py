@@ -79,6 +79,8 @@ def test_plan_checks_the_keys_once(tmp_path):
         plan_runs([], data=[str(tmp_path / "nothing*")])
     with pytest.raises(FgslamError, match="nothing to sweep"):
         plan_runs([])
+    with pytest.raises(FgslamError, match="--solver isam3: choose from isam2"):
+        plan_runs(["mosaic-room-2d"], solvers=["isam2", "isam3"])
 
 
 @pytest.fixture(scope="module")
