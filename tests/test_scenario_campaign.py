@@ -27,7 +27,8 @@ def test_campaign_has_the_conditions_of_a_measurement_campaign(name: str) -> Non
     los = np.zeros(k, dtype=bool)
     los[snap[order == 0]] = True
     assert 0.3 < los.mean() < 0.9 and not los[5:].all(), "LoS blocked for stretches later"
-    assert 6.0 < len(data.paths) / k < 10.0
+    # 3D: floor and ceiling bounces are TM under the polarimetric model (fewer above threshold)
+    assert (6.0 if sc.cfg.dimension == 2 else 5.0) < len(data.paths) / k < 10.0
     spurious = np.isin(order, [SCATTERER, DIFFUSE, CLUTTER]).mean()
     assert 0.2 < spurious < 0.4
     for label in (SCATTERER, DIFFUSE, CLUTTER):

@@ -106,9 +106,22 @@ def test_polygon_with_wrong_dimension_vertices_is_rejected() -> None:
     assert "expected 2 coordinates" in msg
 
 
-def test_trajectory_through_an_obstacle_is_rejected() -> None:
-    msg = _error(_with("trajectory.points_m", "[[1.0, 3.0], [3.5, 1.2]]"))
-    assert "snapshot 1" in msg and "inside an obstacle" in msg
+def test_receivers_inside_an_obstacle_are_dropped_with_a_warning() -> None:
+    tree = _with("trajectory.points_m", "[[1.0, 3.0], [3.5, 1.2], [3.4, 1.3], [5.0, 3.0]]")
+    sc = parse_scenario(tree, "room.toml")
+    np.testing.assert_array_equal(sc.trajectory.positions_m, [[1.0, 3.0], [5.0, 3.0]])
+    np.testing.assert_array_equal(sc.trajectory.times_s, [0.0, 3.0])  # the time base kept
+    (caveat,) = list(sc.warnings)
+    assert caveat.code == "receivers-in-obstacle"
+    assert "2 of 4" in caveat.message and "'tri'" in caveat.message
+    assert "snapshot 1" in caveat.message
+
+
+def test_a_trajectory_wholly_inside_an_obstacle_or_outside_the_room_is_rejected() -> None:
+    msg = _error(_with("trajectory.points_m", "[[3.5, 1.2]]"))
+    assert "every receiver snapshot is inside an obstacle" in msg
+    msg = _error(_with("trajectory.points_m", "[[1.0, 3.0], [7.0, 3.0]]"))
+    assert "snapshot 1" in msg and "outside the room" in msg
 
 
 def test_unknown_material_lists_the_known_ones() -> None:

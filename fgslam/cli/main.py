@@ -55,7 +55,10 @@ def _load(args: argparse.Namespace, scenario: str):
     overrides = list(args.overrides)
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
-    return load_scenario(scenario, overrides)
+    sc = load_scenario(scenario, overrides)
+    for caveat in sc.warnings:  # what building the scenario found (dropped receivers)
+        print(f"fgslam: warning: {caveat}", file=sys.stderr)
+    return sc
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:

@@ -199,12 +199,15 @@ def prism_faces_3d(
     name: str,
     inward: bool,
     caps: tuple[bool, bool] = (True, True),
+    one_sided: bool = True,
 ) -> list[Face]:
     """Faces of a vertical prism over a 2D footprint (a box, a hexagonal pillar, a room).
 
     Args:
         caps: whether to include the bottom and top faces (floor and ceiling of a room).
         inward: normals towards the interior (a room) instead of outwards (an obstacle).
+        one_sided: ``False`` for an open shell (an obstacle without both caps), whose faces are
+            seen, and reflect, from inside too.
     """
     fp = np.asarray(footprint_m, dtype=float)
     problem = polygon_problem(fp)
@@ -223,15 +226,15 @@ def prism_faces_3d(
         quad = np.array([[*a, z_min_m], [*b, z_min_m], [*b, z_max_m], [*a, z_max_m]])
         edge = b - a
         hint = sign * np.array([edge[1], -edge[0], 0.0])
-        faces.append(planar_polygon_face_3d(quad, fid, material, name, True, hint))
+        faces.append(planar_polygon_face_3d(quad, fid, material, name, one_sided, hint))
         fid += 1
     if caps[0]:
         bottom = np.column_stack([fp, np.full(n, z_min_m)])
         hint = np.array([0.0, 0.0, sign * -1.0])
-        faces.append(planar_polygon_face_3d(bottom, fid, material, name, True, hint))
+        faces.append(planar_polygon_face_3d(bottom, fid, material, name, one_sided, hint))
         fid += 1
     if caps[1]:
         top = np.column_stack([fp, np.full(n, z_max_m)])
         hint = np.array([0.0, 0.0, sign * 1.0])
-        faces.append(planar_polygon_face_3d(top, fid, material, name, True, hint))
+        faces.append(planar_polygon_face_3d(top, fid, material, name, one_sided, hint))
     return faces

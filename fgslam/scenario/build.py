@@ -117,6 +117,25 @@ def _regular_polygon(center: np.ndarray, radius: float, sides: int, rot: float) 
     return center[:2] + radius * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
+def _cap_pair(caps: S.Caps) -> tuple[bool, bool]:
+    """(bottom, top) of an obstacle's ``caps`` value."""
+    if isinstance(caps, bool):
+        return caps, caps
+    return caps == "bottom", caps == "top"
+
+
+def _prism(
+    fp: np.ndarray, z: tuple[float, float], first_id: int, obs: S.ObstacleCfg, caps: S.Caps
+) -> tuple[list[Face], bool]:
+    """A 3D obstacle prism: a solid with both caps, else an open two-sided shell."""
+    pair = _cap_pair(caps)
+    closed = all(pair)
+    faces = prism_faces_3d(
+        fp, z[0], z[1], first_id, obs.material, obs.name, False, pair, one_sided=closed
+    )
+    return faces, closed
+
+
 def _obstacle_faces(
     obs: S.ObstacleCfg, dim: int, first_id: int, key: str
 ) -> tuple[list[Face], bool]:
@@ -133,22 +152,20 @@ def _obstacle_faces(
                     obs.rotation_rad,
                 )
             if dim == 2:
+                _no_caps_in_2d(obs, key)
                 return polygon_faces_2d(fp, first_id, obs.material, obs.name, inward=False), True
             if obs.z_min_m is None or obs.z_max_m is None:
                 raise ScenarioError(f"{label}: a 3D prism needs z_min_m and z_max_m")
-            return prism_faces_3d(
-                fp, obs.z_min_m, obs.z_max_m, first_id, obs.material, obs.name, inward=False
-            ), True
+            return _prism(fp, (obs.z_min_m, obs.z_max_m), first_id, obs, obs.caps)
         if isinstance(obs, S.BoxObstacle):
             lo, hi = _vec(obs.min_m, dim, f"{key}.min_m"), _vec(obs.max_m, dim, f"{key}.max_m")
             if np.any(hi <= lo):
                 raise ScenarioError(f"{key}.max_m: must exceed min_m in every coordinate")
             fp = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
             if dim == 2:
+                _no_caps_in_2d(obs, key)
                 return polygon_faces_2d(fp, first_id, obs.material, obs.name, inward=False), True
-            return prism_faces_3d(
-                fp, lo[2], hi[2], first_id, obs.material, obs.name, inward=False
-            ), True
+            return _prism(fp, (float(lo[2]), float(hi[2])), first_id, obs, obs.caps)
         if isinstance(obs, S.WallObstacle):
             pts = _points(obs.vertices_m, dim, f"{key}.vertices_m")
             if dim == 2:
@@ -159,8 +176,13 @@ def _obstacle_faces(
         if isinstance(obs, S.PolyhedronObstacle):
             if dim != 3:
                 raise ScenarioError(f"{key}: polyhedra exist only in 3D scenes")
-            if len(obs.faces_m) < 4:
-                raise ScenarioError(f"{key}.faces_m: a polyhedron needs at least 4 faces")
+            if obs.closed and len(obs.faces_m) < 4:
+                raise ScenarioError(
+                    f"{key}.faces_m: a closed polyhedron needs at least 4 faces "
+                    "(closed = false for an open surface)"
+                )
+            if not obs.faces_m:
+                raise ScenarioError(f"{key}.faces_m: the list is empty")
             faces = [
                 planar_polygon_face_3d(
                     _points(fv, 3, f"{key}.faces_m[{i}]"),
@@ -171,10 +193,15 @@ def _obstacle_faces(
                 )
                 for i, fv in enumerate(obs.faces_m)
             ]
-            return faces, True
+            return faces, obs.closed
     except GeometryError as exc:
         raise ScenarioError(f"{label}: {str(exc).split(': ', 1)[-1]}") from exc
     raise ScenarioError(f"{label}: unknown obstacle kind")  # pragma: no cover - schema forbids it
+
+
+def _no_caps_in_2d(obs: S.ObstacleCfg, key: str) -> None:
+    if getattr(obs, "caps", True) is not True:
+        raise ScenarioError(f"{key}.caps: a 2D obstacle has no caps (only a 3D prism or box)")
 
 
 def _anchors(
@@ -263,6 +290,10 @@ def build_scene(cfg: S.ScenarioCfg) -> Scene:
             )
         if cfg.radio.reflection.model == "fixed" and m.loss_db is None:
             raise ScenarioError(f"materials.{f.material}: the fixed reflection model needs loss_db")
+    for key in ("polarization", "rx_polarization"):
+        if dim == 2 and isinstance(getattr(cfg.radio, key), tuple):
+            # In the plane V and H are TE and TM at every wall: a slant has no 2D meaning here.
+            raise ScenarioError(f"radio.{key}: a 2D scene takes 'V' or 'H', not a pair")
     scene = Scene(dim, FaceSet(faces), materials, [], footprint, z, obstacles)
     scene.anchors = _anchors(cfg, footprint, z)
     for i, a in enumerate(scene.anchors):

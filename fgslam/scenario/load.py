@@ -5,13 +5,14 @@ from __future__ import annotations
 import importlib.resources
 import json
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
 
+from fgslam.caveats import RunWarnings
 from fgslam.errors import ScenarioError
 from fgslam.scenario.build import build_scene
 from fgslam.scenario.scene import Scene
@@ -36,6 +37,8 @@ class Scenario:
     scene: Scene
     trajectory: Trajectory
     source: str  # file the scenario came from
+    #: What building it found worth saying (receiver snapshots dropped inside an obstacle).
+    warnings: RunWarnings = field(default_factory=RunWarnings)
 
 
 def shipped_scenarios() -> dict[str, Path]:
@@ -200,10 +203,11 @@ def parse_scenario(tree: dict[str, Any], source: str = "<scenario>") -> Scenario
         scene = build_scene(cfg)
         rng = np.random.default_rng([cfg.seed, 1])
         turn_rng = np.random.default_rng([cfg.seed, TURNING_STREAM])
-        trajectory = build_trajectory(cfg.trajectory, scene, rng, turn_rng)
+        found = RunWarnings()
+        trajectory = build_trajectory(cfg.trajectory, scene, rng, turn_rng, found)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
-    return Scenario(cfg, scene, trajectory, source)
+    return Scenario(cfg, scene, trajectory, source, found)
 
 
 def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:

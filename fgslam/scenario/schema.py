@@ -93,6 +93,12 @@ class _ObstacleBase(Strict):
     material: str = "concrete"
 
 
+#: Which caps a 3D prism or box has: both (a solid), none (an open shell of side walls, e.g. four
+#: walls around a space), or only the ``bottom`` or the ``top``. Without both it is no solid: its
+#: faces reflect on both sides and a receiver may be inside it.
+Caps = bool | Literal["bottom", "top"]
+
+
 class PolygonObstacle(_ObstacleBase):
     """2D polygon (convex or concave); in 3D a vertical prism over it from z_min_m to z_max_m."""
 
@@ -100,6 +106,7 @@ class PolygonObstacle(_ObstacleBase):
     vertices_m: list[Vec]
     z_min_m: float | None = None
     z_max_m: float | None = None
+    caps: Caps = True
 
 
 class RegularPolygonObstacle(_ObstacleBase):
@@ -112,6 +119,7 @@ class RegularPolygonObstacle(_ObstacleBase):
     rotation_rad: float = 0.0
     z_min_m: float | None = None
     z_max_m: float | None = None
+    caps: Caps = True
 
 
 class BoxObstacle(_ObstacleBase):
@@ -120,6 +128,7 @@ class BoxObstacle(_ObstacleBase):
     kind: Literal["box"]
     min_m: Vec
     max_m: Vec
+    caps: Caps = True
 
 
 class WallObstacle(_ObstacleBase):
@@ -134,6 +143,8 @@ class PolyhedronObstacle(_ObstacleBase):
 
     kind: Literal["polyhedron"]
     faces_m: list[list[Vec]]
+    #: ``false``: an open surface of any faces (no solid; two-sided; at least one face).
+    closed: bool = True
 
 
 ObstacleCfg = Annotated[
@@ -268,7 +279,28 @@ class PathLossCfg(Strict):
 class ReflectionCfg(Strict):
     #: ``fresnel``: |Γ|² from the material's permittivity; ``fixed``: the material's loss_db.
     model: Literal["fresnel", "fixed", "none"] = "fresnel"
-    polarization: Literal["te", "tm"] = "te"
+    #: The one-polarization model: every face's field taken as TE (or TM). Unset (the default),
+    #: ``fresnel`` splits the field into TE and TM at every bounce from the geometry and the
+    #: antennas' ``radio.polarization`` (in 2D, vertical walls: ``V`` is TE, ``H`` TM).
+    polarization: Literal["te", "tm"] | None = None
+
+
+#: An antenna's linear polarization: ``V`` (along θ̂ of its own frame), ``H`` (along φ̂), or the
+#: pair [c_θ, c_φ] (normalized; [1, 1] is a 45° slant).
+Polarization = Literal["V", "H"] | tuple[float, float]
+
+
+def _polarization_pair(value: object) -> object:
+    """A TOML array as the pair, checked for a non-zero length."""
+    if isinstance(value, list):
+        if len(value) == 2 and all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in value
+        ):
+            if not any(value):
+                raise ValueError("the pair [c_theta, c_phi] must not be [0, 0]")
+            return (float(value[0]), float(value[1]))
+        raise ValueError("expected 'V', 'H' or a pair [c_theta, c_phi] of numbers")
+    return value
 
 
 class PatternCfg(Strict):
@@ -399,6 +431,10 @@ class RadioCfg(Strict):
     noise_figure_db: NonNegativeFloat = 7.0
     path_loss: PathLossCfg = PathLossCfg()
     reflection: ReflectionCfg = ReflectionCfg()
+    #: The anchors' (transmit) polarization, in each antenna's own frame (it tilts with the
+    #: antenna); ``rx_polarization`` the receiver's, the same unless given.
+    polarization: Polarization = "V"
+    rx_polarization: Polarization | None = None
     rx_pattern: PatternCfg = PatternCfg()
     tx_pattern: PatternCfg = PatternCfg()
     noise: NoiseCfg = NoiseCfg()
@@ -408,6 +444,21 @@ class RadioCfg(Strict):
     blockage: BlockageCfg = BlockageCfg()
     #: Which quantities each path reports; the others are written as missing.
     measure: list[MeasurementKind] = ["toa", "aoa", "aod", "power"]
+
+    @field_validator("polarization", "rx_polarization", mode="before")
+    @classmethod
+    def _pair(cls, value: object) -> object:
+        return _polarization_pair(value)
+
+    @model_validator(mode="after")
+    def _one_polarization_model(self) -> RadioCfg:
+        given = {"polarization", "rx_polarization"} & self.model_fields_set
+        if given and self.reflection.polarization is not None:
+            raise ValueError(
+                f"give '{sorted(given)[0]}' (polarimetric) or 'reflection.polarization' "
+                "(one polarization for every face), not both"
+            )
+        return self
 
 
 class OdometryCfg(Strict):

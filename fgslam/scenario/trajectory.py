@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgslam.caveats import RunWarnings
 from fgslam.errors import ScenarioError
+from fgslam.geometry.intersect import points_inside_closed
 from fgslam.scenario import schema as S
 from fgslam.scenario.scene import Scene
 from fgslam.types import Trajectory, wrap_angle
+
+#: The warning code of receiver snapshots dropped for lying inside an obstacle.
+RECEIVERS_DROPPED = "receivers-in-obstacle"
 
 #: Largest trajectory a scenario may ask for.
 MAX_SNAPSHOTS: int = 10_000_000
@@ -111,10 +116,13 @@ def build_trajectory(
     scene: Scene,
     rng: np.random.Generator,
     turn_rng: np.random.Generator | None = None,
+    warnings: RunWarnings | None = None,
 ) -> Trajectory:
-    """Sample the receiver trajectory and check it stays in the free space.
+    """Sample the receiver trajectory and check it stays in the room.
 
     ``turn_rng`` draws the heading steps of ``orientation = "turning"`` (its own stream).
+    Snapshots inside a solid obstacle are dropped, each obstacle's count added to ``warnings``;
+    the kept ones keep their times and headings (the time base has gaps).
     """
     dim = scene.dimension
     rate = cfg.rate_hz
@@ -170,12 +178,40 @@ def build_trajectory(
         if dim == 3 and cfg.z_m is None:
             raise ScenarioError("trajectory.z_m: 3D uniform positions need the receiver height")
         pos = _uniform(scene, cfg.count, cfg.margin_m, cfg.z_m, rng)
-    free = scene.is_free(pos)
-    if not np.all(free):
-        k = int(np.argmin(free))
+    room = scene.inside_room(pos)
+    if not np.all(room):
+        k = int(np.argmin(room))
         raise ScenarioError(
             f"trajectory: the receiver at snapshot {k} {np.round(pos[k], 3).tolist()} "
-            "is outside the room or inside an obstacle"
+            "is outside the room"
         )
     times = np.arange(pos.shape[0]) / rate
-    return Trajectory(times, pos, _headings(pos, cfg, rng, turn_rng))
+    full = Trajectory(times, pos, _headings(pos, cfg, rng, turn_rng))
+    keep = _outside_obstacles(scene, pos, warnings)
+    if keep.all():
+        return full
+    # Dropped snapshots keep their time stamps: a gap in the time base, not a shifted clock.
+    return Trajectory(times[keep], pos[keep], full.ypr_rad[keep])
+
+
+def _outside_obstacles(scene: Scene, pos: np.ndarray, warnings: RunWarnings | None) -> np.ndarray:
+    """``[K]`` bool: receivers outside every solid obstacle; a warning per obstacle holding some."""
+    keep = np.ones(pos.shape[0], dtype=bool)
+    for obs in scene.obstacles:
+        if not obs.closed:
+            continue  # an open shell (no caps, an open surface) has no inside
+        inside = points_inside_closed(pos, scene.faces, obs.rows)
+        if not inside.any():
+            continue
+        keep &= ~inside
+        first = int(np.argmax(inside))
+        message = (
+            f"trajectory: {int(inside.sum())} of {pos.shape[0]} receiver snapshots inside the "
+            f"obstacle '{obs.name}' (first: snapshot {first} at {np.round(pos[first], 3).tolist()})"
+            " are dropped; the others keep their times"
+        )
+        if warnings is not None:
+            warnings.add(RECEIVERS_DROPPED, message)
+    if not keep.any():
+        raise ScenarioError("trajectory: every receiver snapshot is inside an obstacle")
+    return keep

@@ -29,6 +29,7 @@ from fgslam.sim.detection import detection_threshold_dbm, noise_floor_dbm, unifo
 from fgslam.sim.frames import az_el, pattern, unit
 from fgslam.sim.measure import Observables, PathBlock, measure
 from fgslam.sim.noise import draw_noise
+from fgslam.sim.polarization import polarimetric_gain_db, polarization_components
 from fgslam.sim.power import fresnel_gain_db, path_gain_db
 from fgslam.sim.scatter import scatterer_paths
 from fgslam.types import (
@@ -169,37 +170,79 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
     aod_az, aod_el = az_el(depart, r_tx)
     radio = cfg.radio
     power = path_gain_db(length, radio.path_loss, radio.carrier_hz, radio.tx_power_dbm)
-    if radio.reflection.model != "none":
-        material_names = sorted({f.material for f in scene.faces.faces})
-        face_material = np.array([material_names.index(f.material) for f in scene.faces.faces])
-        face_order = np.argsort(scene.faces.ids)
-        for j in range(2):
-            has = geo.order > j
-            if not np.any(has):
-                continue
-            face_rows = np.searchsorted(scene.faces.ids, geo.faces[has, j], sorter=face_order)
-            mats = face_material[face_order[face_rows]]  # material index of every bounce
-            loss = np.zeros(int(has.sum()))
-            for mi in np.unique(mats):
-                sel = mats == mi
-                m = scene.materials[material_names[mi]]
-                if radio.reflection.model == "fresnel":
-                    assert m.permittivity is not None
-                    loss[sel] = fresnel_gain_db(
-                        geo.cos_incidence[has, j][sel],
-                        m.permittivity,
-                        radio.reflection.polarization,
-                    )
-                else:
-                    assert m.loss_db is not None
-                    loss[sel] = -m.loss_db
-            power[has] += loss
+    if radio.reflection.model == "fresnel" and dim == 3 and radio.reflection.polarization is None:
+        power += _polarimetric_db(scenario, geo, anchor_pos, rx, r_tx, r_rx)
+    elif radio.reflection.model != "none":
+        _add_scalar_reflection_db(scenario, geo, power)
     los_rx = unit(anchor_pos - rx)  # direction from receiver to anchor
     boresight_rx = r_rx[:, :, 0]
     boresight_tx = r_tx[:, :, 0]
     power += pattern(radio.rx_pattern, arrive, boresight_rx, los_rx)
     power += pattern(radio.tx_pattern, depart, boresight_tx, -los_rx)
     return NoiseFreePaths(geo, length / SPEED_OF_LIGHT_M_S, aoa_az, aoa_el, aod_az, aod_el, power)
+
+
+def _face_materials(scenario: Scenario, face_ids: np.ndarray) -> list:
+    """The :class:`Material` of every face id in ``face_ids`` ``[N]``."""
+    faces = scenario.scene.faces
+    order = np.argsort(faces.ids)
+    rows = order[np.searchsorted(faces.ids, face_ids, sorter=order)]
+    return [scenario.scene.materials[faces.faces[r].material] for r in rows]
+
+
+def _add_scalar_reflection_db(scenario: Scenario, geo: GeometricPaths, power: np.ndarray) -> None:
+    """Add to ``power`` ``[P]`` [dB] the one-polarization Fresnel gain, or the fixed losses, one
+    bounce after the other (in place: the sums' rounding as it always was)."""
+    radio, scene = scenario.cfg.radio, scenario.scene
+    # 2D: vertical walls, so a vertical field is TE at every face and a horizontal one TM.
+    pol = radio.reflection.polarization or ("tm" if radio.polarization == "H" else "te")
+    material_names = sorted({f.material for f in scene.faces.faces})
+    face_material = np.array([material_names.index(f.material) for f in scene.faces.faces])
+    face_order = np.argsort(scene.faces.ids)
+    for j in range(2):
+        has = geo.order > j
+        if not np.any(has):
+            continue
+        face_rows = np.searchsorted(scene.faces.ids, geo.faces[has, j], sorter=face_order)
+        mats = face_material[face_order[face_rows]]  # material index of every bounce
+        loss = np.zeros(int(has.sum()))
+        for mi in np.unique(mats):
+            sel = mats == mi
+            m = scene.materials[material_names[mi]]
+            if radio.reflection.model == "fresnel":
+                assert m.permittivity is not None
+                loss[sel] = fresnel_gain_db(geo.cos_incidence[has, j][sel], m.permittivity, pol)
+            else:
+                assert m.loss_db is not None
+                loss[sel] = -m.loss_db
+        power[has] += loss
+
+
+def _polarimetric_db(
+    scenario: Scenario,
+    geo: GeometricPaths,
+    anchor_pos: np.ndarray,
+    rx: np.ndarray,
+    r_tx: np.ndarray,
+    r_rx: np.ndarray,
+) -> np.ndarray:
+    """``[P]`` reflection and polarization gain [dB] of 3D paths (the polarimetric model)."""
+    radio, faces = scenario.cfg.radio, scenario.scene.faces
+    tx_pol = polarization_components(radio.polarization)
+    rx_pol = polarization_components(radio.rx_polarization or radio.polarization)
+    out = np.zeros(geo.order.shape[0])
+    for order in np.unique(geo.order):
+        sel = np.flatnonzero(geo.order == order)
+        vertices = [anchor_pos[sel], *(geo.por_m[sel, j] for j in range(order)), rx[sel]]
+        normals, perms = [], []
+        for j in range(order):
+            ids = geo.faces[sel, j]
+            normals.append(faces.normals[[faces.index(f) for f in ids]])
+            perms.append(np.array([m.permittivity for m in _face_materials(scenario, ids)]))
+        out[sel] = polarimetric_gain_db(
+            vertices, normals, perms, r_tx[sel], r_rx[sel], tx_pol, rx_pol
+        )
+    return out
 
 
 def _clock_offsets(scenario: Scenario, rng: np.random.Generator) -> np.ndarray | None:

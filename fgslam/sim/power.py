@@ -31,14 +31,31 @@ def path_gain_db(
     return p0 - 10.0 * cfg.exponent * np.log10(d / cfg.ref_distance_m)
 
 
+def fresnel_coefficients(
+    cos_incidence: np.ndarray, permittivity: complex | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Complex Fresnel reflection coefficients ``(Γ_TE, Γ_TM)`` of a smooth half-space, ``[P]``.
+
+    Γ_TE = (cos θ − √(ε − sin²θ)) / (cos θ + √(ε − sin²θ)),
+    Γ_TM = (ε cos θ − √(ε − sin²θ)) / (ε cos θ + √(ε − sin²θ)) (thesis section 4.6.1; ITU-R
+    P.2040 with a wave incident from vacuum; ``ε = ε' − jε''``, one per path or a scalar). Γ_TM
+    refers the reflected TM field to ``e_⊥ × k_r`` (incident: ``e_⊥ × k_i``, ``e_⊥ ∝ k_i × n``),
+    the convention of ITU-R P.2040 and of Sionna RT: at normal incidence both give one field.
+    """
+    c = np.clip(np.asarray(cos_incidence, dtype=float), 1e-9, 1.0)
+    eps = np.asarray(permittivity, dtype=complex)
+    root = np.sqrt(eps - (1.0 - c**2) + 0j)
+    return (c - root) / (c + root), (eps * c - root) / (eps * c + root)
+
+
 def fresnel_gain_db(
     cos_incidence: np.ndarray, permittivity: complex, polarization: str
 ) -> np.ndarray:
-    """``|Γ|²`` [dB] of a smooth half-space at incidence angle θ (``cos θ`` given, ``[P]``).
+    """``|Γ|²`` [dB] of a smooth half-space at incidence angle θ (``cos θ`` given, ``[P]``) for one
+    polarization, ``"te"`` or ``"tm"`` (:func:`fresnel_coefficients`).
 
-    Γ_TE = (cos θ − √(ε − sin²θ)) / (cos θ + √(ε − sin²θ)),
-    Γ_TM = (ε cos θ − √(ε − sin²θ)) / (ε cos θ + √(ε − sin²θ)) (thesis section 4.6.1: reflections
-    from Fresnel's equations as a function of the permittivity and the angle of incidence).
+    The one-polarization model: every face's field taken as TE (or TM). It is exact in 2D (vertical
+    walls, vertical polarization: TE at every wall); :mod:`fgslam.sim.polarization` is the 3D model.
     """
     c = np.clip(np.asarray(cos_incidence, dtype=float), 1e-9, 1.0)
     root = np.sqrt(permittivity - (1.0 - c**2) + 0j)
