@@ -182,14 +182,6 @@ def observe(scenario: Scenario, geo: GeometricPaths) -> NoiseFreePaths:
     return NoiseFreePaths(geo, length / SPEED_OF_LIGHT_M_S, aoa_az, aoa_el, aod_az, aod_el, power)
 
 
-def _face_materials(scenario: Scenario, face_ids: np.ndarray) -> list:
-    """The :class:`Material` of every face id in ``face_ids`` ``[N]``."""
-    faces = scenario.scene.faces
-    order = np.argsort(faces.ids)
-    rows = order[np.searchsorted(faces.ids, face_ids, sorter=order)]
-    return [scenario.scene.materials[faces.faces[r].material] for r in rows]
-
-
 def _add_scalar_reflection_db(scenario: Scenario, geo: GeometricPaths, power: np.ndarray) -> None:
     """Add to ``power`` ``[P]`` [dB] the one-polarization Fresnel gain, or the fixed losses, one
     bounce after the other (in place: the sums' rounding as it always was)."""
@@ -230,15 +222,18 @@ def _polarimetric_db(
     radio, faces = scenario.cfg.radio, scenario.scene.faces
     tx_pol = polarization_components(radio.polarization)
     rx_pol = polarization_components(radio.rx_polarization or radio.polarization)
+    # ε of every face row, and the row of every bounce's face id
+    eps = np.array([scenario.scene.materials[f.material].permittivity for f in faces.faces])
+    by_id = np.argsort(faces.ids)
     out = np.zeros(geo.order.shape[0])
     for order in np.unique(geo.order):
         sel = np.flatnonzero(geo.order == order)
         vertices = [anchor_pos[sel], *(geo.por_m[sel, j] for j in range(order)), rx[sel]]
-        normals, perms = [], []
-        for j in range(order):
-            ids = geo.faces[sel, j]
-            normals.append(faces.normals[[faces.index(f) for f in ids]])
-            perms.append(np.array([m.permittivity for m in _face_materials(scenario, ids)]))
+        rows = [
+            by_id[np.searchsorted(faces.ids, geo.faces[sel, j], sorter=by_id)] for j in range(order)
+        ]
+        normals = [faces.normals[r] for r in rows]
+        perms = [eps[r].astype(complex) for r in rows]
         out[sel] = polarimetric_gain_db(
             vertices, normals, perms, r_tx[sel], r_rx[sel], tx_pol, rx_pol
         )
