@@ -7,9 +7,17 @@ TARGET = [
     "radio.noise.toa_std_ns=0.1",
     "radio.detection.probability=0.9",
     "radio.clutter.mean_per_anchor=1",
+    # The seeds' situations these tests name were found under the one-polarization power model
+    # (issue 21 made 3D power polarimetric); pinned to it so each test still meets its situation.
+    'radio.reflection.polarization="te"',
 ]
 #: Its stress setting: P_d 0.7, three times the clutter.
-STRESS = [*TARGET[:3], "radio.detection.probability=0.7", "radio.clutter.mean_per_anchor=3"]
+STRESS = [
+    *TARGET[:3],
+    "radio.detection.probability=0.7",
+    "radio.clutter.mean_per_anchor=3",
+    TARGET[-1],
+]
 
 
 def scored_run(scenario: str, seed: int, overrides: list[str] = TARGET):

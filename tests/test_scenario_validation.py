@@ -238,3 +238,23 @@ def test_a_scenario_that_is_not_utf8_names_its_line(tmp_path: Path) -> None:
     bad.write_bytes('name = "t"\ndescription = "caf\u00e9"\n'.encode("latin-1"))
     with pytest.raises(ScenarioError, match=r"latin1\.toml: line 2: not UTF-8 text \(byte 0xe9\)"):
         load_scenario(bad)
+
+
+def test_simulate_prints_the_dropped_receivers_warning(tmp_path: Path, capsys) -> None:
+    from fgslam.cli.main import EXIT_OK, main
+
+    tree = _with("trajectory.points_m", "[[1.0, 3.0], [3.5, 1.2], [5.0, 3.0]]")
+    lines = [
+        'name = "t"',
+        "dimension = 2",
+        "scene.room.size_m = [6.0, 4.0]",
+        'scene.obstacles = [{name = "tri", kind = "polygon", '
+        "vertices_m = [[3, 1], [4, 1], [3.5, 2]]}]",
+        "anchors = [{id = 0, position_m = [0.5, 0.5]}]",
+        'trajectory = {kind = "points", points_m = ' + str(tree["trajectory"]["points_m"]) + "}",
+    ]
+    path = tmp_path / "room.toml"
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["simulate", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == EXIT_OK
+    err = capsys.readouterr().err
+    assert "fgslam: warning: receivers-in-obstacle:" in err and "1 of 3" in err
