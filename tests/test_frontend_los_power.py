@@ -13,6 +13,9 @@ from fgslam.sim import simulate
 
 #: One-sided at 2.5 σ (the front end's ``los_power_sigmas``).
 THRESHOLD = 0.00621
+#: The snapshots these tests name were found under the one-polarization power model (issue 21
+#: made 3D power polarimetric): pinned to it so each test still meets its situation.
+ONE_POLARIZATION = 'radio.reflection.polarization="te"'
 
 
 def _direction(az_deg: float) -> np.ndarray:
@@ -57,7 +60,12 @@ def test_a_directional_anchor_is_not_judged_by_its_main_lobe_where_no_los_was_se
 def canyon_run():
     sc = load_scenario(
         "street-canyon-3d",
-        ["radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1", "seed=1"],
+        [
+            "radio.detection.probability=0.9",
+            "radio.clutter.mean_per_anchor=1",
+            "seed=1",
+            ONE_POLARIZATION,
+        ],
     )
     data, truth = simulate(sc)
     p = Pipeline(data, None, GraphOptions())
@@ -98,7 +106,9 @@ def test_the_los_behind_a_directional_anchor_is_taken_for_the_los_without_aod() 
     # Without AoD the departure is the LoS's to the predicted receiver. Tested against the mean
     # of the LoS so far instead, the LoS out of the beam was rejected from snapshot 44, the
     # receiver left on reflections drifted 90 m (ATE 39 m, 1.5 m with the true association).
-    sc = load_scenario("street-canyon-3d", ['radio.measure=["toa","aoa","power"]'])
+    sc = load_scenario(
+        "street-canyon-3d", ['radio.measure=["toa","aoa","power"]', ONE_POLARIZATION]
+    )
     data, truth = simulate(sc)
     p = Pipeline(data, None, GraphOptions())
     res = p.run(marginals=False)
