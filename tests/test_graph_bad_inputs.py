@@ -7,6 +7,7 @@ import functools
 from collections import Counter
 from dataclasses import replace
 
+import gtsam
 import numpy as np
 import pytest
 
@@ -310,3 +311,55 @@ def test_a_solver_that_finds_the_system_indeterminate_says_so_in_one_line_naming
     backend._estimate = indeterminate
     with pytest.raises(FgslamError, match=r"near variable 8646911284551352786 \(Symbol: x0\)\.$"):
         backend.estimate(K.X(0))
+
+
+def _weakly_held_pair(backend) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """Two walls tied tightly to each other and held apart from that only by weak priors: the
+    information ratio (1e-10 against 1e8) that Cholesky squares past double precision."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    a, b = K.P(90), K.P(91)
+    weak = gtsam.noiseModel.Isotropic.Sigma(2, 1e5)
+    graph.add(gtsam.PriorFactorPoint2(a, np.zeros(2), weak))
+    graph.add(gtsam.PriorFactorPoint2(b, np.zeros(2), weak))
+    graph.add(
+        gtsam.BetweenFactorPoint2(a, b, np.ones(2), gtsam.noiseModel.Isotropic.Sigma(2, 1e-4))
+    )
+    values.insert(a, np.zeros(2))
+    values.insert(b, np.ones(2))
+    return graph, values
+
+
+@pytest.mark.parametrize("windowed", [True, False], ids=["fixed-lag", "full"])
+def test_an_update_cholesky_finds_indeterminate_is_refactored_by_qr_and_goes_on(windowed):
+    # mosaic-room-2d at aoa_std_deg = 4, seed 15: two walls resting on one double bounce (three
+    # equations, four unknowns) stopped the run with "Indeterminate ... near p7" at snapshot 30.
+    from fgslam.graph.backend import Isam2Backend
+
+    data, truth = simulated(*SHORT_2D)
+    backend = Isam2Backend(
+        GraphBuilder(data, association_from_labels(truth), GraphOptions()), windowed=windowed
+    )
+    backend.step(0)
+    before = backend.estimate(K.X(0))
+    backend._update(*_weakly_held_pair(backend))
+    assert backend.qr_fallbacks == 1
+    np.testing.assert_allclose(backend.estimate(K.P(90)), [-0.5, -0.5], atol=1e-6)
+    np.testing.assert_allclose(backend.estimate(K.P(91)), [0.5, 0.5], atol=1e-6)
+    assert before.equals(backend.estimate(K.X(0)), 1e-9)
+    backend.step(1)  # and the next snapshot goes in as before
+    assert backend.estimate(K.X(1)) is not None
+
+
+def test_a_variable_qr_cannot_determine_either_still_fails_in_one_line():
+    # QR returns some value for a direction with no information at all: the marginal says so.
+    from fgslam.graph.backend import Isam2Backend
+
+    data, truth = simulated(*SHORT_2D)
+    backend = Isam2Backend(GraphBuilder(data, association_from_labels(truth), GraphOptions()))
+    backend.step(0)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    free = gtsam.noiseModel.Diagonal.Sigmas(np.array([1.0, 1e200]))  # y unconstrained
+    graph.add(gtsam.PriorFactorPoint2(K.P(92), np.zeros(2), free))
+    values.insert(K.P(92), np.ones(2))
+    with pytest.raises(FgslamError, match=r"^iSAM2 update failed: Indeterminate .*\(Symbol: p92\)"):
+        backend._update(graph, values)

@@ -7,6 +7,7 @@ the whole graph and solves it with Levenberg–Marquardt at the end (offline smo
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -119,6 +120,10 @@ class Isam2Backend:
             # Range-only graphs are poorly conditioned until virtual anchors appear (a rotation
             # about the anchor is held only by the motion prior): QR is more robust than Cholesky.
             params.setFactorization("QR")
+        self._params = params
+        #: Times a Cholesky update found the system indeterminate and the tree was refactored by
+        #: QR (:meth:`_refactor_qr`).
+        self.qr_fallbacks = 0
         self.window = opt.isam2_window if windowed else None
         self.chunk = max(1, (self.window or 0) // 2)
         self._smoother = (
@@ -211,9 +216,58 @@ class Isam2Backend:
             else:
                 self._isam.update(graph, values)
         except (RuntimeError, ValueError) as exc:
-            # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
-            first = _first_paragraph(exc)
-            raise FgslamError(f"iSAM2 update failed: {first}") from None
+            if not self._refactor_qr(exc):
+                # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
+                raise FgslamError(f"iSAM2 update failed: {_first_paragraph(exc)}") from None
+
+    def _refactor_qr(self, exc: Exception) -> bool:
+        """After a Cholesky update found the system indeterminate, the whole tree refactored by QR
+        from the factors and linearization point the failed update left (it had inserted them);
+        returns whether that succeeded. A direction the data leave to the weak landmark priors
+        alone (two walls resting on one double bounce, say: three equations, four unknowns) has
+        information ~1e-4 against the mirror factors' 1e6; Cholesky squares that condition
+        number, QR does not (mosaic-room-2d at σ_AoA 4°, seed 15: "Indeterminate … near p7").
+        QR costs ~1.3x a step, so it is kept only from the first failure on. QR also "solves" a
+        truly singular system, so the variable the failure named must have a finite, positive
+        definite marginal afterwards, or the original error stands."""
+        if "Indeterminant" not in str(exc) and "Indeterminate" not in str(exc):
+            return False
+        if self._params.getFactorization() == "QR":
+            return False
+        factors = gtsam.NonlinearFactorGraph()
+        old = self.isam.getFactorsUnsafe()
+        for i in range(old.size()):
+            if old.exists(i):
+                factors.push_back(old.at(i))
+        theta = self.isam.getLinearizationPoint()
+        self._params.setFactorization("QR")
+        try:
+            if self._smoother is not None:
+                stamps = self._smoother.timestamps()
+                smoother = gtsam.IncrementalFixedLagSmoother(float(self.window), self._params)
+                smoother.update(factors, theta, stamps)
+                self._smoother = smoother
+            else:
+                isam = gtsam.ISAM2(self._params)
+                isam.update(factors, theta)
+                self._isam = isam
+        except (RuntimeError, ValueError):
+            return False
+        named = re.search(r"variable\s+(\d+)", str(exc))
+        if named is not None and not self._determined(int(named.group(1))):
+            return False
+        self.qr_fallbacks += 1
+        return True
+
+    def _determined(self, key: int) -> bool:
+        """Whether variable ``key`` has a finite, positive definite marginal covariance."""
+        if not self.isam.valueExists(key):
+            return True
+        try:
+            cov = np.asarray(self.isam.marginalCovariance(key))
+        except RuntimeError:
+            return False
+        return bool(np.all(np.isfinite(cov)) and np.linalg.eigvalsh(cov).min() > 0)
 
     def _record_leaving(self, k: int) -> None:
         """Keep the estimates of the chunk of poses that the update at step ``k`` marginalizes."""
@@ -327,9 +381,10 @@ class Isam2Backend:
                 params.removeFactorIndices = remove
                 self._isam.update(add, gtsam.Values(), params)
         except (RuntimeError, ValueError) as exc:
-            # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
-            first = _first_paragraph(exc)
-            raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
+            if not self._refactor_qr(exc):
+                # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
+                first = _first_paragraph(exc)
+                raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
 
     def _factor(self, i: int):
         return self.isam.getFactorsUnsafe().at(i)
