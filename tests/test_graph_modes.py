@@ -320,13 +320,18 @@ def test_ranges_alone_from_one_anchor_in_3d_are_refused_as_unobservable():
 def test_street_canyon_without_aod_solves_within_its_bound():
     """iSAM2 failed here ("Indeterminate linear system", street-canyon-3d measured without AoD):
     the gauge rested on the weak landmark priors alone. Held, the true association gives an
-    ATE of 1.52 m against a CRLB RMSE of 2.14 m (0.29 m with AoD: the receiver behind the
-    directional anchor sees two or three paths)."""
+    RMSE at its CRLB: 7.93 m against 7.92 m (the receiver far down the street behind the
+    directional anchor hears two or three paths, the ground bounce weak under TM; 1.52 m
+    against 2.14 m when every face reflected as TE, 0.29 m with AoD)."""
     data, truth = simulated("street-canyon-3d", ('radio.measure=["toa","aoa","power"]',))
-    result = solve(data, association_from_labels(truth), GraphOptions(), marginals=False)
+    assoc = association_from_labels(truth)
+    result = solve(data, assoc, GraphOptions(), marginals=False)
     error = np.linalg.norm(result.positions_m() - truth.trajectory.positions_m, axis=1)
-    assert np.sqrt(np.mean(error**2)) < 2.0
-    assert np.median(error) < 0.3
+    bound = scenario_bound(data, assoc, GraphOptions(), truth)
+    crlb = np.sqrt([np.trace(bound.position_covariance(k)) for k in range(data.num_snapshots)])
+    # The backend's iSAM2 target: within 1.5 x sqrt(CRLB), overall and on the typical pose.
+    assert np.sqrt(np.mean(error**2)) < 1.5 * np.sqrt(np.mean(crlb**2))
+    assert np.median(error) < 1.5 * np.median(crlb)
 
 
 @pytest.mark.parametrize(
