@@ -118,13 +118,6 @@ def test_without_sionna_simulate_says_what_to_install(
 
 #: indoor-3d at a few snapshots: the shipped 3D room with box and pillar obstacles.
 FEW = ["trajectory.rate_hz=0.5"]
-#: Low measurement noise for the end-to-end run: the map's error is then the bridge's geometry
-#: (frames, angles, delays, labels), not the estimator's noise (assumption of the test).
-LOW_NOISE = [
-    "radio.noise.aoa_std_deg=0.1",
-    "radio.noise.aod_std_deg=0.1",
-    "radio.noise.toa_std_ns=0.01",
-]
 #: A path whose point of reflection lies this close to a face's edge may be found by one tracer
 #: and not the other (Sionna traces in float32): the path sets are compared away from edges.
 EDGE_M = 0.01
@@ -150,6 +143,38 @@ def traced():
     geo_s, clean_s = sionna_tracer(sc)
     geo_i, clean_i = image_method(sc)
     return sc, (geo_i, clean_i), (geo_s, clean_s), match_paths(geo_i, geo_s)
+
+
+def test_a_slant_polarization_is_refused_by_the_sionna_engine_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from fgslam.cli.main import EXIT_USAGE, main
+
+    out = tmp_path / "data"
+    args = ["simulate", "indoor-3d", "--out", str(out), "--engine", "sionna"]
+    assert main([*args, "--set", "radio.rx_polarization=[1, 1]"]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "radio.rx_polarization = [" in err and '"V" or "H"' in err
+    assert not out.exists()
+
+
+def test_horizontal_antennas_agree_with_sionna_on_power_too() -> None:
+    """H on both sides: walls reflect TM and floor and ceiling TE, the opposite of V."""
+    _sionna_or_skip()
+    from fgslam.io.sionna_engine import match_paths, sionna_tracer
+    from fgslam.scenario.load import load_scenario
+    from fgslam.sim.channel import image_method
+
+    sc = load_scenario("indoor-3d", ["trajectory.rate_hz=0.25", 'radio.polarization="H"'])
+    geo_s, clean_s = sionna_tracer(sc)
+    geo_i, clean_i = image_method(sc)
+    rows_i, rows_s, _, _ = match_paths(geo_i, geo_s)
+    for order in (0, 1, 2):
+        sel = geo_i.order[rows_i] == order
+        assert sel.sum() > 5
+        diff = clean_i.power_dbm[rows_i][sel] - clean_s.power_dbm[rows_s][sel]
+        assert abs(float(np.median(diff))) < 1.0, order
 
 
 def _edge_distance_m(sc, face_id: int, point_m: np.ndarray) -> float:
@@ -181,18 +206,23 @@ def test_sionna_and_image_method_agree_on_delays_and_angles(traced) -> None:
         assert np.degrees(np.max(np.abs(np.angle(np.exp(1j * diff))))) < 0.01, name
 
 
-@pytest.mark.parametrize(
-    "order",
-    [
-        0,
-        1,
-        # Until the simulator is polarimetric (issue 21, item 2): one polarization for every face.
-        pytest.param(2, marks=pytest.mark.xfail(reason="one polarization (TE) for every face")),
-    ],
-)
+@pytest.mark.parametrize("order", [0, 1, 2])
 def test_sionna_and_image_method_agree_on_power(traced, order: int) -> None:
     _, (geo_i, clean_i), (_, clean_s), (rows_i, rows_s, _, _) = traced
     sel = geo_i.order[rows_i] == order
+    diff = clean_i.power_dbm[rows_i][sel] - clean_s.power_dbm[rows_s][sel]
+    assert abs(float(np.median(diff))) < 1.0
+
+
+def test_floor_and_ceiling_bounces_agree_with_sionna_on_power_not_only_walls(traced) -> None:
+    """One polarization for every face met the per-order median on walls' majority alone: TE
+    missed floor and ceiling by 7-10 dB. The polarimetric model splits TE/TM at every bounce."""
+    sc, (geo_i, clean_i), (_, clean_s), (rows_i, rows_s, _, _) = traced
+    horizontal = {f.id for f in sc.scene.faces.faces if abs(f.normal[2]) > 0.99}
+    faces = geo_i.faces[rows_i]
+    touches = np.array([any(int(f) in horizontal for f in row if f >= 0) for row in faces])
+    sel = touches & (geo_i.order[rows_i] >= 1)
+    assert sel.sum() > 50
     diff = clean_i.power_dbm[rows_i][sel] - clean_s.power_dbm[rows_s][sel]
     assert abs(float(np.median(diff))) < 1.0
 
@@ -201,7 +231,9 @@ def test_a_sionna_trace_runs_end_to_end_and_maps_the_planes(tmp_path: Path) -> N
     _sionna_or_skip()
     from fgslam.cli.main import EXIT_OK, main
 
-    sets = [x for kv in FEW + LOW_NOISE for x in ("--set", kv)]
+    # At the scenario's own noise: 0.28° and 0.9 cm (the image method's trace of the same room,
+    # same noise: 0.45° and 1.7 cm).
+    sets = [x for kv in FEW for x in ("--set", kv)]
     data = tmp_path / "data"
     assert main(["simulate", "indoor-3d", "--out", str(data), "--engine", "sionna", *sets]) == 0
     out = tmp_path / "run"

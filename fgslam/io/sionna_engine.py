@@ -2,8 +2,9 @@
 
 Every fgslam face becomes one Sionna scene object (a triangle fan, so a face id is an object id),
 with the ITU material of the same name (or the scenario's permittivity); one transmitter per
-anchor, one receiver per snapshot, isotropic antennas (the scenario's patterns are applied on top,
-as the image method does), specular reflections only, LoS on, depth = ``max_order``. The result
+anchor, one receiver per snapshot, isotropic antennas of the scenario's polarization (``V`` or
+``H``; its patterns are applied on top, as the image method does), specular reflections only, LoS
+on, depth = ``max_order``. The result
 replaces the image method's paths in :func:`fgslam.sim.channel.simulate`, so fgslam's noise,
 detection and clutter are drawn on top exactly as for the image method.
 
@@ -144,6 +145,20 @@ def build_scene(rt, scenario: Scenario, folder: Path):
     return scene, object_faces
 
 
+def antenna_polarizations(scenario: Scenario) -> tuple[str, str]:
+    """The anchors' and the receiver's polarization as Sionna RT names them ("V" or "H")."""
+    radio = scenario.cfg.radio
+    given = {"radio.polarization": radio.polarization}
+    given["radio.rx_polarization"] = radio.rx_polarization or radio.polarization
+    for key, value in given.items():
+        if value not in ("V", "H"):
+            raise SimulationError(
+                f'{scenario.source}: {key} = {list(value)}; --engine sionna takes "V" or "H" '
+                "(Sionna RT's arrays have no other single linear polarization)"
+            )
+    return given["radio.polarization"], given["radio.rx_polarization"]
+
+
 def trace_arrays(
     scenario: Scenario, seed: int | None = None
 ) -> tuple[SionnaArrays, dict[int, int]]:
@@ -153,12 +168,15 @@ def trace_arrays(
             f"{scenario.source}: dimension = {scenario.cfg.dimension}; "
             "--engine sionna traces 3D scenarios only (dimension = 3)"
         )
+    tx_pol, rx_pol = antenna_polarizations(scenario)
     rt = import_sionna()
     traj = scenario.trajectory
     with tempfile.TemporaryDirectory(prefix="fgslam-sionna-") as tmp:
         scene, object_faces = build_scene(rt, scenario, Path(tmp))
-        iso = rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
-        scene.tx_array, scene.rx_array = iso, iso
+        scene.tx_array, scene.rx_array = (
+            rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization=pol)
+            for pol in (tx_pol, rx_pol)
+        )
         for a in scenario.scene.anchors:
             scene.add(
                 rt.Transmitter(
