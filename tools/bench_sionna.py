@@ -5,12 +5,13 @@ Usage:
 
 The scenario's room and obstacles are ray-traced once by Sionna RT (the extra ``fgslam[sionna]``;
 specular paths up to ``max_order``, isotropic antennas, V polarization, ITU materials of the same
-names, slabs 0.1 m thick) and once by the image method under each reflection polarization (TE,
-TM). The noise-free paths are matched by (snapshot, anchor, order, faces); per order and face kind
-the table gives the paths both find and each alone, and the differences image − Sionna of ToA
-[ps], of the largest of the four angles [°] and of power [dB] (median and 95th percentile of the
-absolute value; the power's median signed). The antenna patterns are the same on both sides, so
-they cancel in the power difference.
+names, slabs 0.1 m thick) and by the image method three times: polarimetric (the default in 3D:
+TE/TM from the geometry at every bounce), and with one polarization for every face (TE, then TM),
+the model before it. The noise-free paths are matched by (snapshot, anchor, order, faces); per
+order and face kind the table gives the paths both find and each alone, and the differences
+image − Sionna of ToA [ps], of the largest of the four angles [°] and of power [dB] (median and
+95th percentile of the absolute value; the power's median signed). The antenna patterns are the
+same on both sides, so they cancel in the power difference.
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ def table(sc, image, sionna, polarization: str) -> list[str]:
     pw = clean_i.power_dbm[rows_i] - clean_s.power_dbm[rows_s]
     orders = geo_i.order[rows_i]
     lines = [
-        f"Image method with {polarization.upper()} reflections against Sionna RT:",
+        f"Image method ({polarization}) against Sionna RT:",
         "",
         "| order · faces | both | image only | Sionna only | ToA ps, median / p95 "
         "| angle °, median / p95 | power dB, median / p95 abs |",
@@ -137,17 +138,20 @@ def main() -> None:
     t_sionna = time.perf_counter() - t0
     print(f"{args.scenario}: {len(sc.trajectory)} snapshots, {len(sc.scene.faces)} faces; ")
     print(f"Sionna RT traced {sionna[0].snapshot.size} paths in {t_sionna:.1f} s; {machine()}")
-    for pol in ("te", "tm"):
-        sc_p = load_scenario(
-            args.scenario, [*args.overrides, f'radio.reflection.polarization="{pol}"']
-        )
+    models = {
+        "polarimetric": [],
+        "TE for every face": ['radio.reflection.polarization="te"'],
+        "TM for every face": ['radio.reflection.polarization="tm"'],
+    }
+    for name, extra in models.items():
+        sc_p = load_scenario(args.scenario, [*args.overrides, *extra])
         t0 = time.perf_counter()
         image = image_method(sc_p)
         print(
-            f"\nimage method ({pol.upper()}): {image[0].snapshot.size} paths in "
+            f"\nimage method ({name}): {image[0].snapshot.size} paths in "
             f"{time.perf_counter() - t0:.2f} s\n"
         )
-        print("\n".join(table(sc_p, image, sionna, pol)))
+        print("\n".join(table(sc_p, image, sionna, name)))
 
 
 if __name__ == "__main__":
