@@ -7,7 +7,6 @@ the whole graph and solves it with Levenberg–Marquardt at the end (offline smo
 
 from __future__ import annotations
 
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,25 +20,20 @@ from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.estimate import estimate_of, marginals_of
 from fgslam.graph.labels import SnapshotLabels
-from fgslam.graph.values import get_plane, get_pose, pose_position, pose_ypr
+from fgslam.graph.solver_repair import (
+    determined,
+    first_paragraph,
+    is_indeterminate,
+    named_key,
+    rebuilt_by_qr,
+    without,
+    without_keys,
+)
+from fgslam.graph.values import get_pose, pose_position, pose_ypr, value_of
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
 #: the map.
 ANCHOR_KNOWN_STD_M: float = 1e-3
-
-
-def value_of(values: gtsam.Values, key: int, dimension: int):
-    """A variable of any fgslam kind out of a Values (None when absent)."""
-    if not values.exists(key):
-        return None
-    c = K.kind_of(key)
-    if c in "XAV":
-        return get_pose(values, key, dimension)
-    if c == "P":
-        return get_plane(values, key, dimension)
-    if c in "BD":
-        return values.atDouble(key)
-    return values.atPoint3(key)
 
 
 @dataclass
@@ -158,7 +152,7 @@ class Isam2Backend:
         except RuntimeError as exc:
             # The back-substitution of a QR-factorized (range-only) tree may find the system
             # indeterminate where the update did not: one line, as for a failed update.
-            raise FgslamError(f"iSAM2 estimate failed: {_first_paragraph(exc)}") from None
+            raise FgslamError(f"iSAM2 estimate failed: {first_paragraph(exc)}") from None
 
     def _estimate(self, key: int):
         dim = self.builder.dim
@@ -182,7 +176,7 @@ class Isam2Backend:
         try:
             return self.isam.calculateBestEstimate()
         except RuntimeError as exc:
-            raise FgslamError(f"iSAM2 estimate failed: {_first_paragraph(exc)}") from None
+            raise FgslamError(f"iSAM2 estimate failed: {first_paragraph(exc)}") from None
 
     def current_values(self) -> gtsam.Values:
         """The whole current estimate (of the variables still in the tree)."""
@@ -218,56 +212,27 @@ class Isam2Backend:
         except (RuntimeError, ValueError) as exc:
             if not self._refactor_qr(exc):
                 # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
-                raise FgslamError(f"iSAM2 update failed: {_first_paragraph(exc)}") from None
+                raise FgslamError(f"iSAM2 update failed: {first_paragraph(exc)}") from None
 
     def _refactor_qr(self, exc: Exception) -> bool:
         """After a Cholesky update found the system indeterminate, the whole tree refactored by QR
-        from the factors and linearization point the failed update left (it had inserted them);
-        returns whether that succeeded. A direction the data leave to the weak landmark priors
-        alone (two walls resting on one double bounce, say: three equations, four unknowns) has
-        information ~1e-4 against the mirror factors' 1e6; Cholesky squares that condition
-        number, QR does not (mosaic-room-2d at σ_AoA 4°, seed 15: "Indeterminate … near p7").
-        QR costs ~1.3x a step, so it is kept only from the first failure on. QR also "solves" a
-        truly singular system, so the variable the failure named must have a finite, positive
-        definite marginal afterwards, or the original error stands."""
-        if "Indeterminant" not in str(exc) and "Indeterminate" not in str(exc):
+        (``fgslam.graph.solver_repair``), and QR kept from then on (it costs ~1.3x a step);
+        returns whether that succeeded and left the variable the error named determined."""
+        if not is_indeterminate(exc) or self._params.getFactorization() == "QR":
             return False
-        if self._params.getFactorization() == "QR":
-            return False
-        factors = gtsam.NonlinearFactorGraph()
-        old = self.isam.getFactorsUnsafe()
-        for i in range(old.size()):
-            if old.exists(i):
-                factors.push_back(old.at(i))
-        theta = self.isam.getLinearizationPoint()
-        self._params.setFactorization("QR")
         try:
-            if self._smoother is not None:
-                stamps = self._smoother.timestamps()
-                smoother = gtsam.IncrementalFixedLagSmoother(float(self.window), self._params)
-                smoother.update(factors, theta, stamps)
-                self._smoother = smoother
-            else:
-                isam = gtsam.ISAM2(self._params)
-                isam.update(factors, theta)
-                self._isam = isam
+            rebuilt = rebuilt_by_qr(self.isam, self._smoother, self._params, self.window)
         except (RuntimeError, ValueError):
             return False
-        named = re.search(r"variable\s+(\d+)", str(exc))
-        if named is not None and not self._determined(int(named.group(1))):
+        if self._smoother is not None:
+            self._smoother = rebuilt
+        else:
+            self._isam = rebuilt
+        key = named_key(exc)
+        if key is not None and not determined(self.isam, key):
             return False
         self.qr_fallbacks += 1
         return True
-
-    def _determined(self, key: int) -> bool:
-        """Whether variable ``key`` has a finite, positive definite marginal covariance."""
-        if not self.isam.valueExists(key):
-            return True
-        try:
-            cov = np.asarray(self.isam.marginalCovariance(key))
-        except RuntimeError:
-            return False
-        return bool(np.all(np.isfinite(cov)) and np.linalg.eigvalsh(cov).min() > 0)
 
     def _record_leaving(self, k: int) -> None:
         """Keep the estimates of the chunk of poses that the update at step ``k`` marginalizes."""
@@ -346,7 +311,7 @@ class Isam2Backend:
         tomb = self.builder.tombstone_factors(keys, self.estimate)
         self._update_removing(tomb, self._factors_on(keyset), "retiring a landmark")
         self._landmark_keys -= keyset
-        self.graph = _without_keys(self.graph, keyset)
+        self.graph = without_keys(self.graph, keyset)
         self.graph.push_back(tomb)
 
     def drop_path_factors(
@@ -366,7 +331,7 @@ class Isam2Backend:
         if not remove and add.size() == 0:
             return True
         self._update_removing(add, remove, "dropping paths")
-        self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        self.graph = without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
         self.graph.push_back(add)
         return True
 
@@ -383,7 +348,7 @@ class Isam2Backend:
         except (RuntimeError, ValueError) as exc:
             if not self._refactor_qr(exc):
                 # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
-                first = _first_paragraph(exc)
+                first = first_paragraph(exc)
                 raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
 
     def _factor(self, i: int):
@@ -557,7 +522,7 @@ class BatchBackend:
         if self._incremental is not None:
             return self._incremental.drop_path_factors(snapshots, replace)
         poses = {K.X(j) for j in snapshots}
-        self.graph = _without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
+        self.graph = without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
         if replace is not None:
             self.graph.push_back(replace)
         return True
@@ -568,7 +533,7 @@ class BatchBackend:
             self._incremental.retire(keys)
             return
         tomb = self.builder.tombstone_factors(keys, self.estimate)
-        self.graph = _without_keys(self.graph, set(keys))
+        self.graph = without_keys(self.graph, set(keys))
         self.graph.push_back(tomb)
 
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
@@ -609,27 +574,6 @@ class BatchBackend:
         )
         res.online_positions_m = res.positions_m()
         return res
-
-
-def _first_paragraph(exc: Exception) -> str:
-    """A solver error's first paragraph on one line: GTSAM breaks the variable's name onto the
-    next line ("... working near variable\\n... (Symbol: v10).")."""
-    text = str(exc).strip()
-    return " ".join(text.split("\n\n")[0].split()) if text else type(exc).__name__
-
-
-def _without_keys(graph: gtsam.NonlinearFactorGraph, keys: set[int]) -> gtsam.NonlinearFactorGraph:
-    """A copy of ``graph`` without the factors on any of ``keys``."""
-    return _without(graph, lambda f: keys & set(f.keys()))
-
-
-def _without(graph: gtsam.NonlinearFactorGraph, drop) -> gtsam.NonlinearFactorGraph:
-    """A copy of ``graph`` without the factors ``drop(factor)`` is true for."""
-    out = gtsam.NonlinearFactorGraph()
-    for i in range(graph.size()):
-        if graph.exists(i) and not drop(graph.at(i)):
-            out.push_back(graph.at(i))
-    return out
 
 
 def _is_path_factor(factor) -> bool:

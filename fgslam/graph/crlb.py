@@ -20,11 +20,17 @@ from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.errors import FgslamError
 from fgslam.factors import mirror as mirror_factors
 from fgslam.graph import keys as K
-from fgslam.graph.backend import value_of
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.estimate import position_block
 from fgslam.graph.options import GraphOptions
-from fgslam.graph.values import get_pose, make_plane, make_pose, plane_normal_offset, pose_position
+from fgslam.graph.values import (
+    get_pose,
+    make_plane,
+    make_pose,
+    plane_normal_offset,
+    pose_position,
+    value_of,
+)
 from fgslam.types import ChannelData, GroundTruth, PlaneTable
 
 

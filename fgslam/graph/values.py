@@ -15,6 +15,7 @@ from fgslam.factors import mirror, models
 
 # The builder and the front end place new planes with it; it is plain geometry.
 from fgslam.geometry.planes import bisector_plane as bisector_plane
+from fgslam.graph import keys as K
 from fgslam.types import rotation_from_ypr
 
 Pose = gtsam.Pose2 | gtsam.Pose3
@@ -99,3 +100,17 @@ def double_reflect_anchor(
     if dimension == 2:
         return mirror.double_reflect_pose_2d(anchor, plane_a, plane_b)
     return mirror.double_reflect_pose_3d(anchor, plane_a, plane_b)
+
+
+def value_of(values: gtsam.Values, key: int, dimension: int):
+    """A variable of any fgslam kind out of a Values (None when absent)."""
+    if not values.exists(key):
+        return None
+    c = K.kind_of(key)
+    if c in "XAV":
+        return get_pose(values, key, dimension)
+    if c == "P":
+        return get_plane(values, key, dimension)
+    if c in "BD":
+        return values.atDouble(key)
+    return values.atPoint3(key)

@@ -554,7 +554,7 @@ class RerunSink:
 
     # ----------------------------------------------------------------- the map
     def _log_map(self, pipeline: Pipeline) -> None:
-        from fgslam.graph.backend import value_of
+        from fgslam.graph.values import value_of
 
         backend, builder = pipeline.backend, pipeline.builder
         # One estimate of everything (per-key accessors would recompute it per plane in 3D).
