@@ -49,6 +49,10 @@ class Estimate:
     #: Wall time of each snapshot's step [s] ``[K]`` and of the whole run [s].
     step_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     total_time_s: float = 0.0
+    #: Each step's wall time [s] by stage (``fgslam.timing``), ``[K]`` each; empty where the
+    #: method is not timed by stage. And the stages after the last step (the final solve) [s].
+    stage_times_s: dict[str, np.ndarray] = field(default_factory=dict)
+    final_times_s: dict[str, float] = field(default_factory=dict)
     iterations: int = 0
     used_paths: int = 0
     skipped_paths: int = 0

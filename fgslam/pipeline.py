@@ -35,6 +35,7 @@ from fgslam.graph.inputs import check_start, solver_used, underdetermined_start
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.protocol import Backend, MapView
+from fgslam.timing import StageTimer
 from fgslam.types import ChannelData, PlaneTable, Snapshot
 
 #: The robust loss ``GraphOptions.robust="auto"`` gives runs whose paths the (angle) front end
@@ -45,7 +46,8 @@ AUTO_ROBUST = "cauchy"
 
 
 class AssociationStage(Protocol):
-    """What the pipeline asks of a front end, per snapshot, in this order."""
+    """What the pipeline asks of a front end, per snapshot, in this order (it sets ``timer``,
+    which the front end times its own stages with, ``fgslam.timing``)."""
 
     def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
         """Audit the map before the snapshot (may retire landmarks through ``backend``)."""
@@ -112,6 +114,8 @@ class Pipeline:
         b = self.builder
         #: The solver as it runs (batch may start from an iSAM2 pass), for its messages.
         self.solver = solver_used(options, b.has_aod, b.has_range, b.clock)
+        #: Each step's wall time by stage (the front end's and the backend's stages nest in it).
+        self.timer = StageTimer(data.num_snapshots)
         self.frontend: AssociationStage
         if association is not None:
             self.frontend = GivenAssociation(data, self.association)
@@ -124,7 +128,8 @@ class Pipeline:
             self.warnings += range_only_warnings(data)
             for w in self.warnings:
                 self.caveats.add(RANGES_ONE_ANCHOR, w)
-        self.backend: Backend = get_backend(self.builder)
+        self.frontend.timer = self.timer
+        self.backend: Backend = get_backend(self.builder, self.timer)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)
         #: The last step's labels (what a viewer shows of it).
@@ -132,16 +137,23 @@ class Pipeline:
 
     def step(self, snapshot: Snapshot) -> None:
         t0 = time.perf_counter()
+        timer = self.timer
+        timer.begin(snapshot.index)
         # Predict: the map audited, then the receiver's pose from the motion model.
-        self.frontend.maintain(snapshot, self.backend)
-        prediction = self.frontend.predict(snapshot, self.backend)
+        with timer.stage("maintain"):
+            self.frontend.maintain(snapshot, self.backend)
+        with timer.stage("predict"):
+            prediction = self.frontend.predict(snapshot, self.backend)
         # Associate: each path's landmark (LoS, virtual anchor, new, clutter).
-        self.labels = self.frontend.associate(snapshot, prediction, self.backend)
+        with timer.stage("associate"):
+            self.labels = self.frontend.associate(snapshot, prediction, self.backend)
         try:
             # Add factors: the builder's, from the labels (new poses and landmarks initialized).
-            self.backend.add(snapshot.index, self.labels)
+            with timer.stage("add"):
+                self.backend.add(snapshot.index, self.labels)
             # Update: one iSAM2 step (the batch backend solves at the end).
-            self.backend.update(snapshot.index)
+            with timer.stage("update"):
+                self.backend.update(snapshot.index)
         except FgslamError as exc:
             if self.builder.observations or "Indeterminate" not in str(exc):
                 raise FgslamError(f"{self._where(snapshot)}: {exc}") from None
@@ -175,6 +187,7 @@ class Pipeline:
             self.step(snapshot)
             bar.update(1)
         bar.close()
+        self.timer.end_steps()
         try:
             result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
         except FgslamError as exc:
@@ -184,6 +197,8 @@ class Pipeline:
             ) from None
         result.warnings = list(self.warnings)
         result.caveats = list(self.caveats)
+        result.stage_times_s = self.timer.per_step()
+        result.final_times_s = dict(self.timer.final)
         return result
 
 

@@ -40,6 +40,7 @@ from fgslam.graph import keys as K
 from fgslam.graph.backend import SolveResult
 from fgslam.graph.estimate import position_block
 from fgslam.graph.values import get_pose, pose_position, pose_rotation
+from fgslam.timing import stage_summary, time_stats, top_stages
 
 MAP_FORMAT = "fgslam-map/1"
 
@@ -316,6 +317,32 @@ def _number(value: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def time_rows(result: SolveResult, top: int = 5) -> list[tuple[str, str]]:
+    """The table's rows on time: the run's, per step (mean, median, 99th percentile, max), the
+    ``top`` stages by share of the step time and the final solve's."""
+    rows = [("time", f"{result.total_time_s:.3g} s")]
+    steps = np.asarray(result.step_times_s, float)
+    stats = time_stats(steps)
+    if stats["mean_s"] is not None:
+        ms = {k: 1e3 * v for k, v in stats.items() if v is not None}
+        rows.append(
+            (
+                "time per step",
+                f"mean {ms['mean_s']:.3g} ms, median {ms['median_s']:.3g} ms, "
+                f"p99 {ms['p99_s']:.3g} ms, max {ms['max_s']:.3g} ms",
+            )
+        )
+    stages = getattr(result, "stage_times_s", None)
+    if stages and stats["mean_s"] is not None:
+        shares = top_stages(stage_summary(stages, steps), top)
+        rows.append(("time by stage", ", ".join(f"{n} {100 * s:.0f} %" for n, s in shares)))
+    final = getattr(result, "final_times_s", None)
+    if final:
+        parts = ", ".join(f"{n} {v:.3g} s" for n, v in final.items())
+        rows.append(("final solve", f"{sum(final.values()):.3g} s ({parts})"))
+    return rows
+
+
 def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
     """A short aligned text table of a solve and its metrics (only what is there)."""
     m = metrics or {}
@@ -324,12 +351,7 @@ def format_table(metrics: dict[str, Any] | None, result: SolveResult) -> str:
         ("snapshots", str(result.builder.data.num_snapshots)),
         ("paths used / skipped", f"{result.used_paths} / {result.skipped_paths}"),
     ]
-    steps = np.asarray(result.step_times_s, float)
-    time_text = f"{result.total_time_s:.3g} s"
-    if steps.size:
-        median, mean = 1e3 * float(np.median(steps)), 1e3 * float(np.mean(steps))
-        time_text += f" (median step {median:.3g} ms, mean {mean:.3g} ms)"
-    rows.append(("time", time_text))
+    rows += time_rows(result)
 
     def add(label: str, key: str, fmt: str) -> None:
         v = _number(m.get(key))

@@ -39,6 +39,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "fgslam.values",
             "fgslam.caveats",
             "fgslam.extras",
+            "fgslam.timing",
         ),
     ),
     ("types", ("fgslam.types",)),

@@ -6,6 +6,8 @@ orientation of the plane; each estimated plane is compared with the true plane o
 ids name true faces (an association taken from the truth), else with the true plane it matches
 geometrically (:func:`fgslam.eval.planes.match_planes`). NEES uses each pose's marginal position
 covariance; its verdict compares the mean with the two-sided 95 % interval of χ²(D·K)/K.
+Time per step: mean, median, 99th percentile and maximum, and the same per stage of the step
+with its share of the whole (``fgslam.timing.stage_summary``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from scipy.stats import chi2
 from fgslam.bounds import Bound
 from fgslam.estimate import Estimate
 from fgslam.eval.planes import match_planes, unique_planes
+from fgslam.timing import stage_summary
 from fgslam.types import GroundTruth
 
 
@@ -68,6 +71,10 @@ class Metrics:
     ate_snapshots: int | None = None
     online_errors_m: np.ndarray | None = None  # [K]
     step_times_s: np.ndarray | None = None  # [K]
+    #: Each step's time by stage [s], ``[K]`` each (None or empty: not timed by stage).
+    stage_times_s: dict[str, np.ndarray] | None = None
+    #: The stages after the last step (the final solve) [s].
+    final_times_s: dict[str, float] | None = None
     #: "id" or "geometric": how estimated planes were paired with true ones.
     plane_matching: str = "id"
     #: Estimated planes (finite) with no true plane: no such id, or none within the gate.
@@ -88,6 +95,8 @@ class Metrics:
             "online_max_position_error_m": _max_or_none(self.online_errors_m),
             "step_time_mean_s": _stat_or_none(self.step_times_s, np.mean),
             "step_time_median_s": _stat_or_none(self.step_times_s, np.median),
+            "step_time_p99_s": _stat_or_none(self.step_times_s, _p99),
+            "step_time_max_s": _stat_or_none(self.step_times_s, np.max),
             "plane_matching": self.plane_matching,
             "planes_unmatched": self.planes_unmatched,
             "virtual_anchor_rmse_m": self.virtual_anchor_rmse_m,
@@ -116,12 +125,21 @@ class Metrics:
                 for p in self.planes
             ],
         }
+        if self.stage_times_s and self.step_times_s is not None:
+            out["step_stages"] = stage_summary(self.stage_times_s, self.step_times_s)
+        if self.final_times_s:
+            out["final_solve_time_s"] = float(sum(self.final_times_s.values()))
+            out["final_stages_s"] = dict(self.final_times_s)
         if self.ate_snapshots is not None:
             out["ate_snapshots"] = self.ate_snapshots
         if self.planes:
             out["plane_offset_rmse_m"] = rmse(np.array([p.offset_error_m for p in self.planes]))
             out["plane_normal_max_error_deg"] = max(p.normal_error_deg for p in self.planes)
         return out
+
+
+def _p99(values: np.ndarray) -> float:
+    return float(np.percentile(values, 99))
 
 
 def _max_or_none(values: np.ndarray | None) -> float | None:
@@ -164,6 +182,8 @@ def evaluate(
         ate_snapshots=None if fixed.all() else int(fixed.sum()),
         online_errors_m=np.linalg.norm(estimate.online_positions_m - true_pos, axis=1),
         step_times_s=np.asarray(estimate.step_times_s, float),
+        stage_times_s=estimate.stage_times_s,
+        final_times_s=estimate.final_times_s,
     )
     n = len(true_pos)
     if bound is not None:

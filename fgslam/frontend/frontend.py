@@ -64,6 +64,7 @@ from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.labels import SnapshotFix, SnapshotLabels
 from fgslam.graph.protocol import Backend, MapView
 from fgslam.graph.values import pose_position, pose_rotation
+from fgslam.timing import NULL_TIMER, Timer
 from fgslam.types import Snapshot
 
 
@@ -98,6 +99,8 @@ class FrontEnd:
         self._retired_from = 0  # builder.retired before the snapshot
         self._fixes: dict[int, SnapshotFix] = {}  # set_fix's, by snapshot
         self.anchoring = Anchoring(self.data, self.stats)
+        #: Times the stages of the step (``fgslam.timing``; the pipeline sets its own).
+        self.timer: Timer = NULL_TIMER
 
     def set_fix(self, fix: SnapshotFix) -> None:
         """An absolute fix of snapshot ``fix.snapshot`` (a snapshot solver's, or a user's start):
@@ -122,14 +125,18 @@ class FrontEnd:
         sl = self.data.rows_of(k)
         self._rows = np.arange(sl.start, sl.stop)
         self.los.begin(self._rows)
-        self.knowledge.refresh_covariances(k, backend)
+        timer = self.timer
+        with timer.stage("marginals"):
+            self.knowledge.refresh_covariances(k, backend)
         if self.recovery.premap and k % self.opt.covariance_every == 0:
-            self.recovery.revisit_premap(k, backend)
+            with timer.stage("premap"):
+                self.recovery.revisit_premap(k, backend)
         # Without AoD a virtual anchor's orientation rests on its mirror factor: taking walls
         # out can leave it undetermined (the solver stops), and the tests that decide retiring
         # need the departures anyway.
         if k % self.opt.covariance_every == 0 and self.knowledge.has_aod:
-            self.retirement.audit(k, backend)
+            with timer.stage("retirement"):
+                self.retirement.audit(k, backend)
 
     def predict(self, snapshot: Snapshot, backend: MapView) -> Prediction | None:
         """The receiver's predicted pose at the snapshot (None: it has no path); call after
@@ -149,8 +156,10 @@ class FrontEnd:
         if fix is None and self.anchoring.wanted():
             # No start yet, or a suspect track: the snapshot solved on its own decides.
             if self.anchoring.started:
-                predicted = self.localizer.predict_pose(k, rows, Z, backend)
-            fix = self.anchoring.fix_for(snapshot, *(predicted or (None, None)))
+                with self.timer.stage("localize"):
+                    predicted = self.localizer.predict_pose(k, rows, Z, backend)
+            with self.timer.stage("anchoring"):
+                fix = self.anchoring.fix_for(snapshot, *(predicted or (None, None)))
             if fix is not None:
                 self.set_fix(fix)
                 clock.begin(k, backend)
@@ -172,7 +181,8 @@ class FrontEnd:
         elif predicted is not None:
             pose, P = predicted
         else:
-            pose, P = self.localizer.predict_pose(k, rows, Z, backend)
+            with self.timer.stage("localize"):
+                pose, P = self.localizer.predict_pose(k, rows, Z, backend)
         loc = self.localizer
         prediction = Prediction(pose, P, loc.prev, loc.still, draft.motion)
         draft.motion = motion
@@ -188,7 +198,8 @@ class FrontEnd:
         draft = self.knowledge.draft
         draft.motion = None if prediction is None else prediction.motion
         if self.anchoring.jumped_at == k:
-            self.recovery.forget(k, self.anchoring.lost_since, backend)
+            with self.timer.stage("recovery"):
+                self.recovery.forget(k, self.anchoring.lost_since, backend)
         self._associate(k, rows, prediction, backend)
         return draft.freeze(
             rows,
@@ -218,13 +229,17 @@ class FrontEnd:
             self.recovery.nothing_to_explain()
             self._record(k)
             return
-        self.recovery.recover(s, h, prediction, backend)
+        timer = self.timer
+        with timer.stage("recovery"):
+            self.recovery.recover(s, h, prediction, backend)
         self.los.departed_to_fix(pose_position(h.pose))
         self._write(rows, h.choice, h.cand)
         self.knowledge.draft.pose = h.pose
         self._clock_update(k, s, h)
-        self.lifecycle.spawn(k, rows, s.Z, h.choice, s.anchors, h.pose, h.cov)
-        self.stats.dropped_tentatives += self.tentatives.prune(k)
+        # The tentatives' life cycle, with the walls it makes (``new_wall``).
+        with timer.stage("lifecycle"):
+            self.lifecycle.spawn(k, rows, s.Z, h.choice, s.anchors, h.pose, h.cov)
+            self.stats.dropped_tentatives += self.tentatives.prune(k)
         self.anchoring.after(k, int(np.sum(h.choice >= 0)), int(np.sum(s.usable)))
         self._record(k)
 
@@ -234,14 +249,17 @@ class FrontEnd:
         any pose to start from."""
         Z, anchors, usable = s.Z, s.anchors, s.usable
         pose, P = prediction.pose, prediction.covariance
+        timer = self.timer
         # Unrelated receivers are tried at several poses (independent_pose): none pruned.
-        cand = self.images.candidates(
-            backend, None if pose is None or s.independent else pose_position(pose)
-        )
+        with timer.stage("candidates"):
+            cand = self.images.candidates(
+                backend, None if pose is None or s.independent else pose_position(pose)
+            )
         extra = np.where(cand.in_graph, 0.0, self.opt.predicted_landmark_cost)
         hypothesis = None
         if s.independent and s.k > 0:
-            best = self.localizer.independent_pose(s.rows, Z, anchors, usable, cand, extra)
+            with timer.stage("localize"):
+                best = self.localizer.independent_pose(s.rows, Z, anchors, usable, cand, extra)
             if best is not None:
                 pose, P, hypothesis = best
         if pose is None:
@@ -250,15 +268,17 @@ class FrontEnd:
         if not (self.knowledge.has_aod or s.independent):
             self.los.depart_to(pose_position(pose))
         pred_pose, pred_P = pose, P
-        choice, pose, P = self.localizer.rounds(pose, P, Z, anchors, usable, cand, extra)
+        with timer.stage("localize"):
+            choice, pose, P = self.localizer.rounds(pose, P, Z, anchors, usable, cand, extra)
         if hypothesis is not None:
             # The rounds re-decide the LoS from the hypothesis' loose pose: with the LoS missed
             # the earliest reflection may take it and put the receiver in its wall's mirror
             # world, within that looseness. The better scored wins.
-            scores = [
-                self.localizer.score(h, h[1], h[2], Z, anchors, usable, cand)
-                for h in ((choice, pose, P), hypothesis)
-            ]
+            with timer.stage("localize"):
+                scores = [
+                    self.localizer.score(h, h[1], h[2], Z, anchors, usable, cand)
+                    for h in ((choice, pose, P), hypothesis)
+                ]
             if scores[1] > scores[0]:
                 choice, pose, P = hypothesis
                 self.los.orient(pose_rotation(pose))

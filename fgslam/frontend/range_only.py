@@ -61,6 +61,7 @@ from fgslam.options import (
     require_positive,
     require_probability,
 )
+from fgslam.timing import NULL_TIMER, Timer
 from fgslam.types import ChannelData, Snapshot
 
 
@@ -240,6 +241,8 @@ class RangeOnlyFrontEnd:
         self._new_planes: dict[int, object] = {}
         self._image_hits: dict[tuple[int, tuple[int, ...]], list[int]] = {}
         self._rng = np.random.default_rng(self.opt.seed)
+        #: Times the stages of the step (``fgslam.timing``; the pipeline sets its own).
+        self.timer: Timer = NULL_TIMER
 
     # ----------------------------------------------------------------- the step
     def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
@@ -262,22 +265,26 @@ class RangeOnlyFrontEnd:
         self._new_planes: dict[int, object] = {}
         self._draft = LabelsDraft(k, pose=start)
         s_r = self.builder.sigma_range
+        timer = self.timer
         for aid in self._anchor_m:
             mine = rows[(self.data.paths.anchor[rows] == aid) & np.isfinite(self._range[rows])]
             if mine.size == 0:
                 continue
-            cands = self._candidates(aid, k, backend)
+            with timer.stage("candidates"):
+                cands = self._candidates(aid, k, backend)
             ranges = self._range[mine]
-            if cands:
-                pts = np.stack([c[1] for c in cands])
-                var = s_r**2 + self.opt.prediction_std_m**2 + np.array([c[2] for c in cands]) ** 2
-                pred = np.linalg.norm(pts - position, axis=1)
-                d2 = (ranges[:, None] - pred[None, :]) ** 2 / var[None, :]
-                gate = self.opt.gate_sigma**2
-                cost = np.where(d2 <= gate, d2, INFEASIBLE)
-                choice = assign(cost, np.full(len(mine), gate))
-            else:
-                choice = np.full(len(mine), -1)
+            with timer.stage("assign"):
+                if cands:
+                    pts = np.stack([c[1] for c in cands])
+                    sd = np.array([c[2] for c in cands])
+                    var = s_r**2 + self.opt.prediction_std_m**2 + sd**2
+                    pred = np.linalg.norm(pts - position, axis=1)
+                    d2 = (ranges[:, None] - pred[None, :]) ** 2 / var[None, :]
+                    gate = self.opt.gate_sigma**2
+                    cost = np.where(d2 <= gate, d2, INFEASIBLE)
+                    choice = assign(cost, np.full(len(mine), gate))
+                else:
+                    choice = np.full(len(mine), -1)
             buf = self._buffers[aid]
             for r, c in zip(mine, choice, strict=True):
                 if c < 0:
@@ -297,7 +304,8 @@ class RangeOnlyFrontEnd:
                 self.assoc.faces[r] = [*faces, -1] if faces else [-1, -1]
             buf.prune(k - self.opt.birth_window)
             if k % self.opt.birth_every == 0:
-                self._birth(k, aid, cands, backend)
+                with timer.stage("birth"):
+                    self._birth(k, aid, cands, backend)
         self.stats.landmarks.append(len(self.builder.landmarks))
         self.stats.tentatives.append(sum(len(b.row) for b in self._buffers.values()))
         return self._draft.freeze(
