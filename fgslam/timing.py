@@ -24,17 +24,18 @@ OTHER = "other"
 
 
 class _Span:
-    """One open stage: its start, and where its time goes when it closes."""
+    """One stage under one parent: its full name, and its start while it is open (a stage never
+    opens inside itself, its name would be ``name/name``: one span per full name is enough)."""
 
     __slots__ = ("name", "t0", "timer")
 
     def __init__(self, timer: StageTimer, name: str) -> None:
         self.timer = timer
         self.name = name
+        self.t0 = 0.0
 
     def __enter__(self) -> None:
-        t = self.timer
-        t._stack.append(self.name)
+        self.timer._stack.append(self.name)
         self.t0 = perf_counter()
 
     def __exit__(self, *exc: object) -> None:
@@ -71,7 +72,7 @@ class StageTimer:
         #: Time [s] of each stage run after the last step (the final solve), by name.
         self.final: dict[str, float] = {}
         self._stack: list[str] = []
-        self._names: dict[tuple[str, str], str] = {}  # (parent, stage) -> its full name
+        self._spans: dict[tuple[str, str], _Span] = {}  # by (parent, stage)
 
     def begin(self, k: int) -> None:
         """Step ``k`` starts: what follows is its time."""
@@ -83,13 +84,11 @@ class StageTimer:
 
     def stage(self, name: str) -> _Span:
         """A context manager timing stage ``name`` (inside an open stage: ``parent/name``)."""
-        if self._stack:
-            key = (self._stack[-1], name)
-            full = self._names.get(key)
-            if full is None:
-                full = self._names[key] = f"{key[0]}/{name}"
-            name = full
-        return _Span(self, name)
+        key = (self._stack[-1] if self._stack else "", name)
+        span = self._spans.get(key)
+        if span is None:
+            span = self._spans[key] = _Span(self, f"{key[0]}/{name}" if key[0] else name)
+        return span
 
     def add(self, name: str, seconds: float) -> None:
         """``seconds`` more for stage ``name`` (a full name) at the current step."""

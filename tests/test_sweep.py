@@ -21,7 +21,8 @@ from fgslam.sweep import RunSpec, parse_seeds, parse_sets, plan_runs, run_sweep,
 SHORT = "trajectory.rate_hz=0.05"  # 4 snapshots instead of 101
 #: Columns that differ between two executions of the same run.
 TIMINGS = {"time_simulate_s", "time_run_s", "time_total_s", "worker", "total_time_s"}
-TIMINGS |= {"step_time_mean_s", "step_time_median_s"}
+TIMINGS |= {"step_time_mean_s", "step_time_median_s", "step_time_p99_s", "step_time_max_s"}
+TIMINGS |= {"final_solve_time_s"}
 
 
 def _plan(**kw):

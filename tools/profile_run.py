@@ -75,8 +75,8 @@ def profile_table(profile: cProfile.Profile, top: int) -> str:
     """cProfile's ``top`` functions by cumulative and by own time."""
     out = io.StringIO()
     stats = pstats.Stats(profile, stream=out).strip_dirs()
-    for key in ("cumulative", "tottime"):
-        out.write(f"\n## top {top} by {key} time\n")
+    for key, what in (("cumulative", "cumulative"), ("tottime", "own")):
+        out.write(f"\n## top {top} by {what} time\n")
         stats.sort_stats(key).print_stats(top)
     return out.getvalue()
 
