@@ -108,6 +108,10 @@ class StageTimer:
 class NullTimer:
     """Times nothing: what a front end or backend holds when no pipeline times it."""
 
+    @property
+    def final(self) -> dict[str, float]:
+        return {}
+
     def stage(self, name: str) -> _NullSpan:
         return _NULL_SPAN
 
