@@ -219,3 +219,15 @@ def test_the_profiler_prints_its_table(capsys) -> None:
     names = [r.split("|")[1].strip() for r in rows]
     assert {"**step**", "maintain", "associate", "update", "localize"} <= set(names)
     assert "top 4 by cumulative time" in out and "top 4 by own time" in out
+
+
+def test_the_profiler_pools_seeds_step_by_step() -> None:
+    from types import SimpleNamespace as Run
+
+    a = Run(step_times_s=np.array([1.0, 2.0]), stage_times_s={"x": np.array([0.5, 1.0])})
+    b = Run(step_times_s=np.array([3.0]), stage_times_s={"y": np.array([2.0])})
+    a.final_times_s, b.final_times_s = {"final_solve": 1.0}, {"final_solve": 3.0}
+    steps, stages, final = profile_run.pooled([a, b])
+    assert steps.tolist() == [1.0, 2.0, 3.0]
+    assert stages["x"].tolist() == [0.5, 1.0, 0.0] and stages["y"].tolist() == [0.0, 0.0, 2.0]
+    assert final == {"final_solve": 2.0}

@@ -1,7 +1,7 @@
 """Profile one run: the online pipeline's time per step by stage, and optionally cProfile's top.
 
 Usage:
-    python tools/profile_run.py SCENARIO_OR_FOLDER [--set KEY=VALUE ...] [--seed N]
+    python tools/profile_run.py SCENARIO_OR_FOLDER [--set KEY=VALUE ...] [--seed N | --seeds N]
                                 [--solver isam2|batch] [--cprofile N]
 
 Runs the job ``fgslam run`` runs (the paths screened, the front end associating the unlabeled
@@ -9,9 +9,10 @@ paths, windowed iSAM2 by default; no bound, no figures, nothing written) on a sh
 or scenario file (simulated with ``--set`` and ``--seed``) or a data or benchmark folder, and
 prints a Markdown table of the step's stages (``fgslam.timing``): mean, median, 99th percentile
 and maximum per step [ms] and the share of the total step time, each stage's parts indented
-under it (``other``: what no part covers), then the final solve's stages. ``--cprofile N`` runs
-it under cProfile and adds the top N functions by cumulative and by own time (cProfile slows a
-run down by about 2x, the stage table then too).
+under it (``other``: what no part covers), then the final solve's stages. ``--seeds N`` runs
+seeds 1..N of a scenario and pools their steps in one table (the final solve: the mean over the
+runs). ``--cprofile N`` runs it under cProfile and adds the top N functions by cumulative and
+by own time (cProfile slows a run down by about 2x, the stage table then too).
 """
 
 from __future__ import annotations
@@ -43,14 +44,31 @@ def load(source: str, sets: list[str], seed: int | None):
     return simulate(load_scenario(source, overrides))
 
 
-def stage_table(result) -> str:
-    """The Markdown table of the step's stages of a solve (see the module docstring)."""
+def pooled(results: list) -> tuple:
+    """``(step_times_s, stage_times_s, final_times_s)`` of several solves: their steps one after
+    the other (a stage a run lacks: 0 there), the final stages' mean over the runs."""
+    import numpy as np
+
+    steps = np.concatenate([np.asarray(r.step_times_s, float) for r in results])
+    names = list(dict.fromkeys(n for r in results for n in r.stage_times_s))
+    stages = {
+        n: np.concatenate([r.stage_times_s.get(n, np.zeros(len(r.step_times_s))) for r in results])
+        for n in names
+    }
+    finals = list(dict.fromkeys(n for r in results for n in r.final_times_s))
+    final = {n: sum(r.final_times_s.get(n, 0.0) for r in results) / len(results) for n in finals}
+    return steps, stages, final
+
+
+def stage_table(steps, stages: dict, final: dict) -> str:
+    """The Markdown table of the step's stages (see the module docstring): per-step times [s]
+    ``[K]``, per-stage ones ``[K]`` each, the final solve's stages [s]."""
     import numpy as np
 
     from fgslam.timing import stage_summary, time_stats
 
-    steps = np.asarray(result.step_times_s, float)
-    summary = stage_summary(result.stage_times_s, steps)
+    steps = np.asarray(steps, float)
+    summary = stage_summary(stages, steps)
     lines = [
         "| stage | mean ms | median ms | p99 ms | max ms | share |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
@@ -66,7 +84,7 @@ def stage_table(result) -> str:
         depth = name.count("/")
         label = "\u2003" * depth + name.rpartition("/")[2]  # em spaces: Markdown keeps them
         lines.append(row(label, stats, stats["share"]))
-    for name, seconds in result.final_times_s.items():
+    for name, seconds in final.items():
         lines.append(f"| {name} (once, after the last step) | {1e3 * seconds:.1f} | | | | |")
     return "\n".join(lines)
 
@@ -85,30 +103,36 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("input", help="a shipped scenario, a scenario file or a data folder")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--seed", type=int)
+    seeds = ap.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int)
+    seeds.add_argument("--seeds", type=int, metavar="N", help="seeds 1..N, pooled")
     ap.add_argument("--solver", choices=("isam2", "batch"), default="isam2")
     ap.add_argument("--cprofile", type=int, default=0, metavar="N", help="cProfile's top N")
     args = ap.parse_args(argv)
 
     from fgslam.run import RunConfig, run_slam
 
-    data, truth = load(args.input, args.sets, args.seed)
     config = RunConfig(solver=args.solver, bound=False, plots=False)
     profile = cProfile.Profile() if args.cprofile else None
-    t0 = time.perf_counter()
-    if profile is not None:
-        profile.enable()
-    report = run_slam(data, truth, config, None)
-    if profile is not None:
-        profile.disable()
-    wall = time.perf_counter() - t0
-    result = report.result
+    results, snapshots, paths, wall = [], 0, 0, 0.0
+    for seed in range(1, args.seeds + 1) if args.seeds else [args.seed]:
+        data, truth = load(args.input, args.sets, seed)
+        t0 = time.perf_counter()
+        if profile is not None:
+            profile.enable()
+        results.append(run_slam(data, truth, config, None).result)
+        if profile is not None:
+            profile.disable()
+        wall += time.perf_counter() - t0
+        snapshots, paths = snapshots + data.num_snapshots, paths + len(data.paths)
+    steps, stages, final = pooled(results)
+    runs = f"seeds 1-{args.seeds}: " if args.seeds else ""
     print(
-        f"# {args.input}: {data.num_snapshots} snapshots, {len(data.paths)} paths, "
-        f"{config.solver}; run {wall:.2f} s, steps {sum(result.step_times_s):.2f} s"
+        f"# {args.input}: {runs}{snapshots} snapshots, {paths} paths, {config.solver}; "
+        f"run {wall:.2f} s, steps {steps.sum():.2f} s"
         + (" (under cProfile)" if profile is not None else "")
     )
-    print(stage_table(result))
+    print(stage_table(steps, stages, final))
     if profile is not None:
         print(profile_table(profile, args.cprofile))
     return 0
