@@ -218,6 +218,7 @@ def test_the_profiler_prints_its_table(capsys) -> None:
     rows = [x for x in out.splitlines() if x.startswith("| ")]
     names = [r.split("|")[1].strip() for r in rows]
     assert {"**step**", "maintain", "associate", "update", "localize"} <= set(names)
+    assert "slowest 10 % of the steps (> " in out
     assert "top 4 by cumulative time" in out and "top 4 by own time" in out
 
 
@@ -231,3 +232,6 @@ def test_the_profiler_pools_seeds_step_by_step() -> None:
     assert steps.tolist() == [1.0, 2.0, 3.0]
     assert stages["x"].tolist() == [0.5, 1.0, 0.0] and stages["y"].tolist() == [0.0, 0.0, 2.0]
     assert final == {"final_solve": 2.0}
+    # Of the 3 steps only the 3 s one is above the 90th percentile; y is all of it, x none.
+    line = profile_run.slow_steps(steps, stages, top=2)
+    assert "1 steps): 50 % of the step time; in them: y 67 %, other 33 %" in line

@@ -9,10 +9,11 @@ paths, windowed iSAM2 by default; no bound, no figures, nothing written) on a sh
 or scenario file (simulated with ``--set`` and ``--seed``) or a data or benchmark folder, and
 prints a Markdown table of the step's stages (``fgslam.timing``): mean, median, 99th percentile
 and maximum per step [ms] and the share of the total step time, each stage's parts indented
-under it (``other``: what no part covers), then the final solve's stages. ``--seeds N`` runs
-seeds 1..N of a scenario and pools their steps in one table (the final solve: the mean over the
-runs). ``--cprofile N`` runs it under cProfile and adds the top N functions by cumulative and
-by own time (cProfile slows a run down by about 2x, the stage table then too).
+under it (``other``: what no part covers), then the final solve's stages, and where the slowest
+10 % of the steps spend their time. ``--seeds N`` runs seeds 1..N of a scenario and pools their
+steps in one table (the final solve: the mean over the runs). ``--cprofile N`` runs it under
+cProfile and adds the top N functions by cumulative and by own time (cProfile slows a run down
+by about 2x, the stage table then too).
 """
 
 from __future__ import annotations
@@ -89,6 +90,28 @@ def stage_table(steps, stages: dict, final: dict) -> str:
     return "\n".join(lines)
 
 
+def slow_steps(steps, stages: dict, top: int = 5) -> str:
+    """Where the slowest 10 % of the steps spend their time: their share of all step time and
+    the ``top`` leaf stages' shares of theirs."""
+    import numpy as np
+
+    from fgslam.timing import leaves, with_other
+
+    steps = np.asarray(steps, float)
+    cut = float(np.percentile(steps, 90))
+    slow = steps > cut
+    if not slow.any():
+        return "slowest 10 % of the steps: none above the 90th percentile"
+    full = with_other(stages, steps)
+    spent = steps[slow].sum()
+    names = sorted(leaves(full), key=lambda n: -full[n][slow].sum())[:top]
+    parts = ", ".join(f"{n} {100 * full[n][slow].sum() / spent:.0f} %" for n in names)
+    return (
+        f"slowest 10 % of the steps (> {1e3 * cut:.1f} ms, {int(slow.sum())} steps): "
+        f"{100 * spent / steps.sum():.0f} % of the step time; in them: {parts}"
+    )
+
+
 def profile_table(profile: cProfile.Profile, top: int) -> str:
     """cProfile's ``top`` functions by cumulative and by own time."""
     out = io.StringIO()
@@ -133,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         + (" (under cProfile)" if profile is not None else "")
     )
     print(stage_table(steps, stages, final))
+    print(f"\n{slow_steps(steps, stages)}")
     if profile is not None:
         print(profile_table(profile, args.cprofile))
     return 0
