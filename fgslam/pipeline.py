@@ -46,8 +46,8 @@ AUTO_ROBUST = "cauchy"
 
 
 class AssociationStage(Protocol):
-    """What the pipeline asks of a front end, per snapshot, in this order (it sets ``timer``,
-    which the front end times its own stages with, ``fgslam.timing``)."""
+    """What the pipeline asks of a front end, per snapshot, in this order (a front end times
+    its own stages with ``builder.timer``, ``fgslam.timing``)."""
 
     def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
         """Audit the map before the snapshot (may retire landmarks through ``backend``)."""
@@ -107,6 +107,9 @@ class Pipeline:
             auto = AUTO_ROBUST if (association is None and angles) else "none"
             options = replace(options, robust=auto)
         self.builder = GraphBuilder(data, self.association, options, known_planes)
+        #: Each step's wall time by stage; the front end's and the backend's stages nest in it
+        #: (they reach it as ``builder.timer``).
+        self.timer = self.builder.timer = StageTimer(data.num_snapshots)
         #: What the run should say alongside its results (one line each), and the same as the
         #: run-warnings record's caveats (``fgslam.caveats``).
         self.warnings: list[str] = []
@@ -114,8 +117,6 @@ class Pipeline:
         b = self.builder
         #: The solver as it runs (batch may start from an iSAM2 pass), for its messages.
         self.solver = solver_used(options, b.has_aod, b.has_range, b.clock)
-        #: Each step's wall time by stage (the front end's and the backend's stages nest in it).
-        self.timer = StageTimer(data.num_snapshots)
         self.frontend: AssociationStage
         if association is not None:
             self.frontend = GivenAssociation(data, self.association)
@@ -128,8 +129,7 @@ class Pipeline:
             self.warnings += range_only_warnings(data)
             for w in self.warnings:
                 self.caveats.add(RANGES_ONE_ANCHOR, w)
-        self.frontend.timer = self.timer
-        self.backend: Backend = get_backend(self.builder, self.timer)
+        self.backend: Backend = get_backend(self.builder)
         self.sink = sink or NullSink()
         self.step_times_s = np.zeros(data.num_snapshots)
         #: The last step's labels (what a viewer shows of it).
@@ -189,7 +189,9 @@ class Pipeline:
         bar.close()
         self.timer.end_steps()
         try:
-            result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+            with self.timer.stage("final_solve"):
+                t = time.perf_counter() - t0
+                result = self.backend.finish(marginals, self.step_times_s, t)
         except FgslamError as exc:
             raise FgslamError(
                 f"after the last snapshot, paths.csv (measurements.csv in a benchmark folder) "
@@ -197,8 +199,6 @@ class Pipeline:
             ) from None
         result.warnings = list(self.warnings)
         result.caveats = list(self.caveats)
-        result.stage_times_s = self.timer.per_step()
-        result.final_times_s = dict(self.timer.final)
         return result
 
 

@@ -317,9 +317,9 @@ def _number(value: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def time_rows(result: SolveResult, top: int = 6) -> list[tuple[str, str]]:
+def time_rows(result: SolveResult, top: int = 4) -> list[tuple[str, str]]:
     """The table's rows on time: the run's, per step (mean, median, 99th percentile, max), the
-    ``top`` stages by share of the step time (three a line) and the final solve's."""
+    ``top`` stages by share of the step time (one line) and the final solve's."""
     rows = [("time", f"{result.total_time_s:.3g} s")]
     steps = np.asarray(result.step_times_s, float)
     stats = time_stats(steps)
@@ -332,15 +332,16 @@ def time_rows(result: SolveResult, top: int = 6) -> list[tuple[str, str]]:
                 f"p99 {ms['p99_s']:.3g} ms, max {ms['max_s']:.3g} ms",
             )
         )
-    stages = getattr(result, "stage_times_s", None)
+    stages = result.builder.timer.per_step()
     if stages and stats["mean_s"] is not None:
         shares = [f"{n} {100 * s:.0f} %" for n, s in top_stages(stage_summary(stages, steps), top)]
-        for i in range(0, len(shares), 3):
-            rows.append(("time by stage" if i == 0 else "", ", ".join(shares[i : i + 3])))
-    final = getattr(result, "final_times_s", None)
+        rows.append(("time by stage", ", ".join(shares)))
+    final = result.builder.timer.final
     if final:
-        parts = ", ".join(f"{n} {1e3 * v:.3g} ms" for n, v in final.items())
-        rows.append(("final solve", f"{sum(final.values()):.3g} s ({parts})"))
+        text = f"{sum(final.values()):.3g} s"
+        if len(final) > 1:
+            text += " (" + ", ".join(f"{n} {1e3 * v:.3g} ms" for n, v in final.items()) + ")"
+        rows.append(("final solve", text))
     return rows
 
 

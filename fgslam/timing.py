@@ -14,8 +14,10 @@ bounds it), some twenty spans a step: well under 1 % of a step of a few millisec
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import wraps
 from time import perf_counter
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -131,8 +133,24 @@ class NullTimer:
 #: The shared do-nothing timer.
 NULL_TIMER = NullTimer()
 
-#: What a stage is timed with (a front end's or backend's ``timer``).
+#: What a stage is timed with (``GraphBuilder.timer``: the run's, which every stage reaches).
 Timer = StageTimer | NullTimer
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def timed(name: str) -> Callable[[F], F]:
+    """A method decorator: every call timed as stage ``name`` by ``self.timer``."""
+
+    def wrap(method: F) -> F:
+        @wraps(method)
+        def inner(self, *args: Any, **kwargs: Any) -> Any:
+            with self.timer.stage(name):
+                return method(self, *args, **kwargs)
+
+        return inner  # type: ignore[return-value]
+
+    return wrap
 
 
 def with_other(stages: dict[str, np.ndarray], step_times_s: np.ndarray) -> dict[str, np.ndarray]:

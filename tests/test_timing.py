@@ -110,7 +110,7 @@ def test_a_span_costs_a_few_microseconds_at_most() -> None:
 
 def test_the_stages_sum_to_the_step_time(short_run) -> None:
     _, result = short_run
-    stages, step = result.stage_times_s, result.step_times_s
+    stages, step = result.builder.timer.per_step(), result.step_times_s
     for name in (
         *TOP,
         "maintain/marginals",
@@ -132,27 +132,28 @@ def test_the_stages_sum_to_the_step_time(short_run) -> None:
         kids = [n for n in stages if n.rpartition("/")[0] == parent]
         if kids:
             assert np.all(np.sum([stages[n] for n in kids], axis=0) <= stages[parent] + 1e-12)
-    assert set(result.final_times_s) == {"final_iterations", "final_polish"}
+    assert set(result.builder.timer.final) == {"final_solve"}
 
 
 def test_timing_changes_no_result(short_data, short_run) -> None:
     data, _ = short_data
     _, timed = short_run
     pipe = Pipeline(data, None, GraphOptions())
-    pipe.frontend.timer = pipe.backend.timer = NULL_TIMER
+    pipe.builder.timer = NULL_TIMER  # the pipeline's own stages still timed
     untimed = pipe.run(marginals=False)
     np.testing.assert_array_equal(untimed.online_positions_m, timed.online_positions_m)
     np.testing.assert_array_equal(untimed.positions_m(), timed.positions_m())
     np.testing.assert_array_equal(pipe.association.order, timed.builder.assoc.order)
-    assert set(untimed.stage_times_s) == set(TOP), "the front end's and backend's are untimed"
+    assert set(pipe.timer.per_step()) == set(TOP), "the front end's and backend's are untimed"
+    assert untimed.estimate().stage_times_s == {}
 
 
 def test_the_batch_backend_times_its_final_solve(short_data) -> None:
     data, _ = short_data
     result = Pipeline(data, None, GraphOptions(solver="batch")).run(marginals=True)
-    assert {"final_solve", "final_marginals"} <= set(result.final_times_s)
-    assert all(v > 0 for v in result.final_times_s.values())
-    assert "add/snapshot_factors" in result.stage_times_s
+    final = result.builder.timer.final
+    assert set(final) == {"final_solve"} and final["final_solve"] > 0
+    assert "add/snapshot_factors" in result.builder.timer.per_step()
 
 
 @pytest.mark.skipif(not BP_SLAM_DIR.exists(), reason="needs shared/benchmarks/bp-slam")
@@ -163,7 +164,7 @@ def test_the_range_only_front_end_times_its_stages() -> None:
     keep = np.nonzero(data.paths.snapshot < 60)[0]
     data = replace(data, times_s=data.times_s[:60], paths=data.paths.take(keep))
     result = Pipeline(data, None, GraphOptions()).run(marginals=False)
-    stages = result.stage_times_s
+    stages = result.builder.timer.per_step()
     for name in ("associate/candidates", "associate/assign", "associate/birth"):
         assert name in stages and stages[name].sum() > 0, name
     covered = np.sum([stages[n] for n in TOP], axis=0)
@@ -184,7 +185,7 @@ def test_metrics_json_has_every_stage_with_finite_figures(short_data, tmp_path) 
     assert m["step_time_max_s"] == pytest.approx(steps.max())
     assert m["step_time_median_s"] <= m["step_time_p99_s"] <= m["step_time_max_s"]
     block = m["step_stages"]
-    assert set(report.result.stage_times_s) <= set(block)
+    assert set(report.result.builder.timer.per_step()) <= set(block)
     assert {"other", "associate/other"} <= set(block)
     for name, row in block.items():
         assert set(row) == {"mean_s", "median_s", "p99_s", "max_s", "share"}, name
@@ -203,8 +204,8 @@ def test_the_summary_table_shows_the_mean_median_p99_max_and_the_top_stages(shor
         assert word in line
     lines = table.splitlines()
     at = next(i for i, x in enumerate(lines) if "time by stage" in x)
-    assert lines[at].count("%") == 3 and lines[at + 1].count("%") == 3
-    full = with_other(result.stage_times_s, result.step_times_s)
+    assert lines[at].count("%") == 4
+    full = with_other(result.builder.timer.per_step(), result.step_times_s)
     biggest = max(leaves(full), key=lambda n: full[n].sum())
     assert lines[at].split("time by stage")[1].strip().startswith(f"{biggest} ")
     assert "final solve" in table
@@ -223,11 +224,8 @@ def test_the_profiler_prints_its_table(capsys) -> None:
 
 
 def test_the_profiler_pools_seeds_step_by_step() -> None:
-    from types import SimpleNamespace as Run
-
-    a = Run(step_times_s=np.array([1.0, 2.0]), stage_times_s={"x": np.array([0.5, 1.0])})
-    b = Run(step_times_s=np.array([3.0]), stage_times_s={"y": np.array([2.0])})
-    a.final_times_s, b.final_times_s = {"final_solve": 1.0}, {"final_solve": 3.0}
+    a = (np.array([1.0, 2.0]), {"x": np.array([0.5, 1.0])}, {"final_solve": 1.0})
+    b = (np.array([3.0]), {"y": np.array([2.0])}, {"final_solve": 3.0})
     steps, stages, final = profile_run.pooled([a, b])
     assert steps.tolist() == [1.0, 2.0, 3.0]
     assert stages["x"].tolist() == [0.5, 1.0, 0.0] and stages["y"].tolist() == [0.0, 0.0, 2.0]

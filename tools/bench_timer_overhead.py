@@ -52,7 +52,7 @@ def run(data, timed: bool):
 
     p = Pipeline(data, None, GraphOptions())
     if not timed:
-        p.timer = p.frontend.timer = p.backend.timer = NULL_TIMER
+        p.timer = p.builder.timer = NULL_TIMER
     p.run(marginals=False)
     return p
 

@@ -45,19 +45,22 @@ def load(source: str, sets: list[str], seed: int | None):
     return simulate(load_scenario(source, overrides))
 
 
-def pooled(results: list) -> tuple:
-    """``(step_times_s, stage_times_s, final_times_s)`` of several solves: their steps one after
-    the other (a stage a run lacks: 0 there), the final stages' mean over the runs."""
+def timings(result) -> tuple:
+    """``(step times [K], stage times {name: [K]}, final stages {name: s})`` of a solve."""
+    timer = result.builder.timer
+    return result.step_times_s, timer.per_step(), dict(timer.final)
+
+
+def pooled(runs: list[tuple]) -> tuple:
+    """Several runs' :func:`timings` as one: their steps one after the other (a stage a run
+    lacks: 0 there), the final stages' mean over the runs."""
     import numpy as np
 
-    steps = np.concatenate([np.asarray(r.step_times_s, float) for r in results])
-    names = list(dict.fromkeys(n for r in results for n in r.stage_times_s))
-    stages = {
-        n: np.concatenate([r.stage_times_s.get(n, np.zeros(len(r.step_times_s))) for r in results])
-        for n in names
-    }
-    finals = list(dict.fromkeys(n for r in results for n in r.final_times_s))
-    final = {n: sum(r.final_times_s.get(n, 0.0) for r in results) / len(results) for n in finals}
+    steps = np.concatenate([np.asarray(s, float) for s, _, _ in runs])
+    names = list(dict.fromkeys(n for _, st, _ in runs for n in st))
+    stages = {n: np.concatenate([st.get(n, np.zeros(len(s))) for s, st, _ in runs]) for n in names}
+    finals = list(dict.fromkeys(n for _, _, f in runs for n in f))
+    final = {n: sum(f.get(n, 0.0) for _, _, f in runs) / len(runs) for n in finals}
     return steps, stages, final
 
 
@@ -143,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         if profile is not None:
             profile.enable()
-        results.append(run_slam(data, truth, config, None).result)
+        results.append(timings(run_slam(data, truth, config, None).result))
         if profile is not None:
             profile.disable()
         wall += time.perf_counter() - t0

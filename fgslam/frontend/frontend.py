@@ -64,7 +64,7 @@ from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.labels import SnapshotFix, SnapshotLabels
 from fgslam.graph.protocol import Backend, MapView
 from fgslam.graph.values import pose_position, pose_rotation
-from fgslam.timing import NULL_TIMER, Timer
+from fgslam.timing import Timer
 from fgslam.types import Snapshot
 
 
@@ -99,8 +99,11 @@ class FrontEnd:
         self._retired_from = 0  # builder.retired before the snapshot
         self._fixes: dict[int, SnapshotFix] = {}  # set_fix's, by snapshot
         self.anchoring = Anchoring(self.data, self.stats)
-        #: Times the stages of the step (``fgslam.timing``; the pipeline sets its own).
-        self.timer: Timer = NULL_TIMER
+
+    @property
+    def timer(self) -> Timer:
+        """What the stages of the step are timed with: the run's (``GraphBuilder.timer``)."""
+        return self.builder.timer
 
     def set_fix(self, fix: SnapshotFix) -> None:
         """An absolute fix of snapshot ``fix.snapshot`` (a snapshot solver's, or a user's start):

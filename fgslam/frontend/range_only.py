@@ -61,7 +61,7 @@ from fgslam.options import (
     require_positive,
     require_probability,
 )
-from fgslam.timing import NULL_TIMER, Timer
+from fgslam.timing import Timer
 from fgslam.types import ChannelData, Snapshot
 
 
@@ -241,8 +241,11 @@ class RangeOnlyFrontEnd:
         self._new_planes: dict[int, object] = {}
         self._image_hits: dict[tuple[int, tuple[int, ...]], list[int]] = {}
         self._rng = np.random.default_rng(self.opt.seed)
-        #: Times the stages of the step (``fgslam.timing``; the pipeline sets its own).
-        self.timer: Timer = NULL_TIMER
+
+    @property
+    def timer(self) -> Timer:
+        """What the stages of the step are timed with: the run's (``GraphBuilder.timer``)."""
+        return self.builder.timer
 
     # ----------------------------------------------------------------- the step
     def maintain(self, snapshot: Snapshot, backend: Backend) -> None:

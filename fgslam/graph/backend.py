@@ -30,7 +30,6 @@ from fgslam.graph.solver_repair import (
     without_keys,
 )
 from fgslam.graph.values import get_pose, pose_position, pose_ypr, value_of
-from fgslam.timing import NULL_TIMER, Timer
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
 #: the map.
@@ -60,10 +59,6 @@ class SolveResult:
     warnings: list[str] = field(default_factory=list)
     #: The same as :class:`fgslam.caveats.Caveat` records (code and message).
     caveats: list = field(default_factory=list)
-    #: Each step's wall time [s] by stage, ``[K]`` each (``fgslam.timing``; the pipeline sets
-    #: them), and the final solve's stages [s].
-    stage_times_s: dict[str, np.ndarray] = field(default_factory=dict)
-    final_times_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def dimension(self) -> int:
@@ -109,12 +104,8 @@ class Isam2Backend:
     #: Marginals while it runs (``MapView``).
     marginals_online = True
 
-    def __init__(
-        self, builder: GraphBuilder, windowed: bool = True, timer: Timer = NULL_TIMER
-    ) -> None:
+    def __init__(self, builder: GraphBuilder, windowed: bool = True) -> None:
         self.builder = builder
-        #: Times the stages of :meth:`add` and :meth:`finish` (``fgslam.timing``).
-        self.timer = timer
         opt = builder.opt
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(opt.relinearize_threshold)
@@ -274,10 +265,9 @@ class Isam2Backend:
         """Snapshot ``k``'s factors from its labels (None: the association as given)."""
         self._time = float(k)
         if self._smoother is not None:
-            with self.timer.stage("window_marginals"):
+            with self.builder.timer.stage("window_marginals"):
                 self._record_leaving(k)
-        with self.timer.stage("snapshot_factors"):
-            sf = self.builder.snapshot_factors(k, self.estimate, labels)
+        sf = self.builder.snapshot_factors(k, self.estimate, labels)
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)
         self.last_factors = sf
@@ -398,22 +388,20 @@ class Isam2Backend:
         # One update per snapshot leaves the newest poses one Gauss-Newton step from their guess
         # when a snapshot could not fix the receiver geometrically: iterate to convergence.
         t0 = time.perf_counter()
-        with self.timer.stage("final_iterations"):
-            previous = self._best_estimate()
-            for _ in range(self.builder.opt.final_iterations):
-                self._update()
-                values = self._best_estimate()
-                delta = previous.localCoordinates(values).vector()
-                moved = float(np.max(np.abs(delta))) if delta.size else 0.0
-                previous = values
-                if moved < 1e-7:
-                    break
+        previous = self._best_estimate()
+        for _ in range(self.builder.opt.final_iterations):
+            self._update()
+            values = self._best_estimate()
+            delta = previous.localCoordinates(values).vector()
+            moved = float(np.max(np.abs(delta))) if delta.size else 0.0
+            previous = values
+            if moved < 1e-7:
+                break
         if not self._left and self.builder.opt.final_polish:
             # iSAM2's Gauss-Newton can stall above the optimum on poorly conditioned graphs (no
             # AoD: seen at 20.8 against 18.5 on a noise-free case); while the whole trajectory is
             # still in the tree, a Levenberg-Marquardt pass over the same graph finishes the job.
-            with self.timer.stage("final_polish"):
-                previous = _polish(self.graph, previous, self.builder.opt)
+            previous = _polish(self.graph, previous, self.builder.opt)
         values = gtsam.Values(previous)
         covariances = {}
         for i, (pose, cov) in self._left.items():
@@ -460,11 +448,10 @@ class BatchBackend:
     #: No marginals before the solve at the end (``MapView``).
     marginals_online = False
 
-    def __init__(self, builder: GraphBuilder, timer: Timer = NULL_TIMER) -> None:
+    def __init__(self, builder: GraphBuilder) -> None:
         self.builder = builder
-        self.timer = timer
         self._incremental = (
-            Isam2Backend(builder, windowed=False, timer=timer)
+            Isam2Backend(builder, windowed=False)
             if not (builder.has_aod and builder.has_range) or builder.clock
             else None
         )
@@ -505,8 +492,7 @@ class BatchBackend:
         if self._incremental is not None:
             self._incremental.add(k, labels)
             return
-        with self.timer.stage("snapshot_factors"):
-            sf = self.builder.snapshot_factors(k, self.estimate, labels)
+        sf = self.builder.snapshot_factors(k, self.estimate, labels)
         self._last_factors = sf
         self.graph.push_back(sf.graph)
         self.values.insert(sf.values)
@@ -553,7 +539,6 @@ class BatchBackend:
 
     def finish(self, marginals: bool, step_times: np.ndarray, total: float) -> SolveResult:
         t0 = time.perf_counter()
-        timer = self.timer
         if self._incremental is not None:
             inc = self._incremental
             self.graph, self.values = inc.graph, inc.isam.calculateBestEstimate()
@@ -562,8 +547,7 @@ class BatchBackend:
             # The map re-initialized from all paths takes anchors at their given positions; with
             # anchors to estimate, the online initialization stays (their errors would go into
             # every plane).
-            with timer.stage("final_refine"):
-                self.values = self.builder.refine_landmarks(self.values)
+            self.values = self.builder.refine_landmarks(self.values)
         opt = self.builder.opt
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(opt.max_iterations)
@@ -571,12 +555,10 @@ class BatchBackend:
         params.setAbsoluteErrorTol(1e-12)
         optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.values, params)
         try:
-            with timer.stage("final_solve"):
-                values = optimizer.optimize()
+            values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
-        with timer.stage("final_marginals"):
-            cov = marginals_of(self.graph, values) if marginals else None
+        cov = marginals_of(self.graph, values) if marginals else None
         total += time.perf_counter() - t0
         res = SolveResult(
             self.name,
@@ -613,8 +595,6 @@ def _polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gts
     return polished if graph.error(polished) <= graph.error(values) else values
 
 
-def get_backend(builder: GraphBuilder, timer: Timer = NULL_TIMER) -> Isam2Backend | BatchBackend:
-    """The backend the builder's options ask for (``timer``: times its stages)."""
-    if builder.opt.solver == "batch":
-        return BatchBackend(builder, timer)
-    return Isam2Backend(builder, timer=timer)
+def get_backend(builder: GraphBuilder) -> Isam2Backend | BatchBackend:
+    """The backend the builder's options ask for."""
+    return BatchBackend(builder) if builder.opt.solver == "batch" else Isam2Backend(builder)

@@ -53,6 +53,7 @@ from fgslam.graph.values import (
     pose_position,
     pose_rotation,
 )
+from fgslam.timing import NULL_TIMER, Timer, timed
 from fgslam.types import ChannelData, PlaneTable
 
 __all__ = ["GraphBuilder", "LandmarkState", "Retirement", "SnapshotFactors", "refine_from_ranges"]
@@ -92,6 +93,9 @@ class GraphBuilder:
         self.opt = options
         self.dim = data.dimension
         self.known_planes = known_planes
+        #: The run's stage timer (``fgslam.timing``): the pipeline sets its own; the front end
+        #: and the backend time their stages with it, as they all hold the builder.
+        self.timer: Timer = NULL_TIMER
         #: Indices in this snapshot's graph of its new mirror factors.
         self._constraint_factors: list[int] = []
         self._los_range: dict[int, float] = {}
@@ -222,6 +226,7 @@ class GraphBuilder:
         """The rows waiting for their landmark (a copy, for inspection)."""
         return {lm: list(rows) for lm, rows in self._late_rows.items()}
 
+    @timed("snapshot_factors")
     def snapshot_factors(
         self, k: int, estimate: Estimate, labels: SnapshotLabels | None = None
     ) -> SnapshotFactors:

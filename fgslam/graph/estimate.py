@@ -83,8 +83,6 @@ class Solved(Protocol):
     online_positions_m: np.ndarray
     step_times_s: np.ndarray
     total_time_s: float
-    stage_times_s: dict[str, np.ndarray]
-    final_times_s: dict[str, float]
     iterations: int
     used_paths: int
     skipped_paths: int
@@ -111,8 +109,8 @@ def estimate_of(result: Solved) -> Estimate:
         ypr_rad=result.ypr_rad(),
         step_times_s=result.step_times_s,
         total_time_s=result.total_time_s,
-        stage_times_s=dict(result.stage_times_s),
-        final_times_s=dict(result.final_times_s),
+        stage_times_s=result.builder.timer.per_step(),
+        final_times_s=dict(result.builder.timer.final),
         iterations=result.iterations,
         used_paths=result.used_paths,
         skipped_paths=result.skipped_paths,
