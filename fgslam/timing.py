@@ -74,7 +74,7 @@ class StageTimer:
         #: Time [s] of each stage run after the last step (the final solve), by name.
         self.final: dict[str, float] = {}
         self._stack: list[str] = []
-        self._spans: dict[tuple[str, str], _Span] = {}  # by (parent, stage)
+        self._spans: dict[str, dict[str, _Span]] = {}  # by parent, then stage
 
     def begin(self, k: int) -> None:
         """Step ``k`` starts: what follows is its time."""
@@ -86,10 +86,15 @@ class StageTimer:
 
     def stage(self, name: str) -> _Span:
         """A context manager timing stage ``name`` (inside an open stage: ``parent/name``)."""
-        key = (self._stack[-1] if self._stack else "", name)
-        span = self._spans.get(key)
+        # No allocation once a span exists: a garbage collection it triggered would fall outside
+        # every stage.
+        parent = self._stack[-1] if self._stack else ""
+        spans = self._spans.get(parent)
+        if spans is None:
+            spans = self._spans[parent] = {}
+        span = spans.get(name)
         if span is None:
-            span = self._spans[key] = _Span(self, f"{key[0]}/{name}" if key[0] else name)
+            span = spans[name] = _Span(self, f"{parent}/{name}" if parent else name)
         return span
 
     def add(self, name: str, seconds: float) -> None:

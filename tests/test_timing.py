@@ -41,6 +41,17 @@ SHORT = [
 TOP = ("maintain", "predict", "associate", "add", "update")
 
 
+def _assert_stages_cover_the_steps(step: np.ndarray, stages: dict) -> None:
+    """The top-level stages sum to each step's time but for the step's own bookkeeping
+    (microseconds): on nearly every step, and over the run. A few steps may lose the core
+    between two stages on a loaded machine (seen once: 17 ms under the suite at -n 2)."""
+    covered = np.sum([stages[n] for n in TOP], axis=0)
+    assert np.all(covered <= step)
+    gap = step - covered
+    assert np.mean(gap < np.maximum(0.02 * step, 2e-4)) >= 0.95
+    assert gap.sum() < 0.03 * step.sum()
+
+
 @pytest.fixture(scope="module")
 def short_data():
     return simulate(load_scenario("mosaic-room-2d", SHORT))
@@ -124,10 +135,7 @@ def test_the_stages_sum_to_the_step_time(short_run) -> None:
         assert name in stages, name
         assert stages[name].shape == step.shape
     assert "maintain/retirement" in stages  # every covariance_every snapshots
-    covered = np.sum([stages[n] for n in TOP], axis=0)
-    assert np.all(covered <= step)
-    # What lies outside the stages is the step's own bookkeeping: microseconds.
-    assert np.all(step - covered < np.maximum(0.02 * step, 2e-4))
+    _assert_stages_cover_the_steps(step, stages)
     for parent in TOP:
         kids = [n for n in stages if n.rpartition("/")[0] == parent]
         if kids:
@@ -167,8 +175,7 @@ def test_the_range_only_front_end_times_its_stages() -> None:
     stages = result.builder.timer.per_step()
     for name in ("associate/candidates", "associate/assign", "associate/birth"):
         assert name in stages and stages[name].sum() > 0, name
-    covered = np.sum([stages[n] for n in TOP], axis=0)
-    assert np.all(result.step_times_s - covered < np.maximum(0.02 * result.step_times_s, 2e-4))
+    _assert_stages_cover_the_steps(result.step_times_s, stages)
 
 
 # --------------------------------------------------------------------------- outputs
@@ -220,6 +227,7 @@ def test_the_profiler_prints_its_table(capsys) -> None:
     names = [r.split("|")[1].strip() for r in rows]
     assert {"**step**", "maintain", "associate", "update", "localize"} <= set(names)
     assert "slowest 10 % of the steps (> " in out
+    assert "garbage collection" in out
     assert "top 4 by cumulative time" in out and "top 4 by own time" in out
 
 

@@ -10,16 +10,17 @@ or scenario file (simulated with ``--set`` and ``--seed``) or a data or benchmar
 prints a Markdown table of the step's stages (``fgslam.timing``): mean, median, 99th percentile
 and maximum per step [ms] and the share of the total step time, each stage's parts indented
 under it (``other``: what no part covers), then the final solve's stages, and where the slowest
-10 % of the steps spend their time. ``--seeds N`` runs seeds 1..N of a scenario and pools their
-steps in one table (the final solve: the mean over the runs). ``--cprofile N`` runs it under
-cProfile and adds the top N functions by cumulative and by own time (cProfile slows a run down
-by about 2x, the stage table then too).
+10 % of the steps spend their time, and Python's garbage collections during the runs. ``--seeds
+N`` runs seeds 1..N of a scenario and pools their steps in one table (the final solve: the mean
+over the runs). ``--cprofile N`` runs it under cProfile and adds the top N functions by
+cumulative and by own time (cProfile slows a run down by about 2x, the stage table then too).
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import gc
 import io
 import os
 import pstats
@@ -115,6 +116,33 @@ def slow_steps(steps, stages: dict, top: int = 5) -> str:
     )
 
 
+class Collections:
+    """Python's garbage collections while it is installed (``gc.callbacks``): count, full
+    (generation 2) ones, their time [s]. A pause falls in whichever stage it interrupts."""
+
+    def __init__(self) -> None:
+        self.pauses: list[tuple[int, float]] = []
+        self._t0 = 0.0
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter()
+        else:
+            self.pauses.append((int(info["generation"]), time.perf_counter() - self._t0))
+
+    def summary(self) -> str:
+        if not self.pauses:
+            return "garbage collection: none"
+        full = sum(1 for g, _ in self.pauses if g == 2)
+        total = sum(s for _, s in self.pauses)
+        longest = max(s for _, s in self.pauses)
+        return (
+            f"garbage collection during the runs: {len(self.pauses)} collections ({full} full), "
+            f"{1e3 * total:.1f} ms in all, the longest {1e3 * longest:.1f} ms (inside the "
+            "stage it interrupted)"
+        )
+
+
 def profile_table(profile: cProfile.Profile, top: int) -> str:
     """cProfile's ``top`` functions by cumulative and by own time."""
     out = io.StringIO()
@@ -141,14 +169,17 @@ def main(argv: list[str] | None = None) -> int:
     config = RunConfig(solver=args.solver, bound=False, plots=False)
     profile = cProfile.Profile() if args.cprofile else None
     results, snapshots, paths, wall = [], 0, 0, 0.0
+    collections = Collections()
     for seed in range(1, args.seeds + 1) if args.seeds else [args.seed]:
         data, truth = load(args.input, args.sets, seed)
         t0 = time.perf_counter()
+        gc.callbacks.append(collections)
         if profile is not None:
             profile.enable()
         results.append(timings(run_slam(data, truth, config, None).result))
         if profile is not None:
             profile.disable()
+        gc.callbacks.remove(collections)
         wall += time.perf_counter() - t0
         snapshots, paths = snapshots + data.num_snapshots, paths + len(data.paths)
     steps, stages, final = pooled(results)
@@ -160,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(stage_table(steps, stages, final))
     print(f"\n{slow_steps(steps, stages)}")
+    print(collections.summary())
     if profile is not None:
         print(profile_table(profile, args.cprofile))
     return 0
