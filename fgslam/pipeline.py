@@ -35,6 +35,7 @@ from fgslam.graph.inputs import check_start, solver_used, underdetermined_start
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.protocol import Backend, MapView
+from fgslam.timing import StageTimer
 from fgslam.types import ChannelData, PlaneTable, Snapshot
 
 #: The robust loss ``GraphOptions.robust="auto"`` gives runs whose paths the (angle) front end
@@ -45,7 +46,8 @@ AUTO_ROBUST = "cauchy"
 
 
 class AssociationStage(Protocol):
-    """What the pipeline asks of a front end, per snapshot, in this order."""
+    """What the pipeline asks of a front end, per snapshot, in this order (a front end times
+    its own stages with ``builder.timer``, ``fgslam.timing``)."""
 
     def maintain(self, snapshot: Snapshot, backend: Backend) -> None:
         """Audit the map before the snapshot (may retire landmarks through ``backend``)."""
@@ -105,6 +107,9 @@ class Pipeline:
             auto = AUTO_ROBUST if (association is None and angles) else "none"
             options = replace(options, robust=auto)
         self.builder = GraphBuilder(data, self.association, options, known_planes)
+        #: Each step's wall time by stage; the front end's and the backend's stages nest in it
+        #: (they reach it as ``builder.timer``).
+        self.timer = self.builder.timer = StageTimer(data.num_snapshots)
         #: What the run should say alongside its results (one line each), and the same as the
         #: run-warnings record's caveats (``fgslam.caveats``).
         self.warnings: list[str] = []
@@ -132,16 +137,23 @@ class Pipeline:
 
     def step(self, snapshot: Snapshot) -> None:
         t0 = time.perf_counter()
+        timer = self.timer
+        timer.begin(snapshot.index)
         # Predict: the map audited, then the receiver's pose from the motion model.
-        self.frontend.maintain(snapshot, self.backend)
-        prediction = self.frontend.predict(snapshot, self.backend)
+        with timer.stage("maintain"):
+            self.frontend.maintain(snapshot, self.backend)
+        with timer.stage("predict"):
+            prediction = self.frontend.predict(snapshot, self.backend)
         # Associate: each path's landmark (LoS, virtual anchor, new, clutter).
-        self.labels = self.frontend.associate(snapshot, prediction, self.backend)
+        with timer.stage("associate"):
+            self.labels = self.frontend.associate(snapshot, prediction, self.backend)
         try:
             # Add factors: the builder's, from the labels (new poses and landmarks initialized).
-            self.backend.add(snapshot.index, self.labels)
+            with timer.stage("add"):
+                self.backend.add(snapshot.index, self.labels)
             # Update: one iSAM2 step (the batch backend solves at the end).
-            self.backend.update(snapshot.index)
+            with timer.stage("update"):
+                self.backend.update(snapshot.index)
         except FgslamError as exc:
             if self.builder.observations or "Indeterminate" not in str(exc):
                 raise FgslamError(f"{self._where(snapshot)}: {exc}") from None
@@ -175,8 +187,11 @@ class Pipeline:
             self.step(snapshot)
             bar.update(1)
         bar.close()
+        self.timer.end_steps()
         try:
-            result = self.backend.finish(marginals, self.step_times_s, time.perf_counter() - t0)
+            with self.timer.stage("final_solve"):
+                t = time.perf_counter() - t0
+                result = self.backend.finish(marginals, self.step_times_s, t)
         except FgslamError as exc:
             raise FgslamError(
                 f"after the last snapshot, paths.csv (measurements.csv in a benchmark folder) "

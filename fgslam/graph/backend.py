@@ -265,7 +265,8 @@ class Isam2Backend:
         """Snapshot ``k``'s factors from its labels (None: the association as given)."""
         self._time = float(k)
         if self._smoother is not None:
-            self._record_leaving(k)
+            with self.builder.timer.stage("window_marginals"):
+                self._record_leaving(k)
         sf = self.builder.snapshot_factors(k, self.estimate, labels)
         self.used += len(sf.used_rows)
         self.skipped += len(sf.skipped_rows)

@@ -109,6 +109,8 @@ def estimate_of(result: Solved) -> Estimate:
         ypr_rad=result.ypr_rad(),
         step_times_s=result.step_times_s,
         total_time_s=result.total_time_s,
+        stage_times_s=result.builder.timer.per_step(),
+        final_times_s=dict(result.builder.timer.final),
         iterations=result.iterations,
         used_paths=result.used_paths,
         skipped_paths=result.skipped_paths,
