@@ -39,6 +39,8 @@ __all__ = [
     "double_reflect_heading_2d",
     "double_reflect_pose_2d",
     "double_reflect_pose_3d",
+    "double_reflect_position_2d",
+    "double_reflect_position_3d",
     "double_reflect_rotation_3d",
     "error_double_mirror_2d",
     "error_double_mirror_3d",
@@ -214,6 +216,24 @@ def double_reflect_pose_3d(
     v = reflect_point(reflect_point(np.asarray(anchor.translation()), n_a, d_a), n_b, d_b)
     R = double_reflect_rotation_3d(anchor.rotation().matrix(), n_a, n_b)
     return gtsam.Pose3(gtsam.Rot3(R), v)
+
+
+def double_reflect_position_2d(
+    anchor: gtsam.Pose2, line_a: np.ndarray, line_b: np.ndarray
+) -> np.ndarray:
+    """Position ``[2]`` of :func:`double_reflect_pose_2d`'s VA (the same bits), without the pose."""
+    ux, uy = _reflect_2d(anchor.x(), anchor.y(), float(line_a[0]), float(line_a[1]))
+    return np.array(_reflect_2d(ux, uy, float(line_b[0]), float(line_b[1])))
+
+
+def double_reflect_position_3d(
+    anchor: gtsam.Pose3, plane_a: gtsam.OrientedPlane3, plane_b: gtsam.OrientedPlane3
+) -> np.ndarray:
+    """Position ``[3]`` of :func:`double_reflect_pose_3d`'s VA (the same bits), without the
+    rotation: covariances and image tests need only the position."""
+    n_a, d_a = plane_normal_offset(plane_a)
+    n_b, d_b = plane_normal_offset(plane_b)
+    return reflect_point(reflect_point(np.asarray(anchor.translation()), n_a, d_a), n_b, d_b)
 
 
 # --------------------------------------------------------------------------- helpers

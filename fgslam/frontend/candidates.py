@@ -9,8 +9,10 @@ are refreshed."""
 
 from __future__ import annotations
 
+import gtsam
 import numpy as np
 
+from fgslam.factors.mirror import reflect_point, reflection_matrix
 from fgslam.frontend.knowledge import SAME_ORDER_M, MapKnowledge
 from fgslam.frontend.predict import Candidates
 from fgslam.graph.values import (
@@ -47,6 +49,7 @@ class CandidateImages:
         self._double_cache: dict = {}
         self._double_cov_cache: dict = {}
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
+        self._anchor_arrays: dict = {}  # per anchor: its translation and rotation matrix
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
         """Per anchor its LoS, its virtual anchors in the graph, and the images established
@@ -55,9 +58,10 @@ class CandidateImages:
         b, dim, n = self.builder, self.dim, self._n
         pos, rot, order, anchor, faces, cov, in_graph = [], [], [], [], [], [], []
 
-        def add(pose, o, aid, fs, c, ing):
-            pos.append(pose_position(pose))
-            rot.append(pose_rotation(pose))
+        def add(pose, o, aid, fs, c, ing, pos_rot=None):
+            p_r = pos_rot if pos_rot is not None else (pose_position(pose), pose_rotation(pose))
+            pos.append(p_r[0])
+            rot.append(p_r[1])
             order.append(o)
             anchor.append(aid)
             faces.append(list(fs) + [-1] * (2 - len(fs)))
@@ -129,7 +133,7 @@ class CandidateImages:
             for fb in established:
                 if fa == fb or (aid, (fa, fb)) in pending:
                     continue
-                hit = self._predicted_double(aid, fa, fb, planes, versions)
+                hit = self._predicted_double(aid, fa, fb, planes, versions, nd)
                 if hit is not None:
                     pairs.append((fa, fb, *hit))
         if pairs and receiver_m is not None:
@@ -144,16 +148,21 @@ class CandidateImages:
                 REACH_MARGIN_M,
             )
             pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
-        for fa, fb, va, _ in pairs:
-            if (aid, (fb, fa)) in pending and self._one_image(aid, fa, fb, established, versions):
+        for fa, fb, va, pos_m, rot in pairs:
+            if (aid, (fb, fa)) in pending and self._one_image(
+                aid, fa, fb, established, versions, nd
+            ):
                 continue  # walls at right angles: the other order's landmark is this image
-            add(va, 2, aid, (fa, fb), self._predicted_double_cov(aid, fa, fb, planes, va), False)
+            cov = self._predicted_double_cov(aid, fa, fb, planes, rot)
+            add(va, 2, aid, (fa, fb), cov, False, (pos_m, rot))
 
-    def _one_image(self, aid: int, fa: int, fb: int, planes: dict, versions: dict) -> bool:
+    def _one_image(
+        self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict
+    ) -> bool:
         """``MapKnowledge.one_image`` with the images :meth:`_predicted_double` reuses (by the
         walls' ``versions``, :meth:`_wall_versions`)."""
-        a = self._predicted_double(aid, fa, fb, planes, versions)
-        b = self._predicted_double(aid, fb, fa, planes, versions)
+        a = self._predicted_double(aid, fa, fb, planes, versions, nd)
+        b = self._predicted_double(aid, fb, fa, planes, versions, nd)
         if a is not None and b is not None:
             return bool(np.linalg.norm(a[1] - b[1]) < SAME_ORDER_M)
         return self.kn.one_image(aid, fa, fb, planes)
@@ -169,23 +178,43 @@ class CandidateImages:
                 self._wall_ref[f] = (vec, ref[1] + 1 if ref is not None else 0)
         return {f: self._wall_ref[f][1] for f in nd}
 
-    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, versions: dict):
-        """The anchor's second-order image off walls ``fa``, ``fb`` and its position (``None``
-        when they are one wall), reused while both walls keep their ``versions``: the pairs grow
-        with the square of the walls, and converged walls barely move."""
+    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict):
+        """The anchor's second-order image off walls ``fa``, ``fb``, its position and rotation
+        matrix (``None`` when they are one wall), reused while both walls keep their
+        ``versions``: the pairs grow with the square of the walls, and converged walls barely
+        move. ``nd``: the walls' normals and offsets (``plane_normal_offset`` of ``planes``)."""
         key = (aid, fa, fb)
         stamp = (versions[fa], versions[fb])
         hit = self._double_cache.get(key)
         if hit is None or hit[0] != stamp:
-            pa, pb = planes[fa], planes[fb]
             out = None
-            if not self.kn.degenerate(pa, pb):
-                va = double_reflect_anchor(self._anchor_pose[aid], pa, pb, self.dim)
-                out = (va, pose_position(va))
+            if not self.kn.degenerate_nd(*nd[fa], *nd[fb]):
+                if self.dim == 3:
+                    va, v = self._double_pose_3d(aid, nd[fa], nd[fb])
+                else:
+                    va = double_reflect_anchor(self._anchor_pose[aid], planes[fa], planes[fb], 2)
+                    v = pose_position(va)
+                out = (va, v, pose_rotation(va))
             hit = self._double_cache[key] = (stamp, out)
         return hit[1]
 
-    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, va) -> np.ndarray:
+    def _double_pose_3d(self, aid: int, nd_a: tuple, nd_b: tuple) -> tuple[gtsam.Pose3, np.ndarray]:
+        """``double_reflect_pose_3d`` of anchor ``aid`` (the same bits) from the walls' normals
+        and offsets, and its position: GTSAM's accessors cost microseconds a call."""
+        anchor = self._anchor_arrays.get(aid)
+        if anchor is None:
+            apose = self._anchor_pose[aid]
+            anchor = self._anchor_arrays[aid] = (
+                np.asarray(apose.translation()),
+                np.asarray(apose.rotation().matrix(), float),
+            )
+        t_a, R_a = anchor
+        (n_a, d_a), (n_b, d_b) = nd_a, nd_b
+        v = reflect_point(reflect_point(t_a, n_a, d_a), n_b, d_b)
+        R = reflection_matrix(n_b) @ reflection_matrix(n_a) @ R_a
+        return gtsam.Pose3(gtsam.Rot3(R), v), v
+
+    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
         """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
         to it (once per refresh of the marginals), no looser than a predicted image's default.
         (A fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
@@ -197,7 +226,6 @@ class CandidateImages:
             block = slice(0, 2) if self.dim == 2 else slice(3, 6)
             if np.trace(image) < np.trace(cov[block, block]):
                 # The candidate's covariance is in its pose's tangent (body-frame translation).
-                R = pose_rotation(va)
                 cov[block, block] = R.T @ image @ R
             cached = self._double_cov_cache[key] = (self.kn.cov_epoch, cov)
         return cached[1]

@@ -15,9 +15,8 @@ from fgslam.frontend.guards import inverse, mahalanobis2
 from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge, retract_plane
 from fgslam.frontend.tentative import Tentative
 from fgslam.graph.values import (
-    double_reflect_anchor,
+    double_reflect_position,
     plane_normal_offset,
-    pose_position,
 )
 
 
@@ -28,7 +27,7 @@ def double_images(
     ``planes``."""
     apose = kn.anchor_pose[anchor_id]
     return [
-        (fa, fb, pose_position(double_reflect_anchor(apose, pa, pb, kn.dim)))
+        (fa, fb, double_reflect_position(apose, pa, pb, kn.dim))
         for fa, pa in planes.items()
         for fb, pb in planes.items()
         if fa != fb
@@ -97,7 +96,7 @@ def double_model(kn: MapKnowledge, apose, pa, pb, fa: int, fb: int):
     def model(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         qa = retract_plane(pa, delta[:ma])
         qb = retract_plane(pb, delta[ma : ma + mb])
-        v = pose_position(double_reflect_anchor(apose, qa, qb, dim)) + delta[ma + mb :]
+        v = double_reflect_position(apose, qa, qb, dim) + delta[ma + mb :]
         return v, np.stack([plane_normal_offset(qa)[0], plane_normal_offset(qb)[0]])
 
     cov = np.zeros((ma + mb + dim, ma + mb + dim))

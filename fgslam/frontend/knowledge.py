@@ -28,10 +28,9 @@ from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.labels import LabelsDraft
 from fgslam.graph.values import (
     direction_from_angles,
-    double_reflect_anchor,
+    double_reflect_position,
     make_pose,
     plane_normal_offset,
-    pose_position,
     pose_rotation,
 )
 
@@ -91,6 +90,8 @@ class MapKnowledge:
         self.clock = ClockTracker(builder, self.R, 1 if self.dim == 2 else 2)
         #: A stated start's heading, unknown until a LoS: its lone LoS checked, no tentatives.
         self.start_check = StartCheck(self.data)
+        #: World-frame departures per (anchor, row): the anchors and the AoDs never change.
+        self._departures: dict[tuple[int, int], np.ndarray] = {}
 
     def begin(self, k: int, backend) -> None:
         """Snapshot ``k`` starts: a new draft, and no walls made in it yet (the last
@@ -155,8 +156,10 @@ class MapKnowledge:
 
     def degenerate(self, plane_a, plane_b) -> bool:
         """Two estimates of (nearly) one wall: no path bounces between them."""
-        na, da = plane_normal_offset(plane_a)
-        nb, db = plane_normal_offset(plane_b)
+        return self.degenerate_nd(*plane_normal_offset(plane_a), *plane_normal_offset(plane_b))
+
+    def degenerate_nd(self, na: np.ndarray, da: float, nb: np.ndarray, db: float) -> bool:
+        """:meth:`degenerate` of two walls given by normals and offsets ``n·x = d``."""
         if na @ nb < 0:
             nb, db = -nb, -db
         ang = float(np.degrees(np.arccos(np.clip(na @ nb, -1.0, 1.0))))
@@ -174,13 +177,22 @@ class MapKnowledge:
         return c
 
     def departure(self, anchor_id: int, r: int) -> np.ndarray:
-        """World-frame departure direction ``[D]`` of a path from its AoD (NaN without one)."""
+        """World-frame departure direction ``[D]`` of a path from its AoD (NaN without one);
+        read-only, computed once per (anchor, row)."""
+        hit = self._departures.get((anchor_id, r))
+        if hit is not None:
+            return hit
         p = self.data.paths
         az, el = p.aod_az_rad[r], p.aod_el_rad[r] if self.dim == 3 else 0.0
         if not (np.isfinite(az) and np.isfinite(el)):
-            return np.full(self.dim, np.nan)
-        R = pose_rotation(self.anchor_pose[anchor_id])
-        return R @ direction_from_angles(az, el, self.dim)
+            out = np.full(self.dim, np.nan)
+        else:
+            out = pose_rotation(self.anchor_pose[anchor_id]) @ direction_from_angles(
+                az, el, self.dim
+            )
+        out.flags.writeable = False
+        self._departures[(anchor_id, r)] = out
+        return out
 
     def single_bounce_consistent(self, t: Tentative) -> bool:
         """Do the paths leave the anchor as one bounce off the bisector wall of anchor and
@@ -211,7 +223,7 @@ class MapKnowledge:
         marginal covariances (a default for walls without one yet) carried through the double
         reflection by finite differences, plus a floor of ``DOUBLE_IMAGE_FLOOR_M``."""
         dim = self.dim
-        base = pose_position(double_reflect_anchor(apose, planes[fa], planes[fb], dim))
+        base = double_reflect_position(apose, planes[fa], planes[fb], dim)
         cov = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
         for which, fid in enumerate((fa, fb)):
             cov_p = self.plane_tangent_cov(fid)
@@ -222,9 +234,7 @@ class MapKnowledge:
                 h[j] = 1e-6
                 pair = [planes[fa], planes[fb]]
                 pair[which] = retract_plane(planes[fid], h)
-                J[:, j] = (
-                    pose_position(double_reflect_anchor(apose, pair[0], pair[1], dim)) - base
-                ) / 1e-6
+                J[:, j] = (double_reflect_position(apose, pair[0], pair[1], dim) - base) / 1e-6
             cov = cov + J @ cov_p @ J.T
         return cov
 
@@ -275,9 +285,9 @@ class MapKnowledge:
         second-order image in either order (walls at right angles, within ``SAME_ORDER_M``)?"""
         planes = self.plane_values() if planes is None else planes
         apose = self.anchor_pose[aid]
-        a = double_reflect_anchor(apose, planes[fa], planes[fb], self.dim)
-        b = double_reflect_anchor(apose, planes[fb], planes[fa], self.dim)
-        return bool(np.linalg.norm(pose_position(a) - pose_position(b)) < SAME_ORDER_M)
+        a = double_reflect_position(apose, planes[fa], planes[fb], self.dim)
+        b = double_reflect_position(apose, planes[fb], planes[fa], self.dim)
+        return bool(np.linalg.norm(a - b) < SAME_ORDER_M)
 
     def adopt(self, k: int, t: Tentative, lm) -> None:
         """A confirmed tentative's paths become ``lm``'s: the current snapshot's join the graph

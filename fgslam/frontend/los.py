@@ -60,6 +60,8 @@ class LosTests:
         self.offsets: dict[int, tuple[int, float, float]] = {}
         self.models: dict[int, LosPowerModel] = {}
         self.power_memo: dict[int, tuple[bool, bool]] = {}  # until the models change
+        #: Per row, what :meth:`elevation_ok` needs of it alone (the paths never change).
+        self._level_memo: dict[int, tuple[np.ndarray, float] | None] = {}
 
     def begin(self, rows: np.ndarray) -> None:
         """A new snapshot of ``rows``; no receiver to depart to yet."""
@@ -157,19 +159,30 @@ class LosTests:
         pass. True in 2D, and where an angle is not measured."""
         if self.dim == 2:
             return np.ones(len(rows), dtype=bool)
-        p = self.data.paths
         out = np.ones(len(rows), dtype=bool)
         tol = LEVEL_LOS_SIGMAS * np.hypot(self.builder.sigma_aoa, self.builder.sigma_aod)
-        for i, r in enumerate(rows):
-            angles = (p.aoa_az_rad[r], p.aoa_el_rad[r], p.aod_az_rad[r], p.aod_el_rad[r])
-            if not np.all(np.isfinite(angles)):
+        for i, r in enumerate(rows.tolist()):
+            level = self._level_memo.get(r, False)
+            if level is False:
+                level = self._level_memo[r] = self._level_of(r)
+            if level is None:
                 continue
-            dep = self.kn.departure(int(p.anchor[r]), int(r))
-            arr = rx_rotation @ direction_from_angles(p.aoa_az_rad[r], p.aoa_el_rad[r], 3)
-            el_dep = np.arcsin(np.clip(dep[2], -1.0, 1.0))
-            el_arr = np.arcsin(np.clip(arr[2], -1.0, 1.0))
+            arrival_body, el_dep = level
+            arr = rx_rotation @ arrival_body
+            el_arr = np.arcsin(min(max(float(arr[2]), -1.0), 1.0))
             out[i] = abs(el_arr + el_dep) <= tol
         return out
+
+    def _level_of(self, r: int) -> tuple[np.ndarray, float] | None:
+        """Path ``r``'s body-frame arrival direction ``[3]`` and world-frame departure
+        elevation [rad] (:meth:`elevation_ok`), None without all four angles."""
+        p = self.data.paths
+        angles = (p.aoa_az_rad[r], p.aoa_el_rad[r], p.aod_az_rad[r], p.aod_el_rad[r])
+        if not np.all(np.isfinite(angles)):
+            return None
+        dep = self.kn.departure(int(p.anchor[r]), r)
+        el_dep = float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
+        return direction_from_angles(p.aoa_az_rad[r], p.aoa_el_rad[r], 3), el_dep
 
     def _offset_db(self, r: int) -> float:
         """Received power plus free-space spreading, ``P + 20·log10(d)`` [dB]: about constant

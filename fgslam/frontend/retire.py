@@ -23,7 +23,7 @@ from fgslam.frontend.tentative import Tentative
 from fgslam.graph import keys as K
 from fgslam.graph.values import (
     direction_from_angles,
-    double_reflect_anchor,
+    double_reflect_position,
     make_plane,
     plane_normal_offset,
     pose_position,
@@ -321,7 +321,7 @@ class Retirement:
         if t is None or len(t.rows) < NEW_WALL_HITS:
             return None
         apose = self._anchor_pose[aid]
-        v = pose_position(double_reflect_anchor(apose, planes[fa], planes[fb], self.dim))
+        v = double_reflect_position(apose, planes[fa], planes[fb], self.dim)
         e = v - t.mean_m
         d2 = mahalanobis2(e, t.cov + self.kn.double_image_cov(apose, fa, fb, planes))
         if not math.isfinite(d2) or d2 <= gate:  # (degenerate: no case to re-explain)

@@ -114,3 +114,13 @@ def value_of(values: gtsam.Values, key: int, dimension: int):
     if c in "BD":
         return values.atDouble(key)
     return values.atPoint3(key)
+
+
+def double_reflect_position(
+    anchor: Pose, plane_a: PlaneValue, plane_b: PlaneValue, dimension: int
+) -> np.ndarray:
+    """Position ``[D]`` of :func:`double_reflect_anchor`'s image (the same bits), without
+    building the pose."""
+    if dimension == 2:
+        return mirror.double_reflect_position_2d(anchor, plane_a, plane_b)
+    return mirror.double_reflect_position_3d(anchor, plane_a, plane_b)
