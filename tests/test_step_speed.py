@@ -120,3 +120,53 @@ def test_the_candidates_second_order_pose_is_double_reflect_pose_3d_to_the_bit()
             ref = double_reflect_anchor(apose, pa, pb, 3)
             assert v.tobytes() == pose_position(ref).tobytes()
             assert va.rotation().matrix().tobytes() == ref.rotation().matrix().tobytes()
+
+
+def _direct_estimate(backend, key: int, dim: int):
+    from fgslam.graph import keys as K
+
+    isam = backend.isam
+    if not isam.valueExists(key):
+        return None
+    c = K.kind_of(key)
+    if c in "XAV":
+        return isam.calculateEstimatePose2(key) if dim == 2 else isam.calculateEstimatePose3(key)
+    if c == "P":
+        return isam.calculateEstimatePoint2(key)
+    return isam.calculateEstimatePoint2(key) if dim == 2 else isam.calculateEstimatePoint3(key)
+
+
+def _as_array(value) -> np.ndarray:
+    return np.asarray(value.matrix() if hasattr(value, "matrix") else value, float)
+
+
+def test_the_backend_reads_each_estimate_once_per_update_and_follows_every_update():
+    from fgslam.graph import keys as K
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    data, _ = simulate(load_scenario("mosaic-room-2d", ["seed=2"]))
+    p = Pipeline(data, None, GraphOptions())
+    backend = p.backend
+    checked_planes = 0
+    for k, snapshot in enumerate(data.snapshots()):
+        p.step(snapshot)
+        keys = [K.X(k), K.X(max(k - 3, 0)), *p.builder.plane_keys.values()]
+        for key in keys:
+            first = backend.estimate(key)
+            direct = _direct_estimate(backend, key, 2)
+            if direct is None:
+                assert first is None
+                continue
+            assert _as_array(first).tobytes() == _as_array(direct).tobytes()
+            if isinstance(first, np.ndarray):
+                checked_planes += 1
+                first += 100.0  # a caller's array is its own
+                assert _as_array(backend.estimate(key)).tobytes() == _as_array(direct).tobytes()
+        if k == 40:
+            break
+    assert checked_planes > 0
+    # (A read kept past an update would fail the comparisons: X(k-3) moves at every update.)
+    assert backend._estimates  # the reads above are kept until the next update

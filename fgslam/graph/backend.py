@@ -125,6 +125,9 @@ class Isam2Backend:
         )
         self._isam = None if self._smoother else gtsam.ISAM2(params)
         self._landmark_keys: set[int] = set()
+        #: Estimates read since the last solver update, per key (None: not in the tree): the
+        #: front end reads the same walls and landmarks many times a step, each read a GTSAM call.
+        self._estimates: dict[int, object] = {}
         self._time = 0.0
         n = builder.data.num_snapshots
         #: Estimates and covariances of poses that left the window, by snapshot.
@@ -144,15 +147,21 @@ class Isam2Backend:
         return self._smoother.getISAM2() if self._smoother is not None else self._isam
 
     def estimate(self, key: int):
-        """Current estimate of one variable (None when not in the graph)."""
+        """Current estimate of one variable (None when not in the graph); read from the solver
+        once per update (points as fresh arrays, the rest GTSAM's immutable values)."""
+        if key in self._estimates:
+            hit = self._estimates[key]
+            return hit.copy() if isinstance(hit, np.ndarray) else hit
         if not self.isam.valueExists(key):
+            self._estimates[key] = None
             return None
         try:
-            return self._estimate(key)
+            value = self._estimates[key] = self._estimate(key)
         except RuntimeError as exc:
             # The back-substitution of a QR-factorized (range-only) tree may find the system
             # indeterminate where the update did not: one line, as for a failed update.
             raise FgslamError(f"iSAM2 estimate failed: {first_paragraph(exc)}") from None
+        return value.copy() if isinstance(value, np.ndarray) else value
 
     def _estimate(self, key: int):
         dim = self.builder.dim
@@ -197,6 +206,7 @@ class Isam2Backend:
         return stamps
 
     def _update(self, graph=None, values=None) -> None:
+        self._estimates.clear()
         try:
             if self._smoother is not None:
                 graph = graph if graph is not None else gtsam.NonlinearFactorGraph()
@@ -338,6 +348,7 @@ class Isam2Backend:
     def _update_removing(self, add: gtsam.NonlinearFactorGraph, remove: list[int], what: str):
         """One solver update that adds ``add`` and removes the factors of indices ``remove``
         (a one-line error naming ``what`` was being done if the solver refuses)."""
+        self._estimates.clear()
         try:
             if self._smoother is not None:
                 self._smoother.update(add, gtsam.Values(), {}, remove)
