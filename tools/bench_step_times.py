@@ -3,14 +3,18 @@ code trees side by side.
 
 Usage:
     python tools/bench_step_times.py [--seeds 3] [--scenarios mosaic-room-2d indoor-3d]
-    python tools/bench_step_times.py --compare PYTHON_A PYTHON_B [--rounds 3]
+    python tools/bench_step_times.py --compare PYTHON_A PYTHON_B [--rounds 3] [--cpu]
+    python tools/bench_step_times.py --scenarios bp-slam/seed1 bp-slam/seed2 [--cpu]
 
 The first form runs the front end (unlabeled paths, the default windowed iSAM2) on each scenario
 at the issue-#5 target setting (P_d = 0.9, clutter 1, σ_AoA = 1°, σ_ToA = 0.1 ns), seeds 1..N,
 and prints one table row per scenario over all steps of all seeds. ``--compare`` runs the same
 command with two interpreters (each a venv with its own fgslam tree installed), alternating
 A, B, A, B … ``--rounds`` times so that both see the same machine load, and prints each
-tree's figures per round and the ratio B / A of the means over all rounds.
+tree's figures per round and the ratio B / A of the means over all rounds. ``--cpu`` times
+each step's CPU time (``time.process_time``) instead of its wall time: on a machine shared with
+other jobs the wall time also counts the waits for a core. ``bp-slam/NAME`` is the benchmark
+folder ``shared/benchmarks/bp-slam/NAME`` (ranges only; ``--seeds`` does not apply).
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ import json
 import os
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -33,19 +39,46 @@ TARGET = [
 ]
 
 
-def step_times_ms(scenario: str, seeds: int) -> list[float]:
-    """Every step's wall time [ms] over seeds 1..``seeds``."""
-    from fgslam.graph.options import GraphOptions
-    from fgslam.pipeline import Pipeline
+#: Where ``bp-slam/NAME`` scenarios are read from (``fgslam-bench/1`` folders, ranges only).
+BPSLAM_ROOT = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "bp-slam"
+
+
+def _datasets(scenario: str, seeds: int):
+    """The data of a scenario at seeds 1..``seeds``, or of one ``bp-slam/NAME`` folder."""
+    if scenario.startswith("bp-slam/"):
+        from fgslam.io import read_data
+
+        yield read_data(BPSLAM_ROOT / scenario.split("/", 1)[1])
+        return
     from fgslam.scenario import load_scenario
     from fgslam.sim import simulate
 
-    out: list[float] = []
     for seed in range(1, seeds + 1):
-        data, _ = simulate(load_scenario(scenario, [*TARGET, f"seed={seed}"]))
+        yield simulate(load_scenario(scenario, [*TARGET, f"seed={seed}"]))[0]
+
+
+def step_times_ms(scenario: str, seeds: int, cpu: bool = False) -> list[float]:
+    """Every step's wall time [ms] over seeds 1..``seeds`` (``cpu``: the process's CPU time
+    instead, which other users of a shared machine disturb less)."""
+    import numpy as np
+
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+
+    out: list[float] = []
+    for data in _datasets(scenario, seeds):
         p = Pipeline(data, None, GraphOptions())
+        if cpu:
+            step, cpu_s = p.step, []
+
+            def timed(snapshot, step=step, cpu_s=cpu_s):
+                t0 = time.process_time()
+                step(snapshot)
+                cpu_s.append(time.process_time() - t0)
+
+            p.step = timed
         p.run(marginals=False)
-        out += (p.step_times_s * 1e3).tolist()
+        out += (np.asarray(cpu_s) * 1e3).tolist() if cpu else (p.step_times_s * 1e3).tolist()
     return out
 
 
@@ -62,8 +95,8 @@ def summary(times_ms: list[float]) -> dict[str, float]:
     }
 
 
-def measure(scenarios: list[str], seeds: int) -> dict[str, dict[str, float]]:
-    return {s: summary(step_times_ms(s, seeds)) for s in scenarios}
+def measure(scenarios: list[str], seeds: int, cpu: bool = False) -> dict[str, dict[str, float]]:
+    return {s: summary(step_times_ms(s, seeds, cpu)) for s in scenarios}
 
 
 def _row(label: str, s: dict[str, float]) -> str:
@@ -79,23 +112,26 @@ def main() -> None:
     ap.add_argument("--scenarios", nargs="+", default=["mosaic-room-2d", "indoor-3d"])
     ap.add_argument("--compare", nargs=2, metavar=("PYTHON_A", "PYTHON_B"))
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--cpu", action="store_true", help="per-step CPU time, not wall time")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # one tree's figures
     args = ap.parse_args()
     if args.json:
-        print(json.dumps(measure(args.scenarios, args.seeds)))
+        print(json.dumps(measure(args.scenarios, args.seeds, args.cpu)))
         return
     from tools_common import machine
 
     print(f"machine: {machine()}")
     header = "| {} | steps | mean [ms] | median [ms] | p99 [ms] | max [ms] |"
     if not args.compare:
-        print(f"command: python tools/bench_step_times.py --seeds {args.seeds}")
+        cpu = " --cpu" if args.cpu else ""
+        print(f"command: python tools/bench_step_times.py --seeds {args.seeds}{cpu}")
         print(header.format("scenario"))
         print("| --- | --- | --- | --- | --- | --- |")
-        for scenario, s in measure(args.scenarios, args.seeds).items():
+        for scenario, s in measure(args.scenarios, args.seeds, args.cpu).items():
             print(_row(scenario, s))
         return
     cmd = [__file__, "--json", "--seeds", str(args.seeds), "--scenarios", *args.scenarios]
+    cmd += ["--cpu"] if args.cpu else []
     runs: dict[str, list[dict]] = {"A": [], "B": []}
     for _ in range(args.rounds):
         for name, python in zip("AB", args.compare, strict=True):
