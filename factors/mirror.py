@@ -246,17 +246,25 @@ def _line_jacobian(x: np.ndarray, line: np.ndarray) -> np.ndarray:
     return np.column_stack([J_n @ perp2(n), J_d])
 
 
-def _plane_jacobian(x: np.ndarray, plane: gtsam.OrientedPlane3) -> np.ndarray:
-    """``∂ reflect(x, plane)/∂(OrientedPlane3 tangent)`` ``[3, 3]`` for a 3D point ``x``.
+def _plane_parts(plane: gtsam.OrientedPlane3) -> tuple[np.ndarray, float, np.ndarray]:
+    """``(n [3], d [m], B [3, 2])``: :func:`plane_normal_offset` and ``normal().basis()`` from
+    one ``normal()`` call (the 3D factors run at every relinearization; each GTSAM accessor
+    costs microseconds)."""
+    u = plane.normal()
+    return np.asarray(u.point3(), dtype=float), -float(plane.distance()), u.basis()
+
+
+def _plane_jacobian(x: np.ndarray, n: np.ndarray, d: float, B: np.ndarray) -> np.ndarray:
+    """``∂ reflect(x, plane)/∂(OrientedPlane3 tangent)`` ``[3, 3]`` for a 3D point ``x``, the
+    plane given by :func:`_plane_parts`.
 
     The normal moves as ``n + B·δ[:2]`` (``B = normal().basis()``) and ``d_g`` by ``δ[2]``, so
     fgslam's ``d = −d_g`` by ``−δ[2]``.
     """
-    n, d = plane_normal_offset(plane)
     # reflect_point_jacobians' ∂x'/∂n and ∂x'/∂d = 2n, without the reflection matrix.
     J_n = -2.0 * (n[:, None] * x[None, :] + (float(n @ x) - d) * _EYE3)
     out = np.empty((3, 3))
-    out[:, :2] = J_n @ plane.normal().basis()
+    out[:, :2] = J_n @ B
     out[:, 2] = -2.0 * n
     return out
 
@@ -374,7 +382,7 @@ def error_mirror_3d(
     """
     kV, kP, kA = this.keys()
     V, plane, A = values.atPose3(kV), values.atOrientedPlane3(kP), values.atPose3(kA)
-    n, d = plane_normal_offset(plane)
+    n, d, B = _plane_parts(plane)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
     R_hat = reflect_rotation_3d(R_A, n)
@@ -386,8 +394,8 @@ def error_mirror_3d(
         H_V[3:, 3:] = R_V
         H_P = np.zeros((6, 3))
         JEF = Jinv @ E.T @ FLIP_3D
-        H_P[:3, :2] = -2.0 * JEF @ R_A.T @ skew(n) @ plane.normal().basis()
-        H_P[3:, :] = -_plane_jacobian(t_A, plane)
+        H_P[:3, :2] = -2.0 * JEF @ R_A.T @ skew(n) @ B
+        H_P[3:, :] = -_plane_jacobian(t_A, n, d, B)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = JEF
         H_A[3:, 3:] = -reflection_matrix(n) @ R_A
@@ -413,8 +421,8 @@ def error_double_mirror_3d(
     kV, ka, kb, kA = this.keys()
     V, A = values.atPose3(kV), values.atPose3(kA)
     pa, pb = values.atOrientedPlane3(ka), values.atOrientedPlane3(kb)
-    n_a, d_a = plane_normal_offset(pa)
-    n_b, d_b = plane_normal_offset(pb)
+    n_a, d_a, B_a = _plane_parts(pa)
+    n_b, d_b, B_b = _plane_parts(pb)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
     M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
@@ -429,11 +437,11 @@ def error_double_mirror_3d(
         H_V[:3, :3] = Jinv
         H_V[3:, 3:] = R_V
         H_a = np.zeros((6, 3))
-        H_a[:3, :2] = 2.0 * JE @ R_A.T @ skew(n_a) @ pa.normal().basis()
-        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, pa)
+        H_a[:3, :2] = 2.0 * JE @ R_A.T @ skew(n_a) @ B_a
+        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, n_a, d_a, B_a)
         H_b = np.zeros((6, 3))
-        H_b[:3, :2] = -2.0 * JE @ R_A.T @ M_a @ skew(n_b) @ pb.normal().basis()
-        H_b[3:, :] = -_plane_jacobian(u, pb)
+        H_b[:3, :2] = -2.0 * JE @ R_A.T @ M_a @ skew(n_b) @ B_b
+        H_b[3:, :] = -_plane_jacobian(u, n_b, d_b, B_b)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = -JE
         H_A[3:, 3:] = -R_hat

@@ -24,13 +24,25 @@ def error_plane_prior(
     jacobians: list[np.ndarray] | None,
 ) -> np.ndarray:
     """``[B0ᵀ·n, d_g − d_g0]`` (3,); key ``(P: OrientedPlane3,)``."""
+    return _error_plane_prior(prior.normal().basis(), prior.distance(), this, values, jacobians)
+
+
+def _error_plane_prior(
+    B0: np.ndarray,
+    d_g0: float,
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_plane_prior` with the prior's basis ``B0 [3, 2]`` and offset ``d_g0`` [m]
+    computed once (the factor runs at every relinearization)."""
     plane = values.atOrientedPlane3(this.keys()[0])
-    B0 = prior.normal().basis()
-    n = np.asarray(plane.normal().point3(), dtype=float)
-    err = np.append(B0.T @ n, plane.distance() - prior.distance())
+    u = plane.normal()
+    n = np.asarray(u.point3(), dtype=float)
+    err = np.append(B0.T @ n, plane.distance() - d_g0)
     if jacobians is not None:
         H = np.zeros((3, 3))
-        H[:2, :2] = B0.T @ plane.normal().basis()
+        H[:2, :2] = B0.T @ u.basis()
         H[2, 2] = 1.0
         jacobians[0] = H
     return err
@@ -40,4 +52,5 @@ def make_plane_prior_factor(
     plane_key: int, prior: gtsam.OrientedPlane3, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Prior on an OrientedPlane3 variable; 3-dim noise (rad, rad, m)."""
-    return gtsam.CustomFactor(noise, [plane_key], partial(error_plane_prior, prior))
+    error = partial(_error_plane_prior, prior.normal().basis(), prior.distance())
+    return gtsam.CustomFactor(noise, [plane_key], error)

@@ -170,3 +170,19 @@ def test_the_backend_reads_each_estimate_once_per_update_and_follows_every_updat
     assert checked_planes > 0
     # (A read kept past an update would fail the comparisons: X(k-3) moves at every update.)
     assert backend._estimates  # the reads above are kept until the next update
+
+
+def test_the_plane_prior_with_its_basis_computed_once_is_the_prior_to_the_bit():
+    from fgslam.factors import priors
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        prior, plane = _planes(rng, 3, 2)
+        values = gtsam.Values()
+        values.insert(7, plane)
+        factor = priors.make_plane_prior_factor(7, prior, gtsam.noiseModel.Unit.Create(3))
+        J_ref: list = [None]
+        ref = priors.error_plane_prior(prior, factor, values, J_ref)
+        assert factor.unwhitenedError(values).tobytes() == ref.tobytes()
+        A = factor.linearize(values).augmentedJacobian()
+        assert A[:, :3].tobytes() == np.asarray(J_ref[0]).tobytes()
