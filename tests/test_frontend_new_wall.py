@@ -223,19 +223,17 @@ def test_predicted_second_order_covariances_are_in_the_candidates_tangent():
     candidate's is its pose's tangent (body-frame translation): ``Rᵀ Σ R``, else the gate is
     turned by the image's heading (found by review: d² 28–44 for a 1σ offset)."""
     from fgslam.frontend.candidates import CandidateImages
-    from fgslam.graph.values import pose_rotation
 
     data, _ = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
     checked = []
     original = CandidateImages._predicted_double_cov
 
-    def spy(self, aid, fa, fb, planes, va):
-        cov = original(self, aid, fa, fb, planes, va)
+    def spy(self, aid, fa, fb, planes, R):  # R: the image's rotation matrix
+        cov = original(self, aid, fa, fb, planes, R)
         world = self.kn.double_image_cov(self.kn.anchor_pose[aid], fa, fb, planes)
         if np.trace(world) < np.trace(
             self.kn.position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
         ):
-            R = pose_rotation(va)
             e = np.sqrt(np.linalg.eigvalsh(world)[-1]) * np.linalg.eigh(world)[1][:, -1]
             # What the gate applies in the world frame: R · cov · Rᵀ.
             checked.append(float(e @ np.linalg.solve(R @ cov[:2, :2] @ R.T, e)))

@@ -309,6 +309,7 @@ def test_a_solver_that_finds_the_system_indeterminate_says_so_in_one_line_naming
         raise RuntimeError(message)
 
     backend._estimate = indeterminate
+    backend._estimates.clear()  # (the step read x0 already: read it from the solver again)
     with pytest.raises(FgslamError, match=r"near variable 8646911284551352786 \(Symbol: x0\)\.$"):
         backend.estimate(K.X(0))
 
