@@ -29,7 +29,7 @@ from fgslam.graph.solver_repair import (
     without,
     without_keys,
 )
-from fgslam.graph.values import get_pose, pose_position, pose_ypr, value_of
+from fgslam.graph.values import get_pose, isam_estimate, pose_position, pose_ypr, value_of
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
 #: the map.
@@ -125,8 +125,7 @@ class Isam2Backend:
         )
         self._isam = None if self._smoother else gtsam.ISAM2(params)
         self._landmark_keys: set[int] = set()
-        #: Estimates read since the last solver update, per key (None: not in the tree): the
-        #: front end reads the same walls and landmarks many times a step, each read a GTSAM call.
+        #: Estimates read since the last solver update (each read is a GTSAM call), per key.
         self._estimates: dict[int, object] = {}
         self._time = 0.0
         n = builder.data.num_snapshots
@@ -147,39 +146,20 @@ class Isam2Backend:
         return self._smoother.getISAM2() if self._smoother is not None else self._isam
 
     def estimate(self, key: int):
-        """Current estimate of one variable (None when not in the graph); read from the solver
-        once per update (points as fresh arrays, the rest GTSAM's immutable values)."""
-        if key in self._estimates:
-            hit = self._estimates[key]
-            return hit.copy() if isinstance(hit, np.ndarray) else hit
-        if not self.isam.valueExists(key):
-            self._estimates[key] = None
-            return None
-        try:
-            value = self._estimates[key] = self._estimate(key)
-        except RuntimeError as exc:
-            # The back-substitution of a QR-factorized (range-only) tree may find the system
-            # indeterminate where the update did not: one line, as for a failed update.
-            raise FgslamError(f"iSAM2 estimate failed: {first_paragraph(exc)}") from None
-        return value.copy() if isinstance(value, np.ndarray) else value
+        """Current estimate of one variable (None when not in the graph), read from the solver
+        once per update (points handed out as copies)."""
+        if key not in self._estimates:
+            try:
+                self._estimates[key] = self._estimate(key) if self.isam.valueExists(key) else None
+            except RuntimeError as exc:
+                # The back-substitution of a QR-factorized (range-only) tree may find the system
+                # indeterminate where the update did not: one line, as for a failed update.
+                raise FgslamError(f"iSAM2 estimate failed: {first_paragraph(exc)}") from None
+        hit = self._estimates[key]
+        return hit.copy() if isinstance(hit, np.ndarray) else hit
 
     def _estimate(self, key: int):
-        dim = self.builder.dim
-        c = K.kind_of(key)
-        isam = self.isam
-        if c in "XAV":
-            return (
-                isam.calculateEstimatePose2(key) if dim == 2 else isam.calculateEstimatePose3(key)
-            )
-        if c == "P":
-            if dim == 2:
-                return isam.calculateEstimatePoint2(key)
-            # No typed single-variable accessor for planes; needed only when a new virtual anchor
-            # starts off a plane that already exists, so the full estimate is affordable.
-            return isam.calculateEstimate().atOrientedPlane3(key)
-        if c in "BD":
-            return isam.calculateEstimateDouble(key)
-        return isam.calculateEstimatePoint3(key)
+        return isam_estimate(self.isam, key, self.builder.dim)
 
     def _best_estimate(self) -> gtsam.Values:
         try:

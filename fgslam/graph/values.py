@@ -116,6 +116,24 @@ def value_of(values: gtsam.Values, key: int, dimension: int):
     return values.atPoint3(key)
 
 
+def isam_estimate(isam: gtsam.ISAM2, key: int, dimension: int):
+    """iSAM2's current estimate of a variable of any fgslam kind (it must be in the tree)."""
+    c = K.kind_of(key)
+    if c in "XAV":
+        return (
+            isam.calculateEstimatePose2(key) if dimension == 2 else isam.calculateEstimatePose3(key)
+        )
+    if c == "P":
+        if dimension == 2:
+            return isam.calculateEstimatePoint2(key)
+        # No typed single-variable accessor for planes; needed only when a new virtual anchor
+        # starts off a plane that already exists, so the full estimate is affordable.
+        return isam.calculateEstimate().atOrientedPlane3(key)
+    if c in "BD":
+        return isam.calculateEstimateDouble(key)
+    return isam.calculateEstimatePoint3(key)
+
+
 def double_reflect_position(
     anchor: Pose, plane_a: PlaneValue, plane_b: PlaneValue, dimension: int
 ) -> np.ndarray:
