@@ -57,6 +57,9 @@ class FakeBackend:
     def marginal_covariance(self, key):
         return None
 
+    def marginal_covariances(self, keys):
+        return dict.fromkeys(keys)
+
     def can_retire(self, keys):
         return True
 

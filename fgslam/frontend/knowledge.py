@@ -112,14 +112,14 @@ class MapKnowledge:
             return
         if not backend.marginals_online:
             return
-        for state in self.builder.landmarks.values():
-            cov = backend.marginal_covariance(state.key)
-            if cov is not None:
-                self.landmark_cov[state.key] = cov
-        for key in self.builder.plane_keys.values():
-            cov = backend.marginal_covariance(key)
-            if cov is not None:
-                self.plane_cov[key] = cov
+        landmarks = [state.key for state in self.builder.landmarks.values()]
+        planes = list(self.builder.plane_keys.values())
+        # One call: the tree's root, which holds most of the map, is read once for all.
+        covs = backend.marginal_covariances(landmarks + planes)
+        for keys, store in ((landmarks, self.landmark_cov), (planes, self.plane_cov)):
+            for key in keys:
+                if covs[key] is not None:
+                    store[key] = covs[key]
         self.cov_epoch += 1
 
     def rows_marginalized(self, landmarks) -> bool:

@@ -25,10 +25,12 @@ from fgslam.graph.solver_repair import (
     first_paragraph,
     is_indeterminate,
     named_key,
+    polish,
     rebuilt_by_qr,
     without,
     without_keys,
 )
+from fgslam.graph.tree_marginals import tree_marginals
 from fgslam.graph.values import get_pose, pose_position, pose_ypr, value_of
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
@@ -256,10 +258,11 @@ class Isam2Backend:
 
     def marginal_covariance(self, key: int) -> np.ndarray | None:
         """The marginal covariance of one variable in its tangent space (None if unavailable)."""
-        try:
-            return np.asarray(self.isam.marginalCovariance(key))
-        except RuntimeError:
-            return None
+        return self.marginal_covariances([key])[key]
+
+    def marginal_covariances(self, keys: list[int]) -> dict[int, np.ndarray | None]:
+        """Those of ``keys``, the tree's root read once for all (``tree_marginals``)."""
+        return tree_marginals(self.isam, keys)
 
     def add(self, k: int, labels: SnapshotLabels | None = None) -> None:
         """Snapshot ``k``'s factors from its labels (None: the association as given)."""
@@ -400,7 +403,7 @@ class Isam2Backend:
             # iSAM2's Gauss-Newton can stall above the optimum on poorly conditioned graphs (no
             # AoD: seen at 20.8 against 18.5 on a noise-free case); while the whole trajectory is
             # still in the tree, a Levenberg-Marquardt pass over the same graph finishes the job.
-            previous = _polish(self.graph, previous, self.builder.opt)
+            previous = polish(self.graph, previous, self.builder.opt)
         values = gtsam.Values(previous)
         covariances = {}
         for i, (pose, cov) in self._left.items():
@@ -485,6 +488,10 @@ class BatchBackend:
         if self.marginals_online and self._incremental is not None:
             return self._incremental.marginal_covariance(key)
         return None
+
+    def marginal_covariances(self, keys: list[int]) -> dict[int, np.ndarray | None]:
+        """:meth:`marginal_covariance` of each of ``keys``."""
+        return {key: self.marginal_covariance(key) for key in keys}
 
     def add(self, k: int, labels: SnapshotLabels | None = None) -> None:
         """Snapshot ``k``'s factors and initial values, kept for the solve at the end."""
@@ -580,18 +587,6 @@ def _is_path_factor(factor) -> bool:
     """A path's factor: on a receiver pose and an anchor or virtual anchor."""
     kinds = {K.kind_of(k) for k in factor.keys()}
     return "X" in kinds and bool(kinds & {"A", "V"})
-
-
-def _polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gtsam.Values:
-    """A few Levenberg-Marquardt iterations; the input back if they do not lower the error."""
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(opt.max_iterations)
-    params.setRelativeErrorTol(opt.relative_error_tol)
-    try:
-        polished = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    except RuntimeError:
-        return values
-    return polished if graph.error(polished) <= graph.error(values) else values
 
 
 def get_backend(builder: GraphBuilder) -> Isam2Backend | BatchBackend:

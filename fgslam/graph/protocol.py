@@ -37,6 +37,10 @@ class MapView(Protocol):
         batch solver before its solve, or a variable the solver cannot give one for)."""
         ...
 
+    def marginal_covariances(self, keys: list[int]) -> dict[int, np.ndarray | None]:
+        """:meth:`marginal_covariance` of each of ``keys`` (cheaper than one call each)."""
+        ...
+
 
 class Backend(MapView, Protocol):
     """A solver behind the pipeline's add → update step (see the module docstring)."""

@@ -80,3 +80,15 @@ def determined(isam: gtsam.ISAM2, key: int) -> bool:
     except RuntimeError:
         return False
     return bool(np.all(np.isfinite(cov)) and np.linalg.eigvalsh(cov).min() > 0)
+
+
+def polish(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, opt) -> gtsam.Values:
+    """A few Levenberg-Marquardt iterations; the input back if they do not lower the error."""
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(opt.max_iterations)
+    params.setRelativeErrorTol(opt.relative_error_tol)
+    try:
+        polished = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    except RuntimeError:
+        return values
+    return polished if graph.error(polished) <= graph.error(values) else values
