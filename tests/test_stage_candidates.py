@@ -82,3 +82,44 @@ def test_a_second_order_image_the_receiver_cannot_be_reached_from_is_left_out():
     cand = s.images.candidates(s.backend, np.array([5.0, -3.0]))
     assert not np.any(cand.order == 2)
     assert len(cand) == 3
+
+
+def _unique_all_pairs(cand):
+    """The all-pairs rule ``_unique_images`` had: which candidates it keeps."""
+    n = len(cand)
+    d = np.linalg.norm(cand.position_m[:, None, :] - cand.position_m[None, :, :], axis=-1)
+    same = (d < 1e-3) & (cand.anchor[:, None] == cand.anchor[None, :])
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
+    earlier = same & (rank[None, :] < rank[:, None])
+    keep = ~earlier.any(axis=1)
+    for i in sorted(np.flatnonzero(~keep).tolist(), key=lambda i: rank[i]):
+        keep[i] = not (earlier[i] & keep).any()
+    return keep
+
+
+def test_unique_images_per_anchor_keeps_what_all_pairs_kept():
+    """Images compared per anchor keep exactly the candidates all pairs kept: repeats within an
+    anchor go (an in-graph one wins), the same position under another anchor stays."""
+    from fgslam.frontend.candidates import _unique_images
+    from fgslam.frontend.predict import Candidates
+
+    rng = np.random.default_rng(4)
+    n = 60
+    base = rng.uniform(-5, 5, (12, 2))
+    pos = base[rng.integers(0, 12, n)] + rng.normal(0, 1e-4, (n, 2)) * rng.integers(0, 2, (n, 1))
+    anchor = np.sort(rng.integers(0, 3, n))
+    cand = Candidates(
+        pos,
+        np.tile(np.eye(2), (n, 1, 1)),
+        rng.integers(0, 3, n),
+        anchor,
+        np.full((n, 2), -1),
+        np.tile(np.eye(3), (n, 1, 1)),
+        rng.integers(0, 2, n).astype(bool),
+    )
+    want = np.flatnonzero(_unique_all_pairs(cand))
+    got = _unique_images(cand)
+    assert 0 < len(want) < n
+    np.testing.assert_array_equal(got.position_m, pos[want])
+    np.testing.assert_array_equal(got.anchor, anchor[want])

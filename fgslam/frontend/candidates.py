@@ -209,20 +209,30 @@ def _unique_images(cand: Candidates) -> Candidates:
     n = len(cand)
     if n == 0:
         return cand
-    d = np.linalg.norm(cand.position_m[:, None, :] - cand.position_m[None, :, :], axis=-1)
-    same = (d < SAME_IMAGE_M) & (cand.anchor[:, None] == cand.anchor[None, :])
-    # An in-graph candidate wins over a predicted one; otherwise the first one listed. Only a
-    # candidate with an image before it in that order may go (few have): the others are kept
-    # without looking, the rest decided in order against those kept.
+    # An in-graph candidate wins over a predicted one; otherwise the first one listed.
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
-    earlier = same & (rank[None, :] < rank[:, None])
-    keep = ~earlier.any(axis=1)
-    for i in sorted(np.flatnonzero(~keep).tolist(), key=lambda i: rank[i]):
-        keep[i] = not (earlier[i] & keep).any()
+    keep = np.ones(n, dtype=bool)
+    # Only candidates of one anchor can be one image: the pairs are compared per anchor (the
+    # candidates grow with the anchors, all pairs with their square).
+    for aid in np.unique(cand.anchor):
+        idx = np.flatnonzero(cand.anchor == aid)
+        keep[idx] = _unique_of_one_anchor(cand.position_m[idx], rank[idx])
     if keep.all():
         return cand
     return subset(cand, np.flatnonzero(keep))
+
+
+def _unique_of_one_anchor(position_m: np.ndarray, rank: np.ndarray) -> np.ndarray:
+    """Which of one anchor's candidates (positions ``[n, D]``, ranks ``[n]``) to keep: only a
+    candidate with an image ranked before it may go (few have); the others are kept without
+    looking, the rest decided in rank order against those kept."""
+    d = np.linalg.norm(position_m[:, None, :] - position_m[None, :, :], axis=-1)
+    earlier = (d < SAME_IMAGE_M) & (rank[None, :] < rank[:, None])
+    keep = ~earlier.any(axis=1)
+    for i in sorted(np.flatnonzero(~keep).tolist(), key=lambda i: rank[i]):
+        keep[i] = not (earlier[i] & keep).any()
+    return keep
 
 
 def subset(cand: Candidates, idx: np.ndarray) -> Candidates:
