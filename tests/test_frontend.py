@@ -10,7 +10,7 @@ import pytest
 from fgslam.association import association_from_labels
 from fgslam.eval.association import score_association
 from fgslam.frontend import FrontEndOptions
-from fgslam.frontend.assign import INFEASIBLE, assign, pair_costs
+from fgslam.frontend.assign import INFEASIBLE, assign, pair_costs, pair_costs_per_anchor
 from fgslam.frontend.tentative import TentativeSet
 from fgslam.graph.options import GraphOptions
 from fgslam.pipeline import Pipeline
@@ -29,6 +29,27 @@ def test_assignment_is_the_global_optimum_and_respects_the_gate() -> None:
     assert out.tolist() == [1, 0, -1]
     # Leaving a path unexplained is cheaper than a pair dearer than that.
     assert assign(np.array([[5.0]]), np.array([4.0])).tolist() == [-1]
+
+
+def test_pair_costs_per_anchor_are_the_same_anchors_pair_costs() -> None:
+    """Pairs of one anchor cost what all pairs gave them; pairs across anchors are infeasible."""
+    rng = np.random.default_rng(2)
+    P, C = 9, 12
+    z_meas = rng.normal(0, 0.3, (P, 3)) + np.array([0, 5, 0])
+    z_meas[2, 2] = np.nan  # an unmeasured AoD: its own group
+    z_pred = rng.normal(0, 0.3, (C, 3)) + np.array([0, 5, 0])
+    H = rng.normal(0, 1, (C, 3, 3))
+    P_c = np.tile(np.eye(3) * 0.01, (C, 1, 1))
+    R = np.array([0.02, 0.05, 0.02]) ** 2
+    extra = rng.uniform(0, 1, C)
+    path_anchor, cand_anchor = rng.integers(0, 3, P), rng.integers(0, 3, C)
+    full, _, _ = pair_costs(z_meas, z_pred, H, H, np.eye(3) * 0.01, P_c, R, 2, 0.9999, extra)
+    got = pair_costs_per_anchor(
+        path_anchor, cand_anchor, z_meas, z_pred, H, H, np.eye(3) * 0.01, P_c, R, 2, 0.9999, extra
+    )
+    same = path_anchor[:, None] == cand_anchor[None, :]
+    np.testing.assert_array_equal(got[same], full[same])
+    assert np.all(got[~same] == INFEASIBLE) and np.any(full[~same] < INFEASIBLE)
 
 
 def test_pair_costs_are_mahalanobis_distances_with_wrapped_angles() -> None:

@@ -93,6 +93,36 @@ def pair_costs(
     return cost, d2, gate
 
 
+def pair_costs_per_anchor(
+    path_anchor: np.ndarray,
+    cand_anchor: np.ndarray,
+    z_meas: np.ndarray,
+    z_pred: np.ndarray,
+    H_rx: np.ndarray,
+    H_c: np.ndarray,
+    P_rx: np.ndarray,
+    P_c: np.ndarray,
+    R_diag: np.ndarray,
+    dim: int,
+    gate_probability: float,
+    extra_cost: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`pair_costs`' costs ``[P, C]`` of the pairs of one anchor (``path_anchor [P]``,
+    ``cand_anchor [C]``), ``INFEASIBLE`` across anchors: a path comes from its own anchor's
+    images only, and all pairs would grow with the square of the anchors."""
+    cost = np.full((z_meas.shape[0], z_pred.shape[0]), INFEASIBLE)
+    for aid in np.unique(path_anchor).tolist():
+        rows, cols = np.flatnonzero(path_anchor == aid), np.flatnonzero(cand_anchor == aid)
+        if len(cols) == 0:
+            continue
+        block, _, _ = pair_costs(
+            z_meas[rows], z_pred[cols], H_rx[cols], H_c[cols], P_rx, P_c[cols], R_diag, dim,
+            gate_probability, None if extra_cost is None else extra_cost[cols],
+        )  # fmt: skip
+        cost[np.ix_(rows, cols)] = block
+    return cost
+
+
 def assign(cost: np.ndarray, unassigned_cost: np.ndarray) -> np.ndarray:
     """Candidate index per path ``[P]`` (-1: unassigned) minimizing the total cost.
 

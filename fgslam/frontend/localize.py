@@ -13,7 +13,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fgslam.frontend.assign import assign, chi2_quantile, pair_costs
+from fgslam.frontend.assign import assign, chi2_quantile, pair_costs, pair_costs_per_anchor
 from fgslam.frontend.candidates import subset
 from fgslam.frontend.guards import mahalanobis2
 from fgslam.frontend.knowledge import MapKnowledge
@@ -538,11 +538,11 @@ class Localizer:
         :meth:`LosTests.like_cached`)."""
         z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
         self._last_prediction = (pose, cand, z_pred, H_rx, H_c)
-        cost, _, _ = pair_costs(
-            Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim, self.opt.gate_probability, extra
-        )
         # A path comes from its own anchor's images only.
-        cost[anchors[:, None] != cand.anchor[None, :]] = 1e12
+        cost = pair_costs_per_anchor(
+            anchors, cand.anchor, Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim,
+            self.opt.gate_probability, extra,
+        )  # fmt: skip
         cost[~usable] = 1e12
         # Only a LoS-like path may be the LoS: its anchor's earliest, and as strong as its LoS.
         los_cols = np.flatnonzero(cand.order == 0)
