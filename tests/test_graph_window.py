@@ -49,3 +49,24 @@ def test_poses_that_left_the_window_keep_a_covariance(long_run) -> None:
 def test_a_window_of_less_than_two_snapshots_is_refused() -> None:
     with pytest.raises(FgslamError, match="isam2_window"):
         GraphOptions(isam2_window=1)
+
+
+def test_a_windowed_run_keeps_no_whole_graph_once_poses_left(long_run) -> None:
+    """Memory bounded by the window: once poses left, the backend stops keeping every factor
+    (only LM's polish, off then, read them); the result's graph is the tree's factors, the
+    marginal of the poses that left among them, with keys of the window's poses only."""
+    from fgslam.pipeline import Pipeline
+
+    data, _, assoc = long_run
+    p = Pipeline(data, assoc, GraphOptions(solver="isam2", isam2_window=40))
+    sizes = []
+    for snapshot in data.snapshots():
+        p.step(snapshot)
+        sizes.append(p.backend.graph.size())
+    assert max(sizes[:40]) > 0 and sizes[-1] == 0
+    res = p.backend.finish(False, p.step_times_s, 0.0)
+    poses = {K.index_of(k) for k in res.graph.keyVector() if K.kind_of(k) == "X"}
+    assert min(poses) >= data.num_snapshots - 40 - 20 - 1
+    assert any(
+        type(res.graph.at(i)).__name__ == "LinearContainerFactor" for i in range(res.graph.size())
+    )

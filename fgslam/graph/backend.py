@@ -44,6 +44,8 @@ class SolveResult:
 
     solver: str
     values: gtsam.Values
+    #: The whole graph; for an iSAM2 run whose poses left its window, the factors its tree holds
+    #: (those poses' marginal among them).
     graph: gtsam.NonlinearFactorGraph
     builder: GraphBuilder
     #: Receiver positions as estimated at their own step (iSAM2) or at the end (batch), [K, D].
@@ -255,6 +257,7 @@ class Isam2Backend:
             self._left[i] = (pose, cov)
             self.builder.retired_positions[i] = pose_position(pose)
         self.builder.retired_before = start + self.chunk
+        self.graph = gtsam.NonlinearFactorGraph()  # poses left: memory bounded by the window
 
     def marginal_covariance(self, key: int) -> np.ndarray | None:
         """The marginal covariance of one variable in its tangent space (None if unavailable)."""
@@ -278,7 +281,8 @@ class Isam2Backend:
         """One iSAM2 step with snapshot ``k``'s factors; its pose's estimate kept as online."""
         sf = self.last_factors
         self._update(sf.graph, sf.values)
-        self.graph.push_back(sf.graph)
+        if not self._left:  # the whole graph is kept only while LM may polish it (finish)
+            self.graph.push_back(sf.graph)
         self.online[k] = pose_position(self.estimate(K.X(k)))
 
     def step(self, k: int, labels: SnapshotLabels | None = None) -> None:
@@ -425,7 +429,7 @@ class Isam2Backend:
         return SolveResult(
             self.name,
             values,
-            self.graph,
+            without(self.isam.getFactorsUnsafe(), lambda f: False) if self._left else self.graph,
             self.builder,
             self.online,
             step_times,

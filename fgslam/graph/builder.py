@@ -103,6 +103,8 @@ class GraphBuilder:
         self.retired_positions: dict[int, np.ndarray] = {}
         #: Every path that entered the graph: (snapshot, row of data.paths, landmark).
         self.observations: list[tuple[int, int, Landmark]] = []
+        #: One tuple per landmark shared by its observations (a run keeps them all).
+        self._landmark_ids: dict[Landmark, Landmark] = {}
         self._snapshot = -1
         #: The labels of the snapshot being made (``snapshot_factors``): its pose's initial
         #: value, its motion prior, its new walls.
@@ -259,7 +261,7 @@ class GraphBuilder:
                 skipped.append(r)
                 continue
             self._path_factors(r, x, target, len(lm[1]), k, g)
-            self.observations.append((k, r, lm))
+            self.observations.append((k, r, self._landmark_ids.setdefault(lm, lm)))
             used.append(r)
         for lm in list(self._late_rows):
             if len(lm[1]) > self.opt.max_order:
