@@ -1,0 +1,176 @@
+"""Benchmark: how the online pipeline scales with anchors and with the length of a run.
+
+Usage:
+    python tools/bench_scaling.py [--before /work/main/.venv/bin/python] [--anchors 10 20 30 50]
+        [--lengths 1000 5000 10000] [--before-max-anchors 30] [--json out.json]
+
+Two studies, each configuration in its own subprocess (peak RSS is that run's own) on one thread,
+with this interpreter ("after") and, side by side in the same run, ``--before`` (another venv,
+e.g. main's: "before"; ``--before ''`` to skip it):
+
+- anchors: ``fgslam run mosaic-room-2d --set anchor_layout.count=N --set trajectory.rate_hz=0.25``
+  (26 snapshots), front end on, as ``run_slam`` does it: the online pipeline (time per snapshot,
+  mean and 99th percentile), then the final iterations, the Cramér–Rao bound and the metrics
+  ("after the steps"), and the peak RSS. "before" runs only up to ``--before-max-anchors``
+  (beyond, today's code takes minutes a configuration).
+- lengths: ``mobile-room-2d`` (500 positions a lap at 10 Hz) run for N snapshots
+  (``trajectory.laps = N / 500``), front end on, default 200-snapshot iSAM2 window: time per
+  step and peak RSS, with the RSS after simulating (the input data, which grows with N) beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def child_anchors(count: int) -> dict:
+    import time
+
+    import numpy as np
+
+    from fgslam.run import RunConfig, run_slam
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    sc = load_scenario(
+        "mosaic-room-2d", [f"anchor_layout.count={count}", "trajectory.rate_hz=0.25"]
+    )
+    data, truth = simulate(sc)
+    t0 = time.perf_counter()
+    report = run_slam(data, truth, RunConfig(plots=False), None)
+    wall = time.perf_counter() - t0
+    steps = np.asarray(report.result.step_times_s)
+    return {
+        "anchors": count + 1,
+        "snapshots": int(data.num_snapshots),
+        "paths_per_snapshot": len(data.paths) / data.num_snapshots,
+        "mean_ms": float(steps.mean() * 1e3),
+        "p99_ms": float(np.percentile(steps, 99) * 1e3),
+        "max_ms": float(steps.max() * 1e3),
+        "steps_s": float(steps.sum()),
+        "after_steps_s": float(wall - steps.sum()),
+        "peak_rss_mb": _rss_mb(),
+    }
+
+
+def child_length(snapshots: int) -> dict:
+    import numpy as np
+
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import solve
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    sc = load_scenario("mobile-room-2d", [f"trajectory.laps={snapshots / 500}"])
+    data, truth = simulate(sc)
+    del truth
+    rss_data = _rss_mb()
+    res = solve(data, None, GraphOptions())
+    steps = np.asarray(res.step_times_s)
+    return {
+        "snapshots": int(data.num_snapshots),
+        "paths_per_snapshot": len(data.paths) / data.num_snapshots,
+        "mean_ms": float(steps.mean() * 1e3),
+        "p99_ms": float(np.percentile(steps, 99) * 1e3),
+        "rss_after_sim_mb": rss_data,
+        "peak_rss_mb": _rss_mb(),
+    }
+
+
+def run_child(python: str, study: str, value: int) -> dict | None:
+    """One configuration in a fresh interpreter (None if it failed)."""
+    env = {**os.environ, **ENV}
+    cmd = [python, str(Path(__file__).resolve()), "--child", study, str(value)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        print(proc.stderr[-2000:], file=sys.stderr)
+        return None
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _f(x, fmt: str = ".1f") -> str:
+    return "—" if x is None else format(x, fmt)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--child", nargs=2, metavar=("STUDY", "VALUE"), help=argparse.SUPPRESS)
+    ap.add_argument("--before", default="/work/main/.venv/bin/python")
+    ap.add_argument("--anchors", type=int, nargs="*", default=[10, 20, 30, 50])
+    ap.add_argument("--before-max-anchors", type=int, default=30)
+    ap.add_argument("--lengths", type=int, nargs="*", default=[1000, 5000, 10000])
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    if args.child:
+        study, value = args.child[0], int(args.child[1])
+        out = child_anchors(value) if study == "anchors" else child_length(value)
+        print(json.dumps(out))
+        return 0
+    before = args.before or None
+    results: dict = {"anchors": [], "lengths": []}
+    for n in args.anchors:
+        b = run_child(before, "anchors", n) if before and n <= args.before_max_anchors else None
+        a = run_child(sys.executable, "anchors", n)
+        results["anchors"].append({"count": n, "before": b, "after": a})
+        print(json.dumps(results["anchors"][-1]), flush=True)
+    for n in args.lengths:
+        b = run_child(before, "length", n) if before else None
+        a = run_child(sys.executable, "length", n)
+        results["lengths"].append({"snapshots": n, "before": b, "after": a})
+        print(json.dumps(results["lengths"][-1]), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1))
+    print(markdown(results))
+    return 0
+
+
+def markdown(results: dict) -> str:
+    """The two tables of BENCHMARKS.md."""
+    lines = [
+        "| `anchor_layout.count` | anchors | paths/snapshot | mean [ms] before | after | "
+        "p99 [ms] before | after | after the steps [s] before | after | "
+        "peak RSS [MB] before | after |",
+        "| --- " * 11 + "|",
+    ]
+    for row in results["anchors"]:
+        b, a = row["before"] or {}, row["after"] or {}
+        lines.append(
+            f"| {row['count']} | {a.get('anchors', '—')} | {_f(a.get('paths_per_snapshot'))} | "
+            f"{_f(b.get('mean_ms'), '.0f')} | {_f(a.get('mean_ms'), '.0f')} | "
+            f"{_f(b.get('p99_ms'), '.0f')} | {_f(a.get('p99_ms'), '.0f')} | "
+            f"{_f(b.get('after_steps_s'))} | {_f(a.get('after_steps_s'))} | "
+            f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} |"
+        )
+    lines += [
+        "",
+        "| snapshots | paths/snapshot | mean [ms] before | after | p99 [ms] before | after | "
+        "RSS after simulating [MB] | peak RSS [MB] before | after |",
+        "| --- " * 9 + "|",
+    ]
+    for row in results["lengths"]:
+        b, a = row["before"] or {}, row["after"] or {}
+        lines.append(
+            f"| {row['snapshots']} | {_f(a.get('paths_per_snapshot'))} | "
+            f"{_f(b.get('mean_ms'), '.2f')} | {_f(a.get('mean_ms'), '.2f')} | "
+            f"{_f(b.get('p99_ms'), '.1f')} | {_f(a.get('p99_ms'), '.1f')} | "
+            f"{_f(a.get('rss_after_sim_mb'), '.0f')} | "
+            f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
