@@ -237,6 +237,7 @@ def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:
     (what a receiver facing along its path turns at a corner), from the position alone
     (indoor-3d seed 3, snapshot 50: pairs off in elevation outvoted the true heading until a
     pair had to agree in elevation too)."""
+    from fgslam.frontend import localize
     from fgslam.frontend.predict import path_measurements
     from fgslam.graph.values import make_pose, pose_ypr
 
@@ -254,7 +255,13 @@ def test_a_lost_heading_is_found_again_from_range_consistent_pairs() -> None:
         off = make_pose(truth.trajectory.positions_m[k], ypr + np.array([1.5, 0, 0]), 3)
         P = np.diag([0.05, 0.05, 0.3, 0.1, 0.1, 0.1]) ** 2
         guess = fe.localizer.heading_guess(off, P, Z, data.paths.anchor[rows], cand)
+        # The votes counted a few offsets at a time give the same guess.
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(localize, "VOTE_BLOCK", 2)
+            again = fe.localizer.heading_guess(off, P, Z, data.paths.anchor[rows], cand)
+        assert (guess is None) == (again is None)
         if guess is not None:
+            np.testing.assert_array_equal(pose_ypr(again), pose_ypr(guess))
             err = np.degrees(abs(np.angle(np.exp(1j * (pose_ypr(guess)[0] - ypr[0])))))
             recovered += err < 5.0
     assert recovered == 3

@@ -39,6 +39,8 @@ FAR_PROBABILITY = 0.99
 #: A heading offset needs this many (path, image) pairs agreeing within a bin of this width.
 HEADING_VOTES = 3
 HEADING_BIN_DEG = 6.0
+#: Offsets whose votes are counted at once in ``heading_guess`` (bounds its memory).
+VOTE_BLOCK = 512
 #: Unrelated receivers: this many earliest paths per anchor are tried as LoS or one bounce.
 INDEPENDENT_PATHS = 3
 #: The backend's constant-velocity prior takes the median of the last three steps into
@@ -468,18 +470,26 @@ class Localizer:
             return None
         offsets = np.asarray(offsets)
         width = np.radians(HEADING_BIN_DEG)
-        # Votes within one bin of each offset (a circular kernel): the densest offset wins.
-        near = np.abs(wrap_angle(offsets[:, None] - offsets[None, :])) <= width / 2
-        if clock:
-            # With a clock offset the right pairs share their range residual (the offset's
-            # error, common to the snapshot) too: a vote is for a heading and an offset.
-            res = np.asarray(resid)
-            near &= np.abs(res[:, None] - res[None, :]) <= np.asarray(tight)[:, None]
-        votes = near.sum(axis=1)
+        res, tol = np.asarray(resid), np.asarray(tight)
+
+        def near(rows: slice) -> np.ndarray:
+            """Votes within one bin of each offset of ``rows`` (a circular kernel)."""
+            out = np.abs(wrap_angle(offsets[rows, None] - offsets[None, :])) <= width / 2
+            if clock:
+                # With a clock offset the right pairs share their range residual (the offset's
+                # error, common to the snapshot) too: a vote is for a heading and an offset.
+                out &= np.abs(res[rows, None] - res[None, :]) <= tol[rows, None]
+            return out
+
+        # The densest offset wins; rows a block at a time (the pairs grow with the anchors, a
+        # [V, V] kernel with their square: 20 anchors, 450 MB at once).
+        votes = np.concatenate(
+            [near(slice(a, a + VOTE_BLOCK)).sum(axis=1) for a in range(0, len(offsets), VOTE_BLOCK)]
+        )
         best = int(np.argmax(votes))
         if votes[best] < HEADING_VOTES:
             return None
-        members = offsets[near[best]]
+        members = offsets[near(slice(best, best + 1))[0]]
         delta = float(np.arctan2(np.mean(np.sin(members)), np.mean(np.cos(members))))
         if abs(delta) < width:
             return None  # the prediction's own heading: nothing new to try
