@@ -210,8 +210,9 @@ class Isam2Backend:
 
     def _refactor_qr(self, exc: Exception) -> bool:
         """After a Cholesky update found the system indeterminate, the whole tree refactored by QR
-        (``fgslam.graph.solver_repair``), and QR kept from then on (it costs ~1.3x a step);
-        returns whether that succeeded and left the variable the error named determined."""
+        (``fgslam.graph.solver_repair``) and QR kept from then on; returns whether that succeeded
+        and left the variable the error named determined. (QR from the start took 1.34x for a
+        whole indoor-3d run, one timing: hence a fallback.)"""
         if not is_indeterminate(exc) or self._params.getFactorization() == "QR":
             return False
         try:
