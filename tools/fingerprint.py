@@ -11,6 +11,11 @@ association's bytes (order and faces per path), of the online trajectory's bytes
 landmarks' final positions, the front end's counters and its events. ``--against`` compares with
 an earlier file and exits 1 naming every run and field that differs. ``--quick`` runs a subset
 (about a minute); the full set adds more seeds, stress, street-canyon-3d and the bp-slam ranges.
+
+``--tol T`` accepts a trajectory or landmark digest that differs when every number of it is
+within ``T`` of the earlier file's (the numbers are stored beside the digests): for a change
+that reorders floating-point operations (a batched or closed-form formula) and so moves last
+bits, while the association, the events and the counters must still be equal to the bit.
 """
 
 from __future__ import annotations
@@ -109,6 +114,8 @@ def run_one(scenario: str, config: str, seed: int) -> dict:
         "association": _digest(p.association.order, p.association.faces),
         "trajectory": _digest(res.positions_m()),
         "values": _digest(np.array(sorted(res.values.keys()), np.uint64), *final),
+        "trajectory_numbers": [float(x) for x in np.ravel(res.positions_m())],
+        "values_numbers": [float(x) for a in final for x in np.ravel(a)],
         "num_landmarks": len(p.builder.landmarks),
         "seconds": round(elapsed, 2),
     }
@@ -121,32 +128,58 @@ def run_one(scenario: str, config: str, seed: int) -> dict:
     return out
 
 
+def _largest_move(before: dict, now: dict, field: str) -> float | None:
+    """The largest absolute difference of ``field``'s numbers (trajectory, values) between two
+    runs' records, or ``None`` when they cannot be compared (absent, other lengths)."""
+    name = f"{field}_numbers"
+    a, b = before.get(name), now.get(name)
+    if a is None or b is None or len(a) != len(b):
+        return None
+    return max((abs(x - y) for x, y in zip(a, b, strict=True)), default=0.0)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--against", default=None)
+    ap.add_argument("--tol", type=float, default=0.0, help="see the module docstring")
     args = ap.parse_args()
     results = {}
     for scenario, config, seed in QUICK if args.quick else FULL:
         name = f"{scenario}/{config}/{seed}"
         results[name] = run_one(scenario, config, seed)
-        print(name, json.dumps(results[name]), flush=True)
+        shown = {f: v for f, v in results[name].items() if not f.endswith("_numbers")}
+        print(name, json.dumps(shown), flush=True)
     Path(args.out).write_text(json.dumps(results, indent=1, sort_keys=True))
     if args.against is None:
         return 0
     before = json.loads(Path(args.against).read_text())
-    differ = []
+    differ, within = [], []
     for name, now in results.items():
         if name not in before:
             continue
         for field, value in now.items():
-            if field != "seconds" and before[name].get(field) != value:
+            if field == "seconds" or field.endswith("_numbers"):
+                continue
+            if before[name].get(field) == value:
+                continue
+            moved = _largest_move(before[name], now, field)
+            if moved is not None and moved <= args.tol:
+                within.append(f"{name}: {field} moved by at most {moved:.2e}")
+            else:
                 differ.append(f"{name}: {field} {before[name].get(field)} -> {value}")
     t_before = sum(before[n]["seconds"] for n in results if n in before)
     t_now = sum(r["seconds"] for n, r in results.items() if n in before)
     print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")
-    print("\n".join(differ) if differ else "same results on every run")
+    if within:
+        print("\n".join(within))
+    if differ:
+        print("\n".join(differ))
+    elif within:
+        print(f"same results on every run within {args.tol:g}")
+    else:
+        print("same results on every run")
     return 1 if differ else 0
 
 
