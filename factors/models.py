@@ -69,7 +69,7 @@ def _times_column(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def direction_from_azel(az_rad: np.ndarray | float, el_rad: np.ndarray | float) -> np.ndarray:
     """Unit vectors ``[..., 3]`` of azimuths/elevations ``[...]`` [rad]."""
-    if np.ndim(az_rad) == 0 and np.ndim(el_rad) == 0:
+    if isinstance(az_rad, float | int) and isinstance(el_rad, float | int):
         # (One direction, on floats: the front end asks one path at a time, where numpy's
         # stacking of three components costs more than the trigonometry.)
         ce = math.cos(el_rad)

@@ -26,7 +26,9 @@ from fgslam.graph.path_factors import (
     TDOA,
     PathFactors,
     PathRow,
+    el_or_zero,
 )
+from fgslam.graph.values import direction_from_angles
 from fgslam.types import PathTable
 
 X, TARGET, A, B, Q = K.X(3), K.V(1), K.A(0), K.B(3), K.Q(0)
@@ -224,3 +226,29 @@ def test_the_robust_option_wraps_every_per_path_model() -> None:
     f.add(0, X, TARGET, 1, 3, g, {0: los_m})
     for i in range(g.size()):
         assert isinstance(g.at(i).noiseModel(), gtsam.noiseModel.Robust)
+
+
+def test_3d_directions_for_all_rows_equal_each_rows_own() -> None:
+    # (numpy's vectorized sine may differ from libm's in the last bit on some CPUs.)
+    rng = np.random.default_rng(4)
+    n = 50
+    el = rng.uniform(-1.5, 1.5, n)
+    el[::7] = np.nan  # an elevation not measured counts as 0
+    table = PathTable(
+        snapshot=np.zeros(n, int),
+        anchor=np.zeros(n, int),
+        toa_s=np.full(n, 1e-8),
+        aoa_az_rad=rng.uniform(-np.pi, np.pi, n),
+        aoa_el_rad=el,
+        aod_az_rad=rng.uniform(-np.pi, np.pi, n),
+        aod_el_rad=el[::-1].copy(),
+        power_dbm=np.full(n, -60.0),
+    )
+    d = maker(table, 3).directions()
+    for r in range(n):
+        aoa = direction_from_angles(table.aoa_az_rad[r], el_or_zero(table.aoa_el_rad[r]), 3)
+        aod = direction_from_angles(table.aod_az_rad[r], el_or_zero(table.aod_el_rad[r]), 3)
+        np.testing.assert_allclose(d["aoa"][r], aoa, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(d["aod"][r], aod, rtol=0, atol=1e-15)
+        flipped = aod * np.array([1.0, 1.0, -1.0])
+        np.testing.assert_allclose(d["aod_flipped"][r], flipped, rtol=0, atol=1e-15)

@@ -29,11 +29,10 @@ import numpy as np
 
 from fgslam.association import Association
 from fgslam.factors import ranging, rss
-from fgslam.factors.models import unit3_bearing_covariance
+from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
 from fgslam.graph.noise import Measurements, robust
 from fgslam.graph.options import GraphOptions
-from fgslam.graph.values import direction_from_angles
 from fgslam.types import PathTable
 
 #: Range standard deviation [m] that makes a range row carry no information.
@@ -76,7 +75,8 @@ def angle_ok(az: float, el: float, dim: int) -> bool:
 
 def el_or_zero(value: float) -> float:
     """A measured elevation [rad], 0 where it was not measured (2D data)."""
-    return float(value) if np.isfinite(value) else 0.0
+    value = float(value)
+    return value if math.isfinite(value) else 0.0
 
 
 def los_ranges(
@@ -110,6 +110,7 @@ class PathFactors:
         self.dim = dim
         self._table = {kind: f for (d, kind), f in PATH_FACTORS.items() if d == dim}
         self._bearing_cov: dict[str, np.ndarray] | None = None
+        self._directions: dict[str, np.ndarray] | None = None
 
     def add(
         self,
@@ -177,6 +178,22 @@ class PathFactors:
             }
         return self._bearing_cov
 
+    def directions(self) -> dict[str, np.ndarray]:
+        """3D: every path's measured AoA and AoD unit vectors ``[P, 3]``, for all rows at once on
+        first use (as :meth:`bearing_covariances`); an unmeasured elevation is 0, and
+        ``aod_flipped`` is the AoD seen from a single-bounce VA (its z negated)."""
+        if self._directions is None:
+            p = self.paths
+            aoa_el = np.nan_to_num(p.aoa_el_rad, nan=0.0)
+            aod_el = np.nan_to_num(p.aod_el_rad, nan=0.0)
+            aod = direction_from_azel(p.aod_az_rad, aod_el)
+            self._directions = {
+                "aoa": direction_from_azel(p.aoa_az_rad, aoa_el),
+                "aod": aod,
+                "aod_flipped": aod * np.array([1.0, 1.0, -1.0]),
+            }
+        return self._directions
+
 
 PathFactor = Callable[[PathFactors, PathRow], gtsam.NonlinearFactor]
 
@@ -213,13 +230,11 @@ def _aod_2d(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
 
 def _bearing_3d(f: PathFactors, row: PathRow, rng: float, range_var: float):
     """AoA as a ``BearingRangeFactorPose3`` with range ``rng`` [m] of variance ``range_var``."""
-    p = f.paths
-    az, el = p.aoa_az_rad[row.r], el_or_zero(p.aoa_el_rad[row.r])
     cov = np.zeros((3, 3))
     cov[:2, :2] = f.bearing_covariances()["aoa"][row.r]
     cov[2, 2] = range_var
     model = robust(gtsam.noiseModel.Gaussian.Covariance(cov), f.opt)
-    measured = gtsam.Unit3(direction_from_angles(az, el, 3))
+    measured = gtsam.Unit3(f.directions()["aoa"][row.r])
     return gtsam.BearingRangeFactorPose3(row.x, row.target, measured, rng, model)
 
 
@@ -242,17 +257,13 @@ def _range_3d(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
 def _aod_3d(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
     """AoD: ``BearingRangeFactorPose3`` from the landmark's (mirrored) frame to the receiver,
     with an uninformative unit range."""
-    p = f.paths
-    az, el = p.aod_az_rad[row.r], el_or_zero(p.aod_el_rad[row.r])
-    d = direction_from_angles(az, el, 3)
-    flipped = row.order == 1
-    if flipped:
-        d = d * np.array([1.0, 1.0, -1.0])
+    kind = "aod_flipped" if row.order == 1 else "aod"
     cov = np.zeros((3, 3))
-    cov[:2, :2] = f.bearing_covariances()["aod_flipped" if flipped else "aod"][row.r]
+    cov[:2, :2] = f.bearing_covariances()[kind][row.r]
     cov[2, 2] = UNINFORMATIVE_RANGE_STD_M**2
     model = robust(gtsam.noiseModel.Gaussian.Covariance(cov), f.opt)
-    return gtsam.BearingRangeFactorPose3(row.target, row.x, gtsam.Unit3(d), 1.0, model)
+    d = gtsam.Unit3(f.directions()[kind][row.r])
+    return gtsam.BearingRangeFactorPose3(row.target, row.x, d, 1.0, model)
 
 
 def _tdoa(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
