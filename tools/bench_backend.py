@@ -43,6 +43,9 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
     name, overrides = CONFIGS[dim]
     if dim == 2:
         overrides = [f"anchor_layout.count={os.environ.get('FGSLAM_BENCH_EXTRA_ANCHORS', '1')}"]
+    else:
+        extra = os.environ.get("FGSLAM_BENCH_SET_3D", "")
+        overrides = [*overrides, *filter(None, extra.split(";"))]
     sc0 = load_scenario(name, overrides)
     rate = sc0.cfg.trajectory.rate_hz * snapshots / LOOP_SNAPSHOTS[dim]
     loops = 1.0
@@ -75,19 +78,31 @@ def child(dim: int, snapshots: int, solver: str) -> dict:
     }
 
 
-def run(dim: int, snapshots: int, solver: str, extra_anchors: int = 1, repeat: int = 1) -> dict:
+def run(
+    dim: int,
+    snapshots: int,
+    solver: str,
+    extra_anchors: int = 1,
+    repeat: int = 1,
+    sets_3d: tuple[str, ...] = (),
+) -> dict:
     """The fastest of ``repeat`` runs of one configuration, each in a fresh subprocess."""
-    runs = [_run_once(dim, snapshots, solver, extra_anchors) for _ in range(max(1, repeat))]
+    runs = [
+        _run_once(dim, snapshots, solver, extra_anchors, sets_3d) for _ in range(max(1, repeat))
+    ]
     return min(runs, key=lambda r: r["total_s"])
 
 
-def _run_once(dim: int, snapshots: int, solver: str, extra_anchors: int) -> dict:
+def _run_once(
+    dim: int, snapshots: int, solver: str, extra_anchors: int, sets_3d: tuple[str, ...] = ()
+) -> dict:
     env = dict(
         os.environ,
         OMP_NUM_THREADS="1",
         OPENBLAS_NUM_THREADS="1",
         MKL_NUM_THREADS="1",
         FGSLAM_BENCH_EXTRA_ANCHORS=str(extra_anchors),
+        FGSLAM_BENCH_SET_3D=";".join(sets_3d),
     )
     out = subprocess.run(
         [sys.executable, __file__, "--child", str(dim), str(snapshots), solver],
@@ -110,6 +125,13 @@ def main() -> None:
         default=1,
         help="anchors added along the walls of the 2D room (default 1: two anchors)",
     )
+    ap.add_argument(
+        "--set-3d",
+        nargs="*",
+        default=[],
+        help="scenario overrides for the 3D room, e.g. radio.rx_pattern.kind=isotropic "
+        "(about 20 paths a snapshot instead of 13)",
+    )
     ap.add_argument("--repeat", type=int, default=3, help="runs per configuration (fastest kept)")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -123,6 +145,7 @@ def main() -> None:
         f"command: python tools/bench_backend.py --snapshots {args.snapshots} "
         f"--dims {' '.join(map(str, args.dims))} --solvers {' '.join(args.solvers)}"
         + (f" --extra-anchors-2d {args.extra_anchors_2d}" if args.extra_anchors_2d != 1 else "")
+        + (f" --set-3d {' '.join(args.set_3d)}" if args.set_3d else "")
         + f" --repeat {args.repeat}"
     )
     print()
@@ -139,19 +162,22 @@ def main() -> None:
             "last-100 median step [ms]",
             "LM solve [s]",
             "peak RSS [MB]",
+            "total 2N [s]",
             "time(2N)/time(N)",
         ]
     )
     for dim in args.dims:
         for solver in args.solvers:
-            a = run(dim, args.snapshots, solver, args.extra_anchors_2d, args.repeat)
-            b = run(dim, 2 * args.snapshots, solver, args.extra_anchors_2d, args.repeat)
+            sets = tuple(args.set_3d)
+            a = run(dim, args.snapshots, solver, args.extra_anchors_2d, args.repeat, sets)
+            b = run(dim, 2 * args.snapshots, solver, args.extra_anchors_2d, args.repeat, sets)
             solve_s = f"{a['solve_s']:.2f}" if a["solve_s"] is not None else "-"
             print(
                 f"| {dim}D | {solver} | {a['snapshots']} | {a['paths_per_snapshot']:.1f} | "
                 f"{a['virtual_anchors']} | {a['total_s']:.2f} | {a['median_step_ms']:.2f} | "
                 f"{a['snapshots_per_s_median']:.0f} | {a['last_100_median_step_ms']:.2f} | "
-                f"{solve_s} | {a['peak_rss_mb']:.0f} | {b['total_s'] / a['total_s']:.2f} |"
+                f"{solve_s} | {a['peak_rss_mb']:.0f} | {b['total_s']:.2f} | "
+                f"{b['total_s'] / a['total_s']:.2f} |"
             )
 
 

@@ -16,6 +16,8 @@ e.g. main's: "before"; ``--before ''`` to skip it):
 - lengths: ``mobile-room-2d`` (500 positions a lap at 10 Hz) run for N snapshots
   (``trajectory.laps = N / 500``), front end on, default 200-snapshot iSAM2 window: time per
   step and peak RSS, with the RSS after simulating (the input data, which grows with N) beside it.
+  ``--from-disk``: each run simulated and written in a process of its own, then read from the
+  folder and solved (as ``fgslam run FOLDER``): the RSS column is then the one after reading.
 """
 
 from __future__ import annotations
@@ -90,15 +92,62 @@ def child_length(snapshots: int) -> dict:
     }
 
 
-def run_child(python: str, study: str, value: int) -> dict | None:
+def child_prepare(snapshots: int, folder: str) -> dict:
+    """Simulate the length study's run of ``snapshots`` and write it to ``folder`` (its own
+    process: the simulator's memory is not the run's)."""
+    from fgslam.io import write_channel_data
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    data, _ = simulate(load_scenario("mobile-room-2d", [f"trajectory.laps={snapshots / 500}"]))
+    write_channel_data(folder, data)
+    return {"snapshots": int(data.num_snapshots)}
+
+
+def child_length_from_disk(folder: str) -> dict:
+    """The length study as ``fgslam run FOLDER`` meets it: the data read from disk, then solved;
+    the peak RSS after reading (the input data as the run holds it) and after the run."""
+    import numpy as np
+
+    from fgslam.graph.options import GraphOptions
+    from fgslam.io import read_data
+    from fgslam.pipeline import solve
+
+    data = read_data(folder)
+    rss_data = _rss_mb()
+    res = solve(data, None, GraphOptions())
+    steps = np.asarray(res.step_times_s)
+    return {
+        "snapshots": int(data.num_snapshots),
+        "paths_per_snapshot": len(data.paths) / data.num_snapshots,
+        "mean_ms": float(steps.mean() * 1e3),
+        "p99_ms": float(np.percentile(steps, 99) * 1e3),
+        "rss_after_read_mb": rss_data,
+        "peak_rss_mb": _rss_mb(),
+    }
+
+
+def run_child(python: str, study: str, value: int, *extra: str) -> dict | None:
     """One configuration in a fresh interpreter (None if it failed)."""
     env = {**os.environ, **ENV}
-    cmd = [python, str(Path(__file__).resolve()), "--child", study, str(value)]
+    cmd = [python, str(Path(__file__).resolve()), "--child", study, str(value), *extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         print(proc.stderr[-2000:], file=sys.stderr)
         return None
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _from_disk(before: str | None, n: int) -> tuple[dict | None, dict | None]:
+    """``(before, after)`` of the length study's run of ``n`` snapshots read from one folder."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="fgslam-length-") as tmp:
+        folder = str(Path(tmp) / "data")
+        run_child(sys.executable, "prepare", n, folder)
+        b = run_child(before, "disk", n, folder) if before else None
+        a = run_child(sys.executable, "disk", n, folder)
+    return b, a
 
 
 def _f(x, fmt: str = ".1f") -> str:
@@ -107,16 +156,27 @@ def _f(x, fmt: str = ".1f") -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--child", nargs=2, metavar=("STUDY", "VALUE"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs="+", metavar="STUDY VALUE", help=argparse.SUPPRESS)
     ap.add_argument("--before", default="/work/main/.venv/bin/python")
     ap.add_argument("--anchors", type=int, nargs="*", default=[10, 20, 30, 50])
     ap.add_argument("--before-max-anchors", type=int, default=30)
     ap.add_argument("--lengths", type=int, nargs="*", default=[1000, 5000, 10000])
     ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--from-disk",
+        action="store_true",
+        help="lengths: simulate and write each run in its own process, then time it read from "
+        "the folder (as `fgslam run FOLDER`): the peak RSS is the run's, not the simulator's",
+    )
     args = ap.parse_args()
     if args.child:
         study, value = args.child[0], int(args.child[1])
-        out = child_anchors(value) if study == "anchors" else child_length(value)
+        if study == "prepare":
+            out = child_prepare(value, args.child[2])
+        elif study == "disk":
+            out = child_length_from_disk(args.child[2])
+        else:
+            out = child_anchors(value) if study == "anchors" else child_length(value)
         print(json.dumps(out))
         return 0
     before = args.before or None
@@ -127,8 +187,11 @@ def main() -> int:
         results["anchors"].append({"count": n, "before": b, "after": a})
         print(json.dumps(results["anchors"][-1]), flush=True)
     for n in args.lengths:
-        b = run_child(before, "length", n) if before else None
-        a = run_child(sys.executable, "length", n)
+        if args.from_disk:
+            b, a = _from_disk(before, n)
+        else:
+            b = run_child(before, "length", n) if before else None
+            a = run_child(sys.executable, "length", n)
         results["lengths"].append({"snapshots": n, "before": b, "after": a})
         print(json.dumps(results["lengths"][-1]), flush=True)
     if args.json:
@@ -166,7 +229,7 @@ def markdown(results: dict) -> str:
             f"| {row['snapshots']} | {_f(a.get('paths_per_snapshot'))} | "
             f"{_f(b.get('mean_ms'), '.2f')} | {_f(a.get('mean_ms'), '.2f')} | "
             f"{_f(b.get('p99_ms'), '.1f')} | {_f(a.get('p99_ms'), '.1f')} | "
-            f"{_f(a.get('rss_after_sim_mb'), '.0f')} | "
+            f"{_f(a.get('rss_after_sim_mb', a.get('rss_after_read_mb')), '.0f')} | "
             f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} |"
         )
     return "\n".join(lines)
