@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 
-import gtsam
 import numpy as np
 
 from fgslam.factors.lie import Pose3Batch, rot2, skew, split_pose3, wrap_angle
@@ -46,6 +45,7 @@ __all__ = [
     "distance_direction",
     "range_2d",
     "range_3d",
+    "unit3_basis",
     "unit3_bearing_covariance",
 ]
 
@@ -112,11 +112,26 @@ def azel_to_unit3_jacobian(az_rad: np.ndarray | float, el_rad: np.ndarray | floa
     d = direction_from_azel(az, el)
     e_az, e_el = azel_tangent_frame(az, el)
     D = np.stack([np.cos(el)[..., None] * e_az, e_el], axis=-1)  # [..., 3, 2]
-    out = np.empty((*az.shape, 2, 2))
-    for idx in np.ndindex(az.shape):
-        B = gtsam.Unit3(d[idx]).basis()
-        out[idx] = B.T @ D[idx]
-    return out
+    return np.swapaxes(unit3_basis(d), -1, -2) @ D
+
+
+def unit3_basis(d: np.ndarray) -> np.ndarray:
+    """``gtsam.Unit3(d).basis()`` ``[..., 3, 2]`` of directions ``d`` ``[..., 3]`` (any length
+    > 0), for many at once: ``b1 = n × a / |n × a|`` with ``a`` the axis of ``n``'s smallest
+    component (ties to x, then y), ``b2 = n × b1``, ``n = d / |d|`` — GTSAM's construction."""
+    d = np.asarray(d, dtype=float)
+    n = d / np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2)[..., None]
+    m = np.abs(n)
+    x_axis = (m[..., 0] <= m[..., 1]) & (m[..., 0] <= m[..., 2])
+    y_axis = ~x_axis & (m[..., 1] <= m[..., 0]) & (m[..., 1] <= m[..., 2])
+    axis = np.zeros_like(n)
+    axis[..., 0] = x_axis
+    axis[..., 1] = y_axis
+    axis[..., 2] = ~x_axis & ~y_axis
+    B1 = np.cross(n, axis)
+    b1 = B1 / np.sqrt(B1[..., 0] ** 2 + B1[..., 1] ** 2 + B1[..., 2] ** 2)[..., None]
+    b2 = np.cross(n, b1)
+    return np.stack([b1, b2], axis=-1)
 
 
 def unit3_bearing_covariance(

@@ -227,3 +227,15 @@ def test_unit3_bearing_covariance_is_vectorized() -> None:
     assert C.shape == (3, 2, 2)
     for i in range(3):
         np.testing.assert_allclose(C[i], models.unit3_bearing_covariance(az[i], el[i], 0.02, 0.01))
+
+
+def test_unit3_basis_is_gtsams_ties_and_short_vectors_included() -> None:
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(2000, 3))
+    d[:50] *= 1e-3  # not unit length: GTSAM normalizes first
+    ties = [[1, 1, 1], [0, 0, 1], [1, 0, 0], [0, 1, 0], [-1, -1, 1], [1, 1, 0], [0, 1, 1]]
+    d[50 : 50 + len(ties)] = ties
+    expected = np.array([gtsam.Unit3(v).basis() for v in d])
+    # (Equal to the bit here; Eigen may round its norm differently elsewhere.)
+    np.testing.assert_allclose(models.unit3_basis(d), expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(models.unit3_basis(d[3]), expected[3], rtol=0, atol=1e-15)

@@ -2,6 +2,7 @@
 
 Usage:
     python tools/bench_batch_lm.py [--snapshots 400 1000 2000] [--seeds 1 2] [--dims 2 3]
+        [--set-3d radio.rx_pattern.kind=isotropic]
 
 For each configuration (the scenarios and sampling of ``tools/bench_backend.py``: 2D
 mosaic-room-2d with three anchors, 3D indoor-3d; the simulator's association, batch solver) the
@@ -26,7 +27,7 @@ LOOP_SNAPSHOTS = {2: 101, 3: 70}
 SCENARIOS = {2: ("mosaic-room-2d", ["anchor_layout.count=3"]), 3: ("indoor-3d", [])}
 
 
-def captured(dim: int, snapshots: int, seed: int):
+def captured(dim: int, snapshots: int, seed: int, sets_3d: tuple[str, ...] = ()):
     """``(graph, initial values, truth positions [K, dim], pose keys)`` of one batch solve."""
     import gtsam
 
@@ -39,6 +40,7 @@ def captured(dim: int, snapshots: int, seed: int):
     from fgslam.sim import simulate
 
     name, sets = SCENARIOS[dim]
+    sets = [*sets, *sets_3d] if dim == 3 else sets
     rate = load_scenario(name, sets).cfg.trajectory.rate_hz * snapshots / LOOP_SNAPSHOTS[dim]
     sc = load_scenario(name, [*sets, f"trajectory.rate_hz={rate}", f"seed={seed}"])
     data, truth = simulate(sc)
@@ -79,6 +81,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--dims", type=int, nargs="+", default=[2, 3])
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--set-3d", nargs="*", default=[], help="overrides for the 3D room")
     args = ap.parse_args()
     opt = GraphOptions(solver="batch")
     print(
@@ -89,7 +92,7 @@ def main() -> None:
     for dim in args.dims:
         for n in args.snapshots:
             for seed in args.seeds:
-                graph, values, truth, keys = captured(dim, n, seed)
+                graph, values, truth, keys = captured(dim, n, seed, tuple(args.set_3d))
                 params = gtsam.LevenbergMarquardtParams()
                 params.setMaxIterations(opt.max_iterations)
                 params.setRelativeErrorTol(opt.relative_error_tol)
