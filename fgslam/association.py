@@ -31,7 +31,7 @@ class Association:
         o = int(self.order[row])
         if o < 0:
             return None
-        return anchor_id, tuple(int(f) for f in self.faces[row, :o])
+        return anchor_id, tuple(self.faces[row, :o].tolist())
 
 
 def given_association(data: ChannelData, truth: GroundTruth | None) -> Association:

@@ -12,13 +12,16 @@ Here GTSAM's iterations and its convergence rules run unchanged, one ``iterate()
 but in the end-game — from the first iteration that lowered the cost by less than ``END_GAME``
 of it — the damping search may rise only ``SEARCH_DECADES`` decades above the damping accepted
 there.
-Assumption: near convergence a step rejected at every damping up to 10⁴ times the one accepted
-when the end-game began is a model the cost does not follow, not a step too long; the solve
-ends there as GTSAM's does at its bound. Where GTSAM's search fails to its bound, the result is
-its ``optimize()``'s to the bit; where it would succeed only above the cap, the solve ends a
-crawl earlier (seen on indoor-3d at 2,000 snapshots: 0.2 mm, the cost 0.04 higher of 56,534;
-``tools/bench_batch_lm.py``). The iSAM2 run's final polish keeps GTSAM's LM: its time is not a
-step's, and the online figures stay GTSAM's to the bit.
+
+Assumption: near convergence a step rejected at the damping accepted when the end-game began
+and at ten times it is a model the cost does not follow, not a step too long; the solve ends
+there as GTSAM's does at its bound. (Seen: a step accepted at the first damping, a slow crawl
+whose steps fail once and pass at ten times the damping — both go on — or rejections through
+eleven decades and more, after which an accepted step gains under 1e-7 of the cost.) Where
+GTSAM's search fails to its bound, the result is its ``optimize()``'s to the bit; where it would
+succeed only above the cap, the solve ends a crawl earlier (``tools/bench_batch_lm.py``). The
+iSAM2 run's final polish keeps GTSAM's LM: its time is not a step's, and the online figures stay
+GTSAM's to the bit.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import gtsam
 #: An iteration that lowered the cost by less than this fraction of it starts the end-game.
 END_GAME = 1e-2
 #: In the end-game, the damping search stops this many decades above the last accepted damping.
-SEARCH_DECADES = 4
+SEARCH_DECADES = 2
 #: GTSAM's defaults, named: the first damping and its upper bound.
 LAMBDA_INITIAL = 1e-5
 LAMBDA_UPPER = 1e5
