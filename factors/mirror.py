@@ -26,6 +26,7 @@ Errors (unwhitened, zero iff the VA equals the predicted pose):
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -166,21 +167,6 @@ def _reflect_2d(x: float, y: float, psi: float, d: float) -> tuple[float, float]
     return x - 2.0 * t * c, y - 2.0 * t * s
 
 
-def _line_jacobian_2d(x: float, y: float, psi: float, d: float) -> np.ndarray:
-    """:func:`_line_jacobian` on floats: ``∂x'/∂ψ = −2(n (x·n⊥) + (n·x − d) n⊥)``,
-    ``∂x'/∂d = 2n`` with ``n = (cos ψ, sin ψ)``, ``n⊥ = (−sin ψ, cos ψ)``."""
-    c, s = math.cos(psi), math.sin(psi)
-    t = c * x + s * y - d
-    along = -s * x + c * y
-    return np.array([[-2.0 * (c * along - t * s), 2.0 * c], [-2.0 * (s * along + t * c), 2.0 * s]])
-
-
-def _reflection_2d(psi: float) -> tuple[float, float, float]:
-    """``M = I − 2nnᵀ`` of the line normal at ``ψ`` as ``(M00, M01 = M10, M11)``."""
-    c, s = math.cos(psi), math.sin(psi)
-    return 1.0 - 2.0 * c * c, -2.0 * c * s, 1.0 - 2.0 * s * s
-
-
 def reflect_pose_2d(anchor: gtsam.Pose2, line: np.ndarray) -> gtsam.Pose2:
     """The single-bounce VA of ``anchor`` across ``line = [ψ, d]`` (a prediction or an initial
     value for the VA variable)."""
@@ -287,33 +273,47 @@ def error_mirror_2d(
     """Single-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
 
     Keys ``(V: Pose2, P: Point2 [ψ, d], A: Pose2)``; ``v̂ = mirror(t_A, P)``,
-    ``ĥ = 2ψ + π − yaw_A``. (On floats: iSAM2 calls it at every relinearization.)
+    ``ĥ = 2ψ + π − yaw_A``.
     """
-    kV, kP, kA = this.keys()
-    V, line, A = values.atPose2(kV), values.atPoint2(kP), values.atPose2(kA)
-    psi, d = float(line[0]), float(line[1])
+    return _mirror_2d(tuple(this.keys()), None, values, jacobians)
+
+
+def _mirror_2d(
+    keys: tuple[int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_mirror_2d` with the keys bound at construction, on floats, every value read
+    once and each trigonometric term computed once (iSAM2 calls it at every relinearization;
+    the arrays are built from flat lists, the cheapest numpy constructor)."""
+    kV, kP, kA = keys
+    V, A = values.atPose2(kV), values.atPose2(kA)
+    psi, d = values.atPoint2(kP).tolist()
     ax, ay, a_yaw = A.x(), A.y(), A.theta()
-    vx, vy = _reflect_2d(ax, ay, psi, d)
+    c, s = math.cos(psi), math.sin(psi)
+    t = c * ax + s * ay - d
     h_hat = _wrap(2.0 * psi + math.pi - a_yaw)
     v_yaw = V.theta()
-    err = np.array([V.x() - vx, V.y() - vy, _wrap(v_yaw - h_hat)])
+    err = np.array([V.x() - (ax - 2.0 * t * c), V.y() - (ay - 2.0 * t * s), _wrap(v_yaw - h_hat)])
     if jacobians is not None:
         cv, sv = math.cos(v_yaw), math.sin(v_yaw)
-        H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
-        H_P = np.zeros((3, 2))
-        H_P[:2, :] = -_line_jacobian_2d(ax, ay, psi, d)
-        H_P[2, 0] = -2.0
-        m00, m01, m11 = _reflection_2d(psi)
+        along = -s * ax + c * ay
+        m00, m01, m11 = 1.0 - 2.0 * c * c, -2.0 * c * s, 1.0 - 2.0 * s * s
         ca, sa = math.cos(a_yaw), math.sin(a_yaw)
-        # −M·R(yaw_A)
-        H_A = np.array(
+        # H_V = [R(yaw_V), 0; 0, 1]; H_P = −∂reflect/∂[ψ, d] over −2 on ĥ; H_A = −M·R(yaw_A).
+        J = np.array(
             [
-                [-(m00 * ca + m01 * sa), -(-m00 * sa + m01 * ca), 0.0],
-                [-(m01 * ca + m11 * sa), -(-m01 * sa + m11 * ca), 0.0],
-                [0.0, 0.0, 1.0],
+                *(cv, -sv, 0.0, sv, cv, 0.0, 0.0, 0.0, 1.0),
+                *(2.0 * (c * along - t * s), -2.0 * c, 2.0 * (s * along + t * c), -2.0 * s),
+                *(-2.0, 0.0),
+                *(-(m00 * ca + m01 * sa), -(-m00 * sa + m01 * ca), 0.0),
+                *(-(m01 * ca + m11 * sa), -(-m01 * sa + m11 * ca), 0.0, 0.0, 0.0, 1.0),
             ]
         )
-        jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
+        jacobians[0] = J[:9].reshape(3, 3)
+        jacobians[1] = J[9:15].reshape(3, 2)
+        jacobians[2] = J[15:].reshape(3, 3)
     return err
 
 
@@ -321,7 +321,8 @@ def make_mirror_factor_2d(
     va_key: int, line_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(A, P)`` in 2D; keys ``(V, P, A)``; 3-dim noise (m, m, rad)."""
-    return gtsam.CustomFactor(noise, [va_key, line_key, anchor_key], error_mirror_2d)
+    keys = (va_key, line_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_mirror_2d, keys))
 
 
 def error_double_mirror_2d(
@@ -330,35 +331,62 @@ def error_double_mirror_2d(
     """Double-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
 
     Keys ``(V: Pose2, P_a: Point2, P_b: Point2, A: Pose2)`` (bounce off ``P_a`` first);
-    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``. (On floats: iSAM2
-    calls it at every relinearization.)
+    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``.
     """
-    kV, ka, kb, kA = this.keys()
-    V, la, lb, A = values.atPose2(kV), values.atPoint2(ka), values.atPoint2(kb), values.atPose2(kA)
-    psi_a, d_a, psi_b, d_b = float(la[0]), float(la[1]), float(lb[0]), float(lb[1])
+    return _double_mirror_2d(tuple(this.keys()), None, values, jacobians)
+
+
+def _double_mirror_2d(
+    keys: tuple[int, int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_double_mirror_2d` with the keys bound at construction, on floats (as
+    :func:`_mirror_2d`)."""
+    kV, ka, kb, kA = keys
+    V, A = values.atPose2(kV), values.atPose2(kA)
+    psi_a, d_a = values.atPoint2(ka).tolist()
+    psi_b, d_b = values.atPoint2(kb).tolist()
     ax, ay, a_yaw = A.x(), A.y(), A.theta()
-    ux, uy = _reflect_2d(ax, ay, psi_a, d_a)
-    vx, vy = _reflect_2d(ux, uy, psi_b, d_b)
+    c_a, s_a = math.cos(psi_a), math.sin(psi_a)
+    c_b, s_b = math.cos(psi_b), math.sin(psi_b)
+    t_a = c_a * ax + s_a * ay - d_a
+    ux, uy = ax - 2.0 * t_a * c_a, ay - 2.0 * t_a * s_a
+    t_b = c_b * ux + s_b * uy - d_b
     h_hat = _wrap(a_yaw + 2.0 * (psi_b - psi_a))
     v_yaw = V.theta()
-    err = np.array([V.x() - vx, V.y() - vy, _wrap(v_yaw - h_hat)])
+    err = np.array(
+        [V.x() - (ux - 2.0 * t_b * c_b), V.y() - (uy - 2.0 * t_b * s_b), _wrap(v_yaw - h_hat)]
+    )
     if jacobians is not None:
-        a00, a01, a11 = _reflection_2d(psi_a)
-        b00, b01, b11 = _reflection_2d(psi_b)
-        M_b = np.array([[b00, b01], [b01, b11]])
         cv, sv = math.cos(v_yaw), math.sin(v_yaw)
-        H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
-        H_a = np.zeros((3, 2))
-        H_a[:2, :] = -M_b @ _line_jacobian_2d(ax, ay, psi_a, d_a)
-        H_a[2, 0] = 2.0
-        H_b = np.zeros((3, 2))
-        H_b[:2, :] = -_line_jacobian_2d(ux, uy, psi_b, d_b)
-        H_b[2, 0] = -2.0
+        # ∂reflect(x, P)/∂[ψ, d] = [[−2(c·along − t·s), 2c], [−2(s·along + t·c), 2s]] at x.
+        along_a, along_b = -s_a * ax + c_a * ay, -s_b * ux + c_b * uy
+        la00, la10 = -2.0 * (c_a * along_a - t_a * s_a), -2.0 * (s_a * along_a + t_a * c_a)
+        la01, la11 = 2.0 * c_a, 2.0 * s_a
+        b00, b01, b11 = 1.0 - 2.0 * c_b * c_b, -2.0 * c_b * s_b, 1.0 - 2.0 * s_b * s_b
+        a00, a01, a11 = 1.0 - 2.0 * c_a * c_a, -2.0 * c_a * s_a, 1.0 - 2.0 * s_a * s_a
         ca, sa = math.cos(a_yaw), math.sin(a_yaw)
-        MM = M_b @ np.array([[a00, a01], [a01, a11]]) @ np.array([[ca, -sa], [sa, ca]])
-        H_A = -np.eye(3)
-        H_A[:2, :2] = -MM
-        jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H_V, H_a, H_b, H_A
+        # [M_b·∂reflect_a, M_b·M_a], then ·R(yaw_A): numpy's matmul, whose bits (fused
+        # multiply-adds) iSAM2's relinearization decisions follow (scalars moved a run by 3e-8).
+        M_b = np.array(((b00, b01), (b01, b11)))
+        X = M_b @ np.array(((la00, la01, a00, a01), (la10, la11, a01, a11)))
+        (x00, x01, _, _), (x10, x11, _, _) = X.tolist()
+        (q00, q01), (q10, q11) = (X[:, 2:] @ np.array(((ca, -sa), (sa, ca)))).tolist()
+        J = np.array(
+            [
+                *(cv, -sv, 0.0, sv, cv, 0.0, 0.0, 0.0, 1.0),
+                *(-x00, -x01, -x10, -x11, 2.0, 0.0),
+                *(2.0 * (c_b * along_b - t_b * s_b), -2.0 * c_b),
+                *(2.0 * (s_b * along_b + t_b * c_b), -2.0 * s_b, -2.0, 0.0),
+                *(-q00, -q01, -0.0, -q10, -q11, -0.0, -0.0, -0.0, -1.0),
+            ]
+        )
+        jacobians[0] = J[:9].reshape(3, 3)
+        jacobians[1] = J[9:15].reshape(3, 2)
+        jacobians[2] = J[15:21].reshape(3, 2)
+        jacobians[3] = J[21:].reshape(3, 3)
     return err
 
 
@@ -366,8 +394,8 @@ def make_double_mirror_factor_2d(
     va_key: int, line_a_key: int, line_b_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(reflect(A, P_a), P_b)`` in 2D; keys ``(V, P_a, P_b, A)``; 3-dim."""
-    keys = [va_key, line_a_key, line_b_key, anchor_key]
-    return gtsam.CustomFactor(noise, keys, error_double_mirror_2d)
+    keys = (va_key, line_a_key, line_b_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_double_mirror_2d, keys))
 
 
 # --------------------------------------------------------------------------- 3D factors

@@ -135,6 +135,61 @@ def test_double_mirror_2d(seed: int) -> None:
     assert_jacobians(f, {V: va.retract(0.3 * rng.normal(size=3)), P: la, Q: lb, A: anchor})
 
 
+def _numpy_jacobians_2d(va, lines, anchor) -> list[np.ndarray]:
+    """The 2D mirror factors' Jacobians from the module's numpy helpers (their first version)."""
+    cv, sv = np.cos(va.theta()), np.sin(va.theta())
+    H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
+    t, rot = np.array([anchor.x(), anchor.y()]), rot2(anchor.theta())
+    H_lines, M_after, sign = [], np.eye(2), -1.0 if len(lines) == 1 else 1.0
+    images = [t]
+    for line in lines:
+        images.append(mirror.reflect_point(images[-1], mirror.line_normal(line[0]), line[1]))
+    for i in reversed(range(len(lines))):
+        H = np.zeros((3, 2))
+        H[:2] = -M_after @ mirror._line_jacobian(images[i], lines[i])
+        H[2, 0] = 2.0 * sign if i == 0 else -2.0
+        H_lines.insert(0, H)
+        M_after = M_after @ mirror.reflection_matrix(mirror.line_normal(lines[i][0]))
+    H_A = np.diag([0.0, 0.0, 1.0 if len(lines) == 1 else -1.0])
+    H_A[:2, :2] = -M_after @ rot
+    return [H_V, *H_lines, H_A]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_2d_mirror_factors_on_floats_match_numpy(seed: int) -> None:
+    """The float callbacks (keys bound at construction) equal the numpy formulas, and the
+    public ``error_*`` callbacks (keys read from the factor) give the same bits."""
+    rng = np.random.default_rng(60 + seed)
+    anchor, va, la, lb = random_pose2(rng), random_pose2(rng), random_line(rng), random_line(rng)
+    cases = [
+        (mirror.make_mirror_factor_2d(V, P, A, unit(3)), mirror.error_mirror_2d, [la]),
+        (
+            mirror.make_double_mirror_factor_2d(V, P, Q, A, unit(3)),
+            mirror.error_double_mirror_2d,
+            [la, lb],
+        ),
+    ]
+    for f, public, lines in cases:
+        assignment = (
+            {V: va, P: la, Q: lb, A: anchor} if len(lines) == 2 else {V: va, P: la, A: anchor}
+        )
+        got = analytic_jacobians(f, assignment)
+        for H, ref in zip(got, _numpy_jacobians_2d(va, lines, anchor), strict=True):
+            np.testing.assert_allclose(H, ref, rtol=0, atol=1e-12)
+        generic = gtsam.CustomFactor(unit(3), list(f.keys()), public)
+        for H, ref in zip(analytic_jacobians(generic, assignment), got, strict=True):
+            assert H.tobytes() == ref.tobytes()
+        values = make_values(assignment)
+        assert f.unwhitenedError(values).tobytes() == generic.unwhitenedError(values).tobytes()
+        predicted = (
+            mirror.reflect_pose_2d(anchor, la)
+            if len(lines) == 1
+            else mirror.double_reflect_pose_2d(anchor, la, lb)
+        )
+        e = f.unwhitenedError(values)
+        assert e[0] == va.x() - predicted.x() and e[1] == va.y() - predicted.y()
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_mirror_3d(seed: int) -> None:
     rng = np.random.default_rng(20 + seed)
