@@ -30,7 +30,7 @@ from fgslam.graph.solver_repair import (
     without,
     without_keys,
 )
-from fgslam.graph.tree_marginals import tree_marginals
+from fgslam.graph.tree_marginals import leaving_marginals, tree_marginals
 from fgslam.graph.values import get_pose, isam_estimate, pose_position, pose_ypr, value_of
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
@@ -234,18 +234,14 @@ class Isam2Backend:
         start = k - self.window - 1
         if start < 0 or start % self.chunk:
             return
-        for i in range(start, min(start + self.chunk, k)):
-            key = K.X(i)
-            if not self.isam.valueExists(key):
-                continue
-            cov = None
-            if self.marginals_wanted:
-                try:
-                    cov = self.isam.marginalCovariance(key)
-                except RuntimeError:
-                    cov = None
-            pose = self.estimate(key)
-            self._left[i] = (pose, cov)
+        rows = [
+            i for i in range(start, min(start + self.chunk, k)) if self.isam.valueExists(K.X(i))
+        ]
+        # One dense factorization for the chunk: GTSAM's per pose walks down to each leaf.
+        covs = leaving_marginals(self.isam, [K.X(i) for i in rows]) if self.marginals_wanted else {}
+        for i in rows:
+            pose = self.estimate(K.X(i))
+            self._left[i] = (pose, covs.get(K.X(i)))
             self.builder.retired_positions[i] = pose_position(pose)
         self.builder.retired_before = start + self.chunk
         self.graph = gtsam.NonlinearFactorGraph()  # poses left: memory bounded by the window
