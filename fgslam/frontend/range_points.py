@@ -119,8 +119,43 @@ def support(v, P, R, S, tol) -> int:
 def refine(v, P, R) -> np.ndarray:
     """Gauss–Newton on the range residuals of the inliers, from ``v`` (so that a point stays on
     its side of a nearly straight path, where a fresh multilateration would not)."""
-    out = refine_from_ranges(np.asarray(v, float), P, R)
-    return out if out is not None else np.asarray(v, float)
+    v = np.asarray(v, float)
+    out = refine_2d(v, P, R) if P.shape[1] == 2 else refine_from_ranges(v, P, R)
+    return out if out is not None else v
+
+
+#: Below this ratio ``det(JᵀJ)/(½ tr JᵀJ)²`` (a condition number of JᵀJ above about 2·10³)
+#: :func:`refine_2d` takes its step by ``lstsq``: the normal equations square the condition.
+MIN_NORMAL_RATIO = 1e-3
+
+
+def refine_2d(v: np.ndarray, P: np.ndarray, R: np.ndarray, iterations: int = 10):
+    """:func:`refine_from_ranges` in 2D (point ``v [2]``, receivers ``P [n, 2]``, ranges ``R [n]``
+    [m]; None if it leaves the finite numbers), its step from the 2×2 normal equations in
+    closed form: ``lstsq``'s SVD of ``J [n, 2]`` cost several times the arithmetic at every
+    iteration of every birth's refinement (bp-slam: 40 ms a birth). The same iterations and
+    stopping tests; the point equal to ``lstsq``'s to ~1e-15 where Gauss–Newton converges, to
+    ~1e-10 where it stops at ``iterations`` (tests/test_frontend_range_points.py);
+    ill-conditioned steps keep ``lstsq``."""
+    Pt = np.ascontiguousarray(P.T)  # [2, n]: the residuals and J·Jᵀ as two-row matmuls
+    x = np.array(v, dtype=float)
+    for _ in range(iterations):
+        diff = x[:, None] - Pt
+        dist = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1])
+        if dist.min() < 1e-9:
+            break
+        J, r = diff / dist, R - dist
+        (a, b), (_, c) = (J @ J.T).tolist()
+        det = a * c - b * b
+        if det > MIN_NORMAL_RATIO * (0.5 * (a + c)) ** 2:
+            gx, gy = (J @ r).tolist()
+            step = np.array([(c * gx - b * gy) / det, (a * gy - b * gx) / det])
+        else:
+            step = np.linalg.lstsq(J.T, r, rcond=None)[0]
+        x = x + step
+        if math.hypot(step[0], step[1]) < 1e-9:
+            break
+    return x if np.all(np.isfinite(x)) else None
 
 
 def receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
