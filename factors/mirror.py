@@ -240,19 +240,52 @@ def _plane_parts(plane: gtsam.OrientedPlane3) -> tuple[np.ndarray, float, np.nda
     return np.asarray(u.point3(), dtype=float), -float(plane.distance()), u.basis()
 
 
-def _plane_jacobian(x: np.ndarray, n: np.ndarray, d: float, B: np.ndarray) -> np.ndarray:
+def _plane_jacobian(
+    x: np.ndarray, n: np.ndarray, d: float, B: np.ndarray, s: float | None = None
+) -> np.ndarray:
     """``∂ reflect(x, plane)/∂(OrientedPlane3 tangent)`` ``[3, 3]`` for a 3D point ``x``, the
-    plane given by :func:`_plane_parts`.
+    plane given by :func:`_plane_parts` (``s = n·x − d`` when the caller has it).
 
     The normal moves as ``n + B·δ[:2]`` (``B = normal().basis()``) and ``d_g`` by ``δ[2]``, so
     fgslam's ``d = −d_g`` by ``−δ[2]``.
     """
-    # reflect_point_jacobians' ∂x'/∂n and ∂x'/∂d = 2n, without the reflection matrix.
-    J_n = -2.0 * (n[:, None] * x[None, :] + (float(n @ x) - d) * _EYE3)
+    # reflect_point_jacobians' ∂x'/∂n = −2(n xᵀ + s·I) on floats, as numpy's elementwise
+    # n[:, None]·x[None, :] + s·I takes it (s·0 off the diagonal), and ∂x'/∂d = 2n.
+    if s is None:
+        s = float(n @ x) - d
+    n0, n1, n2 = n.tolist()
+    x0, x1, x2 = x.tolist()
+    z = s * 0.0
+    J_n = np.array(
+        (
+            (-2.0 * (n0 * x0 + s), -2.0 * (n0 * x1 + z), -2.0 * (n0 * x2 + z)),
+            (-2.0 * (n1 * x0 + z), -2.0 * (n1 * x1 + s), -2.0 * (n1 * x2 + z)),
+            (-2.0 * (n2 * x0 + z), -2.0 * (n2 * x1 + z), -2.0 * (n2 * x2 + s)),
+        )
+    )
     out = np.empty((3, 3))
     out[:, :2] = J_n @ B
     out[:, 2] = -2.0 * n
     return out
+
+
+def _householder_3d(n: np.ndarray) -> np.ndarray:
+    """:func:`reflection_matrix` of one 3D normal on floats, to its bits (``δ − (2nᵢ)nⱼ``)."""
+    x, y, z = n.tolist()
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    return np.array(
+        (
+            (1.0 - tx * x, 0.0 - tx * y, 0.0 - tx * z),
+            (0.0 - ty * x, 1.0 - ty * y, 0.0 - ty * z),
+            (0.0 - tz * x, 0.0 - tz * y, 1.0 - tz * z),
+        )
+    )
+
+
+def _reflect_3d(p: np.ndarray, n: np.ndarray, d: float) -> tuple[np.ndarray, float]:
+    """:func:`reflect_point` of one 3D point (its bits) and ``s = n·p − d`` for the Jacobian."""
+    s = float(p @ n - d)
+    return p - (2.0 * s) * n, s
 
 
 def _rotation_error(
@@ -408,14 +441,27 @@ def error_mirror_3d(
 
     Keys ``(V: Pose3, P: OrientedPlane3, A: Pose3)``; ``v̂ = mirror(t_A, P)``, ``R̂ = M·R_A·F``.
     """
-    kV, kP, kA = this.keys()
+    return _mirror_3d(tuple(this.keys()), None, values, jacobians)
+
+
+def _mirror_3d(
+    keys: tuple[int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_mirror_3d` with the keys bound at construction and ``M``, ``n·t_A − d``
+    computed once (the same bits as the numpy formulas)."""
+    kV, kP, kA = keys
     V, plane, A = values.atPose3(kV), values.atOrientedPlane3(kP), values.atPose3(kA)
     n, d, B = _plane_parts(plane)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
-    R_hat = reflect_rotation_3d(R_A, n)
+    M = _householder_3d(n)
+    R_hat = M @ R_A @ FLIP_3D
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
-    err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(t_A, n, d)])
+    v_hat, s = _reflect_3d(t_A, n, d)
+    err = np.concatenate([e_R, np.asarray(V.translation()) - v_hat])
     if jacobians is not None:
         H_V = np.zeros((6, 6))
         H_V[:3, :3] = Jinv
@@ -423,10 +469,10 @@ def error_mirror_3d(
         H_P = np.zeros((6, 3))
         JEF = Jinv @ E.T @ FLIP_3D
         H_P[:3, :2] = -2.0 * JEF @ R_A.T @ skew(n) @ B
-        H_P[3:, :] = -_plane_jacobian(t_A, n, d, B)
+        H_P[3:, :] = -_plane_jacobian(t_A, n, d, B, s)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = JEF
-        H_A[3:, 3:] = -reflection_matrix(n) @ R_A
+        H_A[3:, 3:] = -M @ R_A
         jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
     return err
 
@@ -435,7 +481,8 @@ def make_mirror_factor_3d(
     va_key: int, plane_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(A, P)`` in 3D; keys ``(V, P, A)``; 6-dim noise (rad ×3, m ×3)."""
-    return gtsam.CustomFactor(noise, [va_key, plane_key, anchor_key], error_mirror_3d)
+    keys = (va_key, plane_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_mirror_3d, keys))
 
 
 def error_double_mirror_3d(
@@ -446,30 +493,42 @@ def error_double_mirror_3d(
     Keys ``(V: Pose3, P_a: OrientedPlane3, P_b: OrientedPlane3, A: Pose3)`` (``P_a`` first);
     ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``R̂ = M_b·M_a·R_A``.
     """
-    kV, ka, kb, kA = this.keys()
+    return _double_mirror_3d(tuple(this.keys()), None, values, jacobians)
+
+
+def _double_mirror_3d(
+    keys: tuple[int, int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_double_mirror_3d` with the keys bound at construction (as
+    :func:`_mirror_3d`)."""
+    kV, ka, kb, kA = keys
     V, A = values.atPose3(kV), values.atPose3(kA)
     pa, pb = values.atOrientedPlane3(ka), values.atOrientedPlane3(kb)
     n_a, d_a, B_a = _plane_parts(pa)
     n_b, d_b, B_b = _plane_parts(pb)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
-    M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
-    MM = M_b @ M_a
-    R_hat = MM @ R_A
+    M_a, M_b = _householder_3d(n_a), _householder_3d(n_b)
+    R_hat = M_b @ M_a @ R_A
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
-    u = reflect_point(t_A, n_a, d_a)
-    err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(u, n_b, d_b)])
+    u, s_a = _reflect_3d(t_A, n_a, d_a)
+    v_hat, s_b = _reflect_3d(u, n_b, d_b)
+    err = np.concatenate([e_R, np.asarray(V.translation()) - v_hat])
     if jacobians is not None:
         JE = Jinv @ E.T
         H_V = np.zeros((6, 6))
         H_V[:3, :3] = Jinv
         H_V[3:, 3:] = R_V
+        JER = JE @ R_A.T  # (2.0·JE)·R_Aᵀ = 2.0·(JE·R_Aᵀ): a power of two scales exactly
         H_a = np.zeros((6, 3))
-        H_a[:3, :2] = 2.0 * JE @ R_A.T @ skew(n_a) @ B_a
-        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, n_a, d_a, B_a)
+        H_a[:3, :2] = 2.0 * JER @ skew(n_a) @ B_a
+        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, n_a, d_a, B_a, s_a)
         H_b = np.zeros((6, 3))
-        H_b[:3, :2] = -2.0 * JE @ R_A.T @ M_a @ skew(n_b) @ B_b
-        H_b[3:, :] = -_plane_jacobian(u, n_b, d_b, B_b)
+        H_b[:3, :2] = -2.0 * JER @ M_a @ skew(n_b) @ B_b
+        H_b[3:, :] = -_plane_jacobian(u, n_b, d_b, B_b, s_b)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = -JE
         H_A[3:, 3:] = -R_hat
@@ -481,5 +540,5 @@ def make_double_mirror_factor_3d(
     va_key: int, plane_a_key: int, plane_b_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(reflect(A, P_a), P_b)`` in 3D; keys ``(V, P_a, P_b, A)``; 6-dim."""
-    keys = [va_key, plane_a_key, plane_b_key, anchor_key]
-    return gtsam.CustomFactor(noise, keys, error_double_mirror_3d)
+    keys = (va_key, plane_a_key, plane_b_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_double_mirror_3d, keys))

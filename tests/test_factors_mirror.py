@@ -190,6 +190,43 @@ def test_2d_mirror_factors_on_floats_match_numpy(seed: int) -> None:
         assert e[0] == va.x() - predicted.x() and e[1] == va.y() - predicted.y()
 
 
+def test_3d_float_helpers_keep_the_numpy_bits() -> None:
+    """The 3D factors' float helpers give the bits of the numpy formulas they replace."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        x, d = rng.uniform(-5, 5, 3), float(rng.uniform(-3, 3))
+        assert mirror._householder_3d(n).tobytes() == mirror.reflection_matrix(n).tobytes()
+        v, s = mirror._reflect_3d(x, n, d)
+        assert v.tobytes() == mirror.reflect_point(x, n, d).tobytes()
+        B = gtsam.Unit3(n).basis()
+        J_n = -2.0 * (n[:, None] * x[None, :] + (float(n @ x) - d) * np.eye(3))
+        ref = np.column_stack([J_n @ B, -2.0 * n])
+        assert mirror._plane_jacobian(x, n, d, B, s).tobytes() == ref.tobytes()
+        assert mirror._plane_jacobian(x, n, d, B).tobytes() == ref.tobytes()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_3d_factors_with_bound_keys_equal_the_public_callbacks(seed: int) -> None:
+    rng = np.random.default_rng(70 + seed)
+    va, anchor = random_pose3(rng), random_pose3(rng)
+    pa, pb = random_plane(rng), random_plane(rng)
+    cases = [
+        (mirror.make_mirror_factor_3d(V, P, A, unit(6)), mirror.error_mirror_3d),
+        (mirror.make_double_mirror_factor_3d(V, P, Q, A, unit(6)), mirror.error_double_mirror_3d),
+    ]
+    for f, public in cases:
+        assignment = (
+            {V: va, P: pa, A: anchor} if f.size() == 3 else {V: va, P: pa, Q: pb, A: anchor}
+        )
+        generic = gtsam.CustomFactor(unit(6), list(f.keys()), public)
+        for H, ref in zip(
+            analytic_jacobians(f, assignment), analytic_jacobians(generic, assignment), strict=True
+        ):
+            assert H.tobytes() == ref.tobytes()
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_mirror_3d(seed: int) -> None:
     rng = np.random.default_rng(20 + seed)
