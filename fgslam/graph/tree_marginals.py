@@ -187,7 +187,8 @@ def leaving_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarra
     """The marginal covariances (tangent space) of ``keys``, the poses a fixed-lag window is
     about to marginalize: all from one dense factorization of the tree's information with them
     ordered last (as :func:`joint_marginals`, the tree's factors linearized in place, without
-    their copy into a new graph), GTSAM's per variable where that fails or for one key; None for a key not in the tree.
+    their copy into a new graph), GTSAM's per variable where that fails or for one key; None
+    for a key not in the tree.
 
     A window's oldest poses are its tree's leaves: GTSAM's marginal of each walks the separator
     marginals down from the root (bp-slam: 100 poses, 60–120 ms in all, against 20–40 ms here;
