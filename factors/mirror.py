@@ -26,6 +26,7 @@ Errors (unwhitened, zero iff the VA equals the predicted pose):
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import gtsam
 import numpy as np
@@ -166,21 +167,6 @@ def _reflect_2d(x: float, y: float, psi: float, d: float) -> tuple[float, float]
     return x - 2.0 * t * c, y - 2.0 * t * s
 
 
-def _line_jacobian_2d(x: float, y: float, psi: float, d: float) -> np.ndarray:
-    """:func:`_line_jacobian` on floats: ``∂x'/∂ψ = −2(n (x·n⊥) + (n·x − d) n⊥)``,
-    ``∂x'/∂d = 2n`` with ``n = (cos ψ, sin ψ)``, ``n⊥ = (−sin ψ, cos ψ)``."""
-    c, s = math.cos(psi), math.sin(psi)
-    t = c * x + s * y - d
-    along = -s * x + c * y
-    return np.array([[-2.0 * (c * along - t * s), 2.0 * c], [-2.0 * (s * along + t * c), 2.0 * s]])
-
-
-def _reflection_2d(psi: float) -> tuple[float, float, float]:
-    """``M = I − 2nnᵀ`` of the line normal at ``ψ`` as ``(M00, M01 = M10, M11)``."""
-    c, s = math.cos(psi), math.sin(psi)
-    return 1.0 - 2.0 * c * c, -2.0 * c * s, 1.0 - 2.0 * s * s
-
-
 def reflect_pose_2d(anchor: gtsam.Pose2, line: np.ndarray) -> gtsam.Pose2:
     """The single-bounce VA of ``anchor`` across ``line = [ψ, d]`` (a prediction or an initial
     value for the VA variable)."""
@@ -254,19 +240,52 @@ def _plane_parts(plane: gtsam.OrientedPlane3) -> tuple[np.ndarray, float, np.nda
     return np.asarray(u.point3(), dtype=float), -float(plane.distance()), u.basis()
 
 
-def _plane_jacobian(x: np.ndarray, n: np.ndarray, d: float, B: np.ndarray) -> np.ndarray:
+def _plane_jacobian(
+    x: np.ndarray, n: np.ndarray, d: float, B: np.ndarray, s: float | None = None
+) -> np.ndarray:
     """``∂ reflect(x, plane)/∂(OrientedPlane3 tangent)`` ``[3, 3]`` for a 3D point ``x``, the
-    plane given by :func:`_plane_parts`.
+    plane given by :func:`_plane_parts` (``s = n·x − d`` when the caller has it).
 
     The normal moves as ``n + B·δ[:2]`` (``B = normal().basis()``) and ``d_g`` by ``δ[2]``, so
     fgslam's ``d = −d_g`` by ``−δ[2]``.
     """
-    # reflect_point_jacobians' ∂x'/∂n and ∂x'/∂d = 2n, without the reflection matrix.
-    J_n = -2.0 * (n[:, None] * x[None, :] + (float(n @ x) - d) * _EYE3)
+    # reflect_point_jacobians' ∂x'/∂n = −2(n xᵀ + s·I) on floats, as numpy's elementwise
+    # n[:, None]·x[None, :] + s·I takes it (s·0 off the diagonal), and ∂x'/∂d = 2n.
+    if s is None:
+        s = float(n @ x) - d
+    n0, n1, n2 = n.tolist()
+    x0, x1, x2 = x.tolist()
+    z = s * 0.0
+    J_n = np.array(
+        (
+            (-2.0 * (n0 * x0 + s), -2.0 * (n0 * x1 + z), -2.0 * (n0 * x2 + z)),
+            (-2.0 * (n1 * x0 + z), -2.0 * (n1 * x1 + s), -2.0 * (n1 * x2 + z)),
+            (-2.0 * (n2 * x0 + z), -2.0 * (n2 * x1 + z), -2.0 * (n2 * x2 + s)),
+        )
+    )
     out = np.empty((3, 3))
     out[:, :2] = J_n @ B
     out[:, 2] = -2.0 * n
     return out
+
+
+def _householder_3d(n: np.ndarray) -> np.ndarray:
+    """:func:`reflection_matrix` of one 3D normal on floats, to its bits (``δ − (2nᵢ)nⱼ``)."""
+    x, y, z = n.tolist()
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    return np.array(
+        (
+            (1.0 - tx * x, 0.0 - tx * y, 0.0 - tx * z),
+            (0.0 - ty * x, 1.0 - ty * y, 0.0 - ty * z),
+            (0.0 - tz * x, 0.0 - tz * y, 1.0 - tz * z),
+        )
+    )
+
+
+def _reflect_3d(p: np.ndarray, n: np.ndarray, d: float) -> tuple[np.ndarray, float]:
+    """:func:`reflect_point` of one 3D point (its bits) and ``s = n·p − d`` for the Jacobian."""
+    s = float(p @ n - d)
+    return p - (2.0 * s) * n, s
 
 
 def _rotation_error(
@@ -287,33 +306,47 @@ def error_mirror_2d(
     """Single-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
 
     Keys ``(V: Pose2, P: Point2 [ψ, d], A: Pose2)``; ``v̂ = mirror(t_A, P)``,
-    ``ĥ = 2ψ + π − yaw_A``. (On floats: iSAM2 calls it at every relinearization.)
+    ``ĥ = 2ψ + π − yaw_A``.
     """
-    kV, kP, kA = this.keys()
-    V, line, A = values.atPose2(kV), values.atPoint2(kP), values.atPose2(kA)
-    psi, d = float(line[0]), float(line[1])
+    return _mirror_2d(tuple(this.keys()), None, values, jacobians)
+
+
+def _mirror_2d(
+    keys: tuple[int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_mirror_2d` with the keys bound at construction, on floats, every value read
+    once and each trigonometric term computed once (iSAM2 calls it at every relinearization;
+    the arrays are built from flat lists, the cheapest numpy constructor)."""
+    kV, kP, kA = keys
+    V, A = values.atPose2(kV), values.atPose2(kA)
+    psi, d = values.atPoint2(kP).tolist()
     ax, ay, a_yaw = A.x(), A.y(), A.theta()
-    vx, vy = _reflect_2d(ax, ay, psi, d)
+    c, s = math.cos(psi), math.sin(psi)
+    t = c * ax + s * ay - d
     h_hat = _wrap(2.0 * psi + math.pi - a_yaw)
     v_yaw = V.theta()
-    err = np.array([V.x() - vx, V.y() - vy, _wrap(v_yaw - h_hat)])
+    err = np.array([V.x() - (ax - 2.0 * t * c), V.y() - (ay - 2.0 * t * s), _wrap(v_yaw - h_hat)])
     if jacobians is not None:
         cv, sv = math.cos(v_yaw), math.sin(v_yaw)
-        H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
-        H_P = np.zeros((3, 2))
-        H_P[:2, :] = -_line_jacobian_2d(ax, ay, psi, d)
-        H_P[2, 0] = -2.0
-        m00, m01, m11 = _reflection_2d(psi)
+        along = -s * ax + c * ay
+        m00, m01, m11 = 1.0 - 2.0 * c * c, -2.0 * c * s, 1.0 - 2.0 * s * s
         ca, sa = math.cos(a_yaw), math.sin(a_yaw)
-        # −M·R(yaw_A)
-        H_A = np.array(
+        # H_V = [R(yaw_V), 0; 0, 1]; H_P = −∂reflect/∂[ψ, d] over −2 on ĥ; H_A = −M·R(yaw_A).
+        J = np.array(
             [
-                [-(m00 * ca + m01 * sa), -(-m00 * sa + m01 * ca), 0.0],
-                [-(m01 * ca + m11 * sa), -(-m01 * sa + m11 * ca), 0.0],
-                [0.0, 0.0, 1.0],
+                *(cv, -sv, 0.0, sv, cv, 0.0, 0.0, 0.0, 1.0),
+                *(2.0 * (c * along - t * s), -2.0 * c, 2.0 * (s * along + t * c), -2.0 * s),
+                *(-2.0, 0.0),
+                *(-(m00 * ca + m01 * sa), -(-m00 * sa + m01 * ca), 0.0),
+                *(-(m01 * ca + m11 * sa), -(-m01 * sa + m11 * ca), 0.0, 0.0, 0.0, 1.0),
             ]
         )
-        jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
+        jacobians[0] = J[:9].reshape(3, 3)
+        jacobians[1] = J[9:15].reshape(3, 2)
+        jacobians[2] = J[15:].reshape(3, 3)
     return err
 
 
@@ -321,7 +354,8 @@ def make_mirror_factor_2d(
     va_key: int, line_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(A, P)`` in 2D; keys ``(V, P, A)``; 3-dim noise (m, m, rad)."""
-    return gtsam.CustomFactor(noise, [va_key, line_key, anchor_key], error_mirror_2d)
+    keys = (va_key, line_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_mirror_2d, keys))
 
 
 def error_double_mirror_2d(
@@ -330,35 +364,62 @@ def error_double_mirror_2d(
     """Double-bounce mirror error ``[v − v̂ (m), wrap(h_V − ĥ) (rad)]`` (3,).
 
     Keys ``(V: Pose2, P_a: Point2, P_b: Point2, A: Pose2)`` (bounce off ``P_a`` first);
-    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``. (On floats: iSAM2
-    calls it at every relinearization.)
+    ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``ĥ = yaw_A + 2(ψ_b − ψ_a)``.
     """
-    kV, ka, kb, kA = this.keys()
-    V, la, lb, A = values.atPose2(kV), values.atPoint2(ka), values.atPoint2(kb), values.atPose2(kA)
-    psi_a, d_a, psi_b, d_b = float(la[0]), float(la[1]), float(lb[0]), float(lb[1])
+    return _double_mirror_2d(tuple(this.keys()), None, values, jacobians)
+
+
+def _double_mirror_2d(
+    keys: tuple[int, int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_double_mirror_2d` with the keys bound at construction, on floats (as
+    :func:`_mirror_2d`)."""
+    kV, ka, kb, kA = keys
+    V, A = values.atPose2(kV), values.atPose2(kA)
+    psi_a, d_a = values.atPoint2(ka).tolist()
+    psi_b, d_b = values.atPoint2(kb).tolist()
     ax, ay, a_yaw = A.x(), A.y(), A.theta()
-    ux, uy = _reflect_2d(ax, ay, psi_a, d_a)
-    vx, vy = _reflect_2d(ux, uy, psi_b, d_b)
+    c_a, s_a = math.cos(psi_a), math.sin(psi_a)
+    c_b, s_b = math.cos(psi_b), math.sin(psi_b)
+    t_a = c_a * ax + s_a * ay - d_a
+    ux, uy = ax - 2.0 * t_a * c_a, ay - 2.0 * t_a * s_a
+    t_b = c_b * ux + s_b * uy - d_b
     h_hat = _wrap(a_yaw + 2.0 * (psi_b - psi_a))
     v_yaw = V.theta()
-    err = np.array([V.x() - vx, V.y() - vy, _wrap(v_yaw - h_hat)])
+    err = np.array(
+        [V.x() - (ux - 2.0 * t_b * c_b), V.y() - (uy - 2.0 * t_b * s_b), _wrap(v_yaw - h_hat)]
+    )
     if jacobians is not None:
-        a00, a01, a11 = _reflection_2d(psi_a)
-        b00, b01, b11 = _reflection_2d(psi_b)
-        M_b = np.array([[b00, b01], [b01, b11]])
         cv, sv = math.cos(v_yaw), math.sin(v_yaw)
-        H_V = np.array([[cv, -sv, 0.0], [sv, cv, 0.0], [0.0, 0.0, 1.0]])
-        H_a = np.zeros((3, 2))
-        H_a[:2, :] = -M_b @ _line_jacobian_2d(ax, ay, psi_a, d_a)
-        H_a[2, 0] = 2.0
-        H_b = np.zeros((3, 2))
-        H_b[:2, :] = -_line_jacobian_2d(ux, uy, psi_b, d_b)
-        H_b[2, 0] = -2.0
+        # ∂reflect(x, P)/∂[ψ, d] = [[−2(c·along − t·s), 2c], [−2(s·along + t·c), 2s]] at x.
+        along_a, along_b = -s_a * ax + c_a * ay, -s_b * ux + c_b * uy
+        la00, la10 = -2.0 * (c_a * along_a - t_a * s_a), -2.0 * (s_a * along_a + t_a * c_a)
+        la01, la11 = 2.0 * c_a, 2.0 * s_a
+        b00, b01, b11 = 1.0 - 2.0 * c_b * c_b, -2.0 * c_b * s_b, 1.0 - 2.0 * s_b * s_b
+        a00, a01, a11 = 1.0 - 2.0 * c_a * c_a, -2.0 * c_a * s_a, 1.0 - 2.0 * s_a * s_a
         ca, sa = math.cos(a_yaw), math.sin(a_yaw)
-        MM = M_b @ np.array([[a00, a01], [a01, a11]]) @ np.array([[ca, -sa], [sa, ca]])
-        H_A = -np.eye(3)
-        H_A[:2, :2] = -MM
-        jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H_V, H_a, H_b, H_A
+        # [M_b·∂reflect_a, M_b·M_a], then ·R(yaw_A): numpy's matmul, whose bits (fused
+        # multiply-adds) iSAM2's relinearization decisions follow (scalars moved a run by 3e-8).
+        M_b = np.array(((b00, b01), (b01, b11)))
+        X = M_b @ np.array(((la00, la01, a00, a01), (la10, la11, a01, a11)))
+        (x00, x01, _, _), (x10, x11, _, _) = X.tolist()
+        (q00, q01), (q10, q11) = (X[:, 2:] @ np.array(((ca, -sa), (sa, ca)))).tolist()
+        J = np.array(
+            [
+                *(cv, -sv, 0.0, sv, cv, 0.0, 0.0, 0.0, 1.0),
+                *(-x00, -x01, -x10, -x11, 2.0, 0.0),
+                *(2.0 * (c_b * along_b - t_b * s_b), -2.0 * c_b),
+                *(2.0 * (s_b * along_b + t_b * c_b), -2.0 * s_b, -2.0, 0.0),
+                *(-q00, -q01, -0.0, -q10, -q11, -0.0, -0.0, -0.0, -1.0),
+            ]
+        )
+        jacobians[0] = J[:9].reshape(3, 3)
+        jacobians[1] = J[9:15].reshape(3, 2)
+        jacobians[2] = J[15:21].reshape(3, 2)
+        jacobians[3] = J[21:].reshape(3, 3)
     return err
 
 
@@ -366,8 +427,8 @@ def make_double_mirror_factor_2d(
     va_key: int, line_a_key: int, line_b_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(reflect(A, P_a), P_b)`` in 2D; keys ``(V, P_a, P_b, A)``; 3-dim."""
-    keys = [va_key, line_a_key, line_b_key, anchor_key]
-    return gtsam.CustomFactor(noise, keys, error_double_mirror_2d)
+    keys = (va_key, line_a_key, line_b_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_double_mirror_2d, keys))
 
 
 # --------------------------------------------------------------------------- 3D factors
@@ -380,14 +441,27 @@ def error_mirror_3d(
 
     Keys ``(V: Pose3, P: OrientedPlane3, A: Pose3)``; ``v̂ = mirror(t_A, P)``, ``R̂ = M·R_A·F``.
     """
-    kV, kP, kA = this.keys()
+    return _mirror_3d(tuple(this.keys()), None, values, jacobians)
+
+
+def _mirror_3d(
+    keys: tuple[int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_mirror_3d` with the keys bound at construction and ``M``, ``n·t_A − d``
+    computed once (the same bits as the numpy formulas)."""
+    kV, kP, kA = keys
     V, plane, A = values.atPose3(kV), values.atOrientedPlane3(kP), values.atPose3(kA)
     n, d, B = _plane_parts(plane)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
-    R_hat = reflect_rotation_3d(R_A, n)
+    M = _householder_3d(n)
+    R_hat = M @ R_A @ FLIP_3D
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
-    err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(t_A, n, d)])
+    v_hat, s = _reflect_3d(t_A, n, d)
+    err = np.concatenate([e_R, np.asarray(V.translation()) - v_hat])
     if jacobians is not None:
         H_V = np.zeros((6, 6))
         H_V[:3, :3] = Jinv
@@ -395,10 +469,10 @@ def error_mirror_3d(
         H_P = np.zeros((6, 3))
         JEF = Jinv @ E.T @ FLIP_3D
         H_P[:3, :2] = -2.0 * JEF @ R_A.T @ skew(n) @ B
-        H_P[3:, :] = -_plane_jacobian(t_A, n, d, B)
+        H_P[3:, :] = -_plane_jacobian(t_A, n, d, B, s)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = JEF
-        H_A[3:, 3:] = -reflection_matrix(n) @ R_A
+        H_A[3:, 3:] = -M @ R_A
         jacobians[0], jacobians[1], jacobians[2] = H_V, H_P, H_A
     return err
 
@@ -407,7 +481,8 @@ def make_mirror_factor_3d(
     va_key: int, plane_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(A, P)`` in 3D; keys ``(V, P, A)``; 6-dim noise (rad ×3, m ×3)."""
-    return gtsam.CustomFactor(noise, [va_key, plane_key, anchor_key], error_mirror_3d)
+    keys = (va_key, plane_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_mirror_3d, keys))
 
 
 def error_double_mirror_3d(
@@ -418,30 +493,42 @@ def error_double_mirror_3d(
     Keys ``(V: Pose3, P_a: OrientedPlane3, P_b: OrientedPlane3, A: Pose3)`` (``P_a`` first);
     ``v̂ = mirror(mirror(t_A, P_a), P_b)``, ``R̂ = M_b·M_a·R_A``.
     """
-    kV, ka, kb, kA = this.keys()
+    return _double_mirror_3d(tuple(this.keys()), None, values, jacobians)
+
+
+def _double_mirror_3d(
+    keys: tuple[int, int, int, int],
+    this: gtsam.CustomFactor | None,
+    values: gtsam.Values,
+    jacobians: list[np.ndarray] | None,
+) -> np.ndarray:
+    """:func:`error_double_mirror_3d` with the keys bound at construction (as
+    :func:`_mirror_3d`)."""
+    kV, ka, kb, kA = keys
     V, A = values.atPose3(kV), values.atPose3(kA)
     pa, pb = values.atOrientedPlane3(ka), values.atOrientedPlane3(kb)
     n_a, d_a, B_a = _plane_parts(pa)
     n_b, d_b, B_b = _plane_parts(pb)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
-    M_a, M_b = reflection_matrix(n_a), reflection_matrix(n_b)
-    MM = M_b @ M_a
-    R_hat = MM @ R_A
+    M_a, M_b = _householder_3d(n_a), _householder_3d(n_b)
+    R_hat = M_b @ M_a @ R_A
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
-    u = reflect_point(t_A, n_a, d_a)
-    err = np.concatenate([e_R, np.asarray(V.translation()) - reflect_point(u, n_b, d_b)])
+    u, s_a = _reflect_3d(t_A, n_a, d_a)
+    v_hat, s_b = _reflect_3d(u, n_b, d_b)
+    err = np.concatenate([e_R, np.asarray(V.translation()) - v_hat])
     if jacobians is not None:
         JE = Jinv @ E.T
         H_V = np.zeros((6, 6))
         H_V[:3, :3] = Jinv
         H_V[3:, 3:] = R_V
+        JER = JE @ R_A.T  # (2.0·JE)·R_Aᵀ = 2.0·(JE·R_Aᵀ): a power of two scales exactly
         H_a = np.zeros((6, 3))
-        H_a[:3, :2] = 2.0 * JE @ R_A.T @ skew(n_a) @ B_a
-        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, n_a, d_a, B_a)
+        H_a[:3, :2] = 2.0 * JER @ skew(n_a) @ B_a
+        H_a[3:, :] = -M_b @ _plane_jacobian(t_A, n_a, d_a, B_a, s_a)
         H_b = np.zeros((6, 3))
-        H_b[:3, :2] = -2.0 * JE @ R_A.T @ M_a @ skew(n_b) @ B_b
-        H_b[3:, :] = -_plane_jacobian(u, n_b, d_b, B_b)
+        H_b[:3, :2] = -2.0 * JER @ M_a @ skew(n_b) @ B_b
+        H_b[3:, :] = -_plane_jacobian(u, n_b, d_b, B_b, s_b)
         H_A = np.zeros((6, 6))
         H_A[:3, :3] = -JE
         H_A[3:, 3:] = -R_hat
@@ -453,5 +540,5 @@ def make_double_mirror_factor_3d(
     va_key: int, plane_a_key: int, plane_b_key: int, anchor_key: int, noise: gtsam.noiseModel.Base
 ) -> gtsam.CustomFactor:
     """Factor ``V = reflect(reflect(A, P_a), P_b)`` in 3D; keys ``(V, P_a, P_b, A)``; 6-dim."""
-    keys = [va_key, plane_a_key, plane_b_key, anchor_key]
-    return gtsam.CustomFactor(noise, keys, error_double_mirror_3d)
+    keys = (va_key, plane_a_key, plane_b_key, anchor_key)
+    return gtsam.CustomFactor(noise, list(keys), partial(_double_mirror_3d, keys))
