@@ -9,19 +9,12 @@ are refreshed."""
 
 from __future__ import annotations
 
-import gtsam
 import numpy as np
 
-from fgslam.factors.mirror import reflect_point, reflection_matrix
+from fgslam.frontend.double_images import DoubleImages
 from fgslam.frontend.knowledge import SAME_ORDER_M, MapKnowledge
 from fgslam.frontend.predict import Candidates
-from fgslam.graph.values import (
-    double_reflect_anchor,
-    plane_normal_offset,
-    pose_position,
-    pose_rotation,
-    reflect_anchor,
-)
+from fgslam.graph.values import plane_normal_offset, pose_position, pose_rotation, reflect_anchor
 
 #: Candidates of one anchor closer than this [m] are one image (two walls at right angles give
 #: the same second-order image in either order): the first one stands for both.
@@ -45,11 +38,15 @@ class CandidateImages:
         self.dim = kn.dim
         self.opt = kn.opt
         self.kn = kn
-        #: Predicted second-order images per (anchor, wall, wall): see _predicted_double.
-        self._double_cache: dict = {}
+        #: Predicted second-order images per (anchor, wall, wall), reused by the walls'
+        #: versions (_wall_versions); the thresholds are MapKnowledge.degenerate_nd's.
+        self.doubles = DoubleImages(
+            kn.anchor_pose, kn.dim, 3 * kn.opt.plane_match_deg, 3 * kn.opt.plane_match_m
+        )
         self._double_cov_cache: dict = {}
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
-        self._anchor_arrays: dict = {}  # per anchor: its translation and rotation matrix
+        self._estimates: dict = {}  # per landmark key: (estimate, position, rotation)
+        self._los: dict = {}  # per anchor: its position and rotation matrix
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
         """Per anchor its LoS, its virtual anchors in the graph, and the images established
@@ -58,13 +55,12 @@ class CandidateImages:
         b, dim, n = self.builder, self.dim, self._n
         pos, rot, order, anchor, faces, cov, in_graph = [], [], [], [], [], [], []
 
-        def add(pose, o, aid, fs, c, ing, pos_rot=None):
-            p_r = pos_rot if pos_rot is not None else (pose_position(pose), pose_rotation(pose))
-            pos.append(p_r[0])
-            rot.append(p_r[1])
+        def add(p, r, o, aid, fs, c, ing):
+            pos.append(p)
+            rot.append(r)
             order.append(o)
             anchor.append(aid)
-            faces.append(list(fs) + [-1] * (2 - len(fs)))
+            faces.append(fs)
             cov.append(c)
             in_graph.append(ing)
 
@@ -82,22 +78,36 @@ class CandidateImages:
         established = self.kn.established(planes)
         nd = {f: plane_normal_offset(v) for f, v in established.items()}
         versions = self._wall_versions(nd)
+        landmarks = b.landmarks
+        second = [(lm, state) for lm, state in landmarks.items() if len(lm[1]) == 2]
+        pending = self._pending() if b.opt.max_order >= 2 else {}
         for aid, apose in self._anchor_pose.items():
-            add(apose, 0, aid, (), tiny, True)
+            los = self._los.get(aid)
+            if los is None:
+                los = self._los[aid] = (pose_position(apose), pose_rotation(apose))
+            add(*los, 0, aid, (-1, -1), tiny, True)
             for fid, plane in planes.items():
-                lm = (aid, (fid,))
-                state = b.landmarks.get(lm)
+                state = landmarks.get((aid, (fid,)))
                 if state is not None:
                     v = backend.estimate(state.key)
                     if v is not None:
-                        add(v, 1, aid, (fid,), self.kn.landmark_cov.get(state.key, new_cov), True)
+                        c = self.kn.landmark_cov.get(state.key, new_cov)
+                        add(*self._arrays(state.key, v), 1, aid, (fid, -1), c, True)
                     continue
                 if fid in established:
-                    add(reflect_anchor(apose, plane, dim), 1, aid, (fid,), pred_cov, False)
+                    va = reflect_anchor(apose, plane, dim)
+                    add(pose_position(va), pose_rotation(va), 1, aid, (fid, -1), pred_cov, False)
             if b.opt.max_order < 2:
                 continue
+            for lm, state in second:
+                if lm[0] != aid:
+                    continue
+                v = backend.estimate(state.key)
+                if v is not None:
+                    c = self.kn.landmark_cov.get(state.key, new_cov)
+                    add(*self._arrays(state.key, v), 2, aid, lm[1], c, True)
             self._second_order(
-                backend, aid, planes, established, nd, versions, receiver_m, new_cov, add
+                aid, planes, established, nd, versions, receiver_m, pending.get(aid, ()), add
             )
         cand = Candidates(
             np.array(pos),
@@ -110,109 +120,90 @@ class CandidateImages:
         )
         return _unique_images(cand)
 
-    def _second_order(
-        self, backend, aid, planes, established, nd, versions, receiver_m, new_cov, add
-    ) -> None:
-        """:meth:`candidates`' second-order images of anchor ``aid``, through ``add``: those in
-        the graph, and those the ``established`` walls (normals and offsets ``nd``, their
-        ``versions``) predict that can reach ``receiver_m``."""
+    def _arrays(self, key: int, value) -> tuple[np.ndarray, np.ndarray]:
+        """Position and rotation matrix of a landmark's estimate ``value``, read once per
+        estimate (the backend hands out one object per update; GTSAM's accessors cost
+        microseconds a call)."""
+        hit = self._estimates.get(key)
+        if hit is None or hit[0] is not value:
+            hit = self._estimates[key] = (value, pose_position(value), pose_rotation(value))
+        return hit[1], hit[2]
+
+    def _pending(self) -> dict[int, set]:
+        """Per anchor the wall pairs not to predict: landmarks rows were handed to (a
+        retirement's ``into``) join the graph with this snapshot — predicting them, or their
+        other order, would make a second variable — and one retired in this snapshot would
+        come back at once."""
         b = self.builder
-        for lm, state in b.landmarks.items():
-            if lm[0] != aid or len(lm[1]) != 2:
-                continue
-            v = backend.estimate(state.key)
-            if v is not None:
-                add(v, 2, aid, lm[1], self.kn.landmark_cov.get(state.key, new_cov), True)
-        # Landmarks rows were handed to (a retirement's ``into``) join the graph with this
-        # snapshot: predicting them, or their other order, would make a second variable;
-        # and one retired in this snapshot would come back at once.
         pending = set(b.landmarks) | b.waiting_landmarks()
         pending |= {r.landmark for r in b.retired if r.snapshot == self.kn.k}
-        pairs = []
-        for fa in established:
-            for fb in established:
-                if fa == fb or (aid, (fa, fb)) in pending:
-                    continue
-                hit = self._predicted_double(aid, fa, fb, planes, versions, nd)
-                if hit is not None:
-                    pairs.append((fa, fb, *hit))
-        if pairs and receiver_m is not None:
+        out: dict[int, set] = {}
+        for aid, faces in pending:
+            if len(faces) == 2:
+                out.setdefault(aid, set()).add(tuple(faces))
+        return out
+
+    def _second_order(
+        self, aid, planes, established, nd, versions, receiver_m, pending, add
+    ) -> None:
+        """:meth:`candidates`' predicted second-order images of anchor ``aid``, through
+        ``add``: those the ``established`` walls (normals and offsets ``nd``, their
+        ``versions``) predict that can reach ``receiver_m``, but the ``pending`` pairs."""
+        walls = list(established)
+        fa = [a for a in walls for b in walls if a != b and (a, b) not in pending]
+        fb = [b for a in walls for b in walls if a != b and (a, b) not in pending]
+        psi = self._psi(established)
+        pos_m, rot, ok = self.doubles.images(aid, fa, fb, nd, versions, psi)
+        idx = np.flatnonzero(ok)
+        if idx.size and receiver_m is not None:
+            ia, ib = [fa[i] for i in idx], [fb[i] for i in idx]
             reach = two_bounces_reach(
                 self._anchor_m[aid],
-                np.array([nd[p[0]][0] for p in pairs]),
-                np.array([nd[p[0]][1] for p in pairs]),
-                np.array([nd[p[1]][0] for p in pairs]),
-                np.array([nd[p[1]][1] for p in pairs]),
-                np.array([p[3] for p in pairs]),
+                np.array([nd[f][0] for f in ia]),
+                np.array([nd[f][1] for f in ia]),
+                np.array([nd[f][0] for f in ib]),
+                np.array([nd[f][1] for f in ib]),
+                pos_m[idx],
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
-            pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
-        for fa, fb, va, pos_m, rot in pairs:
-            if (aid, (fb, fa)) in pending and self._one_image(
-                aid, fa, fb, established, versions, nd
-            ):
+            idx = idx[reach]
+        for i in idx.tolist():
+            a, b = fa[i], fb[i]
+            if (b, a) in pending and self._one_image(aid, a, b, established, versions, nd):
                 continue  # walls at right angles: the other order's landmark is this image
-            cov = self._predicted_double_cov(aid, fa, fb, planes, rot)
-            add(va, 2, aid, (fa, fb), cov, False, (pos_m, rot))
+            cov = self._predicted_double_cov(aid, a, b, planes, rot[i])
+            add(pos_m[i], rot[i], 2, aid, (a, b), cov, False)
+
+    def _psi(self, planes: dict) -> dict | None:
+        """In 2D the walls' normal angles [rad] (their line variables' first entry)."""
+        return {f: float(v[0]) for f, v in planes.items()} if self.dim == 2 else None
 
     def _one_image(
         self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict
     ) -> bool:
-        """``MapKnowledge.one_image`` with the images :meth:`_predicted_double` reuses (by the
-        walls' ``versions``, :meth:`_wall_versions`)."""
-        a = self._predicted_double(aid, fa, fb, planes, versions, nd)
-        b = self._predicted_double(aid, fb, fa, planes, versions, nd)
-        if a is not None and b is not None:
-            return bool(np.linalg.norm(a[1] - b[1]) < SAME_ORDER_M)
+        """``MapKnowledge.one_image`` with the images :attr:`doubles` reuses (by the walls'
+        ``versions``, :meth:`_wall_versions`)."""
+        pos_m, _, ok = self.doubles.images(aid, [fa, fb], [fb, fa], nd, versions, self._psi(planes))
+        if ok.all():
+            return bool(np.linalg.norm(pos_m[0] - pos_m[1]) < SAME_ORDER_M)
         return self.kn.one_image(aid, fa, fb, planes)
 
     def _wall_versions(self, nd: dict) -> dict[int, int]:
         """Per wall a version number that changes when its normal and offset ``nd`` move more
-        than ``PREDICTION_REUSE`` from those of its last version (what ``_predicted_double``
-        reuses its images by)."""
+        than ``PREDICTION_REUSE`` from those of its last version (what :attr:`doubles` reuses
+        its images by)."""
+        out = {}
         for f, (n, d) in nd.items():
-            vec = np.append(n, d)
+            vec = (*n.tolist(), d)
             ref = self._wall_ref.get(f)
-            if ref is None or np.max(np.abs(ref[0] - vec)) > PREDICTION_REUSE:
-                self._wall_ref[f] = (vec, ref[1] + 1 if ref is not None else 0)
-        return {f: self._wall_ref[f][1] for f in nd}
-
-    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict):
-        """The anchor's second-order image off walls ``fa``, ``fb``, its position and rotation
-        matrix (``None`` when they are one wall), reused while both walls keep their
-        ``versions``: the pairs grow with the square of the walls, and converged walls barely
-        move. ``nd``: the walls' normals and offsets (``plane_normal_offset`` of ``planes``)."""
-        key = (aid, fa, fb)
-        stamp = (versions[fa], versions[fb])
-        hit = self._double_cache.get(key)
-        if hit is None or hit[0] != stamp:
-            out = None
-            if not self.kn.degenerate_nd(*nd[fa], *nd[fb]):
-                if self.dim == 3:
-                    va, v = self._double_pose_3d(aid, nd[fa], nd[fb])
-                else:
-                    va = double_reflect_anchor(self._anchor_pose[aid], planes[fa], planes[fb], 2)
-                    v = pose_position(va)
-                out = (va, v, pose_rotation(va))
-            hit = self._double_cache[key] = (stamp, out)
-        return hit[1]
-
-    def _double_pose_3d(self, aid: int, nd_a: tuple, nd_b: tuple) -> tuple[gtsam.Pose3, np.ndarray]:
-        """``double_reflect_pose_3d`` of anchor ``aid`` (the same bits) from the walls' normals
-        and offsets, and its position: GTSAM's accessors cost microseconds a call."""
-        anchor = self._anchor_arrays.get(aid)
-        if anchor is None:
-            apose = self._anchor_pose[aid]
-            anchor = self._anchor_arrays[aid] = (
-                np.asarray(apose.translation()),
-                np.asarray(apose.rotation().matrix(), float),
-            )
-        t_a, R_a = anchor
-        (n_a, d_a), (n_b, d_b) = nd_a, nd_b
-        v = reflect_point(reflect_point(t_a, n_a, d_a), n_b, d_b)
-        R = reflection_matrix(n_b) @ reflection_matrix(n_a) @ R_a
-        return gtsam.Pose3(gtsam.Rot3(R), v), v
+            if (
+                ref is None
+                or max(abs(r - v) for r, v in zip(ref[0], vec, strict=True)) > PREDICTION_REUSE
+            ):
+                ref = self._wall_ref[f] = (vec, ref[1] + 1 if ref is not None else 0)
+            out[f] = ref[1]
+        return out
 
     def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
         """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
