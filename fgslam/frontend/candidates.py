@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgslam.frontend.double_images import DoubleImages
+from fgslam.frontend.double_images import DoubleImages, Pairs, Walls
 from fgslam.frontend.knowledge import SAME_ORDER_M, MapKnowledge
 from fgslam.frontend.predict import Candidates
 from fgslam.graph.values import plane_normal_offset, pose_position, pose_rotation, reflect_anchor
@@ -44,6 +44,7 @@ class CandidateImages:
             kn.anchor_pose, kn.dim, 3 * kn.opt.plane_match_deg, 3 * kn.opt.plane_match_m
         )
         self._double_cov_cache: dict = {}
+        self._pairs_cache: dict = {}  # per anchor: (walls and pending pairs, Pairs)
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._estimates: dict = {}  # per landmark key: (estimate, position, rotation)
         self._los: dict = {}  # per anchor: its position and rotation matrix
@@ -78,6 +79,8 @@ class CandidateImages:
         established = self.kn.established(planes)
         nd = {f: plane_normal_offset(v) for f, v in established.items()}
         versions = self._wall_versions(nd)
+        psi = {f: float(v[0]) for f, v in established.items()} if dim == 2 else None
+        walls = Walls(nd, versions, psi, dim)
         landmarks = b.landmarks
         second = [(lm, state) for lm, state in landmarks.items() if len(lm[1]) == 2]
         pending = self._pending() if b.opt.max_order >= 2 else {}
@@ -107,7 +110,7 @@ class CandidateImages:
                     c = self.kn.landmark_cov.get(state.key, new_cov)
                     add(*self._arrays(state.key, v), 2, aid, lm[1], c, True)
             self._second_order(
-                aid, planes, established, nd, versions, receiver_m, pending.get(aid, ()), add
+                aid, planes, established, walls, receiver_m, pending.get(aid, ()), add
             )
         cand = Candidates(
             np.array(pos),
@@ -143,51 +146,74 @@ class CandidateImages:
                 out.setdefault(aid, set()).add(tuple(faces))
         return out
 
-    def _second_order(
-        self, aid, planes, established, nd, versions, receiver_m, pending, add
-    ) -> None:
+    def _second_order(self, aid, planes, established, walls, receiver_m, pending, add) -> None:
         """:meth:`candidates`' predicted second-order images of anchor ``aid``, through
-        ``add``: those the ``established`` walls (normals and offsets ``nd``, their
-        ``versions``) predict that can reach ``receiver_m``, but the ``pending`` pairs."""
-        walls = list(established)
-        fa = [a for a in walls for b in walls if a != b and (a, b) not in pending]
-        fb = [b for a in walls for b in walls if a != b and (a, b) not in pending]
-        psi = self._psi(established)
-        pos_m, rot, ok = self.doubles.images(aid, fa, fb, nd, versions, psi)
+        ``add``: those the ``established`` walls (as arrays: ``walls``) predict that can reach
+        ``receiver_m``, but the ``pending`` pairs."""
+        pairs = self._pairs(aid, walls, pending)
+        pos_m, rot, ok = self.doubles.images(pairs, walls)
         idx = np.flatnonzero(ok)
         if idx.size and receiver_m is not None:
-            ia, ib = [fa[i] for i in idx], [fb[i] for i in idx]
+            ia, ib = pairs.ia[idx], pairs.ib[idx]
             reach = two_bounces_reach(
                 self._anchor_m[aid],
-                np.array([nd[f][0] for f in ia]),
-                np.array([nd[f][1] for f in ia]),
-                np.array([nd[f][0] for f in ib]),
-                np.array([nd[f][1] for f in ib]),
+                walls.n[ia],
+                walls.d[ia],
+                walls.n[ib],
+                walls.d[ib],
                 pos_m[idx],
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
             idx = idx[reach]
+        fa, fb = pairs.fa, pairs.fb
+        # Walls at right angles: the other order's landmark (pending) is this image.
+        other = [i for i in idx.tolist() if (fb[i], fa[i]) in pending]
+        same = self._one_image(aid, other, pairs, pos_m, established, walls)
         for i in idx.tolist():
-            a, b = fa[i], fb[i]
-            if (b, a) in pending and self._one_image(aid, a, b, established, versions, nd):
-                continue  # walls at right angles: the other order's landmark is this image
-            cov = self._predicted_double_cov(aid, a, b, planes, rot[i])
-            add(pos_m[i], rot[i], 2, aid, (a, b), cov, False)
+            if i in same:
+                continue
+            cov = self._predicted_double_cov(aid, fa[i], fb[i], planes, rot[i])
+            add(pos_m[i], rot[i], 2, aid, (fa[i], fb[i]), cov, False)
 
-    def _psi(self, planes: dict) -> dict | None:
-        """In 2D the walls' normal angles [rad] (their line variables' first entry)."""
-        return {f: float(v[0]) for f, v in planes.items()} if self.dim == 2 else None
+    def _pairs(self, aid: int, walls: Walls, pending) -> Pairs:
+        """The ordered pairs of ``walls`` but the ``pending`` ones, the first wall's order
+        outer (kept while the walls and the pending pairs are the same)."""
+        key = (aid, tuple(walls.ids), frozenset(pending))
+        hit = self._pairs_cache.get(aid)
+        if hit is None or hit[0] != key:
+            ids = walls.ids
+            ab = [(a, b) for a in ids for b in ids if a != b and (a, b) not in pending]
+            hit = self._pairs_cache[aid] = (
+                key,
+                Pairs(aid, [a for a, _ in ab], [b for _, b in ab], walls),
+            )
+        return hit[1]
 
     def _one_image(
-        self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict
-    ) -> bool:
-        """``MapKnowledge.one_image`` with the images :attr:`doubles` reuses (by the walls'
-        ``versions``, :meth:`_wall_versions`)."""
-        pos_m, _, ok = self.doubles.images(aid, [fa, fb], [fb, fa], nd, versions, self._psi(planes))
-        if ok.all():
-            return bool(np.linalg.norm(pos_m[0] - pos_m[1]) < SAME_ORDER_M)
-        return self.kn.one_image(aid, fa, fb, planes)
+        self, aid: int, which: list, pairs: Pairs, pos_m: np.ndarray, planes: dict, walls: Walls
+    ) -> set:
+        """Which of the pairs ``which`` (indices into ``pairs``, images ``pos_m``) give the
+        anchor one image in either order: ``MapKnowledge.one_image`` with the images
+        :attr:`doubles` reuses (the other orders' computed together)."""
+        if not which:
+            return set()
+        fa, fb = [pairs.fb[i] for i in which], [pairs.fa[i] for i in which]
+        # The other orders' Pairs, kept with the pairs (their slots then looked up once).
+        others = pairs.others
+        key = tuple(which)
+        if key not in others:
+            others[key] = Pairs(aid, fa, fb, walls)
+        back, _, ok = self.doubles.images(others[key], walls)
+        same = set()
+        for j, i in enumerate(which):
+            if ok[j]:
+                one = bool(np.linalg.norm(pos_m[i] - back[j]) < SAME_ORDER_M)
+            else:
+                one = self.kn.one_image(aid, fb[j], fa[j], planes)
+            if one:
+                same.add(i)
+        return same
 
     def _wall_versions(self, nd: dict) -> dict[int, int]:
         """Per wall a version number that changes when its normal and offset ``nd`` move more
@@ -231,6 +257,9 @@ def _unique_images(cand: Candidates) -> Candidates:
     # An in-graph candidate wins over a predicted one; otherwise the first one listed.
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
+    if (cand.anchor == cand.anchor[0]).all():  # one anchor (no grouping to pay for)
+        keep = _unique_of_one_anchor(cand.position_m, rank)
+        return cand if keep.all() else subset(cand, np.flatnonzero(keep))
     keep = np.ones(n, dtype=bool)
     # Only candidates of one anchor can be one image: the pairs are compared per anchor (the
     # candidates grow with the anchors, all pairs with their square).

@@ -40,6 +40,40 @@ def degenerate_pairs(
     return (ang < max_deg) & (np.abs(d_a - d_b) < max_m)
 
 
+class Walls:
+    """One snapshot's established walls as arrays: ids ``[W]`` in order, unit normals
+    ``n [W, D]``, offsets ``d [W]`` [m], versions ``[W]``, and in 2D the normal angles ``psi``
+    [rad] (the line variables' first entries); ``nd`` the normals and offsets by id (the values
+    the images are computed from, for their bits)."""
+
+    def __init__(self, nd: dict, versions: dict, psi: dict | None, dim: int) -> None:
+        self.ids = list(nd)
+        self.index = {f: i for i, f in enumerate(self.ids)}
+        self.nd = nd
+        self.psi = psi
+        W = len(self.ids)
+        self.n = np.array([nd[f][0] for f in self.ids]).reshape(W, dim)
+        self.d = np.array([nd[f][1] for f in self.ids], dtype=float)
+        self.version = np.array([versions[f] for f in self.ids], dtype=np.int64)
+
+
+class Pairs:
+    """Ordered pairs of walls of an anchor: ids ``fa``, ``fb`` (lists, first wall first) and
+    their indices ``ia``, ``ib`` ``[K]`` into a :class:`Walls` (one of the same ids in the same
+    order); ``slots`` is filled by :class:`DoubleImages`."""
+
+    def __init__(self, aid: int, fa: list, fb: list, walls: Walls) -> None:
+        self.aid, self.fa, self.fb = aid, fa, fb
+        self.ia = np.array([walls.index[f] for f in fa], dtype=np.int64)
+        self.ib = np.array([walls.index[f] for f in fb], dtype=np.int64)
+        self.slots: np.ndarray | None = None
+        #: The other orders of some of these pairs, by their indices (``CandidateImages``).
+        self.others: dict[tuple, Pairs] = {}
+
+    def __len__(self) -> int:
+        return len(self.fa)
+
+
 class DoubleImages:
     """The anchors' second-order images per (anchor, wall, wall), in growing arrays: a slot per
     pair ever asked for, with its position ``[D]``, rotation ``[D, D]``, whether the walls are
@@ -66,42 +100,35 @@ class DoubleImages:
     def __len__(self) -> int:
         return len(self._slot)
 
-    def images(
-        self, aid: int, fa: list, fb: list, nd: dict, versions: dict, psi: dict | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Anchor ``aid``'s images off the pairs (``fa[i]`` first, ``fb[i]`` last), computing
-        those whose walls' ``versions`` changed since: positions ``[K, D]``, rotations
-        ``[K, D, D]`` and ``[K]`` whether the two walls are two (else the entries are
-        meaningless). ``nd``: per wall its unit normal and offset; ``psi``: in 2D, per wall its
-        normal angle [rad] (the line variable's first entry)."""
-        K = len(fa)
-        if K == 0:
+    def images(self, pairs: Pairs, walls: Walls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The anchor's images off ``pairs`` of ``walls``, computing those whose walls'
+        versions changed since: positions ``[K, D]``, rotations ``[K, D, D]`` and ``[K]``
+        whether the two walls are two (else the entries are meaningless)."""
+        if len(pairs) == 0:
             D = self.dim
             return np.empty((0, D)), np.empty((0, D, D)), np.zeros(0, dtype=bool)
-        slot = self._slot
-        idx = np.fromiter(
-            (slot.get((aid, a, b), -1) for a, b in zip(fa, fb, strict=True)), np.int64, K
+        if pairs.slots is None:
+            pairs.slots = self._slots_of(pairs)
+        idx = pairs.slots
+        stamp = self._stamp[idx]
+        stale = np.flatnonzero(
+            (stamp[:, 0] != walls.version[pairs.ia]) | (stamp[:, 1] != walls.version[pairs.ib])
         )
-        if (idx < 0).any():
-            idx = self._new_slots(aid, fa, fb, idx)
-        want = np.fromiter((versions[f] for f in (*fa, *fb)), np.int64, 2 * K).reshape(2, K).T
-        stale = np.flatnonzero(np.any(self._stamp[idx] != want, axis=1))
         if stale.size:
-            self._compute(aid, idx[stale], [fa[i] for i in stale], [fb[i] for i in stale], nd, psi)
-            self._stamp[idx[stale]] = want[stale]
+            self._compute(pairs, stale, walls)
         return self._pos[idx], self._rot[idx], self._ok[idx]
 
-    def _new_slots(self, aid: int, fa: list, fb: list, idx: np.ndarray) -> np.ndarray:
-        """Slots for the pairs without one yet (``idx`` −1), the arrays grown as needed."""
-        for i in np.flatnonzero(idx < 0):
-            key = (aid, fa[i], fb[i])
-            s = self._slot.get(key)  # (a pair asked for twice in one call)
+    def _slots_of(self, pairs: Pairs) -> np.ndarray:
+        """The pairs' slots, new ones made (and the arrays grown) as needed."""
+        slot, aid = self._slot, pairs.aid
+        idx = np.empty(len(pairs), dtype=np.int64)
+        for i, key in enumerate(zip(pairs.fa, pairs.fb, strict=True)):
+            s = slot.get((aid, *key))
             if s is None:
-                s = self._slot[key] = len(self._slot)
+                s = slot[(aid, *key)] = len(slot)
             idx[i] = s
-        if len(self._slot) > len(self._ok):
-            size = 2 * len(self._slot)
-            grow = size - len(self._ok)
+        if len(slot) > len(self._ok):
+            grow = 2 * len(slot) - len(self._ok)
             D = self.dim
             self._pos = np.concatenate([self._pos, np.empty((grow, D))])
             self._rot = np.concatenate([self._rot, np.empty((grow, D, D))])
@@ -109,35 +136,40 @@ class DoubleImages:
             self._stamp = np.concatenate([self._stamp, np.full((grow, 2), -1, dtype=np.int64)])
         return idx
 
-    def _compute(self, aid: int, slots: np.ndarray, fa: list, fb: list, nd: dict, psi) -> None:
-        """The images of the pairs at ``slots`` (the degeneracy test over all of them at once;
+    def _compute(self, pairs: Pairs, stale: np.ndarray, walls: Walls) -> None:
+        """The images of the ``stale`` pairs (the degeneracy test over all of them at once;
         each image with the scalar arithmetic of ``double_reflect_anchor``, for its bits)."""
-        n_a = np.array([nd[f][0] for f in fa])
-        n_b = np.array([nd[f][0] for f in fb])
-        d_a = np.array([nd[f][1] for f in fa])
-        d_b = np.array([nd[f][1] for f in fb])
-        ok = ~degenerate_pairs(n_a, d_a, n_b, d_b, self._max_deg, self._max_m)
+        ia, ib, slots = pairs.ia[stale], pairs.ib[stale], pairs.slots[stale]
+        ok = ~degenerate_pairs(
+            walls.n[ia], walls.d[ia], walls.n[ib], walls.d[ib], self._max_deg, self._max_m
+        )
         self._ok[slots] = ok
+        self._stamp[slots, 0] = walls.version[ia]
+        self._stamp[slots, 1] = walls.version[ib]
+        nd, ids = walls.nd, walls.ids
         if self.dim == 2:
-            ax, ay, atheta = self._anchor[aid]
-            for s, a, b, good in zip(slots.tolist(), fa, fb, ok.tolist(), strict=True):
+            ax, ay, atheta = self._anchor[pairs.aid]
+            psi = walls.psi
+            for s, i, j, good in zip(*(v.tolist() for v in (slots, ia, ib, ok)), strict=True):
                 if not good:
                     continue
+                a, b = ids[i], ids[j]
                 (ca, sa), da = nd[a]
                 (cb, sb), db = nd[b]
                 # mirror._reflect_2d twice, on floats (cos ψ, sin ψ are the normal's entries)
-                t = float(ca) * ax + float(sa) * ay - da
-                ux, uy = ax - 2.0 * t * float(ca), ay - 2.0 * t * float(sa)
-                t = float(cb) * ux + float(sb) * uy - db
-                self._pos[s] = (ux - 2.0 * t * float(cb), uy - 2.0 * t * float(sb))
+                ca, sa, cb, sb = float(ca), float(sa), float(cb), float(sb)
+                t = ca * ax + sa * ay - da
+                ux, uy = ax - 2.0 * t * ca, ay - 2.0 * t * sa
+                t = cb * ux + sb * uy - db
+                self._pos[s] = (ux - 2.0 * t * cb, uy - 2.0 * t * sb)
                 th = _wrap(atheta + 2.0 * (psi[b] - psi[a]))
                 c, si = math.cos(th), math.sin(th)
                 self._rot[s] = ((c, -si), (si, c))
             return
-        t_a, R_a = self._anchor[aid]
-        for s, a, b, good in zip(slots.tolist(), fa, fb, ok.tolist(), strict=True):
+        t_a, R_a = self._anchor[pairs.aid]
+        for s, i, j, good in zip(*(v.tolist() for v in (slots, ia, ib, ok)), strict=True):
             if not good:
                 continue
-            (na, da), (nb, db) = nd[a], nd[b]
+            (na, da), (nb, db) = nd[ids[i]], nd[ids[j]]
             self._pos[s] = reflect_point(reflect_point(t_a, na, da), nb, db)
             self._rot[s] = reflection_matrix(nb) @ reflection_matrix(na) @ R_a
