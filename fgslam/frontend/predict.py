@@ -17,7 +17,7 @@ A path row's measurement vector has NaN where a quantity was not measured; resid
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,9 +49,40 @@ class Candidates:
     faces: np.ndarray
     cov: np.ndarray
     in_graph: np.ndarray
+    #: :func:`predict`'s terms that do not depend on the receiver pose, with the arrays they
+    #: were computed from (:func:`_static`): the front end predicts one list at many poses.
+    _static: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return int(self.order.shape[0])
+
+
+def _static(cand: Candidates) -> tuple:
+    """The pose-independent terms of :func:`predict` for ``cand``, computed once per list (its
+    arrays are never changed in place; a list whose arrays were replaced gets them anew).
+    2D: ``p`` and ``q`` (position and heading as complex numbers ``[C]``), ``q̄``, the AoD sign
+    ``s [C]`` and ``−s``; 3D: the sign per AoD row ``[C, 2, 1]``, its ``[C, 2]`` view,
+    its negation and the candidates' transposed rotations ``[C, 3, 3]``."""
+    hit = cand._static
+    if (
+        hit is not None
+        and hit[0] is cand.position_m
+        and hit[1] is cand.rotation
+        and hit[2] is cand.order
+    ):
+        return hit[3]
+    sign = np.where(np.asarray(cand.order) % 2 == 1, -1.0, 1.0)
+    if cand.position_m.shape[-1] == 2:
+        p = cand.position_m[:, 0] + 1j * cand.position_m[:, 1]
+        # A candidate's heading φ by its rotation's first column (a proper rotation, or a
+        # flipped frame whose first column is R(φ)'s: the flip is the sign ``s``).
+        q = cand.rotation[:, 0, 0] + 1j * cand.rotation[:, 1, 0]
+        terms = (p, q, np.conj(q), sign, -sign)
+    else:
+        el_sign = np.stack([np.ones(len(sign)), sign], axis=-1)[:, :, None]  # [C, 2, 1]
+        terms = (el_sign, el_sign[:, :, 0], -el_sign, np.swapaxes(cand.rotation, 1, 2))
+    cand._static = (cand.position_m, cand.rotation, cand.order, terms)
+    return terms
 
 
 def _pose2_array(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -89,11 +120,7 @@ def _predict_2d(
     theta = math.atan2(rx_rotation[1, 0], rx_rotation[0, 0])
     rho = complex(math.cos(theta), math.sin(theta))
     t = complex(rx_position_m[0], rx_position_m[1])
-    p = cand.position_m[:, 0] + 1j * cand.position_m[:, 1]
-    # A candidate's heading φ by its rotation's first column (a proper rotation, or a flipped
-    # frame whose first column is R(φ)'s: the flip is the sign ``s``).
-    q = cand.rotation[:, 0, 0] + 1j * cand.rotation[:, 1, 0]
-    qc = np.conj(q)
+    p, q, qc, sign, neg_sign = _static(cand)
     d = p - t
     b = d * rho.conjugate()
     g = _i_over_conj(b)
@@ -101,11 +128,11 @@ def _predict_2d(
     u = np.divide(d, r, out=np.zeros_like(d), where=r > 0.0)
     e = qc * (t - p)
     f = _i_over_conj(e)
-    sign = np.where(np.asarray(cand.order) % 2 == 1, -1.0, 1.0)
     z = np.empty((C, 3))
-    z[:, 0] = wrap_angle(np.angle(b))
+    # arg as np.angle computes it (arctan2 of the parts), without its wrapper's checks.
+    z[:, 0] = wrap_angle(np.arctan2(b.imag, b.real))
     z[:, 1] = r
-    z[:, 2] = wrap_angle(sign * wrap_angle(np.angle(e)))
+    z[:, 2] = wrap_angle(sign * wrap_angle(np.arctan2(e.imag, e.real)))
 
     def xy(v: np.ndarray) -> np.ndarray:  # [C] complex → [C, 2] (x, y), no copy
         return v.view(float).reshape(C, 2)
@@ -118,8 +145,8 @@ def _predict_2d(
     H_c = np.zeros((C, 3, 3))
     H_c[:, 0, :2] = xy(qc * (rho * g))
     H_c[:, 1, :2] = xy(qc * u)
-    H_c[:, 2, :2] = xy(-sign * f)
-    H_c[:, 2, 2] = -sign
+    H_c[:, 2, :2] = xy(neg_sign * f)
+    H_c[:, 2, 2] = neg_sign
     return z, H_rx, H_c
 
 
@@ -136,8 +163,9 @@ def _predict_3d(
     C = len(cand)
     R, Rc = rx_rotation, cand.rotation
     d = cand.position_m - rx_position_m[None]
+    el_sign, el_sign2, neg_el_sign, RcT = _static(cand)
     b = np.concatenate([d @ R, -(d[:, None, :] @ Rc)[:, 0, :]])  # [2C, 3]
-    azel, G = models.azel_of_body(b)  # [2C, 2], [2C, 2, 3]
+    azel, G = _azel_of_body(b)  # [2C, 2], [2C, 2, 3]
     # G·[b]× [2C, 2, 3]: per row g × b (written out: np.cross's checks cost more here).
     g0, g1, g2 = G[..., 0], G[..., 1], G[..., 2]
     b0, b1, b2 = b[:, None, 0], b[:, None, 1], b[:, None, 2]
@@ -148,25 +176,46 @@ def _predict_3d(
         g0 * b1 - g1 * b0,
     )
     G_a, G_d = G[:C], G[C:]
-    r = np.linalg.norm(d, axis=1)
+    r = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm's arithmetic, without its checks
     u = np.divide(d, r[:, None], out=np.zeros_like(d), where=r[:, None] > 0.0)
-    sign = np.where(np.asarray(cand.order) % 2 == 1, -1.0, 1.0)
-    el_sign = np.stack([np.ones(C), sign], axis=-1)[:, :, None]  # [C, 2, 1]
     z = np.empty((C, 5))
     z[:, :2] = azel[:C]
     z[:, 2] = r
-    z[:, 3:] = azel[C:] * el_sign[:, :, 0]
+    z[:, 3:] = azel[C:] * el_sign2
     H_rx = np.zeros((C, 5, 6))
     H_rx[:, :2, :3] = cross[:C]
     H_rx[:, :2, 3:] = -G_a
     H_rx[:, 2, 3:] = -(u @ R)
-    H_rx[:, 3:, 3:] = el_sign * (G_d @ np.swapaxes(Rc, 1, 2)) @ R
+    H_rx[:, 3:, 3:] = el_sign * (G_d @ RcT) @ R
     H_c = np.zeros((C, 5, 6))
     H_c[:, :2, 3:] = (G_a @ R.T) @ Rc
     H_c[:, 2, 3:] = (u[:, None, :] @ Rc)[:, 0, :]
     H_c[:, 3:, :3] = el_sign * cross[C:]
-    H_c[:, 3:, 3:] = -el_sign * G_d
+    H_c[:, 3:, 3:] = neg_el_sign * G_d
     return z, H_rx, H_c
+
+
+def _azel_of_body(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fgslam.factors.models.azel_of_body` of ``b [K, 3]`` (the same operations, so the
+    same bits: tested), written into its outputs ``[K, 2]``, ``[K, 2, 3]`` instead of stacked:
+    the stacks were most of its time at the front end's few dozen rows."""
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    rho2 = bx**2 + by**2
+    rho2 = np.where(rho2 > 0.0, rho2, 1.0)
+    rho = np.sqrt(rho2)
+    r2 = rho2 + bz**2
+    G = np.empty((b.shape[0], 2, 3))
+    G[:, 0, 0] = -by / rho2
+    G[:, 0, 1] = bx / rho2
+    G[:, 0, 2] = 0.0
+    s = rho * r2
+    G[:, 1, 0] = -bx * bz / s
+    G[:, 1, 1] = -by * bz / s
+    G[:, 1, 2] = rho2 / s
+    azel = np.empty((b.shape[0], 2))
+    azel[:, 0] = np.arctan2(by, bx)
+    azel[:, 1] = np.arctan2(bz, rho)
+    return azel, G
 
 
 def _i_over_conj(b: np.ndarray) -> np.ndarray:
