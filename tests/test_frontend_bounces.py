@@ -208,3 +208,22 @@ def test_a_double_bounce_test_carries_the_walls_normal_errors(dim: int) -> None:
         value, dof = departure_chi2_of(meas, x, np.full(20, 0.05**2), model, cov, sigma)
         rejected.append(value > chi2.ppf(0.999, dof))
     assert np.mean(rejected) < 0.02
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("bounces", [1, 2])
+def test_departures_of_many_images_have_the_bits_of_one_at_a_time(dim: int, bounces: int) -> None:
+    """``departure_directions_many`` (the χ²'s finite differences at once) equals
+    ``departure_directions`` image by image, to the bit: the test's decisions stay those of
+    the one-at-a-time loop."""
+    from fgslam.frontend.bounces import departure_directions_many
+
+    rng = np.random.default_rng(10 * dim + bounces)
+    x = rng.normal(size=(6, dim)) * 5.0
+    v = rng.normal(size=(7, dim)) * 5.0
+    n = rng.normal(size=(7, bounces, dim))
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    many = departure_directions_many(x, v, n)
+    assert many.shape == (7, 6, dim)
+    for p in range(7):
+        np.testing.assert_array_equal(many[p], departure_directions(x, v[p], n[p]))

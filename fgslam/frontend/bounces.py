@@ -57,6 +57,24 @@ def departure_directions(
     return u @ M.T
 
 
+def departure_directions_many(
+    receivers_m: np.ndarray, images_m: np.ndarray, normals: np.ndarray
+) -> np.ndarray:
+    """:func:`departure_directions` of several images at once (the same operations, so the
+    same bits): ``images_m [P, D]`` with walls ``normals [P, k, D]`` each, to the receivers
+    ``receivers_m [R, D]``; returns ``[P, R, D]``."""
+    x = np.asarray(receivers_m, float)
+    v = np.asarray(images_m, float)
+    u = x[None] - v[:, None]  # [P, R, D]
+    u /= np.linalg.norm(u, axis=2, keepdims=True)
+    n = np.asarray(normals, float)
+    D = x.shape[1]
+    M = np.broadcast_to(np.eye(D), (v.shape[0], D, D))
+    for k in range(n.shape[1]):
+        M = M @ (np.eye(D) - 2.0 * n[:, k, :, None] * n[:, k, None, :])
+    return u @ np.swapaxes(M, 1, 2)
+
+
 def first_order_normals(anchor_m: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     """Normals ``[1, D]`` of the wall of which an image is the first-order image of the anchor."""
     a = np.asarray(anchor_m, float)
@@ -125,13 +143,14 @@ def departure_chi2_of(
     d = departure_directions(x, v, n)
     if np.any(np.sum(d * dep, axis=1) <= 0.0):
         return float("inf"), R * (D - 1)
-    J = np.empty((R * D, q))
-    for j in range(q):
-        h = np.zeros(q)
-        h[j] = PARAM_STEP
-        plus = departure_directions(x, *model(h))
-        minus = departure_directions(x, *model(-h))
-        J[:, j] = ((plus - minus) / (2 * PARAM_STEP)).ravel()
+    # Central differences, every perturbed model's departures at once.
+    steps = np.repeat(np.eye(q) * PARAM_STEP, 2, axis=0)
+    steps[1::2] *= -1.0
+    moved = [model(h) for h in steps]
+    dirs = departure_directions_many(
+        x, np.array([m[0] for m in moved]), np.array([m[1] for m in moved])
+    )  # [2q, R, D]
+    J = ((dirs[0::2] - dirs[1::2]) / (2 * PARAM_STEP)).reshape(q, R * D).T
     tangent = np.eye(D)[None] - d[:, :, None] * d[:, None, :]  # [R, D, D]
     e = np.einsum("rij,rj->ri", tangent, dep).ravel()
     dist2 = np.sum((x - v[None]) ** 2, axis=1)
@@ -173,6 +192,7 @@ __all__ = [
     "departure_chi2",
     "departure_chi2_of",
     "departure_directions",
+    "departure_directions_many",
     "departures_consistent",
     "first_order_normals",
     "mirror_matrix",
