@@ -45,10 +45,11 @@ def _setup(dim: int, planes: dict, versions: dict) -> tuple[Walls, Pairs]:
     return walls, Pairs(0, [a for a, _ in ab], [b for _, b in ab], walls)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_images_have_the_bits_of_double_reflect_anchor(dim: int) -> None:
-    rng = np.random.default_rng(dim)
-    planes = _walls(dim, rng)
+def test_images_have_the_bits_of_double_reflect_anchor(dim: int, seed: int) -> None:
+    rng = np.random.default_rng(10 * seed + dim)
+    planes = _walls(dim, rng, 9)
     anchor = _anchor(dim)
     cache = DoubleImages({0: anchor}, dim, 3.0, 0.3)
     walls, pairs = _setup(dim, planes, dict.fromkeys(planes, 0))

@@ -46,7 +46,6 @@ class CandidateImages:
         self._double_cov_cache: dict = {}
         self._pairs_cache: dict = {}  # per anchor: (walls and pending pairs, Pairs)
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
-        self._estimates: dict = {}  # per landmark key: (estimate, position, rotation)
         self._los: dict = {}  # per anchor: its position and rotation matrix
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
@@ -95,7 +94,7 @@ class CandidateImages:
                     v = backend.estimate(state.key)
                     if v is not None:
                         c = self.kn.landmark_cov.get(state.key, new_cov)
-                        add(*self._arrays(state.key, v), 1, aid, (fid, -1), c, True)
+                        add(*self._arrays(v), 1, aid, (fid, -1), c, True)
                     continue
                 if fid in established:
                     va = reflect_anchor(apose, plane, dim)
@@ -108,7 +107,7 @@ class CandidateImages:
                 v = backend.estimate(state.key)
                 if v is not None:
                     c = self.kn.landmark_cov.get(state.key, new_cov)
-                    add(*self._arrays(state.key, v), 2, aid, lm[1], c, True)
+                    add(*self._arrays(v), 2, aid, lm[1], c, True)
             self._second_order(
                 aid, planes, established, walls, receiver_m, pending.get(aid, ()), add
             )
@@ -123,14 +122,13 @@ class CandidateImages:
         )
         return _unique_images(cand)
 
-    def _arrays(self, key: int, value) -> tuple[np.ndarray, np.ndarray]:
-        """Position and rotation matrix of a landmark's estimate ``value``, read once per
-        estimate (the backend hands out one object per update; GTSAM's accessors cost
-        microseconds a call)."""
-        hit = self._estimates.get(key)
-        if hit is None or hit[0] is not value:
-            hit = self._estimates[key] = (value, pose_position(value), pose_rotation(value))
-        return hit[1], hit[2]
+    def _arrays(self, value) -> tuple[np.ndarray, np.ndarray]:
+        """Position ``[D]`` and rotation matrix ``[D, D]`` of a landmark's estimate ``value``
+        (a Pose2 or Pose3), as views of its homogeneous matrix: one GTSAM call, not the
+        accessors' three or four (the same numbers)."""
+        M = value.matrix()
+        D = self.dim
+        return M[:D, D], M[:D, :D]
 
     def _pending(self) -> dict[int, set]:
         """Per anchor the wall pairs not to predict: landmarks rows were handed to (a

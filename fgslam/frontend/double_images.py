@@ -4,11 +4,11 @@ A pair's image (position and rotation of the anchor mirrored across wall ``a``, 
 reused while both walls keep their versions (``CandidateImages._wall_versions``: a version
 changes when a wall moves more than ``PREDICTION_REUSE``), and recomputed, stale pairs of a
 snapshot together, when either changes. The pairs grow with the square of the walls, and
-converged walls barely move: most snapshots recompute none.
+converged walls barely move: their pairs are not recomputed.
 
-The images carry the bits of :func:`fgslam.graph.values.double_reflect_anchor` (2D: the same
-float arithmetic as ``double_reflect_pose_2d``, and ``Rot2``'s ``[[c, −s], [s, c]]``; 3D: the
-same ``reflect_point`` and Householder products as ``double_reflect_pose_3d``) without building
+The images carry the bits of :func:`fgslam.graph.values.double_reflect_anchor` (2D: the float
+arithmetic of ``double_reflect_pose_2d`` elementwise, and ``Rot2``'s ``[[c, −s], [s, c]]``; 3D:
+``reflect_point``'s and the Householder products of ``double_reflect_pose_3d``) without building
 GTSAM poses, whose construction and accessors cost microseconds each.
 """
 
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from fgslam.factors.mirror import reflect_point, reflection_matrix
+from fgslam.factors.mirror import reflection_matrix
 
 
 def _wrap(angle_rad: float) -> float:
@@ -42,19 +42,19 @@ def degenerate_pairs(
 
 class Walls:
     """One snapshot's established walls as arrays: ids ``[W]`` in order, unit normals
-    ``n [W, D]``, offsets ``d [W]`` [m], versions ``[W]``, and in 2D the normal angles ``psi``
-    [rad] (the line variables' first entries); ``nd`` the normals and offsets by id (the values
-    the images are computed from, for their bits)."""
+    ``n [W, D]``, offsets ``d [W]`` [m], versions ``[W]``, and in 2D the normal angles
+    ``psi [W]`` [rad] (the line variables' first entries)."""
 
     def __init__(self, nd: dict, versions: dict, psi: dict | None, dim: int) -> None:
+        """``nd``: per wall id its unit normal and offset; ``versions``: per id its version;
+        ``psi``: in 2D per id its normal angle (else None)."""
         self.ids = list(nd)
         self.index = {f: i for i, f in enumerate(self.ids)}
-        self.nd = nd
-        self.psi = psi
         W = len(self.ids)
-        self.n = np.array([nd[f][0] for f in self.ids]).reshape(W, dim)
+        self.n = np.array([nd[f][0] for f in self.ids], dtype=float).reshape(W, dim)
         self.d = np.array([nd[f][1] for f in self.ids], dtype=float)
         self.version = np.array([versions[f] for f in self.ids], dtype=np.int64)
+        self.psi = None if psi is None else np.array([psi[f] for f in self.ids], dtype=float)
 
 
 class Pairs:
@@ -137,8 +137,8 @@ class DoubleImages:
         return idx
 
     def _compute(self, pairs: Pairs, stale: np.ndarray, walls: Walls) -> None:
-        """The images of the ``stale`` pairs (the degeneracy test over all of them at once;
-        each image with the scalar arithmetic of ``double_reflect_anchor``, for its bits)."""
+        """The images of the ``stale`` pairs, all at once, with the operations of
+        ``double_reflect_anchor`` in its order (the same bits: tested)."""
         ia, ib, slots = pairs.ia[stale], pairs.ib[stale], pairs.slots[stale]
         ok = ~degenerate_pairs(
             walls.n[ia], walls.d[ia], walls.n[ib], walls.d[ib], self._max_deg, self._max_m
@@ -146,30 +146,29 @@ class DoubleImages:
         self._ok[slots] = ok
         self._stamp[slots, 0] = walls.version[ia]
         self._stamp[slots, 1] = walls.version[ib]
-        nd, ids = walls.nd, walls.ids
+        n_a, n_b = walls.n[ia], walls.n[ib]  # [K, D]
+        d_a, d_b = walls.d[ia], walls.d[ib]  # [K]
         if self.dim == 2:
             ax, ay, atheta = self._anchor[pairs.aid]
+            # mirror._reflect_2d twice (cos ψ, sin ψ are the normal's entries), elementwise in
+            # its order of operations: the same bits as on floats.
+            ca, sa, cb, sb = n_a[:, 0], n_a[:, 1], n_b[:, 0], n_b[:, 1]
+            t = ca * ax + sa * ay - d_a
+            ux, uy = ax - 2.0 * t * ca, ay - 2.0 * t * sa
+            t = cb * ux + sb * uy - d_b
+            self._pos[slots, 0] = ux - 2.0 * t * cb
+            self._pos[slots, 1] = uy - 2.0 * t * sb
             psi = walls.psi
-            for s, i, j, good in zip(*(v.tolist() for v in (slots, ia, ib, ok)), strict=True):
-                if not good:
-                    continue
-                a, b = ids[i], ids[j]
-                (ca, sa), da = nd[a]
-                (cb, sb), db = nd[b]
-                # mirror._reflect_2d twice, on floats (cos ψ, sin ψ are the normal's entries)
-                ca, sa, cb, sb = float(ca), float(sa), float(cb), float(sb)
-                t = ca * ax + sa * ay - da
-                ux, uy = ax - 2.0 * t * ca, ay - 2.0 * t * sa
-                t = cb * ux + sb * uy - db
-                self._pos[s] = (ux - 2.0 * t * cb, uy - 2.0 * t * sb)
-                th = _wrap(atheta + 2.0 * (psi[b] - psi[a]))
-                c, si = math.cos(th), math.sin(th)
-                self._rot[s] = ((c, -si), (si, c))
+            th = (atheta + 2.0 * (psi[ib] - psi[ia]) + math.pi) % (2.0 * math.pi) - math.pi
+            # math's cos and sin (Rot2's), not numpy's vectorized ones: their last bits differ.
+            c = np.array([math.cos(x) for x in th.tolist()])
+            si = np.array([math.sin(x) for x in th.tolist()])
+            self._rot[slots] = np.stack([np.stack([c, -si], -1), np.stack([si, c], -1)], -2)
             return
         t_a, R_a = self._anchor[pairs.aid]
-        for s, i, j, good in zip(*(v.tolist() for v in (slots, ia, ib, ok)), strict=True):
-            if not good:
-                continue
-            (na, da), (nb, db) = nd[ids[i]], nd[ids[j]]
-            self._pos[s] = reflect_point(reflect_point(t_a, na, da), nb, db)
-            self._rot[s] = reflection_matrix(nb) @ reflection_matrix(na) @ R_a
+        # reflect_point twice: its scale ``n·x`` summed in the order of ``x @ n`` (tested).
+        dist = (t_a[0] * n_a[:, 0] + t_a[1] * n_a[:, 1]) + t_a[2] * n_a[:, 2] - d_a
+        p = t_a[None] - (2.0 * dist)[:, None] * n_a
+        dist = (p[:, 0] * n_b[:, 0] + p[:, 1] * n_b[:, 1]) + p[:, 2] * n_b[:, 2] - d_b
+        self._pos[slots] = p - (2.0 * dist)[:, None] * n_b
+        self._rot[slots] = reflection_matrix(n_b) @ reflection_matrix(n_a) @ R_a
