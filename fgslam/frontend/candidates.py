@@ -230,7 +230,7 @@ class CandidateImages:
         return out
 
     def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
-        """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
+        """Tangent covariance of a predicted second-order image: the walls' marginals carried
         to it (once per refresh of the marginals), no looser than a predicted image's default.
         (A fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
         key = (aid, fa, fb)

@@ -161,9 +161,11 @@ class DoubleImages:
             psi = walls.psi
             th = (atheta + 2.0 * (psi[ib] - psi[ia]) + math.pi) % (2.0 * math.pi) - math.pi
             # math's cos and sin (Rot2's), not numpy's vectorized ones: their last bits differ.
-            c = np.array([math.cos(x) for x in th.tolist()])
-            si = np.array([math.sin(x) for x in th.tolist()])
-            self._rot[slots] = np.stack([np.stack([c, -si], -1), np.stack([si, c], -1)], -2)
+            cs = np.array([(math.cos(x), math.sin(x)) for x in th.tolist()]).reshape(-1, 2)
+            rot = np.empty((len(slots), 2, 2))
+            rot[:, 0, 0], rot[:, 0, 1] = cs[:, 0], -cs[:, 1]
+            rot[:, 1, 0], rot[:, 1, 1] = cs[:, 1], cs[:, 0]
+            self._rot[slots] = rot
             return
         t_a, R_a = self._anchor[pairs.aid]
         # reflect_point twice: its scale ``n·x`` summed in the order of ``x @ n`` (tested).
