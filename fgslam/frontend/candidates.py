@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgslam.frontend.double_images import DoubleImages, Pairs, Walls
-from fgslam.frontend.knowledge import SAME_ORDER_M, MapKnowledge
+from fgslam.frontend.double_images import DoubleImages, Pairs, Walls, double_image_covs_3d
+from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, SAME_ORDER_M, MapKnowledge
 from fgslam.frontend.predict import Candidates
 from fgslam.graph.values import plane_normal_offset, pose_position, pose_rotation, reflect_anchor
 
@@ -168,6 +168,9 @@ class CandidateImages:
         # Walls at right angles: the other order's landmark (pending) is this image.
         other = [i for i in idx.tolist() if (fb[i], fa[i]) in pending]
         same = self._one_image(aid, other, pairs, pos_m, established, walls)
+        self._prefill_double_covs(
+            aid, [i for i in idx.tolist() if i not in same], pairs, rot, planes
+        )
         for i in idx.tolist():
             if i in same:
                 continue
@@ -229,6 +232,41 @@ class CandidateImages:
             out[f] = ref[1]
         return out
 
+    def _prefill_double_covs(self, aid: int, which: list, pairs: Pairs, rot, planes: dict) -> None:
+        """In 3D, the covariances :meth:`_predicted_double_cov` would compute for the pairs
+        ``which`` (indices into ``pairs``, rotations ``rot``) on this refresh of the marginals,
+        all at once (``double_image_covs_3d``, the same bits as ``double_image_cov``): on a
+        refresh every surviving pair needs one."""
+        if self.dim != 3:
+            return
+        epoch, cache = self.kn.cov_epoch, self._double_cov_cache
+        todo = []
+        for i in which:
+            hit = cache.get((aid, pairs.fa[i], pairs.fb[i]))
+            if hit is None or hit[0] != epoch:
+                todo.append(i)
+        if len(todo) < 2:
+            return
+        images = double_image_covs_3d(
+            np.asarray(self._anchor_pose[aid].translation(), float),
+            planes,
+            [(pairs.fa[i], pairs.fb[i]) for i in todo],
+            self.kn.plane_tangent_cov,
+            DOUBLE_IMAGE_FLOOR_M,
+        )
+        for i, image in zip(todo, images, strict=True):
+            cache[(aid, pairs.fa[i], pairs.fb[i])] = (epoch, self._tangent_cov(image, rot[i]))
+
+    def _tangent_cov(self, image: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """A predicted image's tangent covariance from its world-frame position covariance
+        ``image [D, D]`` (rotation ``R``): that, no tighter than a predicted image's default."""
+        cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
+        block = slice(0, 2) if self.dim == 2 else slice(3, 6)
+        if np.trace(image) < np.trace(cov[block, block]):
+            # The candidate's covariance is in its pose's tangent (body-frame translation).
+            cov[block, block] = R.T @ image @ R
+        return cov
+
     def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
         """Tangent covariance of a predicted second-order image: the walls' marginals carried
         to it (once per refresh of the marginals), no looser than a predicted image's default.
@@ -236,12 +274,8 @@ class CandidateImages:
         key = (aid, fa, fb)
         cached = self._double_cov_cache.get(key)
         if cached is None or cached[0] != self.kn.cov_epoch:
-            cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
             image = self.kn.double_image_cov(self._anchor_pose[aid], fa, fb, planes)
-            block = slice(0, 2) if self.dim == 2 else slice(3, 6)
-            if np.trace(image) < np.trace(cov[block, block]):
-                # The candidate's covariance is in its pose's tangent (body-frame translation).
-                cov[block, block] = R.T @ image @ R
+            cov = self._tangent_cov(image, R)
             cached = self._double_cov_cache[key] = (self.kn.cov_epoch, cov)
         return cached[1]
 

@@ -15,10 +15,11 @@ GTSAM poses, whose construction and accessors cost microseconds each.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
-from fgslam.factors.mirror import reflection_matrix
+from fgslam.factors.mirror import plane_normal_offset, reflection_matrix
 
 
 def _wrap(angle_rad: float) -> float:
@@ -174,3 +175,48 @@ class DoubleImages:
         dist = (p[:, 0] * n_b[:, 0] + p[:, 1] * n_b[:, 1]) + p[:, 2] * n_b[:, 2] - d_b
         self._pos[slots] = p - (2.0 * dist)[:, None] * n_b
         self._rot[slots] = reflection_matrix(n_b) @ reflection_matrix(n_a) @ R_a
+
+
+def double_image_covs_3d(
+    anchor_m: np.ndarray,
+    planes: dict,
+    pairs: list[tuple[int, int]],
+    plane_cov: Callable[[int], np.ndarray],
+    floor_m: float,
+    step: float = 1e-6,
+) -> np.ndarray:
+    """``MapKnowledge.double_image_cov`` of several 3D wall pairs at once (the same operations,
+    so the same bits: tested): per pair ``(a, b)`` the covariance ``[3, 3]`` of the anchor's
+    (``anchor_m [3]``) image off ``a`` then ``b``, the walls' tangent covariances
+    (``plane_cov(fid)`` ``[3, 3]``) carried through the double reflection by forward differences
+    of ``step`` on each wall's tangent (``OrientedPlane3.retract``), plus a floor of ``floor_m``
+    [m]. ``planes``: the OrientedPlane3 by id. Returns ``[P, 3, 3]``."""
+    walls = list(dict.fromkeys(f for pair in pairs for f in pair))
+    moved: dict = {}  # per wall: normals [4, 3] and offsets [4] (as is, then per tangent axis)
+    for f in walls:
+        values = [planes[f]]
+        for j in range(3):
+            h = np.zeros(3)
+            h[j] = step
+            values.append(planes[f].retract(h))
+        nd = [plane_normal_offset(v) for v in values]
+        moved[f] = (np.array([n for n, _ in nd]), np.array([d for _, d in nd]))
+    # Per pair 7 image positions: as is, wall a moved along its 3 axes, then wall b.
+    use_a = np.array([0, 1, 2, 3, 0, 0, 0])
+    use_b = np.array([0, 0, 0, 0, 1, 2, 3])
+    n_a = np.stack([moved[a][0][use_a] for a, _ in pairs])  # [P, 7, 3]
+    d_a = np.stack([moved[a][1][use_a] for a, _ in pairs])  # [P, 7]
+    n_b = np.stack([moved[b][0][use_b] for _, b in pairs])
+    d_b = np.stack([moved[b][1][use_b] for _, b in pairs])
+    t = np.asarray(anchor_m, float)
+    # reflect_point twice, its scale n·x summed in the order of x @ n (the bits of the scalar).
+    dist = (t[0] * n_a[..., 0] + t[1] * n_a[..., 1]) + t[2] * n_a[..., 2] - d_a
+    p = t - (2.0 * dist)[..., None] * n_a
+    dist = (p[..., 0] * n_b[..., 0] + p[..., 1] * n_b[..., 1]) + p[..., 2] * n_b[..., 2] - d_b
+    pos = p - (2.0 * dist)[..., None] * n_b  # [P, 7, 3]
+    cov = np.broadcast_to(np.eye(3) * floor_m**2, (len(pairs), 3, 3))
+    for which, cols in ((0, slice(1, 4)), (1, slice(4, 7))):
+        J = np.swapaxes((pos[:, cols] - pos[:, :1]) / step, 1, 2)  # [P, 3, 3]: ∂image/∂tangent
+        C = np.stack([plane_cov(pair[which]) for pair in pairs])
+        cov = cov + J @ C @ np.swapaxes(J, 1, 2)
+    return cov
