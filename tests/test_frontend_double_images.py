@@ -155,27 +155,31 @@ def test_predictions_of_a_list_kept_terms_equal_those_of_a_fresh_list(dim: int) 
 _FIELDS = ("position_m", "rotation", "order", "anchor", "faces", "cov", "in_graph")
 
 
-def test_batched_double_image_covariances_have_the_bits_of_double_image_cov() -> None:
-    """``double_image_covs_3d`` (a refresh's covariances of every surviving pair at once)
-    equals ``MapKnowledge.double_image_cov`` pair by pair, to the bit."""
+@pytest.mark.parametrize("dim", [2, 3])
+def test_batched_double_image_covariances_have_the_bits_of_double_image_cov(dim: int) -> None:
+    """``double_image_covs_2d``/``_3d`` (a refresh's covariances of every surviving pair at
+    once) equal ``MapKnowledge.double_image_cov`` pair by pair, to the bit."""
     from types import SimpleNamespace
 
-    from fgslam.frontend.double_images import double_image_covs_3d
+    from fgslam.frontend.double_images import double_image_covs_2d, double_image_covs_3d
     from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge
 
-    rng = np.random.default_rng(7)
-    planes = _walls(3, rng, 6)
+    rng = np.random.default_rng(7 + dim)
+    planes = _walls(dim, rng, 6)
     covs = {}
     for f in planes:
-        A = rng.normal(size=(3, 3)) * 0.01
+        A = rng.normal(size=(dim, dim)) * 0.01
         covs[f] = A @ A.T
-    kn = SimpleNamespace(dim=3, plane_tangent_cov=covs.__getitem__)
-    anchor = _anchor(3)
+    kn = SimpleNamespace(dim=dim, plane_tangent_cov=covs.__getitem__)
+    anchor = _anchor(dim)
     pairs = [(a, b) for a in planes for b in planes if a != b]
-    many = double_image_covs_3d(
-        np.asarray(anchor.translation()), planes, pairs, kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M
-    )
-    assert many.shape == (len(pairs), 3, 3)
+    if dim == 2:
+        xy = (anchor.x(), anchor.y())
+        many = double_image_covs_2d(xy, planes, pairs, kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M)
+    else:
+        t = np.asarray(anchor.translation())
+        many = double_image_covs_3d(t, planes, pairs, kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M)
+    assert many.shape == (len(pairs), dim, dim)
     for i, (a, b) in enumerate(pairs):
         np.testing.assert_array_equal(
             many[i], MapKnowledge.double_image_cov(kn, anchor, a, b, planes)

@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from fgslam.frontend.double_images import DoubleImages, Pairs, Walls, double_image_covs_3d
+from fgslam.frontend.double_images import (
+    DoubleImages,
+    Pairs,
+    Walls,
+    double_image_covs_2d,
+    double_image_covs_3d,
+)
 from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, SAME_ORDER_M, MapKnowledge
 from fgslam.frontend.predict import Candidates
 from fgslam.graph.values import plane_normal_offset, pose_position, pose_rotation, reflect_anchor
@@ -233,12 +239,10 @@ class CandidateImages:
         return out
 
     def _prefill_double_covs(self, aid: int, which: list, pairs: Pairs, rot, planes: dict) -> None:
-        """In 3D, the covariances :meth:`_predicted_double_cov` would compute for the pairs
-        ``which`` (indices into ``pairs``, rotations ``rot``) on this refresh of the marginals,
-        all at once (``double_image_covs_3d``, the same bits as ``double_image_cov``): on a
+        """The covariances :meth:`_predicted_double_cov` would compute for the pairs ``which``
+        (indices into ``pairs``, rotations ``rot``) on this refresh of the marginals, all at
+        once (``double_image_covs_2d``/``_3d``, the same bits as ``double_image_cov``): on a
         refresh every surviving pair needs one."""
-        if self.dim != 3:
-            return
         epoch, cache = self.kn.cov_epoch, self._double_cov_cache
         todo = []
         for i in which:
@@ -247,13 +251,18 @@ class CandidateImages:
                 todo.append(i)
         if len(todo) < 2:
             return
-        images = double_image_covs_3d(
-            np.asarray(self._anchor_pose[aid].translation(), float),
-            planes,
-            [(pairs.fa[i], pairs.fb[i]) for i in todo],
-            self.kn.plane_tangent_cov,
-            DOUBLE_IMAGE_FLOOR_M,
-        )
+        apose = self._anchor_pose[aid]
+        todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in todo]
+        if self.dim == 2:
+            images = double_image_covs_2d(
+                (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
+                DOUBLE_IMAGE_FLOOR_M,
+            )  # fmt: skip
+        else:
+            images = double_image_covs_3d(
+                np.asarray(apose.translation(), float), planes, todo_pairs,
+                self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M,
+            )  # fmt: skip
         for i, image in zip(todo, images, strict=True):
             cache[(aid, pairs.fa[i], pairs.fb[i])] = (epoch, self._tangent_cov(image, rot[i]))
 

@@ -220,3 +220,44 @@ def double_image_covs_3d(
         C = np.stack([plane_cov(pair[which]) for pair in pairs])
         cov = cov + J @ C @ np.swapaxes(J, 1, 2)
     return cov
+
+
+def double_image_covs_2d(
+    anchor_xy: tuple[float, float],
+    planes: dict,
+    pairs: list[tuple[int, int]],
+    plane_cov: Callable[[int], np.ndarray],
+    floor_m: float,
+    step: float = 1e-6,
+) -> np.ndarray:
+    """:func:`double_image_covs_3d` in 2D (lines ``[ψ, d]`` by id in ``planes``, retracted by
+    adding the step; the anchor at ``anchor_xy``): ``[P, 2, 2]``, the bits of
+    ``MapKnowledge.double_image_cov`` (``mirror._reflect_2d``'s float arithmetic elementwise,
+    math's cos and sin)."""
+    walls = list(dict.fromkeys(f for pair in pairs for f in pair))
+    moved: dict = {}  # per wall: (cos ψ, sin ψ, d) [3] each: as is, ψ moved, d moved
+    for f in walls:
+        line = np.asarray(planes[f], float)
+        rows = [line, line + np.array([step, 0.0]), line + np.array([0.0, step])]
+        psi = [float(r[0]) for r in rows]
+        moved[f] = (
+            np.array([math.cos(x) for x in psi]),
+            np.array([math.sin(x) for x in psi]),
+            np.array([float(r[1]) for r in rows]),
+        )
+    # Per pair 5 image positions: as is, wall a moved along its 2 axes, then wall b.
+    use_a = np.array([0, 1, 2, 0, 0])
+    use_b = np.array([0, 0, 0, 1, 2])
+    ca, sa, da = (np.stack([moved[a][k][use_a] for a, _ in pairs]) for k in range(3))  # [P, 5]
+    cb, sb, db = (np.stack([moved[b][k][use_b] for _, b in pairs]) for k in range(3))
+    x, y = anchor_xy
+    t = ca * x + sa * y - da
+    ux, uy = x - 2.0 * t * ca, y - 2.0 * t * sa
+    t = cb * ux + sb * uy - db
+    pos = np.stack([ux - 2.0 * t * cb, uy - 2.0 * t * sb], axis=-1)  # [P, 5, 2]
+    cov = np.broadcast_to(np.eye(2) * floor_m**2, (len(pairs), 2, 2))
+    for which, cols in ((0, slice(1, 3)), (1, slice(3, 5))):
+        J = np.swapaxes((pos[:, cols] - pos[:, :1]) / step, 1, 2)  # [P, 2, 2]: ∂image/∂tangent
+        C = np.stack([plane_cov(pair[which]) for pair in pairs])
+        cov = cov + J @ C @ np.swapaxes(J, 1, 2)
+    return cov
