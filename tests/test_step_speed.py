@@ -108,18 +108,23 @@ def test_the_memoized_elevation_test_decides_as_the_direct_one():
 
 
 def test_the_candidates_second_order_pose_is_double_reflect_pose_3d_to_the_bit():
+    from fgslam.frontend.double_images import Pairs, Walls
     from fgslam.graph.values import plane_normal_offset
 
     _, p = _pipeline_3d()
     images = p.frontend.images
     rng = np.random.default_rng(7)
     for aid, apose in images.kn.anchor_pose.items():
-        for _ in range(20):
+        for k in range(20):
             pa, pb = _planes(rng, 3, 2)
-            va, v = images._double_pose_3d(aid, plane_normal_offset(pa), plane_normal_offset(pb))
+            fa, fb = 1000 + 2 * k, 1001 + 2 * k  # fresh ids: computed, not reused
+            nd = {fa: plane_normal_offset(pa), fb: plane_normal_offset(pb)}
+            walls = Walls(nd, dict.fromkeys(nd, 0), None, 3)
+            v, R, ok = images.doubles.images(Pairs(aid, [fa], [fb], walls), walls)
             ref = double_reflect_anchor(apose, pa, pb, 3)
-            assert v.tobytes() == pose_position(ref).tobytes()
-            assert va.rotation().matrix().tobytes() == ref.rotation().matrix().tobytes()
+            assert ok[0]
+            assert v[0].tobytes() == pose_position(ref).tobytes()
+            assert R[0].tobytes() == ref.rotation().matrix().tobytes()
 
 
 def _direct_estimate(backend, key: int, dim: int):
