@@ -9,19 +9,18 @@ are refreshed."""
 
 from __future__ import annotations
 
-import gtsam
 import numpy as np
 
-from fgslam.factors.mirror import reflect_point, reflection_matrix
-from fgslam.frontend.knowledge import SAME_ORDER_M, MapKnowledge
-from fgslam.frontend.predict import Candidates
-from fgslam.graph.values import (
-    double_reflect_anchor,
-    plane_normal_offset,
-    pose_position,
-    pose_rotation,
-    reflect_anchor,
+from fgslam.frontend.double_images import (
+    DoubleImages,
+    Pairs,
+    Walls,
+    double_image_covs_2d,
+    double_image_covs_3d,
 )
+from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, SAME_ORDER_M, MapKnowledge
+from fgslam.frontend.predict import Candidates
+from fgslam.graph.values import plane_normal_offset, pose_position, pose_rotation, reflect_anchor
 
 #: Candidates of one anchor closer than this [m] are one image (two walls at right angles give
 #: the same second-order image in either order): the first one stands for both.
@@ -45,11 +44,15 @@ class CandidateImages:
         self.dim = kn.dim
         self.opt = kn.opt
         self.kn = kn
-        #: Predicted second-order images per (anchor, wall, wall): see _predicted_double.
-        self._double_cache: dict = {}
+        #: Predicted second-order images per (anchor, wall, wall), reused by the walls'
+        #: versions (_wall_versions); the thresholds are MapKnowledge.degenerate_nd's.
+        self.doubles = DoubleImages(
+            kn.anchor_pose, kn.dim, 3 * kn.opt.plane_match_deg, 3 * kn.opt.plane_match_m
+        )
         self._double_cov_cache: dict = {}
+        self._pairs_cache: dict = {}  # per anchor: (walls and pending pairs, Pairs)
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
-        self._anchor_arrays: dict = {}  # per anchor: its translation and rotation matrix
+        self._los: dict = {}  # per anchor: its position and rotation matrix
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
         """Per anchor its LoS, its virtual anchors in the graph, and the images established
@@ -58,13 +61,12 @@ class CandidateImages:
         b, dim, n = self.builder, self.dim, self._n
         pos, rot, order, anchor, faces, cov, in_graph = [], [], [], [], [], [], []
 
-        def add(pose, o, aid, fs, c, ing, pos_rot=None):
-            p_r = pos_rot if pos_rot is not None else (pose_position(pose), pose_rotation(pose))
-            pos.append(p_r[0])
-            rot.append(p_r[1])
+        def add(p, r, o, aid, fs, c, ing):
+            pos.append(p)
+            rot.append(r)
             order.append(o)
             anchor.append(aid)
-            faces.append(list(fs) + [-1] * (2 - len(fs)))
+            faces.append(fs)
             cov.append(c)
             in_graph.append(ing)
 
@@ -82,22 +84,38 @@ class CandidateImages:
         established = self.kn.established(planes)
         nd = {f: plane_normal_offset(v) for f, v in established.items()}
         versions = self._wall_versions(nd)
+        psi = {f: float(v[0]) for f, v in established.items()} if dim == 2 else None
+        walls = Walls(nd, versions, psi, dim)
+        landmarks = b.landmarks
+        second = [(lm, state) for lm, state in landmarks.items() if len(lm[1]) == 2]
+        pending = self._pending() if b.opt.max_order >= 2 else {}
         for aid, apose in self._anchor_pose.items():
-            add(apose, 0, aid, (), tiny, True)
+            los = self._los.get(aid)
+            if los is None:
+                los = self._los[aid] = (pose_position(apose), pose_rotation(apose))
+            add(*los, 0, aid, (-1, -1), tiny, True)
             for fid, plane in planes.items():
-                lm = (aid, (fid,))
-                state = b.landmarks.get(lm)
+                state = landmarks.get((aid, (fid,)))
                 if state is not None:
                     v = backend.estimate(state.key)
                     if v is not None:
-                        add(v, 1, aid, (fid,), self.kn.landmark_cov.get(state.key, new_cov), True)
+                        c = self.kn.landmark_cov.get(state.key, new_cov)
+                        add(*self._arrays(v), 1, aid, (fid, -1), c, True)
                     continue
                 if fid in established:
-                    add(reflect_anchor(apose, plane, dim), 1, aid, (fid,), pred_cov, False)
+                    va = reflect_anchor(apose, plane, dim)
+                    add(pose_position(va), pose_rotation(va), 1, aid, (fid, -1), pred_cov, False)
             if b.opt.max_order < 2:
                 continue
+            for lm, state in second:
+                if lm[0] != aid:
+                    continue
+                v = backend.estimate(state.key)
+                if v is not None:
+                    c = self.kn.landmark_cov.get(state.key, new_cov)
+                    add(*self._arrays(v), 2, aid, lm[1], c, True)
             self._second_order(
-                backend, aid, planes, established, nd, versions, receiver_m, new_cov, add
+                aid, planes, established, walls, receiver_m, pending.get(aid, ()), add
             )
         cand = Candidates(
             np.array(pos),
@@ -110,123 +128,163 @@ class CandidateImages:
         )
         return _unique_images(cand)
 
-    def _second_order(
-        self, backend, aid, planes, established, nd, versions, receiver_m, new_cov, add
-    ) -> None:
-        """:meth:`candidates`' second-order images of anchor ``aid``, through ``add``: those in
-        the graph, and those the ``established`` walls (normals and offsets ``nd``, their
-        ``versions``) predict that can reach ``receiver_m``."""
+    def _arrays(self, value) -> tuple[np.ndarray, np.ndarray]:
+        """Position ``[D]`` and rotation matrix ``[D, D]`` of a landmark's estimate ``value``
+        (a Pose2 or Pose3), as views of its homogeneous matrix: one GTSAM call, not the
+        accessors' three or four (the same numbers)."""
+        M = value.matrix()
+        D = self.dim
+        return M[:D, D], M[:D, :D]
+
+    def _pending(self) -> dict[int, set]:
+        """Per anchor the wall pairs not to predict: landmarks rows were handed to (a
+        retirement's ``into``) join the graph with this snapshot — predicting them, or their
+        other order, would make a second variable — and one retired in this snapshot would
+        come back at once."""
         b = self.builder
-        for lm, state in b.landmarks.items():
-            if lm[0] != aid or len(lm[1]) != 2:
-                continue
-            v = backend.estimate(state.key)
-            if v is not None:
-                add(v, 2, aid, lm[1], self.kn.landmark_cov.get(state.key, new_cov), True)
-        # Landmarks rows were handed to (a retirement's ``into``) join the graph with this
-        # snapshot: predicting them, or their other order, would make a second variable;
-        # and one retired in this snapshot would come back at once.
         pending = set(b.landmarks) | b.waiting_landmarks()
         pending |= {r.landmark for r in b.retired if r.snapshot == self.kn.k}
-        pairs = []
-        for fa in established:
-            for fb in established:
-                if fa == fb or (aid, (fa, fb)) in pending:
-                    continue
-                hit = self._predicted_double(aid, fa, fb, planes, versions, nd)
-                if hit is not None:
-                    pairs.append((fa, fb, *hit))
-        if pairs and receiver_m is not None:
+        out: dict[int, set] = {}
+        for aid, faces in pending:
+            if len(faces) == 2:
+                out.setdefault(aid, set()).add(tuple(faces))
+        return out
+
+    def _second_order(self, aid, planes, established, walls, receiver_m, pending, add) -> None:
+        """:meth:`candidates`' predicted second-order images of anchor ``aid``, through
+        ``add``: those the ``established`` walls (as arrays: ``walls``) predict that can reach
+        ``receiver_m``, but the ``pending`` pairs."""
+        pairs = self._pairs(aid, walls, pending)
+        pos_m, rot, ok = self.doubles.images(pairs, walls)
+        idx = np.flatnonzero(ok)
+        if idx.size and receiver_m is not None:
+            ia, ib = pairs.ia[idx], pairs.ib[idx]
             reach = two_bounces_reach(
                 self._anchor_m[aid],
-                np.array([nd[p[0]][0] for p in pairs]),
-                np.array([nd[p[0]][1] for p in pairs]),
-                np.array([nd[p[1]][0] for p in pairs]),
-                np.array([nd[p[1]][1] for p in pairs]),
-                np.array([p[3] for p in pairs]),
+                walls.n[ia],
+                walls.d[ia],
+                walls.n[ib],
+                walls.d[ib],
+                pos_m[idx],
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
-            pairs = [p for p, ok in zip(pairs, reach, strict=True) if ok]
-        for fa, fb, va, pos_m, rot in pairs:
-            if (aid, (fb, fa)) in pending and self._one_image(
-                aid, fa, fb, established, versions, nd
-            ):
-                continue  # walls at right angles: the other order's landmark is this image
-            cov = self._predicted_double_cov(aid, fa, fb, planes, rot)
-            add(va, 2, aid, (fa, fb), cov, False, (pos_m, rot))
+            idx = idx[reach]
+        fa, fb = pairs.fa, pairs.fb
+        # Walls at right angles: the other order's landmark (pending) is this image.
+        other = [i for i in idx.tolist() if (fb[i], fa[i]) in pending]
+        same = self._one_image(aid, other, pairs, pos_m, established, walls)
+        self._prefill_double_covs(
+            aid, [i for i in idx.tolist() if i not in same], pairs, rot, planes
+        )
+        for i in idx.tolist():
+            if i in same:
+                continue
+            cov = self._predicted_double_cov(aid, fa[i], fb[i], planes, rot[i])
+            add(pos_m[i], rot[i], 2, aid, (fa[i], fb[i]), cov, False)
+
+    def _pairs(self, aid: int, walls: Walls, pending) -> Pairs:
+        """The ordered pairs of ``walls`` but the ``pending`` ones, the first wall's order
+        outer (kept while the walls and the pending pairs are the same)."""
+        key = (aid, tuple(walls.ids), frozenset(pending))
+        hit = self._pairs_cache.get(aid)
+        if hit is None or hit[0] != key:
+            ids = walls.ids
+            ab = [(a, b) for a in ids for b in ids if a != b and (a, b) not in pending]
+            hit = self._pairs_cache[aid] = (
+                key,
+                Pairs(aid, [a for a, _ in ab], [b for _, b in ab], walls),
+            )
+        return hit[1]
 
     def _one_image(
-        self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict
-    ) -> bool:
-        """``MapKnowledge.one_image`` with the images :meth:`_predicted_double` reuses (by the
-        walls' ``versions``, :meth:`_wall_versions`)."""
-        a = self._predicted_double(aid, fa, fb, planes, versions, nd)
-        b = self._predicted_double(aid, fb, fa, planes, versions, nd)
-        if a is not None and b is not None:
-            return bool(np.linalg.norm(a[1] - b[1]) < SAME_ORDER_M)
-        return self.kn.one_image(aid, fa, fb, planes)
+        self, aid: int, which: list, pairs: Pairs, pos_m: np.ndarray, planes: dict, walls: Walls
+    ) -> set:
+        """Which of the pairs ``which`` (indices into ``pairs``, images ``pos_m``) give the
+        anchor one image in either order: ``MapKnowledge.one_image`` with the images
+        :attr:`doubles` reuses (the other orders' computed together)."""
+        if not which:
+            return set()
+        fa, fb = [pairs.fb[i] for i in which], [pairs.fa[i] for i in which]
+        # The other orders' Pairs, kept with the pairs (their slots then looked up once).
+        others = pairs.others
+        key = tuple(which)
+        if key not in others:
+            others[key] = Pairs(aid, fa, fb, walls)
+        back, _, ok = self.doubles.images(others[key], walls)
+        same = set()
+        for j, i in enumerate(which):
+            if ok[j]:
+                one = bool(np.linalg.norm(pos_m[i] - back[j]) < SAME_ORDER_M)
+            else:
+                one = self.kn.one_image(aid, fb[j], fa[j], planes)
+            if one:
+                same.add(i)
+        return same
 
     def _wall_versions(self, nd: dict) -> dict[int, int]:
         """Per wall a version number that changes when its normal and offset ``nd`` move more
-        than ``PREDICTION_REUSE`` from those of its last version (what ``_predicted_double``
-        reuses its images by)."""
+        than ``PREDICTION_REUSE`` from those of its last version (what :attr:`doubles` reuses
+        its images by)."""
+        out = {}
         for f, (n, d) in nd.items():
-            vec = np.append(n, d)
+            vec = (*n.tolist(), d)
             ref = self._wall_ref.get(f)
-            if ref is None or np.max(np.abs(ref[0] - vec)) > PREDICTION_REUSE:
-                self._wall_ref[f] = (vec, ref[1] + 1 if ref is not None else 0)
-        return {f: self._wall_ref[f][1] for f in nd}
+            if (
+                ref is None
+                or max(abs(r - v) for r, v in zip(ref[0], vec, strict=True)) > PREDICTION_REUSE
+            ):
+                ref = self._wall_ref[f] = (vec, ref[1] + 1 if ref is not None else 0)
+            out[f] = ref[1]
+        return out
 
-    def _predicted_double(self, aid: int, fa: int, fb: int, planes: dict, versions: dict, nd: dict):
-        """The anchor's second-order image off walls ``fa``, ``fb``, its position and rotation
-        matrix (``None`` when they are one wall), reused while both walls keep their
-        ``versions``: the pairs grow with the square of the walls, and converged walls barely
-        move. ``nd``: the walls' normals and offsets (``plane_normal_offset`` of ``planes``)."""
-        key = (aid, fa, fb)
-        stamp = (versions[fa], versions[fb])
-        hit = self._double_cache.get(key)
-        if hit is None or hit[0] != stamp:
-            out = None
-            if not self.kn.degenerate_nd(*nd[fa], *nd[fb]):
-                if self.dim == 3:
-                    va, v = self._double_pose_3d(aid, nd[fa], nd[fb])
-                else:
-                    va = double_reflect_anchor(self._anchor_pose[aid], planes[fa], planes[fb], 2)
-                    v = pose_position(va)
-                out = (va, v, pose_rotation(va))
-            hit = self._double_cache[key] = (stamp, out)
-        return hit[1]
+    def _prefill_double_covs(self, aid: int, which: list, pairs: Pairs, rot, planes: dict) -> None:
+        """The covariances :meth:`_predicted_double_cov` would compute for the pairs ``which``
+        (indices into ``pairs``, rotations ``rot``) on this refresh of the marginals, all at
+        once (``double_image_covs_2d``/``_3d``, the same bits as ``double_image_cov``): on a
+        refresh every surviving pair needs one."""
+        epoch, cache = self.kn.cov_epoch, self._double_cov_cache
+        todo = []
+        for i in which:
+            hit = cache.get((aid, pairs.fa[i], pairs.fb[i]))
+            if hit is None or hit[0] != epoch:
+                todo.append(i)
+        if len(todo) < 2:
+            return
+        apose = self._anchor_pose[aid]
+        todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in todo]
+        if self.dim == 2:
+            images = double_image_covs_2d(
+                (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
+                DOUBLE_IMAGE_FLOOR_M,
+            )  # fmt: skip
+        else:
+            images = double_image_covs_3d(
+                np.asarray(apose.translation(), float), planes, todo_pairs,
+                self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M,
+            )  # fmt: skip
+        for i, image in zip(todo, images, strict=True):
+            cache[(aid, pairs.fa[i], pairs.fb[i])] = (epoch, self._tangent_cov(image, rot[i]))
 
-    def _double_pose_3d(self, aid: int, nd_a: tuple, nd_b: tuple) -> tuple[gtsam.Pose3, np.ndarray]:
-        """``double_reflect_pose_3d`` of anchor ``aid`` (the same bits) from the walls' normals
-        and offsets, and its position: GTSAM's accessors cost microseconds a call."""
-        anchor = self._anchor_arrays.get(aid)
-        if anchor is None:
-            apose = self._anchor_pose[aid]
-            anchor = self._anchor_arrays[aid] = (
-                np.asarray(apose.translation()),
-                np.asarray(apose.rotation().matrix(), float),
-            )
-        t_a, R_a = anchor
-        (n_a, d_a), (n_b, d_b) = nd_a, nd_b
-        v = reflect_point(reflect_point(t_a, n_a, d_a), n_b, d_b)
-        R = reflection_matrix(n_b) @ reflection_matrix(n_a) @ R_a
-        return gtsam.Pose3(gtsam.Rot3(R), v), v
+    def _tangent_cov(self, image: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """A predicted image's tangent covariance from its world-frame position covariance
+        ``image [D, D]`` (rotation ``R``): that, no tighter than a predicted image's default."""
+        cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
+        block = slice(0, 2) if self.dim == 2 else slice(3, 6)
+        if np.trace(image) < np.trace(cov[block, block]):
+            # The candidate's covariance is in its pose's tangent (body-frame translation).
+            cov[block, block] = R.T @ image @ R
+        return cov
 
     def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
-        """Tangent covariance of :meth:`_predicted_double`'s image: the walls' marginals carried
+        """Tangent covariance of a predicted second-order image: the walls' marginals carried
         to it (once per refresh of the marginals), no looser than a predicted image's default.
         (A fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
         key = (aid, fa, fb)
         cached = self._double_cov_cache.get(key)
         if cached is None or cached[0] != self.kn.cov_epoch:
-            cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
             image = self.kn.double_image_cov(self._anchor_pose[aid], fa, fb, planes)
-            block = slice(0, 2) if self.dim == 2 else slice(3, 6)
-            if np.trace(image) < np.trace(cov[block, block]):
-                # The candidate's covariance is in its pose's tangent (body-frame translation).
-                cov[block, block] = R.T @ image @ R
+            cov = self._tangent_cov(image, R)
             cached = self._double_cov_cache[key] = (self.kn.cov_epoch, cov)
         return cached[1]
 
@@ -240,6 +298,9 @@ def _unique_images(cand: Candidates) -> Candidates:
     # An in-graph candidate wins over a predicted one; otherwise the first one listed.
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
+    if (cand.anchor == cand.anchor[0]).all():  # one anchor (no grouping to pay for)
+        keep = _unique_of_one_anchor(cand.position_m, rank)
+        return cand if keep.all() else subset(cand, np.flatnonzero(keep))
     keep = np.ones(n, dtype=bool)
     # Only candidates of one anchor can be one image: the pairs are compared per anchor (the
     # candidates grow with the anchors, all pairs with their square).
