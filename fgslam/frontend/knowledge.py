@@ -92,6 +92,8 @@ class MapKnowledge:
         self.start_check = StartCheck(self.data)
         #: World-frame departures per (anchor, row): the anchors and the AoDs never change.
         self._departures: dict[tuple[int, int], np.ndarray] = {}
+        #: ``double_image_cov`` per wall pair, with the values it was computed from.
+        self._image_covs: dict[tuple[int, int, int], tuple] = {}
 
     def begin(self, k: int, backend) -> None:
         """Snapshot ``k`` starts: a new draft, and no walls made in it yet (the last
@@ -117,6 +119,7 @@ class MapKnowledge:
         planes = list(self.builder.plane_keys.values())
         # One call: the tree's root, which holds most of the map, is read once for all.
         covs = backend.marginal_covariances(landmarks + planes)
+        self._image_covs.clear()  # (computed from the walls' old marginals)
         for keys, store in ((landmarks, self.landmark_cov), (planes, self.plane_cov)):
             for key in keys:
                 if covs[key] is not None:
@@ -222,11 +225,24 @@ class MapKnowledge:
         """Covariance ``[D, D]`` of the second-order image of walls ``fa``, ``fb``: their
         marginal covariances (a default for walls without one yet) carried through the double
         reflection by finite differences, plus a floor of ``DOUBLE_IMAGE_FLOOR_M``."""
+        pa, pb = planes[fa], planes[fb]
+        walls_cov = (self.plane_tangent_cov(fa), self.plane_tangent_cov(fb))
+        # The audit and the life cycle ask it of the same walls for many images: computed
+        # again only when a wall or its covariance changed (read-only, shared).
+        hit = self._image_covs.get((id(apose), fa, fb))
+        if (
+            hit is not None
+            and hit[0] is apose
+            and _same_value(hit[1], pa)
+            and _same_value(hit[2], pb)
+            and all(np.array_equal(c, h) for c, h in zip(walls_cov, hit[3], strict=True))
+        ):
+            return hit[4]
         dim = self.dim
-        base = double_reflect_position(apose, planes[fa], planes[fb], dim)
+        base = double_reflect_position(apose, pa, pb, dim)
         cov = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
         for which, fid in enumerate((fa, fb)):
-            cov_p = self.plane_tangent_cov(fid)
+            cov_p = walls_cov[which]
             m = cov_p.shape[0]
             J = np.empty((dim, m))
             for j in range(m):
@@ -236,6 +252,8 @@ class MapKnowledge:
                 pair[which] = retract_plane(planes[fid], h)
                 J[:, j] = (double_reflect_position(apose, pair[0], pair[1], dim) - base) / 1e-6
             cov = cov + J @ cov_p @ J.T
+        cov.flags.writeable = False
+        self._image_covs[id(apose), fa, fb] = (apose, pa, pb, walls_cov, cov)
         return cov
 
     def default_plane_cov(self) -> np.ndarray:
@@ -335,6 +353,14 @@ class MapKnowledge:
         fid = self.next_face
         self.next_face += 1
         return fid
+
+
+def _same_value(a, b) -> bool:
+    """Is plane value ``a`` the same as ``b``: the same object, or equal arrays (a 2D line
+    ``[ψ, d]``, handed out as a copy)?"""
+    if a is b:
+        return True
+    return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and np.array_equal(a, b)
 
 
 def retract_plane(value, delta: np.ndarray):

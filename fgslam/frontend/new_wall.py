@@ -111,6 +111,12 @@ class NewWalls:
         planes = self.kn.established(self.kn.plane_values())
         if not planes:
             return
+        # The walls, their normals and offsets and the tentatives' covariances, once for every
+        # seed (the pools change the tentatives only by taking members out).
+        fids = sorted(planes)
+        walls = [plane_normal_offset(planes[f]) for f in fids]
+        known = known_arrays(walls, self.dim)
+        fused: dict = {}
         for aid in sorted({t.anchor_id for t in self.tentatives.items}):
             # (Not one that waits for its departures to tell one bounce from two: a pool would
             # decide it without them.)
@@ -122,18 +128,24 @@ class NewWalls:
             )
             for seed in seeds:
                 if any(seed is t for t in self.tentatives.items):
-                    self._pooled_wall(k, aid, seed, planes)
+                    self._pooled_wall(k, aid, seed, planes, (fids, walls, known), fused)
 
-    def _pooled_wall(self, k: int, aid: int, seed: Tentative, planes: dict) -> bool:
-        """:meth:`pool_walls` for one seed; returns whether a wall was made."""
+    def _pooled_wall(
+        self, k: int, aid: int, seed: Tentative, planes: dict, known_walls: tuple, fused: dict
+    ) -> bool:
+        """:meth:`pool_walls` for one seed; returns whether a wall was made. ``known_walls``:
+        ``planes``' ids in order, their ``(n, d)`` and :func:`known_arrays` of them;
+        ``fused``: the anchor's tentatives' means and covariances, filled as needed."""
         anchor = self._anchor_m[aid]
-        fids = sorted(planes)
-        known = known_arrays([plane_normal_offset(planes[f]) for f in fids], self.dim)
+        fids, walls, known = known_walls
         mine = [t for t in self.tentatives.items if t.anchor_id == aid and not t.undecided]
-        means = np.stack([t.mean_m for t in mine])
-        covs = np.stack([t.cov for t in mine])
+        ids = tuple(id(t) for t in mine)
+        if ids not in fused:
+            fused[ids] = (np.stack([t.mean_m for t in mine]), np.stack([t.cov for t in mine]))
+        means, covs = fused[ids]
+        seed_cov = covs[next(i for i, t in enumerate(mine) if t is seed)]
         loose = batch_inverse(
-            covs + POOL_LOOSE_FACTOR * seed.cov[None] + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
+            covs + POOL_LOOSE_FACTOR * seed_cov[None] + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
         )
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
         hypotheses = []
@@ -142,21 +154,26 @@ class NewWalls:
         for j, f in enumerate(fids):
             for first in (True, False):
                 w = second_wall(anchor, planes[f], seed.mean_m, first)
-                if w is None or self.kn.degenerate(make_plane(*w, self.dim), planes[f]):
+                if w is None or self.kn.degenerate_nd(
+                    *plane_normal_offset(make_plane(*w, self.dim)), *walls[j]
+                ):
                     continue
                 hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
         found = []
+        rows_of = np.arange(len(mine))
         for n0, d0, seed_row in hypotheses:
             images = wall_images(anchor, n0, d0, known)  # [R, D]
             e = images[None, :, :] - means[:, None, :]  # [T, R, D]
             d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
             # One tentative per image (the nearest), the seed on its own.
+            nearest = np.argmin(d2, axis=1)
+            d2_nearest = d2[rows_of, nearest].tolist()
             taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
             for i, t in enumerate(mine):
-                row = int(np.argmin(d2[i]))
-                if t is seed or d2[i, row] > gate or taken.get(row, (np.inf,))[0] <= d2[i, row]:
+                row, value = int(nearest[i]), d2_nearest[i]
+                if t is seed or value > gate or taken.get(row, (np.inf,))[0] <= value:
                     continue
-                taken[row] = (float(d2[i, row]), t)
+                taken[row] = (value, t)
             members = [(row, t) for row, (_, t) in taken.items()]
             result = self._fit_pool(anchor, n0, d0, known, fids, planes, members, seed)
             if result is not None:
@@ -213,10 +230,15 @@ class NewWalls:
         dropping the worst-fitting non-seed member while the χ² fails; then each member's own
         tests. Returns ``(hits, n, d, tangent covariance, members)`` or ``None``."""
         members = list(members)
+        # A member's image covariance about (n0, d0) is the same in every round of the loop.
+        image_covs: dict = {}
         while len(members) >= 2 and sum(t.hits for _, t in members) >= NEW_WALL_HITS:
-            covs = [
-                self._pool_image_cov(anchor, n0, d0, row, t, fids, planes) for row, t in members
-            ]
+            for row, t in members:
+                if (row, id(t)) not in image_covs:
+                    image_covs[row, id(t)] = self._pool_image_cov(
+                        anchor, n0, d0, row, t, fids, planes
+                    )
+            covs = [image_covs[row, id(t)] for row, t in members]
             n, d, chi, cov = fit_wall(
                 anchor,
                 n0,

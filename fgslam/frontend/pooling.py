@@ -73,9 +73,17 @@ def tangent_basis(n: np.ndarray) -> np.ndarray:
     if n.shape[0] == 2:
         return np.array([[-n[1]], [n[0]]])
     helper = np.eye(3)[int(np.argmin(np.abs(n)))]
-    u = np.cross(n, helper)
+    u = cross3(n, helper)
     u /= np.linalg.norm(u)
-    return np.stack([u, np.cross(n, u)], axis=1)
+    return np.stack([u, cross3(n, u)], axis=1)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` of two vectors ``[3]``: ``np.cross``'s products and differences (the same
+    bits), without its argument handling, which costs ten times the arithmetic here."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def fit_wall(
