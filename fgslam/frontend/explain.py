@@ -57,9 +57,7 @@ def explained_twice(
     if loose is None:
         return None  # a degenerate tentative: explained by nothing
     shortlist = []
-    for fa, fb, v in images:
-        if fa not in planes or fb not in planes:
-            continue
+    for fa, fb, v in _near(images, planes, t.mean_m, loose, gate):
         e = v - t.mean_m
         if float(e @ loose @ e) <= gate:
             shortlist.append((float(e @ loose @ e), fa, fb, v))
@@ -83,6 +81,20 @@ def explained_twice(
         if passes(value, dof, kn.opt.gate_probability):
             return fa, fb
     return None
+
+
+def _near(images: list, planes: dict, mean: np.ndarray, info: np.ndarray, gate: float) -> list:
+    """Those of ``images`` (:func:`double_images`) off two of ``planes`` whose distance to
+    ``mean`` (information ``info``) may be within ``gate``: all at once, with a margin, so that
+    the caller's exact test of each (its bits) decides as it did on every image."""
+    mine = [im for im in images if im[0] in planes and im[1] in planes]
+    if len(mine) < 8:
+        return mine  # (fewer: the stack costs more than it saves)
+    e = np.stack([v for _, _, v in mine]) - mean
+    d2 = np.einsum("pi,ij,pj->p", e, info, e)
+    # NaN (a degenerate image or tentative) is kept for the exact test to reject.
+    keep = ~(d2 > gate * (1.0 + 1e-6) + 1e-9)
+    return [im for im, k in zip(mine, keep, strict=True) if k]
 
 
 def double_model(kn: MapKnowledge, apose, pa, pb, fa: int, fb: int):

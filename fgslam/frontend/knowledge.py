@@ -24,6 +24,7 @@ from fgslam.frontend.pooling import (
     plane_distance2,
 )
 from fgslam.frontend.tentative import Tentative
+from fgslam.geometry.mirror import mirror_points
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.labels import LabelsDraft
 from fgslam.graph.values import (
@@ -239,13 +240,20 @@ class MapKnowledge:
         ):
             return hit[4]
         dim = self.dim
-        base = double_reflect_position(apose, pa, pb, dim)
+        dims = [c.shape[0] for c in walls_cov]
+        if dim == 3:
+            base, moved = double_image_moves_3d(apose, pa, pb, dims)
+        else:
+            base = double_reflect_position(apose, pa, pb, dim)
         cov = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
         for which, fid in enumerate((fa, fb)):
             cov_p = walls_cov[which]
-            m = cov_p.shape[0]
+            m = dims[which]
             J = np.empty((dim, m))
             for j in range(m):
+                if dim == 3:
+                    J[:, j] = (moved[which][j] - base) / 1e-6
+                    continue
                 h = np.zeros(m)
                 h[j] = 1e-6
                 pair = [planes[fa], planes[fb]]
@@ -353,6 +361,30 @@ class MapKnowledge:
         fid = self.next_face
         self.next_face += 1
         return fid
+
+
+def double_image_moves_3d(apose, plane_a, plane_b, dims: list[int]) -> tuple:
+    """The anchor's second-order image off ``plane_a`` then ``plane_b`` (3D), and the images with
+    one wall moved by ``1e-6`` along each of its ``dims[i]`` tangent directions, for the finite
+    differences of :meth:`MapKnowledge.double_image_cov`: ``(image [3], ([image [3]] per
+    direction of plane a, [...] of plane b))``. The bits of ``double_reflect_position`` at each
+    (the same reflections), with the parts that do not move computed once."""
+    t = np.asarray(apose.translation())
+    n_a, d_a = plane_normal_offset(plane_a)
+    n_b, d_b = plane_normal_offset(plane_b)
+    via_a = mirror_points(t, n_a, d_a)
+    base = mirror_points(via_a, n_b, d_b)
+    moved: tuple[list, list] = ([], [])
+    for which, plane in enumerate((plane_a, plane_b)):
+        for j in range(dims[which]):
+            h = np.zeros(dims[which])
+            h[j] = 1e-6
+            n, d = plane_normal_offset(retract_plane(plane, h))
+            if which == 0:
+                moved[0].append(mirror_points(mirror_points(t, n, d), n_b, d_b))
+            else:
+                moved[1].append(mirror_points(via_a, n, d))
+    return base, moved
 
 
 def _same_value(a, b) -> bool:

@@ -56,10 +56,18 @@ class Retirement:
         self._retired_unexplained: set = set()
         #: Rows per second-order landmark when it was last re-examined.
         self._audited: dict = {}
+        #: Per snapshot its pose estimate's arrays (this audit's), per row its arrival
+        #: direction (this audit's and the last one's: the rows audited again)
+        #: (``_as_tentative``).
+        self._poses: dict = {}
+        self._directions: dict[int, np.ndarray] = {}
+        self._directions_before: dict[int, np.ndarray] = {}
 
     def audit(self, k: int, backend) -> None:
         """Walls through an anchor, redundant, duplicate or no longer explained landmarks
         retired through ``backend``."""
+        self._poses = {}  # (the estimates moved since the last audit)
+        self._directions_before, self._directions = self._directions, {}
         self._retire_walls_at_anchors(k, backend)
         self._retire_redundant(k, backend)
         self._merge_duplicates(k, backend)
@@ -408,6 +416,32 @@ class Retirement:
             self.opt.gate_probability, 2
         )
 
+    def _pose_arrays(self, s: int, backend):
+        """``(pose, rotation [D, D], position [D])`` of snapshot ``s``'s current estimate (None
+        when it has none): the arrays read once per estimate, kept while the backend hands out
+        the same pose (it reads its estimates once per update)."""
+        x = backend.estimate(K.X(s))
+        if x is None:
+            return None
+        hit = self._poses.get(s)
+        if hit is None or hit[0] is not x:
+            hit = self._poses[s] = (x, pose_rotation(x), pose_position(x))
+        return hit
+
+    def _body_direction(self, r: int) -> np.ndarray:
+        """Row ``r``'s arrival direction ``[D]`` in the receiver's frame (read-only; the data
+        never changes)."""
+        hit = self._directions.get(r)
+        if hit is None:
+            hit = self._directions_before.get(r)
+        if hit is None:
+            p = self.data.paths
+            el = float(p.aoa_el_rad[r]) if self.dim == 3 else 0.0
+            hit = direction_from_angles(p.aoa_az_rad[r], el, self.dim)
+            hit.flags.writeable = False
+        self._directions[r] = hit
+        return hit
+
     def _as_tentative(self, aid: int, value, key: int, rows, backend) -> Tentative | None:
         """A landmark in the graph re-examined as a :class:`Tentative`: its paths' points
         (pose + AoA + ToA, eq. 5.4) from the current pose estimates, fused as in
@@ -418,7 +452,7 @@ class Retirement:
         rng_col = 1 if self.dim == 2 else 2
         kept, xs = [], []
         for s, r in rows:
-            x = backend.estimate(K.X(s))
+            x = self._pose_arrays(s, backend)
             if x is not None:
                 kept.append((s, r))
                 xs.append(x)
@@ -434,11 +468,9 @@ class Retirement:
         kept = [kr for kr, o in zip(kept, ok, strict=True) if o]
         xs = [x for x, o in zip(xs, ok, strict=True) if o]
         rng = z[ok, rng_col]
-        d_body = np.stack(
-            [direction_from_angles(a, e, self.dim) for a, e in zip(az[ok], el[ok], strict=True)]
-        )
-        u = np.einsum("kij,kj->ki", np.stack([pose_rotation(x) for x in xs]), d_body)
-        pos = np.stack([pose_position(x) for x in xs])
+        d_body = np.stack([self._body_direction(r) for _, r in kept])
+        u = np.einsum("kij,kj->ki", np.stack([R for _, R, _ in xs]), d_body)
+        pos = np.stack([x for _, _, x in xs])
         across = np.eye(self.dim)[None] - np.einsum("ki,kj->kij", u, u)
         cov = (
             self.builder.sigma_range**2 * np.einsum("ki,kj->kij", u, u)
