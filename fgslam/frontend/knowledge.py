@@ -151,11 +151,15 @@ class MapKnowledge:
     def index_observations(self) -> None:
         """Rows ``(snapshot, row)`` per landmark of the builder's new observations."""
         obs = self.builder.observations
+        order, faces = self.assoc.order, self.assoc.faces
         for s, r, lm in obs[self.obs_done :]:
             # Entries of a retired landmark whose rows moved on stay in the list: skipped, lest
-            # a landmark of the same key made later inherit them.
-            if self.assoc.landmark(r, lm[0]) == lm:
-                self.rows_of.setdefault(lm, []).append((s, r))
+            # a landmark of the same key made later inherit them. (``Association.landmark(r,
+            # lm[0]) == lm``, compared in place.)
+            f = lm[1]
+            if order[r] != len(f) or any(faces[r, i] != f[i] for i in range(len(f))):
+                continue
+            self.rows_of.setdefault(lm, []).append((s, r))
         self.obs_done = len(obs)
 
     def degenerate(self, plane_a, plane_b) -> bool:

@@ -112,10 +112,8 @@ class NewWalls:
         if not planes:
             return
         # The walls, their normals and offsets and the tentatives' covariances, once for every
-        # seed (the pools change the tentatives only by taking members out).
-        fids = sorted(planes)
-        walls = [plane_normal_offset(planes[f]) for f in fids]
-        known = known_arrays(walls, self.dim)
+        # seed (the pools change the tentatives only by taking members out), when one comes.
+        known_walls: tuple | None = None
         fused: dict = {}
         for aid in sorted({t.anchor_id for t in self.tentatives.items}):
             # (Not one that waits for its departures to tell one bounce from two: a pool would
@@ -128,7 +126,11 @@ class NewWalls:
             )
             for seed in seeds:
                 if any(seed is t for t in self.tentatives.items):
-                    self._pooled_wall(k, aid, seed, planes, (fids, walls, known), fused)
+                    if known_walls is None:
+                        fids = sorted(planes)
+                        walls = [plane_normal_offset(planes[f]) for f in fids]
+                        known_walls = (fids, walls, known_arrays(walls, self.dim))
+                    self._pooled_wall(k, aid, seed, planes, known_walls, fused)
 
     def _pooled_wall(
         self, k: int, aid: int, seed: Tentative, planes: dict, known_walls: tuple, fused: dict
@@ -153,7 +155,7 @@ class NewWalls:
             hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
         for j, f in enumerate(fids):
             for first in (True, False):
-                w = second_wall(anchor, planes[f], seed.mean_m, first)
+                w = second_wall(anchor, walls[j], seed.mean_m, first)
                 if w is None or self.kn.degenerate_nd(
                     *plane_normal_offset(make_plane(*w, self.dim)), *walls[j]
                 ):
@@ -475,8 +477,8 @@ def second_wall(anchor_m, plane_f, image_m, first: bool, square: bool = False):
     off known wall ``plane_f`` and ``w``: ``w`` first (``v = M_f(M_w(a))``) or last
     (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source).
     ``square``: ``w`` at a right angle to ``f`` (its normal made perpendicular to ``f``'s, the
-    offset that of the bisector's midpoint)."""
-    nf, df = plane_normal_offset(plane_f)
+    offset that of the bisector's midpoint). ``plane_f`` may also be given as its ``(n, d)``."""
+    nf, df = plane_f if isinstance(plane_f, tuple) else plane_normal_offset(plane_f)
     a, b = (
         (anchor_m, mirror_points(image_m, nf, df))
         if first
