@@ -150,20 +150,9 @@ class NewWalls:
             covs + POOL_LOOSE_FACTOR * seed_cov[None] + np.eye(self.dim) * DOUBLE_IMAGE_FLOOR_M**2
         )
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
-        hypotheses = []
-        if self.kn.single_bounce_consistent(seed):
-            hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
-        for j, f in enumerate(fids):
-            for first in (True, False):
-                w = second_wall(anchor, walls[j], seed.mean_m, first)
-                if w is None or self.kn.degenerate_nd(
-                    *plane_normal_offset(make_plane(*w, self.dim)), *walls[j]
-                ):
-                    continue
-                hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
         found = []
         rows_of = np.arange(len(mine))
-        for n0, d0, seed_row in hypotheses:
+        for n0, d0, seed_row in self._pool_hypotheses(anchor, seed, walls):
             images = wall_images(anchor, n0, d0, known)  # [R, D]
             e = images[None, :, :] - means[:, None, :]  # [T, R, D]
             d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
@@ -219,6 +208,23 @@ class NewWalls:
             self.kn.draft.landmarks[lm] = t.mean_m
             self.kn.adopt(k, t, lm)
         return True
+
+    def _pool_hypotheses(self, anchor, seed: Tentative, walls: list) -> list:
+        """:meth:`pool_walls`' hypotheses ``(n, d, row of wall_images)`` for the new wall from
+        ``seed``: the bisector of anchor and image (if its departures allow one bounce), and per
+        known wall ``walls[j] = (n, d)`` and order the wall that makes it two bounces off it."""
+        hypotheses = []
+        if self.kn.single_bounce_consistent(seed):
+            hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
+        for j, wall in enumerate(walls):
+            for first in (True, False):
+                w = second_wall(anchor, wall, seed.mean_m, first)
+                if w is None or self.kn.degenerate_nd(
+                    *plane_normal_offset(make_plane(*w, self.dim)), *wall
+                ):
+                    continue
+                hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
+        return hypotheses
 
     def _same_image_adopted(self, lm, adopted: set) -> bool:
         """Is second-order ``lm``'s other order among ``adopted`` and the same image (walls at

@@ -45,12 +45,19 @@ class Tentative:
     #: Variance [m²] per axis of each of those receiver positions.
     receiver_var_m2: list[float] = field(default_factory=list)
 
+    #: ``cov`` and the information it is the inverse of (a fusion replaces ``info``).
+    _cov: tuple | None = field(default=None, repr=False)
+
     @property
     def cov(self) -> np.ndarray:
         """The mean's covariance [D, D] (NaN where the information is singular: every gate
-        then rejects it)."""
-        cov = inverse(self.info)
-        return cov if cov is not None else np.full(self.info.shape, np.nan)
+        then rejects it); read-only, inverted once per information."""
+        if self._cov is None or self._cov[0] is not self.info:
+            cov = inverse(self.info)
+            cov = cov if cov is not None else np.full(self.info.shape, np.nan)
+            cov.flags.writeable = False
+            self._cov = (self.info, cov)
+        return self._cov[1]
 
 
 class TentativeSet:
