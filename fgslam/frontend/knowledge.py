@@ -24,6 +24,7 @@ from fgslam.frontend.pooling import (
     plane_distance2,
 )
 from fgslam.frontend.tentative import Tentative
+from fgslam.geometry.mirror import mirror_points
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.labels import LabelsDraft
 from fgslam.graph.values import (
@@ -92,6 +93,8 @@ class MapKnowledge:
         self.start_check = StartCheck(self.data)
         #: World-frame departures per (anchor, row): the anchors and the AoDs never change.
         self._departures: dict[tuple[int, int], np.ndarray] = {}
+        #: ``double_image_cov`` per wall pair, with the values it was computed from.
+        self._image_covs: dict[tuple[int, int, int], tuple] = {}
 
     def begin(self, k: int, backend) -> None:
         """Snapshot ``k`` starts: a new draft, and no walls made in it yet (the last
@@ -117,6 +120,7 @@ class MapKnowledge:
         planes = list(self.builder.plane_keys.values())
         # One call: the tree's root, which holds most of the map, is read once for all.
         covs = backend.marginal_covariances(landmarks + planes)
+        self._image_covs.clear()  # (computed from the walls' old marginals)
         for keys, store in ((landmarks, self.landmark_cov), (planes, self.plane_cov)):
             for key in keys:
                 if covs[key] is not None:
@@ -147,11 +151,15 @@ class MapKnowledge:
     def index_observations(self) -> None:
         """Rows ``(snapshot, row)`` per landmark of the builder's new observations."""
         obs = self.builder.observations
+        order, faces = self.assoc.order, self.assoc.faces
         for s, r, lm in obs[self.obs_done :]:
             # Entries of a retired landmark whose rows moved on stay in the list: skipped, lest
-            # a landmark of the same key made later inherit them.
-            if self.assoc.landmark(r, lm[0]) == lm:
-                self.rows_of.setdefault(lm, []).append((s, r))
+            # a landmark of the same key made later inherit them. (``Association.landmark(r,
+            # lm[0]) == lm``, compared in place.)
+            f = lm[1]
+            if order[r] != len(f) or any(faces[r, i] != f[i] for i in range(len(f))):
+                continue
+            self.rows_of.setdefault(lm, []).append((s, r))
         self.obs_done = len(obs)
 
     def degenerate(self, plane_a, plane_b) -> bool:
@@ -222,20 +230,42 @@ class MapKnowledge:
         """Covariance ``[D, D]`` of the second-order image of walls ``fa``, ``fb``: their
         marginal covariances (a default for walls without one yet) carried through the double
         reflection by finite differences, plus a floor of ``DOUBLE_IMAGE_FLOOR_M``."""
+        pa, pb = planes[fa], planes[fb]
+        walls_cov = (self.plane_tangent_cov(fa), self.plane_tangent_cov(fb))
+        # The audit and the life cycle ask it of the same walls for many images: computed
+        # again only when a wall or its covariance changed (read-only, shared).
+        hit = self._image_covs.get((id(apose), fa, fb))
+        if (
+            hit is not None
+            and hit[0] is apose
+            and _same_value(hit[1], pa)
+            and _same_value(hit[2], pb)
+            and all(np.array_equal(c, h) for c, h in zip(walls_cov, hit[3], strict=True))
+        ):
+            return hit[4]
         dim = self.dim
-        base = double_reflect_position(apose, planes[fa], planes[fb], dim)
+        dims = [c.shape[0] for c in walls_cov]
+        if dim == 3:
+            base, moved = double_image_moves_3d(apose, pa, pb, dims)
+        else:
+            base = double_reflect_position(apose, pa, pb, dim)
         cov = np.eye(dim) * DOUBLE_IMAGE_FLOOR_M**2
         for which, fid in enumerate((fa, fb)):
-            cov_p = self.plane_tangent_cov(fid)
-            m = cov_p.shape[0]
+            cov_p = walls_cov[which]
+            m = dims[which]
             J = np.empty((dim, m))
             for j in range(m):
+                if dim == 3:
+                    J[:, j] = (moved[which][j] - base) / 1e-6
+                    continue
                 h = np.zeros(m)
                 h[j] = 1e-6
                 pair = [planes[fa], planes[fb]]
                 pair[which] = retract_plane(planes[fid], h)
                 J[:, j] = (double_reflect_position(apose, pair[0], pair[1], dim) - base) / 1e-6
             cov = cov + J @ cov_p @ J.T
+        cov.flags.writeable = False
+        self._image_covs[id(apose), fa, fb] = (apose, pa, pb, walls_cov, cov)
         return cov
 
     def default_plane_cov(self) -> np.ndarray:
@@ -335,6 +365,38 @@ class MapKnowledge:
         fid = self.next_face
         self.next_face += 1
         return fid
+
+
+def double_image_moves_3d(apose, plane_a, plane_b, dims: list[int]) -> tuple:
+    """The anchor's second-order image off ``plane_a`` then ``plane_b`` (3D), and the images with
+    one wall moved by ``1e-6`` along each of its ``dims[i]`` tangent directions, for the finite
+    differences of :meth:`MapKnowledge.double_image_cov`: ``(image [3], ([image [3]] per
+    direction of plane a, [...] of plane b))``. The bits of ``double_reflect_position`` at each
+    (the same reflections), with the parts that do not move computed once."""
+    t = np.asarray(apose.translation())
+    n_a, d_a = plane_normal_offset(plane_a)
+    n_b, d_b = plane_normal_offset(plane_b)
+    via_a = mirror_points(t, n_a, d_a)
+    base = mirror_points(via_a, n_b, d_b)
+    moved: tuple[list, list] = ([], [])
+    for which, plane in enumerate((plane_a, plane_b)):
+        for j in range(dims[which]):
+            h = np.zeros(dims[which])
+            h[j] = 1e-6
+            n, d = plane_normal_offset(retract_plane(plane, h))
+            if which == 0:
+                moved[0].append(mirror_points(mirror_points(t, n, d), n_b, d_b))
+            else:
+                moved[1].append(mirror_points(via_a, n, d))
+    return base, moved
+
+
+def _same_value(a, b) -> bool:
+    """Is plane value ``a`` the same as ``b``: the same object, or equal arrays (a 2D line
+    ``[ψ, d]``, handed out as a copy)?"""
+    if a is b:
+        return True
+    return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and np.array_equal(a, b)
 
 
 def retract_plane(value, delta: np.ndarray):
