@@ -28,8 +28,19 @@ INFEASIBLE = 1e12
 def gate_value(dof: int | np.ndarray, probability: float) -> np.ndarray:
     """χ² quantile: the gate on ``d²`` for ``dof`` measured quantities."""
     dof = np.maximum(np.asarray(dof), 1)
+    if dof.dtype.kind in "iu" and dof.size:
+        # (a few distinct dofs, looked up in one table rather than one call per path)
+        return _gate_table(probability, int(dof.max()))[dof]
     flat = [chi2_quantile(probability, k) for k in dof.ravel().tolist()]
     return np.array(flat, dtype=float).reshape(dof.shape)
+
+
+@functools.lru_cache(maxsize=64)
+def _gate_table(probability: float, max_dof: int) -> np.ndarray:
+    """``[max_dof + 1]``: :func:`chi2_quantile` of ``max(k, 1)`` dofs at index ``k``."""
+    table = np.array([chi2_quantile(probability, max(k, 1)) for k in range(max_dof + 1)])
+    table.flags.writeable = False
+    return table
 
 
 @functools.lru_cache(maxsize=256)
@@ -37,6 +48,52 @@ def chi2_quantile(probability: float, dof: int) -> float:
     """``chi2.ppf(probability, dof)``, cached: scipy takes ~0.1 ms a call, and every snapshot
     asks for the same few quantiles many times."""
     return float(chi2.ppf(probability, dof))
+
+
+def innovation_covariances(
+    H_rx: np.ndarray, H_c: np.ndarray, P_rx: np.ndarray, P_c: np.ndarray, R_diag: np.ndarray
+) -> np.ndarray:
+    """``S = H_rx P_rx H_rxᵀ + H_c P_c H_cᵀ + R`` ``[C, m, m]`` of every candidate
+    (shapes as in :func:`pair_costs`)."""
+    # (matmul, not einsum: these are [C, m, n] stacks, where einsum's parsing dominates.)
+    S = H_rx @ P_rx @ np.swapaxes(H_rx, 1, 2)
+    S += H_c @ P_c @ np.swapaxes(H_c, 1, 2)
+    m = S.shape[-1]
+    S.reshape(len(S), m * m)[:, :: m + 1] += R_diag  # R on the diagonals, in place
+    return S
+
+
+def quadratic_forms(S: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(d² [p, C], log det S [C], S regular [C])`` of innovations ``e [p, C, q]`` under their
+    candidates' ``S [C, q, q]``: ``d² = eᵀ S⁻¹ e``. A candidate whose ``S`` has no positive
+    determinant is not regular (its distances may be NaN: every gate comparison is false)."""
+    if S.shape[-1] == 3:
+        return _quadratic_forms_3(S, e)
+    sign, logdet = np.linalg.slogdet(S)
+    S_inv = batch_inverse(S)  # a singular S: NaN distances
+    et = np.swapaxes(e, 0, 1)  # [C, p, q]: one [p, q] @ [q, q] product per candidate
+    dd = np.sum((et @ S_inv) * et, axis=-1).T
+    return dd, logdet, sign > 0
+
+
+def _quadratic_forms_3(S: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`quadratic_forms` of 3×3 blocks by cofactors (2D's AoA, range, AoD): a dozen
+    elementwise operations on ``[C]`` arrays, where LAPACK's per-matrix calls cost 3× more."""
+    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 0, 2]
+    d, f, i = S[:, 1, 1], S[:, 1, 2], S[:, 2, 2]
+    # The adjugate of the symmetric S (its upper triangle; matmul leaves S symmetric to the
+    # last bit at most).
+    A00, A01, A02 = d * i - f * f, c * f - b * i, b * f - c * d
+    A11, A12, A22 = a * i - c * c, b * c - a * f, a * d - b * b
+    det = a * A00 + b * A01 + c * A02
+    regular = det > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logdet = np.log(np.where(regular, det, 1.0))
+        e0, e1, e2 = e[..., 0], e[..., 1], e[..., 2]
+        num = e0 * (A00 * e0 + 2.0 * (A01 * e1 + A02 * e2)) + e1 * (A11 * e1 + 2.0 * A12 * e2)
+        num += A22 * e2 * e2
+        dd = num / det
+    return dd, logdet, regular
 
 
 def pair_costs(
@@ -59,18 +116,29 @@ def pair_costs(
     never-seen landmarks).
     """
     n_paths, n_cand = z_meas.shape[0], z_pred.shape[0]
-    cost = np.full((n_paths, n_cand), INFEASIBLE)
-    d2 = np.full((n_paths, n_cand), np.inf)
     measured = np.isfinite(z_meas)
     gate = gate_value(measured.sum(axis=1), gate_probability)
     if n_cand == 0 or n_paths == 0:
-        return cost, d2, gate
-    # (matmul, not einsum: these are [C, m, n] stacks, where einsum's parsing dominates.)
-    S_full = (
-        H_rx @ P_rx @ np.swapaxes(H_rx, 1, 2)
-        + H_c @ P_c @ np.swapaxes(H_c, 1, 2)
-        + np.diag(R_diag)[None]
-    )
+        return np.full((n_paths, n_cand), INFEASIBLE), np.full((n_paths, n_cand), np.inf), gate
+    S = innovation_covariances(H_rx, H_c, P_rx, P_c, R_diag)
+    e = residuals(z_meas[:, None, :], z_pred[None, :, :], dim)  # [P, C, m]
+    return _costs(measured, e, S, gate, extra_cost)
+
+
+def _costs(measured, e, S, gate, extra_cost):
+    """:func:`pair_costs`' ``(cost, d², gate)`` from the measured masks ``[P, m]``, the
+    residuals ``e [P, C, m]`` and the innovation covariances ``S [C, m, m]``."""
+    n_paths, n_cand = e.shape[:2]
+    if measured.all():
+        # Every path measured every quantity (the usual case): one group, no sub-blocks.
+        dd, logdet, regular = quadratic_forms(S, e)
+        cost = dd + logdet[None, :]
+        if extra_cost is not None:
+            cost = cost + extra_cost[None, :]
+        ok = (dd <= gate[:, None]) & regular[None, :]
+        return np.where(ok, cost, INFEASIBLE), dd, gate
+    cost = np.full((n_paths, n_cand), INFEASIBLE)
+    d2 = np.full((n_paths, n_cand), np.inf)
     # Paths with the same measured quantities share the S sub-blocks: one inverse per group
     # (grouped by a bit code of the measured mask, in the order np.unique(axis=0) gave).
     codes = measured @ (1 << np.arange(measured.shape[1]))[::-1]
@@ -79,12 +147,8 @@ def pair_costs(
         mask = measured[rows[0]]
         if not mask.any():
             continue
-        S = S_full[:, mask][:, :, mask]  # [C, q, q]
-        sign, logdet = np.linalg.slogdet(S)
-        S_inv = batch_inverse(S)  # a singular S: NaN distances, infeasible pairs
-        e = residuals(z_meas[rows][:, None, :], z_pred[None, :, :], dim)[..., mask]  # [p, C, q]
-        dd = np.sum((e[:, :, None, :] @ S_inv[None])[:, :, 0, :] * e, axis=-1)
-        ok = (dd <= gate[rows, None]) & (sign[None, :] > 0)
+        dd, logdet, regular = quadratic_forms(S[:, mask][:, :, mask], e[rows][..., mask])
+        ok = (dd <= gate[rows, None]) & regular[None, :]
         c = dd + logdet[None, :]
         if extra_cost is not None:
             c = c + extra_cost[None, :]
@@ -110,14 +174,28 @@ def pair_costs_per_anchor(
     """:func:`pair_costs`' costs ``[P, C]`` of the pairs of one anchor (``path_anchor [P]``,
     ``cand_anchor [C]``), ``INFEASIBLE`` across anchors: a path comes from its own anchor's
     images only, and all pairs would grow with the square of the anchors."""
-    cost = np.full((z_meas.shape[0], z_pred.shape[0]), INFEASIBLE)
-    for aid in np.unique(path_anchor).tolist():
+    n_paths, n_cand = z_meas.shape[0], z_pred.shape[0]
+    aids = np.unique(path_anchor)
+    if len(aids) == 1 and n_cand and np.all(cand_anchor == aids[0]):
+        # One anchor (and only its images): every pair is of one anchor.
+        return pair_costs(
+            z_meas, z_pred, H_rx, H_c, P_rx, P_c, R_diag, dim, gate_probability, extra_cost
+        )[0]
+    cost = np.full((n_paths, n_cand), INFEASIBLE)
+    if n_paths == 0 or n_cand == 0:
+        return cost
+    # Every candidate's S once; per anchor only its pairs' residuals and distances.
+    S = innovation_covariances(H_rx, H_c, P_rx, P_c, R_diag)
+    measured = np.isfinite(z_meas)
+    gate = gate_value(measured.sum(axis=1), gate_probability)
+    for aid in aids.tolist():
         rows, cols = np.flatnonzero(path_anchor == aid), np.flatnonzero(cand_anchor == aid)
         if len(cols) == 0:
             continue
-        block, _, _ = pair_costs(
-            z_meas[rows], z_pred[cols], H_rx[cols], H_c[cols], P_rx, P_c[cols], R_diag, dim,
-            gate_probability, None if extra_cost is None else extra_cost[cols],
+        e = residuals(z_meas[rows][:, None, :], z_pred[cols][None, :, :], dim)
+        block, _, _ = _costs(
+            measured[rows], e, S[cols], gate[rows],
+            None if extra_cost is None else extra_cost[cols],
         )  # fmt: skip
         cost[np.ix_(rows, cols)] = block
     return cost
