@@ -123,3 +123,48 @@ def test_score_prefers_the_explained_paths_at_the_true_pose():
     moved = s.localizer.score((choice, off, P), *args, cand)
     assert nothing == 0.0  # at the prediction, nothing explained: no evidence either way
     assert explained > moved and explained > nothing
+
+
+def test_the_rounds_predict_each_pose_once_and_a_new_snapshot_anew(monkeypatch):
+    """The LoS test, the assignment and the refinement at one pose share one prediction of
+    every candidate; another snapshot (or candidate list) predicts again."""
+    import fgslam.frontend.localize as localize
+    import fgslam.frontend.refine as refine
+
+    specs = [PathSpec(0, RECEIVER_2D), PathSpec(0, RECEIVER_2D, (0,))]
+    s, cand, *_ = _rounds(specs)
+    poses = []
+    real = localize.predict
+    for module in (localize, refine):
+        monkeypatch.setattr(
+            module, "predict", lambda x, R, c: poses.append((tuple(x), c)) or real(x, R, c)
+        )
+    loc = s.localizer
+    first = loc._cached(PREDICTED, cand)  # the rounds started there
+    assert first is not None and loc._prediction(PREDICTED, cand) is first and poses == []
+    np.testing.assert_array_equal(
+        first[2], real(pose_position(PREDICTED), pose_rotation(PREDICTED), cand)[0]
+    )
+    # The refinement at that pose starts from it: only its second step predicts (2 paths).
+    loc._refine_pose(PREDICTED, PREDICTED_P, s.measurements(0), np.array([0, 1]), cand)
+    assert len(poses) == 1 and len(poses[0][1]) == 2
+    s.kn.k += 1
+    assert loc._cached(PREDICTED, cand) is None
+    loc._prediction(PREDICTED, cand)
+    assert len(poses) == 2 and poses[1][1] is cand
+
+
+def test_a_round_that_explains_nothing_is_not_repeated(monkeypatch):
+    """Nothing assigned leaves the pose as it was: the second round would be the first."""
+    specs = [PathSpec(0, RECEIVER_2D)]
+    s, cand, *_ = _rounds(specs, landmarks=())
+    loc = s.localizer
+    calls = []
+    monkeypatch.setattr(loc, "_assign", lambda *a, **k: calls.append(1) or np.full(1, -1))
+    rows = s.rows(0)
+    choice, pose, P = loc._assign_rounds(
+        PREDICTED, PREDICTED_P, s.measurements(0), s.data.paths.anchor[rows],
+        np.ones(1, bool), cand, np.zeros(len(cand)), np.zeros(1, bool),
+    )  # fmt: skip
+    assert loc.opt.rounds >= 2 and len(calls) == 1
+    assert choice.tolist() == [-1] and pose is PREDICTED and P is PREDICTED_P

@@ -43,6 +43,8 @@ HEADING_BIN_DEG = 6.0
 VOTE_BLOCK = 512
 #: Unrelated receivers: this many earliest paths per anchor are tried as LoS or one bounce.
 INDEPENDENT_PATHS = 3
+#: Poses whose predictions of every candidate are kept within one snapshot.
+PREDICTIONS_KEPT = 8
 #: The backend's constant-velocity prior takes the median of the last three steps into
 #: snapshots that explained a path, looking back this many steps.
 VELOCITY_LOOKBACK = 6
@@ -65,9 +67,11 @@ class Localizer:
         self.stats = stats
         self.still = None  # the previous pose, when the prediction moved it
         self.prev = None  # the previous snapshot's pose estimate
-        #: The last :meth:`_assign`'s (pose, candidates, prediction): the refinement after it
-        #: starts from that pose and takes its rows of the prediction.
-        self._last_prediction: tuple | None = None
+        #: The snapshot's predictions of every candidate, ``(pose, candidates, z, H_rx, H_c)``
+        #: per pose (:meth:`_prediction`): the LoS test, the assignment and the refinement at
+        #: one pose share one.
+        self._predictions: list[tuple] = []
+        self._predictions_key: tuple | None = None
         #: A stated start's lone LoS checked against the snapshot solver (``kn.start_check``),
         #: in the region of the snapshot's prediction (pose, covariance).
         self.start_check = kn.start_check
@@ -334,7 +338,9 @@ class Localizer:
         loose = P.copy()
         # The heading is tangent coordinate 2 of both Pose2 [x, y, θ] and Pose3 [ω, v].
         loose[2, 2] = max(loose[2, 2], self.builder.opt.motion_std_rad**2)
-        los = self.los.los_choice(pose, loose, Z, anchors, usable, cand)
+        los = self.los.los_choice(
+            pose, loose, Z, anchors, usable, cand, self._prediction(pose, cand)
+        )
         not_los = np.zeros(len(Z), dtype=bool)
         if np.any(los >= 0):
             fixed, fixed_P = self._refine_pose(pose, loose, Z, los, cand)
@@ -353,7 +359,10 @@ class Localizer:
         anchor's LoS prediction taken for its LoS (a clutter path short of the LoS may take it
         with the heading loosened); returns it and its LoS rows ``[P]``."""
         los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        closer = self.los.closer_los(predicted, predicted_P, Z, anchors, usable, cand, los_rows)
+        known = self._cached(predicted, cand)
+        closer = self.los.closer_los(
+            predicted, predicted_P, Z, anchors, usable, cand, los_rows, known
+        )
         if closer is not None:
             alt = self._assign_rounds(
                 predicted, predicted_P, Z, anchors, usable, cand, extra, not_los, closer
@@ -502,7 +511,10 @@ class Localizer:
         choice = np.full(len(Z), -1)
         for _ in range(max(1, self.opt.rounds)):
             choice = self._assign(pose, P, Z, anchors, usable, cand, extra, not_los, los_like)
-            pose, P = self._refine_pose(pose, P, Z, choice, cand)
+            refined, P_refined = self._refine_pose(pose, P, Z, choice, cand)
+            if refined is pose and P_refined is P:
+                break  # nothing moved the pose: another round would assign the same
+            pose, P = refined, P_refined
         return choice, pose, P
 
     def _mahalanobis2(self, predicted, P, pose) -> float:
@@ -546,8 +558,7 @@ class Localizer:
         """One global assignment of the paths to the candidates; ``not_los [P]``: paths that
         may not be the LoS; ``los_like [P]``: those that may (default
         :meth:`LosTests.like_cached`)."""
-        z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
-        self._last_prediction = (pose, cand, z_pred, H_rx, H_c)
+        _, _, z_pred, H_rx, H_c = self._prediction(pose, cand)
         # A path comes from its own anchor's images only.
         cost = pair_costs_per_anchor(
             anchors, cand.anchor, Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim,
@@ -567,8 +578,28 @@ class Localizer:
         (``fgslam.frontend.refine``)."""
         return refine_pose(
             pose, P, Z, choice, cand, self._R, self.kn.clock, self.builder.sigma_range,
-            self.dim, self.opt.huber_k, self._last_prediction,
+            self.dim, self.opt.huber_k, self._cached(pose, cand),
         )  # fmt: skip
+
+    def _prediction(self, pose, cand: Candidates) -> tuple:
+        """``(pose, cand, z [C, m], H_rx [C, m, n], H_c [C, m, n])``: :func:`predict` of every
+        candidate at ``pose``, computed once per pose within the snapshot's candidates."""
+        entry = self._cached(pose, cand)
+        if entry is None:
+            entry = (pose, cand, *predict(pose_position(pose), pose_rotation(pose), cand))
+            # (a snapshot's rounds visit a few poses; the objects are held, so `is` is safe)
+            self._predictions = [*self._predictions[-(PREDICTIONS_KEPT - 1) :], entry]
+        return entry
+
+    def _cached(self, pose, cand: Candidates) -> tuple | None:
+        """:meth:`_prediction` at ``pose`` when it was computed in this snapshot, else None."""
+        k, held = self._predictions_key or (None, None)
+        if k != self.kn.k or held is not cand:
+            self._predictions_key, self._predictions = (self.kn.k, cand), []
+        for entry in self._predictions:
+            if entry[0] is pose:
+                return entry
+        return None
 
 
 def _ypr(pose) -> np.ndarray:

@@ -291,11 +291,14 @@ class LosTests:
                 ok = bool(t >= floor)
                 self.power_memo[r] = (ok, ok and bool(v <= std**2 or avg))
 
-    def closer_los(self, predicted, P, Z, anchors, usable, cand: Candidates, los_rows):
+    def closer_los(
+        self, predicted, P, Z, anchors, usable, cand: Candidates, los_rows, prediction=None
+    ):
         """The LoS-like mask with, per anchor whose LoS the assignment took, the path that may
         be a LoS (:meth:`_may`) nearest its LoS prediction under the prediction's own
         covariance in place of the earliest one — when that is another path and nearer; else
-        ``None``."""
+        ``None``. ``prediction``: :func:`predict` of every candidate at ``predicted``, when
+        known (``(…, z, H_rx, H_c)``)."""
         if not los_rows.any():
             return None
         strong = self._may(Z, usable)
@@ -311,10 +314,9 @@ class LosTests:
         if not nearer:
             return None
         idx = np.flatnonzero(cand.order == 0)
-        sub = subset(cand, idx)
-        z_pred, H_rx, H_c = predict(x, pose_rotation(predicted), sub)
+        z_pred, H_rx, H_c = _los_prediction(x, pose_rotation(predicted), cand, idx, prediction)
         _, d2, gate = pair_costs(
-            Z, z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
+            Z, z_pred, H_rx, H_c, P, cand.cov[idx], self._R, self.dim, self.opt.gate_probability
         )
         like = self.like_cached(Z, anchors, usable).copy()
         changed = False
@@ -383,13 +385,17 @@ class LosTests:
                 out |= mine & may
         return out
 
-    def los_choice(self, pose, P, Z, anchors, usable, cand: Candidates) -> np.ndarray:
-        """Per anchor, the gated path nearest (Mahalanobis) to its LoS prediction."""
+    def los_choice(
+        self, pose, P, Z, anchors, usable, cand: Candidates, prediction=None
+    ) -> np.ndarray:
+        """Per anchor, the gated path nearest (Mahalanobis) to its LoS prediction;
+        ``prediction``: ``(z, H_rx, H_c)`` of every candidate at ``pose``, when known."""
         idx = np.flatnonzero(cand.order == 0)
-        sub = subset(cand, idx)
-        z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), sub)
+        z_pred, H_rx, H_c = _los_prediction(
+            pose_position(pose), pose_rotation(pose), cand, idx, prediction
+        )
         _, d2, gate = pair_costs(
-            Z, z_pred, H_rx, H_c, P, sub.cov, self._R, self.dim, self.opt.gate_probability
+            Z, z_pred, H_rx, H_c, P, cand.cov[idx], self._R, self.dim, self.opt.gate_probability
         )
         out = np.full(len(Z), -1)
         like = self.like_cached(Z, anchors, usable)
@@ -398,3 +404,11 @@ class LosTests:
             if np.isfinite(d).any():
                 out[int(np.argmin(d))] = c
         return out
+
+
+def _los_prediction(x, rotation, cand: Candidates, idx: np.ndarray, prediction):
+    """``(z, H_rx, H_c)`` of the candidates ``idx`` at the receiver ``x``, ``rotation``: the
+    rows of ``prediction`` (``(…, z, H_rx, H_c)`` of every candidate there) when given."""
+    if prediction is not None:
+        return tuple(a[idx] for a in prediction[-3:])
+    return predict(x, rotation, subset(cand, idx))

@@ -45,7 +45,8 @@ def refine_pose(
     idx = np.flatnonzero(choice >= 0)
     if idx.size == 0:
         return pose, P
-    sub = subset(cand, choice[idx])
+    cols = choice[idx]
+    sub = subset(cand, cols)
     z = Z[idx]
     try:
         prior_info = np.linalg.inv(P)
@@ -60,10 +61,13 @@ def refine_pose(
         info[:n, :n] = prior_info
         info[n, n] = 1.0 / clock.var
         prior_info = info
+    m_meas = len(R)
+    # The first step's predictions are the last assignment's when it was made at ``pose``.
+    reuse = last is not None and last[0] is pose and last[1] is cand
     x, db = pose, 0.0
     for it in range(REFINE_ITERATIONS_CLOCK if clock.active else REFINE_ITERATIONS):
-        if it == 0 and last is not None and last[0] is pose and last[1] is cand:
-            z_pred, H_rx, H_c = (a[choice[idx]] for a in last[2:])
+        if it == 0 and reuse:
+            z_pred, H_rx, H_c = (a[cols] for a in last[2:])
         else:
             z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
         if clock.active:
@@ -78,14 +82,19 @@ def refine_pose(
         # predicted image is known to decimetres, not to the measurement's precision);
         # unmeasured quantities get no weight.
         # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
-        S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2) + np.diag(R)[None]
-        S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(S.shape[-1])[None])
+        S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2)
+        S.reshape(len(S), m_meas * m_meas)[:, :: m_meas + 1] += R  # + R, on the diagonals
+        every = bool(ok.all())  # (the usual case: nothing to mask)
+        if not every:
+            S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(m_meas)[None])
+            e, H_rx = np.where(ok, e, 0.0), np.where(ok[..., None], H_rx, 0.0)
         try:
             L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
         except np.linalg.LinAlgError:
             return pose, P  # a degenerate innovation: the pose stays the prediction
-        e = (L_inv @ np.where(ok, e, 0.0)[..., None])[..., 0]
-        H = L_inv @ np.where(ok[..., None], H_rx, 0.0)
+        # (two products, not one of [H | e]: the same bits as the pose the tests pinned)
+        e = (L_inv @ e[..., None])[..., 0]
+        H = L_inv @ H_rx
         w = huber_k / np.maximum(np.abs(e), huber_k)
         m = H.shape[-1]
         Hw = (H * w[..., None]).reshape(-1, m)
