@@ -123,3 +123,24 @@ def test_pair_costs_per_anchor_of_one_anchor_are_pair_costs() -> None:
     same = paths[:, None] == cands[None, :]
     np.testing.assert_allclose(got[same], full[same], rtol=1e-12)
     assert np.all(got[~same] == INFEASIBLE) and np.all(got[4:] == INFEASIBLE)
+
+
+def test_median_step_is_numpys_median_to_the_bit() -> None:
+    from fgslam.frontend.localize import median_step
+
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 4):
+        for _ in range(50):
+            steps = list(rng.normal(0, 1, (n, 3)))
+            np.testing.assert_array_equal(median_step(steps), np.median(np.stack(steps), axis=0))
+
+
+def test_assignment_leaves_a_path_unassigned_rather_than_pay_more() -> None:
+    """Of two paths wanting one candidate the cheaper takes it; a pair dearer than leaving its
+    path unexplained, or infeasible, is never chosen."""
+    from fgslam.frontend.assign import assign
+
+    cost = np.array([[1.0, INFEASIBLE], [0.5, 3.0], [INFEASIBLE, INFEASIBLE]])
+    assert assign(cost, np.array([10.0, 10.0, 10.0])).tolist() == [0, 1, -1]
+    assert assign(cost, np.array([10.0, 2.0, 10.0])).tolist() == [0, -1, -1]
+    assert assign(np.zeros((0, 2)), np.zeros(0)).tolist() == []

@@ -211,11 +211,14 @@ def assign(cost: np.ndarray, unassigned_cost: np.ndarray) -> np.ndarray:
     out = np.full(n_paths, -1, dtype=np.int64)
     if n_paths == 0 or n_cand == 0:
         return out
-    pad = np.full((n_paths, n_paths), INFEASIBLE)
-    np.fill_diagonal(pad, unassigned_cost)
-    full = np.concatenate([cost, pad], axis=1)
+    full = np.full((n_paths, n_cand + n_paths), INFEASIBLE)
+    full[:, :n_cand] = cost
+    every = np.arange(n_paths)
+    full[every, n_cand + every] = unassigned_cost  # one "unassigned" column per path
     rows, cols = linear_sum_assignment(full)
-    for r, c in zip(rows, cols, strict=True):
-        if c < n_cand and cost[r, c] < INFEASIBLE and cost[r, c] <= unassigned_cost[r]:
-            out[r] = c
+    taken = cols < n_cand
+    rows, cols = rows[taken], cols[taken]
+    pair = cost[rows, cols]
+    keep = (pair < INFEASIBLE) & (pair <= unassigned_cost[rows])
+    out[rows[keep]] = cols[keep]
     return out

@@ -117,7 +117,7 @@ class Localizer:
                 # The median of the last (up to three) steps, so that one bad estimate does not
                 # carry on as a velocity; none beyond the backend's plausible step.
                 steps = self._recent_steps(k, backend, observed_only=False)
-                velocity = np.median(np.stack(steps), axis=0)
+                velocity = median_step(steps)
                 if not np.linalg.norm(velocity) <= b.motion_std_m:
                     velocity = None
             if velocity is not None:
@@ -154,7 +154,7 @@ class Localizer:
         step, held by a tight prior. The front end's own prediction (its gate) keeps every
         step."""
         steps = self._recent_steps(k, backend, observed_only=True)
-        velocity = np.median(np.stack(steps), axis=0) if steps else None
+        velocity = median_step(steps) if steps else None
         if velocity is None or not np.linalg.norm(velocity) <= self.builder.motion_std_m:
             # Standing still within the backend's plausible step, the turn the front end's.
             velocity, q = np.zeros(self.dim), self.builder.motion_std_m
@@ -600,6 +600,18 @@ class Localizer:
             if entry[0] is pose:
                 return entry
         return None
+
+
+def median_step(steps: list[np.ndarray]) -> np.ndarray:
+    """``np.median(np.stack(steps), axis=0)`` of one to three steps ``[D]``, to the bit: the
+    middle of three, the mean of two (numpy's median takes ~20 µs for these three numbers)."""
+    if len(steps) > 3 or not all(np.isfinite(v).all() for v in steps):
+        return np.median(np.stack(steps), axis=0)
+    if len(steps) == 1:
+        return np.array(steps[0], dtype=float)
+    if len(steps) == 2:
+        return (steps[0] + steps[1]) / 2.0
+    return np.sort(np.stack(steps), axis=0)[1]
 
 
 def _ypr(pose) -> np.ndarray:
