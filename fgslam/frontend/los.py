@@ -178,7 +178,7 @@ class LosTests:
         elevation [rad] (:meth:`elevation_ok`), None without all four angles."""
         p = self.data.paths
         angles = (p.aoa_az_rad[r], p.aoa_el_rad[r], p.aod_az_rad[r], p.aod_el_rad[r])
-        if not np.all(np.isfinite(angles)):
+        if not all(math.isfinite(a) for a in angles):  # (four scalars: no array for them)
             return None
         dep = self.kn.departure(int(p.anchor[r]), r)
         el_dep = float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
