@@ -128,20 +128,22 @@ def test_score_prefers_the_explained_paths_at_the_true_pose():
 def test_the_rounds_predict_each_pose_once_and_a_new_snapshot_anew(monkeypatch):
     """The LoS test, the assignment and the refinement at one pose share one prediction of
     every candidate; another snapshot (or candidate list) predicts again."""
-    import fgslam.frontend.localize as localize
+    import fgslam.frontend.pose_cache as pose_cache
     import fgslam.frontend.refine as refine
 
     specs = [PathSpec(0, RECEIVER_2D), PathSpec(0, RECEIVER_2D, (0,))]
     s, cand, *_ = _rounds(specs)
     poses = []
-    real = localize.predict
-    for module in (localize, refine):
+    real = pose_cache.predict
+    for module in (pose_cache, refine):
         monkeypatch.setattr(
             module, "predict", lambda x, R, c: poses.append((tuple(x), c)) or real(x, R, c)
         )
     loc = s.localizer
-    first = loc._cached(PREDICTED, cand)  # the rounds started there
-    assert first is not None and loc._prediction(PREDICTED, cand) is first and poses == []
+    first = loc._predictions.cached(s.kn.k, PREDICTED, cand)  # the rounds started there
+    assert (
+        first is not None and loc._predictions.get(s.kn.k, PREDICTED, cand) is first and poses == []
+    )
     np.testing.assert_array_equal(
         first[2], real(pose_position(PREDICTED), pose_rotation(PREDICTED), cand)[0]
     )
@@ -149,8 +151,8 @@ def test_the_rounds_predict_each_pose_once_and_a_new_snapshot_anew(monkeypatch):
     loc._refine_pose(PREDICTED, PREDICTED_P, s.measurements(0), np.array([0, 1]), cand)
     assert len(poses) == 1 and len(poses[0][1]) == 2
     s.kn.k += 1
-    assert loc._cached(PREDICTED, cand) is None
-    loc._prediction(PREDICTED, cand)
+    assert loc._predictions.cached(s.kn.k, PREDICTED, cand) is None
+    loc._predictions.get(s.kn.k, PREDICTED, cand)
     assert len(poses) == 2 and poses[1][1] is cand
 
 

@@ -19,6 +19,7 @@ from fgslam.frontend.guards import mahalanobis2
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.los import START_STD_FLOOR_M, LosTests
 from fgslam.frontend.options import FrontEndStats
+from fgslam.frontend.pose_cache import PredictionCache
 from fgslam.frontend.predict import Candidates, predict
 from fgslam.frontend.refine import refine_pose
 from fgslam.graph import keys as K
@@ -43,8 +44,6 @@ HEADING_BIN_DEG = 6.0
 VOTE_BLOCK = 512
 #: Unrelated receivers: this many earliest paths per anchor are tried as LoS or one bounce.
 INDEPENDENT_PATHS = 3
-#: Poses whose predictions of every candidate are kept within one snapshot.
-PREDICTIONS_KEPT = 8
 #: The backend's constant-velocity prior takes the median of the last three steps into
 #: snapshots that explained a path, looking back this many steps.
 VELOCITY_LOOKBACK = 6
@@ -68,10 +67,9 @@ class Localizer:
         self.still = None  # the previous pose, when the prediction moved it
         self.prev = None  # the previous snapshot's pose estimate
         #: The snapshot's predictions of every candidate, ``(pose, candidates, z, H_rx, H_c)``
-        #: per pose (:meth:`_prediction`): the LoS test, the assignment and the refinement at
+        #: per pose (:class:`PredictionCache`): the LoS test, the assignment and the refinement at
         #: one pose share one.
-        self._predictions: list[tuple] = []
-        self._predictions_key: tuple | None = None
+        self._predictions = PredictionCache()
         #: A stated start's lone LoS checked against the snapshot solver (``kn.start_check``),
         #: in the region of the snapshot's prediction (pose, covariance).
         self.start_check = kn.start_check
@@ -339,7 +337,7 @@ class Localizer:
         # The heading is tangent coordinate 2 of both Pose2 [x, y, θ] and Pose3 [ω, v].
         loose[2, 2] = max(loose[2, 2], self.builder.opt.motion_std_rad**2)
         los = self.los.los_choice(
-            pose, loose, Z, anchors, usable, cand, self._prediction(pose, cand)
+            pose, loose, Z, anchors, usable, cand, self._predictions.get(self.kn.k, pose, cand)
         )
         not_los = np.zeros(len(Z), dtype=bool)
         if np.any(los >= 0):
@@ -359,7 +357,7 @@ class Localizer:
         anchor's LoS prediction taken for its LoS (a clutter path short of the LoS may take it
         with the heading loosened); returns it and its LoS rows ``[P]``."""
         los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        known = self._cached(predicted, cand)
+        known = self._predictions.cached(self.kn.k, predicted, cand)
         closer = self.los.closer_los(
             predicted, predicted_P, Z, anchors, usable, cand, los_rows, known
         )
@@ -558,7 +556,7 @@ class Localizer:
         """One global assignment of the paths to the candidates; ``not_los [P]``: paths that
         may not be the LoS; ``los_like [P]``: those that may (default
         :meth:`LosTests.like_cached`)."""
-        _, _, z_pred, H_rx, H_c = self._prediction(pose, cand)
+        _, _, z_pred, H_rx, H_c = self._predictions.get(self.kn.k, pose, cand)
         # A path comes from its own anchor's images only.
         cost = pair_costs_per_anchor(
             anchors, cand.anchor, Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim,
@@ -578,28 +576,8 @@ class Localizer:
         (``fgslam.frontend.refine``)."""
         return refine_pose(
             pose, P, Z, choice, cand, self._R, self.kn.clock, self.builder.sigma_range,
-            self.dim, self.opt.huber_k, self._cached(pose, cand),
+            self.dim, self.opt.huber_k, self._predictions.cached(self.kn.k, pose, cand),
         )  # fmt: skip
-
-    def _prediction(self, pose, cand: Candidates) -> tuple:
-        """``(pose, cand, z [C, m], H_rx [C, m, n], H_c [C, m, n])``: :func:`predict` of every
-        candidate at ``pose``, computed once per pose within the snapshot's candidates."""
-        entry = self._cached(pose, cand)
-        if entry is None:
-            entry = (pose, cand, *predict(pose_position(pose), pose_rotation(pose), cand))
-            # (a snapshot's rounds visit a few poses; the objects are held, so `is` is safe)
-            self._predictions = [*self._predictions[-(PREDICTIONS_KEPT - 1) :], entry]
-        return entry
-
-    def _cached(self, pose, cand: Candidates) -> tuple | None:
-        """:meth:`_prediction` at ``pose`` when it was computed in this snapshot, else None."""
-        k, held = self._predictions_key or (None, None)
-        if k != self.kn.k or held is not cand:
-            self._predictions_key, self._predictions = (self.kn.k, cand), []
-        for entry in self._predictions:
-            if entry[0] is pose:
-                return entry
-        return None
 
 
 def median_step(steps: list[np.ndarray]) -> np.ndarray:

@@ -48,21 +48,12 @@ def refine_pose(
     cols = choice[idx]
     sub = subset(cand, cols)
     z = Z[idx]
+    n, ri = P.shape[0], 1 if dim == 2 else 2
     try:
-        prior_info = np.linalg.inv(P)
+        prior_info, R = _prior(P, R_diag, clock, sigma_range_m, ri)
     except np.linalg.LinAlgError:
         return pose, P
-    R, n = R_diag, P.shape[0]
-    ri = 1 if dim == 2 else 2
-    if clock.active:
-        R = R.copy()
-        R[ri] = sigma_range_m**2
-        info = np.zeros((n + 1, n + 1))
-        info[:n, :n] = prior_info
-        info[n, n] = 1.0 / clock.var
-        prior_info = info
     m_meas = len(R)
-    # The first step's predictions are the last assignment's when it was made at ``pose``.
     reuse = last is not None and last[0] is pose and last[1] is cand
     x, db = pose, 0.0
     for it in range(REFINE_ITERATIONS_CLOCK if clock.active else REFINE_ITERATIONS):
@@ -92,7 +83,7 @@ def refine_pose(
             L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
         except np.linalg.LinAlgError:
             return pose, P  # a degenerate innovation: the pose stays the prediction
-        # (two products, not one of [H | e]: the same bits as the pose the tests pinned)
+        # (two products: one of [H | e] moves the pose's last bits, and iSAM2 amplifies them)
         e = (L_inv @ e[..., None])[..., 0]
         H = L_inv @ H_rx
         w = huber_k / np.maximum(np.abs(e), huber_k)
@@ -114,3 +105,19 @@ def refine_pose(
             break
     cov = inverse(A)
     return (x, cov[:n, :n]) if cov is not None else (pose, P)
+
+
+def _prior(P: np.ndarray, R_diag: np.ndarray, clock: ClockTracker, sigma_range_m: float, ri: int):
+    """The prior's information ``P⁻¹`` (with a clock offset: bordered by the offset's,
+    ``1 / var(B̂)``) and the measurement variances ``[m]`` (with a clock offset the range's
+    without it: the state holds the offset). Raises ``LinAlgError`` for a singular ``P``."""
+    prior_info = np.linalg.inv(P)
+    if not clock.active:
+        return prior_info, R_diag
+    n = P.shape[0]
+    R = R_diag.copy()
+    R[ri] = sigma_range_m**2
+    info = np.zeros((n + 1, n + 1))
+    info[:n, :n] = prior_info
+    info[n, n] = 1.0 / clock.var
+    return info, R

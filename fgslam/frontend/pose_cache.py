@@ -1,0 +1,41 @@
+"""Predictions of every candidate at the poses one snapshot's rounds visit, each computed once.
+
+The LoS test, the assignment and the refinement's first step at one pose take the same
+:func:`fgslam.frontend.predict.predict` of the snapshot's candidates (rows of it); a few poses
+are visited per snapshot (the prediction, the LoS fix, each round's re-estimate)."""
+
+from __future__ import annotations
+
+from fgslam.frontend.predict import Candidates, predict
+from fgslam.graph.values import pose_position, pose_rotation
+
+#: Poses whose predictions of every candidate are kept within one snapshot.
+PREDICTIONS_KEPT = 8
+
+
+class PredictionCache:
+    """``(pose, cand, z [C, m], H_rx [C, m, n], H_c [C, m, n])`` per pose, for one snapshot's
+    candidates: dropped at another snapshot index or candidate list. Poses are matched by
+    identity (the objects are held, so an identity is never reused while cached)."""
+
+    def __init__(self) -> None:
+        self._entries: list[tuple] = []
+        self._key: tuple | None = None
+
+    def get(self, k: int, pose, cand: Candidates) -> tuple:
+        """The entry of ``pose`` (computed now when not cached) in snapshot ``k``."""
+        entry = self.cached(k, pose, cand)
+        if entry is None:
+            entry = (pose, cand, *predict(pose_position(pose), pose_rotation(pose), cand))
+            self._entries = [*self._entries[-(PREDICTIONS_KEPT - 1) :], entry]
+        return entry
+
+    def cached(self, k: int, pose, cand: Candidates) -> tuple | None:
+        """The entry of ``pose`` when it was computed in snapshot ``k`` among ``cand``."""
+        held_k, held = self._key or (None, None)
+        if held_k != k or held is not cand:
+            self._key, self._entries = (k, cand), []
+        for entry in self._entries:
+            if entry[0] is pose:
+                return entry
+        return None
