@@ -19,6 +19,7 @@ from fgslam.frontend.guards import mahalanobis2
 from fgslam.frontend.knowledge import MapKnowledge
 from fgslam.frontend.los import START_STD_FLOOR_M, LosTests
 from fgslam.frontend.options import FrontEndStats
+from fgslam.frontend.pose_cache import PredictionCache
 from fgslam.frontend.predict import Candidates, predict
 from fgslam.frontend.refine import refine_pose
 from fgslam.graph import keys as K
@@ -65,9 +66,10 @@ class Localizer:
         self.stats = stats
         self.still = None  # the previous pose, when the prediction moved it
         self.prev = None  # the previous snapshot's pose estimate
-        #: The last :meth:`_assign`'s (pose, candidates, prediction): the refinement after it
-        #: starts from that pose and takes its rows of the prediction.
-        self._last_prediction: tuple | None = None
+        #: The snapshot's predictions of every candidate, ``(pose, candidates, z, H_rx, H_c)``
+        #: per pose (:class:`PredictionCache`): the LoS test, the assignment and the refinement at
+        #: one pose share one.
+        self._predictions = PredictionCache()
         #: A stated start's lone LoS checked against the snapshot solver (``kn.start_check``),
         #: in the region of the snapshot's prediction (pose, covariance).
         self.start_check = kn.start_check
@@ -113,7 +115,7 @@ class Localizer:
                 # The median of the last (up to three) steps, so that one bad estimate does not
                 # carry on as a velocity; none beyond the backend's plausible step.
                 steps = self._recent_steps(k, backend, observed_only=False)
-                velocity = np.median(np.stack(steps), axis=0)
+                velocity = median_step(steps)
                 if not np.linalg.norm(velocity) <= b.motion_std_m:
                     velocity = None
             if velocity is not None:
@@ -150,7 +152,7 @@ class Localizer:
         step, held by a tight prior. The front end's own prediction (its gate) keeps every
         step."""
         steps = self._recent_steps(k, backend, observed_only=True)
-        velocity = np.median(np.stack(steps), axis=0) if steps else None
+        velocity = median_step(steps) if steps else None
         if velocity is None or not np.linalg.norm(velocity) <= self.builder.motion_std_m:
             # Standing still within the backend's plausible step, the turn the front end's.
             velocity, q = np.zeros(self.dim), self.builder.motion_std_m
@@ -334,7 +336,9 @@ class Localizer:
         loose = P.copy()
         # The heading is tangent coordinate 2 of both Pose2 [x, y, θ] and Pose3 [ω, v].
         loose[2, 2] = max(loose[2, 2], self.builder.opt.motion_std_rad**2)
-        los = self.los.los_choice(pose, loose, Z, anchors, usable, cand)
+        los = self.los.los_choice(
+            pose, loose, Z, anchors, usable, cand, self._predictions.get(self.kn.k, pose, cand)
+        )
         not_los = np.zeros(len(Z), dtype=bool)
         if np.any(los >= 0):
             fixed, fixed_P = self._refine_pose(pose, loose, Z, los, cand)
@@ -353,7 +357,10 @@ class Localizer:
         anchor's LoS prediction taken for its LoS (a clutter path short of the LoS may take it
         with the heading loosened); returns it and its LoS rows ``[P]``."""
         los_rows = (best[0] >= 0) & (cand.order[np.maximum(best[0], 0)] == 0)
-        closer = self.los.closer_los(predicted, predicted_P, Z, anchors, usable, cand, los_rows)
+        known = self._predictions.cached(self.kn.k, predicted, cand)
+        closer = self.los.closer_los(
+            predicted, predicted_P, Z, anchors, usable, cand, los_rows, known
+        )
         if closer is not None:
             alt = self._assign_rounds(
                 predicted, predicted_P, Z, anchors, usable, cand, extra, not_los, closer
@@ -502,7 +509,10 @@ class Localizer:
         choice = np.full(len(Z), -1)
         for _ in range(max(1, self.opt.rounds)):
             choice = self._assign(pose, P, Z, anchors, usable, cand, extra, not_los, los_like)
-            pose, P = self._refine_pose(pose, P, Z, choice, cand)
+            refined, P_refined = self._refine_pose(pose, P, Z, choice, cand)
+            if refined is pose and P_refined is P:
+                break  # nothing moved the pose: another round would assign the same
+            pose, P = refined, P_refined
         return choice, pose, P
 
     def _mahalanobis2(self, predicted, P, pose) -> float:
@@ -546,8 +556,7 @@ class Localizer:
         """One global assignment of the paths to the candidates; ``not_los [P]``: paths that
         may not be the LoS; ``los_like [P]``: those that may (default
         :meth:`LosTests.like_cached`)."""
-        z_pred, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
-        self._last_prediction = (pose, cand, z_pred, H_rx, H_c)
+        _, _, z_pred, H_rx, H_c = self._predictions.get(self.kn.k, pose, cand)
         # A path comes from its own anchor's images only.
         cost = pair_costs_per_anchor(
             anchors, cand.anchor, Z, z_pred, H_rx, H_c, P, cand.cov, self._R, self.dim,
@@ -567,8 +576,20 @@ class Localizer:
         (``fgslam.frontend.refine``)."""
         return refine_pose(
             pose, P, Z, choice, cand, self._R, self.kn.clock, self.builder.sigma_range,
-            self.dim, self.opt.huber_k, self._last_prediction,
+            self.dim, self.opt.huber_k, self._predictions.cached(self.kn.k, pose, cand),
         )  # fmt: skip
+
+
+def median_step(steps: list[np.ndarray]) -> np.ndarray:
+    """``np.median(np.stack(steps), axis=0)`` of one to three steps ``[D]``, to the bit: the
+    middle of three, the mean of two (numpy's median takes ~20 µs for these three numbers)."""
+    if len(steps) > 3 or not all(np.isfinite(v).all() for v in steps):
+        return np.median(np.stack(steps), axis=0)
+    if len(steps) == 1:
+        return np.array(steps[0], dtype=float)
+    if len(steps) == 2:
+        return (steps[0] + steps[1]) / 2.0
+    return np.sort(np.stack(steps), axis=0)[1]
 
 
 def _ypr(pose) -> np.ndarray:
