@@ -170,7 +170,8 @@ def test_batched_double_image_covariances_have_the_bits_of_double_image_cov(dim:
     for f in planes:
         A = rng.normal(size=(dim, dim)) * 0.01
         covs[f] = A @ A.T
-    kn = SimpleNamespace(dim=dim, plane_tangent_cov=covs.__getitem__)
+    # (double_image_cov keeps what it computed per wall pair: a fresh cache for the namespace.)
+    kn = SimpleNamespace(dim=dim, plane_tangent_cov=covs.__getitem__, _image_covs={})
     anchor = _anchor(dim)
     pairs = [(a, b) for a in planes for b in planes if a != b]
     if dim == 2:
