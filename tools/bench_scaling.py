@@ -69,7 +69,6 @@ def child_anchors(count: int) -> dict:
 
 
 def child_length(snapshots: int) -> dict:
-    import numpy as np
 
     from fgslam.graph.options import GraphOptions
     from fgslam.pipeline import solve
@@ -80,14 +79,21 @@ def child_length(snapshots: int) -> dict:
     data, truth = simulate(sc)
     del truth
     rss_data = _rss_mb()
-    res = solve(data, None, GraphOptions())
+    return _length_record(data, solve(data, None, GraphOptions()), rss_after_sim_mb=rss_data)
+
+
+def _length_record(data, res, **rss) -> dict:
+    """A length run's record: its size, step times and peak RSS, with ``rss`` (the RSS [MB]
+    after the input data was made or read) beside them."""
+    import numpy as np
+
     steps = np.asarray(res.step_times_s)
     return {
         "snapshots": int(data.num_snapshots),
         "paths_per_snapshot": len(data.paths) / data.num_snapshots,
         "mean_ms": float(steps.mean() * 1e3),
         "p99_ms": float(np.percentile(steps, 99) * 1e3),
-        "rss_after_sim_mb": rss_data,
+        **rss,
         "peak_rss_mb": _rss_mb(),
     }
 
@@ -107,7 +113,6 @@ def child_prepare(snapshots: int, folder: str) -> dict:
 def child_length_from_disk(folder: str) -> dict:
     """The length study as ``fgslam run FOLDER`` meets it: the data read from disk, then solved;
     the peak RSS after reading (the input data as the run holds it) and after the run."""
-    import numpy as np
 
     from fgslam.graph.options import GraphOptions
     from fgslam.io import read_data
@@ -115,16 +120,7 @@ def child_length_from_disk(folder: str) -> dict:
 
     data = read_data(folder)
     rss_data = _rss_mb()
-    res = solve(data, None, GraphOptions())
-    steps = np.asarray(res.step_times_s)
-    return {
-        "snapshots": int(data.num_snapshots),
-        "paths_per_snapshot": len(data.paths) / data.num_snapshots,
-        "mean_ms": float(steps.mean() * 1e3),
-        "p99_ms": float(np.percentile(steps, 99) * 1e3),
-        "rss_after_read_mb": rss_data,
-        "peak_rss_mb": _rss_mb(),
-    }
+    return _length_record(data, solve(data, None, GraphOptions()), rss_after_read_mb=rss_data)
 
 
 def run_child(python: str, study: str, value: int, *extra: str) -> dict | None:

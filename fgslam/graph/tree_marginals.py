@@ -125,22 +125,7 @@ def joint_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray]
     for i in range(factors.size()):
         if factors.exists(i):
             graph.push_back(factors.at(i))
-    H, _ = graph.linearize(theta).hessian(ordering)
-    m = H.shape[0] - sum(dims[k] for k in query)
-    try:
-        L = cholesky(H, lower=True, overwrite_a=True, check_finite=False)
-    except np.linalg.LinAlgError:
-        return None
-    W, info = lapack.dtrtri(L[m:, m:], lower=1, overwrite_c=True)
-    if info != 0 or not np.all(np.isfinite(W)):
-        return None
-    out, a = {}, 0
-    for key in query:
-        b = a + dims[key]
-        block = W[a:, a:b]  # W lower triangular: rows above the block are zero
-        out[key] = block.T @ block
-        a = b
-    return out
+    return _trailing_covariances(graph.linearize(theta), ordering, query, dims) or None
 
 
 def tree_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray | None]:
