@@ -115,10 +115,8 @@ class Isam2Backend:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(opt.relinearize_threshold)
         params.relinearizeSkip = opt.relinearize_skip
-        if not builder.has_aoa:
-            # Range-only graphs are poorly conditioned until virtual anchors appear (a rotation
-            # about the anchor is held only by the motion prior): QR is more robust than Cholesky.
-            params.setFactorization("QR")
+        # Cholesky for every graph, range-only ones included (QR for them from the start cost
+        # 1.16x a bp-slam run); an update Cholesky finds indeterminate goes to QR from then on.
         self._params = params
         #: Times a Cholesky update found the system indeterminate and the tree was refactored by
         #: QR (:meth:`_refactor_qr`).
