@@ -167,7 +167,8 @@ def receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> boo
 def mirror_across_path(v, P) -> np.ndarray:
     """``v`` mirrored across the line through the receivers' mean along their main direction."""
     mean = P.mean(axis=0)
-    _, _, Vt = np.linalg.svd(P - mean)
+    # (Thin: the full U of an [N, 2] matrix is N × N, 4 ms at a few hundred receivers.)
+    _, _, Vt = np.linalg.svd(P - mean, full_matrices=False)
     u = Vt[0]
     w = v - mean
     return mean + 2 * (w @ u) * u - w
