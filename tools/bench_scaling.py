@@ -216,7 +216,7 @@ def markdown(results: dict) -> str:
     lines += [
         "",
         "| snapshots | paths/snapshot | mean [ms] before | after | p99 [ms] before | after | "
-        "RSS after simulating [MB] | peak RSS [MB] before | after |",
+        "RSS with the input data [MB] | peak RSS [MB] before | after |",
         "| --- " * 9 + "|",
     ]
     for row in results["lengths"]:
