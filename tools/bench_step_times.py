@@ -30,14 +30,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-TARGET = [
-    "radio.noise.aoa_std_deg=1",
-    "radio.noise.aod_std_deg=1",
-    "radio.noise.toa_std_ns=0.1",
-    "radio.detection.probability=0.9",
-    "radio.clutter.mean_per_anchor=1",
-]
-
+from bench_settings import TARGET
 
 #: Where ``bp-slam/NAME`` scenarios are read from (``fgslam-bench/1`` folders, ranges only).
 BPSLAM_ROOT = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "bp-slam"

@@ -21,13 +21,7 @@ import timeit
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-TARGET = [
-    "radio.noise.aoa_std_deg=1",
-    "radio.noise.aod_std_deg=1",
-    "radio.noise.toa_std_ns=0.1",
-    "radio.detection.probability=0.9",
-    "radio.clutter.mean_per_anchor=1",
-]
+from bench_settings import TARGET
 
 
 def span_cost_s() -> float:
