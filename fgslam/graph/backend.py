@@ -20,7 +20,6 @@ from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.estimate import estimate_of, marginals_of
 from fgslam.graph.labels import SnapshotLabels
-from fgslam.graph.lm import levenberg_marquardt
 from fgslam.graph.solver_repair import (
     determined,
     first_paragraph,
@@ -547,15 +546,13 @@ class BatchBackend:
             # every plane).
             self.values = self.builder.refine_landmarks(self.values)
         opt = self.builder.opt
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(opt.max_iterations)
+        params.setRelativeErrorTol(opt.relative_error_tol)
+        params.setAbsoluteErrorTol(1e-12)
+        optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.values, params)
         try:
-            values, iterations = levenberg_marquardt(
-                self.graph,
-                self.values,
-                opt.max_iterations,
-                opt.relative_error_tol,
-                1e-12,
-                cap_end_game=self.builder.dim == 3,
-            )
+            values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
         cov = marginals_of(self.graph, values) if marginals else None
@@ -568,7 +565,7 @@ class BatchBackend:
             np.zeros(0),
             step_times,
             total,
-            iterations,
+            optimizer.iterations(),
             self.used,
             self.skipped,
             cov,
