@@ -11,7 +11,10 @@ stages is a value: the front end's :class:`~fgslam.frontend.prediction.Predictio
 
 from __future__ import annotations
 
+import gc
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any, Protocol
 
@@ -183,9 +186,10 @@ class Pipeline:
             leave=False,
             delay=1.0,
         )
-        for snapshot in self.data.snapshots():
-            self.step(snapshot)
-            bar.update(1)
+        with _heap_frozen():
+            for snapshot in self.data.snapshots():
+                self.step(snapshot)
+                bar.update(1)
         bar.close()
         self.timer.end_steps()
         try:
@@ -200,6 +204,18 @@ class Pipeline:
         result.warnings = list(self.warnings)
         result.caveats = list(self.caveats)
         return result
+
+
+@contextmanager
+def _heap_frozen() -> Iterator[None]:
+    """The objects alive before the steps (modules, the input data) out of the garbage
+    collector's reach while they run: a full collection otherwise walks them all inside one
+    step (35 ms in a 2D run, its slowest step). Objects freed by reference counting still go."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def solve(

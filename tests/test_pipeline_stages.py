@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 
@@ -151,3 +153,27 @@ def test_late_rows_of_a_landmark_join_the_graph_once_it_exists(room):
     }
     assert (K.X(1), p.builder.landmarks[lm].key) in keys
     assert len(p.builder.observations) > seen
+
+
+class _FreezeSink:
+    """Records, at each step's log, how many objects the garbage collector is told to skip."""
+
+    def __init__(self) -> None:
+        self.frozen: list[int] = []
+
+    def log(self, snapshot, pipeline) -> None:
+        self.frozen.append(gc.get_freeze_count())
+
+    def finish(self, result, metrics) -> None:
+        return None
+
+
+def test_a_full_collection_in_a_step_skips_what_was_alive_before_the_run(room):
+    # A generation-2 collection walked the modules and the input data inside one step (35 ms,
+    # a 2D run's slowest step); during the steps they are frozen, after the run not any more.
+    data, truth = room
+    sink = _FreezeSink()
+    before = gc.get_freeze_count()
+    Pipeline(data, association_from_labels(truth), GraphOptions(), sink=sink).run(marginals=False)
+    assert sink.frozen and min(sink.frozen) > before + 1000
+    assert gc.get_freeze_count() == before
