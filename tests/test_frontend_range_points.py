@@ -46,3 +46,47 @@ def test_refine_2d_ill_conditioned_and_degenerate_cases() -> None:
     np.testing.assert_allclose(rp.refine_2d(v, P, R), refine_from_ranges(v, P, R), atol=1e-9)
     # A start on a receiver: no step (the distance's derivative is undefined there).
     np.testing.assert_array_equal(rp.refine_2d(P[3], P, R), refine_from_ranges(P[3], P, R))
+
+
+@pytest.mark.parametrize("bend", [1e-2, 1e-3, 3e-4])
+def test_gram_schmidt_step_is_lstsqs_where_the_normal_equations_lose_digits(bend: float) -> None:
+    # J's two columns nearly parallel (receivers on a nearly straight line, seen from far away):
+    # det(JᵀJ)/(½ tr)² between MIN_QR_RATIO and MIN_NORMAL_RATIO, Gram–Schmidt's branch.
+    rng = np.random.default_rng(3)
+    jx = rng.normal(size=80)
+    jy = 0.7 * jx + bend * rng.normal(size=80)
+    r = rng.normal(size=80)
+    a, b, c = jx @ jx, jx @ jy, jy @ jy
+    ratio = (a * c - b * b) / (0.5 * (a + c)) ** 2
+    assert rp.MIN_QR_RATIO < ratio < rp.MIN_NORMAL_RATIO
+    want = np.linalg.lstsq(np.stack([jx, jy], axis=1), r, rcond=None)[0]
+    got = rp.gram_schmidt_step(jx, jy, r, a, b, jx @ r)
+    np.testing.assert_allclose(got, want, rtol=1e-13 / bend, atol=0)
+
+
+def test_refine_2d_on_a_nearly_straight_path_follows_lstsq(monkeypatch) -> None:
+    # bp-slam's case: a metre of nearly straight path, the point 20 m off to its side; most of
+    # Gauss–Newton's steps are Gram–Schmidt's (the normal equations would lose digits).
+    steps = []
+    gram_schmidt = rp.gram_schmidt_step
+    monkeypatch.setattr(rp, "gram_schmidt_step", lambda *a: steps.append(1) or gram_schmidt(*a))
+    rng = np.random.default_rng(11)
+    P = np.stack([np.linspace(0.0, 1.0, 150), rng.normal(0, 0.01, 150)], axis=1)
+    point = np.array([0.5, 20.0])
+    R = np.linalg.norm(P - point, axis=1) + rng.normal(0, 0.05, 150)
+    v = point + np.array([0.8, -1.2])
+    np.testing.assert_allclose(rp.refine_2d(v, P, R), refine_from_ranges(v, P, R), atol=1e-12)
+    assert len(steps) >= 3
+
+
+def test_inliers_keeps_the_best_row_of_each_snapshot() -> None:
+    P = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    v = np.array([0.0, 3.0])
+    d = np.linalg.norm(P - v, axis=1)
+    R = d + np.array([0.05, -0.01, 0.2, 0.02, 0.5])
+    S = np.array([0, 0, 1, 1, 2])
+    np.testing.assert_array_equal(rp.inliers(v, P, R, S, 0.1), [False, True, False, True, False])
+    # Equal residuals: the first row of the snapshot.
+    R2 = d + np.array([0.03, 0.03, -0.03, 0.03, 0.0])
+    np.testing.assert_array_equal(rp.inliers(v, P, R2, S, 0.1), [True, False, True, False, True])
+    np.testing.assert_array_equal(rp.distances(v, P), d)

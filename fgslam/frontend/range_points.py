@@ -64,14 +64,27 @@ def pow2(x: np.ndarray) -> np.ndarray:
 
 def inliers(v, P, R, S, tol) -> np.ndarray:
     """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
-    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    res = np.abs(distances(v, P) - R)
     ok = np.flatnonzero(res <= tol)
     out = np.zeros(len(R), dtype=bool)
     if ok.size:
         # By snapshot, then residual, then row (lexsort is stable): the first of each snapshot.
         ok = ok[np.lexsort((res[ok], S[ok]))]
-        out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
+        s = S[ok]
+        first = np.empty(len(ok), dtype=bool)
+        first[0] = True
+        np.not_equal(s[1:], s[:-1], out=first[1:])
+        out[ok[first]] = True
     return out
+
+
+def distances(v, P) -> np.ndarray:
+    """``[n]``: the distance of ``v [2]`` to each row of ``P [n, 2]``, to the bits of
+    ``np.linalg.norm(P - v, axis=1)`` (its sum of the two squares) without its overhead."""
+    if P.shape[1] != 2:
+        return np.linalg.norm(P - v, axis=1)
+    dx, dy = P[:, 0] - v[0], P[:, 1] - v[1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
@@ -82,7 +95,7 @@ def fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
     band about uniformly, more than the χ² of one image's Gaussian ranges, so a phantom as well
     supported as a true image fails. Residuals are truncated at the tolerance, which only lowers
     the sum."""
-    res = np.linalg.norm(P - v, axis=1) - R
+    res = distances(v, P) - R
     return float(np.sum(res**2)) / sigma_m**2 <= chi2_quantile(quantile, len(R))
 
 
@@ -96,7 +109,7 @@ def chi2_quantile(quantile: float, dof: int) -> float:
 def ambiguous(v, P, R, S, tol) -> np.ndarray:
     """Rows within ``tol`` [m] of the range ``v`` predicts whose snapshot has another such row
     (ranges ``R`` [m] from receivers ``P`` [m], snapshots ``S``)."""
-    near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
+    near = np.abs(distances(v, P) - R) <= tol
     snaps, counts = np.unique(S[near], return_counts=True)
     return near & np.isin(S, snaps[counts > 1])
 
@@ -112,7 +125,7 @@ def supports(V, P, R, S, tol) -> np.ndarray:
 
 
 def support(v, P, R, S, tol) -> int:
-    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    res = np.abs(distances(v, P) - R)
     return len(set(S[res <= tol].tolist()))
 
 
@@ -127,35 +140,51 @@ def refine(v, P, R) -> np.ndarray:
 #: Below this ratio ``det(JᵀJ)/(½ tr JᵀJ)²`` (a condition number of JᵀJ above about 2·10³)
 #: :func:`refine_2d` takes its step by ``lstsq``: the normal equations square the condition.
 MIN_NORMAL_RATIO = 1e-3
+#: ... and by ``lstsq`` below this one (a condition number of ``J`` above about 6·10³, where
+#: any step is mostly rounding: the same as before), else by Gram–Schmidt (bp-slam: above 4·10⁻⁵).
+MIN_QR_RATIO = 1e-7
 
 
 def refine_2d(v: np.ndarray, P: np.ndarray, R: np.ndarray, iterations: int = 10):
     """:func:`refine_from_ranges` in 2D (point ``v [2]``, receivers ``P [n, 2]``, ranges ``R [n]``
-    [m]; None if it leaves the finite numbers), its step from the 2×2 normal equations in
-    closed form: ``lstsq``'s SVD of ``J [n, 2]`` cost several times the arithmetic at every
-    iteration of every birth's refinement (bp-slam: 40 ms a birth). The same iterations and
-    stopping tests; the point equal to ``lstsq``'s to ~1e-15 where Gauss–Newton converges, to
-    ~1e-10 where it stops at ``iterations`` (tests/test_frontend_range_points.py);
-    ill-conditioned steps keep ``lstsq``."""
-    Pt = np.ascontiguousarray(P.T)  # [2, n]: the residuals and J·Jᵀ as two-row matmuls
-    x = np.array(v, dtype=float)
+    [m]; None if it leaves the finite numbers), the Gauss–Newton step of the two columns of
+    ``J [n, 2]`` in closed form: by the 2×2 normal equations where they are well conditioned,
+    else by a Gram–Schmidt QR of ``J`` (its error grows with the condition of ``J``, not its
+    square; :data:`MIN_QR_RATIO`) — ``lstsq``'s SVD cost about 90 µs a call, half of the steps
+    of a bp-slam birth's refinements (nearly straight paths). The same iterations and stopping
+    tests; the point equal to ``lstsq``'s to ~1e-15 where Gauss–Newton converges, to ~1e-10
+    where it stops at ``iterations`` (tests/test_frontend_range_points.py)."""
+    px, py = np.array(P[:, 0], dtype=float), np.array(P[:, 1], dtype=float)
+    x, y = float(v[0]), float(v[1])
     for _ in range(iterations):
-        diff = x[:, None] - Pt
-        dist = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1])
+        dx, dy = x - px, y - py
+        dist = np.sqrt(dx * dx + dy * dy)
         if dist.min() < 1e-9:
             break
-        J, r = diff / dist, R - dist
-        (a, b), (_, c) = (J @ J.T).tolist()
-        det = a * c - b * b
-        if det > MIN_NORMAL_RATIO * (0.5 * (a + c)) ** 2:
-            gx, gy = (J @ r).tolist()
-            step = np.array([(c * gx - b * gy) / det, (a * gy - b * gx) / det])
+        jx, jy, r = dx / dist, dy / dist, R - dist
+        # Five dot products of [n] vectors: cheaper than one 3×3 matmul of them at this size.
+        a, b, c = float(jx @ jx), float(jx @ jy), float(jy @ jy)
+        gx, gy = float(jx @ r), float(jy @ r)
+        det, scale = a * c - b * b, (0.5 * (a + c)) ** 2
+        if det > MIN_NORMAL_RATIO * scale:
+            sx, sy = (c * gx - b * gy) / det, (a * gy - b * gx) / det
+        elif det > MIN_QR_RATIO * scale:
+            sx, sy = gram_schmidt_step(jx, jy, r, a, b, gx)
         else:
-            step = np.linalg.lstsq(J.T, r, rcond=None)[0]
-        x = x + step
-        if math.hypot(step[0], step[1]) < 1e-9:
+            sx, sy = np.linalg.lstsq(np.stack([jx, jy], axis=1), r, rcond=None)[0].tolist()
+        x, y = x + sx, y + sy
+        if math.hypot(sx, sy) < 1e-9:
             break
-    return x if np.all(np.isfinite(x)) else None
+    return np.array([x, y]) if math.isfinite(x) and math.isfinite(y) else None
+
+
+def gram_schmidt_step(jx, jy, r, a: float, b: float, gx: float) -> tuple[float, float]:
+    """The least-squares ``(sx, sy)`` of ``jx·sx + jy·sy = r`` (columns ``[n]`` of full rank,
+    ``a = jx·jx > 0``, ``b = jx·jy``, ``gx = jx·r``): ``jy``'s remainder ``w`` orthogonal to
+    ``jx`` formed explicitly, where the normal equations' ``jy·jy - b²/a`` cancels."""
+    w = jy - (b / a) * jx
+    sy = float(w @ r) / float(w @ w)
+    return (gx - b * sy) / a, sy
 
 
 def receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
