@@ -90,3 +90,17 @@ def test_inliers_keeps_the_best_row_of_each_snapshot() -> None:
     R2 = d + np.array([0.03, 0.03, -0.03, 0.03, 0.0])
     np.testing.assert_array_equal(rp.inliers(v, P, R2, S, 0.1), [True, False, True, False, True])
     np.testing.assert_array_equal(rp.distances(v, P), d)
+
+
+@pytest.mark.parametrize("m", [0, 1, 31, 32, 33, 70])
+def test_supports_counts_the_distinct_snapshots_of_each_point(m: int) -> None:
+    rng = np.random.default_rng(m)
+    P = rng.uniform(0, 5, (120, 2))
+    S = np.sort(rng.integers(0, 40, 120))
+    V = rng.uniform(-3, 8, (m, 2))
+    R = np.linalg.norm(P - (V[0] if m else np.zeros(2)), axis=1) + rng.normal(0, 0.2, 120)
+    got = rp.supports(V, P, R, S, 0.3)
+    assert got.shape == (m,)
+    np.testing.assert_array_equal(got, [rp.support(v, P, R, S, 0.3) for v in V])
+    if m:
+        assert got[0] > 10  # the point the ranges were drawn from

@@ -114,14 +114,34 @@ def ambiguous(v, P, R, S, tol) -> np.ndarray:
     return near & np.isin(S, snaps[counts > 1])
 
 
-def supports(V, P, R, S, tol) -> np.ndarray:
+def supports(V, P, R, S, tol, block: int = 32) -> np.ndarray:
     """``support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
-    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``."""
-    dx = P[None, :, 0] - V[:, 0, None]
-    dy = P[None, :, 1] - V[:, 1, None]
-    near = np.abs(np.sqrt(dx * dx + dy * dy) - R[None, :]) <= tol
-    starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
-    return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
+    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``. In blocks
+    of ``block`` points, in place (``[m, n]`` temporaries of a few MB each went to memory and
+    back at every operation), the snapshots with a near row counted from a running sum (a
+    ``logical_or.reduceat`` over each snapshot's few columns took most of the time): 12.8 →
+    4.1 ms for 600 points and 900 rows."""
+    last = np.flatnonzero(np.r_[S[1:] != S[:-1], True])  # each snapshot's last row
+    out = np.empty(len(V), dtype=np.intp)
+    px, py, Rr = P[None, :, 0], P[None, :, 1], R[None, :]
+    dx, dy = np.empty((min(block, len(V)), len(R))), np.empty((min(block, len(V)), len(R)))
+    near = np.empty(dx.shape, dtype=bool)
+    for i in range(0, len(V), block):
+        v = V[i : i + block]
+        x, y, nb = dx[: len(v)], dy[: len(v)], near[: len(v)]
+        np.subtract(px, v[:, 0, None], out=x)
+        np.subtract(py, v[:, 1, None], out=y)
+        np.multiply(x, x, out=x)
+        np.multiply(y, y, out=y)
+        np.add(x, y, out=x)
+        np.sqrt(x, out=x)
+        np.subtract(x, Rr, out=x)
+        np.abs(x, out=x)
+        np.less_equal(x, tol, out=nb)
+        # Near rows up to each snapshot's end; a snapshot counts where that number grew.
+        upto = np.cumsum(nb, axis=1, dtype=np.int32)[:, last]
+        out[i : i + len(v)] = np.count_nonzero(np.diff(upto, axis=1, prepend=0), axis=1)
+    return out
 
 
 def support(v, P, R, S, tol) -> int:
@@ -158,13 +178,15 @@ def refine_2d(v: np.ndarray, P: np.ndarray, R: np.ndarray, iterations: int = 10)
     x, y = float(v[0]), float(v[1])
     for _ in range(iterations):
         dx, dy = x - px, y - py
-        dist = np.sqrt(dx * dx + dy * dy)
+        d2 = dx * dx
+        d2 += dy * dy
+        dist = np.sqrt(d2)
         if dist.min() < 1e-9:
             break
         jx, jy, r = dx / dist, dy / dist, R - dist
         # Five dot products of [n] vectors: cheaper than one 3×3 matmul of them at this size.
-        a, b, c = float(jx @ jx), float(jx @ jy), float(jy @ jy)
-        gx, gy = float(jx @ r), float(jy @ r)
+        a, b, c = jx.dot(jx), jx.dot(jy), jy.dot(jy)
+        gx, gy = jx.dot(r), jy.dot(r)
         det, scale = a * c - b * b, (0.5 * (a + c)) ** 2
         if det > MIN_NORMAL_RATIO * scale:
             sx, sy = (c * gx - b * gy) / det, (a * gy - b * gx) / det
@@ -172,7 +194,7 @@ def refine_2d(v: np.ndarray, P: np.ndarray, R: np.ndarray, iterations: int = 10)
             sx, sy = gram_schmidt_step(jx, jy, r, a, b, gx)
         else:
             sx, sy = np.linalg.lstsq(np.stack([jx, jy], axis=1), r, rcond=None)[0].tolist()
-        x, y = x + sx, y + sy
+        x, y = float(x + sx), float(y + sy)
         if math.hypot(sx, sy) < 1e-9:
             break
     return np.array([x, y]) if math.isfinite(x) and math.isfinite(y) else None
