@@ -104,3 +104,34 @@ def test_supports_counts_the_distinct_snapshots_of_each_point(m: int) -> None:
     np.testing.assert_array_equal(got, [rp.support(v, P, R, S, 0.3) for v in V])
     if m:
         assert got[0] > 10  # the point the ranges were drawn from
+
+
+def test_any_within_is_the_loop_of_norms() -> None:
+    rng = np.random.default_rng(5)
+    pts = list(rng.uniform(-2, 2, (6, 2)))
+    for v in rng.uniform(-3, 3, (200, 2)):
+        want = any(np.linalg.norm(v - t) < 0.5 for t in pts)
+        assert rp.any_within(v, pts, 0.5) == want
+    assert not rp.any_within(np.zeros(2), [], 0.5)
+    # At the distance itself (within rounding): np.linalg.norm decides.
+    t = np.array([0.3, 0.4])
+    assert rp.any_within(np.zeros(2), [t], 0.5) == (np.linalg.norm(-t) < 0.5)
+    assert rp.any_within(np.zeros(2), [t, np.array([0.1, 0.0])], 0.5)
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.7, np.pi / 2, 2.5, -1.2])
+def test_path_axis_is_the_svds(angle: float) -> None:
+    rng = np.random.default_rng(2)
+    along = np.linspace(-2.0, 3.0, 90)
+    c, s = np.cos(angle), np.sin(angle)
+    P = np.stack([along, 0.05 * rng.normal(size=90)], axis=1) @ np.array([[c, s], [-s, c]])
+    P += np.array([4.0, -1.0])
+    mean, u, thin = rp.path_axis(P)
+    _, sv, Vt = np.linalg.svd(P - P.mean(axis=0), full_matrices=False)
+    np.testing.assert_allclose(mean, P.mean(axis=0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(abs(u @ Vt[0]), 1.0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(thin, sv[-1], rtol=1e-12)
+    v = np.array([2.0, 5.0])
+    w = v - mean
+    via_svd = mean + 2 * (w @ Vt[0]) * Vt[0] - w
+    np.testing.assert_allclose(rp.mirror_across_path(v, P), via_svd, rtol=0, atol=1e-12)

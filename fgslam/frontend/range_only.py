@@ -381,22 +381,22 @@ class RangeOnlyFrontEnd:
         if 1 + np.count_nonzero(S[1:] != S[:-1]) < o.min_support or k not in S:
             return
         tol = o.gate_sigma * np.hypot(self.builder.sigma_range, o.prediction_std_m)
-        hyps: list[tuple[int, np.ndarray]] = []
         # The draws of all iterations at once: the same numbers as one pair per iteration.
         pairs = self._rng.integers(0, len(R), (o.ransac_iterations, 2))
         V = rp.sampled_intersections(P, R, S, pairs, o.min_baseline_m)
+        hyps = np.zeros((0, self.dim))
         if len(V):
-            for support, v in zip(rp.supports(V, P, R, S, tol), V, strict=True):
-                if support >= o.min_support:
-                    hyps.append((int(support), v))
+            sup = rp.supports(V, P, R, S, tol)
+            keep = np.flatnonzero(sup >= o.min_support)
+            # Best supported first, ties in draw order (a stable sort, as list.sort's).
+            hyps = V[keep[np.argsort(-sup[keep], kind="stable")]]
         # The best few distinct points, each against its mirror image: a wall whose image is
         # still ambiguous must not hold back another that is not.
-        hyps.sort(key=lambda h: -h[0])
         tried: list[np.ndarray] = []
-        for _, v in hyps:
+        for v in hyps:
             if len(tried) >= o.max_hypotheses:
                 return
-            if any(np.linalg.norm(v - t) < o.duplicate_m for t in tried):
+            if rp.any_within(v, tried, o.duplicate_m):
                 continue
             tried.append(v)
             found = self._resolve(k, aid, v, P, R, S, tol)
@@ -452,15 +452,17 @@ class RangeOnlyFrontEnd:
         support = len(set(S[inl].tolist()))
         if support < o.min_support:
             return None
+        Pi, Ri = P[inl], R[inl]
         # Ranges from a nearly straight path cannot tell a point from its mirror image across it;
         # the wall can: the receivers must be on the anchor's side of the wall of a true image.
         anchor = self._anchor_m[aid]
-        best_ok = rp.receivers_in_front(anchor, best, P[inl])
+        best_ok = rp.receivers_in_front(anchor, best, Pi)
         # A point kept as it is must pass the cheap tests below anyway: before its mirror's.
         if best_ok and not self._seen_lately(k, best, inl, P, R, S, tol):
             return None
-        mirror = rp.refine(rp.mirror_across_path(best, P[inl]), P[inl], R[inl])
-        mirror_ok = rp.receivers_in_front(anchor, mirror, P[inl])
+        mean, u, thin = rp.path_axis(Pi)
+        mirror = rp.refine(rp.mirror_across_axis(best, mean, u), Pi, Ri)
+        mirror_ok = rp.receivers_in_front(anchor, mirror, Pi)
         mirror_support = rp.support(mirror, P, R, S, tol)
         if not best_ok and mirror_ok and mirror_support >= o.min_support:
             best = mirror
@@ -472,7 +474,6 @@ class RangeOnlyFrontEnd:
         elif mirror_ok:
             # Both walls possible: only a path that bends (receivers spread across it) and a
             # clear margin in support tell them apart.
-            thin = np.linalg.svd(P[inl] - P[inl].mean(axis=0), compute_uv=False)[-1]
             thin /= np.sqrt(max(int(inl.sum()), 1))
             if thin < o.min_spread_m or support < o.mirror_margin * mirror_support:
                 return None

@@ -209,17 +209,52 @@ def gram_schmidt_step(jx, jy, r, a: float, b: float, gx: float) -> tuple[float, 
     return (gx - b * sy) / a, sy
 
 
+def any_within(v: np.ndarray, points: list[np.ndarray], dist_m: float) -> bool:
+    """``any(np.linalg.norm(v - t) < dist_m for t in points)`` (2D ``v``), decided for all
+    points at once; a distance within 1e-12 of ``dist_m`` is taken by ``np.linalg.norm`` as
+    there (the two may differ in the last bit). A birth tests each of up to a few hundred
+    RANSAC points against the hypotheses tried so far."""
+    if not points:
+        return False
+    T = np.asarray(points)
+    dx, dy = T[:, 0] - v[0], T[:, 1] - v[1]
+    d = np.sqrt(dx * dx + dy * dy)
+    near = np.abs(d - dist_m) <= 1e-12
+    if near.any():
+        return any(np.linalg.norm(v - points[i]) < dist_m for i in np.flatnonzero(near)) or bool(
+            np.any(d[~near] < dist_m)
+        )
+    return bool(d.min() < dist_m)
+
+
 def receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
     """All receivers ``P`` on the anchor's side of the wall that mirrors ``anchor`` to ``va``."""
     n, d = bisector_plane(anchor, va)
-    return bool(np.all(P @ n - d > 0.0))
+    # (x - d > 0 exactly when x > d: the same test as np.all(P @ n - d > 0), cheaper.)
+    return len(P) == 0 or bool((P @ n).min() > d)
+
+
+def path_axis(P) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(mean [2], u [2], s)`` of receivers ``P [n, 2]``: their mean, their main direction (unit)
+    and the smallest singular value of ``P - mean`` (its spread across ``u``, ``‖(P - mean)·u⊥‖``)
+    — in closed form from the 2×2 scatter (the angle ½·atan2(2 sxy, sxx - syy)), where
+    ``np.linalg.svd`` of the centred rows cost about 100 µs a call, twice per hypothesis."""
+    mean = P.mean(axis=0)
+    X = P - mean
+    (sxx, sxy), (_, syy) = (X.T @ X).tolist()
+    theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    u = np.array([math.cos(theta), math.sin(theta)])
+    across = X @ np.array([-u[1], u[0]])
+    return mean, u, math.sqrt(across.dot(across))
 
 
 def mirror_across_path(v, P) -> np.ndarray:
     """``v`` mirrored across the line through the receivers' mean along their main direction."""
-    mean = P.mean(axis=0)
-    # (Thin: the full U of an [N, 2] matrix is N × N, 4 ms at a few hundred receivers.)
-    _, _, Vt = np.linalg.svd(P - mean, full_matrices=False)
-    u = Vt[0]
+    mean, u, _ = path_axis(P)
+    return mirror_across_axis(v, mean, u)
+
+
+def mirror_across_axis(v, mean: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``v [2]`` mirrored across the line through ``mean`` along the unit vector ``u``."""
     w = v - mean
     return mean + 2 * (w @ u) * u - w
