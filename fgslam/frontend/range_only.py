@@ -449,7 +449,7 @@ class RangeOnlyFrontEnd:
         inl = rp.inliers(v, P, R, S, tol)
         best = rp.refine(v, P[inl], R[inl])
         inl = rp.inliers(best, P, R, S, tol)
-        support = len(set(S[inl].tolist()))
+        support = int(np.count_nonzero(inl))  # distinct snapshots: inliers keeps one row each
         if support < o.min_support:
             return None
         Pi, Ri = P[inl], R[inl]
@@ -491,7 +491,8 @@ class RangeOnlyFrontEnd:
             return False
         # A wall in view is detected in most recent snapshots (P_d); scattered support over a
         # long window is clutter and stray rows that happen to agree.
-        recent = len(set(S[inl & np.greater_equal(S, k + 1 - o.recent_window)].tolist()))
+        # (Distinct snapshots: ``rp.inliers`` keeps at most one row of each.)
+        recent = np.count_nonzero(inl & np.greater_equal(S, k + 1 - o.recent_window))
         return recent >= o.recent_fraction * min(o.recent_window, k + 1)
 
     def _wall_imaging(self, aid: int, point: np.ndarray, backend) -> int | None:
