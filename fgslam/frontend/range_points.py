@@ -64,14 +64,27 @@ def pow2(x: np.ndarray) -> np.ndarray:
 
 def inliers(v, P, R, S, tol) -> np.ndarray:
     """Rows within ``tol`` of the range ``v`` predicts, at most one (the best) per snapshot."""
-    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    res = np.abs(distances(v, P) - R)
     ok = np.flatnonzero(res <= tol)
     out = np.zeros(len(R), dtype=bool)
     if ok.size:
         # By snapshot, then residual, then row (lexsort is stable): the first of each snapshot.
         ok = ok[np.lexsort((res[ok], S[ok]))]
-        out[ok[np.r_[True, S[ok[1:]] != S[ok[:-1]]]]] = True
+        s = S[ok]
+        first = np.empty(len(ok), dtype=bool)
+        first[0] = True
+        np.not_equal(s[1:], s[:-1], out=first[1:])
+        out[ok[first]] = True
     return out
+
+
+def distances(v, P) -> np.ndarray:
+    """``[n]``: the distance of ``v [2]`` to each row of ``P [n, 2]``, to the bits of
+    ``np.linalg.norm(P - v, axis=1)`` (its sum of the two squares) without its overhead."""
+    if P.shape[1] != 2:
+        return np.linalg.norm(P - v, axis=1)
+    dx, dy = P[:, 0] - v[0], P[:, 1] - v[1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
@@ -82,7 +95,7 @@ def fits_like_one_image(v, P, R, sigma_m: float, quantile: float) -> bool:
     band about uniformly, more than the χ² of one image's Gaussian ranges, so a phantom as well
     supported as a true image fails. Residuals are truncated at the tolerance, which only lowers
     the sum."""
-    res = np.linalg.norm(P - v, axis=1) - R
+    res = distances(v, P) - R
     return float(np.sum(res**2)) / sigma_m**2 <= chi2_quantile(quantile, len(R))
 
 
@@ -96,23 +109,43 @@ def chi2_quantile(quantile: float, dof: int) -> float:
 def ambiguous(v, P, R, S, tol) -> np.ndarray:
     """Rows within ``tol`` [m] of the range ``v`` predicts whose snapshot has another such row
     (ranges ``R`` [m] from receivers ``P`` [m], snapshots ``S``)."""
-    near = np.abs(np.linalg.norm(P - v, axis=1) - R) <= tol
+    near = np.abs(distances(v, P) - R) <= tol
     snaps, counts = np.unique(S[near], return_counts=True)
     return near & np.isin(S, snaps[counts > 1])
 
 
-def supports(V, P, R, S, tol) -> np.ndarray:
+def supports(V, P, R, S, tol, block: int = 32) -> np.ndarray:
     """``support`` of each point of ``V`` ``[m, 2]`` at once (``S`` in snapshot order, as the
-    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``."""
-    dx = P[None, :, 0] - V[:, 0, None]
-    dy = P[None, :, 1] - V[:, 1, None]
-    near = np.abs(np.sqrt(dx * dx + dy * dy) - R[None, :]) <= tol
-    starts = np.flatnonzero(np.r_[True, S[1:] != S[:-1]])
-    return np.logical_or.reduceat(near, starts, axis=1).sum(axis=1)
+    buffers keep it); the distances per coordinate, to the bits of ``np.linalg.norm``. In blocks
+    of ``block`` points, in place (``[m, n]`` temporaries of a few MB each went to memory and
+    back at every operation), the snapshots with a near row counted from a running sum (a
+    ``logical_or.reduceat`` over each snapshot's few columns took most of the time): 12.8 →
+    4.1 ms for 600 points and 900 rows."""
+    last = np.flatnonzero(np.r_[S[1:] != S[:-1], True])  # each snapshot's last row
+    out = np.empty(len(V), dtype=np.intp)
+    px, py, Rr = P[None, :, 0], P[None, :, 1], R[None, :]
+    dx, dy = np.empty((min(block, len(V)), len(R))), np.empty((min(block, len(V)), len(R)))
+    near = np.empty(dx.shape, dtype=bool)
+    for i in range(0, len(V), block):
+        v = V[i : i + block]
+        x, y, nb = dx[: len(v)], dy[: len(v)], near[: len(v)]
+        np.subtract(px, v[:, 0, None], out=x)
+        np.subtract(py, v[:, 1, None], out=y)
+        np.multiply(x, x, out=x)
+        np.multiply(y, y, out=y)
+        np.add(x, y, out=x)
+        np.sqrt(x, out=x)
+        np.subtract(x, Rr, out=x)
+        np.abs(x, out=x)
+        np.less_equal(x, tol, out=nb)
+        # Near rows up to each snapshot's end; a snapshot counts where that number grew.
+        upto = np.cumsum(nb, axis=1, dtype=np.int32)[:, last]
+        out[i : i + len(v)] = np.count_nonzero(np.diff(upto, axis=1, prepend=0), axis=1)
+    return out
 
 
 def support(v, P, R, S, tol) -> int:
-    res = np.abs(np.linalg.norm(P - v, axis=1) - R)
+    res = np.abs(distances(v, P) - R)
     return len(set(S[res <= tol].tolist()))
 
 
@@ -127,48 +160,101 @@ def refine(v, P, R) -> np.ndarray:
 #: Below this ratio ``det(JᵀJ)/(½ tr JᵀJ)²`` (a condition number of JᵀJ above about 2·10³)
 #: :func:`refine_2d` takes its step by ``lstsq``: the normal equations square the condition.
 MIN_NORMAL_RATIO = 1e-3
+#: ... and by ``lstsq`` below this one (a condition number of ``J`` above about 6·10³, where
+#: any step is mostly rounding: the same as before), else by Gram–Schmidt (bp-slam: above 4·10⁻⁵).
+MIN_QR_RATIO = 1e-7
 
 
 def refine_2d(v: np.ndarray, P: np.ndarray, R: np.ndarray, iterations: int = 10):
     """:func:`refine_from_ranges` in 2D (point ``v [2]``, receivers ``P [n, 2]``, ranges ``R [n]``
-    [m]; None if it leaves the finite numbers), its step from the 2×2 normal equations in
-    closed form: ``lstsq``'s SVD of ``J [n, 2]`` cost several times the arithmetic at every
-    iteration of every birth's refinement (bp-slam: 40 ms a birth). The same iterations and
-    stopping tests; the point equal to ``lstsq``'s to ~1e-15 where Gauss–Newton converges, to
-    ~1e-10 where it stops at ``iterations`` (tests/test_frontend_range_points.py);
-    ill-conditioned steps keep ``lstsq``."""
-    Pt = np.ascontiguousarray(P.T)  # [2, n]: the residuals and J·Jᵀ as two-row matmuls
-    x = np.array(v, dtype=float)
+    [m]; None if it leaves the finite numbers), the Gauss–Newton step of the two columns of
+    ``J [n, 2]`` in closed form: by the 2×2 normal equations where they are well conditioned,
+    else by a Gram–Schmidt QR of ``J`` (its error grows with the condition of ``J``, not its
+    square; :data:`MIN_QR_RATIO`) — ``lstsq``'s SVD cost about 90 µs a call, half of the steps
+    of a bp-slam birth's refinements (nearly straight paths). The same iterations and stopping
+    tests; the point equal to ``lstsq``'s to ~1e-15 where Gauss–Newton converges, to ~1e-10
+    where it stops at ``iterations`` (tests/test_frontend_range_points.py)."""
+    px, py = np.array(P[:, 0], dtype=float), np.array(P[:, 1], dtype=float)
+    x, y = float(v[0]), float(v[1])
     for _ in range(iterations):
-        diff = x[:, None] - Pt
-        dist = np.sqrt(diff[0] * diff[0] + diff[1] * diff[1])
+        dx, dy = x - px, y - py
+        d2 = dx * dx
+        d2 += dy * dy
+        dist = np.sqrt(d2)
         if dist.min() < 1e-9:
             break
-        J, r = diff / dist, R - dist
-        (a, b), (_, c) = (J @ J.T).tolist()
-        det = a * c - b * b
-        if det > MIN_NORMAL_RATIO * (0.5 * (a + c)) ** 2:
-            gx, gy = (J @ r).tolist()
-            step = np.array([(c * gx - b * gy) / det, (a * gy - b * gx) / det])
+        jx, jy, r = dx / dist, dy / dist, R - dist
+        # Five dot products of [n] vectors: cheaper than one 3×3 matmul of them at this size.
+        a, b, c = jx.dot(jx), jx.dot(jy), jy.dot(jy)
+        gx, gy = jx.dot(r), jy.dot(r)
+        det, scale = a * c - b * b, (0.5 * (a + c)) ** 2
+        if det > MIN_NORMAL_RATIO * scale:
+            sx, sy = (c * gx - b * gy) / det, (a * gy - b * gx) / det
+        elif det > MIN_QR_RATIO * scale:
+            sx, sy = gram_schmidt_step(jx, jy, r, a, b, gx)
         else:
-            step = np.linalg.lstsq(J.T, r, rcond=None)[0]
-        x = x + step
-        if math.hypot(step[0], step[1]) < 1e-9:
+            sx, sy = np.linalg.lstsq(np.stack([jx, jy], axis=1), r, rcond=None)[0].tolist()
+        x, y = float(x + sx), float(y + sy)
+        if math.hypot(sx, sy) < 1e-9:
             break
-    return x if np.all(np.isfinite(x)) else None
+    return np.array([x, y]) if math.isfinite(x) and math.isfinite(y) else None
+
+
+def gram_schmidt_step(jx, jy, r, a: float, b: float, gx: float) -> tuple[float, float]:
+    """The least-squares ``(sx, sy)`` of ``jx·sx + jy·sy = r`` (columns ``[n]`` of full rank,
+    ``a = jx·jx > 0``, ``b = jx·jy``, ``gx = jx·r``): ``jy``'s remainder ``w`` orthogonal to
+    ``jx`` formed explicitly, where the normal equations' ``jy·jy - b²/a`` cancels."""
+    w = jy - (b / a) * jx
+    sy = float(w @ r) / float(w @ w)
+    return (gx - b * sy) / a, sy
+
+
+def any_within(v: np.ndarray, points: list[np.ndarray], dist_m: float) -> bool:
+    """``any(np.linalg.norm(v - t) < dist_m for t in points)`` (2D ``v``), decided for all
+    points at once; a distance within 1e-12 of ``dist_m`` is taken by ``np.linalg.norm`` as
+    there (the two may differ in the last bit). A birth tests each of up to a few hundred
+    RANSAC points against the hypotheses tried so far."""
+    if not points:
+        return False
+    T = np.asarray(points)
+    dx, dy = T[:, 0] - v[0], T[:, 1] - v[1]
+    d = np.sqrt(dx * dx + dy * dy)
+    near = np.abs(d - dist_m) <= 1e-12
+    if near.any():
+        return any(np.linalg.norm(v - points[i]) < dist_m for i in np.flatnonzero(near)) or bool(
+            np.any(d[~near] < dist_m)
+        )
+    return bool(d.min() < dist_m)
 
 
 def receivers_in_front(anchor: np.ndarray, va: np.ndarray, P: np.ndarray) -> bool:
     """All receivers ``P`` on the anchor's side of the wall that mirrors ``anchor`` to ``va``."""
     n, d = bisector_plane(anchor, va)
-    return bool(np.all(P @ n - d > 0.0))
+    # (x - d > 0 exactly when x > d: the same test as np.all(P @ n - d > 0), cheaper.)
+    return len(P) == 0 or bool((P @ n).min() > d)
+
+
+def path_axis(P) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(mean [2], u [2], s)`` of receivers ``P [n, 2]``: their mean, their main direction (unit)
+    and the smallest singular value of ``P - mean`` (its spread across ``u``, ``‖(P - mean)·u⊥‖``)
+    — in closed form from the 2×2 scatter (the angle ½·atan2(2 sxy, sxx - syy)), where
+    ``np.linalg.svd`` of the centred rows cost about 100 µs a call, twice per hypothesis."""
+    mean = P.mean(axis=0)
+    X = P - mean
+    (sxx, sxy), (_, syy) = (X.T @ X).tolist()
+    theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    u = np.array([math.cos(theta), math.sin(theta)])
+    across = X @ np.array([-u[1], u[0]])
+    return mean, u, math.sqrt(across.dot(across))
 
 
 def mirror_across_path(v, P) -> np.ndarray:
     """``v`` mirrored across the line through the receivers' mean along their main direction."""
-    mean = P.mean(axis=0)
-    # (Thin: the full U of an [N, 2] matrix is N × N, 4 ms at a few hundred receivers.)
-    _, _, Vt = np.linalg.svd(P - mean, full_matrices=False)
-    u = Vt[0]
+    mean, u, _ = path_axis(P)
+    return mirror_across_axis(v, mean, u)
+
+
+def mirror_across_axis(v, mean: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``v [2]`` mirrored across the line through ``mean`` along the unit vector ``u``."""
     w = v - mean
     return mean + 2 * (w @ u) * u - w
