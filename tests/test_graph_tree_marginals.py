@@ -109,3 +109,39 @@ def test_backend_marginal_covariances_match_its_single_calls(monkeypatch, root_d
         np.testing.assert_allclose(
             batch[key], backend.marginal_covariance(key), rtol=1e-8, atol=1e-12
         )
+
+
+def test_one_marginal_equals_gtsam_in_and_below_the_root(monkeypatch):
+    """One key: from the root conditional by a triangular solve, or below the root from its
+    component's factors and the root (``below_root_marginal``), both as GTSAM's."""
+    isam, keys = _isam()
+    keys = keys + [K.X(k) for k in range(30)]
+    want = _gtsam(isam, keys)
+    monkeypatch.setattr(tm, "DENSE_ROOT_DIM", 0)
+    root = tm._find_root(isam, keys)
+    below = [k for k in keys if k not in root.keys]
+    assert below and len(below) < len(keys)
+    for key in keys:
+        np.testing.assert_allclose(tm.one_marginal(isam, key), want[key], rtol=1e-9, atol=1e-14)
+    for key in below:
+        got = tm.below_root_marginal(isam, root, key)
+        np.testing.assert_allclose(got, want[key], rtol=1e-9, atol=1e-14)
+
+
+def test_one_marginal_in_a_small_tree_is_gtsams_to_the_bit():
+    isam, keys = _isam(poses=10, landmarks=6)
+    for key in keys:
+        assert np.array_equal(tm.one_marginal(isam, key), np.asarray(isam.marginalCovariance(key)))
+
+
+def test_below_root_component_stops_at_the_root():
+    """The variables reached from a pose below the root never include a root variable, and
+    every factor found holds nothing beyond them and the root."""
+    isam, _ = _isam()
+    root = tm._find_root(isam, [K.X(29)])
+    key = next(K.X(k) for k in range(30) if K.X(k) not in root.keys)
+    factors = isam.getFactorsUnsafe()
+    below, found, touched = tm._component(isam.getVariableIndex(), factors, set(root.keys), key)
+    assert below[0] == key and not set(below) & set(root.keys)
+    assert touched <= set(below) | set(root.keys)
+    assert all(factors.exists(i) for i in found)
