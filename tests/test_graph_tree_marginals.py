@@ -126,6 +126,10 @@ def test_one_marginal_equals_gtsam_in_and_below_the_root(monkeypatch):
     for key in below:
         got = tm.below_root_marginal(isam, root, key)
         np.testing.assert_allclose(got, want[key], rtol=1e-9, atol=1e-14)
+    together = tm.below_root_marginals(isam, root, keys)  # several per component
+    assert set(together) == set(below)
+    for key in below:
+        np.testing.assert_allclose(together[key], want[key], rtol=1e-9, atol=1e-14)
 
 
 def test_one_marginal_in_a_small_tree_is_gtsams_to_the_bit():

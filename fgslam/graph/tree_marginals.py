@@ -13,9 +13,8 @@ of keys (:func:`tree_marginals`):
   (:func:`joint_marginals`).
 
 One variable (the front end's previous pose, every snapshot: :func:`one_marginal`): in the root,
-one triangular solve; below it, the factors of the variables it reaches without entering the
-root and the root's conditional (:func:`below_root_marginal`): 5–35 ms against GTSAM's
-0.2–1.7 s at 50 anchors, equal to ~1e-13 relative.
+one triangular solve; below it, its component's: 5–35 ms against GTSAM's 0.2–1.7 s at 50
+anchors, equal to ~1e-13 relative.
 
 GTSAM's Python wrapper gives no access to the cliques; the root conditional is the first factor
 GTSAM hands an elimination function when it computes a marginal (:func:`root_conditional`).
@@ -90,12 +89,6 @@ class RootConditional:
         cov = X.T @ X
         return cov if np.all(np.isfinite(cov)) else None
 
-    def quadratic(self, G: np.ndarray) -> np.ndarray:
-        """``G Σ_F Gᵀ`` for ``G [m, n]`` in the root's column order, ``Σ_F = (RᵀR)⁻¹``: one
-        triangular solve ``Rᵀ Y = Gᵀ``, then ``Yᵀ Y``."""
-        Y = solve_triangular(self.R, G.T, trans="T", lower=False, check_finite=False)
-        return Y.T @ Y
-
 
 def root_conditional(isam: gtsam.ISAM2, probe: int) -> RootConditional | None:
     """The root clique's conditional, caught from GTSAM's marginal of ``probe`` (best a variable
@@ -157,45 +150,77 @@ def joint_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray]
 
 
 def below_root_marginal(isam: gtsam.ISAM2, root: RootConditional, key: int) -> np.ndarray | None:
-    """The marginal covariance of one variable ``key`` not in the root, exactly, from the root's
-    conditional and the factors of ``T``, the variables connected to ``key`` without passing
-    through the root (:func:`_component`: part of one subtree below the root, a few poses and
-    landmarks). Those factors make ``p(x_T | x_F) ∝ exp(−½ xᵀ H x + …)`` on ``T`` and the root's
-    variables ``F``, so the block inverse gives ``Σ_jj = (H_TT⁻¹)_jj + G Σ_F Gᵀ`` with
-    ``G = (H_TT⁻¹ H_TF)_j`` (``Σ_F = (RᵀR)⁻¹``: one triangular solve, :meth:`quadratic`).
-    None where ``H_TT`` is not positive definite (GTSAM's marginal decides then)."""
+    """:func:`below_root_marginals` of one variable (None where it gives none)."""
+    return below_root_marginals(isam, root, [key]).get(key)
+
+
+def below_root_marginals(
+    isam: gtsam.ISAM2, root: RootConditional, keys: list[int]
+) -> dict[int, np.ndarray]:
+    """The marginal covariances of ``keys`` not in the root, exactly, from the root's
+    conditional and, per component ``T`` (the variables connected to a key without passing
+    through the root, :func:`_component`: part of one subtree below the root, a few poses and
+    landmarks), the factors on ``T``. They make ``p(x_T | x_F) ∝ exp(−½ xᵀ H x + …)`` on ``T``
+    and the root's variables ``F``, so the block inverse gives ``Σ_jj = (H_TT⁻¹)_jj +
+    G Σ_F Gᵀ`` with ``G = (H_TT⁻¹ H_TF)_j`` (``Σ_F = (RᵀR)⁻¹``: one triangular solve a
+    component). Keys in the root or unknown are left out, and so are a component's where its
+    ``H_TT`` is not positive definite (GTSAM's marginals decide then). Cheap for a pose's small
+    component; for many landmarks (one component of thousands of dimensions) the dense
+    :func:`joint_marginals` is faster."""
     theta = isam.getLinearizationPoint()
-    if not theta.exists(key):
-        return None
-    factors = isam.getFactorsUnsafe()
-    below, indices, touched = _component(isam.getVariableIndex(), factors, set(root.keys), key)
+    stop = set(root.keys)
+    asked = {k for k in keys if k not in stop and theta.exists(k)}
+    if not asked:
+        return {}
+    factors, index, dims = isam.getFactorsUnsafe(), isam.getVariableIndex(), theta.dims()
+    out: dict[int, np.ndarray] = {}
+    covered: set[int] = set()
+    for key in keys:
+        if key in asked and key not in covered:
+            below, found, touched = _component(index, factors, stop, key)
+            covered.update(below)
+            want = [k for k in below if k in asked]
+            out.update(
+                _component_covariances(theta, dims, factors, root, below, found, touched, want)
+            )
+    return out
+
+
+def _component_covariances(theta, dims, factors, root, below, found, touched, want) -> dict:
+    """:func:`below_root_marginals` for one component: ``below`` its variables, ``found`` the
+    indices of its factors, ``touched`` their variables, ``want`` the keys asked for."""
     graph = gtsam.NonlinearFactorGraph()
-    for i in indices:
+    for i in found:
         graph.push_back(factors.at(i))
     on_root = [k for k in root.keys if k in touched]
     ordering = gtsam.Ordering()
     for k in below + on_root:
         ordering.push_back(k)
-    dims = theta.dims()
     H, _ = graph.linearize(theta).hessian(ordering)
-    m = sum(dims[k] for k in below)
-    b = dims[key]  # key is first in ``below``: its block is the leading one
+    starts = np.concatenate([[0], np.cumsum([dims[k] for k in below])])
+    m = int(starts[-1])
     try:
         L = cholesky(H[:m, :m], lower=True, check_finite=False)
     except np.linalg.LinAlgError:
-        return None
-    E = np.zeros((m, b))
-    E[:b] = np.eye(b)
-    X = cho_solve((L, True), E, check_finite=False)  # [m, d]: key's columns of H_TT⁻¹
-    G = np.zeros((b, root.dim))
-    col = m
-    for k in on_root:  # H_TF's columns scattered to the root's own order
-        lo, hi = root.span(k)
-        G[:, lo:hi] = X.T @ H[:m, col : col + hi - lo]
-        col += hi - lo
-    cov = X[:b] + root.quadratic(G)
-    cov = 0.5 * (cov + cov.T)
-    return cov if np.all(np.isfinite(cov)) else None
+        return {}
+    spans = [(int(starts[i]), int(starts[i + 1])) for i, k in enumerate(below) if k in want]
+    cols = np.concatenate([np.arange(a, b) for a, b in spans])
+    E = np.zeros((m, cols.size))
+    E[cols, np.arange(cols.size)] = 1.0
+    X = cho_solve((L, True), E, check_finite=False)  # [m, c]: the wanted columns of H_TT⁻¹
+    G = np.zeros((cols.size, root.dim))
+    if on_root:  # H_TF's columns scattered to the root's own order
+        G[:, np.concatenate([np.arange(*root.span(k)) for k in on_root])] = X.T @ H[:m, m:]
+    Y = solve_triangular(root.R, G.T, trans="T", lower=False, check_finite=False)  # [n, c]
+    out, c = {}, 0
+    for key, (a, b) in zip([k for k in below if k in want], spans, strict=True):
+        w = slice(c, c + b - a)
+        cov = X[a:b, w] + Y[:, w].T @ Y[:, w]
+        cov = 0.5 * (cov + cov.T)
+        if np.all(np.isfinite(cov)):
+            out[key] = cov
+        c += b - a
+    return out
 
 
 def _component(
@@ -247,6 +272,8 @@ def tree_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray |
     out: dict[int, np.ndarray | None] = dict.fromkeys(keys)
     out.update(root.covariances(keys))
     rest = [key for key, cov in out.items() if cov is None]
+    # The landmarks below the root hang mostly from one component (the old poses and what they
+    # saw): one dense factorization of the tree beats its per-component inverse there.
     joint = joint_marginals(isam, rest) if len(rest) > 1 else None
     for key in rest:
         cov = joint.get(key) if joint is not None else None
