@@ -149,3 +149,23 @@ def test_below_root_component_stops_at_the_root():
     assert below[0] == key and not set(below) & set(root.keys)
     assert touched <= set(below) | set(root.keys)
     assert all(factors.exists(i) for i in found)
+
+
+def test_backend_factors_on_equals_a_scan_of_every_factor():
+    """Isam2Backend._factors_on (from the variable index) lists what testing every factor's
+    keys lists, also after factors were removed."""
+    from fgslam.graph.backend import Isam2Backend
+
+    isam, _ = _isam()
+    backend = Isam2Backend.__new__(Isam2Backend)
+    backend._smoother, backend._isam = None, isam
+
+    def scan(wanted: set) -> list[int]:
+        f = isam.getFactorsUnsafe()
+        return [i for i in range(f.size()) if f.exists(i) and wanted & set(f.at(i).keys())]
+
+    params = gtsam.ISAM2UpdateParams()
+    params.removeFactorIndices = scan({K.V(3)})[:2]
+    isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+    for wanted in ({K.V(3)}, {K.X(5), K.V(0)}, {K.X(0)}, {K.V(10_000)}):
+        assert backend._factors_on(wanted) == scan(wanted)

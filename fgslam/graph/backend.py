@@ -287,13 +287,13 @@ class Isam2Backend:
         )
 
     def _factors_on(self, keys: set[int]) -> list[int]:
-        """Indices of the solver's factors on any of ``keys``."""
-        factors = self.isam.getFactorsUnsafe()
-        return [
-            i
-            for i in range(factors.size())
-            if factors.exists(i) and keys & set(factors.at(i).keys())
-        ]
+        """Indices of the solver's factors on any of ``keys``, ascending: from the solver's
+        variable index (the same list as testing every factor's keys, 0.5 s a retirement's
+        audit at 50 anchors)."""
+        isam = self.isam
+        factors, index = isam.getFactorsUnsafe(), isam.getVariableIndex()
+        found = {i for k in keys if isam.valueExists(k) for i in index.at(k)}
+        return sorted(i for i in found if factors.exists(i))
 
     def retire(self, keys: list[int]) -> None:
         """Remove every factor on the variables ``keys`` (a landmark the front end took out of
@@ -316,8 +316,8 @@ class Isam2Backend:
         (an unrelated receiver has no motion factor to hold it meanwhile). False (nothing
         removed) when one is in a window's marginal."""
         poses = {K.X(j) for j in snapshots}
-        remove = [i for i in self._factors_on(poses) if _is_path_factor(self._factor(i))]
-        factors = self.isam.getFactorsUnsafe()
+        factors = self.isam.getFactorsUnsafe()  # one copy, not one a factor
+        remove = [i for i in self._factors_on(poses) if _is_path_factor(factors.at(i))]
         if any(isinstance(factors.at(i), gtsam.LinearContainerFactor) for i in remove):
             return False
         add = gtsam.NonlinearFactorGraph() if replace is None else replace
@@ -344,9 +344,6 @@ class Isam2Backend:
                 # GTSAM raises ValueError too (the fixed-lag smoother's variable index).
                 first = first_paragraph(exc)
                 raise FgslamError(f"iSAM2 update failed while {what}: {first}") from None
-
-    def _factor(self, i: int):
-        return self.isam.getFactorsUnsafe().at(i)
 
     def snapshot_chi2_per_dof(self) -> float:
         """χ²/dof of the last snapshot's factors at the current estimate (NaN without any).
