@@ -12,7 +12,11 @@ e.g. main's: "before"; ``--before ''`` to skip it):
   (26 snapshots), front end on, as ``run_slam`` does it: the online pipeline (time per snapshot,
   mean and 99th percentile), then the final iterations, the Cramér–Rao bound and the metrics
   ("after the steps"), and the peak RSS. "before" runs only up to ``--before-max-anchors``
-  (beyond, today's code takes minutes a configuration).
+  (beyond, today's code takes minutes a configuration). ``--rounds R`` runs each configuration
+  R times, before and after alternating, and reports the median over the rounds; beside the
+  wall times, the steps' CPU time (``time.process_time``, less hurt by a shared machine), the
+  ratio of each count's time to the first count's, and whether before and after associated
+  every path alike (a digest of the association; the largest move of an online position).
 - lengths: ``mobile-room-2d`` (500 positions a lap at 10 Hz) run for N snapshots
   (``trajectory.laps = N / 500``), front end on, default 200-snapshot iSAM2 window: time per
   step and peak RSS, with the RSS after simulating (the input data, which grows with N) beside it.
@@ -39,10 +43,12 @@ def _rss_mb() -> float:
 
 
 def child_anchors(count: int) -> dict:
+    import hashlib
     import time
 
     import numpy as np
 
+    import fgslam.pipeline as pipeline
     from fgslam.run import RunConfig, run_slam
     from fgslam.scenario import load_scenario
     from fgslam.sim import simulate
@@ -51,11 +57,27 @@ def child_anchors(count: int) -> dict:
         "mosaic-room-2d", [f"anchor_layout.count={count}", "trajectory.rate_hz=0.25"]
     )
     data, truth = simulate(sc)
+    cpu: list[float] = []
+    step = pipeline.Pipeline.step
+
+    def timed_step(self, *args, **kwargs):  # the step's CPU time beside its wall time
+        t = time.process_time()
+        step(self, *args, **kwargs)
+        cpu.append(time.process_time() - t)
+
+    pipeline.Pipeline.step = timed_step
     t0 = time.perf_counter()
     report = run_slam(data, truth, RunConfig(plots=False), None)
     wall = time.perf_counter() - t0
     steps = np.asarray(report.result.step_times_s)
+    assoc = report.result.builder.assoc
+    digest = hashlib.sha256(
+        np.ascontiguousarray(assoc.order).tobytes() + np.ascontiguousarray(assoc.faces).tobytes()
+    ).hexdigest()[:16]
     return {
+        "cpu_mean_ms": float(np.mean(cpu) * 1e3),
+        "association": digest,
+        "positions_m": [float(x) for x in np.ravel(report.result.positions_m())],
         "anchors": count + 1,
         "snapshots": int(data.num_snapshots),
         "paths_per_snapshot": len(data.paths) / data.num_snapshots,
@@ -150,6 +172,36 @@ def _f(x, fmt: str = ".1f") -> str:
     return "—" if x is None else format(x, fmt)
 
 
+def _median(records: list) -> dict | None:
+    """One record of several rounds' (None: a failed run): each number their median, the
+    rest (digests, positions) the first round's, and whether every round gave that."""
+    import numpy as np
+
+    records = [r for r in records if r is not None]
+    if not records:
+        return None
+    out = dict(records[0])
+    for name, value in out.items():
+        if isinstance(value, float):
+            out[name] = float(np.median([r[name] for r in records]))
+    out["rounds"] = len(records)
+    out["rounds_agree"] = all(r.get("association") == out.get("association") for r in records)
+    return out
+
+
+def _same(b: dict, a: dict) -> str:
+    """ "yes (Δ …)" when before and after associated alike (Δ: the largest move of an online
+    position [m]), "no" when not, "—" without both."""
+    if not b or not a or "association" not in b or "association" not in a:
+        return "—"
+    if b["association"] != a["association"]:
+        return "no"
+    pb, pa = b.get("positions_m"), a.get("positions_m")
+    if pb is None or pa is None or len(pb) != len(pa):
+        return "yes"
+    return f"yes (Δ {max((abs(x - y) for x, y in zip(pb, pa, strict=True)), default=0.0):.0e} m)"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--child", nargs="+", metavar="STUDY VALUE", help=argparse.SUPPRESS)
@@ -158,6 +210,7 @@ def main() -> int:
     ap.add_argument("--before-max-anchors", type=int, default=30)
     ap.add_argument("--lengths", type=int, nargs="*", default=[1000, 5000, 10000])
     ap.add_argument("--json", default=None)
+    ap.add_argument("--rounds", type=int, default=1, help="anchors: runs of each configuration")
     ap.add_argument(
         "--from-disk",
         action="store_true",
@@ -178,10 +231,20 @@ def main() -> int:
     before = args.before or None
     results: dict = {"anchors": [], "lengths": []}
     for n in args.anchors:
-        b = run_child(before, "anchors", n) if before and n <= args.before_max_anchors else None
-        a = run_child(sys.executable, "anchors", n)
-        results["anchors"].append({"count": n, "before": b, "after": a})
-        print(json.dumps(results["anchors"][-1]), flush=True)
+        rounds = []
+        for _ in range(args.rounds):
+            with_before = before and n <= args.before_max_anchors
+            b = run_child(before, "anchors", n) if with_before else None
+            a = run_child(sys.executable, "anchors", n)
+            rounds.append((b, a))
+            print(json.dumps({"count": n, "before": b, "after": a}), flush=True)
+        results["anchors"].append(
+            {
+                "count": n,
+                "before": _median([b for b, _ in rounds]),
+                "after": _median([a for _, a in rounds]),
+            }
+        )
     for n in args.lengths:
         if args.from_disk:
             b, a = _from_disk(before, n)
@@ -200,18 +263,29 @@ def markdown(results: dict) -> str:
     """The two tables of BENCHMARKS.md."""
     lines = [
         "| `anchor_layout.count` | anchors | paths/snapshot | mean [ms] before | after | "
-        "p99 [ms] before | after | after the steps [s] before | after | "
-        "peak RSS [MB] before | after |",
-        "| --- " * 11 + "|",
+        "p99 [ms] before | after | CPU mean [ms] before | after | ratio to the first before | "
+        "after | CPU ratio before | after | after the steps [s] before | after | "
+        "peak RSS [MB] before | after | same association |",
+        "| --- " * 18 + "|",
     ]
-    for row in results["anchors"]:
+    rows = results["anchors"]
+    first = (rows[0]["before"] or {}, rows[0]["after"] or {}) if rows else ({}, {})
+
+    def ratio(rec: dict, ref: dict, name: str) -> float | None:
+        return rec[name] / ref[name] if rec.get(name) and ref.get(name) else None
+
+    for row in rows:
         b, a = row["before"] or {}, row["after"] or {}
         lines.append(
             f"| {row['count']} | {a.get('anchors', '—')} | {_f(a.get('paths_per_snapshot'))} | "
             f"{_f(b.get('mean_ms'), '.0f')} | {_f(a.get('mean_ms'), '.0f')} | "
             f"{_f(b.get('p99_ms'), '.0f')} | {_f(a.get('p99_ms'), '.0f')} | "
+            f"{_f(b.get('cpu_mean_ms'), '.0f')} | {_f(a.get('cpu_mean_ms'), '.0f')} | "
+            f"{_f(ratio(b, first[0], 'mean_ms'))} | {_f(ratio(a, first[1], 'mean_ms'))} | "
+            f"{_f(ratio(b, first[0], 'cpu_mean_ms'))} | {_f(ratio(a, first[1], 'cpu_mean_ms'))} | "
             f"{_f(b.get('after_steps_s'))} | {_f(a.get('after_steps_s'))} | "
-            f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} |"
+            f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} | "
+            f"{_same(b, a)} |"
         )
     lines += [
         "",
