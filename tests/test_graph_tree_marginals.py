@@ -169,3 +169,10 @@ def test_backend_factors_on_equals_a_scan_of_every_factor():
     isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
     for wanted in ({K.V(3)}, {K.X(5), K.V(0)}, {K.X(0)}, {K.V(10_000)}):
         assert backend._factors_on(wanted) == scan(wanted)
+
+
+def test_root_dim_is_the_caught_roots():
+    isam, keys = _isam()
+    root = tm.root_conditional(isam, K.X(29))
+    assert tm._root_dim(isam, K.X(29)) == root.dim
+    assert tm._root_dim(isam, keys[0]) == root.dim  # a landmark below the root: the same root

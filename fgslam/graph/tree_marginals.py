@@ -246,12 +246,13 @@ def _component(
 
 def one_marginal(isam: gtsam.ISAM2, key: int) -> np.ndarray | None:
     """The marginal covariance of one variable (tangent space; None where the solver gives
-    none). While the tree is at most ``DENSE_ROOT_DIM`` dimensions, or its root is, GTSAM's
-    own; above it, from the root's conditional: one triangular solve for a variable in the
-    root, :func:`below_root_marginal` for one below it (GTSAM's re-eliminates the root for
-    either: 60–120 ms a call at 50 anchors)."""
-    if sum(isam.getLinearizationPoint().dims().values()) <= DENSE_ROOT_DIM:
-        return _gtsam_marginal(isam, key)  # the root cannot be larger: no probe
+    none). While the root is at most ``DENSE_ROOT_DIM`` dimensions, GTSAM's own; above it,
+    from the root's conditional: one triangular solve for a variable in the root,
+    :func:`below_root_marginal` for one below it (GTSAM's re-eliminates the root for either:
+    0.2–1.7 s a call at 50 anchors)."""
+    small = _root_dim(isam, key)  # 0.04 ms, without copying the root: a run's every step
+    if small is not None and small <= DENSE_ROOT_DIM:
+        return _gtsam_marginal(isam, key)
     root = _find_root(isam, [key])
     if root is None or root.dim <= DENSE_ROOT_DIM:
         return _gtsam_marginal(isam, key)
@@ -293,6 +294,27 @@ def _find_root(isam: gtsam.ISAM2, keys: list[int]) -> RootConditional | None:
         isam.deleteCachedShortcuts()
         root = root_conditional(isam, probe)
     return root
+
+
+def _root_dim(isam: gtsam.ISAM2, probe: int) -> int | None:
+    """The root clique's dimension, read as :func:`root_conditional` catches the root (without
+    copying it); None where the first elimination is not the root's."""
+    caught: list[int] = []
+
+    def grab(graph: gtsam.GaussianFactorGraph, ordering: gtsam.Ordering):
+        factor = graph.at(0) if graph.size() == 1 else None
+        # A conditional's columns: its frontals', its parents', the right-hand side.
+        if isinstance(factor, gtsam.GaussianConditional) and factor.cols() == factor.rows() + 1:
+            caught.append(int(factor.rows()))
+        raise _RootCaughtError
+
+    try:
+        isam.marginalFactor(probe, grab)
+    except _RootCaughtError:
+        pass
+    except RuntimeError:
+        return None
+    return caught[0] if caught else None
 
 
 def _gtsam_marginal(isam: gtsam.ISAM2, key: int) -> np.ndarray | None:
