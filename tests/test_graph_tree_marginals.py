@@ -109,3 +109,70 @@ def test_backend_marginal_covariances_match_its_single_calls(monkeypatch, root_d
         np.testing.assert_allclose(
             batch[key], backend.marginal_covariance(key), rtol=1e-8, atol=1e-12
         )
+
+
+def test_one_marginal_equals_gtsam_in_and_below_the_root(monkeypatch):
+    """One key: from the root conditional by a triangular solve, or below the root from its
+    component's factors and the root (``below_root_marginal``), both as GTSAM's."""
+    isam, keys = _isam()
+    keys = keys + [K.X(k) for k in range(30)]
+    want = _gtsam(isam, keys)
+    monkeypatch.setattr(tm, "DENSE_ROOT_DIM", 0)
+    root = tm._find_root(isam, keys)
+    below = [k for k in keys if k not in root.keys]
+    assert below and len(below) < len(keys)
+    for key in keys:
+        np.testing.assert_allclose(tm.one_marginal(isam, key), want[key], rtol=1e-9, atol=1e-14)
+    for key in below:
+        got = tm.below_root_marginal(isam, root, key)
+        np.testing.assert_allclose(got, want[key], rtol=1e-9, atol=1e-14)
+    together = tm.below_root_marginals(isam, root, keys)  # several per component
+    assert set(together) == set(below)
+    for key in below:
+        np.testing.assert_allclose(together[key], want[key], rtol=1e-9, atol=1e-14)
+
+
+def test_one_marginal_in_a_small_tree_is_gtsams_to_the_bit():
+    isam, keys = _isam(poses=10, landmarks=6)
+    for key in keys:
+        assert np.array_equal(tm.one_marginal(isam, key), np.asarray(isam.marginalCovariance(key)))
+
+
+def test_below_root_component_stops_at_the_root():
+    """The variables reached from a pose below the root never include a root variable, and
+    every factor found holds nothing beyond them and the root."""
+    isam, _ = _isam()
+    root = tm._find_root(isam, [K.X(29)])
+    key = next(K.X(k) for k in range(30) if K.X(k) not in root.keys)
+    factors = isam.getFactorsUnsafe()
+    below, found, touched = tm._component(isam.getVariableIndex(), factors, set(root.keys), key)
+    assert below[0] == key and not set(below) & set(root.keys)
+    assert touched <= set(below) | set(root.keys)
+    assert all(factors.exists(i) for i in found)
+
+
+def test_backend_factors_on_equals_a_scan_of_every_factor():
+    """Isam2Backend._factors_on (from the variable index) lists what testing every factor's
+    keys lists, also after factors were removed."""
+    from fgslam.graph.backend import Isam2Backend
+
+    isam, _ = _isam()
+    backend = Isam2Backend.__new__(Isam2Backend)
+    backend._smoother, backend._isam = None, isam
+
+    def scan(wanted: set) -> list[int]:
+        f = isam.getFactorsUnsafe()
+        return [i for i in range(f.size()) if f.exists(i) and wanted & set(f.at(i).keys())]
+
+    params = gtsam.ISAM2UpdateParams()
+    params.removeFactorIndices = scan({K.V(3)})[:2]
+    isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), params)
+    for wanted in ({K.V(3)}, {K.X(5), K.V(0)}, {K.X(0)}, {K.V(10_000)}):
+        assert backend._factors_on(wanted) == scan(wanted)
+
+
+def test_root_dim_is_the_caught_roots():
+    isam, keys = _isam()
+    root = tm.root_conditional(isam, K.X(29))
+    assert tm._root_dim(isam, K.X(29)) == root.dim
+    assert tm._root_dim(isam, keys[0]) == root.dim  # a landmark below the root: the same root

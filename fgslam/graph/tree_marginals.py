@@ -12,6 +12,10 @@ of keys (:func:`tree_marginals`):
 - the others from one dense factorization of the tree's information with them ordered last
   (:func:`joint_marginals`).
 
+One variable (the front end's previous pose, every snapshot: :func:`one_marginal`): in the root,
+one triangular solve; below it, its component's: 5–35 ms against GTSAM's 0.2–1.7 s at 50
+anchors, equal to ~1e-13 relative.
+
 GTSAM's Python wrapper gives no access to the cliques; the root conditional is the first factor
 GTSAM hands an elimination function when it computes a marginal (:func:`root_conditional`).
 Small roots keep GTSAM's own per-variable marginals (``DENSE_ROOT_DIM``).
@@ -23,7 +27,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from scipy.linalg import cholesky, lapack
+from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 
 #: Root cliques up to this dimension keep GTSAM's per-variable marginals: there they cost a few
 #: milliseconds a variable, and they are the arithmetic of earlier versions, whose results stay
@@ -67,6 +71,23 @@ class RootConditional:
             if np.all(np.isfinite(cov)):
                 out[key] = cov
         return out
+
+    def span(self, key: int) -> tuple[int, int]:
+        """The columns ``[a, b)`` of ``key`` in ``R`` (KeyError if not in the root)."""
+        i = self.keys.index(key)
+        return int(self.offsets[i]), int(self.offsets[i + 1])
+
+    def covariance(self, key: int) -> np.ndarray | None:
+        """The marginal covariance ``[d, d]`` of one root variable by one triangular solve:
+        ``Σ_jj = Xᵀ X`` with ``Rᵀ X = E_j``, whose rows above the block are zero, so only
+        ``R[a:, a:]`` is touched (``O((n − a)² d)``, against GTSAM's re-elimination of the
+        root, ``O(n³)``). None where it is not finite."""
+        a, b = self.span(key)
+        E = np.zeros((self.dim - a, b - a))
+        E[: b - a] = np.eye(b - a)
+        X = solve_triangular(self.R[a:, a:], E, trans="T", lower=False, check_finite=False)
+        cov = X.T @ X
+        return cov if np.all(np.isfinite(cov)) else None
 
 
 def root_conditional(isam: gtsam.ISAM2, probe: int) -> RootConditional | None:
@@ -128,17 +149,132 @@ def joint_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray]
     return _trailing_covariances(graph.linearize(theta), ordering, query, dims) or None
 
 
+def below_root_marginal(isam: gtsam.ISAM2, root: RootConditional, key: int) -> np.ndarray | None:
+    """:func:`below_root_marginals` of one variable (None where it gives none)."""
+    return below_root_marginals(isam, root, [key]).get(key)
+
+
+def below_root_marginals(
+    isam: gtsam.ISAM2, root: RootConditional, keys: list[int]
+) -> dict[int, np.ndarray]:
+    """The marginal covariances of ``keys`` not in the root, exactly, from the root's
+    conditional and, per component ``T`` (the variables connected to a key without passing
+    through the root, :func:`_component`: part of one subtree below the root, a few poses and
+    landmarks), the factors on ``T``. They make ``p(x_T | x_F) ∝ exp(−½ xᵀ H x + …)`` on ``T``
+    and the root's variables ``F``, so the block inverse gives ``Σ_jj = (H_TT⁻¹)_jj +
+    G Σ_F Gᵀ`` with ``G = (H_TT⁻¹ H_TF)_j`` (``Σ_F = (RᵀR)⁻¹``: one triangular solve a
+    component). Keys in the root or unknown are left out, and so are a component's where its
+    ``H_TT`` is not positive definite (GTSAM's marginals decide then). Cheap for a pose's small
+    component; for many landmarks (one component of thousands of dimensions) the dense
+    :func:`joint_marginals` is faster."""
+    theta = isam.getLinearizationPoint()
+    stop = set(root.keys)
+    asked = {k for k in keys if k not in stop and theta.exists(k)}
+    if not asked:
+        return {}
+    factors, index, dims = isam.getFactorsUnsafe(), isam.getVariableIndex(), theta.dims()
+    out: dict[int, np.ndarray] = {}
+    covered: set[int] = set()
+    for key in keys:
+        if key in asked and key not in covered:
+            below, found, touched = _component(index, factors, stop, key)
+            covered.update(below)
+            want = [k for k in below if k in asked]
+            out.update(
+                _component_covariances(theta, dims, factors, root, below, found, touched, want)
+            )
+    return out
+
+
+def _component_covariances(theta, dims, factors, root, below, found, touched, want) -> dict:
+    """:func:`below_root_marginals` for one component: ``below`` its variables, ``found`` the
+    indices of its factors, ``touched`` their variables, ``want`` the keys asked for."""
+    graph = gtsam.NonlinearFactorGraph()
+    for i in found:
+        graph.push_back(factors.at(i))
+    on_root = [k for k in root.keys if k in touched]
+    ordering = gtsam.Ordering()
+    for k in below + on_root:
+        ordering.push_back(k)
+    H, _ = graph.linearize(theta).hessian(ordering)
+    starts = np.concatenate([[0], np.cumsum([dims[k] for k in below])])
+    m = int(starts[-1])
+    try:
+        L = cholesky(H[:m, :m], lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return {}
+    spans = [(int(starts[i]), int(starts[i + 1])) for i, k in enumerate(below) if k in want]
+    cols = np.concatenate([np.arange(a, b) for a, b in spans])
+    E = np.zeros((m, cols.size))
+    E[cols, np.arange(cols.size)] = 1.0
+    X = cho_solve((L, True), E, check_finite=False)  # [m, c]: the wanted columns of H_TT⁻¹
+    G = np.zeros((cols.size, root.dim))
+    if on_root:  # H_TF's columns scattered to the root's own order
+        G[:, np.concatenate([np.arange(*root.span(k)) for k in on_root])] = X.T @ H[:m, m:]
+    Y = solve_triangular(root.R, G.T, trans="T", lower=False, check_finite=False)  # [n, c]
+    out, c = {}, 0
+    for key, (a, b) in zip([k for k in below if k in want], spans, strict=True):
+        w = slice(c, c + b - a)
+        cov = X[a:b, w] + Y[:, w].T @ Y[:, w]
+        cov = 0.5 * (cov + cov.T)
+        if np.all(np.isfinite(cov)):
+            out[key] = cov
+        c += b - a
+    return out
+
+
+def _component(
+    index: gtsam.VariableIndex, factors: gtsam.NonlinearFactorGraph, stop: set[int], key: int
+) -> tuple[list[int], list[int], set[int]]:
+    """The variables reached from ``key`` through factors without entering ``stop`` (the
+    root's variables), ``key`` first; the factors on them (indices); every variable those
+    factors hold. In a Bayes tree two subtrees below the root meet only in the root, so these
+    variables lie in ``key``'s and their factors hold nothing beyond it and the root."""
+    seen, order, todo, found = {key}, [key], [key], set()
+    while todo:
+        for i in index.at(todo.pop()):
+            if i in found or not factors.exists(i):
+                continue
+            found.add(i)
+            for k in factors.at(i).keys():
+                if k not in seen and k not in stop:
+                    seen.add(k)
+                    order.append(k)
+                    todo.append(k)
+    return order, sorted(found), seen | {k for i in found for k in factors.at(i).keys()}
+
+
+def one_marginal(isam: gtsam.ISAM2, key: int) -> np.ndarray | None:
+    """The marginal covariance of one variable (tangent space; None where the solver gives
+    none). While the root is at most ``DENSE_ROOT_DIM`` dimensions, GTSAM's own; above it,
+    from the root's conditional: one triangular solve for a variable in the root,
+    :func:`below_root_marginal` for one below it (GTSAM's re-eliminates the root for either:
+    0.2–1.7 s a call at 50 anchors)."""
+    small = _root_dim(isam, key)  # 0.04 ms, without copying the root: a run's every step
+    if small is not None and small <= DENSE_ROOT_DIM:
+        return _gtsam_marginal(isam, key)
+    root = _find_root(isam, [key])
+    if root is None or root.dim <= DENSE_ROOT_DIM:
+        return _gtsam_marginal(isam, key)
+    cov = root.covariance(key) if key in root.keys else below_root_marginal(isam, root, key)
+    return cov if cov is not None else _gtsam_marginal(isam, key)
+
+
 def tree_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray | None]:
     """The marginal covariance (tangent space; None where the solver gives none) of each of
-    ``keys``. While the root clique is at most ``DENSE_ROOT_DIM``, or for one key, GTSAM's own
-    per variable; above it, the root's variables from its conditional and the others, several,
-    at once by :func:`joint_marginals`."""
-    root = _find_root(isam, keys) if len(keys) > 1 else None
+    ``keys``. While the root clique is at most ``DENSE_ROOT_DIM``, GTSAM's own per variable;
+    above it, the root's variables from its conditional and the others, several, at once by
+    :func:`joint_marginals`; one key by :func:`one_marginal`."""
+    if len(keys) == 1:
+        return {keys[0]: one_marginal(isam, keys[0])}
+    root = _find_root(isam, keys)
     if root is None or root.dim <= DENSE_ROOT_DIM:
         return {key: _gtsam_marginal(isam, key) for key in keys}
     out: dict[int, np.ndarray | None] = dict.fromkeys(keys)
     out.update(root.covariances(keys))
     rest = [key for key, cov in out.items() if cov is None]
+    # The landmarks below the root hang mostly from one component (the old poses and what they
+    # saw): one dense factorization of the tree beats its per-component inverse there.
     joint = joint_marginals(isam, rest) if len(rest) > 1 else None
     for key in rest:
         cov = joint.get(key) if joint is not None else None
@@ -158,6 +294,27 @@ def _find_root(isam: gtsam.ISAM2, keys: list[int]) -> RootConditional | None:
         isam.deleteCachedShortcuts()
         root = root_conditional(isam, probe)
     return root
+
+
+def _root_dim(isam: gtsam.ISAM2, probe: int) -> int | None:
+    """The root clique's dimension, read as :func:`root_conditional` catches the root (without
+    copying it); None where the first elimination is not the root's."""
+    caught: list[int] = []
+
+    def grab(graph: gtsam.GaussianFactorGraph, ordering: gtsam.Ordering):
+        factor = graph.at(0) if graph.size() == 1 else None
+        # A conditional's columns: its frontals', its parents', the right-hand side.
+        if isinstance(factor, gtsam.GaussianConditional) and factor.cols() == factor.rows() + 1:
+            caught.append(int(factor.rows()))
+        raise _RootCaughtError
+
+    try:
+        isam.marginalFactor(probe, grab)
+    except _RootCaughtError:
+        pass
+    except RuntimeError:
+        return None
+    return caught[0] if caught else None
 
 
 def _gtsam_marginal(isam: gtsam.ISAM2, key: int) -> np.ndarray | None:
