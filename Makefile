@@ -4,9 +4,10 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_OUT := fgslam-out/demo
-# The extras the venv gets: the demo's figures and recording (viz), sweeps (dask), the tests (dev).
-# The Sionna RT bridge is left out by default (its LLVM system need): EXTRAS=viz,dask,import,sionna,dev.
-EXTRAS ?= viz,dask,import,dev
+# The extras the venv gets: the demo's figures and recording (viz), sweeps (dask), the compiled
+# front-end kernels (jit), the tests (dev).
+# The Sionna RT bridge is left out by default (its LLVM system need): EXTRAS=viz,dask,import,jit,sionna,dev.
+EXTRAS ?= viz,dask,import,jit,dev
 
 .PHONY: demo test lint format bench system-deps venv clean sionna
 

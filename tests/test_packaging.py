@@ -33,6 +33,8 @@ EXTRA_PACKAGES = (
     "mitsuba",
     "drjit",
     "pyarrow",
+    "numba",
+    "llvmlite",
 )
 #: Modules that are the extra's own front door: importing them needs the extra (one line).
 NEEDS_AN_EXTRA = {"fgslam.viz.recording"}
@@ -147,7 +149,9 @@ def test_core_dependencies_and_extras() -> None:
     core = _requirements(project["dependencies"])
     assert set(core) == {"numpy", "scipy", "gtsam", "pydantic", "tqdm"}
     extras = project["optional-dependencies"]
-    assert {"viz", "sionna", "dask", "dev"} <= set(extras)
+    assert {"viz", "sionna", "dask", "jit", "dev"} <= set(extras)
+    # numba 0.60: the first for numpy 2.0 (viz's minimum), and for 1.26 and Python 3.11.
+    assert _requirements(extras["jit"]) == {"numba": "0.60"}
     viz = _requirements(extras["viz"])
     # rerun-sdk 0.20 crashes fgslam run --save and review: the pin admits only what works.
     assert viz["rerun-sdk"] == "0.41"

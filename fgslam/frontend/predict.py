@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fgslam import jit
 from fgslam.constants import SPEED_OF_LIGHT_M_S
 from fgslam.factors import models
 from fgslam.factors.lie import point_jacobian_to_pose2, point_jacobian_to_pose3, wrap_angle
@@ -98,7 +99,16 @@ def predict(
 
     The arithmetic of :mod:`fgslam.factors.models`' models (:func:`predict_models` composes
     them), fused over the candidates: the front end calls it a dozen times a snapshot, and the
-    composed models' small array operations took 0.14 ms a call in 2D. Tested equal to it."""
+    composed models' small array operations took 0.14 ms a call in 2D. Tested equal to it.
+    Where ``fgslam.jit.ENABLED``, the same formulas compiled (``fgslam.frontend.kernels``,
+    about 10x faster at a few dozen candidates; tested equal to 1e-12)."""
+    if jit.ENABLED:
+        kernels = jit.kernels("fgslam.frontend.kernels")
+        args = (rx_position_m, rx_rotation, cand.position_m, cand.rotation, cand.order)
+        if rx_position_m.shape[-1] == 2:
+            return kernels.predict_2d(*args)
+        f_order = bool(rx_rotation.flags.f_contiguous and not rx_rotation.flags.c_contiguous)
+        return kernels.predict_3d(*args, f_order)
     if rx_position_m.shape[-1] == 2:
         return _predict_2d(rx_position_m, rx_rotation, cand)
     return _predict_3d(rx_position_m, rx_rotation, cand)

@@ -1,0 +1,161 @@
+"""The compiled kernels (``fgslam.frontend.kernels``) compute what the numpy formulas they
+replace compute, to the bit, and the front end's results do not depend on which runs."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fgslam import jit
+from fgslam.factors.lie import rot2
+from fgslam.frontend import kernels
+from fgslam.frontend.predict import Candidates, predict
+
+
+def _numpy_fuses() -> bool:
+    """Does numpy multiply complex numbers with fused multiply-adds here (its SIMD loops on a
+    CPU with FMA, as the kernels assume)? Elsewhere the kernels agree to 1e-12, not to the bit."""
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(2, 64)) + 1j * rng.normal(size=(2, 64))
+    fused = [jit.fma(x.real, y.real, -(x.imag * y.imag)) for x, y in zip(a, b, strict=True)]
+    return bool(np.array_equal((a * b).real, fused))
+
+
+def _same(fast, ref) -> None:
+    for a, b in zip(fast, ref, strict=True):
+        assert a.shape == b.shape
+        if _numpy_fuses():
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-12)
+
+
+def _numpy(monkeypatch, *args):
+    monkeypatch.setattr(jit, "ENABLED", False)
+    out = predict(*args)
+    monkeypatch.setattr(jit, "ENABLED", True)
+    return out
+
+
+def _candidates(rng, C: int, dim: int) -> Candidates:
+    if dim == 2:
+        rotation = rot2(rng.uniform(-4.0, 4.0, C))
+    else:
+        import gtsam
+
+        rotation = np.array([gtsam.Rot3.Expmap(rng.normal(size=3)).matrix() for _ in range(C)])
+    order = rng.integers(0, 3, C)
+    rotation = rotation.reshape(C, dim, dim).copy()
+    rotation[order % 2 == 1, :, -1] *= -1.0  # a virtual anchor's flipped frame
+    n = 3 if dim == 2 else 6
+    return Candidates(
+        rng.normal(size=(C, dim)) * 5.0,
+        rotation,
+        order,
+        np.zeros(C, dtype=int),
+        -np.ones((C, 2), dtype=int),
+        np.zeros((C, n, n)),
+        np.ones(C, dtype=bool),
+    )
+
+
+def test_fma_rounds_once():
+    # 0.1·10 − 1 is 0 in two roundings, 2⁻⁵⁴ (0.1's representation error) in one.
+    assert 0.1 * 10.0 - 1.0 == 0.0
+    assert jit.fma(0.1, 10.0, -1.0) == 2.0**-54
+    assert jit.fma(float("inf"), 1.0, 1.0) == float("inf")
+    if jit.ENABLED:
+        assert kernels.cmul(0.1, 0.0, 10.0, 0.0)[0] == 1.0  # (compiled: the same bits)
+        probe = jit.njit(lambda a, b, c: jit.fma(a, b, c))
+        assert probe(0.1, 10.0, -1.0) == 2.0**-54
+
+
+@pytest.mark.parametrize("C", [0, 1, 2, 7, 40])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_2d_kernel_is_numpys_prediction(monkeypatch, seed, C):
+    rng = np.random.default_rng(seed)
+    cand = _candidates(rng, C, 2)
+    rx_m, rx_rot = rng.normal(size=2), rot2(rng.uniform(-4.0, 4.0))
+    ref = _numpy(monkeypatch, rx_m, rx_rot, cand)
+    _same(kernels.predict_2d(rx_m, rx_rot, cand.position_m, cand.rotation, cand.order), ref)
+    _same(predict(rx_m, rx_rot, cand), ref)
+
+
+def test_2d_kernel_at_the_receiver_is_numpys_zeros(monkeypatch):
+    cand = _candidates(np.random.default_rng(3), 3, 2)
+    rx_m = cand.position_m[1].copy()  # a candidate where the receiver is: b = 0, |d| = 0
+    ref = _numpy(monkeypatch, rx_m, rot2(0.2), cand)
+    out = kernels.predict_2d(rx_m, rot2(0.2), cand.position_m, cand.rotation, cand.order)
+    _same(out, ref)
+    assert np.all(np.isfinite(out[1]))
+
+
+@pytest.mark.parametrize("C", [0, 1, 2, 7, 30])
+@pytest.mark.parametrize("f_order", [True, False])
+def test_3d_kernel_is_numpys_prediction(monkeypatch, C, f_order):
+    import gtsam
+
+    from fgslam.graph.values import pose_position, pose_rotation
+
+    rng = np.random.default_rng(C)
+    cand = _candidates(rng, C, 3)
+    pose = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(size=3)), gtsam.Point3(*rng.normal(size=3)))
+    rx_m, rx_rot = pose_position(pose), pose_rotation(pose)  # gtsam's: Fortran-ordered
+    assert rx_rot.flags.f_contiguous and not rx_rot.flags.c_contiguous
+    if not f_order:
+        rx_rot = np.ascontiguousarray(rx_rot)
+    ref = _numpy(monkeypatch, rx_m, rx_rot, cand)
+    args = (rx_m, rx_rot, cand.position_m, cand.rotation, cand.order)
+    _same(kernels.predict_3d(*args, f_order), ref)
+    _same(predict(rx_m, rx_rot, cand), ref)
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason="needs numba (the jit extra)")
+def test_kernels_in_python_are_the_compiled_ones():
+    # NUMBA_DISABLE_JIT: the kernels' Python (fma exact in rationals) gives the compiled bits.
+    code = (
+        "import numpy as np; from fgslam.frontend import kernels as k; "
+        "from fgslam.factors.lie import rot2; r = np.random.default_rng(5); "
+        "p = r.normal(size=(9, 2)); R = rot2(r.uniform(-3, 3, 9)); o = r.integers(0, 3, 9); "
+        "z = k.predict_2d(np.array([0.3, -0.2]), rot2(0.4), p, R, o); "
+        "print(repr(type(k.predict_2d).__name__), "
+        "np.concatenate([a.ravel() for a in z]).tobytes().hex())"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    name, bits = done.stdout.split()
+    assert name == "'function'"  # the plain Python ran
+    rng = np.random.default_rng(5)
+    p, R, o = rng.normal(size=(9, 2)), rot2(rng.uniform(-3, 3, 9)), rng.integers(0, 3, 9)
+    z = kernels.predict_2d(np.array([0.3, -0.2]), rot2(0.4), p, R, o)
+    assert np.concatenate([a.ravel() for a in z]).tobytes().hex() == bits
+
+
+@pytest.mark.parametrize("scenario", ["mosaic-room-2d", "indoor-3d"])
+def test_front_end_results_are_the_same_with_and_without_the_kernels(monkeypatch, scenario):
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    target = [
+        "radio.noise.aoa_std_deg=1", "radio.noise.aod_std_deg=1", "radio.noise.toa_std_ns=0.1",
+        "radio.detection.probability=0.9", "radio.clutter.mean_per_anchor=1", "seed=3",
+    ]  # fmt: skip
+    data, _ = simulate(load_scenario(scenario, target))
+    runs = []
+    for enabled in (False, True):
+        monkeypatch.setattr(jit, "ENABLED", enabled)
+        p = Pipeline(data, None, GraphOptions())
+        res = p.run(marginals=False)
+        runs.append((p.association.order.copy(), p.association.faces.copy(), res.positions_m()))
+    (o0, f0, r0), (o1, f1, r1) = runs
+    np.testing.assert_array_equal(o0, o1)
+    np.testing.assert_array_equal(f0, f1)
+    if _numpy_fuses():
+        np.testing.assert_array_equal(r0, r1)
+    else:
+        np.testing.assert_allclose(r0, r1, rtol=0.0, atol=1e-9)
