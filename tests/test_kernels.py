@@ -112,6 +112,55 @@ def test_3d_kernel_is_numpys_prediction(monkeypatch, C, f_order):
     _same(predict(rx_m, rx_rot, cand), ref)
 
 
+@pytest.mark.parametrize(("m", "n"), [(3, 3), (5, 6)])
+def test_innovation_covariance_kernel_is_numpys(monkeypatch, m, n):
+    from fgslam.frontend import assign
+
+    rng = np.random.default_rng(m)
+    for C in (1, 2, 11):
+        H_rx, H_c = rng.normal(size=(2, C, m, n))
+        L = rng.normal(size=(C + 1, n, n))
+        P = L @ np.swapaxes(L, 1, 2)  # covariances
+        R = rng.uniform(0.1, 1.0, m)
+        monkeypatch.setattr(jit, "ENABLED", False)
+        ref = assign.innovation_covariances(H_rx, H_c, P[0], P[1:], R)
+        monkeypatch.setattr(jit, "ENABLED", True)
+        _same([kernels.innovation_covariances(H_rx, H_c, P[0], P[1:], R)], [ref])
+        _same([assign.innovation_covariances(H_rx, H_c, P[0], P[1:], R)], [ref])
+
+
+@pytest.mark.parametrize("extra", [False, True])
+def test_2d_cost_kernel_is_numpys_gating(monkeypatch, extra):
+    from fgslam.frontend import assign
+
+    rng = np.random.default_rng(7)
+    n_paths, C = 6, 9
+    cand = _candidates(rng, C, 2)
+    z_pred, H_rx, H_c = predict(np.zeros(2), rot2(0.3), cand)
+    z_meas = z_pred[rng.integers(0, C, n_paths)] + rng.normal(size=(n_paths, 3)) * 0.05
+    z_meas[0, 0] += 2.0 * np.pi  # an angle a turn away: the residual wraps
+    P_rx = np.diag([0.1, 0.1, 0.01])
+    P_c = np.tile(np.diag([0.02, 0.02, 0.001]), (C, 1, 1))
+    P_c[3] = -P_c[3]  # a candidate whose S has no positive determinant: infeasible everywhere
+    R = np.array([1e-3, 1e-2, 1e-3])
+    extra_cost = rng.uniform(0.0, 3.0, C) if extra else None
+    args = (z_meas, z_pred, H_rx, H_c, P_rx, P_c, R, 2, 0.99, extra_cost)
+    monkeypatch.setattr(jit, "ENABLED", False)
+    ref = assign.pair_costs(*args)
+    anchors = rng.integers(0, 2, n_paths), np.arange(C) % 2
+    ref_per = assign.pair_costs_per_anchor(*anchors, *args)
+    monkeypatch.setattr(jit, "ENABLED", True)
+    assert (ref[0] < assign.INFEASIBLE).any() and (ref[0][:, 3] == assign.INFEASIBLE).all()
+    _same(assign.pair_costs(*args), ref)
+    _same([assign.pair_costs_per_anchor(*anchors, *args)], [ref_per])
+    # A path missing a quantity: the numpy groups (the kernel does not apply), same numbers.
+    z_meas[1, 2] = np.nan
+    monkeypatch.setattr(jit, "ENABLED", False)
+    ref = assign.pair_costs(*args)
+    monkeypatch.setattr(jit, "ENABLED", True)
+    _same(assign.pair_costs(*args), ref)
+
+
 @pytest.mark.skipif(not jit.ENABLED, reason="needs numba (the jit extra)")
 def test_kernels_in_python_are_the_compiled_ones():
     # NUMBA_DISABLE_JIT: the kernels' Python (fma exact in rationals) gives the compiled bits.

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
+from fgslam import jit
 from fgslam.frontend.guards import batch_inverse
 from fgslam.frontend.predict import residuals
 
@@ -54,7 +55,10 @@ def innovation_covariances(
     H_rx: np.ndarray, H_c: np.ndarray, P_rx: np.ndarray, P_c: np.ndarray, R_diag: np.ndarray
 ) -> np.ndarray:
     """``S = H_rx P_rx H_rxᵀ + H_c P_c H_cᵀ + R`` ``[C, m, m]`` of every candidate
-    (shapes as in :func:`pair_costs`)."""
+    (shapes as in :func:`pair_costs`); compiled where ``fgslam.jit.ENABLED`` (the same bits)."""
+    if jit.ENABLED:
+        kernels = jit.kernels("fgslam.frontend.kernels")
+        return kernels.innovation_covariances(H_rx, H_c, P_rx, P_c, R_diag)
     # (matmul, not einsum: these are [C, m, n] stacks, where einsum's parsing dominates.)
     S = H_rx @ P_rx @ np.swapaxes(H_rx, 1, 2)
     S += H_c @ P_c @ np.swapaxes(H_c, 1, 2)
@@ -121,8 +125,22 @@ def pair_costs(
     if n_cand == 0 or n_paths == 0:
         return np.full((n_paths, n_cand), INFEASIBLE), np.full((n_paths, n_cand), np.inf), gate
     S = innovation_covariances(H_rx, H_c, P_rx, P_c, R_diag)
+    fast = _compiled_costs(measured, z_meas, z_pred, S, gate, extra_cost)
+    if fast is not None:
+        return (*fast, gate)
     e = residuals(z_meas[:, None, :], z_pred[None, :, :], dim)  # [P, C, m]
     return _costs(measured, e, S, gate, extra_cost)
+
+
+def _compiled_costs(measured, z_meas, z_pred, S, gate, extra_cost):
+    """``(cost, d²)`` by ``fgslam.frontend.kernels.costs_2d`` (the residuals and
+    :func:`_costs`' one group, compiled: the same bits) where it applies: compiled kernels,
+    2D, every path measured every quantity; else None."""
+    if not (jit.ENABLED and S.shape[-1] == 3 and measured.all()):
+        return None
+    kernels = jit.kernels("fgslam.frontend.kernels")
+    extra = np.zeros(len(z_pred)) if extra_cost is None else np.asarray(extra_cost, float)
+    return kernels.costs_2d(z_meas, z_pred, S, gate, extra, INFEASIBLE)
 
 
 def _costs(measured, e, S, gate, extra_cost):
@@ -191,6 +209,13 @@ def pair_costs_per_anchor(
     for aid in aids.tolist():
         rows, cols = np.flatnonzero(path_anchor == aid), np.flatnonzero(cand_anchor == aid)
         if len(cols) == 0:
+            continue
+        extra = None if extra_cost is None else extra_cost[cols]
+        fast = _compiled_costs(
+            measured[rows], z_meas[rows], z_pred[cols], S[cols], gate[rows], extra
+        )
+        if fast is not None:
+            cost[np.ix_(rows, cols)] = fast[0]
             continue
         e = residuals(z_meas[rows][:, None, :], z_pred[cols][None, :, :], dim)
         block, _, _ = _costs(

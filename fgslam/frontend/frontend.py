@@ -54,6 +54,7 @@ from fgslam.frontend.localize import Localizer
 from fgslam.frontend.los import LosTests
 from fgslam.frontend.new_wall import NewWalls
 from fgslam.frontend.options import FrontEndOptions, FrontEndStats, empty_association
+from fgslam.frontend.pose_cache import warm_up
 from fgslam.frontend.predict import Candidates, path_measurements, predict
 from fgslam.frontend.prediction import Prediction
 from fgslam.frontend.recovery import Explanation, Recovery, SnapshotPaths
@@ -99,6 +100,7 @@ class FrontEnd:
         self._retired_from = 0  # builder.retired before the snapshot
         self._fixes: dict[int, SnapshotFix] = {}  # set_fix's, by snapshot
         self.anchoring = Anchoring(self.data, self.stats)
+        warm_up(self.dim)  # the compiled kernels loaded before the first step, not in it
 
     @property
     def timer(self) -> Timer:

@@ -247,3 +247,78 @@ def predict_3d(
             for j in range(3):
                 H_c[c, k, 3 + j] = dot3(T[k, 0], T[k, 1], T[k, 2], Rc[0, j], Rc[1, j], Rc[2, j])
     return z, H_rx, H_c
+
+
+@njit
+def chain(a: np.ndarray, b: np.ndarray) -> float:
+    """``a·b`` as OpenBLAS's matrix products sum it: fused multiply-adds in index order."""
+    acc = a[0] * b[0]
+    for k in range(1, a.shape[0]):
+        acc = fma(a[k], b[k], acc)
+    return acc
+
+
+@njit
+def innovation_covariances(
+    H_rx: np.ndarray, H_c: np.ndarray, P_rx: np.ndarray, P_c: np.ndarray, R_diag: np.ndarray
+) -> np.ndarray:
+    """``fgslam.frontend.assign.innovation_covariances``: ``S [C, m, m] = H_rx P_rx H_rxᵀ +
+    H_c P_c H_cᵀ + R`` for ``H_rx, H_c [C, m, n]``, ``P_rx [n, n]``, ``P_c [C, n, n]``,
+    ``R_diag [m]``; each product as OpenBLAS's (:func:`chain`)."""
+    C, m, n = H_rx.shape
+    S = np.empty((C, m, m))
+    A = np.empty((m, n))
+    B = np.empty((m, n))
+    col = np.empty(n)
+    for c in range(C):
+        for i in range(m):
+            for j in range(n):
+                for k in range(n):
+                    col[k] = P_rx[k, j]
+                A[i, j] = chain(H_rx[c, i], col)
+                for k in range(n):
+                    col[k] = P_c[c, k, j]
+                B[i, j] = chain(H_c[c, i], col)
+        for i in range(m):
+            for j in range(m):
+                S[c, i, j] = chain(A[i], H_rx[c, j]) + chain(B[i], H_c[c, j])
+            S[c, i, i] += R_diag[i]
+    return S
+
+
+@njit
+def costs_2d(
+    z_meas: np.ndarray,
+    z_pred: np.ndarray,
+    S: np.ndarray,
+    gate: np.ndarray,
+    extra_cost: np.ndarray,
+    infeasible: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``fgslam.frontend.assign._costs`` where every path measured all three quantities (2D):
+    ``(cost [P, C], d² [P, C])`` of ``z_meas [P, 3]`` against ``z_pred [C, 3]`` under
+    ``S [C, 3, 3]``, gates ``[P]``, ``extra_cost [C]`` (zeros for none: adding 0 keeps the
+    bits). The residuals wrapped as ``fgslam.frontend.predict.residuals``, the distances by
+    cofactors as ``_quadratic_forms_3``, operation for operation."""
+    P, C = z_meas.shape[0], z_pred.shape[0]
+    cost = np.empty((P, C))
+    dd = np.empty((P, C))
+    for c in range(C):
+        a, b, cc = S[c, 0, 0], S[c, 0, 1], S[c, 0, 2]
+        d, f, i = S[c, 1, 1], S[c, 1, 2], S[c, 2, 2]
+        A00, A01, A02 = d * i - f * f, cc * f - b * i, b * f - cc * d
+        A11, A12, A22 = a * i - cc * cc, b * cc - a * f, a * d - b * b
+        det = a * A00 + b * A01 + cc * A02
+        regular = det > 0.0
+        logdet = math.log(det) if regular else 0.0
+        for p in range(P):
+            e0 = wrap(z_meas[p, 0] - z_pred[c, 0])
+            e1 = z_meas[p, 1] - z_pred[c, 1]
+            e2 = wrap(z_meas[p, 2] - z_pred[c, 2])
+            num = e0 * (A00 * e0 + 2.0 * (A01 * e1 + A02 * e2)) + e1 * (A11 * e1 + 2.0 * A12 * e2)
+            num += A22 * e2 * e2
+            q = num / det
+            dd[p, c] = q
+            ok = q <= gate[p] and regular
+            cost[p, c] = (q + logdet) + extra_cost[c] if ok else infeasible
+    return cost, dd

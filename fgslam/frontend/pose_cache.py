@@ -6,6 +6,10 @@ are visited per snapshot (the prediction, the LoS fix, each round's re-estimate)
 
 from __future__ import annotations
 
+import gtsam
+import numpy as np
+
+from fgslam import jit
 from fgslam.frontend.predict import Candidates, predict
 from fgslam.graph.values import pose_position, pose_rotation
 
@@ -39,3 +43,24 @@ class PredictionCache:
             if entry[0] is pose:
                 return entry
         return None
+
+
+def warm_up(dim: int) -> None:
+    """Load (or compile) the compiled predictions now, where ``fgslam.jit.ENABLED``: numba's
+    import and the cache's load take about a second, which the run's first step would
+    otherwise pay. Predicts one candidate from a pose as the front end's poses come (gtsam's
+    arrays: their layouts select the compiled version)."""
+    if not jit.ENABLED:
+        return
+    pose = gtsam.Pose2() if dim == 2 else gtsam.Pose3()
+    n = 3 if dim == 2 else 6
+    cand = Candidates(
+        np.ones((1, dim)),
+        np.eye(dim)[None].copy(),
+        np.zeros(1, dtype=np.int64),
+        np.zeros(1, dtype=np.int64),
+        -np.ones((1, 2), dtype=np.int64),
+        np.zeros((1, n, n)),
+        np.zeros(1, dtype=bool),
+    )
+    predict(pose_position(pose), pose_rotation(pose), cand)
