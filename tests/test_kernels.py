@@ -161,6 +161,40 @@ def test_2d_cost_kernel_is_numpys_gating(monkeypatch, extra):
     _same(assign.pair_costs(*args), ref)
 
 
+@pytest.mark.parametrize(("m", "n"), [(3, 3), (3, 4), (5, 6)])  # (n + 1: a clock offset)
+@pytest.mark.parametrize("p", [2, 8, 21])
+def test_refinement_kernels_are_numpys_formulas(m, n, p):
+    from fgslam.frontend.predict import residuals
+    from fgslam.frontend.refine import NORMAL_KERNEL_DIMS
+
+    assert n in NORMAL_KERNEL_DIMS
+    rng = np.random.default_rng(n)
+    huber_k = 1.5
+    z, z_pred = rng.normal(size=(2, p, m)) * 3.0
+    z[1, 0] = np.nan  # an unmeasured quantity
+    H_c, H_rx = rng.normal(size=(p, m, 6)), rng.normal(size=(p, m, n))
+    L = rng.normal(size=(p + 1, 6, 6))
+    cov = L[1:] @ np.swapaxes(L[1:], 1, 2)
+    R = rng.uniform(0.1, 1.0, m)
+    e_ref = residuals(z, z_pred, 3 if m == 5 else 2)
+    S_ref = H_c @ cov @ np.swapaxes(H_c, 1, 2)
+    S_ref.reshape(p, m * m)[:, :: m + 1] += R
+    e, S, every = kernels.refine_innovations(z, z_pred, H_c, cov, R)
+    assert not every
+    _same([e, S], [e_ref, S_ref])
+    fine = [i for i in range(p) if i != 1]
+    L_inv = np.linalg.inv(np.linalg.cholesky(S_ref[fine]))
+    ew = rng.normal(size=(p - 1, m)) * 2.0  # whitened residuals, some beyond the Huber corner
+    B = rng.normal(size=(n, n))
+    prior = B @ B.T
+    H = L_inv @ H_rx[fine]
+    w = huber_k / np.maximum(np.abs(ew), huber_k)
+    Hw_ref = (H * w[..., None]).reshape(-1, n)
+    A_ref = Hw_ref.T @ H.reshape(-1, n) + prior
+    A, Hw = kernels.refine_normal_matrix(L_inv, H_rx[fine], ew, huber_k, prior)
+    _same([A, Hw], [A_ref, Hw_ref])
+
+
 @pytest.mark.skipif(not jit.ENABLED, reason="needs numba (the jit extra)")
 def test_kernels_in_python_are_the_compiled_ones():
     # NUMBA_DISABLE_JIT: the kernels' Python (fma exact in rationals) gives the compiled bits.
@@ -183,8 +217,9 @@ def test_kernels_in_python_are_the_compiled_ones():
     assert np.concatenate([a.ravel() for a in z]).tobytes().hex() == bits
 
 
-@pytest.mark.parametrize("scenario", ["mosaic-room-2d", "indoor-3d"])
+@pytest.mark.parametrize("scenario", ["mosaic-room-2d", "indoor-3d", "campaign-2d"])
 def test_front_end_results_are_the_same_with_and_without_the_kernels(monkeypatch, scenario):
+    # (campaign-2d: a clock offset, which the refinement estimates with the pose)
     from fgslam.graph.options import GraphOptions
     from fgslam.pipeline import Pipeline
     from fgslam.scenario import load_scenario

@@ -322,3 +322,63 @@ def costs_2d(
             ok = q <= gate[p] and regular
             cost[p, c] = (q + logdet) + extra_cost[c] if ok else infeasible
     return cost, dd
+
+
+@njit
+def refine_innovations(
+    z: np.ndarray, z_pred: np.ndarray, H_c: np.ndarray, cov: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``fgslam.frontend.refine.refine_pose``'s per-pair innovations: the residuals
+    ``e [p, m]`` (``predict.residuals``: angles wrapped, m = 3 or 5), ``S [p, m, m] =
+    H_c cov H_cᵀ + R`` and whether every residual is finite."""
+    p, m = z.shape
+    n = H_c.shape[2]
+    e = np.empty((p, m))
+    S = np.empty((p, m, m))
+    A = np.empty((m, n))
+    col = np.empty(n)
+    every = True
+    for i in range(p):
+        for r in range(m):
+            v = z[i, r] - z_pred[i, r]
+            angle = r != (1 if m == 3 else 2)
+            e[i, r] = wrap(v) if angle else v
+            every = every and math.isfinite(e[i, r])
+        for r in range(m):
+            for j in range(n):
+                for k in range(n):
+                    col[k] = cov[i, k, j]
+                A[r, j] = chain(H_c[i, r], col)
+        for r in range(m):
+            for j in range(m):
+                S[i, r, j] = chain(A[r], H_c[i, j])
+            S[i, r, r] += R[r]
+    return e, S, every
+
+
+@njit
+def refine_normal_matrix(
+    L_inv: np.ndarray, H_rx: np.ndarray, e: np.ndarray, huber_k: float, prior_info: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``refine_pose``'s whitened, Huber-weighted normal matrix ``A = Σ (wH)ᵀH + P⁻¹ [n, n]``
+    and the weighted rows ``wH [p·m, n]`` (for ``g``: numpy's product), from the whitening
+    ``L_inv [p, m, m]``, ``H_rx [p, m, n]`` and the whitened residuals ``e [p, m]``."""
+    p, m, n = H_rx.shape
+    H = np.empty((p * m, n))
+    Hw = np.empty((p * m, n))
+    col = np.empty(m)
+    for i in range(p):
+        for r in range(m):
+            ae = abs(e[i, r])
+            w = huber_k / (huber_k if ae < huber_k else ae)  # np.maximum's (NaN stays)
+            for j in range(n):
+                for k in range(m):
+                    col[k] = H_rx[i, k, j]
+                h = chain(L_inv[i, r], col)
+                H[i * m + r, j] = h
+                Hw[i * m + r, j] = h * w
+    A = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            A[a, b] = chain(Hw[:, a].copy(), H[:, b].copy()) + prior_info[a, b]
+    return A, Hw

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgslam import jit
 from fgslam.frontend.candidates import subset
 from fgslam.frontend.clock import ClockTracker
 from fgslam.frontend.guards import inverse
@@ -23,6 +24,9 @@ REFINE_ITERATIONS = 2
 #: loose heading (a corner's 1 rad): more of them, still stopping once converged.
 REFINE_ITERATIONS_CLOCK = 5
 REFINE_CONVERGED = 1e-4
+#: State dimensions whose normal matrix the kernel sums as OpenBLAS does (measured: 3D with a
+#: clock offset, 7, has an edge row OpenBLAS sums in another order: numpy's product there).
+NORMAL_KERNEL_DIMS = (3, 4, 6)
 
 
 def refine_pose(
@@ -55,6 +59,8 @@ def refine_pose(
         return pose, P
     m_meas = len(R)
     reuse = last is not None and last[0] is pose and last[1] is cand
+    # The compiled innovations and normal matrix (numpy's bits; LAPACK's calls stay numpy's).
+    kernels = jit.kernels("fgslam.frontend.kernels") if jit.ENABLED else None
     x, db = pose, 0.0
     for it in range(REFINE_ITERATIONS_CLOCK if clock.active else REFINE_ITERATIONS):
         if it == 0 and reuse:
@@ -67,15 +73,19 @@ def refine_pose(
             col = np.zeros((*H_rx.shape[:2], 1))
             col[:, ri, 0] = 1.0
             H_rx = np.concatenate([H_rx, col], axis=-1)
-        e = residuals(z, z_pred, dim)
-        ok = np.isfinite(e)
         # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
         # predicted image is known to decimetres, not to the measurement's precision);
         # unmeasured quantities get no weight.
-        # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
-        S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2)
-        S.reshape(len(S), m_meas * m_meas)[:, :: m_meas + 1] += R  # + R, on the diagonals
-        every = bool(ok.all())  # (the usual case: nothing to mask)
+        if kernels is not None:
+            e, S, every = kernels.refine_innovations(z, z_pred, H_c, sub.cov, R)
+            ok = np.isfinite(e) if not every else None
+        else:
+            e = residuals(z, z_pred, dim)
+            ok = np.isfinite(e)
+            # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
+            S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2)
+            S.reshape(len(S), m_meas * m_meas)[:, :: m_meas + 1] += R  # + R, on the diagonals
+            every = bool(ok.all())  # (the usual case: nothing to mask)
         if not every:
             S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(m_meas)[None])
             e, H_rx = np.where(ok, e, 0.0), np.where(ok[..., None], H_rx, 0.0)
@@ -85,11 +95,16 @@ def refine_pose(
             return pose, P  # a degenerate innovation: the pose stays the prediction
         # (two products: one of [H | e] moves the pose's last bits, and iSAM2 amplifies them)
         e = (L_inv @ e[..., None])[..., 0]
-        H = L_inv @ H_rx
-        w = huber_k / np.maximum(np.abs(e), huber_k)
-        m = H.shape[-1]
-        Hw = (H * w[..., None]).reshape(-1, m)
-        A = Hw.T @ H.reshape(-1, m) + prior_info
+        if kernels is not None and H_rx.shape[-1] in NORMAL_KERNEL_DIMS:
+            A, Hw = kernels.refine_normal_matrix(
+                L_inv, np.ascontiguousarray(H_rx), e, huber_k, prior_info
+            )
+        else:
+            H = L_inv @ H_rx
+            w = huber_k / np.maximum(np.abs(e), huber_k)
+            m = H.shape[-1]
+            Hw = (H * w[..., None]).reshape(-1, m)
+            A = Hw.T @ H.reshape(-1, m) + prior_info
         d_prior = pose.localCoordinates(x)
         if clock.active:
             d_prior = np.append(d_prior, db)
