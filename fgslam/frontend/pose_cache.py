@@ -10,6 +10,7 @@ import gtsam
 import numpy as np
 
 from fgslam import jit
+from fgslam.frontend.assign import pair_costs
 from fgslam.frontend.predict import Candidates, predict
 from fgslam.graph.values import pose_position, pose_rotation
 
@@ -46,10 +47,11 @@ class PredictionCache:
 
 
 def warm_up(dim: int) -> None:
-    """Load (or compile) the compiled predictions now, where ``fgslam.jit.ENABLED``: numba's
+    """Load (or compile) the compiled kernels now, where ``fgslam.jit.ENABLED``: numba's
     import and the cache's load take about a second, which the run's first step would
     otherwise pay. Predicts one candidate from a pose as the front end's poses come (gtsam's
-    arrays: their layouts select the compiled version)."""
+    arrays: their layouts select the compiled version), gates it and takes the refinement's
+    two kernels."""
     if not jit.ENABLED:
         return
     pose = gtsam.Pose2() if dim == 2 else gtsam.Pose3()
@@ -63,4 +65,10 @@ def warm_up(dim: int) -> None:
         np.zeros((1, n, n)),
         np.zeros(1, dtype=bool),
     )
-    predict(pose_position(pose), pose_rotation(pose), cand)
+    z, H_rx, H_c = predict(pose_position(pose), pose_rotation(pose), cand)
+    R = np.ones(z.shape[1])
+    # The gating's and the refinement's kernels, with their arguments' types as in a step.
+    pair_costs(z + 0.1, z, H_rx, H_c, np.eye(n), cand.cov + np.eye(n), R, dim, 0.9)
+    kernels = jit.kernels("fgslam.frontend.kernels")
+    e, S, _ = kernels.refine_innovations(z + 0.1, z, H_c, cand.cov, R)
+    kernels.refine_normal_matrix(np.linalg.inv(np.linalg.cholesky(S)), H_rx, e, 1.0, np.eye(n))
