@@ -40,6 +40,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "fgslam.caveats",
             "fgslam.extras",
             "fgslam.timing",
+            "fgslam.jit",
         ),
     ),
     ("types", ("fgslam.types",)),

@@ -191,8 +191,8 @@ def test_refinement_kernels_are_numpys_formulas(m, n, p):
     w = huber_k / np.maximum(np.abs(ew), huber_k)
     Hw_ref = (H * w[..., None]).reshape(-1, n)
     A_ref = Hw_ref.T @ H.reshape(-1, n) + prior
-    A, Hw = kernels.refine_normal_matrix(L_inv, H_rx[fine], ew, huber_k, prior)
-    _same([A, Hw], [A_ref, Hw_ref])
+    A, Hw = kernels.refine_normal_matrix(L_inv, H_rx[fine], ew, huber_k)
+    _same([A + prior, Hw], [A_ref, Hw_ref])
 
 
 @pytest.mark.skipif(not jit.ENABLED, reason="needs numba (the jit extra)")

@@ -358,11 +358,12 @@ def refine_innovations(
 
 @njit
 def refine_normal_matrix(
-    L_inv: np.ndarray, H_rx: np.ndarray, e: np.ndarray, huber_k: float, prior_info: np.ndarray
+    L_inv: np.ndarray, H_rx: np.ndarray, e: np.ndarray, huber_k: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``refine_pose``'s whitened, Huber-weighted normal matrix ``A = Σ (wH)ᵀH + P⁻¹ [n, n]``
-    and the weighted rows ``wH [p·m, n]`` (for ``g``: numpy's product), from the whitening
-    ``L_inv [p, m, m]``, ``H_rx [p, m, n]`` and the whitened residuals ``e [p, m]``."""
+    """``refine_pose``'s whitened, Huber-weighted normal matrix ``Σ (wH)ᵀH [n, n]`` (the
+    prior's information is added by the caller) and the weighted rows ``wH [p·m, n]`` (for
+    ``g``: numpy's product), from the whitening ``L_inv [p, m, m]``, ``H_rx [p, m, n]`` and the
+    whitened residuals ``e [p, m]``."""
     p, m, n = H_rx.shape
     H = np.empty((p * m, n))
     Hw = np.empty((p * m, n))
@@ -380,5 +381,5 @@ def refine_normal_matrix(
     A = np.empty((n, n))
     for a in range(n):
         for b in range(n):
-            A[a, b] = chain(Hw[:, a].copy(), H[:, b].copy()) + prior_info[a, b]
+            A[a, b] = chain(Hw[:, a].copy(), H[:, b].copy())
     return A, Hw

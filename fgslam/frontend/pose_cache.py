@@ -71,4 +71,4 @@ def warm_up(dim: int) -> None:
     pair_costs(z + 0.1, z, H_rx, H_c, np.eye(n), cand.cov + np.eye(n), R, dim, 0.9)
     kernels = jit.kernels("fgslam.frontend.kernels")
     e, S, _ = kernels.refine_innovations(z + 0.1, z, H_c, cand.cov, R)
-    kernels.refine_normal_matrix(np.linalg.inv(np.linalg.cholesky(S)), H_rx, e, 1.0, np.eye(n))
+    kernels.refine_normal_matrix(np.linalg.inv(np.linalg.cholesky(S)), H_rx, e, 1.0)

@@ -57,7 +57,6 @@ def refine_pose(
         prior_info, R = _prior(P, R_diag, clock, sigma_range_m, ri)
     except np.linalg.LinAlgError:
         return pose, P
-    m_meas = len(R)
     reuse = last is not None and last[0] is pose and last[1] is cand
     # The compiled innovations and normal matrix (numpy's bits; LAPACK's calls stay numpy's).
     kernels = jit.kernels("fgslam.frontend.kernels") if jit.ENABLED else None
@@ -73,38 +72,11 @@ def refine_pose(
             col = np.zeros((*H_rx.shape[:2], 1))
             col[:, ri, 0] = 1.0
             H_rx = np.concatenate([H_rx, col], axis=-1)
-        # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
-        # predicted image is known to decimetres, not to the measurement's precision);
-        # unmeasured quantities get no weight.
-        if kernels is not None:
-            e, S, every = kernels.refine_innovations(z, z_pred, H_c, sub.cov, R)
-            ok = np.isfinite(e) if not every else None
-        else:
-            e = residuals(z, z_pred, dim)
-            ok = np.isfinite(e)
-            # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
-            S = H_c @ sub.cov @ np.swapaxes(H_c, 1, 2)
-            S.reshape(len(S), m_meas * m_meas)[:, :: m_meas + 1] += R  # + R, on the diagonals
-            every = bool(ok.all())  # (the usual case: nothing to mask)
-        if not every:
-            S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(m_meas)[None])
-            e, H_rx = np.where(ok, e, 0.0), np.where(ok[..., None], H_rx, 0.0)
-        try:
-            L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
-        except np.linalg.LinAlgError:
+        system = _whitened_system(kernels, z, z_pred, H_rx, H_c, sub.cov, R, dim, huber_k)
+        if system is None:
             return pose, P  # a degenerate innovation: the pose stays the prediction
-        # (two products: one of [H | e] moves the pose's last bits, and iSAM2 amplifies them)
-        e = (L_inv @ e[..., None])[..., 0]
-        if kernels is not None and H_rx.shape[-1] in NORMAL_KERNEL_DIMS:
-            A, Hw = kernels.refine_normal_matrix(
-                L_inv, np.ascontiguousarray(H_rx), e, huber_k, prior_info
-            )
-        else:
-            H = L_inv @ H_rx
-            w = huber_k / np.maximum(np.abs(e), huber_k)
-            m = H.shape[-1]
-            Hw = (H * w[..., None]).reshape(-1, m)
-            A = Hw.T @ H.reshape(-1, m) + prior_info
+        e, Hw, A = system
+        A = A + prior_info
         d_prior = pose.localCoordinates(x)
         if clock.active:
             d_prior = np.append(d_prior, db)
@@ -120,6 +92,45 @@ def refine_pose(
             break
     cov = inverse(A)
     return (x, cov[:n, :n]) if cov is not None else (pose, P)
+
+
+def _whitened_system(kernels, z, z_pred, H_rx, H_c, cov, R, dim: int, huber_k: float):
+    """One Gauss–Newton step's whitened residuals ``e [p, m]``, weighted rows ``wH [p·m, n]``
+    and ``Σ (wH)ᵀH [n, n]`` of the pairs (``z``, ``z_pred [p, m]``, ``H_rx [p, m, n]``, ``H_c
+    [p, m, nc]``, the candidates' ``cov [p, nc, nc]``, ``R [m]``), Huber-weighted; None where
+    an innovation covariance is degenerate. ``kernels``: the compiled ones (the same bits)."""
+    m_meas = len(R)
+    # Each pair weighted by its measurement noise plus its landmark's uncertainty (a
+    # predicted image is known to decimetres, not to the measurement's precision);
+    # unmeasured quantities get no weight.
+    if kernels is not None:
+        e, S, every = kernels.refine_innovations(z, z_pred, H_c, cov, R)
+        ok = np.isfinite(e) if not every else None
+    else:
+        e = residuals(z, z_pred, dim)
+        ok = np.isfinite(e)
+        # (matmul, not einsum: these are [p, 3, 3] stacks, where einsum's parsing dominates.)
+        S = H_c @ cov @ np.swapaxes(H_c, 1, 2)
+        S.reshape(len(S), m_meas * m_meas)[:, :: m_meas + 1] += R  # + R, on the diagonals
+        every = bool(ok.all())  # (the usual case: nothing to mask)
+    if not every:
+        S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(m_meas)[None])
+        e, H_rx = np.where(ok, e, 0.0), np.where(ok[..., None], H_rx, 0.0)
+    try:
+        L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
+    except np.linalg.LinAlgError:
+        return None
+    # (two products: one of [H | e] moves the pose's last bits, and iSAM2 amplifies them)
+    e = (L_inv @ e[..., None])[..., 0]
+    if kernels is not None and H_rx.shape[-1] in NORMAL_KERNEL_DIMS:
+        A, Hw = kernels.refine_normal_matrix(L_inv, np.ascontiguousarray(H_rx), e, huber_k)
+    else:
+        H = L_inv @ H_rx
+        w = huber_k / np.maximum(np.abs(e), huber_k)
+        m = H.shape[-1]
+        Hw = (H * w[..., None]).reshape(-1, m)
+        A = Hw.T @ H.reshape(-1, m)
+    return e, Hw, A
 
 
 def _prior(P: np.ndarray, R_diag: np.ndarray, clock: ClockTracker, sigma_range_m: float, ri: int):
