@@ -195,7 +195,7 @@ def test_the_audits_tentatives_are_the_direct_computation_to_the_bit(scenario):
             continue
         kn.index_observations()
         for lm, state in p.builder.landmarks.items():
-            rows = kn.rows_of.get(lm, [])[-20:]
+            rows = kn.rows_of[lm].recent(20) if lm in kn.rows_of else []
             if not rows:
                 continue
             t = ret._as_tentative(lm[0], None, state.key, rows, p.backend)
@@ -230,5 +230,9 @@ def test_the_observation_index_is_the_associations_landmark_of_every_row():
     for s, r, lm in p.builder.observations:
         if p.builder.assoc.landmark(r, lm[0]) == lm:
             expected.setdefault(lm, []).append((s, r))
-    assert kn.rows_of == expected
+    assert set(kn.rows_of) == set(expected)
+    for lm, rows in expected.items():
+        kept = kn.rows_of[lm]
+        assert (kept.count, kept.first) == (len(rows), min(s for s, _ in rows))
+        assert kept.recent(20) == rows[-20:]
     assert sum(len(v) for v in expected.values()) > 50

@@ -19,6 +19,7 @@ from fgslam.frontend.bounces import (
     first_order_normals,
 )
 from fgslam.frontend.clock import ClockTracker
+from fgslam.frontend.landmark_rows import LandmarkRows
 from fgslam.frontend.options import FrontEndOptions
 from fgslam.frontend.pooling import (
     plane_distance2,
@@ -62,7 +63,8 @@ class MapKnowledge:
         #: until its first marginal.
         self.birth_cov: dict[int, np.ndarray] = {}
         self.k = -1  # the snapshot being associated
-        #: Rows (snapshot, row) per landmark in the graph, indexed from builder.observations.
+        #: Rows (snapshot, row) per landmark in the graph, indexed from builder.observations:
+        #: their count, earliest snapshot and latest few (what the audits read).
         self.rows_of: dict = {}
         self.obs_done = 0
         self.next_face = 0
@@ -131,10 +133,7 @@ class MapKnowledge:
         """Has one of ``landmarks`` a row of a pose that left the window (its factors folded
         into the window's marginal: it cannot move to another landmark)?"""
         before = self.builder.retired_before
-        return any(
-            min((s for s, _ in self.rows_of.get(lm, [])), default=before) < before
-            for lm in landmarks
-        )
+        return any(lm in self.rows_of and self.rows_of[lm].before(before) for lm in landmarks)
 
     def image_landmark(self, aid: int, faces: tuple):
         """The landmark of the anchor's image off ``faces``: the one in the graph — for walls at
@@ -159,7 +158,10 @@ class MapKnowledge:
             f = lm[1]
             if order[r] != len(f) or any(faces[r, i] != f[i] for i in range(len(f))):
                 continue
-            self.rows_of.setdefault(lm, []).append((s, r))
+            rows = self.rows_of.get(lm)
+            if rows is None:
+                rows = self.rows_of[lm] = LandmarkRows()
+            rows.add(s, r)
         self.obs_done = len(obs)
 
     def degenerate(self, plane_a, plane_b) -> bool:

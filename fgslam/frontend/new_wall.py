@@ -14,6 +14,7 @@ from fgslam.frontend.bounces import (
 from fgslam.frontend.candidates import two_bounces_reach
 from fgslam.frontend.guards import batch_inverse, mahalanobis2
 from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge, retract_plane
+from fgslam.frontend.landmark_rows import AUDIT_ROWS
 from fgslam.frontend.options import FrontEndStats
 from fgslam.frontend.pooling import (
     fit_wall,
@@ -37,8 +38,6 @@ NEW_WALL_HITS = 6
 #: Looseness of the first gate of a pooled wall's images: the seed image's covariance times this
 #: (its error moves the hypothesis, and so every image predicted from it, by about as much).
 POOL_LOOSE_FACTOR = 4.0
-#: A landmark in the graph is re-examined on its latest this many rows.
-AUDIT_ROWS = 20
 
 
 class NewWalls:

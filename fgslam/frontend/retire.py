@@ -151,14 +151,14 @@ class Retirement:
         or None to keep it. ``images``: the anchors' second-order images, filled as needed."""
         b = self.builder
         aid, (face,) = lm
-        rows = self.kn.rows_of.get(lm, [])
+        rows = self.kn.rows_of.get(lm)
         # Rows marginalized into the window's prior cannot be moved to another landmark.
-        if not rows or min(s for s, _ in rows) < b.retired_before:
+        if not rows or rows.before(b.retired_before):
             return None
         value = backend.estimate(state.key)
         if value is None:
             return None
-        t = self._as_tentative(aid, value, state.key, rows[-AUDIT_ROWS:], backend)
+        t = self._as_tentative(aid, value, state.key, rows.recent(AUDIT_ROWS), backend)
         if t is None:
             return None
         if aid not in images:
@@ -318,14 +318,16 @@ class Retirement:
         rows)``, else None."""
         b = self.builder
         aid, (fa, fb) = lm
-        rows = self.kn.rows_of.get(lm, [])
+        rows = self.kn.rows_of.get(lm)
         state = b.landmarks.get(lm)
-        if state is None or len(rows) < NEW_WALL_HITS or self.kn.rows_marginalized([lm]):
+        if rows is None or state is None or len(rows) < NEW_WALL_HITS:
+            return None
+        if self.kn.rows_marginalized([lm]):
             return None
         if fa not in planes or fb not in planes or self._audited.get(lm) == len(rows):
             return None  # (re-examined when it has new paths)
         self._audited[lm] = len(rows)
-        t = self._as_tentative(aid, None, state.key, rows[-AUDIT_ROWS:], backend)
+        t = self._as_tentative(aid, None, state.key, rows.recent(AUDIT_ROWS), backend)
         if t is None or len(t.rows) < NEW_WALL_HITS:
             return None
         apose = self._anchor_pose[aid]

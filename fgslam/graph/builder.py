@@ -37,6 +37,7 @@ from fgslam.graph.landmark_init import (
 )
 from fgslam.graph.landmarks import Estimate, LandmarkState, MapVariables, Retirement
 from fgslam.graph.noise import Measurements
+from fgslam.graph.observations import LeftPositions, ObservationLog
 from fgslam.graph.options import GraphOptions
 from fgslam.graph.path_factors import (
     UNINFORMATIVE_RANGE_STD_M,
@@ -104,11 +105,10 @@ class GraphBuilder:
         self.retired_before = 0
         #: Positions of the poses that left, as estimated when they left (the backend sets
         #: them): a row of such a pose that joins later enters as a range from that point.
-        self.retired_positions: dict[int, np.ndarray] = {}
-        #: Every path that entered the graph: (snapshot, row of data.paths, landmark).
-        self.observations: list[tuple[int, int, Landmark]] = []
-        #: One tuple per landmark shared by its observations (a run keeps them all).
-        self._landmark_ids: dict[Landmark, Landmark] = {}
+        self.retired_positions = LeftPositions(data.num_snapshots, self.dim)
+        #: Every path that entered the graph: (snapshot, row of data.paths, landmark), as
+        #: compact columns (a run keeps them all).
+        self.observations = ObservationLog()
         self._snapshot = -1
         #: The labels of the snapshot being made (``snapshot_factors``): its pose's initial
         #: value, its motion prior, its new walls.
@@ -266,7 +266,7 @@ class GraphBuilder:
                 skipped.append(r)
                 continue
             self._path_factors(r, x, target, len(lm[1]), k, g)
-            self.observations.append((k, r, self._landmark_ids.setdefault(lm, lm)))
+            self.observations.append((k, r, lm))
             used.append(r)
         for lm in list(self._late_rows):
             if len(lm[1]) > self.opt.max_order:
@@ -436,8 +436,8 @@ class GraphBuilder:
         anchor_id = lm[0]
         rows = [
             (s, r)
-            for s, r, seen in self.observations
-            if seen == lm and self.assoc.landmark(r, anchor_id) == lm
+            for s, r in self.observations.rows_of_landmark(lm)
+            if self.assoc.landmark(r, anchor_id) == lm
         ]
         rows += self._late_rows.pop(lm, [])
         when = self._snapshot if snapshot is None else snapshot
@@ -458,7 +458,7 @@ class GraphBuilder:
         """The landmarks every observation (and every waiting row) of which is in
         ``snapshots``."""
         gone = set(snapshots)
-        seen = {o[2] for o in self.observations if o[0] not in gone}
+        seen = self.observations.landmarks_outside(gone)
         seen |= {lm for lm, rows in self._late_rows.items() if any(s not in gone for s, _ in rows)}
         return [lm for lm in self.landmarks if lm not in seen]
 
@@ -470,7 +470,7 @@ class GraphBuilder:
             sl = self.data.rows_of(j)
             self.assoc.order[sl] = -1
             self.assoc.faces[sl] = -1
-        self.observations = [o for o in self.observations if o[0] not in gone]
+        self.observations.drop_snapshots(gone)
         for lm in list(self._late_rows):
             self._late_rows[lm] = [(s, r) for s, r in self._late_rows[lm] if s not in gone]
             if not self._late_rows[lm]:
