@@ -171,12 +171,7 @@ def _parse(path: Path, specs: list[Column], body: str) -> np.ndarray:
     n_lines = body.count("\n") + 1
     if not body.isascii() or body.encode("ascii").translate(None, _BODY_CHARS) or "\n\n" in body:
         _diagnose(path, names, specs, body, "a character that no number holds, or an empty line")
-    filled = body.replace(",,", ",nan,").replace(",,", ",nan,")
-    filled = filled.replace(",\n", ",nan\n").replace("\n,", "\nnan,")
-    if filled.startswith(","):
-        filled = "nan" + filled
-    if filled.endswith(","):
-        filled += "nan"
+    filled = _filled(body)
     dtype = [(f"c{j}", np.int64 if s.integer else np.float64) for j, s in enumerate(specs)]
     try:
         with warnings.catch_warnings():
@@ -204,30 +199,157 @@ def read_csv_table(path: Path, columns: Sequence[Column]) -> Table:
     Empty cells are NaN where ``cells_optional``; literal ``nan``/``inf`` are rejected everywhere
     (a missing value is an empty cell), and so is a number that overflows to infinity. Integer
     columns hold digits only (``0.0`` is not an integer). Every parsed value is finite and within
-    its column's bounds. Parsing is vectorized (about 0.5 s per 10⁶ cells); a slow per-cell pass
-    runs only to locate an error.
+    its column's bounds. Parsing is vectorized (about 0.5 s per 10⁶ cells) and streams: an ASCII
+    file with LF line ends is read a block at a time into the columns (its text is never held
+    whole, nor a Python object per line); any other file, or one the stream cannot parse, is
+    read whole, and a slow per-cell pass runs only to locate an error.
 
     Raises:
         DataFormatError: naming the file, the line and the column of the first problem.
     """
-    text = read_text(path)  # universal newlines: CRLF and CR line ends read as LF
-    header_line, _, body = text.partition("\n")
-    specs = _check_header(path, header_line, columns)
-    body = body.rstrip()
-    if not body:
-        empty = {s.name: np.zeros(0, dtype=np.int64 if s.integer else float) for s in specs}
-        return Table(path, empty, 0)
-    parsed = _parse(path, specs, body)
-    table = Table(path, {}, parsed.shape[0])
-    lines: list[str] = []
+    if not path.is_file():
+        raise DataFormatError(f"{path}: file not found")
+    streamed = _stream_table(path, columns)
+    return streamed if streamed is not None else _read_whole(path, columns)
+
+
+#: Bytes of a CSV body read (and parsed) at a time by the streaming reader.
+STREAM_BLOCK = 1 << 18
+#: The whitespace ``str.rstrip`` takes off a body of ``_BODY_CHARS``.
+_TRAILING = b" \t\n"
+
+
+def _stream_table(path: Path, columns: Sequence[Column]) -> Table | None:
+    """The table of a well-formed ASCII file with LF line ends, read in blocks of
+    ``STREAM_BLOCK`` bytes; None for any other file (a BOM, CR line ends, a byte no number
+    holds, an empty line, a cell the parser rejects), which :func:`_read_whole` reads as text
+    and reports on exactly as it always did. Two passes: the first checks the bytes and counts
+    the lines, the second parses them into preallocated columns."""
+    try:
+        with path.open("rb") as f:
+            header = f.readline()
+            if not header.isascii() or b"\r" in header or not header.endswith(b"\n"):
+                return None
+            start = f.tell()
+            scan = _scan_body(f)
+            if scan is None:
+                return None
+            end, n_lines = scan
+            # (After the scan: a file read whole reports a byte that is not UTF-8 first.)
+            specs = _check_header(path, header[:-1].decode("ascii"), columns)
+            if end == start:
+                empty = {s.name: np.zeros(0, dtype=np.int64 if s.integer else float) for s in specs}
+                return Table(path, empty, 0)
+            f.seek(start)
+            cols = _parse_stream(f, end - start, specs, n_lines)
+    except OSError:
+        return None
+    if cols is None:
+        return None
+    table = Table(path, {}, n_lines)
+    _check_columns(table, specs, cols, lambda: _body_lines(path))
+    return table
+
+
+def _scan_body(f) -> tuple[int, int] | None:
+    """``(end, lines)``: the offset just past the body's last non-blank byte and its number of
+    lines (the rest of ``f``, from its position), or None when it holds a byte outside
+    ``_BODY_CHARS`` or an empty line."""
+    end, lines, newlines = f.tell(), 0, 0
+    first_gap = -1  # offset of the first empty line ("\n\n")
+    last = b""
+    while block := f.read(STREAM_BLOCK):
+        offset = f.tell() - len(block)
+        if block.translate(None, _BODY_CHARS):
+            return None
+        if first_gap < 0:
+            at = (last + block).find(b"\n\n")
+            if at >= 0:
+                first_gap = offset - len(last) + at
+        kept = len(block.rstrip(_TRAILING))
+        if kept:
+            end = offset + kept
+            lines = newlines + block.count(b"\n", 0, kept) + 1
+        newlines += block.count(b"\n")
+        last = block[-1:]
+    if 0 <= first_gap < end:
+        return None
+    return end, lines
+
+
+def _parse_stream(f, size: int, specs: list[Column], n_lines: int) -> list[np.ndarray] | None:
+    """The ``size`` bytes of body from ``f``'s position parsed into ``n_lines`` rows, a column
+    per spec (None if a block fails to parse)."""
+    cols = [np.empty(n_lines, dtype=np.int64 if s.integer else np.float64) for s in specs]
+    row, carry = 0, b""
+    while size > 0:
+        block = f.read(min(STREAM_BLOCK, size))
+        if not block:
+            return None
+        size -= len(block)
+        data = carry + block
+        cut = len(data) if size <= 0 else data.rfind(b"\n")
+        if cut < 0:
+            carry = data  # a line longer than a block
+            continue
+        carry = data[cut + 1 :]
+        parsed = _parse_block(specs, data[:cut].decode("ascii"))
+        if parsed is None or row + len(parsed) > n_lines:
+            return None
+        for j, col in enumerate(cols):
+            col[row : row + len(parsed)] = parsed[f"c{j}"]
+        row += len(parsed)
+    return cols if row == n_lines and not carry else None
+
+
+def _filled(body: str) -> str:
+    """``body`` with every empty cell written ``nan`` (what the parser reads as NaN)."""
+    filled = body.replace(",,", ",nan,").replace(",,", ",nan,")
+    filled = filled.replace(",\n", ",nan\n").replace("\n,", "\nnan,")
+    if filled.startswith(","):
+        filled = "nan" + filled
+    if filled.endswith(","):
+        filled += "nan"
+    return filled
+
+
+def _parse_block(specs: list[Column], body: str) -> np.ndarray | None:
+    """Lines of a body as a structured array (``_parse``'s), or None where they fail to parse
+    (the whole file is then read again to name the problem)."""
+    dtype = [(f"c{j}", np.int64 if s.integer else np.float64) for j, s in enumerate(specs)]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            parsed = np.loadtxt(
+                _filled(body).split("\n"),
+                delimiter=",",
+                dtype=dtype,
+                comments=None,
+                ndmin=1,
+                quotechar=None,
+            )
+    except (ValueError, UserWarning):
+        return None
+    return parsed if parsed.shape == (body.count("\n") + 1,) else None
+
+
+def _body_lines(path: Path) -> list[str]:
+    """The lines of a file's body (an error message's cell; the file is read again)."""
+    return read_text(path).partition("\n")[2].rstrip().split("\n")
+
+
+def _check_columns(table: Table, specs: list[Column], cols: list[np.ndarray], lines) -> None:
+    """Each parsed column checked (a required float column has no empty cell; every value
+    within its bounds) and put in ``table``; ``lines()``: the body's lines, for an error's
+    cell."""
+    body: list[str] = []
 
     def cell(row: int, j: int) -> str:
-        if not lines:
-            lines.extend(body.split("\n"))
-        return show_value(lines[row].split(",")[j])
+        if not body:
+            body.extend(lines())
+        return show_value(body[row].split(",")[j])
 
-    for j, spec in enumerate(specs):
-        col = np.ascontiguousarray(parsed[f"c{j}"])
+    for j, (spec, col) in enumerate(zip(specs, cols, strict=True)):
         if not spec.integer and not spec.cells_optional and np.any(np.isnan(col)):
             row = int(np.argmax(np.isnan(col)))
             raise table.error(row, spec.name, "empty cell in a required column")
@@ -239,6 +361,21 @@ def read_csv_table(path: Path, columns: Sequence[Column]) -> Table:
             shown=lambda i, j=j: cell(i, j),  # only an overflow gets here: the text was a number
         )
         table.columns[spec.name] = col
+
+
+def _read_whole(path: Path, columns: Sequence[Column]) -> Table:
+    """:func:`read_csv_table` of a file read whole as text (what the stream does not take)."""
+    text = read_text(path)  # universal newlines: CRLF and CR line ends read as LF
+    header_line, _, body = text.partition("\n")
+    specs = _check_header(path, header_line, columns)
+    body = body.rstrip()
+    if not body:
+        empty = {s.name: np.zeros(0, dtype=np.int64 if s.integer else float) for s in specs}
+        return Table(path, empty, 0)
+    parsed = _parse(path, specs, body)
+    table = Table(path, {}, parsed.shape[0])
+    cols = [np.ascontiguousarray(parsed[f"c{j}"]) for j in range(len(specs))]
+    _check_columns(table, specs, cols, lambda: body.split("\n"))
     return table
 
 
