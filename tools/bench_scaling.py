@@ -18,6 +18,9 @@ e.g. main's: "before"; ``--before ''`` to skip it):
   step and peak RSS, with the RSS after simulating (the input data, which grows with N) beside it.
   ``--from-disk``: each run simulated and written in a process of its own, then read from the
   folder and solved (as ``fgslam run FOLDER``): the RSS column is then the one after reading.
+  Beside each length, what its outputs hold (``child_outputs``: the trajectory, the left poses'
+  estimates and covariances, the step times, built alone in a fresh process) and the peak less
+  that, with the issue's ratio of the longest run's peak over the shortest's, raw and less it.
 """
 
 from __future__ import annotations
@@ -123,6 +126,51 @@ def child_length_from_disk(folder: str) -> dict:
     return _length_record(data, solve(data, None, GraphOptions()), rss_after_read_mb=rss_data)
 
 
+def _current_rss_mb() -> float:
+    """The process's resident set now [MB] (``VmRSS``; ``ru_maxrss`` is the peak)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def child_outputs(snapshots: int, window: int = 200) -> dict:
+    """What the outputs of a windowed run of ``snapshots`` hold [MB], built alone in a fresh
+    process as the run holds them: per pose that left the window its estimate and 3 x 3
+    covariance (``IsamBackend._left``), per snapshot its online position and step times (every
+    stage's), then the final ``gtsam.Values`` of all poses, the covariances by key and the
+    ``[K, D]`` online trajectory (``IsamBackend.finish``). The difference of resident sets."""
+    import gc
+
+    import gtsam
+    import numpy as np
+
+    from fgslam.graph import keys as K
+
+    gc.collect()
+    before = _current_rss_mb()
+    left = {
+        i: (gtsam.Pose2(0.01 * i, 1.0, 0.1), np.eye(3) @ np.eye(3))
+        for i in range(max(0, snapshots - window))
+    }
+    online = {i: np.array([0.01 * i, 1.0]) for i in range(snapshots)}
+    stage_times = [np.full(snapshots, 1e-3) for _ in range(STAGES)]  # (written: resident)
+    values = gtsam.Values()
+    for i in range(snapshots):
+        values.insert(K.X(i), left[i][0] if i in left else gtsam.Pose2())
+    covariances = {K.X(i): cov for i, (_, cov) in left.items()}
+    trajectory = np.stack(list(online.values()))
+    step_times = np.zeros(snapshots)
+    gc.collect()
+    held = _current_rss_mb() - before
+    del left, online, stage_times, values, covariances, trajectory, step_times
+    return {"snapshots": snapshots, "outputs_mb": held}
+
+
+#: Stages a front-end run times, each ``[K]`` (``StageTimer``; the names ``fgslam`` times).
+STAGES = 17
+
+
 def run_child(python: str, study: str, value: int, *extra: str) -> dict | None:
     """One configuration in a fresh interpreter (None if it failed)."""
     env = {**os.environ, **ENV}
@@ -171,6 +219,8 @@ def main() -> int:
             out = child_prepare(value, args.child[2])
         elif study == "disk":
             out = child_length_from_disk(args.child[2])
+        elif study == "outputs":
+            out = child_outputs(value)
         else:
             out = child_anchors(value) if study == "anchors" else child_length(value)
         print(json.dumps(out))
@@ -188,7 +238,10 @@ def main() -> int:
         else:
             b = run_child(before, "length", n) if before else None
             a = run_child(sys.executable, "length", n)
-        results["lengths"].append({"snapshots": n, "before": b, "after": a})
+        held = run_child(sys.executable, "outputs", n) or {}
+        results["lengths"].append(
+            {"snapshots": n, "before": b, "after": a, "outputs_mb": held.get("outputs_mb")}
+        )
         print(json.dumps(results["lengths"][-1]), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
@@ -216,19 +269,48 @@ def markdown(results: dict) -> str:
     lines += [
         "",
         "| snapshots | paths/snapshot | mean [ms] before | after | p99 [ms] before | after | "
-        "RSS with the input data [MB] | peak RSS [MB] before | after |",
-        "| --- " * 9 + "|",
+        "RSS with the input data [MB] | peak RSS [MB] before | after | outputs hold [MB] | "
+        "peak less outputs [MB] before | after |",
+        "| --- " * 12 + "|",
     ]
     for row in results["lengths"]:
         b, a = row["before"] or {}, row["after"] or {}
+        out = row.get("outputs_mb")
         lines.append(
             f"| {row['snapshots']} | {_f(a.get('paths_per_snapshot'))} | "
             f"{_f(b.get('mean_ms'), '.2f')} | {_f(a.get('mean_ms'), '.2f')} | "
             f"{_f(b.get('p99_ms'), '.1f')} | {_f(a.get('p99_ms'), '.1f')} | "
             f"{_f(a.get('rss_after_sim_mb', a.get('rss_after_read_mb')), '.0f')} | "
-            f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} |"
+            f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} | "
+            f"{_f(out, '.1f')} | {_f(_less(b.get('peak_rss_mb'), out))} | "
+            f"{_f(_less(a.get('peak_rss_mb'), out))} |"
         )
+    rows = [r for r in results["lengths"] if r["after"]]
+    if len(rows) >= 2:
+        lines += ["", _ratios(rows[0], rows[-1])]
     return "\n".join(lines)
+
+
+def _less(peak: float | None, held: float | None) -> float | None:
+    return None if peak is None or held is None else peak - held
+
+
+def _ratios(short: dict, long: dict) -> str:
+    """The length target's ratios: peak RSS of the longest run over the shortest's, as
+    measured and less what the outputs hold."""
+    parts = []
+    for side in ("before", "after"):
+        s, lg = short[side], long[side]
+        if not s or not lg:
+            continue
+        raw = lg["peak_rss_mb"] / s["peak_rss_mb"]
+        net = _less(lg["peak_rss_mb"], long.get("outputs_mb"))
+        base = _less(s["peak_rss_mb"], short.get("outputs_mb"))
+        less = f", less the outputs {net / base:.3f}" if net and base else ""
+        parts.append(f"{side}: {raw:.3f}{less}")
+    return f"peak RSS at {long['snapshots']} / at {short['snapshots']} snapshots: " + "; ".join(
+        parts
+    )
 
 
 if __name__ == "__main__":
