@@ -107,3 +107,25 @@ def test_the_stream_holds_no_object_per_line(tmp_path):
     held = sum(c.nbytes for c in table.columns.values())
     # The columns and a few blocks, not the text (about 2 MB) nor a str per line (about 5 MB).
     assert peak < held + 6 * csvio.STREAM_BLOCK + 500_000, (peak, held)
+
+
+def test_a_folder_read_back_runs_as_the_data_written(tmp_path):
+    """Absent measurement columns read as one NaN seen P times (no memory a path) and the run
+    from the folder is the run on the data written, to the bit."""
+    from fgslam.graph.options import GraphOptions
+    from fgslam.io import read_data, write_channel_data
+    from fgslam.pipeline import solve
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    data, _ = simulate(load_scenario("mosaic-room-2d", ["trajectory.rate_hz=0.5"]))
+    write_channel_data(tmp_path / "d", data)
+    back = read_data(tmp_path / "d")
+    el = back.paths.aoa_el_rad
+    assert el.shape == (len(back.paths),) and el.strides == (0,) and np.isnan(el).all()
+    assert not el.flags.writeable
+    a, b = solve(data, None, GraphOptions()), solve(back, None, GraphOptions())
+    assert a.online_positions_m.tobytes() == b.online_positions_m.tobytes()
+    assert a.builder.assoc.order.tobytes() == b.builder.assoc.order.tobytes()
+    assert a.builder.assoc.faces.tobytes() == b.builder.assoc.faces.tobytes()
+    assert list(a.builder.observations) == list(b.builder.observations)

@@ -113,10 +113,12 @@ def _read_paths(folder: Path, header: Header) -> PathTable:
             )
         },
     )
+    # A column the file leaves out is all NaN: one read-only NaN seen P times, not P floats.
+    absent = np.broadcast_to(np.float64(np.nan), (table.n_rows,))
     return PathTable(
         snapshot=table["snapshot"],
         anchor=table["anchor"],
-        **{c: table.get_float(c) for c in MEASUREMENT_COLUMNS},
+        **{c: table.get(c, absent) for c in MEASUREMENT_COLUMNS},
     )
 
 
