@@ -27,9 +27,8 @@ def test_the_length_table_subtracts_what_the_outputs_hold():
         ],
     }
     text = _tool().markdown(results)
-    assert (
-        "| 10000 | 9.8 | 8.00 | 8.00 | 30.0 | 30.0 | — | 230 | 205 | 10.0 | 220.0 | 195.0 |" in text
-    )
+    row = "| 10000 | 9.8 | 8.00 | 8.00 | 30.0 | 30.0 | — | — | 230 | 205 | 10.0 | 220.0 | 195.0 |"
+    assert row in text
     assert "before: 1.150, less the outputs 1.128; after: 1.079, less the outputs 1.054" in text
 
 

@@ -269,9 +269,9 @@ def markdown(results: dict) -> str:
     lines += [
         "",
         "| snapshots | paths/snapshot | mean [ms] before | after | p99 [ms] before | after | "
-        "RSS with the input data [MB] | peak RSS [MB] before | after | outputs hold [MB] | "
-        "peak less outputs [MB] before | after |",
-        "| --- " * 12 + "|",
+        "RSS with the input data [MB] before | after | peak RSS [MB] before | after | "
+        "outputs hold [MB] | peak less outputs [MB] before | after |",
+        "| --- " * 13 + "|",
     ]
     for row in results["lengths"]:
         b, a = row["before"] or {}, row["after"] or {}
@@ -280,6 +280,7 @@ def markdown(results: dict) -> str:
             f"| {row['snapshots']} | {_f(a.get('paths_per_snapshot'))} | "
             f"{_f(b.get('mean_ms'), '.2f')} | {_f(a.get('mean_ms'), '.2f')} | "
             f"{_f(b.get('p99_ms'), '.1f')} | {_f(a.get('p99_ms'), '.1f')} | "
+            f"{_f(b.get('rss_after_sim_mb', b.get('rss_after_read_mb')), '.0f')} | "
             f"{_f(a.get('rss_after_sim_mb', a.get('rss_after_read_mb')), '.0f')} | "
             f"{_f(b.get('peak_rss_mb'), '.0f')} | {_f(a.get('peak_rss_mb'), '.0f')} | "
             f"{_f(out, '.1f')} | {_f(_less(b.get('peak_rss_mb'), out))} | "
