@@ -70,3 +70,16 @@ def test_a_windowed_run_keeps_no_whole_graph_once_poses_left(long_run) -> None:
     assert any(
         type(res.graph.at(i)).__name__ == "LinearContainerFactor" for i in range(res.graph.size())
     )
+
+
+def test_a_windowed_run_reuses_the_slots_of_the_factors_it_dropped(long_run) -> None:
+    # Without slot reuse iSAM2 keeps a null slot per removed factor: 41,200 slots for about
+    # 4,000 live factors at 2,000 snapshots, walked by every scan of the graph.
+    from fgslam.pipeline import Pipeline
+
+    data, _, assoc = long_run
+    pipe = Pipeline(data, assoc, GraphOptions(solver="isam2", isam2_window=20))
+    pipe.run(marginals=False)
+    graph = pipe.backend.isam.getFactorsUnsafe()
+    assert data.num_snapshots > 5 * 20
+    assert graph.size() < 1.5 * graph.nrFactors()

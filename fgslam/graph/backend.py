@@ -114,6 +114,9 @@ class Isam2Backend:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(opt.relinearize_threshold)
         params.relinearizeSkip = opt.relinearize_skip
+        # New factors fill the slots removed ones leave: a window otherwise leaves one null
+        # slot per factor it drops (41,200 slots for 4,000 live at 2,000 snapshots).
+        params.findUnusedFactorSlots = True
         # Cholesky for every graph, range-only ones included (QR for them from the start cost
         # 1.16x a bp-slam run); an update Cholesky finds indeterminate goes to QR from then on.
         self._params = params
