@@ -31,6 +31,7 @@ from functools import partial
 import gtsam
 import numpy as np
 
+from fgslam import jit
 from fgslam.factors.lie import perp2, skew, wrap_angle
 from fgslam.geometry.mirror import mirror_points
 
@@ -288,6 +289,11 @@ def _reflect_3d(p: np.ndarray, n: np.ndarray, d: float) -> tuple[np.ndarray, flo
     return p - (2.0 * s) * n, s
 
 
+def _kernels():
+    """``fgslam.factors.mirror_kernels``, imported (and numba with it) at the first call."""
+    return jit.kernels("fgslam.factors.mirror_kernels")
+
+
 def _rotation_error(
     R_hat: np.ndarray, R_V: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -457,6 +463,18 @@ def _mirror_3d(
     n, d, B = _plane_parts(plane)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
+    if jit.ENABLED:  # the same bits, compiled (fgslam.factors.mirror_kernels)
+        k = _kernels()
+        t_V = np.asarray(V.translation())
+        E, err = k.mirror_error(R_A, t_A, R_V, t_V, n, d)
+        e_R = gtsam.Rot3.Logmap(gtsam.Rot3(E))
+        err[:3] = e_R
+        if jacobians is not None:
+            Jinv = gtsam.Rot3.LogmapDerivative(e_R)
+            jacobians[0], jacobians[1], jacobians[2] = k.mirror_jacobians(
+                Jinv, E, R_A, R_V, t_A, n, d, B
+            )
+        return err
     M = _householder_3d(n)
     R_hat = M @ R_A @ FLIP_3D
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
@@ -511,6 +529,17 @@ def _double_mirror_3d(
     n_b, d_b, B_b = _plane_parts(pb)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
+    if jit.ENABLED:  # the same bits, compiled (fgslam.factors.mirror_kernels)
+        k = _kernels()
+        t_V = np.asarray(V.translation())
+        E, err = k.double_mirror_error(R_A, t_A, R_V, t_V, n_a, d_a, n_b, d_b)
+        e_R = gtsam.Rot3.Logmap(gtsam.Rot3(E))
+        err[:3] = e_R
+        if jacobians is not None:
+            Jinv = gtsam.Rot3.LogmapDerivative(e_R)
+            H = k.double_mirror_jacobians(Jinv, E, R_A, R_V, t_A, n_a, d_a, B_a, n_b, d_b, B_b)
+            jacobians[0], jacobians[1], jacobians[2], jacobians[3] = H
+        return err
     M_a, M_b = _householder_3d(n_a), _householder_3d(n_b)
     R_hat = M_b @ M_a @ R_A
     e_R, E, Jinv = _rotation_error(R_hat, R_V)
