@@ -63,6 +63,7 @@ __all__ = [
     "reflect_pose_3d",
     "reflect_rotation_3d",
     "reflection_matrix",
+    "warm_up_3d",
 ]
 
 #: The flip that makes a mirrored 2D frame proper again: ``R_V = M·R_A·F``.
@@ -292,6 +293,21 @@ def _reflect_3d(p: np.ndarray, n: np.ndarray, d: float) -> tuple[np.ndarray, flo
 def _kernels():
     """``fgslam.factors.mirror_kernels``, imported (and numba with it) at the first call."""
     return jit.kernels("fgslam.factors.mirror_kernels")
+
+
+def warm_up_3d() -> None:
+    """Load the 3D factors' compiled kernels now, where ``fgslam.jit.ENABLED``: their first
+    call (the cache's load, about 80 ms for the four) would otherwise fall in a step's update.
+    Runs both callbacks once with Jacobians on gtsam's values (their arrays' layouts select
+    the compiled versions)."""
+    if not jit.ENABLED:
+        return
+    values = gtsam.Values()
+    values.insert(0, gtsam.Pose3())
+    values.insert(1, plane_from_normal(np.array([1.0, 0.0, 0.0]), 1.0))
+    values.insert(2, plane_from_normal(np.array([0.0, 1.0, 0.0]), 1.0))
+    _mirror_3d((0, 1, 0), None, values, [None] * 3)
+    _double_mirror_3d((0, 1, 2, 0), None, values, [None] * 4)
 
 
 def _rotation_error(

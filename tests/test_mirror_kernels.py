@@ -78,3 +78,18 @@ def test_mm_is_the_matrix_product() -> None:
     n /= np.linalg.norm(n)
     assert mk.householder(n).tobytes() == mirror.reflection_matrix(n).tobytes()
     assert mk.skew(n).tobytes() == mirror.skew(n).tobytes()
+
+
+def test_warm_up_loads_every_kernel(monkeypatch) -> None:
+    """After ``warm_up_3d`` each kernel has its compiled version for gtsam's argument types."""
+    monkeypatch.setattr(jit, "ENABLED", True)
+    mirror.warm_up_3d()
+    if not hasattr(mk.mirror_error, "signatures"):
+        pytest.skip("numba not installed")
+    for kernel in (
+        mk.mirror_error,
+        mk.mirror_jacobians,
+        mk.double_mirror_error,
+        mk.double_mirror_jacobians,
+    ):
+        assert len(kernel.signatures) >= 1
