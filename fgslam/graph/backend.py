@@ -16,6 +16,7 @@ import numpy as np
 
 from fgslam.errors import FgslamError
 from fgslam.estimate import Estimate
+from fgslam.factors.mirror import warm_up_3d
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.estimate import estimate_of, marginals_of
@@ -129,6 +130,8 @@ class Isam2Backend:
             gtsam.IncrementalFixedLagSmoother(float(self.window), params) if self.window else None
         )
         self._isam = None if self._smoother else gtsam.ISAM2(params)
+        if builder.dim == 3:
+            warm_up_3d()  # the mirror factors' kernels loaded now: their first call took 74 ms
         self._landmark_keys: set[int] = set()
         #: Estimates read since the last solver update (each read is a GTSAM call), per key.
         self._estimates: dict[int, object] = {}
