@@ -295,13 +295,22 @@ def _kernels():
     return jit.kernels("fgslam.factors.mirror_kernels")
 
 
+#: Whether the 3D callbacks take the compiled kernels: once :func:`warm_up_3d` loaded them (an
+#: online backend does, before its first step). A batch solve without it keeps numpy's (the
+#: same bits): the load, 0.4–0.65 s in a fresh process, is more than its few dozen mirror
+#: factors would save.
+kernels_loaded = False
+
+
 def warm_up_3d() -> None:
     """Load the 3D factors' compiled kernels now, where ``fgslam.jit.ENABLED``: their first
     call (the cache's load, about 80 ms for the four) would otherwise fall in a step's update.
     Runs both callbacks once with Jacobians on gtsam's values (their arrays' layouts select
-    the compiled versions)."""
+    the compiled versions); from then on the callbacks take them."""
+    global kernels_loaded
     if not jit.ENABLED:
         return
+    kernels_loaded = True
     values = gtsam.Values()
     values.insert(0, gtsam.Pose3())
     values.insert(1, plane_from_normal(np.array([1.0, 0.0, 0.0]), 1.0))
@@ -479,7 +488,7 @@ def _mirror_3d(
     n, d, B = _plane_parts(plane)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
-    if jit.ENABLED:  # the same bits, compiled (fgslam.factors.mirror_kernels)
+    if kernels_loaded and jit.ENABLED:  # the same bits, compiled (mirror_kernels)
         k = _kernels()
         t_V = np.asarray(V.translation())
         E, err = k.mirror_error(R_A, t_A, R_V, t_V, n, d)
@@ -545,7 +554,7 @@ def _double_mirror_3d(
     n_b, d_b, B_b = _plane_parts(pb)
     R_A, t_A = A.rotation().matrix(), np.asarray(A.translation())
     R_V = V.rotation().matrix()
-    if jit.ENABLED:  # the same bits, compiled (fgslam.factors.mirror_kernels)
+    if kernels_loaded and jit.ENABLED:  # the same bits, compiled (mirror_kernels)
         k = _kernels()
         t_V = np.asarray(V.translation())
         E, err = k.double_mirror_error(R_A, t_A, R_V, t_V, n_a, d_a, n_b, d_b)

@@ -46,6 +46,7 @@ def _cases(rng: np.random.Generator):
 
 def _run(fn, keys, values, enabled: bool, monkeypatch) -> list[np.ndarray]:
     monkeypatch.setattr(jit, "ENABLED", enabled)
+    monkeypatch.setattr(mirror, "kernels_loaded", enabled)
     H: list = [None] * len(keys)
     err = fn(keys, None, values, H)
     return [err, *H]
@@ -67,6 +68,7 @@ def test_kernels_keep_the_numpy_bits(double: bool, monkeypatch) -> None:
         for a, b in zip(fast, ref, strict=True):
             _same(a, b)
         monkeypatch.setattr(jit, "ENABLED", True)
+        monkeypatch.setattr(mirror, "kernels_loaded", True)
         assert fn(keys, None, values, None).tobytes() == ref[0].tobytes()
 
 
@@ -83,7 +85,9 @@ def test_mm_is_the_matrix_product() -> None:
 def test_warm_up_loads_every_kernel(monkeypatch) -> None:
     """After ``warm_up_3d`` each kernel has its compiled version for gtsam's argument types."""
     monkeypatch.setattr(jit, "ENABLED", True)
+    monkeypatch.setattr(mirror, "kernels_loaded", False)
     mirror.warm_up_3d()
+    assert mirror.kernels_loaded
     if not hasattr(mk.mirror_error, "signatures"):
         pytest.skip("numba not installed")
     for kernel in (
@@ -93,3 +97,21 @@ def test_warm_up_loads_every_kernel(monkeypatch) -> None:
         mk.double_mirror_jacobians,
     ):
         assert len(kernel.signatures) >= 1
+
+
+def test_a_solve_that_did_not_warm_up_keeps_numpys_callbacks(monkeypatch) -> None:
+    # A batch solve of a given association loads no kernel: the load (0.4-0.65 s) would
+    # cost more than its few dozen mirror factors save.
+    def no_kernels():
+        raise AssertionError("the kernels were asked for")
+
+    monkeypatch.setattr(jit, "ENABLED", True)
+    monkeypatch.setattr(mirror, "kernels_loaded", False)
+    monkeypatch.setattr(mirror, "_kernels", no_kernels)
+    va, pa, pb, anchor = next(iter(_cases(np.random.default_rng(3))))
+    values = gtsam.Values()
+    for key, value in zip((V, P, Q, A), (va, pa, pb, anchor), strict=True):
+        values.insert(key, value)
+    H: list = [None] * 4
+    assert np.all(np.isfinite(mirror._double_mirror_3d((V, P, Q, A), None, values, H)))
+    assert all(h is not None for h in H)
