@@ -95,26 +95,12 @@ def root_conditional(isam: gtsam.ISAM2, probe: int) -> RootConditional | None:
     in the root, e.g. the newest pose). None when it cannot be had: the first elimination GTSAM
     asks for is not the root's (a cached separator marginal stood in), or the conditional is
     not plain whitened (a noise model other than unit)."""
-    caught: dict = {}
-
-    def grab(graph: gtsam.GaussianFactorGraph, ordering: gtsam.Ordering):
-        # Taken here: the graph is GTSAM's, gone once the exception unwinds its frames.
-        factor = graph.at(0) if graph.size() == 1 else None
-        if isinstance(factor, gtsam.GaussianConditional):
-            caught["keys"] = tuple(factor.keys())
-            caught["model"] = factor.get_model()
-            caught["R"] = np.array(factor.R())
-        raise _RootCaughtError
-
-    try:
-        isam.marginalFactor(probe, grab)
-    except _RootCaughtError:
-        pass
-    except RuntimeError:
+    caught = _first_elimination(
+        isam, probe, lambda f: (tuple(f.keys()), f.get_model(), np.array(f.R()))
+    )
+    if caught is None:
         return None
-    if "R" not in caught:
-        return None
-    model, R, keys = caught["model"], caught["R"], caught["keys"]
+    keys, model, R = caught
     if model is not None and not np.all(model.sigmas() == 1.0):
         return None  # sigmas to fold in
     dims = isam.getLinearizationPoint().dims()
@@ -299,13 +285,23 @@ def _find_root(isam: gtsam.ISAM2, keys: list[int]) -> RootConditional | None:
 def _root_dim(isam: gtsam.ISAM2, probe: int) -> int | None:
     """The root clique's dimension, read as :func:`root_conditional` catches the root (without
     copying it); None where the first elimination is not the root's."""
-    caught: list[int] = []
+    # A conditional's columns: its frontals', its parents', the right-hand side.
+    return _first_elimination(
+        isam, probe, lambda f: int(f.rows()) if f.cols() == f.rows() + 1 else None
+    )
+
+
+def _first_elimination(isam: gtsam.ISAM2, probe: int, take):
+    """``take(conditional)`` of the first elimination GTSAM asks for in ``probe``'s marginal
+    (the root clique's, unless a cached separator marginal stands in); None where there is no
+    single conditional or GTSAM raises."""
+    caught: list = []
 
     def grab(graph: gtsam.GaussianFactorGraph, ordering: gtsam.Ordering):
+        # Taken here: the graph is GTSAM's, gone once the exception unwinds its frames.
         factor = graph.at(0) if graph.size() == 1 else None
-        # A conditional's columns: its frontals', its parents', the right-hand side.
-        if isinstance(factor, gtsam.GaussianConditional) and factor.cols() == factor.rows() + 1:
-            caught.append(int(factor.rows()))
+        if isinstance(factor, gtsam.GaussianConditional):
+            caught.append(take(factor))
         raise _RootCaughtError
 
     try:
