@@ -241,3 +241,20 @@ def test_the_profiler_pools_seeds_step_by_step() -> None:
     # Of the 3 steps only the 3 s one is above the 90th percentile; y is all of it, x none.
     line = profile_run.slow_steps(steps, stages, top=2)
     assert "1 steps): 50 % of the step time; in them: y 67 %, other 33 %" in line
+
+
+def test_the_profiler_tells_collections_inside_the_steps_from_the_rest() -> None:
+    import gc
+
+    seen = profile_run.Collections()
+    seen("start", {"generation": 0})
+    seen("stop", {"generation": 2})
+    gc.freeze()  # as the pipeline does around its steps
+    try:
+        seen("start", {"generation": 0})
+        seen("stop", {"generation": 0})
+    finally:
+        gc.unfreeze()
+    assert [(g, inside) for g, _, inside in seen.pauses] == [(2, False), (0, True)]
+    line = seen.summary()
+    assert "inside the steps 1 (0 full)" in line and "outside them 1 (1 full)" in line

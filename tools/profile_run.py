@@ -10,10 +10,11 @@ or scenario file (simulated with ``--set`` and ``--seed``) or a data or benchmar
 prints a Markdown table of the step's stages (``fgslam.timing``): mean, median, 99th percentile
 and maximum per step [ms] and the share of the total step time, each stage's parts indented
 under it (``other``: what no part covers), then the final solve's stages, and where the slowest
-10 % of the steps spend their time, and Python's garbage collections during the runs. ``--seeds
-N`` runs seeds 1..N of a scenario and pools their steps in one table (the final solve: the mean
-over the runs). ``--cprofile N`` runs it under cProfile and adds the top N functions by
-cumulative and by own time (cProfile slows a run down by about 2x, the stage table then too).
+10 % of the steps spend their time, and Python's garbage collections during the runs (inside the
+steps and outside them). ``--seeds N`` runs seeds 1..N of a scenario and pools their steps in one
+table (the final solve: the mean over the runs). ``--cprofile N`` runs it under cProfile and adds
+the top N functions by cumulative and by own time (cProfile slows a run down by about 2x, the
+stage table then too).
 """
 
 from __future__ import annotations
@@ -117,30 +118,38 @@ def slow_steps(steps, stages: dict, top: int = 5) -> str:
 
 
 class Collections:
-    """Python's garbage collections while it is installed (``gc.callbacks``): count, full
-    (generation 2) ones, their time [s]. A pause falls in whichever stage it interrupts."""
+    """Python's garbage collections while it is installed (``gc.callbacks``): per collection its
+    generation, time [s] and whether it fell inside the steps. The pipeline freezes the heap
+    around its steps (``fgslam.pipeline._heap_frozen``), so ``gc.get_freeze_count() > 0`` tells
+    a pause inside a step (in whichever stage it interrupted) from one in the set-up or the
+    final solve."""
 
     def __init__(self) -> None:
-        self.pauses: list[tuple[int, float]] = []
+        self.pauses: list[tuple[int, float, bool]] = []
         self._t0 = 0.0
 
     def __call__(self, phase: str, info: dict) -> None:
         if phase == "start":
             self._t0 = time.perf_counter()
         else:
-            self.pauses.append((int(info["generation"]), time.perf_counter() - self._t0))
+            inside = gc.get_freeze_count() > 0
+            self.pauses.append((int(info["generation"]), time.perf_counter() - self._t0, inside))
 
     def summary(self) -> str:
         if not self.pauses:
             return "garbage collection: none"
-        full = sum(1 for g, _ in self.pauses if g == 2)
-        total = sum(s for _, s in self.pauses)
-        longest = max(s for _, s in self.pauses)
-        return (
-            f"garbage collection during the runs: {len(self.pauses)} collections ({full} full), "
-            f"{1e3 * total:.1f} ms in all, the longest {1e3 * longest:.1f} ms (inside the "
-            "stage it interrupted)"
-        )
+        parts = []
+        for where, inside in (("inside the steps", True), ("outside them", False)):
+            mine = [(g, s) for g, s, i in self.pauses if i == inside]
+            if not mine:
+                parts.append(f"{where} none")
+                continue
+            full = sum(1 for g, _ in mine if g == 2)
+            parts.append(
+                f"{where} {len(mine)} ({full} full), {1e3 * sum(s for _, s in mine):.1f} ms in "
+                f"all, the longest {1e3 * max(s for _, s in mine):.1f} ms"
+            )
+        return "garbage collections during the runs: " + "; ".join(parts)
 
 
 def profile_table(profile: cProfile.Profile, top: int) -> str:
