@@ -258,3 +258,17 @@ def test_the_profiler_tells_collections_inside_the_steps_from_the_rest() -> None
     assert [(g, inside) for g, _, inside in seen.pauses] == [(2, False), (0, True)]
     line = seen.summary()
     assert "inside the steps 1 (0 full)" in line and "outside them 1 (1 full)" in line
+
+
+def test_the_step_bench_sets_a_scenarios_keys_and_reads_a_data_folder(tmp_path) -> None:
+    import bench_step_times
+
+    from fgslam.io import write_channel_data
+
+    (slow,) = bench_step_times._datasets("mosaic-room-2d+trajectory.rate_hz=0.05", 1)
+    (plain,) = bench_step_times._datasets("mosaic-room-2d", 1)
+    assert 0 < slow.num_snapshots < plain.num_snapshots
+    write_channel_data(tmp_path / "data", slow)
+    (read,) = bench_step_times._datasets(str(tmp_path / "data"), 3)  # one run: seeds not used
+    assert read.num_snapshots == slow.num_snapshots
+    assert len(read.paths) == len(slow.paths)

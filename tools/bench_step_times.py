@@ -5,6 +5,7 @@ Usage:
     python tools/bench_step_times.py [--seeds 3] [--scenarios mosaic-room-2d indoor-3d]
     python tools/bench_step_times.py --compare PYTHON_A PYTHON_B [--rounds 3] [--cpu]
     python tools/bench_step_times.py --scenarios bp-slam/seed1 bp-slam/seed2 [--cpu]
+    python tools/bench_step_times.py --scenarios indoor-3d+radio.rx_pattern.kind=isotropic DIR
 
 The first form runs the front end (unlabeled paths, the default windowed iSAM2) on each scenario
 at the issue-#5 target setting (P_d = 0.9, clutter 1, σ_AoA = 1°, σ_ToA = 0.1 ns), seeds 1..N,
@@ -14,7 +15,10 @@ A, B, A, B … ``--rounds`` times so that both see the same machine load, and pr
 tree's figures per round and the ratio B / A of the means over all rounds. ``--cpu`` times
 each step's CPU time (``time.process_time``) instead of its wall time: on a machine shared with
 other jobs the wall time also counts the waits for a core. ``bp-slam/NAME`` is the benchmark
-folder ``shared/benchmarks/bp-slam/NAME`` (ranges only; ``--seeds`` does not apply).
+folder ``shared/benchmarks/bp-slam/NAME`` (ranges only; ``--seeds`` does not apply), and a
+data folder (one run, e.g. a ray-traced room written by ``fgslam simulate --engine sionna``).
+``SCENARIO+KEY=VALUE+…`` sets keys of that scenario after the target setting's (above: an
+isotropic receiver antenna, which gives indoor-3d the issue's ~20 paths a snapshot).
 """
 
 from __future__ import annotations
@@ -38,16 +42,20 @@ BPSLAM_ROOT = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "b
 
 def _datasets(scenario: str, seeds: int):
     """The data of a scenario at seeds 1..``seeds``, or of one ``bp-slam/NAME`` folder."""
-    if scenario.startswith("bp-slam/"):
-        from fgslam.io import read_data
+    from fgslam.io import read_data
 
+    if scenario.startswith("bp-slam/"):
         yield read_data(BPSLAM_ROOT / scenario.split("/", 1)[1])
+        return
+    if Path(scenario).is_dir():
+        yield read_data(scenario)
         return
     from fgslam.scenario import load_scenario
     from fgslam.sim import simulate
 
+    name, *sets = scenario.split("+")
     for seed in range(1, seeds + 1):
-        yield simulate(load_scenario(scenario, [*TARGET, f"seed={seed}"]))[0]
+        yield simulate(load_scenario(name, [*TARGET, *sets, f"seed={seed}"]))[0]
 
 
 def step_times_ms(scenario: str, seeds: int, cpu: bool = False) -> list[float]:
