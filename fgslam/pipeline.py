@@ -206,15 +206,23 @@ class Pipeline:
         return result
 
 
+#: True while :meth:`Pipeline.run` runs its steps: a profiler's garbage-collection callback
+#: tells a pause inside them by it (``gc.get_freeze_count()`` walks the whole frozen heap, 15 ms).
+steps_running = False
+
+
 @contextmanager
 def _heap_frozen() -> Iterator[None]:
     """The objects alive before the steps (modules, the input data) out of the garbage
     collector's reach while they run: a full collection otherwise walks them all inside one
     step (35 ms in a 2D run, its slowest step). Objects freed by reference counting still go."""
+    global steps_running
     gc.freeze()
+    steps_running = True
     try:
         yield
     finally:
+        steps_running = False
         gc.unfreeze()
 
 

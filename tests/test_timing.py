@@ -244,17 +244,15 @@ def test_the_profiler_pools_seeds_step_by_step() -> None:
 
 
 def test_the_profiler_tells_collections_inside_the_steps_from_the_rest() -> None:
-    import gc
+    from fgslam import pipeline
 
     seen = profile_run.Collections()
     seen("start", {"generation": 0})
     seen("stop", {"generation": 2})
-    gc.freeze()  # as the pipeline does around its steps
-    try:
+    with pipeline._heap_frozen():  # as Pipeline.run around its steps
         seen("start", {"generation": 0})
         seen("stop", {"generation": 0})
-    finally:
-        gc.unfreeze()
+    assert not pipeline.steps_running
     assert [(g, inside) for g, _, inside in seen.pauses] == [(2, False), (0, True)]
     line = seen.summary()
     assert "inside the steps 1 (0 full)" in line and "outside them 1 (1 full)" in line

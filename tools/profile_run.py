@@ -119,12 +119,13 @@ def slow_steps(steps, stages: dict, top: int = 5) -> str:
 
 class Collections:
     """Python's garbage collections while it is installed (``gc.callbacks``): per collection its
-    generation, time [s] and whether it fell inside the steps. The pipeline freezes the heap
-    around its steps (``fgslam.pipeline._heap_frozen``), so ``gc.get_freeze_count() > 0`` tells
-    a pause inside a step (in whichever stage it interrupted) from one in the set-up or the
-    final solve."""
+    generation, time [s] and whether it fell inside the steps (``fgslam.pipeline.steps_running``;
+    the pause then in whichever stage it interrupted) or in the set-up or the final solve."""
 
     def __init__(self) -> None:
+        from fgslam import pipeline
+
+        self._pipeline = pipeline
         self.pauses: list[tuple[int, float, bool]] = []
         self._t0 = 0.0
 
@@ -132,7 +133,7 @@ class Collections:
         if phase == "start":
             self._t0 = time.perf_counter()
         else:
-            inside = gc.get_freeze_count() > 0
+            inside = self._pipeline.steps_running
             self.pauses.append((int(info["generation"]), time.perf_counter() - self._t0, inside))
 
     def summary(self) -> str:
