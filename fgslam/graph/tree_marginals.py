@@ -10,7 +10,10 @@ of keys (:func:`tree_marginals`):
 - the root's variables come from its conditional ``p(F) ∝ exp(−½‖R x − d‖²)``, which already
   holds their joint marginal ``Σ_F = (RᵀR)⁻¹``: one triangular inverse (LAPACK) for all;
 - the others from one dense factorization of the tree's information with them ordered last
-  (:func:`joint_marginals`).
+  (:func:`joint_marginals`);
+- but where the map outweighs the rest (many anchors), all of them with each landmark
+  eliminated first and the rest dense (``fgslam.graph.leaf_marginals``: 50 anchors, 0.1–0.2 s
+  a refresh against 0.4–1.1 s).
 
 One variable (the front end's previous pose, every snapshot: :func:`one_marginal`): in the root,
 one triangular solve; below it, its component's: 5–35 ms against GTSAM's 0.2–1.7 s at 50
@@ -28,6 +31,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
+
+from fgslam.graph.leaf_marginals import leaf_marginals
 
 #: Root cliques up to this dimension keep GTSAM's per-variable marginals: there they cost a few
 #: milliseconds a variable, and they are the arithmetic of earlier versions, whose results stay
@@ -249,15 +254,17 @@ def one_marginal(isam: gtsam.ISAM2, key: int) -> np.ndarray | None:
 def tree_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray | None]:
     """The marginal covariance (tangent space; None where the solver gives none) of each of
     ``keys``. While the root clique is at most ``DENSE_ROOT_DIM``, GTSAM's own per variable;
-    above it, the root's variables from its conditional and the others, several, at once by
-    :func:`joint_marginals`; one key by :func:`one_marginal`."""
+    above it, all at once by ``leaf_marginals`` (the landmarks eliminated first) where that is
+    the cheaper, else the root's variables from its conditional and the others, several, at
+    once by :func:`joint_marginals`; one key by :func:`one_marginal`."""
     if len(keys) == 1:
         return {keys[0]: one_marginal(isam, keys[0])}
     root = _find_root(isam, keys)
     if root is None or root.dim <= DENSE_ROOT_DIM:
         return {key: _gtsam_marginal(isam, key) for key in keys}
     out: dict[int, np.ndarray | None] = dict.fromkeys(keys)
-    out.update(root.covariances(keys))
+    # Many landmarks: each eliminated first, the rest (poses, anchors, walls) dense and small.
+    out.update(leaf_marginals(isam, keys) or root.covariances(keys))
     rest = [key for key, cov in out.items() if cov is None]
     # The landmarks below the root hang mostly from one component (the old poses and what they
     # saw): one dense factorization of the tree beats its per-component inverse there.
