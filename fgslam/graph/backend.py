@@ -20,6 +20,7 @@ from fgslam.factors.mirror import warm_up_3d
 from fgslam.graph import keys as K
 from fgslam.graph.builder import GraphBuilder
 from fgslam.graph.estimate import estimate_of, marginals_of
+from fgslam.graph.kept_factors import KeptFactors
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.solver_repair import (
     determined,
@@ -142,12 +143,19 @@ class Isam2Backend:
         self.marginals_wanted = True
         graph, values = builder.initial_factors()
         self._update(graph, values)
-        self.graph = gtsam.NonlinearFactorGraph()
-        self.graph.push_back(graph)
+        #: Every factor of the run while LM may polish it (``finish``): none once poses left.
+        self._kept = KeptFactors()
+        self._kept.push_back(graph)
         self.online = np.zeros((n, builder.dim))
         self.used = self.skipped = 0
         #: The last snapshot's factors (what a viewer shows of the step).
         self.last_factors = None
+
+    @property
+    def graph(self) -> gtsam.NonlinearFactorGraph:
+        """The factors kept for the final polish, in the order they came (empty once poses
+        left the window)."""
+        return self._kept.graph
 
     @property
     def isam(self) -> gtsam.ISAM2:
@@ -248,7 +256,7 @@ class Isam2Backend:
             self._left[i] = (pose, covs.get(K.X(i)))
             self.builder.retired_positions[i] = pose_position(pose)
         self.builder.retired_before = start + self.chunk
-        self.graph = gtsam.NonlinearFactorGraph()  # poses left: memory bounded by the window
+        self._kept = KeptFactors()  # poses left: memory bounded by the window
 
     def marginal_covariance(self, key: int) -> np.ndarray | None:
         """The marginal covariance of one variable in its tangent space (None if unavailable)."""
@@ -274,7 +282,7 @@ class Isam2Backend:
         sf = self.last_factors
         self._update(sf.graph, sf.values)
         if not self._left:  # the whole graph is kept only while LM may polish it (finish)
-            self.graph.push_back(sf.graph)
+            self._kept.push_back(sf.graph)
         self.online[k] = pose_position(self.estimate(K.X(k)))
 
     def step(self, k: int, labels: SnapshotLabels | None = None) -> None:
@@ -310,8 +318,8 @@ class Isam2Backend:
         tomb = self.builder.tombstone_factors(keys, self.estimate)
         self._update_removing(tomb, self._factors_on(keyset), "retiring a landmark")
         self._landmark_keys -= keyset
-        self.graph = without_keys(self.graph, keyset)
-        self.graph.push_back(tomb)
+        self._kept.remove_on(keyset)
+        self._kept.push_back(tomb)
 
     def drop_path_factors(
         self, snapshots: list[int], replace: gtsam.NonlinearFactorGraph | None = None
@@ -330,8 +338,8 @@ class Isam2Backend:
         if not remove and add.size() == 0:
             return True
         self._update_removing(add, remove, "dropping paths")
-        self.graph = without(self.graph, lambda f: _is_path_factor(f) and poses & set(f.keys()))
-        self.graph.push_back(add)
+        self._kept.remove_on(poses, _is_path_factor)
+        self._kept.push_back(add)
         return True
 
     def _update_removing(self, add: gtsam.NonlinearFactorGraph, remove: list[int], what: str):
