@@ -123,7 +123,7 @@ def test_tree_marginals_take_them_for_a_large_root(monkeypatch):
     isam, keys = _map_heavy(poses=8, points=60, seed=3)
     monkeypatch.setattr(tm, "DENSE_ROOT_DIM", 0)
     calls = []
-    monkeypatch.setattr(tm, "leaf_marginals", lambda i, k: calls.append(k) or leaf_marginals(i, k))
+    monkeypatch.setattr(tm, "leaf_marginals", lambda *a: calls.append(a) or leaf_marginals(*a))
     got = tm.tree_marginals(isam, keys)
     assert calls
     _assert_equal_to_gtsam(got, isam, keys)

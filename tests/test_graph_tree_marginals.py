@@ -81,6 +81,36 @@ def test_joint_marginals_equal_gtsam_per_variable():
         np.testing.assert_allclose(got[key], want[key], rtol=1e-8, atol=1e-12)
 
 
+def test_query_marginals_equal_gtsam_per_variable():
+    """The others eliminated sparsely, the keys' joint information dense: as GTSAM's."""
+    isam, keys = _isam(seed=2)
+    want = _gtsam(isam, keys)
+    got = tm.query_marginals(isam, keys)
+    assert got is not None and set(got) == set(keys)
+    for key in keys:
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-8, atol=1e-12)
+    linear = isam.getFactorsUnsafe().linearize(isam.getLinearizationPoint())
+    again = tm.query_marginals(isam, keys[:5], linear)  # the caller's linearization
+    assert all(np.allclose(again[k], want[k], rtol=1e-8, atol=1e-12) for k in keys[:5])
+
+
+def test_tree_marginals_of_a_small_map_take_the_sparse_elimination(monkeypatch):
+    monkeypatch.setattr(tm, "DENSE_ROOT_DIM", 0)
+    calls = []
+    real = tm.query_marginals
+    monkeypatch.setattr(tm, "query_marginals", lambda *a: calls.append(a) or real(*a))
+    isam, keys = _isam(poses=10, landmarks=40, seed=3)
+    tm.tree_marginals(isam, keys)  # 30 pose dimensions against 92 asked: leaf_marginals
+    assert not calls
+    isam, keys = _isam(seed=3)
+    keys = keys[:40]
+    got = tm.tree_marginals(isam, keys)  # 90 pose dimensions against 80 asked
+    assert calls
+    want = _gtsam(isam, keys)
+    for key in keys:
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-8, atol=1e-12)
+
+
 def test_small_root_keeps_gtsams_marginals_to_the_bit():
     isam, keys = _isam(poses=10, landmarks=6)
     assert tm._find_root(isam, keys).dim <= tm.DENSE_ROOT_DIM

@@ -30,18 +30,22 @@ from fgslam.graph import keys as K
 SEPARATOR_BUDGET = 2_000_000
 
 
-def leaf_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray] | None:
+def leaf_marginals(
+    isam: gtsam.ISAM2, keys: list[int], linear: gtsam.GaussianFactorGraph | None = None
+) -> dict[int, np.ndarray] | None:
     """The marginal covariances (tangent space) of ``keys`` in the tree, from the landmarks
     among them eliminated first (module docstring). None when that is not cheaper than the
     dense joint factorization (the rest, ``R``, is not smaller than the keys asked for), or when
     an information block is not positive definite or a factor has no Jacobian (callers then use
-    ``tree_marginals.joint_marginals``)."""
+    ``tree_marginals.query_marginals``). ``linear``: the tree's factors linearized at its
+    linearization point, when the caller has them."""
     theta = isam.getLinearizationPoint()
     query = [k for k in dict.fromkeys(keys) if theta.exists(k)]
     if not query:
         return {}
     try:
-        linear = isam.getFactorsUnsafe().linearize(theta)
+        if linear is None:
+            linear = isam.getFactorsUnsafe().linearize(theta)
         triplets = linear.sparseJacobian_()  # [3, nnz]: rows, columns (1-based), values
     except (RuntimeError, ValueError):
         return None

@@ -5,23 +5,22 @@ anchors, hundreds of variables. GTSAM's marginal of a root variable eliminates t
 conditional again — ``O(n³)`` in its dimension ``n`` — for each variable, and one below the root
 goes through separator marginals computed from it; refreshing every landmark's marginal cost
 ``O(L·n³)`` (mosaic-room-2d with 20 anchors: 13 s a refresh, 60 ms a variable). Here, for a batch
-of keys (:func:`tree_marginals`):
+of keys (:func:`tree_marginals`), all from one linearization of the tree's factors:
 
-- the root's variables come from its conditional ``p(F) ∝ exp(−½‖R x − d‖²)``, which already
-  holds their joint marginal ``Σ_F = (RᵀR)⁻¹``: one triangular inverse (LAPACK) for all;
-- the others from one dense factorization of the tree's information with them ordered last
-  (:func:`joint_marginals`);
-- but where the map outweighs the rest (many anchors), all of them with each landmark
-  eliminated first and the rest dense (``fgslam.graph.leaf_marginals``: 50 anchors, 0.1–0.2 s
-  a refresh against 0.4–1.1 s).
+- where the map outweighs the rest (many anchors), each landmark eliminated first and the rest
+  (poses, anchors, walls) dense (``fgslam.graph.leaf_marginals``: 50 anchors, 0.1–0.2 s a
+  refresh against 0.4–1.1 s for the dense factorization of everything, :func:`joint_marginals`);
+- else the rest eliminated sparsely and the keys' joint information dense
+  (:func:`query_marginals`).
 
 One variable (the front end's previous pose, every snapshot: :func:`one_marginal`): in the root,
 one triangular solve; below it, its component's: 5–35 ms against GTSAM's 0.2–1.7 s at 50
 anchors, equal to ~1e-13 relative.
 
 GTSAM's Python wrapper gives no access to the cliques; the root conditional is the first factor
-GTSAM hands an elimination function when it computes a marginal (:func:`root_conditional`).
-Small roots keep GTSAM's own per-variable marginals (``DENSE_ROOT_DIM``).
+GTSAM hands an elimination function when it computes a marginal (:func:`root_conditional`; its
+``covariances``: the root's variables by one triangular inverse). Small roots keep GTSAM's own
+per-variable marginals (``DENSE_ROOT_DIM``).
 """
 
 from __future__ import annotations
@@ -32,12 +31,15 @@ import gtsam
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 
+from fgslam.graph import keys as K
 from fgslam.graph.leaf_marginals import leaf_marginals
 
-#: Root cliques up to this dimension keep GTSAM's per-variable marginals: there they cost a few
-#: milliseconds a variable, and they are the arithmetic of earlier versions, whose results stay
-#: bit-identical (every single-anchor benchmark scene: at most 168). Above it the root's
-#: variables are read from its conditional (equal to GTSAM's to ~1e-11 relative).
+#: Root cliques up to this dimension keep GTSAM's per-variable marginals: they are the arithmetic
+#: of earlier versions, whose results stay bit-identical (every single-anchor benchmark scene: at
+#: most 168). Above it the marginals come from one linearization (equal to GTSAM's to ~1e-10
+#: relative). 0 takes that path for every tree: one anchor, a refresh 1.8x (2D) to 2.5x (3D)
+#: faster, but the front end's predictions carry them into the poses it localizes, so online
+#: positions move (1.7e-8 m on mosaic-room-2d stress seed 7, the association equal).
 DENSE_ROOT_DIM = 200
 
 
@@ -138,6 +140,37 @@ def joint_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray]
         if factors.exists(i):
             graph.push_back(factors.at(i))
     return _trailing_covariances(graph.linearize(theta), ordering, query, dims) or None
+
+
+def query_marginals(
+    isam: gtsam.ISAM2, keys: list[int], linear: gtsam.GaussianFactorGraph | None = None
+) -> dict[int, np.ndarray] | None:
+    """As :func:`joint_marginals`, but the other variables eliminated sparsely (GTSAM's
+    multifrontal elimination in a COLAMD order with ``keys`` constrained last) and only the
+    ``keys``' joint information left dense: ``O(q³)`` in their dimension ``q`` where the dense
+    factorization is ``O(n³)`` in the tree's (one anchor: 105 of 408). ``linear``: the tree's
+    factors linearized at its linearization point, when the caller has them. None where that
+    joint information is not positive definite or GTSAM raises."""
+    theta = isam.getLinearizationPoint()
+    query = [k for k in dict.fromkeys(keys) if theta.exists(k)]
+    if not query:
+        return {}
+    asked = set(query)
+    try:
+        if linear is None:
+            linear = isam.getFactorsUnsafe().linearize(theta)
+        full = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(linear, query)
+        first = gtsam.Ordering()
+        for i in range(full.size()):
+            if full.at(i) not in asked:
+                first.push_back(full.at(i))
+        rest = linear.eliminatePartialMultifrontal(first)[1] if first.size() else linear
+    except (RuntimeError, ValueError):
+        return None
+    ordering = gtsam.Ordering()
+    for key in query:
+        ordering.push_back(key)
+    return _trailing_covariances(rest, ordering, query, theta.dims()) or None
 
 
 def below_root_marginal(isam: gtsam.ISAM2, root: RootConditional, key: int) -> np.ndarray | None:
@@ -253,26 +286,37 @@ def one_marginal(isam: gtsam.ISAM2, key: int) -> np.ndarray | None:
 
 def tree_marginals(isam: gtsam.ISAM2, keys: list[int]) -> dict[int, np.ndarray | None]:
     """The marginal covariance (tangent space; None where the solver gives none) of each of
-    ``keys``. While the root clique is at most ``DENSE_ROOT_DIM``, GTSAM's own per variable;
-    above it, all at once by ``leaf_marginals`` (the landmarks eliminated first) where that is
-    the cheaper, else the root's variables from its conditional and the others, several, at
-    once by :func:`joint_marginals`; one key by :func:`one_marginal`."""
+    ``keys``: one key by :func:`one_marginal`; several, while the root clique is at most
+    ``DENSE_ROOT_DIM``, GTSAM's own per variable; above it all at once from one linearization
+    of the tree's factors, by ``leaf_marginals`` (the landmarks eliminated first: many anchors)
+    where that is the cheaper, else by :func:`query_marginals` (the rest eliminated sparsely),
+    and GTSAM's per variable for any key those give none."""
     if len(keys) == 1:
         return {keys[0]: one_marginal(isam, keys[0])}
     root = _find_root(isam, keys)
     if root is None or root.dim <= DENSE_ROOT_DIM:
         return {key: _gtsam_marginal(isam, key) for key in keys}
     out: dict[int, np.ndarray | None] = dict.fromkeys(keys)
-    # Many landmarks: each eliminated first, the rest (poses, anchors, walls) dense and small.
-    out.update(leaf_marginals(isam, keys) or root.covariances(keys))
-    rest = [key for key, cov in out.items() if cov is None]
-    # The landmarks below the root hang mostly from one component (the old poses and what they
-    # saw): one dense factorization of the tree beats its per-component inverse there.
-    joint = joint_marginals(isam, rest) if len(rest) > 1 else None
-    for key in rest:
-        cov = joint.get(key) if joint is not None else None
-        out[key] = cov if cov is not None else _gtsam_marginal(isam, key)
+    theta = isam.getLinearizationPoint()
+    try:
+        linear = isam.getFactorsUnsafe().linearize(theta)
+    except (RuntimeError, ValueError):
+        linear = None
+    if linear is not None:
+        got = leaf_marginals(isam, keys, linear) if _map_heavy(theta, keys) else None
+        out.update(got or query_marginals(isam, keys, linear) or {})
+    for key in keys:
+        if out[key] is None:
+            out[key] = _gtsam_marginal(isam, key)
     return out
+
+
+def _map_heavy(theta: gtsam.Values, keys: list[int]) -> bool:
+    """Can the landmarks eliminated first leave less than ``keys`` dense? (Not when the tree's
+    variables other than virtual anchors alone outweigh them.)"""
+    dims = theta.dims()
+    rest = sum(dims[k] for k in theta.keys() if K.kind_of(k) != "V")
+    return rest < sum(dims[k] for k in dict.fromkeys(keys) if theta.exists(k))
 
 
 def _find_root(isam: gtsam.ISAM2, keys: list[int]) -> RootConditional | None:
