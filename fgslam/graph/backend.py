@@ -18,8 +18,9 @@ from fgslam.errors import FgslamError
 from fgslam.estimate import Estimate
 from fgslam.factors.mirror import warm_up_3d
 from fgslam.graph import keys as K
+from fgslam.graph.batch_solve import batch_marginals, batch_ordering
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.estimate import estimate_of, marginals_of
+from fgslam.graph.estimate import estimate_of
 from fgslam.graph.labels import SnapshotLabels
 from fgslam.graph.solver_repair import (
     determined,
@@ -58,6 +59,7 @@ class SolveResult:
     used_paths: int = 0
     skipped_paths: int = 0
     _covariance: Callable[[int], np.ndarray] | None = field(default=None, repr=False)
+    _covariances: dict[int, np.ndarray | None] = field(default_factory=dict, repr=False)
     #: Values derived from the final estimate once and shared by its readers (map geometry).
     cache: dict = field(default_factory=dict, repr=False)
     #: What the run should say alongside its results (one line each; the pipeline sets them).
@@ -82,13 +84,18 @@ class SolveResult:
         return np.stack([pose_ypr(get_pose(self.values, K.X(i), self.dimension)) for i in range(n)])
 
     def covariance(self, key: int) -> np.ndarray | None:
-        """Marginal covariance of a variable in its tangent space (None if unavailable)."""
+        """Marginal covariance of a variable in its tangent space (None if unavailable); each
+        key's is computed once (the estimate and the trajectory writer both read every pose's:
+        ~1 ms each from a batch solve's tree) and handed out as a copy."""
         if self._covariance is None:
             return None
-        try:
-            return self._covariance(key)
-        except RuntimeError:
-            return None
+        if key not in self._covariances:
+            try:
+                self._covariances[key] = np.asarray(self._covariance(key))
+            except RuntimeError:
+                self._covariances[key] = None
+        cov = self._covariances[key]
+        return None if cov is None else cov.copy()
 
     def estimate(self) -> Estimate:
         """The trajectory and map as plain arrays: what evaluation reads (marginals included)."""
@@ -553,12 +560,15 @@ class BatchBackend:
         params.setMaxIterations(opt.max_iterations)
         params.setRelativeErrorTol(opt.relative_error_tol)
         params.setAbsoluteErrorTol(1e-12)
+        ordering = batch_ordering(self.graph, self.builder.dim)
+        if ordering is not None:  # else COLAMD (fgslam.graph.batch_solve)
+            params.setOrdering(ordering)
         optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.values, params)
         try:
             values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
-        cov = marginals_of(self.graph, values) if marginals else None
+        cov = batch_marginals(self.graph, values, ordering) if marginals else None
         total += time.perf_counter() - t0
         res = SolveResult(
             self.name,
