@@ -113,3 +113,16 @@ def test_each_covariance_is_computed_once_and_handed_out_as_a_copy():
     second = res.covariance(key)
     assert calls == [key]
     assert np.linalg.eigvalsh(second).min() > 0
+
+
+def test_the_map_reinitialization_reads_the_log_as_its_tuples():
+    from fgslam.graph.landmark_init import mean_path_virtual_anchors
+
+    p, data, _ = _batch_graph("indoor-3d")
+    b = p.builder
+    args = (b.landmarks, data.paths, b._range_m, 3)
+    from_log = mean_path_virtual_anchors(p.backend.values, b.observations, *args)
+    from_tuples = mean_path_virtual_anchors(p.backend.values, list(b.observations), *args)
+    assert list(from_log) == list(from_tuples) and len(from_log) > 5
+    for lm, va in from_log.items():
+        assert np.array_equal(va, from_tuples[lm])

@@ -197,18 +197,9 @@ def mean_path_virtual_anchors(
 ) -> dict[Landmark, np.ndarray]:
     """Per reflected landmark, the mean over its paths of the eq. 5.4 position ``[D]``
     (poses from ``values``; ``observations``: (snapshot, row, landmark) per path)."""
-    obs = [
-        (k, r, lm)
-        for k, r, lm in observations
-        if lm[1] and lm in landmarks and values.exists(K.X(k))
-    ]
-    if not obs:
+    ks, rs, li, lms = _reflected_entries(values, observations, landmarks)
+    if not lms:
         return {}
-    ks = np.array([o[0] for o in obs])
-    rs = np.array([o[1] for o in obs])
-    lms = list(dict.fromkeys(o[2] for o in obs))
-    index = {lm: i for i, lm in enumerate(lms)}
-    li = np.array([index[o[2]] for o in obs])
     snaps = np.unique(ks)
     poses = [get_pose(values, K.X(int(k)), dim) for k in snaps]
     position = np.stack([pose_position(q) for q in poses])[np.searchsorted(snaps, ks)]
@@ -227,3 +218,35 @@ def mean_path_virtual_anchors(
     np.add.at(sums, li[ok], va[ok])
     np.add.at(counts, li[ok], 1.0)
     return {lm: sums[i] / counts[i] for i, lm in enumerate(lms) if counts[i] > 0}
+
+
+def _reflected_entries(
+    values: gtsam.Values,
+    observations: Sequence[tuple[int, int, Landmark]],
+    landmarks: Mapping[Landmark, object],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Landmark]]:
+    """The observations of reflected ``landmarks`` whose pose is in ``values``, in order: their
+    snapshots and rows ``[N]``, each one's index ``[N]`` into the landmarks in the order they
+    first appear. On an ``ObservationLog``'s columns (per path in Python it was most of the
+    batch map's re-initialization); other sequences of tuples are read as such."""
+    table = getattr(observations, "landmark_table", None)
+    if table is None:
+        entries = list(observations)
+        cols = np.array([(k, r) for k, r, _ in entries], dtype=np.int64).reshape(-1, 2)
+        table = list(dict.fromkeys(lm for _, _, lm in entries))
+        position = {lm: i for i, lm in enumerate(table)}
+        s, r = cols[:, 0], cols[:, 1]
+        e = np.array([position[lm] for _, _, lm in entries], dtype=np.int64)
+    else:
+        cols = observations.columns  # type: ignore[attr-defined]
+        s, r, e = cols["s"], cols["r"], cols["lm"]
+    wanted = np.array([bool(lm[1]) and lm in landmarks for lm in table] + [False])
+    snaps = np.unique(s)
+    posed = np.array([values.exists(K.X(int(k))) for k in snaps.tolist()], dtype=bool)
+    keep = wanted[e] & posed[np.searchsorted(snaps, s)] if len(s) else np.zeros(0, bool)
+    s, r, e = s[keep], r[keep], e[keep]
+    found, first = np.unique(e, return_index=True)
+    order = found[np.argsort(first)]  # landmarks in the order they first appear
+    li = np.empty(len(table) + 1, dtype=np.int64)
+    li[order] = np.arange(len(order))
+    return s.astype(np.int64), r.astype(np.int64), li[e], [table[i] for i in order.tolist()]

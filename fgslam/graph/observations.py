@@ -72,6 +72,11 @@ class ObservationLog:
         view.flags.writeable = False
         return view
 
+    @property
+    def landmark_table(self) -> tuple[Landmark, ...]:
+        """The landmarks :attr:`columns`' ``lm`` field indexes."""
+        return tuple(self._landmarks)
+
     def _tuples(self, start: int, stop: int) -> Iterator[tuple[int, int, Landmark]]:
         lms = self._landmarks
         for a in range(start, stop, _ITER_CHUNK):
