@@ -34,7 +34,7 @@ import numpy as np
 from fgslam.factors.mirror import reflect_point
 from fgslam.geometry.planes import segment_plane_point
 from fgslam.graph import keys as K
-from fgslam.graph.backend import SolveResult
+from fgslam.graph.solve_result import SolveResult
 from fgslam.graph.values import get_plane, get_pose, plane_normal_offset, pose_position
 
 #: DBSCAN neighbourhood radius [m] of 3D PoR clustering.

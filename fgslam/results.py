@@ -37,8 +37,8 @@ from fgslam.extents import (
     vertex_normals,
 )
 from fgslam.graph import keys as K
-from fgslam.graph.backend import SolveResult
 from fgslam.graph.estimate import position_block
+from fgslam.graph.solve_result import SolveResult
 from fgslam.graph.values import get_pose, pose_position, pose_rotation
 from fgslam.timing import stage_summary, time_stats, top_stages
 

@@ -14,9 +14,9 @@ from fgslam.caveats import RunWarnings
 from fgslam.errors import FgslamError
 from fgslam.eval.report import run_metrics
 from fgslam.eval.truth_labels import complete_truth
-from fgslam.graph.backend import SolveResult
 from fgslam.graph.crlb import scenario_bound
 from fgslam.graph.options import GraphOptions
+from fgslam.graph.solve_result import SolveResult
 from fgslam.pipeline import Sink, solve
 from fgslam.results import format_table, json_safe, write_results
 from fgslam.screening import check_data, check_result, screen_paths

@@ -23,8 +23,8 @@ from fgslam.extents import (
     points_of_reflection,
     segment_plane_point,
 )
-from fgslam.graph.backend import SolveResult
 from fgslam.graph.options import GraphOptions
+from fgslam.graph.solve_result import SolveResult
 from fgslam.pipeline import solve
 from fgslam.results import (
     MAP_FORMAT,

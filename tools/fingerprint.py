@@ -104,7 +104,7 @@ def run_one(scenario: str, config: str, seed: int) -> dict:
     elapsed = time.perf_counter() - t0
     fe = p.frontend
     stats = getattr(fe, "stats", None)
-    from fgslam.graph.backend import value_of
+    from fgslam.graph.values import value_of
 
     final = []
     for key in sorted(res.values.keys()):

@@ -8,20 +8,18 @@ the whole graph and solves it with Levenberg–Marquardt at the end (offline smo
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
 
 from fgslam.errors import FgslamError
-from fgslam.estimate import Estimate
 from fgslam.factors.mirror import warm_up_3d
 from fgslam.graph import keys as K
+from fgslam.graph.batch_solve import batch_marginals, batch_ordering
 from fgslam.graph.builder import GraphBuilder
-from fgslam.graph.estimate import estimate_of, marginals_of
 from fgslam.graph.kept_factors import KeptFactors
 from fgslam.graph.labels import SnapshotLabels
+from fgslam.graph.solve_result import SolveResult
 from fgslam.graph.solver_repair import (
     determined,
     first_paragraph,
@@ -33,67 +31,19 @@ from fgslam.graph.solver_repair import (
     without_keys,
 )
 from fgslam.graph.tree_marginals import leaving_marginals, tree_marginals
-from fgslam.graph.values import get_pose, isam_estimate, pose_position, pose_ypr, value_of
+from fgslam.graph.values import isam_estimate, pose_position, value_of
 
 #: Anchors given at least this well [m] count as known when the batch solver re-initializes
 #: the map.
 ANCHOR_KNOWN_STD_M: float = 1e-3
 
-
-@dataclass
-class SolveResult:
-    """What a solve produced."""
-
-    solver: str
-    values: gtsam.Values
-    #: The whole graph; for an iSAM2 run whose poses left its window, the factors its tree holds
-    #: (those poses' marginal among them).
-    graph: gtsam.NonlinearFactorGraph
-    builder: GraphBuilder
-    #: Receiver positions as estimated at their own step (iSAM2) or at the end (batch), [K, D].
-    online_positions_m: np.ndarray
-    #: Wall time of each snapshot's step [s]: building and (iSAM2) updating.
-    step_times_s: np.ndarray
-    total_time_s: float
-    iterations: int = 0
-    used_paths: int = 0
-    skipped_paths: int = 0
-    _covariance: Callable[[int], np.ndarray] | None = field(default=None, repr=False)
-    #: Values derived from the final estimate once and shared by its readers (map geometry).
-    cache: dict = field(default_factory=dict, repr=False)
-    #: What the run should say alongside its results (one line each; the pipeline sets them).
-    warnings: list[str] = field(default_factory=list)
-    #: The same as :class:`fgslam.caveats.Caveat` records (code and message).
-    caveats: list = field(default_factory=list)
-
-    @property
-    def dimension(self) -> int:
-        return self.builder.dim
-
-    def positions_m(self) -> np.ndarray:
-        """Smoothed receiver positions, ``[K, D]``."""
-        n = self.builder.data.num_snapshots
-        return np.stack(
-            [pose_position(get_pose(self.values, K.X(i), self.dimension)) for i in range(n)]
-        )
-
-    def ypr_rad(self) -> np.ndarray:
-        """Smoothed receiver orientations (yaw, pitch, roll), ``[K, 3]``."""
-        n = self.builder.data.num_snapshots
-        return np.stack([pose_ypr(get_pose(self.values, K.X(i), self.dimension)) for i in range(n)])
-
-    def covariance(self, key: int) -> np.ndarray | None:
-        """Marginal covariance of a variable in its tangent space (None if unavailable)."""
-        if self._covariance is None:
-            return None
-        try:
-            return self._covariance(key)
-        except RuntimeError:
-            return None
-
-    def estimate(self) -> Estimate:
-        """The trajectory and map as plain arrays: what evaluation reads (marginals included)."""
-        return estimate_of(self)
+__all__ = [
+    "ANCHOR_KNOWN_STD_M",
+    "BatchBackend",
+    "Isam2Backend",
+    "SolveResult",
+    "get_backend",
+]
 
 
 class Isam2Backend:
@@ -561,12 +511,15 @@ class BatchBackend:
         params.setMaxIterations(opt.max_iterations)
         params.setRelativeErrorTol(opt.relative_error_tol)
         params.setAbsoluteErrorTol(1e-12)
+        ordering = batch_ordering(self.graph, self.builder.dim)
+        if ordering is not None:  # else COLAMD (fgslam.graph.batch_solve)
+            params.setOrdering(ordering)
         optimizer = gtsam.LevenbergMarquardtOptimizer(self.graph, self.values, params)
         try:
             values = optimizer.optimize()
         except RuntimeError as exc:
             raise FgslamError(f"batch optimization failed: {exc}") from None
-        cov = marginals_of(self.graph, values) if marginals else None
+        cov = batch_marginals(self.graph, values, ordering) if marginals else None
         total += time.perf_counter() - t0
         res = SolveResult(
             self.name,

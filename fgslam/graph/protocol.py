@@ -15,9 +15,9 @@ import numpy as np
 if TYPE_CHECKING:
     import gtsam
 
-    from fgslam.graph.backend import SolveResult
     from fgslam.graph.builder import GraphBuilder
     from fgslam.graph.labels import SnapshotLabels
+    from fgslam.graph.solve_result import SolveResult
 
 
 class MapView(Protocol):

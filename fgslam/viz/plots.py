@@ -25,7 +25,7 @@ from fgslam.graph import keys as K
 from fgslam.graph.values import get_pose, pose_position, pose_rotation
 
 if TYPE_CHECKING:
-    from fgslam.graph.backend import SolveResult
+    from fgslam.graph.solve_result import SolveResult
     from fgslam.types import GroundTruth
 
 #: Covariance ellipses are drawn for one pose in this many (and for every virtual anchor).

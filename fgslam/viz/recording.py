@@ -34,7 +34,7 @@ from fgslam.graph.values import (
 )
 
 if TYPE_CHECKING:
-    from fgslam.graph.backend import SolveResult
+    from fgslam.graph.solve_result import SolveResult
     from fgslam.pipeline import Pipeline
     from fgslam.scenario.scene import Scene
     from fgslam.types import ChannelData, GroundTruth, Snapshot
