@@ -190,6 +190,51 @@ def test_dbscan_labels_by_hand_and_as_open3d() -> None:
         assert dbscan_labels(uv, 0.3, 3).tolist() == expected.tolist()
 
 
+def _dbscan_by_expansion(points, eps: float, min_points: int) -> list[int]:
+    """The textbook expansion, point by point (fgslam's before it went to sparse graphs)."""
+    from scipy.spatial import cKDTree
+
+    neighbours = cKDTree(points).query_ball_point(points, eps)
+    core = [len(nb) >= min_points for nb in neighbours]
+    labels = [-2] * len(points)
+    cluster = 0
+    for seed in range(len(points)):
+        if labels[seed] != -2:
+            continue
+        if not core[seed]:
+            labels[seed] = -1
+            continue
+        labels[seed], todo = cluster, list(neighbours[seed])
+        while todo:
+            nb = todo.pop()
+            if labels[nb] == -1:
+                labels[nb] = cluster
+            if labels[nb] != -2:
+                continue
+            labels[nb] = cluster
+            if core[nb]:
+                todo.extend(neighbours[nb])
+        cluster += 1
+    return labels
+
+
+def test_dbscan_labels_as_the_expansion_point_by_point() -> None:
+    import numpy as np
+
+    from fgslam.extents import dbscan_labels
+
+    rng = np.random.default_rng(11)
+    for trial in range(150):
+        n, k, dim = int(rng.integers(0, 300)), int(rng.integers(1, 6)), int(rng.integers(1, 4))
+        centres = rng.uniform(-3, 3, size=(k, dim))
+        pts = centres[rng.integers(0, k, n)] + rng.normal(size=(n, dim)) * rng.uniform(0.02, 1)
+        if trial % 5 == 0 and n:
+            pts[: n // 3] = pts[0]  # repeated points: each its own neighbour at distance 0
+        eps, min_points = float(rng.uniform(0.05, 0.8)), int(rng.integers(1, 8))
+        got = dbscan_labels(pts.reshape(n, dim), eps, min_points)
+        assert got.tolist() == _dbscan_by_expansion(pts.reshape(n, dim), eps, min_points), trial
+
+
 def test_map_ply_is_open3d_byte_for_byte(tmp_path: Path) -> None:
     import numpy as np
     import pytest
