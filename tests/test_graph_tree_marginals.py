@@ -111,7 +111,8 @@ def test_tree_marginals_of_a_small_map_take_the_sparse_elimination(monkeypatch):
         np.testing.assert_allclose(got[key], want[key], rtol=1e-8, atol=1e-12)
 
 
-def test_small_root_keeps_gtsams_marginals_to_the_bit():
+def test_small_root_keeps_gtsams_marginals_to_the_bit(monkeypatch):
+    monkeypatch.setattr(tm, "DENSE_ROOT_DIM", 200)  # the value before issue 22's fourth round
     isam, keys = _isam(poses=10, landmarks=6)
     assert tm._find_root(isam, keys).dim <= tm.DENSE_ROOT_DIM
     want = _gtsam(isam, keys)
@@ -162,10 +163,21 @@ def test_one_marginal_equals_gtsam_in_and_below_the_root(monkeypatch):
         np.testing.assert_allclose(together[key], want[key], rtol=1e-9, atol=1e-14)
 
 
-def test_one_marginal_in_a_small_tree_is_gtsams_to_the_bit():
+def test_one_marginal_in_a_small_tree_is_gtsams_to_the_bit(monkeypatch):
+    monkeypatch.setattr(tm, "DENSE_ROOT_DIM", 200)
     isam, keys = _isam(poses=10, landmarks=6)
     for key in keys:
         assert np.array_equal(tm.one_marginal(isam, key), np.asarray(isam.marginalCovariance(key)))
+
+
+def test_one_marginal_of_any_root_from_its_conditional_equals_gtsams():
+    """``DENSE_ROOT_DIM = 0`` (the default): a small tree's marginals by the root conditional
+    and the subtree below it, equal to GTSAM's to rounding."""
+    assert tm.DENSE_ROOT_DIM == 0
+    isam, keys = _isam(poses=10, landmarks=6)
+    for key in keys:
+        want = np.asarray(isam.marginalCovariance(key))
+        np.testing.assert_allclose(tm.one_marginal(isam, key), want, rtol=1e-8, atol=1e-12)
 
 
 def test_below_root_component_stops_at_the_root():

@@ -19,8 +19,8 @@ anchors, equal to ~1e-13 relative.
 
 GTSAM's Python wrapper gives no access to the cliques; the root conditional is the first factor
 GTSAM hands an elimination function when it computes a marginal (:func:`root_conditional`; its
-``covariances``: the root's variables by one triangular inverse). Small roots keep GTSAM's own
-per-variable marginals (``DENSE_ROOT_DIM``).
+``covariances``: the root's variables by one triangular inverse). ``DENSE_ROOT_DIM`` sends
+smaller roots to GTSAM's own per-variable marginals (none since issue 22's fourth round).
 """
 
 from __future__ import annotations
@@ -34,13 +34,13 @@ from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 from fgslam.graph import keys as K
 from fgslam.graph.leaf_marginals import leaf_marginals
 
-#: Root cliques up to this dimension keep GTSAM's per-variable marginals: they are the arithmetic
-#: of earlier versions, whose results stay bit-identical (every single-anchor benchmark scene: at
-#: most 168). Above it the marginals come from one linearization (equal to GTSAM's to ~1e-10
-#: relative). 0 takes that path for every tree: one anchor, a refresh 1.8x (2D) to 2.5x (3D)
-#: faster, but the front end's predictions carry them into the poses it localizes, so online
-#: positions move (1.7e-8 m on mosaic-room-2d stress seed 7, the association equal).
-DENSE_ROOT_DIM = 200
+#: Root cliques up to this dimension keep GTSAM's per-variable marginals (earlier versions'
+#: arithmetic, bit for bit). Above it the marginals come from one linearization, equal to
+#: GTSAM's to ~1e-10 relative. 0 takes that path for every tree: a one-anchor refresh 1.8x
+#: (2D) to 2.5x (3D) faster; the front end's predictions carry the difference into the poses
+#: it localizes (at most 3.2e-8 m over the 23 fingerprinted runs, the associations, events and
+#: counters equal on all).
+DENSE_ROOT_DIM = 0
 
 
 class _RootCaughtError(Exception):
