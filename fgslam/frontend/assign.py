@@ -19,7 +19,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
 from fgslam import jit
-from fgslam.frontend.guards import batch_inverse
+from fgslam.frontend.guards import batch_inverse, slogdet
 from fgslam.frontend.predict import residuals
 
 #: Cost of an infeasible pair (beyond any gate).
@@ -73,7 +73,7 @@ def quadratic_forms(S: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarra
     determinant is not regular (its distances may be NaN: every gate comparison is false)."""
     if S.shape[-1] == 3:
         return _quadratic_forms_3(S, e)
-    sign, logdet = np.linalg.slogdet(S)
+    sign, logdet = slogdet(S)
     S_inv = batch_inverse(S)  # a singular S: NaN distances
     et = np.swapaxes(e, 0, 1)  # [C, p, q]: one [p, q] @ [q, q] product per candidate
     dd = np.sum((et @ S_inv) * et, axis=-1).T

@@ -60,8 +60,11 @@ class LosTests:
         self.offsets: dict[int, tuple[int, float, float]] = {}
         self.models: dict[int, LosPowerModel] = {}
         self.power_memo: dict[int, tuple[bool, bool]] = {}  # until the models change
-        #: Per row, what :meth:`elevation_ok` needs of it alone (the paths never change).
+        #: Per row, what :meth:`elevation_ok` needs of it alone (the paths never change) ...
         self._level_memo: dict[int, tuple[np.ndarray, float] | None] = {}
+        #: ... and its :meth:`_offset_db` and the departure its AoD gives (``_departure_body``).
+        self._offset_memo: dict[int, float] = {}
+        self._aod_body_memo: dict[int, np.ndarray] = {}
 
     def begin(self, rows: np.ndarray) -> None:
         """A new snapshot of ``rows``; no receiver to depart to yet."""
@@ -188,6 +191,13 @@ class LosTests:
         """Received power plus free-space spreading, ``P + 20·log10(d)`` [dB]: about constant
         over the LoS paths of one anchor (the anchor's EIRP less constants), several dB lower
         for a reflection (its reflection loss)."""
+        off = self._offset_memo.get(r)
+        if off is None:
+            off = self._offset_memo[r] = self._offset_of(r)
+        return off
+
+    def _offset_of(self, r: int) -> float:
+        """:meth:`_offset_db`, computed."""
         p = self.data.paths
         d = p.toa_s[r] * SPEED_OF_LIGHT_M_S
         if not (np.isfinite(p.power_dbm[r]) and np.isfinite(d) and d > 0):
@@ -233,8 +243,12 @@ class LosTests:
             u = self.receiver_m - pose_position(anchor)
             norm = float(np.linalg.norm(u))
             return pose_rotation(anchor).T @ (u / norm) if norm > 0 else None
-        el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
-        return direction_from_angles(p.aod_az_rad[r], el, self.dim)
+        u = self._aod_body_memo.get(r)
+        if u is None:
+            el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
+            u = self._aod_body_memo[r] = direction_from_angles(p.aod_az_rad[r], el, self.dim)
+            u.flags.writeable = False
+        return u
 
     def power_ok(self, r: int, strong: bool = False) -> bool:
         """Is path ``r`` as strong as this anchor's LoS paths so far (thesis ch. 3–4: the LoS

@@ -27,8 +27,17 @@ others predict for its direction without it (``OUTLIER_SIGMAS``) was no LoS, and
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.special import ndtr
+
+from fgslam import jit
+from fgslam.frontend.guards import cholesky, inv
+
+#: From this many cells on, ``fgslam.frontend.kernels_localize.kriging_quadratic`` sums as
+#: numpy's einsum does (with two, numpy's iterator takes another order).
+KRIGING_MIN_CELLS = 3
 
 #: Pattern stds [dB] weighed (besides a flat pattern): a directional antenna's main lobe and
 #: its side-lobe floor are 20–30 dB apart.
@@ -61,6 +70,10 @@ class LosPowerModel:
         self.hypotheses = [(0.0, float(length_rad[0]))] + [
             (float(g) ** 2, float(ell)) for g in gain_std_db for ell in length_rad
         ]
+        self._hyp = np.array(self.hypotheses)  # [H, 2]
+        #: The distinct length scales and each hypothesis' index among them: the kernels'
+        #: exponentials are taken once per length scale (three), not per hypothesis (19).
+        self._lengths, self._length_of = np.unique(self._hyp[:, 1], return_inverse=True)
         self._step = min(length_rad) / 2.0
         #: cell → [count, sum of directions [D], sum of offsets [dB]].
         self._cells: dict[tuple[int, int], list] = {}
@@ -96,13 +109,13 @@ class LosPowerModel:
     @staticmethod
     def _predict(fit: tuple, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Hypothesis weights ``[H]``, means and variances ``[H, M]`` at directions ``U [M, D]``."""
-        X, w, gain_var, length, alpha, K_inv, K_inv_ones, beta, info = fit
+        X, w, gain_var, lengths, length_of, alpha, K_inv, K_inv_ones, beta, info = fit
         d2 = np.sum((U[:, None, :] - X[None, :, :]) ** 2, axis=-1)  # [M, N]
-        k = gain_var[:, None, None] * np.exp(-d2[None] / (2.0 * length[:, None, None] ** 2))
+        k = _gain_kernel(d2, gain_var, lengths, length_of)
         mean = beta[:, None] + np.einsum("hmn,hn->hm", k, alpha)
         # Universal kriging: the GP's variance plus that of the estimated constant.
         r = 1.0 - np.einsum("hmn,hn->hm", k, K_inv_ones)
-        var = gain_var[:, None] - np.einsum("hmn,hnl,hml->hm", k, K_inv, k) + r**2 / info[:, None]
+        var = gain_var[:, None] - _quadratic(k, K_inv) + r**2 / info[:, None]
         return w, mean, np.maximum(var, 0.0)
 
     def lower_tail(self, direction: np.ndarray, offset_db: float) -> tuple[float, float]:
@@ -132,7 +145,10 @@ class LosPowerModel:
             return self._fit
         keys = [c for c in self._cells if c not in self._excluded]
         n = np.array([self._cells[c][0] for c in keys], float)
-        X = np.stack([self._cells[c][1] / np.linalg.norm(self._cells[c][1]) for c in keys])
+        # (norm as np.linalg.norm computes it, √(u·u), without its per-call checks)
+        X = np.stack(
+            [self._cells[c][1] / math.sqrt(self._cells[c][1].dot(self._cells[c][1])) for c in keys]
+        )
         y = np.array([self._cells[c][2] for c in keys]) / n
         fit = self._fit_cells(X, y, n)
         if len(y) > 2:
@@ -159,9 +175,9 @@ class LosPowerModel:
         """The hypotheses' fits to cell directions ``X [N, D]``, mean offsets ``y`` [dB] and
         counts ``n``, weighted by their restricted likelihoods and the prior."""
         d2 = np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=-1)
-        hyp = np.array(self.hypotheses)
+        hyp = self._hyp
         alpha, K_inv, K_inv_ones, beta, info, loglik = _kriging(
-            d2, y, n, hyp[:, 0], hyp[:, 1], self.noise_var
+            d2, y, n, hyp[:, 0], self._lengths, self._length_of, self.noise_var
         )
         w = np.exp(loglik - loglik.max())
         prior = np.full(len(w), (1.0 - self.flat_prior) / (len(w) - 1))
@@ -173,7 +189,8 @@ class LosPowerModel:
             X,
             w[keep] / w[keep].sum(),
             hyp[keep, 0],
-            hyp[keep, 1],
+            self._lengths,
+            self._length_of[keep],
             alpha[keep],
             K_inv[keep],
             K_inv_ones[keep],
@@ -182,22 +199,42 @@ class LosPowerModel:
         )
 
 
+def _quadratic(k: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
+    """``kᵀK⁻¹k`` per hypothesis and direction ``[H, M]`` (``k [H, M, N]``, ``K_inv [H, N, N]``):
+    numpy's einsum, or its compiled loop (the same bits) where ``fgslam.jit.ENABLED``."""
+    if jit.ENABLED and k.shape[2] >= KRIGING_MIN_CELLS:
+        kernels = jit.kernels("fgslam.frontend.kernels_localize")
+        return kernels.kriging_quadratic(np.ascontiguousarray(k), np.ascontiguousarray(K_inv))
+    return np.einsum("hmn,hnl,hml->hm", k, K_inv, k)
+
+
+def _gain_kernel(
+    d2: np.ndarray, gain_var: np.ndarray, lengths: np.ndarray, length_of: np.ndarray
+) -> np.ndarray:
+    """``gain_var · exp(−d2 / (2ℓ²))`` ``[H, …]`` of squared chords ``d2 [...]`` per hypothesis
+    (pattern variances ``gain_var [H]`` [dB²], length scales ``lengths[length_of]`` [rad]): the
+    exponential once per distinct length scale, each element's the same bits as per hypothesis."""
+    E = np.exp(-d2[None] / (2.0 * lengths.reshape(-1, *([1] * d2.ndim)) ** 2))
+    return gain_var.reshape(-1, *([1] * d2.ndim)) * E[length_of]
+
+
 def _kriging(
     d2: np.ndarray,
     y: np.ndarray,
     n: np.ndarray,
     gain_var: np.ndarray,
-    length: np.ndarray,
+    lengths: np.ndarray,
+    length_of: np.ndarray,
     noise_var: float,
 ):
     """Universal kriging of cell means ``y`` [dB] (``n`` paths each; ``d2``: squared chord
     distances between their directions), for every hypothesis (pattern variances ``gain_var``
-    [dB²] and length scales ``length`` [rad], ``[H]``) at once: ``(K⁻¹(y − β1) [H, N],
-    K⁻¹ [H, N, N], K⁻¹1 [H, N], β [H], 1ᵀK⁻¹1 [H], restricted log-likelihood [H])``."""
-    K = gain_var[:, None, None] * np.exp(-d2[None] / (2.0 * length[:, None, None] ** 2))
+    [dB²] and length scales ``lengths[length_of]`` [rad], ``[H]``) at once: ``(K⁻¹(y − β1)
+    [H, N], K⁻¹ [H, N, N], K⁻¹1 [H, N], β [H], 1ᵀK⁻¹1 [H], restricted log-likelihood [H])``."""
+    K = _gain_kernel(d2, gain_var, lengths, length_of)
     K = K + np.diag(noise_var / n)[None]
-    L = np.linalg.cholesky(K)
-    L_inv = np.linalg.inv(L)
+    L = cholesky(K)
+    L_inv = inv(L)
     ones_solved = L_inv.sum(axis=2)  # L⁻¹ 1
     y_solved = L_inv @ y
     info = np.sum(ones_solved**2, axis=1)  # 1ᵀ K⁻¹ 1

@@ -50,8 +50,8 @@ def warm_up(dim: int) -> None:
     """Load (or compile) the compiled kernels now, where ``fgslam.jit.ENABLED``: numba's
     import and the cache's load take about a second, which the run's first step would
     otherwise pay. Predicts one candidate from a pose as the front end's poses come (gtsam's
-    arrays: their layouts select the compiled version), gates it and takes the refinement's
-    two kernels."""
+    arrays: their layouts select the compiled version), gates it, takes the refinement's
+    two kernels and the LoS power model's."""
     if not jit.ENABLED:
         return
     pose = gtsam.Pose2() if dim == 2 else gtsam.Pose3()
@@ -72,3 +72,7 @@ def warm_up(dim: int) -> None:
     kernels = jit.kernels("fgslam.frontend.kernels")
     e, S, _ = kernels.refine_innovations(z + 0.1, z, H_c, cand.cov, R)
     kernels.refine_normal_matrix(np.linalg.inv(np.linalg.cholesky(S)), H_rx, e, 1.0)
+    # The localization's own (``fgslam.frontend.kernels_localize``).
+    jit.kernels("fgslam.frontend.kernels_localize").kriging_quadratic(
+        np.ones((1, 1, 3)), np.eye(3)[None].copy()
+    )

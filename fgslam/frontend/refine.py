@@ -13,7 +13,7 @@ import numpy as np
 from fgslam import jit
 from fgslam.frontend.candidates import subset
 from fgslam.frontend.clock import ClockTracker
-from fgslam.frontend.guards import inverse
+from fgslam.frontend.guards import inv, inverse, solve, whitening
 from fgslam.frontend.predict import Candidates, predict, residuals
 from fgslam.graph.values import pose_position, pose_rotation
 
@@ -82,7 +82,7 @@ def refine_pose(
             d_prior = np.append(d_prior, db)
         g = Hw.T @ e.ravel() - prior_info @ d_prior
         try:
-            delta = np.linalg.solve(A, g)
+            delta = solve(A, g)
         except np.linalg.LinAlgError:
             return pose, P
         x = x.retract(delta[:n])
@@ -117,7 +117,7 @@ def _whitened_system(kernels, z, z_pred, H_rx, H_c, cov, R, dim: int, huber_k: f
         S = np.where(ok[:, :, None] & ok[:, None, :], S, np.eye(m_meas)[None])
         e, H_rx = np.where(ok, e, 0.0), np.where(ok[..., None], H_rx, 0.0)
     try:
-        L_inv = np.linalg.inv(np.linalg.cholesky(S))  # whitening S^-1/2 per pair
+        L_inv = whitening(S)  # S^-1/2 per pair: inv(cholesky(S))
     except np.linalg.LinAlgError:
         return None
     # (two products: one of [H | e] moves the pose's last bits, and iSAM2 amplifies them)
@@ -137,7 +137,7 @@ def _prior(P: np.ndarray, R_diag: np.ndarray, clock: ClockTracker, sigma_range_m
     """The prior's information ``P⁻¹`` (with a clock offset: bordered by the offset's,
     ``1 / var(B̂)``) and the measurement variances ``[m]`` (with a clock offset the range's
     without it: the state holds the offset). Raises ``LinAlgError`` for a singular ``P``."""
-    prior_info = np.linalg.inv(P)
+    prior_info = inv(P)
     if not clock.active:
         return prior_info, R_diag
     n = P.shape[0]
