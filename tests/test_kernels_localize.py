@@ -48,3 +48,47 @@ def test_the_power_models_prediction_is_the_einsums_with_or_without_the_kernel(
     monkeypatch.setattr(los_power.jit, "ENABLED", False)
     slow = model._predict(model._fitted(), U)
     assert all(np.array_equal(a, b) for a, b in zip(fast, slow, strict=True))
+
+
+def _gating_case(rng, n_paths: int, n_cand: int):
+    """Random 3D measurements ``[P, 5]``, predictions ``[C, 5]``, SPD ``S [C, 5, 5]``."""
+    z_meas = np.column_stack(
+        [
+            rng.uniform(-np.pi, np.pi, n_paths),
+            rng.uniform(-1.0, 1.0, n_paths),
+            rng.uniform(0.5, 20.0, n_paths),
+            rng.uniform(-np.pi, np.pi, n_paths),
+            rng.uniform(-1.0, 1.0, n_paths),
+        ]
+    )
+    z_pred = z_meas[rng.integers(0, n_paths, n_cand)] + rng.normal(0.0, 0.05, (n_cand, 5))
+    M = rng.normal(size=(n_cand, 5, 5)) * 0.1
+    S = M @ np.swapaxes(M, 1, 2) + np.eye(5) * 1e-3
+    return z_meas, z_pred, S
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_costs_3d_is_the_numpy_gating_to_the_bit(seed: int) -> None:
+    from fgslam.frontend.assign import INFEASIBLE, _costs, gate_value, quadratic_forms
+    from fgslam.frontend.guards import batch_inverse, slogdet
+    from fgslam.frontend.predict import residuals
+
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        n_paths, n_cand = int(rng.integers(2, 30)), int(rng.integers(1, 40))
+        z_meas, z_pred, S = _gating_case(rng, n_paths, n_cand)
+        if rng.random() < 0.3:
+            S[0] = 0.0  # a singular S: NaN distances, never feasible
+        measured = np.isfinite(z_meas)
+        gate = gate_value(measured.sum(axis=1), 0.999)
+        extra = rng.uniform(0.0, 3.0, n_cand) if rng.random() < 0.5 else None
+        e = residuals(z_meas[:, None, :], z_pred[None, :, :], 3)
+        cost, dd, _ = _costs(measured, e, S, gate, extra)
+        sign, logdet = slogdet(S)
+        got_cost, got_dd = kl.costs_3d(
+            z_meas, z_pred, batch_inverse(S), logdet, sign > 0, gate,
+            np.zeros(n_cand) if extra is None else extra, INFEASIBLE,
+        )  # fmt: skip
+        assert np.array_equal(got_cost, cost)
+        assert np.array_equal(got_dd, dd, equal_nan=True)
+        assert np.array_equal(quadratic_forms(S, e)[0], dd, equal_nan=True)

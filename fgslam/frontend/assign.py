@@ -135,12 +135,21 @@ def pair_costs(
 def _compiled_costs(measured, z_meas, z_pred, S, gate, extra_cost):
     """``(cost, d²)`` by ``fgslam.frontend.kernels.costs_2d`` (the residuals and
     :func:`_costs`' one group, compiled: the same bits) where it applies: compiled kernels,
-    2D, every path measured every quantity; else None."""
-    if not (jit.ENABLED and S.shape[-1] == 3 and measured.all()):
+    2D, every path measured every quantity; in 3D by ``kernels_localize.costs_3d`` (the
+    inverses and log-determinants LAPACK's, as :func:`quadratic_forms` takes them) with two
+    paths or more; else None."""
+    if not (jit.ENABLED and measured.all()):
         return None
-    kernels = jit.kernels("fgslam.frontend.kernels")
     extra = np.zeros(len(z_pred)) if extra_cost is None else np.asarray(extra_cost, float)
-    return kernels.costs_2d(z_meas, z_pred, S, gate, extra, INFEASIBLE)
+    if S.shape[-1] == 3:
+        kernels = jit.kernels("fgslam.frontend.kernels")
+        return kernels.costs_2d(z_meas, z_pred, S, gate, extra, INFEASIBLE)
+    if S.shape[-1] != 5 or len(z_meas) < 2:
+        return None
+    sign, logdet = slogdet(S)
+    S_inv = batch_inverse(S)  # a singular S: NaN distances, as quadratic_forms'
+    kernels = jit.kernels("fgslam.frontend.kernels_localize")
+    return kernels.costs_3d(z_meas, z_pred, S_inv, logdet, sign > 0, gate, extra, INFEASIBLE)
 
 
 def _costs(measured, e, S, gate, extra_cost):

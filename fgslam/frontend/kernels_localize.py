@@ -8,14 +8,18 @@ else the numpy formula; each kernel performs the operations numpy performs, in i
   (``fgslam.frontend.los_power``), which numpy sums in one accumulator per output over
   ``(n, l)`` in row-major order, each term ``(k·K⁻¹)·k``, unvectorized: about 0.3 ms a call at
   30 cells. The loop here keeps that order for every output and runs the outputs of one
-  hypothesis side by side (independent sums, so the compiler vectorizes them unchanged).
+  hypothesis side by side (independent sums, so the compiler vectorizes them unchanged);
+- :func:`costs_3d`: the gating's residuals, squared distances and costs in 3D
+  (``fgslam.frontend.assign._costs``; the inverses and log-determinants stay LAPACK's), as
+  ``fgslam.frontend.kernels.costs_2d`` does in 2D.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fgslam.jit import njit
+from fgslam.frontend.kernels import wrap
+from fgslam.jit import fma, njit
 
 
 @njit
@@ -43,3 +47,44 @@ def kriging_quadratic(k: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
         for m in range(M):
             out[h, m] = acc[m]
     return out
+
+
+@njit
+def costs_3d(
+    z_meas: np.ndarray,
+    z_pred: np.ndarray,
+    S_inv: np.ndarray,
+    logdet: np.ndarray,
+    regular: np.ndarray,
+    gate: np.ndarray,
+    extra_cost: np.ndarray,
+    infeasible: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``fgslam.frontend.assign._costs`` where every path measured all five quantities (3D)
+    and there are two paths or more: ``(cost [P, C], d² [P, C])`` of ``z_meas [P, 5]``
+    against ``z_pred [C, 5]`` under the inverses ``S_inv [C, 5, 5]`` (numpy's), with
+    ``log det S`` and ``S`` regular ``[C]``, gates ``[P]``, ``extra_cost [C]`` (zeros for
+    none). The residuals wrapped as ``predict.residuals``; ``d² = Σ_j (eᵀS⁻¹)_j e_j`` as
+    ``quadratic_forms`` sums it: the ``[P, 5] @ [5, 5]`` product as OpenBLAS's gemm (a chain
+    of fused multiply-adds; with one path numpy takes another product), the five terms in
+    order."""
+    P, C = z_meas.shape[0], z_pred.shape[0]
+    q = z_meas.shape[1]
+    cost = np.empty((P, C))
+    dd = np.empty((P, C))
+    e = np.empty(q)
+    for c in range(C):
+        for p in range(P):
+            for j in range(q):
+                v = z_meas[p, j] - z_pred[c, j]
+                e[j] = v if j == 2 else wrap(v)
+            s = 0.0
+            for j in range(q):
+                acc = e[0] * S_inv[c, 0, j]
+                for k in range(1, q):
+                    acc = fma(e[k], S_inv[c, k, j], acc)
+                s = acc * e[j] if j == 0 else s + acc * e[j]
+            dd[p, c] = s
+            ok = s <= gate[p] and regular[c]
+            cost[p, c] = (s + logdet[c]) + extra_cost[c] if ok else infeasible
+    return cost, dd
