@@ -235,6 +235,9 @@ class LosTests:
 
         Without it a directional anchor's LoS would be tested against the mean of all its LoS
         so far, and rejected in its side lobes (up to 20 dB below the main lobe)."""
+        u = self._aod_body_memo.get(r)
+        if u is not None:
+            return u
         p = self.data.paths
         if not np.isfinite(p.aod_az_rad[r]):
             if self.receiver_m is None:
@@ -243,11 +246,9 @@ class LosTests:
             u = self.receiver_m - pose_position(anchor)
             norm = float(np.linalg.norm(u))
             return pose_rotation(anchor).T @ (u / norm) if norm > 0 else None
-        u = self._aod_body_memo.get(r)
-        if u is None:
-            el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
-            u = self._aod_body_memo[r] = direction_from_angles(p.aod_az_rad[r], el, self.dim)
-            u.flags.writeable = False
+        el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
+        u = self._aod_body_memo[r] = direction_from_angles(p.aod_az_rad[r], el, self.dim)
+        u.flags.writeable = False
         return u
 
     def power_ok(self, r: int, strong: bool = False) -> bool:
@@ -270,13 +271,15 @@ class LosTests:
     def _power_tests(self, rows: np.ndarray) -> None:
         """:meth:`power_ok` of ``rows`` not in its memo, into it: per anchor, the paths
         the model predicts at once (``LosPowerModel.lower_tails``)."""
-        todo = [int(r) for r in rows if int(r) not in self.power_memo]
+        memo = self.power_memo
+        todo = [r for r in rows.tolist() if r not in memo]
+        anchor_of = self.data.paths.anchor
         modelled: dict[int, list] = {}
         for r in todo:
-            aid = int(self.data.paths.anchor[r])
+            aid = int(anchor_of[r])
             n, total, squares = self.offsets.get(aid, (0, 0.0, 0.0))
             off = self._offset_db(r)
-            if n < self.opt.los_power_samples or not np.isfinite(off):
+            if n < self.opt.los_power_samples or not math.isfinite(off):
                 self.power_memo[r] = (True, True)
                 continue
             model = self.models.get(aid)
@@ -387,8 +390,9 @@ class LosTests:
         rng = Z[:, 1 if self.dim == 2 else 2]
         self._power_tests(self.rows)
         level = usable & self.elevation_ok(self.rows, self.rx_rotation)
-        may = level & np.array([self.power_ok(int(r)) for r in self.rows], dtype=bool)
-        sure = level & np.array([self.power_ok(int(r), strong=True) for r in self.rows], dtype=bool)
+        tests = [self.power_memo[r] for r in self.rows.tolist()]  # (all made just above)
+        may = level & np.array([t[0] for t in tests], dtype=bool)
+        sure = level & np.array([t[1] for t in tests], dtype=bool)
         out = may & ~np.isfinite(rng)  # without a range, the power test alone decides
         for aid in np.unique(anchors):
             mine = (anchors == aid) & np.isfinite(rng)

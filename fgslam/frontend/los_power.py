@@ -185,6 +185,8 @@ class LosPowerModel:
         w *= prior
         w /= w.sum()
         keep = np.flatnonzero(w >= MIN_WEIGHT)
+        if keep.size == len(w):
+            keep = slice(None)  # every hypothesis: the same values, no copies
         return (
             X,
             w[keep] / w[keep].sum(),

@@ -50,7 +50,8 @@ def refine_pose(
     if idx.size == 0:
         return pose, P
     cols = choice[idx]
-    sub = subset(cand, cols)
+    cov = cand.cov[cols]
+    sub = None  # the assigned candidates, made when predicted anew (not at a reused pose)
     z = Z[idx]
     n, ri = P.shape[0], 1 if dim == 2 else 2
     try:
@@ -65,6 +66,7 @@ def refine_pose(
         if it == 0 and reuse:
             z_pred, H_rx, H_c = (a[cols] for a in last[2:])
         else:
+            sub = subset(cand, cols) if sub is None else sub
             z_pred, H_rx, H_c = predict(pose_position(x), pose_rotation(x), sub)
         if clock.active:
             z_pred = z_pred.copy()
@@ -72,7 +74,7 @@ def refine_pose(
             col = np.zeros((*H_rx.shape[:2], 1))
             col[:, ri, 0] = 1.0
             H_rx = np.concatenate([H_rx, col], axis=-1)
-        system = _whitened_system(kernels, z, z_pred, H_rx, H_c, sub.cov, R, dim, huber_k)
+        system = _whitened_system(kernels, z, z_pred, H_rx, H_c, cov, R, dim, huber_k)
         if system is None:
             return pose, P  # a degenerate innovation: the pose stays the prediction
         e, Hw, A = system
@@ -88,7 +90,7 @@ def refine_pose(
         x = x.retract(delta[:n])
         if clock.active:
             db += float(delta[n])
-        if np.max(np.abs(delta)) < REFINE_CONVERGED:
+        if np.abs(delta).max() < REFINE_CONVERGED:  # (NaN: not converged, as np.max's)
             break
     cov = inverse(A)
     return (x, cov[:n, :n]) if cov is not None else (pose, P)
