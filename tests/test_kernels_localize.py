@@ -92,3 +92,19 @@ def test_costs_3d_is_the_numpy_gating_to_the_bit(seed: int) -> None:
         assert np.array_equal(got_cost, cost)
         assert np.array_equal(got_dd, dd, equal_nan=True)
         assert np.array_equal(quadratic_forms(S, e)[0], dd, equal_nan=True)
+
+
+def test_the_elevation_tests_row_products_are_numpys_matrix_vector_product() -> None:
+    # LosTests.elevation_ok takes the third component of ``R @ b`` for all rows at once as
+    # elementwise products summed in order: numpy's for gtsam's Fortran-ordered rotations.
+    import gtsam
+
+    rng = np.random.default_rng(11)
+    B = rng.normal(size=(500, 3))
+    B /= np.linalg.norm(B, axis=1, keepdims=True)
+    for ypr in rng.uniform(-3.0, 3.0, size=(200, 3)):
+        R = gtsam.Rot3.Ypr(*ypr).matrix()
+        assert R.flags.f_contiguous and not R.flags.c_contiguous
+        r0, r1, r2 = R[2].tolist()
+        up = r0 * B[:, 0] + r1 * B[:, 1] + r2 * B[:, 2]
+        assert np.array_equal(up, np.array([(R @ b)[2] for b in B]))

@@ -64,6 +64,7 @@ class LosTests:
         self._level_memo: dict[int, tuple[np.ndarray, float] | None] = {}
         #: ... and its :meth:`_offset_db` and the departure its AoD gives (``_departure_body``).
         self._offset_memo: dict[int, float] = {}
+        self._levels_held: tuple | None = None  # (rows, _levels of them)
         self._aod_body_memo: dict[int, np.ndarray] = {}
 
     def begin(self, rows: np.ndarray) -> None:
@@ -164,6 +165,15 @@ class LosTests:
             return np.ones(len(rows), dtype=bool)
         out = np.ones(len(rows), dtype=bool)
         tol = LEVEL_LOS_SIGMAS * np.hypot(self.builder.sigma_aoa, self.builder.sigma_aod)
+        if rx_rotation.flags.f_contiguous and not rx_rotation.flags.c_contiguous:
+            # gtsam's (Fortran-ordered) rotation: numpy's ``R @ b`` sums its third row's
+            # products in order, unfused, as these elementwise products do (all rows at once).
+            idx, arrival_body, el_dep = self._levels(rows)
+            if idx.size:
+                r0, r1, r2 = rx_rotation[2].tolist()
+                up = r0 * arrival_body[:, 0] + r1 * arrival_body[:, 1] + r2 * arrival_body[:, 2]
+                out[idx] = np.abs(np.arcsin(np.clip(up, -1.0, 1.0)) + el_dep) <= tol
+            return out
         for i, r in enumerate(rows.tolist()):
             level = self._level_memo.get(r, False)
             if level is False:
@@ -176,12 +186,41 @@ class LosTests:
             out[i] = abs(el_arr + el_dep) <= tol
         return out
 
+    def _levels(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_level_of` of the ``rows`` that have one: their indices ``[k]``, body-frame
+        arrival directions ``[k, 3]`` and departure elevations ``[k]`` (kept for the last
+        ``rows`` asked: a snapshot asks again at each orientation)."""
+        held = self._levels_held
+        if held is not None and held[0] is rows:
+            return held[1]
+        idx, arrival, el_dep = [], [], []
+        for i, r in enumerate(rows.tolist()):
+            level = self._level_memo.get(r, False)
+            if level is False:
+                level = self._level_memo[r] = self._level_of(r)
+            if level is not None:
+                idx.append(i)
+                arrival.append(level[0])
+                el_dep.append(level[1])
+        out = (
+            np.array(idx, dtype=np.int64),
+            np.array(arrival).reshape(-1, 3),
+            np.array(el_dep, dtype=float),
+        )
+        self._levels_held = (rows, out)
+        return out
+
     def _level_of(self, r: int) -> tuple[np.ndarray, float] | None:
         """Path ``r``'s body-frame arrival direction ``[3]`` and world-frame departure
         elevation [rad] (:meth:`elevation_ok`), None without all four angles."""
         p = self.data.paths
-        angles = (p.aoa_az_rad[r], p.aoa_el_rad[r], p.aod_az_rad[r], p.aod_el_rad[r])
-        if not all(math.isfinite(a) for a in angles):  # (four scalars: no array for them)
+        isfinite = math.isfinite  # (four scalars: no array for them)
+        if not (
+            isfinite(p.aoa_az_rad[r])
+            and isfinite(p.aoa_el_rad[r])
+            and isfinite(p.aod_az_rad[r])
+            and isfinite(p.aod_el_rad[r])
+        ):
             return None
         dep = self.kn.departure(int(p.anchor[r]), r)
         el_dep = float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
