@@ -74,6 +74,9 @@ class Localizer:
         #: in the region of the snapshot's prediction (pose, covariance).
         self.start_check = kn.start_check
         self.predicted: tuple | None = None
+        #: The steps ``_recent_steps`` read from the backend during one prediction:
+        #: ``(k, {j: step [D] or None})``.
+        self._steps_memo: tuple[int | None, dict] = (None, {})
 
     def predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
         """The predicted pose and its covariance (kept in :attr:`predicted`); sets ``_still``,
@@ -85,6 +88,7 @@ class Localizer:
         return self.predicted
 
     def _predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
+        self._steps_memo = (k, {})  # this prediction's steps (the backend may have moved since)
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         b = self.builder
         self.still = None
@@ -169,14 +173,23 @@ class Localizer:
         every one of the last three, or (``observed_only``) those into snapshots that explained
         a path, looking back ``VELOCITY_LOOKBACK``."""
         steps: list[np.ndarray] = []
+        # (A prediction asks twice, for every and for observed steps: each step made once.)
+        held_k, memo = self._steps_memo
+        if held_k != k:
+            memo = {}
+            self._steps_memo = (k, memo)
         for j in range(2, 2 + (VELOCITY_LOOKBACK if observed_only else 3)):
             if k - j < 0 or len(steps) == 3:
                 break
             if observed_only and not self._observed(k - j + 1):
                 continue
-            a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
-            if a is not None and c is not None:
-                steps.append(pose_position(a) - pose_position(c))
+            step = memo.get(j, False)
+            if step is False:
+                a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
+                step = None if a is None or c is None else pose_position(a) - pose_position(c)
+                memo[j] = step
+            if step is not None:
+                steps.append(step)
         return steps
 
     def _observed(self, k: int) -> bool:
