@@ -108,3 +108,25 @@ def test_the_elevation_tests_row_products_are_numpys_matrix_vector_product() -> 
         r0, r1, r2 = R[2].tolist()
         up = r0 * B[:, 0] + r1 * B[:, 1] + r2 * B[:, 2]
         assert np.array_equal(up, np.array([(R @ b)[2] for b in B]))
+
+
+def test_the_elevation_tests_departures_are_the_knowledges_to_the_bit() -> None:
+    # LosTests._level_of takes a departure's vertical component from its anchor's third
+    # rotation row; MapKnowledge.departure computes the whole direction: the same elevation.
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    data = simulate(load_scenario("indoor-3d"))[0]
+    front = Pipeline(data, None, GraphOptions()).frontend
+    p = data.paths
+    checked = 0
+    for r in range(len(p.anchor)):
+        level = front.los._level_of(r)
+        if level is None:
+            continue
+        dep = front.knowledge.departure(int(p.anchor[r]), r)
+        assert level[1] == float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
+        checked += 1
+    assert checked > 20

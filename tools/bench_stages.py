@@ -56,7 +56,7 @@ def stage_times_ms(scenario: str, seeds: int, cpu: bool) -> dict[str, list[float
         p.step = timed
         p.run(marginals=False)
         per_step = p.builder.timer.per_step()
-        for name in set(out) | set(per_step):
+        for name in (set(out) | set(per_step)) - {"step"}:
             v = per_step.get(name)
             v = np.zeros(len(step_s)) if v is None else np.asarray(v, float)
             out.setdefault(name, [0.0] * steps).extend((v * 1e3).tolist())

@@ -65,6 +65,7 @@ class LosTests:
         #: ... and its :meth:`_offset_db` and the departure its AoD gives (``_departure_body``).
         self._offset_memo: dict[int, float] = {}
         self._levels_held: tuple | None = None  # (rows, _levels of them)
+        self._up_rows: dict[int, list[float] | None] = {}  # per anchor (_anchor_up_row)
         self._aod_body_memo: dict[int, np.ndarray] = {}
 
     def begin(self, rows: np.ndarray) -> None:
@@ -215,16 +216,36 @@ class LosTests:
         elevation [rad] (:meth:`elevation_ok`), None without all four angles."""
         p = self.data.paths
         isfinite = math.isfinite  # (four scalars: no array for them)
+        az_d, el_d = p.aod_az_rad[r], p.aod_el_rad[r]
         if not (
             isfinite(p.aoa_az_rad[r])
             and isfinite(p.aoa_el_rad[r])
-            and isfinite(p.aod_az_rad[r])
-            and isfinite(p.aod_el_rad[r])
+            and isfinite(az_d)
+            and isfinite(el_d)
         ):
             return None
-        dep = self.kn.departure(int(p.anchor[r]), r)
-        el_dep = float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
+        aid = int(p.anchor[r])
+        up_row = self._anchor_up_row(aid)
+        if up_row is None:
+            up = float(self.kn.departure(aid, r)[2])
+        else:
+            # The departure's vertical component as ``kn.departure`` (R @ d, d from
+            # direction_from_azel's floats) computes it, without its other two.
+            ce = math.cos(el_d)
+            up = up_row[0] * (ce * math.cos(az_d)) + up_row[1] * (ce * math.sin(az_d))
+            up = up + up_row[2] * math.sin(el_d)
+        el_dep = float(np.arcsin(min(max(up, -1.0), 1.0)))
         return direction_from_angles(p.aoa_az_rad[r], p.aoa_el_rad[r], 3), el_dep
+
+    def _anchor_up_row(self, aid: int) -> list[float] | None:
+        """The third row of anchor ``aid``'s rotation (its frame's vertical components), where
+        it is gtsam's Fortran-ordered matrix (numpy's ``R @ d`` sums that row's products in
+        order, unfused); None otherwise (``kn.departure`` then)."""
+        if aid not in self._up_rows:
+            R = pose_rotation(self._anchor_pose[aid])
+            fortran = R.flags.f_contiguous and not R.flags.c_contiguous
+            self._up_rows[aid] = R[2].tolist() if fortran else None
+        return self._up_rows[aid]
 
     def _offset_db(self, r: int) -> float:
         """Received power plus free-space spreading, ``P + 20·log10(d)`` [dB]: about constant
