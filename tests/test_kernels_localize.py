@@ -110,16 +110,22 @@ def test_the_elevation_tests_row_products_are_numpys_matrix_vector_product() -> 
         assert np.array_equal(up, np.array([(R @ b)[2] for b in B]))
 
 
-def test_the_elevation_tests_departures_are_the_knowledges_to_the_bit() -> None:
-    # LosTests._level_of takes a departure's vertical component from its anchor's third
-    # rotation row; MapKnowledge.departure computes the whole direction: the same elevation.
+@pytest.fixture(scope="module")
+def indoor_front():
+    """An indoor-3d run's front end, before any step, and its data."""
     from fgslam.graph.options import GraphOptions
     from fgslam.pipeline import Pipeline
     from fgslam.scenario import load_scenario
     from fgslam.sim import simulate
 
     data = simulate(load_scenario("indoor-3d"))[0]
-    front = Pipeline(data, None, GraphOptions()).frontend
+    return Pipeline(data, None, GraphOptions()).frontend, data
+
+
+def test_the_elevation_tests_departures_are_the_knowledges_to_the_bit(indoor_front) -> None:
+    # LosTests._level_of takes a departure's vertical component from its anchor's third
+    # rotation row; MapKnowledge.departure computes the whole direction: the same elevation.
+    front, data = indoor_front
     p = data.paths
     checked = 0
     for r in range(len(p.anchor)):
@@ -130,3 +136,19 @@ def test_the_elevation_tests_departures_are_the_knowledges_to_the_bit() -> None:
         assert level[1] == float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
         checked += 1
     assert checked > 20
+
+
+def test_the_power_offsets_of_many_rows_are_each_rows_to_the_bit(indoor_front) -> None:
+    front, data = indoor_front
+    los = front.los
+    rows = list(range(len(data.paths.anchor)))
+    data.paths.power_dbm[3] = np.nan  # (the fixture's data: the last test to read it)
+    data.paths.toa_s[5] = -1.0
+    los._offset_memo.clear()
+    los._offsets_of(rows)
+    batch = dict(los._offset_memo)
+    one = {r: los._offset_of(r) for r in rows}
+    assert batch.keys() == one.keys()
+    for r in rows:
+        assert batch[r] == one[r] or (np.isnan(batch[r]) and np.isnan(one[r]))
+    assert np.isnan(batch[3]) and np.isnan(batch[5])

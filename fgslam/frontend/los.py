@@ -256,6 +256,19 @@ class LosTests:
             off = self._offset_memo[r] = self._offset_of(r)
         return off
 
+    def _offsets_of(self, rows: list[int]) -> None:
+        """:meth:`_offset_db` of the ``rows`` not yet memoized, into the memo, at once: the
+        same operations elementwise (numpy's ``log10`` of an array gives its scalar's bits)."""
+        missing = [r for r in rows if r not in self._offset_memo]
+        if len(missing) < 2:
+            return  # (one row: _offset_db itself)
+        p = self.data.paths
+        idx = np.array(missing, dtype=np.int64)
+        power, d = p.power_dbm[idx], p.toa_s[idx] * SPEED_OF_LIGHT_M_S
+        ok = np.isfinite(power) & np.isfinite(d) & (d > 0)
+        off = np.where(ok, power + 20.0 * np.log10(np.where(ok, d, 1.0)), np.nan)
+        self._offset_memo.update(zip(missing, off.tolist(), strict=True))
+
     def _offset_of(self, r: int) -> float:
         """:meth:`_offset_db`, computed."""
         p = self.data.paths
@@ -333,6 +346,7 @@ class LosTests:
         the model predicts at once (``LosPowerModel.lower_tails``)."""
         memo = self.power_memo
         todo = [r for r in rows.tolist() if r not in memo]
+        self._offsets_of(todo)
         anchor_of = self.data.paths.anchor
         modelled: dict[int, list] = {}
         for r in todo:
