@@ -31,6 +31,7 @@ from fgslam.graph.values import (
     plane_normal_offset,
     pose_position,
     pose_rotation,
+    pose_ypr,
 )
 from fgslam.types import wrap_angle
 
@@ -74,9 +75,7 @@ class Localizer:
         #: in the region of the snapshot's prediction (pose, covariance).
         self.start_check = kn.start_check
         self.predicted: tuple | None = None
-        #: The steps ``_recent_steps`` read from the backend during one prediction:
-        #: ``(k, {j: step [D] or None})``.
-        self._steps_memo: tuple[int | None, dict] = (None, {})
+        self._steps: dict = {}  # one prediction's steps ``[D]`` (None: not estimated), by j
 
     def predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
         """The predicted pose and its covariance (kept in :attr:`predicted`); sets ``_still``,
@@ -88,7 +87,7 @@ class Localizer:
         return self.predicted
 
     def _predict_pose(self, k: int, rows: np.ndarray, Z: np.ndarray, backend):
-        self._steps_memo = (k, {})  # this prediction's steps (the backend may have moved since)
+        self._steps = {}  # _recent_steps' (the backend may have moved since the last)
         prev = backend.estimate(K.X(k - 1)) if k > 0 else None
         b = self.builder
         self.still = None
@@ -123,8 +122,8 @@ class Localizer:
                 if not np.linalg.norm(velocity) <= b.motion_std_m:
                     velocity = None
             if velocity is not None:
-                turn = float(wrap_angle(_ypr(prev)[0] - _ypr(before)[0]))
-                ypr = _ypr(prev)
+                turn = float(wrap_angle(pose_ypr(prev)[0] - pose_ypr(before)[0]))
+                ypr = pose_ypr(prev)
                 ypr[0] += turn
                 pose = make_pose(pose_position(prev) + velocity, ypr, self.dim)
                 self.still = prev
@@ -173,23 +172,17 @@ class Localizer:
         every one of the last three, or (``observed_only``) those into snapshots that explained
         a path, looking back ``VELOCITY_LOOKBACK``."""
         steps: list[np.ndarray] = []
-        # (A prediction asks twice, for every and for observed steps: each step made once.)
-        held_k, memo = self._steps_memo
-        if held_k != k:
-            memo = {}
-            self._steps_memo = (k, memo)
+        memo = self._steps  # (asked twice a prediction, every and observed: each made once)
         for j in range(2, 2 + (VELOCITY_LOOKBACK if observed_only else 3)):
             if k - j < 0 or len(steps) == 3:
                 break
             if observed_only and not self._observed(k - j + 1):
                 continue
-            step = memo.get(j, False)
-            if step is False:
+            if j not in memo:
                 a, c = backend.estimate(K.X(k - j + 1)), backend.estimate(K.X(k - j))
-                step = None if a is None or c is None else pose_position(a) - pose_position(c)
-                memo[j] = step
-            if step is not None:
-                steps.append(step)
+                memo[j] = None if a is None or c is None else pose_position(a) - pose_position(c)
+            if memo[j] is not None:
+                steps.append(memo[j])
         return steps
 
     def _observed(self, k: int) -> bool:
@@ -283,7 +276,9 @@ class Localizer:
         else:
             # Heading unknown; pitch and roll as loose as a LoS fix leaves them (a level start).
             prior_P[:3, :3] = np.diag([0.5**2, 0.5**2, np.pi**2])
-        if fix is not None and self.plausible(make_pose(start, _ypr(fix), self.dim), prior_P, fix):
+        if fix is not None and self.plausible(
+            make_pose(start, pose_ypr(fix), self.dim), prior_P, fix
+        ):
             return fix, P
         return make_pose(start, np.zeros(3), self.dim), prior_P
 
@@ -453,7 +448,7 @@ class Localizer:
         x = pose_position(pose)
         rng_col = 1 if self.dim == 2 else 2
         rng, az = Z[:, rng_col], Z[:, 0]
-        yaw = _ypr(pose)[0]
+        yaw = pose_ypr(pose)[0]
         pos_var = float(np.trace(P[:2, :2] if self.dim == 2 else P[3:, 3:])) / self.dim
         if self.dim == 3:
             # A turn about the vertical leaves the paths' world elevations as they are: a pair
@@ -513,7 +508,7 @@ class Localizer:
         delta = float(np.arctan2(np.mean(np.sin(members)), np.mean(np.cos(members))))
         if abs(delta) < width:
             return None  # the prediction's own heading: nothing new to try
-        ypr = _ypr(pose)
+        ypr = pose_ypr(pose)
         ypr[0] += delta
         return make_pose(x, ypr, self.dim)
 
@@ -595,19 +590,11 @@ class Localizer:
 
 def median_step(steps: list[np.ndarray]) -> np.ndarray:
     """``np.median(np.stack(steps), axis=0)`` of one to three steps ``[D]``, to the bit: the
-    middle of three, the mean of two (numpy's median takes ~20 µs for these three numbers)."""
+    middle of three (picked in Python), the mean of two (numpy's median: ~20 µs for these)."""
     if len(steps) > 3 or not all(np.isfinite(v).all() for v in steps):
         return np.median(np.stack(steps), axis=0)
     if len(steps) == 1:
         return np.array(steps[0], dtype=float)
     if len(steps) == 2:
         return (steps[0] + steps[1]) / 2.0
-    # The middle of three per coordinate (np.sort's, picked in Python: ~4x cheaper).
     return np.array([sorted(c)[1] for c in zip(*(v.tolist() for v in steps), strict=True)])
-
-
-def _ypr(pose) -> np.ndarray:
-    """Yaw, pitch, roll [rad] ``[3]`` of a Pose2 or Pose3."""
-    if isinstance(pose, gtsam.Pose2):
-        return np.array([pose.theta(), 0.0, 0.0])
-    return np.asarray(pose.rotation().ypr(), dtype=float)
