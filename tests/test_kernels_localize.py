@@ -11,8 +11,17 @@ from fgslam.frontend import los_power
 from fgslam.frontend.los_power import KRIGING_MIN_CELLS, LosPowerModel
 
 
+def _agrees_or_skip(name: str) -> None:
+    from fgslam.frontend.assign import costs_3d_agrees
+
+    agrees = kl.kriging_agrees() if name == "kriging_quadratic" else costs_3d_agrees()
+    if not agrees:
+        pytest.skip(f"{name}: this numpy or CPU sums in another order (the callers take numpy's)")
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_kriging_quadratic_sums_as_numpys_einsum(seed: int) -> None:
+    _agrees_or_skip("kriging_quadratic")
     rng = np.random.default_rng(seed)
     for _ in range(60):
         H, M = (int(v) for v in rng.integers(1, 20, size=2))
@@ -73,6 +82,7 @@ def test_costs_3d_is_the_numpy_gating_to_the_bit(seed: int) -> None:
     from fgslam.frontend.guards import batch_inverse, slogdet
     from fgslam.frontend.predict import residuals
 
+    _agrees_or_skip("costs_3d")
     rng = np.random.default_rng(seed)
     for _ in range(40):
         n_paths, n_cand = int(rng.integers(2, 30)), int(rng.integers(1, 40))
@@ -152,3 +162,17 @@ def test_the_power_offsets_of_many_rows_are_each_rows_to_the_bit(indoor_front) -
     for r in rows:
         assert batch[r] == one[r] or (np.isnan(batch[r]) and np.isnan(one[r]))
     assert np.isnan(batch[3]) and np.isnan(batch[5])
+
+
+def test_a_kernel_that_does_not_agree_with_numpy_is_not_taken(monkeypatch) -> None:
+    from fgslam.frontend import assign
+
+    rng = np.random.default_rng(5)
+    z_meas, z_pred, S = _gating_case(rng, 6, 4)
+    measured, gate = np.isfinite(z_meas), np.full(6, 20.5)
+    k, K_inv = rng.normal(size=(2, 3, 5)), rng.normal(size=(2, 5, 5))
+    monkeypatch.setattr(kl, "kriging_agrees", lambda: False)
+    monkeypatch.setattr(assign, "costs_3d_agrees", lambda: False)
+    assert assign._compiled_costs(measured, z_meas, z_pred, S, gate, None) is None
+    expected = np.einsum("hmn,hnl,hml->hm", k, K_inv, k)
+    assert np.array_equal(los_power._quadratic(k, K_inv), expected)

@@ -146,10 +146,32 @@ def _compiled_costs(measured, z_meas, z_pred, S, gate, extra_cost):
         return kernels.costs_2d(z_meas, z_pred, S, gate, extra, INFEASIBLE)
     if S.shape[-1] != 5 or len(z_meas) < 2:
         return None
+    if not costs_3d_agrees():
+        return None
+    kernels = jit.kernels("fgslam.frontend.kernels_localize")
     sign, logdet = slogdet(S)
     S_inv = batch_inverse(S)  # a singular S: NaN distances, as quadratic_forms'
-    kernels = jit.kernels("fgslam.frontend.kernels_localize")
     return kernels.costs_3d(z_meas, z_pred, S_inv, logdet, sign > 0, gate, extra, INFEASIBLE)
+
+
+@functools.cache
+def costs_3d_agrees() -> bool:
+    """Does ``kernels_localize.costs_3d`` give :func:`_costs`' bits here (one random probe,
+    once; another OpenBLAS or a CPU without FMA sums the product in another order)?"""
+    kernels = jit.kernels("fgslam.frontend.kernels_localize")
+    rng = np.random.default_rng(22)
+    z_meas = rng.uniform(-1.0, 1.0, size=(7, 5)) + np.array([0.0, 0.0, 5.0, 0.0, 0.0])
+    z_pred = z_meas[[0, 2, 3, 5, 6, 1]] + rng.normal(0.0, 0.05, size=(6, 5))
+    M = rng.normal(size=(6, 5, 5)) * 0.1
+    S = M @ np.swapaxes(M, 1, 2) + np.eye(5) * 1e-3
+    gate, extra = np.full(7, 20.5), rng.uniform(0.0, 2.0, 6)
+    e = residuals(z_meas[:, None, :], z_pred[None, :, :], 3)
+    cost, dd, _ = _costs(np.isfinite(z_meas), e, S, gate, extra)
+    sign, logdet = slogdet(S)
+    got = kernels.costs_3d(
+        z_meas, z_pred, batch_inverse(S), logdet, sign > 0, gate, extra, INFEASIBLE
+    )
+    return bool(np.array_equal(got[0], cost) and np.array_equal(got[1], dd))
 
 
 def _costs(measured, e, S, gate, extra_cost):

@@ -12,9 +12,16 @@ else the numpy formula; each kernel performs the operations numpy performs, in i
 - :func:`costs_3d`: the gating's residuals, squared distances and costs in 3D
   (``fgslam.frontend.assign._costs``; the inverses and log-determinants stay LAPACK's), as
   ``fgslam.frontend.kernels.costs_2d`` does in 2D.
+
+The orders are this numpy's and OpenBLAS's (numpy 2.4, a CPU with FMA): a probe tries
+each kernel once against its numpy formula (:func:`kriging_agrees`,
+``fgslam.frontend.assign.costs_3d_agrees``), and a caller takes the formula where it does not
+give the same bits (another numpy's einsum, a CPU whose OpenBLAS does not fuse).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -88,3 +95,12 @@ def costs_3d(
             ok = s <= gate[p] and regular[c]
             cost[p, c] = (s + logdet[c]) + extra_cost[c] if ok else infeasible
     return cost, dd
+
+
+@functools.cache
+def kriging_agrees() -> bool:
+    """Does :func:`kriging_quadratic` give this numpy's einsum bits (one random probe, once)?"""
+    rng = np.random.default_rng(22)
+    k, K_inv = rng.normal(size=(4, 6, 9)), rng.normal(size=(4, 9, 9))
+    expected = np.einsum("hmn,hnl,hml->hm", k, K_inv, k)
+    return bool(np.array_equal(kriging_quadratic(k, K_inv), expected))

@@ -206,7 +206,8 @@ def _quadratic(k: np.ndarray, K_inv: np.ndarray) -> np.ndarray:
     numpy's einsum, or its compiled loop (the same bits) where ``fgslam.jit.ENABLED``."""
     if jit.ENABLED and k.shape[2] >= KRIGING_MIN_CELLS:
         kernels = jit.kernels("fgslam.frontend.kernels_localize")
-        return kernels.kriging_quadratic(np.ascontiguousarray(k), np.ascontiguousarray(K_inv))
+        if kernels.kriging_agrees():
+            return kernels.kriging_quadratic(np.ascontiguousarray(k), np.ascontiguousarray(K_inv))
     return np.einsum("hmn,hnl,hml->hm", k, K_inv, k)
 
 

@@ -10,7 +10,7 @@ import gtsam
 import numpy as np
 
 from fgslam import jit
-from fgslam.frontend.assign import pair_costs
+from fgslam.frontend.assign import costs_3d_agrees, pair_costs
 from fgslam.frontend.predict import Candidates, predict
 from fgslam.graph.values import pose_position, pose_rotation
 
@@ -72,7 +72,7 @@ def warm_up(dim: int) -> None:
     kernels = jit.kernels("fgslam.frontend.kernels")
     e, S, _ = kernels.refine_innovations(z + 0.1, z, H_c, cand.cov, R)
     kernels.refine_normal_matrix(np.linalg.inv(np.linalg.cholesky(S)), H_rx, e, 1.0)
-    # The localization's own (``fgslam.frontend.kernels_localize``).
-    jit.kernels("fgslam.frontend.kernels_localize").kriging_quadratic(
-        np.ones((1, 1, 3)), np.eye(3)[None].copy()
-    )
+    # The localization's own (``fgslam.frontend.kernels_localize``), probed once.
+    jit.kernels("fgslam.frontend.kernels_localize").kriging_agrees()
+    if dim == 3:
+        costs_3d_agrees()
