@@ -19,7 +19,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
 from fgslam import jit
-from fgslam.frontend.guards import batch_inverse
+from fgslam.frontend.guards import batch_inverse, slogdet
 from fgslam.frontend.predict import residuals
 
 #: Cost of an infeasible pair (beyond any gate).
@@ -73,7 +73,7 @@ def quadratic_forms(S: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarra
     determinant is not regular (its distances may be NaN: every gate comparison is false)."""
     if S.shape[-1] == 3:
         return _quadratic_forms_3(S, e)
-    sign, logdet = np.linalg.slogdet(S)
+    sign, logdet = slogdet(S)
     S_inv = batch_inverse(S)  # a singular S: NaN distances
     et = np.swapaxes(e, 0, 1)  # [C, p, q]: one [p, q] @ [q, q] product per candidate
     dd = np.sum((et @ S_inv) * et, axis=-1).T
@@ -135,12 +135,43 @@ def pair_costs(
 def _compiled_costs(measured, z_meas, z_pred, S, gate, extra_cost):
     """``(cost, d²)`` by ``fgslam.frontend.kernels.costs_2d`` (the residuals and
     :func:`_costs`' one group, compiled: the same bits) where it applies: compiled kernels,
-    2D, every path measured every quantity; else None."""
-    if not (jit.ENABLED and S.shape[-1] == 3 and measured.all()):
+    2D, every path measured every quantity; in 3D by ``kernels_localize.costs_3d`` (the
+    inverses and log-determinants LAPACK's, as :func:`quadratic_forms` takes them) with two
+    paths or more; else None."""
+    if not (jit.ENABLED and measured.all()):
         return None
-    kernels = jit.kernels("fgslam.frontend.kernels")
     extra = np.zeros(len(z_pred)) if extra_cost is None else np.asarray(extra_cost, float)
-    return kernels.costs_2d(z_meas, z_pred, S, gate, extra, INFEASIBLE)
+    if S.shape[-1] == 3:
+        kernels = jit.kernels("fgslam.frontend.kernels")
+        return kernels.costs_2d(z_meas, z_pred, S, gate, extra, INFEASIBLE)
+    if S.shape[-1] != 5 or len(z_meas) < 2:
+        return None
+    if not costs_3d_agrees():
+        return None
+    kernels = jit.kernels("fgslam.frontend.kernels_localize")
+    sign, logdet = slogdet(S)
+    S_inv = batch_inverse(S)  # a singular S: NaN distances, as quadratic_forms'
+    return kernels.costs_3d(z_meas, z_pred, S_inv, logdet, sign > 0, gate, extra, INFEASIBLE)
+
+
+@functools.cache
+def costs_3d_agrees() -> bool:
+    """Does ``kernels_localize.costs_3d`` give :func:`_costs`' bits here (one random probe,
+    once; another OpenBLAS or a CPU without FMA sums the product in another order)?"""
+    kernels = jit.kernels("fgslam.frontend.kernels_localize")
+    rng = np.random.default_rng(22)
+    z_meas = rng.uniform(-1.0, 1.0, size=(7, 5)) + np.array([0.0, 0.0, 5.0, 0.0, 0.0])
+    z_pred = z_meas[[0, 2, 3, 5, 6, 1]] + rng.normal(0.0, 0.05, size=(6, 5))
+    M = rng.normal(size=(6, 5, 5)) * 0.1
+    S = M @ np.swapaxes(M, 1, 2) + np.eye(5) * 1e-3
+    gate, extra = np.full(7, 20.5), rng.uniform(0.0, 2.0, 6)
+    e = residuals(z_meas[:, None, :], z_pred[None, :, :], 3)
+    cost, dd, _ = _costs(np.isfinite(z_meas), e, S, gate, extra)
+    sign, logdet = slogdet(S)
+    got = kernels.costs_3d(
+        z_meas, z_pred, batch_inverse(S), logdet, sign > 0, gate, extra, INFEASIBLE
+    )
+    return bool(np.array_equal(got[0], cost) and np.array_equal(got[1], dd))
 
 
 def _costs(measured, e, S, gate, extra_cost):

@@ -60,8 +60,13 @@ class LosTests:
         self.offsets: dict[int, tuple[int, float, float]] = {}
         self.models: dict[int, LosPowerModel] = {}
         self.power_memo: dict[int, tuple[bool, bool]] = {}  # until the models change
-        #: Per row, what :meth:`elevation_ok` needs of it alone (the paths never change).
+        #: Per row, what :meth:`elevation_ok` needs of it alone (the paths never change) ...
         self._level_memo: dict[int, tuple[np.ndarray, float] | None] = {}
+        #: ... and its :meth:`_offset_db` and the departure its AoD gives (``_departure_body``).
+        self._offset_memo: dict[int, float] = {}
+        self._levels_held: tuple | None = None  # (rows, _levels of them)
+        self._up_rows: dict[int, list[float] | None] = {}  # per anchor (_anchor_up_row)
+        self._aod_body_memo: dict[int, np.ndarray] = {}
 
     def begin(self, rows: np.ndarray) -> None:
         """A new snapshot of ``rows``; no receiver to depart to yet."""
@@ -161,6 +166,15 @@ class LosTests:
             return np.ones(len(rows), dtype=bool)
         out = np.ones(len(rows), dtype=bool)
         tol = LEVEL_LOS_SIGMAS * np.hypot(self.builder.sigma_aoa, self.builder.sigma_aod)
+        if rx_rotation.flags.f_contiguous and not rx_rotation.flags.c_contiguous:
+            # gtsam's (Fortran-ordered) rotation: numpy's ``R @ b`` sums its third row's
+            # products in order, unfused, as these elementwise products do (all rows at once).
+            idx, arrival_body, el_dep = self._levels(rows)
+            if idx.size:
+                r0, r1, r2 = rx_rotation[2].tolist()
+                up = r0 * arrival_body[:, 0] + r1 * arrival_body[:, 1] + r2 * arrival_body[:, 2]
+                out[idx] = np.abs(np.arcsin(np.clip(up, -1.0, 1.0)) + el_dep) <= tol
+            return out
         for i, r in enumerate(rows.tolist()):
             level = self._level_memo.get(r, False)
             if level is False:
@@ -173,21 +187,90 @@ class LosTests:
             out[i] = abs(el_arr + el_dep) <= tol
         return out
 
+    def _levels(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_level_of` of the ``rows`` that have one: their indices ``[k]``, body-frame
+        arrival directions ``[k, 3]`` and departure elevations ``[k]`` (kept for the last
+        ``rows`` asked: a snapshot asks again at each orientation)."""
+        held = self._levels_held
+        if held is not None and held[0] is rows:
+            return held[1]
+        idx, arrival, el_dep = [], [], []
+        for i, r in enumerate(rows.tolist()):
+            level = self._level_memo.get(r, False)
+            if level is False:
+                level = self._level_memo[r] = self._level_of(r)
+            if level is not None:
+                idx.append(i)
+                arrival.append(level[0])
+                el_dep.append(level[1])
+        out = (
+            np.array(idx, dtype=np.int64),
+            np.array(arrival).reshape(-1, 3),
+            np.array(el_dep, dtype=float),
+        )
+        self._levels_held = (rows, out)
+        return out
+
     def _level_of(self, r: int) -> tuple[np.ndarray, float] | None:
         """Path ``r``'s body-frame arrival direction ``[3]`` and world-frame departure
         elevation [rad] (:meth:`elevation_ok`), None without all four angles."""
         p = self.data.paths
-        angles = (p.aoa_az_rad[r], p.aoa_el_rad[r], p.aod_az_rad[r], p.aod_el_rad[r])
-        if not all(math.isfinite(a) for a in angles):  # (four scalars: no array for them)
+        isfinite = math.isfinite  # (four scalars: no array for them)
+        az_d, el_d = p.aod_az_rad[r], p.aod_el_rad[r]
+        if not (
+            isfinite(p.aoa_az_rad[r])
+            and isfinite(p.aoa_el_rad[r])
+            and isfinite(az_d)
+            and isfinite(el_d)
+        ):
             return None
-        dep = self.kn.departure(int(p.anchor[r]), r)
-        el_dep = float(np.arcsin(min(max(float(dep[2]), -1.0), 1.0)))
+        aid = int(p.anchor[r])
+        up_row = self._anchor_up_row(aid)
+        if up_row is None:
+            up = float(self.kn.departure(aid, r)[2])
+        else:
+            # The departure's vertical component as ``kn.departure`` (R @ d, d from
+            # direction_from_azel's floats) computes it, without its other two.
+            ce = math.cos(el_d)
+            up = up_row[0] * (ce * math.cos(az_d)) + up_row[1] * (ce * math.sin(az_d))
+            up = up + up_row[2] * math.sin(el_d)
+        el_dep = float(np.arcsin(min(max(up, -1.0), 1.0)))
         return direction_from_angles(p.aoa_az_rad[r], p.aoa_el_rad[r], 3), el_dep
+
+    def _anchor_up_row(self, aid: int) -> list[float] | None:
+        """The third row of anchor ``aid``'s rotation (its frame's vertical components), where
+        it is gtsam's Fortran-ordered matrix (numpy's ``R @ d`` sums that row's products in
+        order, unfused); None otherwise (``kn.departure`` then)."""
+        if aid not in self._up_rows:
+            R = pose_rotation(self._anchor_pose[aid])
+            fortran = R.flags.f_contiguous and not R.flags.c_contiguous
+            self._up_rows[aid] = R[2].tolist() if fortran else None
+        return self._up_rows[aid]
 
     def _offset_db(self, r: int) -> float:
         """Received power plus free-space spreading, ``P + 20·log10(d)`` [dB]: about constant
         over the LoS paths of one anchor (the anchor's EIRP less constants), several dB lower
         for a reflection (its reflection loss)."""
+        off = self._offset_memo.get(r)
+        if off is None:
+            off = self._offset_memo[r] = self._offset_of(r)
+        return off
+
+    def _offsets_of(self, rows: list[int]) -> None:
+        """:meth:`_offset_db` of the ``rows`` not yet memoized, into the memo, at once: the
+        same operations elementwise (numpy's ``log10`` of an array gives its scalar's bits)."""
+        missing = [r for r in rows if r not in self._offset_memo]
+        if len(missing) < 2:
+            return  # (one row: _offset_db itself)
+        p = self.data.paths
+        idx = np.array(missing, dtype=np.int64)
+        power, d = p.power_dbm[idx], p.toa_s[idx] * SPEED_OF_LIGHT_M_S
+        ok = np.isfinite(power) & np.isfinite(d) & (d > 0)
+        off = np.where(ok, power + 20.0 * np.log10(np.where(ok, d, 1.0)), np.nan)
+        self._offset_memo.update(zip(missing, off.tolist(), strict=True))
+
+    def _offset_of(self, r: int) -> float:
+        """:meth:`_offset_db`, computed."""
         p = self.data.paths
         d = p.toa_s[r] * SPEED_OF_LIGHT_M_S
         if not (np.isfinite(p.power_dbm[r]) and np.isfinite(d) and d > 0):
@@ -225,6 +308,9 @@ class LosTests:
 
         Without it a directional anchor's LoS would be tested against the mean of all its LoS
         so far, and rejected in its side lobes (up to 20 dB below the main lobe)."""
+        u = self._aod_body_memo.get(r)
+        if u is not None:
+            return u
         p = self.data.paths
         if not np.isfinite(p.aod_az_rad[r]):
             if self.receiver_m is None:
@@ -234,7 +320,9 @@ class LosTests:
             norm = float(np.linalg.norm(u))
             return pose_rotation(anchor).T @ (u / norm) if norm > 0 else None
         el = p.aod_el_rad[r] if self.dim == 3 and np.isfinite(p.aod_el_rad[r]) else 0.0
-        return direction_from_angles(p.aod_az_rad[r], el, self.dim)
+        u = self._aod_body_memo[r] = direction_from_angles(p.aod_az_rad[r], el, self.dim)
+        u.flags.writeable = False
+        return u
 
     def power_ok(self, r: int, strong: bool = False) -> bool:
         """Is path ``r`` as strong as this anchor's LoS paths so far (thesis ch. 3–4: the LoS
@@ -256,13 +344,16 @@ class LosTests:
     def _power_tests(self, rows: np.ndarray) -> None:
         """:meth:`power_ok` of ``rows`` not in its memo, into it: per anchor, the paths
         the model predicts at once (``LosPowerModel.lower_tails``)."""
-        todo = [int(r) for r in rows if int(r) not in self.power_memo]
+        memo = self.power_memo
+        todo = [r for r in rows.tolist() if r not in memo]
+        self._offsets_of(todo)
+        anchor_of = self.data.paths.anchor
         modelled: dict[int, list] = {}
         for r in todo:
-            aid = int(self.data.paths.anchor[r])
+            aid = int(anchor_of[r])
             n, total, squares = self.offsets.get(aid, (0, 0.0, 0.0))
             off = self._offset_db(r)
-            if n < self.opt.los_power_samples or not np.isfinite(off):
+            if n < self.opt.los_power_samples or not math.isfinite(off):
                 self.power_memo[r] = (True, True)
                 continue
             model = self.models.get(aid)
@@ -373,8 +464,9 @@ class LosTests:
         rng = Z[:, 1 if self.dim == 2 else 2]
         self._power_tests(self.rows)
         level = usable & self.elevation_ok(self.rows, self.rx_rotation)
-        may = level & np.array([self.power_ok(int(r)) for r in self.rows], dtype=bool)
-        sure = level & np.array([self.power_ok(int(r), strong=True) for r in self.rows], dtype=bool)
+        tests = [self.power_memo[r] for r in self.rows.tolist()]  # (all made just above)
+        may = level & np.array([t[0] for t in tests], dtype=bool)
+        sure = level & np.array([t[1] for t in tests], dtype=bool)
         out = may & ~np.isfinite(rng)  # without a range, the power test alone decides
         for aid in np.unique(anchors):
             mine = (anchors == aid) & np.isfinite(rng)
