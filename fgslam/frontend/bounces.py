@@ -83,6 +83,12 @@ def first_order_normals(anchor_m: np.ndarray) -> Callable[[np.ndarray], np.ndarr
         n = np.asarray(image_m, float) - a
         return (n / np.linalg.norm(n))[None]
 
+    def many(images_m: np.ndarray) -> np.ndarray:
+        # [P, D] -> [P, 1, D]: the per-image formula's bits (a row's norm is its sum of squares)
+        n = images_m - a
+        return (n / np.sqrt(np.sum(n * n, axis=1))[:, None])[:, None]
+
+    normals.many = many  # type: ignore[attr-defined]
     return normals
 
 
@@ -99,12 +105,22 @@ def departure_chi2(
     NaN are skipped) against those predicted from the image ``image_m [D]`` (covariance
     ``image_cov_m2 [D, D]``) through walls ``normals(image)`` (see the module docstring).
     ``receiver_var_m2 [R]`` is each receiver position's variance per axis. Returns (0, 0) when
-    no row has a departure."""
+    no row has a departure. ``normals.many(images [P, D])``, if given, is ``normals`` of every
+    row at once ``[P, k, D]``."""
     image = np.asarray(image_m, float)
 
     def model(delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         v = image + delta
         return v, normals(v)
+
+    many = getattr(normals, "many", None)
+    if many is not None:
+
+        def model_many(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            v = image[None] + steps
+            return v, many(v)
+
+        model.many = model_many  # type: ignore[attr-defined]
 
     return departure_chi2_of(
         measured,
@@ -129,7 +145,9 @@ def departure_chi2_of(
     is ``param_cov [q, q]`` (δ = 0: the estimate). A second-order image of two known walls is
     parametrized by both walls' tangents: their normal errors enter every row's departure
     directly, not only through the image. A row whose departure points away from the predicted
-    one (``d·dep ≤ 0``) fails the test outright (the tangent residual alone cannot see it)."""
+    one (``d·dep ≤ 0``) fails the test outright (the tangent residual alone cannot see it).
+    ``model.many(steps [P, q])``, if given, is ``model`` of every row at once (images
+    ``[P, D]``, normals ``[P, k, D]``; None: one call per row)."""
     measured = np.asarray(measured, float)
     ok = np.all(np.isfinite(measured), axis=1)
     if not ok.any():
@@ -146,10 +164,14 @@ def departure_chi2_of(
     # Central differences, every perturbed model's departures at once.
     steps = np.repeat(np.eye(q) * PARAM_STEP, 2, axis=0)
     steps[1::2] *= -1.0
-    moved = [model(h) for h in steps]
-    dirs = departure_directions_many(
-        x, np.array([m[0] for m in moved]), np.array([m[1] for m in moved])
-    )  # [2q, R, D]
+    # A model may evaluate every perturbation at once (``model.many(steps [2q, q])``: images
+    # [2q, D] and normals [2q, k, D], the same bits as one call per step).
+    many = getattr(model, "many", None)
+    moved = many(steps) if many is not None else None
+    if moved is None:
+        each = [model(h) for h in steps]
+        moved = np.array([m[0] for m in each]), np.array([m[1] for m in each])
+    dirs = departure_directions_many(x, *moved)  # [2q, R, D]
     J = ((dirs[0::2] - dirs[1::2]) / (2 * PARAM_STEP)).reshape(q, R * D).T
     tangent = np.eye(D)[None] - d[:, :, None] * d[:, None, :]  # [R, D, D]
     e = np.einsum("rij,rj->ri", tangent, dep).ravel()

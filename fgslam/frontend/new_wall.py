@@ -151,7 +151,7 @@ class NewWalls:
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
         found = []
         rows_of = np.arange(len(mine))
-        for n0, d0, seed_row in self._pool_hypotheses(anchor, seed, walls):
+        for n0, d0, seed_row in self._pool_hypotheses(anchor, seed, walls, known):
             images = wall_images(anchor, n0, d0, known)  # [R, D]
             e = images[None, :, :] - means[:, None, :]  # [T, R, D]
             d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
@@ -208,22 +208,50 @@ class NewWalls:
             self.kn.adopt(k, t, lm)
         return True
 
-    def _pool_hypotheses(self, anchor, seed: Tentative, walls: list) -> list:
+    def _pool_hypotheses(self, anchor, seed: Tentative, walls: list, known: tuple) -> list:
         """:meth:`pool_walls`' hypotheses ``(n, d, row of wall_images)`` for the new wall from
         ``seed``: the bisector of anchor and image (if its departures allow one bounce), and per
-        known wall ``walls[j] = (n, d)`` and order the wall that makes it two bounces off it."""
+        known wall ``walls[j] = (n, d)`` and order the wall that makes it two bounces off it
+        (``known``: their :func:`known_arrays`; every wall and order at once,
+        :func:`second_walls`, with :func:`second_wall`'s bits)."""
         hypotheses = []
         if self.kn.single_bounce_consistent(seed):
             hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
-        for j, wall in enumerate(walls):
-            for first in (True, False):
-                w = second_wall(anchor, wall, seed.mean_m, first)
-                if w is None or self.kn.degenerate_nd(
-                    *plane_normal_offset(make_plane(*w, self.dim)), *wall
-                ):
-                    continue
-                hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
+        if not walls:
+            return hypotheses
+        nf, df = known
+        orders = [second_walls(anchor, nf, df, seed.mean_m, first) for first in (True, False)]
+        # Not a wall (nearly) the known one: tested on the plane as the graph would hold it.
+        tested = [self._degenerate_to(n, d, ok, nf, df) for n, d, ok in orders]
+        for j in range(len(walls)):
+            for o, (n, d, ok) in enumerate(orders):
+                if ok[j] and not tested[o][j]:
+                    hypotheses.append((n[j], float(d[j]), 1 + 2 * j + o))
         return hypotheses
+
+    def _degenerate_to(self, n, d, ok, nf, df) -> np.ndarray:
+        """Per row, is wall ``(n [F, D], d [F])`` (made a plane variable and read back, as
+        :meth:`MapKnowledge.degenerate_nd` is asked of it) nearly known wall ``(nf, df)``? Rows
+        not ``ok`` (no wall): True."""
+        if self.dim == 2:
+            # make_plane then plane_normal_offset of a line, row by row: [ψ, d/|n|], (cos, sin)
+            psi = np.arctan2(n[:, 1], n[:, 0])
+            da = d / np.sqrt(np.sum(n * n, axis=1))
+            na = np.stack([np.cos(psi), np.sin(psi)], axis=1)
+        else:
+            read = [
+                plane_normal_offset(make_plane(n[j], float(d[j]), 3)) if ok[j] else (n[j], d[j])
+                for j in range(len(d))
+            ]
+            na = np.array([r[0] for r in read])
+            da = np.array([r[1] for r in read], float)
+        c = np.sum(na * nf, axis=1)
+        flip = c < 0
+        c = np.where(flip, np.sum(na * -nf, axis=1), c)
+        db = np.where(flip, -df, df)
+        ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+        near = (ang < 3 * self.opt.plane_match_deg) & (np.abs(da - db) < 3 * self.opt.plane_match_m)
+        return near | ~ok
 
     def _same_image_adopted(self, lm, adopted: set) -> bool:
         """Is second-order ``lm``'s other order among ``adopted`` and the same image (walls at
@@ -422,6 +450,23 @@ class NewWalls:
             nw = second_wall(anchor, qf, v, first, square)[0]
             return v, np.stack([nw, nf] if first else [nf, nw])
 
+        def many(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+            # Every perturbation at once (bounces.departure_chi2_of); None: one at a time.
+            if isinstance(plane_f, np.ndarray):  # a 2D line [ψ, d]: retracted by adding
+                q = plane_f[None] + steps[:, :m]
+                nf = np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=1)
+                df = q[:, 1]
+            else:
+                moved = [plane_normal_offset(retract_plane(plane_f, h[:m])) for h in steps]
+                nf = np.array([n for n, _ in moved])
+                df = np.array([d for _, d in moved])
+            v = t.mean_m[None] + steps[:, m:]
+            nw = second_wall_normals(anchor, nf, df, v, first, square)
+            if nw is None:
+                return None
+            return v, np.stack([nw, nf] if first else [nf, nw], axis=1)
+
+        model.many = many  # type: ignore[attr-defined]
         cov = np.zeros((m + self.dim, m + self.dim))
         cov[:m, :m] = cov_f
         cov[m:, m:] = t.cov
@@ -499,3 +544,56 @@ def second_wall(anchor_m, plane_f, image_m, first: bool, square: bool = False):
         n = m / np.linalg.norm(m)
         d = float(n @ (a + b) / 2.0)
     return n, d
+
+
+def second_wall_normals(
+    anchor_m: np.ndarray,
+    nf: np.ndarray,
+    df: np.ndarray,
+    images_m: np.ndarray,
+    first: bool,
+    square: bool = False,
+) -> np.ndarray | None:
+    """:func:`second_wall`'s normals ``[P, D]`` for known walls ``nf [P, D]``, ``df [P]`` and
+    images ``[P, D]``, row by row (its bits: a row's dot product is its sum of products);
+    None where one of them gives no wall."""
+    a = np.asarray(anchor_m, float)[None]
+
+    def mirror(p: np.ndarray) -> np.ndarray:
+        return p - 2.0 * (np.sum(p * nf, axis=1) - df)[:, None] * nf
+
+    a, b = (
+        (np.broadcast_to(a, images_m.shape), mirror(images_m)) if first else (mirror(a), images_m)
+    )
+    diff = a - b
+    if not np.all(np.sqrt(np.sum((b - a) * (b - a), axis=1)) >= 1e-6):
+        return None
+    n = diff / np.sqrt(np.sum(diff * diff, axis=1))[:, None]
+    if square:
+        m = n - np.sum(n * nf, axis=1)[:, None] * nf
+        norm = np.sqrt(np.sum(m * m, axis=1))
+        if not np.all(norm >= 1e-9):
+            return None
+        n = m / norm[:, None]
+    return n
+
+
+def second_walls(
+    anchor_m: np.ndarray, nf: np.ndarray, df: np.ndarray, image_m: np.ndarray, first: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`second_wall` off every known wall ``nf [F, D]``, ``df [F]`` at once (its bits):
+    normals ``[F, D]``, offsets ``[F]`` and which walls give one ``[F]`` (the image not its
+    source)."""
+    a = np.asarray(anchor_m, float)[None]
+    v = np.asarray(image_m, float)[None]
+
+    def mirror(p: np.ndarray) -> np.ndarray:
+        return p - 2.0 * (np.sum(p * nf, axis=1) - df)[:, None] * nf
+
+    A, B = (np.broadcast_to(a, nf.shape), mirror(v)) if first else (mirror(a), v)
+    diff = A - B
+    ok = ~(np.sqrt(np.sum((B - A) * (B - A), axis=1)) < 1e-6)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = diff / np.sqrt(np.sum(diff * diff, axis=1))[:, None]
+    d = np.sum(n * (A + B), axis=1) / 2.0
+    return n, d, ok

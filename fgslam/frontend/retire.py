@@ -60,14 +60,16 @@ class Retirement:
         #: direction (this audit's and the last one's: the rows audited again)
         #: (``_as_tentative``).
         self._poses: dict = {}
-        self._directions: dict[int, np.ndarray] = {}
-        self._directions_before: dict[int, np.ndarray] = {}
+        #: Per data row its arrival direction in the receiver's frame and its world-frame
+        #: departure, filled as rows are audited (the data never changes): one
+        #: gather per re-examined landmark instead of a lookup and a stack per row.
+        self._rows = RowTable(self.data.paths.aoa_az_rad.shape[0], self.dim)
+        self._departure_rows = RowTable(self.data.paths.aoa_az_rad.shape[0], self.dim)
 
     def audit(self, k: int, backend) -> None:
         """Walls through an anchor, redundant, duplicate or no longer explained landmarks
         retired through ``backend``."""
         self._poses = {}  # (the estimates moved since the last audit)
-        self._directions_before, self._directions = self._directions, {}
         self._retire_walls_at_anchors(k, backend)
         self._retire_redundant(k, backend)
         self._merge_duplicates(k, backend)
@@ -430,19 +432,25 @@ class Retirement:
             hit = self._poses[s] = (x, pose_rotation(x), pose_position(x))
         return hit
 
-    def _body_direction(self, r: int) -> np.ndarray:
-        """Row ``r``'s arrival direction ``[D]`` in the receiver's frame (read-only; the data
-        never changes)."""
-        hit = self._directions.get(r)
-        if hit is None:
-            hit = self._directions_before.get(r)
-        if hit is None:
-            p = self.data.paths
-            el = float(p.aoa_el_rad[r]) if self.dim == 3 else 0.0
-            hit = direction_from_angles(p.aoa_az_rad[r], el, self.dim)
-            hit.flags.writeable = False
-        self._directions[r] = hit
-        return hit
+    def _body_directions(self, r_idx: np.ndarray) -> np.ndarray:
+        """Rows ``r_idx``' arrival directions ``[R, D]`` in the receiver's frame."""
+        p = self.data.paths
+        dim = self.dim
+
+        def direction(r: int) -> np.ndarray:
+            el = float(p.aoa_el_rad[r]) if dim == 3 else 0.0
+            return direction_from_angles(p.aoa_az_rad[r], el, dim)
+
+        return self._rows.gather(r_idx, direction)
+
+    def _departures(self, aid: int, r_idx: np.ndarray) -> np.ndarray:
+        """Rows ``r_idx``' world-frame departures ``[R, D]`` off anchor ``aid``
+        (:meth:`MapKnowledge.departure`'s bits). A row's own anchor's are kept (one table,
+        whatever the number of anchors); another anchor's computed each time."""
+        own = self.data.paths.anchor[r_idx] == aid
+        if not own.all():
+            return np.array([self.kn.departure(aid, r) for r in r_idx.tolist()])
+        return self._departure_rows.gather(r_idx, lambda r: self.kn.departure(aid, r))
 
     def _as_tentative(self, aid: int, value, key: int, rows, backend) -> Tentative | None:
         """A landmark in the graph re-examined as a :class:`Tentative`: its paths' points
@@ -469,13 +477,15 @@ class Retirement:
             return None
         kept = [kr for kr, o in zip(kept, ok, strict=True) if o]
         xs = [x for x, o in zip(xs, ok, strict=True) if o]
+        r_ok = r_idx[ok]
         rng = z[ok, rng_col]
-        d_body = np.stack([self._body_direction(r) for _, r in kept])
-        u = np.einsum("kij,kj->ki", np.stack([R for _, R, _ in xs]), d_body)
-        pos = np.stack([x for _, _, x in xs])
-        across = np.eye(self.dim)[None] - np.einsum("ki,kj->kij", u, u)
+        d_body = self._body_directions(r_ok)
+        u = np.einsum("kij,kj->ki", np.array([R for _, R, _ in xs]), d_body)
+        pos = np.array([x for _, _, x in xs])
+        uu = np.einsum("ki,kj->kij", u, u)
+        across = np.eye(self.dim)[None] - uu
         cov = (
-            self.builder.sigma_range**2 * np.einsum("ki,kj->kij", u, u)
+            self.builder.sigma_range**2 * uu
             + (rng * self.builder.sigma_aoa)[:, None, None] ** 2 * across
             + np.eye(self.dim)[None] * self.opt.audit_receiver_std_m**2
         )
@@ -491,6 +501,24 @@ class Retirement:
         t = Tentative(aid, mean, total, -1)
         t.rows = list(kept)
         t.receivers_m = list(pos)
-        t.departures = [self.kn.departure(aid, r) for _, r in kept]
+        t.departures = list(self._departures(aid, r_ok))
         t.receiver_var_m2 = [self.opt.audit_receiver_std_m**2] * len(kept)
         return t
+
+
+class RowTable:
+    """Per data row a read-only vector ``[D]`` computed once by the caller's function, kept in
+    one array so that a landmark's rows are one gather."""
+
+    def __init__(self, rows: int, dim: int) -> None:
+        self.values = np.zeros((rows, dim))  # [N, D]
+        self.filled = np.zeros(rows, bool)  # [N]
+
+    def gather(self, r_idx: np.ndarray, compute) -> np.ndarray:
+        """Rows ``r_idx``' vectors ``[R, D]`` (a copy), ``compute(r)`` for those not yet kept."""
+        missing = r_idx[~self.filled[r_idx]]
+        for r in missing.tolist():
+            if not self.filled[r]:  # (a row twice in r_idx)
+                self.values[r] = compute(r)
+                self.filled[r] = True
+        return self.values[r_idx]
