@@ -28,6 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from fgslam import jit
 from fgslam.frontend.assign import chi2_quantile
 from fgslam.frontend.guards import mahalanobis2
 
@@ -158,20 +159,26 @@ def departure_chi2_of(
     q = param_cov.shape[0]
     v, n = model(np.zeros(q))
     R, D = x.shape
-    d = departure_directions(x, v, n)
-    if np.any(np.sum(d * dep, axis=1) <= 0.0):
-        return float("inf"), R * (D - 1)
     # Central differences, every perturbed model's departures at once.
     steps = np.repeat(np.eye(q) * PARAM_STEP, 2, axis=0)
     steps[1::2] *= -1.0
-    # A model may evaluate every perturbation at once (``model.many(steps [2q, q])``: images
-    # [2q, D] and normals [2q, k, D], the same bits as one call per step).
-    many = getattr(model, "many", None)
-    moved = many(steps) if many is not None else None
-    if moved is None:
-        each = [model(h) for h in steps]
-        moved = np.array([m[0] for m in each]), np.array([m[1] for m in each])
-    dirs = departure_directions_many(x, *moved)  # [2q, R, D]
+    if jit.ENABLED and R > 1:  # the rest compiled (fgslam.frontend.kernels_lifecycle)
+        images, normals = _moved(model, steps)
+        chi = jit.kernels("fgslam.frontend.kernels_lifecycle").departure_chi2(
+            x,
+            var_x,
+            dep,
+            np.concatenate([np.asarray(v, float)[None], images]),
+            np.concatenate([np.asarray(n, float)[None], normals]),
+            np.array(param_cov, float),  # (writable: one compiled version for all)
+            float(sigma_aod_rad),
+            PARAM_STEP,
+        )
+        return float(chi), R * (D - 1)
+    d = departure_directions(x, v, n)
+    if np.any(np.sum(d * dep, axis=1) <= 0.0):
+        return float("inf"), R * (D - 1)
+    dirs = departure_directions_many(x, *_moved(model, steps))  # [2q, R, D]
     J = ((dirs[0::2] - dirs[1::2]) / (2 * PARAM_STEP)).reshape(q, R * D).T
     tangent = np.eye(D)[None] - d[:, :, None] * d[:, None, :]  # [R, D, D]
     e = np.einsum("rij,rj->ri", tangent, dep).ravel()
@@ -185,6 +192,17 @@ def departure_chi2_of(
         var[:, None, None] * tangent + d[:, :, None] * d[:, None, :]
     )
     return mahalanobis2(e, S), R * (D - 1)
+
+
+def _moved(model, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Images ``[2q, D]`` and normals ``[2q, k, D]`` of ``model`` at every step: at once where
+    the model offers it (``model.many``, the same bits as one call per step)."""
+    many = getattr(model, "many", None)
+    moved = many(steps) if many is not None else None
+    if moved is None:
+        each = [model(h) for h in steps]
+        moved = np.array([m[0] for m in each]), np.array([m[1] for m in each])
+    return moved
 
 
 def departures_consistent(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgslam import jit
 from fgslam.factors.lie import skew
 from fgslam.frontend.bounces import (
     departure_chi2,
@@ -48,6 +49,8 @@ class LifeCycle:
         self.tentatives = tentatives
         self.new_walls = new_walls
         self.stats = stats
+        if jit.ENABLED:  # the departures' test compiled (bounces.departure_chi2_of), loaded now
+            jit.kernels("fgslam.frontend.kernels_lifecycle").warm_up()
 
     def spawn(self, k, rows, Z, choice, anchors, pose, P) -> None:
         """Tentatives from the unexplained paths of snapshot ``k`` at the localized pose; none

@@ -23,6 +23,7 @@ from fgslam.frontend.pooling import (
     role_of,
     tangent_basis,
     wall_images,
+    wall_images_many,
 )
 from fgslam.frontend.tentative import Tentative, TentativeSet
 from fgslam.geometry.mirror import mirror_points
@@ -150,14 +151,23 @@ class NewWalls:
         )
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
         found = []
-        rows_of = np.arange(len(mine))
-        for n0, d0, seed_row in self._pool_hypotheses(anchor, seed, walls, known):
-            images = wall_images(anchor, n0, d0, known)  # [R, D]
-            e = images[None, :, :] - means[:, None, :]  # [T, R, D]
-            d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
+        hypotheses = self._pool_hypotheses(anchor, seed, walls, known)
+        if hypotheses:
+            # Every hypothesis' images at once, and their distances to every tentative.
+            images = wall_images_many(
+                anchor,
+                np.array([h[0] for h in hypotheses]),
+                np.array([h[1] for h in hypotheses]),
+                known,
+            )  # [H, R, D]
+            e = images[:, None, :, :] - means[None, :, None, :]  # [H, T, R, D]
+            d2_all = np.einsum("htrd,tde,htre->htr", e, loose, e)
+            nearest_all = np.argmin(d2_all, axis=2)  # [H, T]
+            d2_nearest_all = np.take_along_axis(d2_all, nearest_all[..., None], axis=2)[..., 0]
+        for h, (n0, d0, seed_row) in enumerate(hypotheses):
             # One tentative per image (the nearest), the seed on its own.
-            nearest = np.argmin(d2, axis=1)
-            d2_nearest = d2[rows_of, nearest].tolist()
+            nearest = nearest_all[h]
+            d2_nearest = d2_nearest_all[h].tolist()
             taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
             for i, t in enumerate(mine):
                 row, value = int(nearest[i]), d2_nearest[i]

@@ -44,6 +44,25 @@ def wall_images(anchor_m: np.ndarray, n: np.ndarray, d: float, known) -> np.ndar
     return out
 
 
+def wall_images_many(anchor_m: np.ndarray, n: np.ndarray, d: np.ndarray, known) -> np.ndarray:
+    """:func:`wall_images` of several walls ``n [H, D]``, ``d [H]`` at once: ``[H, 1 + 2F, D]``,
+    with its bits (a stacked product of matrix and vector is numpy's product of each)."""
+    a = np.asarray(anchor_m, float)
+    normals, offsets = known if isinstance(known, tuple) else known_arrays(known, a.shape[0])
+    n = np.asarray(n, float)
+    d = np.asarray(d, float)
+    # M_w(a), a row at a time as mirror_points of one point takes it (a·n its sum of products).
+    first = a[None] - (2.0 * (np.sum(a[None] * n, axis=1) - d))[:, None] * n  # [H, D]
+    out = np.empty((n.shape[0], 1 + 2 * len(offsets), a.shape[0]))
+    out[:, 0] = first
+    to_f = np.matmul(normals[None], first[:, :, None])[..., 0] - offsets  # [H, F]
+    out[:, 1::2] = first[:, None] - 2.0 * to_f[:, :, None] * normals[None]
+    via_f = a[None] - 2.0 * (normals @ a - offsets)[:, None] * normals  # [F, D]
+    to_w = np.matmul(via_f[None], n[:, :, None])[..., 0] - d[:, None]  # [H, F]
+    out[:, 2::2] = via_f[None] - 2.0 * to_w[..., None] * n[:, None]
+    return out
+
+
 def known_arrays(known: list, dim: int) -> tuple[np.ndarray, np.ndarray]:
     """Known walls ``[(n, d), …]`` as normals ``[F, D]`` and offsets ``[F]``."""
     if not known:
@@ -114,12 +133,14 @@ def fit_wall(
 
     cov = np.eye(dim)
     for _ in range(FIT_ITERATIONS):
-        r0 = residuals(n, d)
-        J = np.empty((r0.size, dim))
-        for j in range(dim):
-            h = np.zeros(dim)
-            h[j] = FIT_STEP
-            J[:, j] = (residuals(*perturb_plane(n, d, h)) - r0) / FIT_STEP
+        # The plane and its D perturbations' residuals [1 + D, K·D] at once (their bits).
+        planes = [(n, d)] + [perturb_plane(n, d, h) for h in np.eye(dim) * FIT_STEP]
+        pred = wall_images_many(
+            anchor_m, np.array([q[0] for q in planes]), np.array([q[1] for q in planes]), known
+        )[:, idx]
+        r = np.einsum("kij,pkj->pki", whiten, pred - means[None]).reshape(dim + 1, -1)
+        r0 = r[0]
+        J = np.ascontiguousarray(((r[1:] - r0) / FIT_STEP).T)
         info = J.T @ J
         if not np.linalg.cond(info) <= 1e12:  # (NaN too: a residual was not finite)
             return n, d, np.inf, np.full((dim, dim), np.inf)
