@@ -6,6 +6,7 @@ stop explaining (re-explained) leave the map through the backend's ``retire``.""
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 
@@ -132,10 +133,9 @@ class Retirement:
         self.kn.index_observations()
         # First-order landmarks whose wall no other first-order landmark (another anchor's
         # image of it) uses; second-order ones through that wall go with it.
+        uses = Counter(o[1] for o in b.landmarks)  # (once over the map, not per landmark)
         first_order = [
-            (lm, state)
-            for lm, state in b.landmarks.items()
-            if len(lm[1]) == 1 and not any(o[1] == lm[1] and o != lm for o in b.landmarks)
+            (lm, state) for lm, state in b.landmarks.items() if len(lm[1]) == 1 and uses[lm[1]] == 1
         ]
         if not first_order:
             return
@@ -420,18 +420,6 @@ class Retirement:
             self.opt.gate_probability, 2
         )
 
-    def _pose_arrays(self, s: int, backend):
-        """``(pose, rotation [D, D], position [D])`` of snapshot ``s``'s current estimate (None
-        when it has none): the arrays read once per estimate, kept while the backend hands out
-        the same pose (it reads its estimates once per update)."""
-        x = backend.estimate(K.X(s))
-        if x is None:
-            return None
-        hit = self._poses.get(s)
-        if hit is None or hit[0] is not x:
-            hit = self._poses[s] = (x, pose_rotation(x), pose_position(x))
-        return hit
-
     def _body_directions(self, r_idx: np.ndarray) -> np.ndarray:
         """Rows ``r_idx``' arrival directions ``[R, D]`` in the receiver's frame."""
         p = self.data.paths
@@ -460,12 +448,20 @@ class Retirement:
         from its paths' image with a marginal of centimetres."""
         p = self.data.paths
         rng_col = 1 if self.dim == 2 else 2
+        # Per snapshot its current estimate's (pose, rotation [D, D], position [D]), read once
+        # per estimate: kept while the backend hands out the same pose (it reads its estimates
+        # once per update; a retirement within the audit updates them).
+        poses, X = self._poses, K.X
         kept, xs = [], []
         for s, r in rows:
-            x = self._pose_arrays(s, backend)
-            if x is not None:
-                kept.append((s, r))
-                xs.append(x)
+            x = backend.estimate(X(s))
+            if x is None:
+                continue
+            hit = poses.get(s)
+            if hit is None or hit[0] is not x:
+                hit = poses[s] = (x, pose_rotation(x), pose_position(x))
+            kept.append((s, r))
+            xs.append(hit)
         if not kept:
             return None
         r_idx = np.array([r for _, r in kept])
