@@ -158,29 +158,11 @@ class NewWalls:
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
         found = []
         hypotheses = self._pool_hypotheses(anchor, seed, walls, known)
-        if hypotheses:
-            # Every hypothesis' images at once, and their distances to every tentative.
-            images = wall_images_many(
-                anchor,
-                np.array([h[0] for h in hypotheses]),
-                np.array([h[1] for h in hypotheses]),
-                known,
-            )  # [H, R, D]
-            e = images[:, None, :, :] - means[None, :, None, :]  # [H, T, R, D]
-            d2_all = np.einsum("htrd,tde,htre->htr", e, loose, e)
-            nearest_all = np.argmin(d2_all, axis=2)  # [H, T]
-            d2_nearest_all = np.take_along_axis(d2_all, nearest_all[..., None], axis=2)[..., 0]
-        for h, (n0, d0, seed_row) in enumerate(hypotheses):
-            # One tentative per image (the nearest), the seed on its own.
-            nearest = nearest_all[h]
-            d2_nearest = d2_nearest_all[h].tolist()
-            taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
-            for i, t in enumerate(mine):
-                row, value = int(nearest[i]), d2_nearest[i]
-                if t is seed or value > gate or taken.get(row, (np.inf,))[0] <= value:
-                    continue
-                taken[row] = (value, t)
-            members = [(row, t) for row, (_, t) in taken.items()]
+        for (n0, d0, _), members in zip(
+            hypotheses,
+            self._pool_members(anchor, seed, mine, means, loose, hypotheses, known),
+            strict=True,
+        ):
             result = self._fit_pool(anchor, n0, d0, known, fids, planes, members, seed)
             if result is not None:
                 found.append(result)
@@ -223,6 +205,37 @@ class NewWalls:
             self.kn.draft.landmarks[lm] = t.mean_m
             self.kn.adopt(k, t, lm)
         return True
+
+    def _pool_members(self, anchor, seed, mine, means, loose, hypotheses, known) -> list:
+        """Per hypothesis ``(n, d, row)`` of :meth:`_pool_hypotheses`, its members ``[(row of
+        wall_images, tentative)]``: the seed at its row, and each other tentative of ``mine``
+        (means ``[T, D]``, loose informations ``[T, D, D]``) at its nearest image within the
+        gate, one per image (the nearest). Every hypothesis' images and distances at once."""
+        if not hypotheses:
+            return []
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
+        images = wall_images_many(
+            anchor,
+            np.array([h[0] for h in hypotheses]),
+            np.array([h[1] for h in hypotheses]),
+            known,
+        )  # [H, R, D]
+        e = images[:, None, :, :] - means[None, :, None, :]  # [H, T, R, D]
+        d2 = np.einsum("htrd,tde,htre->htr", e, loose, e)
+        nearest_all = np.argmin(d2, axis=2)  # [H, T]
+        d2_nearest_all = np.take_along_axis(d2, nearest_all[..., None], axis=2)[..., 0].tolist()
+        out = []
+        for (_, _, seed_row), nearest, d2_nearest in zip(
+            hypotheses, nearest_all.tolist(), d2_nearest_all, strict=True
+        ):
+            taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
+            for i, t in enumerate(mine):
+                row, value = nearest[i], d2_nearest[i]
+                if t is seed or value > gate or taken.get(row, (np.inf,))[0] <= value:
+                    continue
+                taken[row] = (value, t)
+            out.append([(row, t) for row, (_, t) in taken.items()])
+        return out
 
     def _pool_hypotheses(self, anchor, seed: Tentative, walls: list, known: tuple) -> list:
         """:meth:`pool_walls`' hypotheses ``(n, d, row of wall_images)`` for the new wall from

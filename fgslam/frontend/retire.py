@@ -476,8 +476,9 @@ class Retirement:
         r_ok = r_idx[ok]
         rng = z[ok, rng_col]
         d_body = self._body_directions(r_ok)
-        u = np.einsum("kij,kj->ki", np.array([R for _, R, _ in xs]), d_body)
-        pos = np.array([x for _, _, x in xs])
+        # (np.stack keeps gtsam's Fortran-ordered rotations so: the einsum's bits depend on it)
+        u = np.einsum("kij,kj->ki", np.stack([R for _, R, _ in xs]), d_body)
+        pos = np.stack([x for _, _, x in xs])
         uu = np.einsum("ki,kj->kij", u, u)
         across = np.eye(self.dim)[None] - uu
         cov = (
