@@ -11,7 +11,6 @@ from fgslam.frontend.bounces import (
     departure_chi2_of,
     passes,
 )
-from fgslam.frontend.candidates import two_bounces_reach
 from fgslam.frontend.guards import batch_inverse, mahalanobis2
 from fgslam.frontend.knowledge import DOUBLE_IMAGE_FLOOR_M, MapKnowledge, retract_plane
 from fgslam.frontend.landmark_rows import AUDIT_ROWS
@@ -23,9 +22,17 @@ from fgslam.frontend.pooling import (
     role_of,
     tangent_basis,
     wall_images,
+    wall_images_many,
 )
 from fgslam.frontend.tentative import Tentative, TentativeSet
-from fgslam.geometry.mirror import mirror_points
+from fgslam.frontend.wall_geometry import (
+    orders_of_rows,
+    second_wall,
+    second_wall_normals,
+    second_walls,
+    two_bounces_each,
+    two_bounces_valid,
+)
 from fgslam.graph.values import (
     bisector_plane,
     make_plane,
@@ -150,21 +157,12 @@ class NewWalls:
         )
         gate = chi2_quantile(self.opt.gate_probability, self.dim)
         found = []
-        rows_of = np.arange(len(mine))
-        for n0, d0, seed_row in self._pool_hypotheses(anchor, seed, walls):
-            images = wall_images(anchor, n0, d0, known)  # [R, D]
-            e = images[None, :, :] - means[:, None, :]  # [T, R, D]
-            d2 = np.einsum("trd,tde,tre->tr", e, loose, e)
-            # One tentative per image (the nearest), the seed on its own.
-            nearest = np.argmin(d2, axis=1)
-            d2_nearest = d2[rows_of, nearest].tolist()
-            taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
-            for i, t in enumerate(mine):
-                row, value = int(nearest[i]), d2_nearest[i]
-                if t is seed or value > gate or taken.get(row, (np.inf,))[0] <= value:
-                    continue
-                taken[row] = (value, t)
-            members = [(row, t) for row, (_, t) in taken.items()]
+        hypotheses = self._pool_hypotheses(anchor, seed, walls, known)
+        for (n0, d0, _), members in zip(
+            hypotheses,
+            self._pool_members(anchor, seed, mine, means, loose, hypotheses, known),
+            strict=True,
+        ):
             result = self._fit_pool(anchor, n0, d0, known, fids, planes, members, seed)
             if result is not None:
                 found.append(result)
@@ -208,22 +206,81 @@ class NewWalls:
             self.kn.adopt(k, t, lm)
         return True
 
-    def _pool_hypotheses(self, anchor, seed: Tentative, walls: list) -> list:
+    def _pool_members(self, anchor, seed, mine, means, loose, hypotheses, known) -> list:
+        """Per hypothesis ``(n, d, row)`` of :meth:`_pool_hypotheses`, its members ``[(row of
+        wall_images, tentative)]``: the seed at its row, and each other tentative of ``mine``
+        (means ``[T, D]``, loose informations ``[T, D, D]``) at its nearest image within the
+        gate, one per image (the nearest). Every hypothesis' images and distances at once."""
+        if not hypotheses:
+            return []
+        gate = chi2_quantile(self.opt.gate_probability, self.dim)
+        images = wall_images_many(
+            anchor,
+            np.array([h[0] for h in hypotheses]),
+            np.array([h[1] for h in hypotheses]),
+            known,
+        )  # [H, R, D]
+        e = images[:, None, :, :] - means[None, :, None, :]  # [H, T, R, D]
+        d2 = np.einsum("htrd,tde,htre->htr", e, loose, e)
+        nearest_all = np.argmin(d2, axis=2)  # [H, T]
+        d2_nearest_all = np.take_along_axis(d2, nearest_all[..., None], axis=2)[..., 0].tolist()
+        out = []
+        for (_, _, seed_row), nearest, d2_nearest in zip(
+            hypotheses, nearest_all.tolist(), d2_nearest_all, strict=True
+        ):
+            taken: dict[int, tuple[float, Tentative]] = {seed_row: (-1.0, seed)}
+            for i, t in enumerate(mine):
+                row, value = nearest[i], d2_nearest[i]
+                if t is seed or value > gate or taken.get(row, (np.inf,))[0] <= value:
+                    continue
+                taken[row] = (value, t)
+            out.append([(row, t) for row, (_, t) in taken.items()])
+        return out
+
+    def _pool_hypotheses(self, anchor, seed: Tentative, walls: list, known: tuple) -> list:
         """:meth:`pool_walls`' hypotheses ``(n, d, row of wall_images)`` for the new wall from
         ``seed``: the bisector of anchor and image (if its departures allow one bounce), and per
-        known wall ``walls[j] = (n, d)`` and order the wall that makes it two bounces off it."""
+        known wall ``walls[j] = (n, d)`` and order the wall that makes it two bounces off it
+        (``known``: their :func:`known_arrays`; every wall and order at once,
+        :func:`second_walls`, with :func:`second_wall`'s bits)."""
         hypotheses = []
         if self.kn.single_bounce_consistent(seed):
             hypotheses.append((*bisector_plane(anchor, seed.mean_m), 0))
-        for j, wall in enumerate(walls):
-            for first in (True, False):
-                w = second_wall(anchor, wall, seed.mean_m, first)
-                if w is None or self.kn.degenerate_nd(
-                    *plane_normal_offset(make_plane(*w, self.dim)), *wall
-                ):
-                    continue
-                hypotheses.append((*w, 1 + 2 * j + (0 if first else 1)))
+        if not walls:
+            return hypotheses
+        nf, df = known
+        orders = [second_walls(anchor, nf, df, seed.mean_m, first) for first in (True, False)]
+        # Not a wall (nearly) the known one: tested on the plane as the graph would hold it.
+        tested = [self._degenerate_to(n, d, ok, nf, df) for n, d, ok in orders]
+        for j in range(len(walls)):
+            for o, (n, d, ok) in enumerate(orders):
+                if ok[j] and not tested[o][j]:
+                    hypotheses.append((n[j], float(d[j]), 1 + 2 * j + o))
         return hypotheses
+
+    def _degenerate_to(self, n, d, ok, nf, df) -> np.ndarray:
+        """Per row, is wall ``(n [F, D], d [F])`` (made a plane variable and read back, as
+        :meth:`MapKnowledge.degenerate_nd` is asked of it) nearly known wall ``(nf, df)``? Rows
+        not ``ok`` (no wall): True."""
+        if self.dim == 2:
+            # make_plane then plane_normal_offset of a line, row by row: [ψ, d/|n|], (cos, sin)
+            psi = np.arctan2(n[:, 1], n[:, 0])
+            da = d / np.sqrt(np.sum(n * n, axis=1))
+            na = np.stack([np.cos(psi), np.sin(psi)], axis=1)
+        else:
+            read = [
+                plane_normal_offset(make_plane(n[j], float(d[j]), 3)) if ok[j] else (n[j], d[j])
+                for j in range(len(d))
+            ]
+            na = np.array([r[0] for r in read])
+            da = np.array([r[1] for r in read], float)
+        c = np.sum(na * nf, axis=1)
+        flip = c < 0
+        c = np.where(flip, np.sum(na * -nf, axis=1), c)
+        db = np.where(flip, -df, df)
+        ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+        near = (ang < 3 * self.opt.plane_match_deg) & (np.abs(da - db) < 3 * self.opt.plane_match_m)
+        return near | ~ok
 
     def _same_image_adopted(self, lm, adopted: set) -> bool:
         """Is second-order ``lm``'s other order among ``adopted`` and the same image (walls at
@@ -422,80 +479,37 @@ class NewWalls:
             nw = second_wall(anchor, qf, v, first, square)[0]
             return v, np.stack([nw, nf] if first else [nf, nw])
 
+        def many(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+            # Every perturbation at once (bounces.departure_chi2_of); None: one at a time.
+            if isinstance(plane_f, np.ndarray):  # a 2D line [ψ, d]: retracted by adding
+                q = plane_f[None] + steps[:, :m]
+                nf = np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], axis=1)
+                df = q[:, 1]
+            else:
+                moved = [plane_normal_offset(retract_plane(plane_f, h[:m])) for h in steps]
+                nf = np.array([n for n, _ in moved])
+                df = np.array([d for _, d in moved])
+            v = t.mean_m[None] + steps[:, m:]
+            nw = second_wall_normals(anchor, nf, df, v, first, square)
+            if nw is None:
+                return None
+            return v, np.stack([nw, nf] if first else [nf, nw], axis=1)
+
+        model.many = many  # type: ignore[attr-defined]
         cov = np.zeros((m + self.dim, m + self.dim))
         cov[:m, :m] = cov_f
         cov[m:, m:] = t.cov
         return model, cov
 
 
-def two_bounces_valid(anchor_m, walls, image_m, receivers_m, margin_m: float = 0.0) -> bool:
-    """Do paths from ``anchor_m`` off ``walls`` ``[(n, d), (n, d)]`` (first bounce first) with
-    second-order image ``image_m`` reach every receiver ``[R, D]``? (:func:`two_bounces_reach`
-    for one pair of walls.) A wall ``w`` off known wall ``f`` and its mirror image across ``f``
-    give the same image and the same departures (``M_f M_w`` is ``M_{M_f w} M_f``); only this
-    tells them apart."""
-    (n1, d1), (n2, d2) = walls
-    return bool(
-        two_bounces_reach(
-            anchor_m,
-            np.asarray(n1, float)[None],
-            np.array([d1], float),
-            np.asarray(n2, float)[None],
-            np.array([d2], float),
-            np.asarray(image_m, float)[None],
-            receivers_m,
-            margin_m,
-        )[0]
-    )
-
-
-def orders_of_rows(anchor_m, w, wf, first: bool, image_m, receivers_m, image_cov, gate: float):
-    """Which paths, from receivers ``[R, D]``, bounced off new wall ``w`` and known wall
-    ``wf`` (``(n, d)`` each) in which order, for image ``image_m`` (covariance ``image_cov``
-    ``[D, D]``): ``([(w first, row mask)], either)``. All in the given order if its bounces
-    reach every receiver; else, if both orders give one image (within ``gate``, χ²; walls at
-    right angles, ``either`` True), each receiver in the order that reaches it;
-    ``[]`` when some receiver is reached by neither."""
-    R = len(receivers_m)
-    walls = [w, wf] if first else [wf, w]
-    n_w, d_w = w
-    w_then_f = mirror_points(mirror_points(anchor_m, n_w, d_w), *wf)
-    f_then_w = mirror_points(mirror_points(anchor_m, *wf), n_w, d_w)
-    e = w_then_f - f_then_w
-    either = bool(mahalanobis2(e, image_cov) <= gate)
-    if two_bounces_valid(anchor_m, walls, image_m, receivers_m):
-        return [(first, np.ones(R, bool))], either
-    if not either:
-        return [], False
-    ok = np.array([two_bounces_valid(anchor_m, walls, image_m, x[None]) for x in receivers_m])
-    back = np.array(
-        [two_bounces_valid(anchor_m, walls[::-1], image_m, x[None]) for x in receivers_m]
-    )
-    if not np.all(ok | back):
-        return [], True
-    groups = [(first, ok), (not first, ~ok)]
-    return [(o, sel) for o, sel in groups if sel.any()], True
-
-
-def second_wall(anchor_m, plane_f, image_m, first: bool, square: bool = False):
-    """``(n, d)`` of the wall ``w`` that makes ``image_m`` the second-order image of the anchor
-    off known wall ``plane_f`` and ``w``: ``w`` first (``v = M_f(M_w(a))``) or last
-    (``v = M_w(M_f(a))``); ``None`` when the image gives no wall (it coincides with its source).
-    ``square``: ``w`` at a right angle to ``f`` (its normal made perpendicular to ``f``'s, the
-    offset that of the bisector's midpoint). ``plane_f`` may also be given as its ``(n, d)``."""
-    nf, df = plane_f if isinstance(plane_f, tuple) else plane_normal_offset(plane_f)
-    a, b = (
-        (anchor_m, mirror_points(image_m, nf, df))
-        if first
-        else (mirror_points(anchor_m, nf, df), image_m)
-    )
-    if np.linalg.norm(b - a) < 1e-6:
-        return None
-    n, d = bisector_plane(a, b)
-    if square:
-        m = n - (n @ nf) * nf
-        if np.linalg.norm(m) < 1e-9:
-            return None
-        n = m / np.linalg.norm(m)
-        d = float(n @ (a + b) / 2.0)
-    return n, d
+__all__ = [
+    "AUDIT_ROWS",
+    "NEW_WALL_HITS",
+    "NewWalls",
+    "orders_of_rows",
+    "second_wall",
+    "second_wall_normals",
+    "second_walls",
+    "two_bounces_each",
+    "two_bounces_valid",
+]
