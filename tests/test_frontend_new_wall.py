@@ -226,24 +226,25 @@ def test_predicted_second_order_covariances_are_in_the_candidates_tangent():
 
     data, _ = simulate(load_scenario("mosaic-room-2d", [*TARGET, "seed=1"]))
     checked = []
-    original = CandidateImages._predicted_double_cov
+    original = CandidateImages._double_covs
 
-    def spy(self, aid, fa, fb, planes, R):  # R: the image's rotation matrix
-        cov = original(self, aid, fa, fb, planes, R)
-        world = self.kn.double_image_cov(self.kn.anchor_pose[aid], fa, fb, planes)
-        if np.trace(world) < np.trace(
-            self.kn.position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
-        ):
-            e = np.sqrt(np.linalg.eigvalsh(world)[-1]) * np.linalg.eigh(world)[1][:, -1]
-            # What the gate applies in the world frame: R · cov · Rᵀ.
-            checked.append(float(e @ np.linalg.solve(R @ cov[:2, :2] @ R.T, e)))
-        return cov
+    def spy(self, aid, pairs, idx, rot, planes):  # rot: the images' rotation matrices
+        covs = original(self, aid, pairs, idx, rot, planes)
+        base = self.kn.position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
+        for i, cov, R in zip(idx.tolist(), covs, rot, strict=True):
+            fa, fb = pairs.fa[i], pairs.fb[i]
+            world = self.kn.double_image_cov(self.kn.anchor_pose[aid], fa, fb, planes)
+            if np.trace(world) < np.trace(base):
+                e = np.sqrt(np.linalg.eigvalsh(world)[-1]) * np.linalg.eigh(world)[1][:, -1]
+                # What the gate applies in the world frame: R · cov · Rᵀ.
+                checked.append(float(e @ np.linalg.solve(R @ cov[:2, :2] @ R.T, e)))
+        return covs
 
-    CandidateImages._predicted_double_cov = spy
+    CandidateImages._double_covs = spy
     try:
         Pipeline(data, None, GraphOptions()).run(marginals=False)
     finally:
-        CandidateImages._predicted_double_cov = original
+        CandidateImages._double_covs = original
     # (1e-2 level differences: the covariance is cached until the marginals are refreshed.)
     assert checked and max(checked) == pytest.approx(1.0, rel=0.05)
 

@@ -252,3 +252,24 @@ def test_3d_directions_for_all_rows_equal_each_rows_own() -> None:
         np.testing.assert_allclose(d["aod"][r], aod, rtol=0, atol=1e-15)
         flipped = aod * np.array([1.0, 1.0, -1.0])
         np.testing.assert_allclose(d["aod_flipped"][r], flipped, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("loss", ["none", "cauchy", "huber"])
+def test_shared_noise_models_equal_a_fresh_model_per_row(dim: int, loss: str) -> None:
+    """The loss and the rows' common models are made once; each factor equals the one built
+    with models made for it alone (the per-row construction the sharing replaced)."""
+    table, _ = exact_path(dim, 1)
+    f = maker(table, dim, robust=loss)
+    assert f.robust_sigma(0.02) is f.robust_sigma(0.02)
+    g = gtsam.NonlinearFactorGraph()
+    f.add(0, X, TARGET, 1, 3, g, {})
+    for i, kind in enumerate(f.kinds(0, 1, False)):
+        fresh = maker(table, dim, robust=loss)  # its own loss and models
+        assert g.at(i).equals(PATH_FACTORS[dim, kind](fresh, PathRow(0, X, TARGET, 1, 3)), 1e-15)
+        model = g.at(i).noiseModel()
+        assert isinstance(model, gtsam.noiseModel.Robust) == (loss != "none")
+    # Equal models give equal errors at a moved receiver (not only at the truth).
+    moved_values = moved(dim)
+    values = make_values({k: moved_values[k] for k in (X, TARGET, Q)})
+    assert g.error(values) > 0.0

@@ -123,3 +123,46 @@ def test_unique_images_per_anchor_keeps_what_all_pairs_kept():
     assert 0 < len(want) < n
     np.testing.assert_array_equal(got.position_m, pos[want])
     np.testing.assert_array_equal(got.anchor, anchor[want])
+
+
+def test_the_images_kept_between_snapshots_give_the_list_made_anew():
+    """A run's candidate lists, with what ``_second_order`` keeps at the walls' versions, equal
+    to the bit those of a second ``CandidateImages`` that forgets it before every call."""
+    import fgslam.frontend.frontend as frontend
+    from fgslam.frontend.candidates import CandidateImages
+    from fgslam.graph.options import GraphOptions
+    from fgslam.pipeline import Pipeline
+    from fgslam.scenario import load_scenario
+    from fgslam.sim import simulate
+
+    made, calls = [], []
+
+    class Checked(CandidateImages):
+        def __init__(self, kn) -> None:
+            super().__init__(kn)
+            self._anew = CandidateImages(kn)
+
+        def _reuse(self, *args):
+            made.append(1)
+            return super()._reuse(*args)
+
+        def candidates(self, backend, receiver_m=None):
+            calls.append(1)
+            got = super().candidates(backend, receiver_m)
+            self._anew._reused.clear()
+            ref = self._anew.candidates(backend, receiver_m)
+            for f in ("position_m", "rotation", "order", "anchor", "faces", "cov", "in_graph"):
+                a, b = getattr(got, f), getattr(ref, f)
+                assert a.shape == b.shape and a.tobytes() == b.tobytes(), f
+            return got
+
+    data, _ = simulate(
+        load_scenario("mosaic-room-2d", ["radio.detection.probability=0.9", "seed=1"])
+    )
+    original = frontend.CandidateImages
+    frontend.CandidateImages = Checked
+    try:
+        Pipeline(data, None, GraphOptions()).run(marginals=False)
+    finally:
+        frontend.CandidateImages = original
+    assert len(made) < len(calls) - 10  # the kept images were used

@@ -9,6 +9,8 @@ are refreshed."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from fgslam.frontend.double_images import (
@@ -49,28 +51,26 @@ class CandidateImages:
         self.doubles = DoubleImages(
             kn.anchor_pose, kn.dim, 3 * kn.opt.plane_match_deg, 3 * kn.opt.plane_match_m
         )
-        self._double_cov_cache: dict = {}
+        self._dcov = _CovStore(kn.n)  # predicted images' covariances, per slot of doubles
         self._pairs_cache: dict = {}  # per anchor: (walls and pending pairs, Pairs)
+        self._reused: dict[int, _Reused] = {}  # per anchor: _second_order's images
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._los: dict = {}  # per anchor: its position and rotation matrix
+        self._tiny = np.eye(kn.n) * 1e-8  # the LoS candidates' covariance
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
         """Per anchor its LoS, its virtual anchors in the graph, and the images established
         walls predict; predicted second-order images whose two bounces cannot reach
         ``receiver_m`` (the predicted position, within ``REACH_MARGIN_M``) are left out."""
-        b, dim, n = self.builder, self.dim, self._n
-        pos, rot, order, anchor, faces, cov, in_graph = [], [], [], [], [], [], []
+        b, dim = self.builder, self.dim
+        # The list in order, as chunks of arrays: runs of single candidates (``one``), and
+        # each anchor's predicted second-order images as one block (``_second_order``).
+        chunks: list[tuple] = []
+        one: list[tuple] = []
 
         def add(p, r, o, aid, fs, c, ing):
-            pos.append(p)
-            rot.append(r)
-            order.append(o)
-            anchor.append(aid)
-            faces.append(fs)
-            cov.append(c)
-            in_graph.append(ing)
+            one.append((p, r, o, aid, fs, c, ing))
 
-        tiny = np.eye(n) * 1e-8
         new_cov = self.kn.position_cov(self.opt.new_landmark_std_m)
         pred_cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
         planes = {}
@@ -87,19 +87,20 @@ class CandidateImages:
         psi = {f: float(v[0]) for f, v in established.items()} if dim == 2 else None
         walls = Walls(nd, versions, psi, dim)
         landmarks = b.landmarks
+        landmark_cov = self.kn.landmark_cov
         second = [(lm, state) for lm, state in landmarks.items() if len(lm[1]) == 2]
         pending = self._pending() if b.opt.max_order >= 2 else {}
         for aid, apose in self._anchor_pose.items():
             los = self._los.get(aid)
             if los is None:
                 los = self._los[aid] = (pose_position(apose), pose_rotation(apose))
-            add(*los, 0, aid, (-1, -1), tiny, True)
+            add(*los, 0, aid, (-1, -1), self._tiny, True)
             for fid, plane in planes.items():
                 state = landmarks.get((aid, (fid,)))
                 if state is not None:
                     v = backend.estimate(state.key)
                     if v is not None:
-                        c = self.kn.landmark_cov.get(state.key, new_cov)
+                        c = landmark_cov.get(state.key, new_cov)
                         add(*self._arrays(v), 1, aid, (fid, -1), c, True)
                     continue
                 if fid in established:
@@ -112,20 +113,16 @@ class CandidateImages:
                     continue
                 v = backend.estimate(state.key)
                 if v is not None:
-                    c = self.kn.landmark_cov.get(state.key, new_cov)
+                    c = landmark_cov.get(state.key, new_cov)
                     add(*self._arrays(v), 2, aid, lm[1], c, True)
-            self._second_order(
-                aid, planes, established, walls, receiver_m, pending.get(aid, ()), add
-            )
-        cand = Candidates(
-            np.array(pos),
-            np.array(rot),
-            np.array(order),
-            np.array(anchor),
-            np.array(faces, dtype=np.int64),
-            np.array(cov),
-            np.array(in_graph),
-        )
+            block = self._second_order(aid, established, walls, receiver_m, pending.get(aid, ()))
+            if block is not None:
+                chunks.append(_chunk_of(one))
+                one = []
+                chunks.append(block)
+        if one:
+            chunks.append(_chunk_of(one))
+        cand = Candidates(*(np.concatenate([c[i] for c in chunks]) for i in range(7)))
         return _unique_images(cand)
 
     def _arrays(self, value) -> tuple[np.ndarray, np.ndarray]:
@@ -150,13 +147,17 @@ class CandidateImages:
                 out.setdefault(aid, set()).add(tuple(faces))
         return out
 
-    def _second_order(self, aid, planes, established, walls, receiver_m, pending, add) -> None:
-        """:meth:`candidates`' predicted second-order images of anchor ``aid``, through
-        ``add``: those the ``established`` walls (as arrays: ``walls``) predict that can reach
-        ``receiver_m``, but the ``pending`` pairs."""
+    def _second_order(self, aid, established, walls, receiver_m, pending) -> tuple | None:
+        """:meth:`candidates`' predicted second-order images of anchor ``aid`` as one chunk
+        of arrays (None: none): those the established ``walls`` predict that can reach
+        ``receiver_m``, but the ``pending`` pairs and those whose other order is pending and
+        one image with it. What does not move with the receiver (the images, which pairs are
+        one image) is kept while the pairs and the walls' versions are (``_Reused``)."""
         pairs = self._pairs(aid, walls, pending)
-        pos_m, rot, ok = self.doubles.images(pairs, walls)
-        idx = np.flatnonzero(ok)
+        reused = self._reused.get(aid)
+        if reused is None or reused.pairs is not pairs or reused.versions != walls.version_key:
+            reused = self._reused[aid] = self._reuse(aid, pairs, walls)
+        idx = reused.ok
         if idx.size and receiver_m is not None:
             ia, ib = pairs.ia[idx], pairs.ib[idx]
             reach = two_bounces_reach(
@@ -165,23 +166,37 @@ class CandidateImages:
                 walls.d[ia],
                 walls.n[ib],
                 walls.d[ib],
-                pos_m[idx],
+                reused.pos_m[idx],
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
             idx = idx[reach]
-        fa, fb = pairs.fa, pairs.fb
-        # Walls at right angles: the other order's landmark (pending) is this image.
-        other = [i for i in idx.tolist() if (fb[i], fa[i]) in pending]
-        same = self._one_image(aid, other, pairs, pos_m, established, walls)
-        self._prefill_double_covs(
-            aid, [i for i in idx.tolist() if i not in same], pairs, rot, planes
+        same = reused.same
+        if same is None:  # (one image decided from the walls' current values)
+            other = _other_pending(idx, pairs)
+            same = self._one_image(aid, other, pairs, reused.pos_m, established, walls)
+        idx = idx[~same[idx]]
+        if idx.size == 0:
+            return None
+        k = idx.size
+        rot = reused.rot[idx]
+        return (
+            reused.pos_m[idx],
+            rot,
+            np.full(k, 2, dtype=np.int64),
+            np.full(k, aid, dtype=np.int64),
+            pairs.faces[idx],
+            self._double_covs(aid, pairs, idx, rot, established),
+            np.zeros(k, dtype=bool),
         )
-        for i in idx.tolist():
-            if i in same:
-                continue
-            cov = self._predicted_double_cov(aid, fa[i], fb[i], planes, rot[i])
-            add(pos_m[i], rot[i], 2, aid, (fa[i], fb[i]), cov, False)
+
+    def _reuse(self, aid: int, pairs: Pairs, walls: Walls) -> _Reused:
+        """What :meth:`_second_order` keeps of ``pairs`` at the walls' versions: the images,
+        which are two walls, and which pairs are one image with their pending other order."""
+        pos_m, rot, ok = self.doubles.images(pairs, walls)
+        ok_idx = np.flatnonzero(ok)
+        same = self._one_image(aid, _other_pending(ok_idx, pairs), pairs, pos_m, None, walls)
+        return _Reused(pairs, walls.version_key, pos_m, rot, ok_idx, same)
 
     def _pairs(self, aid: int, walls: Walls, pending) -> Pairs:
         """The ordered pairs of ``walls`` but the ``pending`` ones, the first wall's order
@@ -191,35 +206,38 @@ class CandidateImages:
         if hit is None or hit[0] != key:
             ids = walls.ids
             ab = [(a, b) for a in ids for b in ids if a != b and (a, b) not in pending]
-            hit = self._pairs_cache[aid] = (
-                key,
-                Pairs(aid, [a for a, _ in ab], [b for _, b in ab], walls),
-            )
+            pairs = Pairs(aid, [a for a, _ in ab], [b for _, b in ab], walls)
+            pairs.pending = frozenset(pending)
+            hit = self._pairs_cache[aid] = (key, pairs)
         return hit[1]
 
     def _one_image(
-        self, aid: int, which: list, pairs: Pairs, pos_m: np.ndarray, planes: dict, walls: Walls
-    ) -> set:
+        self, aid: int, which: np.ndarray, pairs: Pairs, pos_m: np.ndarray, planes, walls: Walls
+    ) -> np.ndarray | None:
         """Which of the pairs ``which`` (indices into ``pairs``, images ``pos_m``) give the
-        anchor one image in either order: ``MapKnowledge.one_image`` with the images
-        :attr:`doubles` reuses (the other orders' computed together)."""
-        if not which:
-            return set()
-        fa, fb = [pairs.fb[i] for i in which], [pairs.fa[i] for i in which]
+        anchor one image in either order, as a mask ``[K]`` over ``pairs``: the images
+        :attr:`doubles` reuses (the other orders' computed together), or where the other
+        order is one wall twice ``MapKnowledge.one_image`` of ``planes`` — the walls' current
+        values; ``planes`` None: then None (not decided at the versions alone)."""
+        same = np.zeros(len(pairs), dtype=bool)
+        if not which.size:
+            return same
+        which_l = which.tolist()
+        fa, fb = [pairs.fb[i] for i in which_l], [pairs.fa[i] for i in which_l]
         # The other orders' Pairs, kept with the pairs (their slots then looked up once).
         others = pairs.others
-        key = tuple(which)
+        key = tuple(which_l)
         if key not in others:
             others[key] = Pairs(aid, fa, fb, walls)
         back, _, ok = self.doubles.images(others[key], walls)
-        same = set()
-        for j, i in enumerate(which):
+        if not ok.all() and planes is None:
+            return None
+        for j, i in enumerate(which_l):
             if ok[j]:
                 one = bool(np.linalg.norm(pos_m[i] - back[j]) < SAME_ORDER_M)
             else:
                 one = self.kn.one_image(aid, fb[j], fa[j], planes)
-            if one:
-                same.add(i)
+            same[i] = one
         return same
 
     def _wall_versions(self, nd: dict) -> dict[int, int]:
@@ -238,55 +256,107 @@ class CandidateImages:
             out[f] = ref[1]
         return out
 
-    def _prefill_double_covs(self, aid: int, which: list, pairs: Pairs, rot, planes: dict) -> None:
-        """The covariances :meth:`_predicted_double_cov` would compute for the pairs ``which``
-        (indices into ``pairs``, rotations ``rot``) on this refresh of the marginals, all at
-        once (``double_image_covs_2d``/``_3d``, the same bits as ``double_image_cov``): on a
-        refresh every surviving pair needs one."""
-        epoch, cache = self.kn.cov_epoch, self._double_cov_cache
-        todo = []
-        for i in which:
-            hit = cache.get((aid, pairs.fa[i], pairs.fb[i]))
-            if hit is None or hit[0] != epoch:
-                todo.append(i)
-        if len(todo) < 2:
-            return
-        apose = self._anchor_pose[aid]
-        todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in todo]
-        if self.dim == 2:
-            images = double_image_covs_2d(
-                (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
-                DOUBLE_IMAGE_FLOOR_M,
-            )  # fmt: skip
-        else:
-            images = double_image_covs_3d(
-                np.asarray(apose.translation(), float), planes, todo_pairs,
-                self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M,
-            )  # fmt: skip
-        for i, image in zip(todo, images, strict=True):
-            cache[(aid, pairs.fa[i], pairs.fb[i])] = (epoch, self._tangent_cov(image, rot[i]))
+    def _double_covs(
+        self, aid: int, pairs: Pairs, idx: np.ndarray, rot: np.ndarray, planes: dict
+    ) -> np.ndarray:
+        """Tangent covariances ``[K, n, n]`` of the predicted second-order images of the pairs
+        ``idx`` (rotations ``rot [K, D, D]``): the walls' marginals carried to each
+        (``double_image_covs_2d``/``_3d``, the bits of ``MapKnowledge.double_image_cov``), no
+        looser than a predicted image's default (``_tangent_covs``); computed for a pair the
+        first time it is asked for after a refresh of the marginals, from the walls' values
+        then, and kept until the next. (A fixed 0.5 m lets the image of a near wall pair take
+        the paths of another wall.)"""
+        store = self._dcov
+        slots = pairs.slots[idx]
+        if len(store.epoch) < len(self.doubles):
+            store.grow(len(self.doubles))
+        todo = np.flatnonzero(store.epoch[slots] != self.kn.cov_epoch)
+        if todo.size:
+            apose = self._anchor_pose[aid]
+            todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in idx[todo].tolist()]
+            if self.dim == 2:
+                images = double_image_covs_2d(
+                    (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
+                    DOUBLE_IMAGE_FLOOR_M,
+                )  # fmt: skip
+            else:
+                images = double_image_covs_3d(
+                    np.asarray(apose.translation(), float), planes, todo_pairs,
+                    self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M,
+                )  # fmt: skip
+            store.cov[slots[todo]] = self._tangent_covs(images, rot[todo])
+            store.epoch[slots[todo]] = self.kn.cov_epoch
+        return store.cov[slots]
 
-    def _tangent_cov(self, image: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """A predicted image's tangent covariance from its world-frame position covariance
-        ``image [D, D]`` (rotation ``R``): that, no tighter than a predicted image's default."""
-        cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
+    def _tangent_covs(self, images: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Predicted images' tangent covariances ``[K, n, n]`` from their world-frame position
+        covariances ``images [K, D, D]`` (rotations ``R [K, D, D]``): that, no tighter than a
+        predicted image's default."""
+        base = self.kn.position_cov(self.opt.predicted_landmark_std_m)
+        cov = np.repeat(base[None], len(images), axis=0)
         block = slice(0, 2) if self.dim == 2 else slice(3, 6)
-        if np.trace(image) < np.trace(cov[block, block]):
+        D = self.dim
+        # np.trace's sums, in its order.
+        trace = images[:, 0, 0] + images[:, 1, 1]
+        if D == 3:
+            trace = trace + images[:, 2, 2]
+        tighter = np.flatnonzero(trace < np.trace(base[block, block]))
+        for i in tighter.tolist():
             # The candidate's covariance is in its pose's tangent (body-frame translation).
-            cov[block, block] = R.T @ image @ R
+            cov[i, block, block] = R[i].T @ images[i] @ R[i]
         return cov
 
-    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
-        """Tangent covariance of a predicted second-order image: the walls' marginals carried
-        to it (once per refresh of the marginals), no looser than a predicted image's default.
-        (A fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
-        key = (aid, fa, fb)
-        cached = self._double_cov_cache.get(key)
-        if cached is None or cached[0] != self.kn.cov_epoch:
-            image = self.kn.double_image_cov(self._anchor_pose[aid], fa, fb, planes)
-            cov = self._tangent_cov(image, R)
-            cached = self._double_cov_cache[key] = (self.kn.cov_epoch, cov)
-        return cached[1]
+
+class _Reused(NamedTuple):
+    """What :meth:`CandidateImages._second_order` keeps of an anchor's wall pairs while they
+    and the walls' versions stay: the pairs, the versions, the images ``pos_m [K, D]``,
+    ``rot [K, D, D]``, the pairs of two walls ``ok`` (indices), and ``same [K]`` the pairs one
+    image with their pending other order (None: decided per snapshot)."""
+
+    pairs: Pairs
+    versions: bytes
+    pos_m: np.ndarray
+    rot: np.ndarray
+    ok: np.ndarray
+    same: np.ndarray | None
+
+
+class _CovStore:
+    """The predicted second-order images' tangent covariances per :class:`DoubleImages` slot,
+    with the refresh of the marginals each was computed at (-1: none)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.cov = np.zeros((0, n, n))
+        self.epoch = np.zeros(0, dtype=np.int64)
+
+    def grow(self, size: int) -> None:
+        """Room for ``size`` slots (twice that, so growing stays rare)."""
+        more = 2 * size - len(self.epoch)
+        self.cov = np.concatenate([self.cov, np.zeros((more, self.n, self.n))])
+        self.epoch = np.concatenate([self.epoch, np.full(more, -1, dtype=np.int64)])
+
+
+def _other_pending(idx: np.ndarray, pairs: Pairs) -> np.ndarray:
+    """The pairs of ``idx`` whose other order is pending (walls at right angles: the other
+    order's landmark may be this image)."""
+    fa, fb, pending = pairs.fa, pairs.fb, pairs.pending
+    return np.array([i for i in idx.tolist() if (fb[i], fa[i]) in pending], dtype=np.int64)
+
+
+def _chunk_of(one: list[tuple]) -> tuple:
+    """A run of single candidates ``(position, rotation, order, anchor, faces, cov,
+    in_graph)`` as the seven arrays of :class:`Candidates`."""
+    cols = list(zip(*one, strict=True))
+    return (
+        np.array(cols[0]),
+        np.array(cols[1]),
+        np.array(cols[2], dtype=np.int64),
+        np.array(cols[3], dtype=np.int64),
+        np.array(cols[4], dtype=np.int64),
+        np.array(cols[5]),
+        np.array(cols[6], dtype=bool),
+    )
 
 
 def _unique_images(cand: Candidates) -> Candidates:

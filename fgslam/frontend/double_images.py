@@ -56,6 +56,8 @@ class Walls:
         self.d = np.array([nd[f][1] for f in self.ids], dtype=float)
         self.version = np.array([versions[f] for f in self.ids], dtype=np.int64)
         self.psi = None if psi is None else np.array([psi[f] for f in self.ids], dtype=float)
+        #: The versions as bytes: what a cache of images at these versions is keyed by.
+        self.version_key = self.version.tobytes()
 
 
 class Pairs:
@@ -67,6 +69,10 @@ class Pairs:
         self.aid, self.fa, self.fb = aid, fa, fb
         self.ia = np.array([walls.index[f] for f in fa], dtype=np.int64)
         self.ib = np.array([walls.index[f] for f in fb], dtype=np.int64)
+        #: The candidates' faces ``[K, 2]`` (first wall first).
+        self.faces = np.array([fa, fb], dtype=np.int64).T.reshape(-1, 2)
+        #: The pairs left out (``CandidateImages._pairs``: pending landmarks).
+        self.pending: frozenset = frozenset()
         self.slots: np.ndarray | None = None
         #: The other orders of some of these pairs, by their indices (``CandidateImages``).
         self.others: dict[tuple, Pairs] = {}

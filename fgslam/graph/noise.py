@@ -71,17 +71,27 @@ class Measurements:
         )
 
 
+def robust_loss(options: GraphOptions) -> gtsam.noiseModel.mEstimator.Base | None:
+    """The robust loss ``options.robust`` selects (None: Gaussian). GTSAM's losses are
+    immutable, so one serves every factor."""
+    if options.robust in ("none", "auto"):
+        return None  # "auto" is resolved by the pipeline; a builder alone takes it as none
+    est = gtsam.noiseModel.mEstimator
+    if options.robust == "huber":
+        return est.Huber.Create(options.robust_k)
+    return est.Cauchy.Create(options.robust_k)
+
+
+def with_loss(
+    model: gtsam.noiseModel.Base, loss: gtsam.noiseModel.mEstimator.Base | None
+) -> gtsam.noiseModel.Base:
+    """``model`` under the robust ``loss`` (:func:`robust_loss`; None: ``model`` itself)."""
+    return model if loss is None else gtsam.noiseModel.Robust.Create(loss, model)
+
+
 def robust(model: gtsam.noiseModel.Base, options: GraphOptions) -> gtsam.noiseModel.Base:
     """``model`` under the robust loss ``options.robust`` selects (none: ``model`` itself)."""
-    if options.robust in ("none", "auto"):
-        return model  # "auto" is resolved by the pipeline; a builder alone takes it as none
-    est = gtsam.noiseModel.mEstimator
-    m = (
-        est.Huber.Create(options.robust_k)
-        if options.robust == "huber"
-        else est.Cauchy.Create(options.robust_k)
-    )
-    return gtsam.noiseModel.Robust.Create(m, model)
+    return with_loss(model, robust_loss(options))
 
 
 def pose_sigmas(pos: float, rot, dim: int) -> gtsam.noiseModel.Base:

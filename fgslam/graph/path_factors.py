@@ -31,7 +31,7 @@ from fgslam.association import Association
 from fgslam.factors import ranging, rss
 from fgslam.factors.models import direction_from_azel, unit3_bearing_covariance
 from fgslam.graph import keys as K
-from fgslam.graph.noise import Measurements, robust
+from fgslam.graph.noise import Measurements, robust_loss, with_loss
 from fgslam.graph.options import GraphOptions
 from fgslam.types import PathTable
 
@@ -111,6 +111,10 @@ class PathFactors:
         self._table = {kind: f for (d, kind), f in PATH_FACTORS.items() if d == dim}
         self._bearing_cov: dict[str, np.ndarray] | None = None
         self._directions: dict[str, np.ndarray] | None = None
+        #: The robust loss, one for every factor (GTSAM's noise models are immutable).
+        self.loss = robust_loss(options)
+        #: The noise models every row shares (scalar ones by σ, the 2D AoA + range one).
+        self._models: dict = {}
 
     def add(
         self,
@@ -126,8 +130,9 @@ class PathFactors:
         ``target`` to graph ``g``; ``los_range``: LoS range [m] per anchor id (TDoA)."""
         los = los_range.get(int(self.paths.anchor[r])) if self.opt.use_tdoa else None
         row = PathRow(r, x, target, order, k, los)
+        table = self._table
         for kind in self.kinds(r, order, los is not None):
-            g.add(self._table[kind](self, row))
+            g.add(table[kind](self, row))
 
     def kinds(self, r: int, order: int, has_los_range: bool) -> list[str]:
         """The measurement kinds row ``r`` (reflection ``order``) gets factors for, in graph
@@ -157,8 +162,23 @@ class PathFactors:
         return out
 
     def robust_sigma(self, sigma: float) -> gtsam.noiseModel.Base:
-        """A scalar Gaussian of σ ``sigma`` under the options' robust loss."""
-        return robust(gtsam.noiseModel.Isotropic.Sigma(1, sigma), self.opt)
+        """A scalar Gaussian of σ ``sigma`` under the options' robust loss (made once per σ:
+        every row of a kind shares it)."""
+        key = ("scalar", sigma)
+        model = self._models.get(key)
+        if model is None:
+            scalar = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
+            model = self._models[key] = with_loss(scalar, self.loss)
+        return model
+
+    def aoa_range_2d_model(self) -> gtsam.noiseModel.Base:
+        """The 2D AoA + range noise model under the robust loss (one for every row)."""
+        model = self._models.get("aoa+range")
+        if model is None:
+            m = self.meas
+            sigmas = gtsam.noiseModel.Diagonal.Sigmas(np.array([m.sigma_aoa, m.sigma_range]))
+            model = self._models["aoa+range"] = with_loss(sigmas, self.loss)
+        return model
 
     def bearing_covariances(self) -> dict[str, np.ndarray]:
         """3D: every path's AoA and AoD covariance ``[P, 2, 2]`` in its Unit3's basis, computed
@@ -200,11 +220,9 @@ PathFactor = Callable[[PathFactors, PathRow], gtsam.NonlinearFactor]
 
 def _aoa_range_2d(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
     """AoA and range: ``BearingRangeFactorPose2`` from the receiver to the landmark."""
-    m = f.meas
-    model = gtsam.noiseModel.Diagonal.Sigmas(np.array([m.sigma_aoa, m.sigma_range]))
     rng = float(f.range_m[row.r])
     bearing = gtsam.Rot2(f.paths.aoa_az_rad[row.r])
-    return gtsam.BearingRangeFactorPose2(row.x, row.target, bearing, rng, robust(model, f.opt))
+    return gtsam.BearingRangeFactorPose2(row.x, row.target, bearing, rng, f.aoa_range_2d_model())
 
 
 def _aoa_2d(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
@@ -233,7 +251,7 @@ def _bearing_3d(f: PathFactors, row: PathRow, rng: float, range_var: float):
     cov = np.zeros((3, 3))
     cov[:2, :2] = f.bearing_covariances()["aoa"][row.r]
     cov[2, 2] = range_var
-    model = robust(gtsam.noiseModel.Gaussian.Covariance(cov), f.opt)
+    model = with_loss(gtsam.noiseModel.Gaussian.Covariance(cov), f.loss)
     measured = gtsam.Unit3(f.directions()["aoa"][row.r])
     return gtsam.BearingRangeFactorPose3(row.x, row.target, measured, rng, model)
 
@@ -261,7 +279,7 @@ def _aod_3d(f: PathFactors, row: PathRow) -> gtsam.NonlinearFactor:
     cov = np.zeros((3, 3))
     cov[:2, :2] = f.bearing_covariances()[kind][row.r]
     cov[2, 2] = UNINFORMATIVE_RANGE_STD_M**2
-    model = robust(gtsam.noiseModel.Gaussian.Covariance(cov), f.opt)
+    model = with_loss(gtsam.noiseModel.Gaussian.Covariance(cov), f.loss)
     d = gtsam.Unit3(f.directions()[kind][row.r])
     return gtsam.BearingRangeFactorPose3(row.target, row.x, d, 1.0, model)
 
