@@ -5,6 +5,7 @@ puts them, one candidate per distinct image."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from stage_scene import ANCHOR_2D, ANCHOR_ID, RECEIVER_2D, WALLS_2D, PathSpec, make_scene
 
 from fgslam.frontend.options import FrontEndOptions
@@ -166,3 +167,27 @@ def test_the_images_kept_between_snapshots_give_the_list_made_anew():
     finally:
         frontend.CandidateImages = original
     assert len(made) < len(calls) - 10  # the kept images were used
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_compiled_unique_images_decide_as_the_numpy_ones(dim: int, seed: int):
+    """``kernels_candidates.unique_keep`` (every anchor in one pass) keeps exactly what the
+    numpy decision per anchor keeps, chains of near images and unsorted anchors included."""
+    from fgslam.frontend import kernels_candidates
+    from fgslam.frontend.candidates import SAME_IMAGE_M, _unique_of_one_anchor
+
+    rng = np.random.default_rng(seed)
+    n = 120
+    base = rng.uniform(-5, 5, (15, dim))
+    # Repeats 0.6 mm apart: some within SAME_IMAGE_M of a kept one, some of a dropped one.
+    pos = base[rng.integers(0, 15, n)] + 6e-4 * rng.integers(0, 3, (n, 1)) * np.eye(dim)[0]
+    anchor = rng.integers(0, 4, n)
+    rank = rng.permutation(n)
+    want = np.ones(n, dtype=bool)
+    for aid in np.unique(anchor):
+        idx = np.flatnonzero(anchor == aid)
+        want[idx] = _unique_of_one_anchor(pos[idx], rank[idx])
+    got = kernels_candidates.unique_keep(anchor, pos, rank, SAME_IMAGE_M)
+    assert 0 < want.sum() < n - 10
+    np.testing.assert_array_equal(got, want)

@@ -2,7 +2,7 @@
 
 Usage:
     python tools/bench_candidates.py OLD_CANDIDATES_PY [--scenarios indoor-3d mosaic-room-2d]
-                                     [--seeds 2]
+                                     [--seeds 2] [--set KEY=VALUE ...]
 
 Runs the online pipeline (front end on, the issue-#5 target setting: P_d = 0.9, clutter 1,
 σ_AoA = σ_AoD = 1°, σ_ToA = 0.1 ns) with this tree's ``CandidateImages`` and, beside it, the
@@ -11,7 +11,8 @@ each with its own caches, called one after the other on every snapshot (alternat
 first) on the same backend state. Asserts the two lists equal to the bit and prints per tree
 the CPU time per call (``time.process_time``, the garbage collector paused around each call):
 mean, median, 99th percentile and maximum [ms], and the ratio of the means and the median of
-the per-call ratios. The side-by-side calls see the same machine load, which a comparison of
+the per-call ratios. ``--set`` adds scenario overrides (e.g. ``anchor_layout.count=50
+trajectory.rate_hz=0.25``: the many-anchor case of ``tools/bench_scaling.py``). The side-by-side calls see the same machine load, which a comparison of
 two runs on a shared machine does not.
 """
 
@@ -70,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("old", type=Path, help="the other tree's fgslam/frontend/candidates.py")
     ap.add_argument("--scenarios", nargs="+", default=["indoor-3d", "mosaic-room-2d"])
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", dest="sets")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -90,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         times: dict = {"old": [], "new": []}
         frontend.CandidateImages = side_by_side(old_module, times)
         for seed in range(1, args.seeds + 1):
-            data, truth = simulate(load_scenario(scenario, [*TARGET, f"seed={seed}"]))
+            data, truth = simulate(load_scenario(scenario, [*TARGET, *args.sets, f"seed={seed}"]))
             run_slam(data, truth, config, None)
         for name in ("old", "new"):
             t = 1e3 * np.asarray(times[name])

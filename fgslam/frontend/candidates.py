@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fgslam import jit
 from fgslam.frontend.double_images import (
     DoubleImages,
     Pairs,
@@ -57,6 +58,9 @@ class CandidateImages:
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._los: dict = {}  # per anchor: its position and rotation matrix
         self._tiny = np.eye(kn.n) * 1e-8  # the LoS candidates' covariance
+        self._moved: dict = {}  # double_image_covs_*'s moved walls, for one list
+        if jit.ENABLED:  # its kernels loaded now, not in the first step
+            jit.kernels("fgslam.frontend.kernels_candidates").warm_up()
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
         """Per anchor its LoS, its virtual anchors in the graph, and the images established
@@ -67,6 +71,7 @@ class CandidateImages:
         # each anchor's predicted second-order images as one block (``_second_order``).
         chunks: list[tuple] = []
         one: list[tuple] = []
+        self._moved = {}  # the walls moved along their tangents, shared by the anchors' covs
 
         def add(p, r, o, aid, fs, c, ing):
             one.append((p, r, o, aid, fs, c, ing))
@@ -277,12 +282,12 @@ class CandidateImages:
             if self.dim == 2:
                 images = double_image_covs_2d(
                     (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
-                    DOUBLE_IMAGE_FLOOR_M,
+                    DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
                 )  # fmt: skip
             else:
                 images = double_image_covs_3d(
                     np.asarray(apose.translation(), float), planes, todo_pairs,
-                    self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M,
+                    self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
                 )  # fmt: skip
             store.cov[slots[todo]] = self._tangent_covs(images, rot[todo])
             store.epoch[slots[todo]] = self.kn.cov_epoch
@@ -368,6 +373,10 @@ def _unique_images(cand: Candidates) -> Candidates:
     # An in-graph candidate wins over a predicted one; otherwise the first one listed.
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
+    if jit.ENABLED:  # every anchor in one compiled pass (the same decisions: tested)
+        kernels = jit.kernels("fgslam.frontend.kernels_candidates")
+        keep = kernels.unique_keep(cand.anchor, cand.position_m, rank, SAME_IMAGE_M)
+        return cand if keep.all() else subset(cand, np.flatnonzero(keep))
     if (cand.anchor == cand.anchor[0]).all():  # one anchor (no grouping to pay for)
         keep = _unique_of_one_anchor(cand.position_m, rank)
         return cand if keep.all() else subset(cand, np.flatnonzero(keep))

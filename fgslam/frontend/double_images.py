@@ -190,16 +190,22 @@ def double_image_covs_3d(
     plane_cov: Callable[[int], np.ndarray],
     floor_m: float,
     step: float = 1e-6,
+    moved: dict | None = None,
 ) -> np.ndarray:
     """``MapKnowledge.double_image_cov`` of several 3D wall pairs at once (the same operations,
     so the same bits: tested): per pair ``(a, b)`` the covariance ``[3, 3]`` of the anchor's
     (``anchor_m [3]``) image off ``a`` then ``b``, the walls' tangent covariances
     (``plane_cov(fid)`` ``[3, 3]``) carried through the double reflection by forward differences
     of ``step`` on each wall's tangent (``OrientedPlane3.retract``), plus a floor of ``floor_m``
-    [m]. ``planes``: the OrientedPlane3 by id. Returns ``[P, 3, 3]``."""
+    [m]. ``planes``: the OrientedPlane3 by id; ``moved``: the walls' retracted normals and
+    offsets, kept by the caller across calls on the same ``planes`` (the anchors share them).
+    Returns ``[P, 3, 3]``."""
     walls = list(dict.fromkeys(f for pair in pairs for f in pair))
-    moved: dict = {}  # per wall: normals [4, 3] and offsets [4] (as is, then per tangent axis)
+    # Per wall: normals [4, 3] and offsets [4] (as is, then per tangent axis).
+    moved = {} if moved is None else moved
     for f in walls:
+        if f in moved:
+            continue
         values = [planes[f]]
         for j in range(3):
             h = np.zeros(3)
@@ -210,10 +216,13 @@ def double_image_covs_3d(
     # Per pair 7 image positions: as is, wall a moved along its 3 axes, then wall b.
     use_a = np.array([0, 1, 2, 3, 0, 0, 0])
     use_b = np.array([0, 0, 0, 0, 1, 2, 3])
-    n_a = np.stack([moved[a][0][use_a] for a, _ in pairs])  # [P, 7, 3]
-    d_a = np.stack([moved[a][1][use_a] for a, _ in pairs])  # [P, 7]
-    n_b = np.stack([moved[b][0][use_b] for _, b in pairs])
-    d_b = np.stack([moved[b][1][use_b] for _, b in pairs])
+    row = {f: i for i, f in enumerate(walls)}
+    ia = np.array([row[a] for a, _ in pairs], dtype=np.int64)[:, None]
+    ib = np.array([row[b] for _, b in pairs], dtype=np.int64)[:, None]
+    N = np.stack([moved[f][0] for f in walls])  # [W, 4, 3]
+    d = np.stack([moved[f][1] for f in walls])  # [W, 4]
+    n_a, d_a = N[ia, use_a], d[ia, use_a]  # [P, 7, 3], [P, 7]
+    n_b, d_b = N[ib, use_b], d[ib, use_b]
     t = np.asarray(anchor_m, float)
     # reflect_point twice, its scale n·x summed in the order of x @ n (the bits of the scalar).
     dist = (t[0] * n_a[..., 0] + t[1] * n_a[..., 1]) + t[2] * n_a[..., 2] - d_a
@@ -221,9 +230,10 @@ def double_image_covs_3d(
     dist = (p[..., 0] * n_b[..., 0] + p[..., 1] * n_b[..., 1]) + p[..., 2] * n_b[..., 2] - d_b
     pos = p - (2.0 * dist)[..., None] * n_b  # [P, 7, 3]
     cov = np.broadcast_to(np.eye(3) * floor_m**2, (len(pairs), 3, 3))
+    wall_cov = np.stack([plane_cov(f) for f in walls])  # [W, q, q]
     for which, cols in ((0, slice(1, 4)), (1, slice(4, 7))):
         J = np.swapaxes((pos[:, cols] - pos[:, :1]) / step, 1, 2)  # [P, 3, 3]: ∂image/∂tangent
-        C = np.stack([plane_cov(pair[which]) for pair in pairs])
+        C = wall_cov[(ia if which == 0 else ib)[:, 0]]
         cov = cov + J @ C @ np.swapaxes(J, 1, 2)
     return cov
 
@@ -235,14 +245,18 @@ def double_image_covs_2d(
     plane_cov: Callable[[int], np.ndarray],
     floor_m: float,
     step: float = 1e-6,
+    moved: dict | None = None,
 ) -> np.ndarray:
     """:func:`double_image_covs_3d` in 2D (lines ``[ψ, d]`` by id in ``planes``, retracted by
     adding the step; the anchor at ``anchor_xy``): ``[P, 2, 2]``, the bits of
     ``MapKnowledge.double_image_cov`` (``mirror._reflect_2d``'s float arithmetic elementwise,
     math's cos and sin)."""
     walls = list(dict.fromkeys(f for pair in pairs for f in pair))
-    moved: dict = {}  # per wall: (cos ψ, sin ψ, d) [3] each: as is, ψ moved, d moved
+    # Per wall: (cos ψ, sin ψ, d) [3] each: as is, ψ moved, d moved.
+    moved = {} if moved is None else moved
     for f in walls:
+        if f in moved:
+            continue
         line = np.asarray(planes[f], float)
         rows = [line, line + np.array([step, 0.0]), line + np.array([0.0, step])]
         psi = [float(r[0]) for r in rows]
@@ -254,16 +268,21 @@ def double_image_covs_2d(
     # Per pair 5 image positions: as is, wall a moved along its 2 axes, then wall b.
     use_a = np.array([0, 1, 2, 0, 0])
     use_b = np.array([0, 0, 0, 1, 2])
-    ca, sa, da = (np.stack([moved[a][k][use_a] for a, _ in pairs]) for k in range(3))  # [P, 5]
-    cb, sb, db = (np.stack([moved[b][k][use_b] for _, b in pairs]) for k in range(3))
+    row = {f: i for i, f in enumerate(walls)}
+    ia = np.array([row[a] for a, _ in pairs], dtype=np.int64)[:, None]
+    ib = np.array([row[b] for _, b in pairs], dtype=np.int64)[:, None]
+    csd = [np.stack([moved[f][k] for f in walls]) for k in range(3)]  # [W, 3] each
+    ca, sa, da = (v[ia, use_a] for v in csd)  # [P, 5]
+    cb, sb, db = (v[ib, use_b] for v in csd)
     x, y = anchor_xy
     t = ca * x + sa * y - da
     ux, uy = x - 2.0 * t * ca, y - 2.0 * t * sa
     t = cb * ux + sb * uy - db
     pos = np.stack([ux - 2.0 * t * cb, uy - 2.0 * t * sb], axis=-1)  # [P, 5, 2]
     cov = np.broadcast_to(np.eye(2) * floor_m**2, (len(pairs), 2, 2))
+    wall_cov = np.stack([plane_cov(f) for f in walls])  # [W, q, q]
     for which, cols in ((0, slice(1, 3)), (1, slice(3, 5))):
         J = np.swapaxes((pos[:, cols] - pos[:, :1]) / step, 1, 2)  # [P, 2, 2]: ∂image/∂tangent
-        C = np.stack([plane_cov(pair[which]) for pair in pairs])
+        C = wall_cov[(ia if which == 0 else ib)[:, 0]]
         cov = cov + J @ C @ np.swapaxes(J, 1, 2)
     return cov
