@@ -37,12 +37,17 @@ def _anchor(dim: int) -> gtsam.Pose2 | gtsam.Pose3:
     return gtsam.Pose3(gtsam.Rot3.Ypr(0.4, -0.2, 0.1), np.array([1.5, -0.7, 2.1]))
 
 
+def _other_anchor(dim: int) -> gtsam.Pose2 | gtsam.Pose3:
+    if dim == 2:
+        return gtsam.Pose2(-2.5, 0.3, -1.9)
+    return gtsam.Pose3(gtsam.Rot3.Ypr(-2.4, 0.3, -0.5), np.array([-2.5, 0.3, 0.6]))
+
+
 def _setup(dim: int, planes: dict, versions: dict) -> tuple[Walls, Pairs]:
     nd = {f: plane_normal_offset(v) for f, v in planes.items()}
     psi = {f: float(v[0]) for f, v in planes.items()} if dim == 2 else None
     walls = Walls(nd, versions, psi, dim)
-    ab = [(a, b) for a in planes for b in planes if a != b]
-    return walls, Pairs(0, [a for a, _ in ab], [b for _, b in ab], walls)
+    return walls, Pairs(walls)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -51,14 +56,17 @@ def test_images_have_the_bits_of_double_reflect_anchor(dim: int, seed: int) -> N
     rng = np.random.default_rng(10 * seed + dim)
     planes = _walls(dim, rng, 9)
     anchor = _anchor(dim)
-    cache = DoubleImages({0: anchor}, dim, 3.0, 0.3)
+    other = _other_anchor(dim)
+    cache = DoubleImages({0: anchor, 3: other}, dim, 3.0, 0.3)
     walls, pairs = _setup(dim, planes, dict.fromkeys(planes, 0))
     pos, rot, ok = cache.images(pairs, walls)
-    assert ok.all() and len(cache) == len(pairs)
-    for i, (a, b) in enumerate(zip(pairs.fa, pairs.fb, strict=True)):
-        va = double_reflect_anchor(anchor, planes[a], planes[b], dim)
-        np.testing.assert_array_equal(pos[i], pose_position(va))
-        np.testing.assert_array_equal(rot[i], pose_rotation(va))
+    assert ok.all() and len(cache) == len(pairs) == 9 * 8
+    for j, apose in enumerate((anchor, other)):  # every anchor's, computed together
+        for i, (a, b) in enumerate(zip(pairs.fa, pairs.fb, strict=True)):
+            va = double_reflect_anchor(apose, planes[a], planes[b], dim)
+            assert pos[j, i].tobytes() == pose_position(va).tobytes()
+            assert rot[j, i].tobytes() == pose_rotation(va).tobytes()
+            assert pairs.fa[pairs.rev[i]] == b and pairs.fb[pairs.rev[i]] == a
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -69,19 +77,19 @@ def test_an_image_is_recomputed_only_when_one_of_its_walls_changes_version(dim: 
     cache = DoubleImages({0: anchor}, dim, 3.0, 0.3)
     versions = dict.fromkeys(planes, 0)
     walls, pairs = _setup(dim, planes, versions)
-    before, _, _ = cache.images(pairs, walls)
+    before = cache.images(pairs, walls)[0][0]
     moved = dict(planes)
     first = next(iter(planes))
     n, d = plane_normal_offset(planes[first])
     moved[first] = line_from_normal(n, d + 1e-4) if dim == 2 else plane_from_normal(n, d + 1e-4)
     # The same version: the images of the old walls are reused.
     walls, pairs = _setup(dim, moved, versions)
-    same, _, _ = cache.images(pairs, walls)
+    same = cache.images(pairs, walls)[0][0]
     np.testing.assert_array_equal(same, before)
     # A new version of one wall: its pairs move, the others keep their bits.
     versions[first] = 1
     walls, pairs = _setup(dim, moved, versions)
-    after, _, _ = cache.images(pairs, walls)
+    after = cache.images(pairs, walls)[0][0]
     touches = np.array([first in (a, b) for a, b in zip(pairs.fa, pairs.fb, strict=True)])
     assert touches.any() and not touches.all()
     assert np.all(np.any(after[touches] != before[touches], axis=1))

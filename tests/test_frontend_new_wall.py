@@ -228,11 +228,12 @@ def test_predicted_second_order_covariances_are_in_the_candidates_tangent():
     checked = []
     original = CandidateImages._double_covs
 
-    def spy(self, aid, pairs, idx, rot, planes):  # rot: the images' rotation matrices
-        covs = original(self, aid, pairs, idx, rot, planes)
+    def spy(self, ai, pi, rot, planes):  # rot: the images' rotation matrices
+        covs = original(self, ai, pi, rot, planes)
         base = self.kn.position_cov(self.opt.predicted_landmark_std_m)[:2, :2]
-        for i, cov, R in zip(idx.tolist(), covs, rot, strict=True):
-            fa, fb = pairs.fa[i], pairs.fb[i]
+        pairs = self._pairs
+        for a, i, cov, R in zip(ai.tolist(), pi.tolist(), covs, rot, strict=True):
+            fa, fb, aid = pairs.fa[i], pairs.fb[i], self.doubles.anchor_ids[a]
             world = self.kn.double_image_cov(self.kn.anchor_pose[aid], fa, fb, planes)
             if np.trace(world) < np.trace(base):
                 e = np.sqrt(np.linalg.eigvalsh(world)[-1]) * np.linalg.eigh(world)[1][:, -1]

@@ -143,14 +143,12 @@ def test_the_images_kept_between_snapshots_give_the_list_made_anew():
             super().__init__(kn)
             self._anew = CandidateImages(kn)
 
-        def _reuse(self, *args):
-            made.append(1)
-            return super()._reuse(*args)
-
         def candidates(self, backend, receiver_m=None):
             calls.append(1)
+            kept = self._reused
             got = super().candidates(backend, receiver_m)
-            self._anew._reused.clear()
+            made.append(self._reused is not kept)
+            self._anew._reused = None
             ref = self._anew.candidates(backend, receiver_m)
             for f in ("position_m", "rotation", "order", "anchor", "faces", "cov", "in_graph"):
                 a, b = getattr(got, f), getattr(ref, f)
@@ -166,7 +164,7 @@ def test_the_images_kept_between_snapshots_give_the_list_made_anew():
         Pipeline(data, None, GraphOptions()).run(marginals=False)
     finally:
         frontend.CandidateImages = original
-    assert len(made) < len(calls) - 10  # the kept images were used
+    assert sum(made) < len(calls) - 10  # the kept images were used
 
 
 @pytest.mark.parametrize("dim", [2, 3])

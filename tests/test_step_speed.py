@@ -120,11 +120,12 @@ def test_the_candidates_second_order_pose_is_double_reflect_pose_3d_to_the_bit()
             fa, fb = 1000 + 2 * k, 1001 + 2 * k  # fresh ids: computed, not reused
             nd = {fa: plane_normal_offset(pa), fb: plane_normal_offset(pb)}
             walls = Walls(nd, dict.fromkeys(nd, 0), None, 3)
-            v, R, ok = images.doubles.images(Pairs(aid, [fa], [fb], walls), walls)
+            v, R, ok = images.doubles.images(Pairs(walls), walls)
+            a = images.doubles.anchor_ids.index(aid)
             ref = double_reflect_anchor(apose, pa, pb, 3)
-            assert ok[0]
-            assert v[0].tobytes() == pose_position(ref).tobytes()
-            assert R[0].tobytes() == ref.rotation().matrix().tobytes()
+            assert ok[0]  # the pair (fa, fb), first of the two orders
+            assert v[a, 0].tobytes() == pose_position(ref).tobytes()
+            assert R[a, 0].tobytes() == ref.rotation().matrix().tobytes()
 
 
 def _direct_estimate(backend, key: int, dim: int):

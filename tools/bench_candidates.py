@@ -6,14 +6,16 @@ Usage:
 
 Runs the online pipeline (front end on, the issue-#5 target setting: P_d = 0.9, clutter 1,
 σ_AoA = σ_AoD = 1°, σ_ToA = 0.1 ns) with this tree's ``CandidateImages`` and, beside it, the
-one of another tree's ``fgslam/frontend/candidates.py`` (e.g. main's, loaded from its path),
+one of another tree's ``fgslam/frontend/candidates.py`` (e.g. main's, loaded from its path,
+with that tree's ``double_images.py``),
 each with its own caches, called one after the other on every snapshot (alternating which goes
 first) on the same backend state. Asserts the two lists equal to the bit and prints per tree
 the CPU time per call (``time.process_time``, the garbage collector paused around each call):
 mean, median, 99th percentile and maximum [ms], and the ratio of the means and the median of
 the per-call ratios. ``--set`` adds scenario overrides (e.g. ``anchor_layout.count=50
-trajectory.rate_hz=0.25``: the many-anchor case of ``tools/bench_scaling.py``). The side-by-side calls see the same machine load, which a comparison of
-two runs on a shared machine does not.
+trajectory.rate_hz=0.25``: the many-anchor case of ``tools/bench_scaling.py``). The
+side-by-side calls see the same machine load, which a comparison of two runs on a shared
+machine does not.
 """
 
 from __future__ import annotations
@@ -66,6 +68,26 @@ def side_by_side(old_module, times: dict):
     return SideBySide
 
 
+def load_old(path: Path):
+    """The other tree's candidates module, with that tree's ``double_images`` beside it (its
+    API may differ from this tree's) in place of this one's while it is imported."""
+    name = "fgslam.frontend.double_images"
+    saved = sys.modules.get(name)
+    beside = path.with_name("double_images.py")
+    try:
+        if beside.exists():
+            spec = importlib.util.spec_from_file_location("old_double_images", beside)
+            sys.modules[name] = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(sys.modules[name])
+        spec = importlib.util.spec_from_file_location("old_candidates", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        if saved is not None:
+            sys.modules[name] = saved
+    return module
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("old", type=Path, help="the other tree's fgslam/frontend/candidates.py")
@@ -81,9 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     from fgslam.scenario.load import load_scenario
     from fgslam.sim.channel import simulate
 
-    spec = importlib.util.spec_from_file_location("old_candidates", args.old)
-    old_module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(old_module)
+    old_module = load_old(args.old)
     config = RunConfig(solver="isam2", bound=False, plots=False)
     print("| scenario | tree | calls | mean ms | median ms | p99 ms | max ms |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")

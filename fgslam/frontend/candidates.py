@@ -47,14 +47,17 @@ class CandidateImages:
         self.dim = kn.dim
         self.opt = kn.opt
         self.kn = kn
-        #: Predicted second-order images per (anchor, wall, wall), reused by the walls'
+        #: Every anchor's predicted second-order images per (wall, wall), reused by the walls'
         #: versions (_wall_versions); the thresholds are MapKnowledge.degenerate_nd's.
         self.doubles = DoubleImages(
             kn.anchor_pose, kn.dim, 3 * kn.opt.plane_match_deg, 3 * kn.opt.plane_match_m
         )
-        self._dcov = _CovStore(kn.n)  # predicted images' covariances, per slot of doubles
-        self._pairs_cache: dict = {}  # per anchor: (walls and pending pairs, Pairs)
-        self._reused: dict[int, _Reused] = {}  # per anchor: _second_order's images
+        ids = self.doubles.anchor_ids
+        self._anchor_row = {aid: a for a, aid in enumerate(ids)}  # the arrays' anchor axis
+        self._anchors = np.array([kn.anchor_m[aid] for aid in ids], float).reshape(-1, kn.dim)
+        self._dcov = _CovStore(len(ids), kn.n)  # predicted images' covariances, per slot
+        self._pairs: Pairs | None = None  # the established walls' ordered pairs
+        self._reused: _Reused | None = None  # their images at the walls' versions
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._los: dict = {}  # per anchor: its position and rotation matrix
         self._tiny = np.eye(kn.n) * 1e-8  # the LoS candidates' covariance
@@ -71,7 +74,7 @@ class CandidateImages:
         # each anchor's predicted second-order images as one block (``_second_order``).
         chunks: list[tuple] = []
         one: list[tuple] = []
-        self._moved = {}  # the walls moved along their tangents, shared by the anchors' covs
+        self._moved = {}
 
         def add(p, r, o, aid, fs, c, ing):
             one.append((p, r, o, aid, fs, c, ing))
@@ -93,8 +96,13 @@ class CandidateImages:
         walls = Walls(nd, versions, psi, dim)
         landmarks = b.landmarks
         landmark_cov = self.kn.landmark_cov
-        second = [(lm, state) for lm, state in landmarks.items() if len(lm[1]) == 2]
-        pending = self._pending() if b.opt.max_order >= 2 else {}
+        second: dict[int, list] = {}  # per anchor its second-order landmarks, in map order
+        for lm, state in landmarks.items():
+            if len(lm[1]) == 2:
+                second.setdefault(lm[0], []).append((lm, state))
+        blocks = {}
+        if b.opt.max_order >= 2:
+            blocks = self._second_order(established, walls, receiver_m, self._pending())
         for aid, apose in self._anchor_pose.items():
             los = self._los.get(aid)
             if los is None:
@@ -113,14 +121,12 @@ class CandidateImages:
                     add(pose_position(va), pose_rotation(va), 1, aid, (fid, -1), pred_cov, False)
             if b.opt.max_order < 2:
                 continue
-            for lm, state in second:
-                if lm[0] != aid:
-                    continue
+            for lm, state in second.get(aid, ()):
                 v = backend.estimate(state.key)
                 if v is not None:
                     c = landmark_cov.get(state.key, new_cov)
                     add(*self._arrays(v), 2, aid, lm[1], c, True)
-            block = self._second_order(aid, established, walls, receiver_m, pending.get(aid, ()))
+            block = blocks.get(aid)
             if block is not None:
                 chunks.append(_chunk_of(one))
                 one = []
@@ -152,98 +158,78 @@ class CandidateImages:
                 out.setdefault(aid, set()).add(tuple(faces))
         return out
 
-    def _second_order(self, aid, established, walls, receiver_m, pending) -> tuple | None:
-        """:meth:`candidates`' predicted second-order images of anchor ``aid`` as one chunk
-        of arrays (None: none): those the established ``walls`` predict that can reach
-        ``receiver_m``, but the ``pending`` pairs and those whose other order is pending and
-        one image with it. What does not move with the receiver (the images, which pairs are
-        one image) is kept while the pairs and the walls' versions are (``_Reused``)."""
-        pairs = self._pairs(aid, walls, pending)
-        reused = self._reused.get(aid)
+    def _second_order(self, established, walls, receiver_m, pending) -> dict[int, tuple]:
+        """:meth:`candidates`' predicted second-order images, per anchor one chunk of arrays:
+        those the ``established`` walls (as arrays: ``walls``) predict that can reach
+        ``receiver_m``, but each anchor's ``pending`` pairs and those whose other order is
+        pending and one image with it. Every anchor's at once: the anchors share the walls'
+        pairs, and the images stay while the pairs and the walls' versions do."""
+        ids = tuple(walls.ids)
+        pairs = self._pairs
+        if pairs is None or pairs.ids != ids:
+            pairs = self._pairs = Pairs(walls)
+        reused = self._reused
         if reused is None or reused.pairs is not pairs or reused.versions != walls.version_key:
-            reused = self._reused[aid] = self._reuse(aid, pairs, walls)
-        idx = reused.ok
-        if idx.size and receiver_m is not None:
-            ia, ib = pairs.ia[idx], pairs.ib[idx]
+            pos_m, rot, ok = self.doubles.images(pairs, walls)
+            reused = self._reused = _Reused(pairs, walls.version_key, pos_m, rot, ok)
+        pend = np.zeros((len(self._anchor_row), len(pairs)), dtype=bool)  # [A, K]
+        for aid, left_out in pending.items():
+            a = self._anchor_row.get(aid)
+            if a is None:
+                continue
+            for pair in left_out:
+                i = pairs.index.get(pair)
+                if i is not None:
+                    pend[a, i] = True
+        ai, pi = np.nonzero(reused.ok[None] & ~pend)  # anchor-major, pairs in order
+        if ai.size and receiver_m is not None:
+            ia, ib = pairs.ia[pi], pairs.ib[pi]
             reach = two_bounces_reach(
-                self._anchor_m[aid],
+                self._anchors[ai],
                 walls.n[ia],
                 walls.d[ia],
                 walls.n[ib],
                 walls.d[ib],
-                reused.pos_m[idx],
+                reused.pos_m[ai, pi],
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
-            idx = idx[reach]
-        same = reused.same
-        if same is None:  # (one image decided from the walls' current values)
-            other = _other_pending(idx, pairs)
-            same = self._one_image(aid, other, pairs, reused.pos_m, established, walls)
-        idx = idx[~same[idx]]
-        if idx.size == 0:
-            return None
-        k = idx.size
-        rot = reused.rot[idx]
-        return (
-            reused.pos_m[idx],
-            rot,
-            np.full(k, 2, dtype=np.int64),
-            np.full(k, aid, dtype=np.int64),
-            pairs.faces[idx],
-            self._double_covs(aid, pairs, idx, rot, established),
-            np.zeros(k, dtype=bool),
-        )
-
-    def _reuse(self, aid: int, pairs: Pairs, walls: Walls) -> _Reused:
-        """What :meth:`_second_order` keeps of ``pairs`` at the walls' versions: the images,
-        which are two walls, and which pairs are one image with their pending other order."""
-        pos_m, rot, ok = self.doubles.images(pairs, walls)
-        ok_idx = np.flatnonzero(ok)
-        same = self._one_image(aid, _other_pending(ok_idx, pairs), pairs, pos_m, None, walls)
-        return _Reused(pairs, walls.version_key, pos_m, rot, ok_idx, same)
-
-    def _pairs(self, aid: int, walls: Walls, pending) -> Pairs:
-        """The ordered pairs of ``walls`` but the ``pending`` ones, the first wall's order
-        outer (kept while the walls and the pending pairs are the same)."""
-        key = (aid, tuple(walls.ids), frozenset(pending))
-        hit = self._pairs_cache.get(aid)
-        if hit is None or hit[0] != key:
-            ids = walls.ids
-            ab = [(a, b) for a in ids for b in ids if a != b and (a, b) not in pending]
-            pairs = Pairs(aid, [a for a, _ in ab], [b for _, b in ab], walls)
-            pairs.pending = frozenset(pending)
-            hit = self._pairs_cache[aid] = (key, pairs)
-        return hit[1]
-
-    def _one_image(
-        self, aid: int, which: np.ndarray, pairs: Pairs, pos_m: np.ndarray, planes, walls: Walls
-    ) -> np.ndarray | None:
-        """Which of the pairs ``which`` (indices into ``pairs``, images ``pos_m``) give the
-        anchor one image in either order, as a mask ``[K]`` over ``pairs``: the images
-        :attr:`doubles` reuses (the other orders' computed together), or where the other
-        order is one wall twice ``MapKnowledge.one_image`` of ``planes`` — the walls' current
-        values; ``planes`` None: then None (not decided at the versions alone)."""
-        same = np.zeros(len(pairs), dtype=bool)
-        if not which.size:
-            return same
-        which_l = which.tolist()
-        fa, fb = [pairs.fb[i] for i in which_l], [pairs.fa[i] for i in which_l]
-        # The other orders' Pairs, kept with the pairs (their slots then looked up once).
-        others = pairs.others
-        key = tuple(which_l)
-        if key not in others:
-            others[key] = Pairs(aid, fa, fb, walls)
-        back, _, ok = self.doubles.images(others[key], walls)
-        if not ok.all() and planes is None:
-            return None
-        for j, i in enumerate(which_l):
-            if ok[j]:
-                one = bool(np.linalg.norm(pos_m[i] - back[j]) < SAME_ORDER_M)
+            ai, pi = ai[reach], pi[reach]
+        # Walls at right angles: the other order's landmark (pending) is this image.
+        rev = pairs.rev[pi]
+        same = np.zeros(ai.size, dtype=bool)
+        for j in np.flatnonzero(pend[ai, rev]).tolist():
+            a, i, r = ai[j], pi[j], rev[j]
+            if reused.ok[r]:
+                same[j] = bool(
+                    np.linalg.norm(reused.pos_m[a, i] - reused.pos_m[a, r]) < SAME_ORDER_M
+                )
             else:
-                one = self.kn.one_image(aid, fb[j], fa[j], planes)
-            same[i] = one
-        return same
+                aid = self.doubles.anchor_ids[a]
+                same[j] = self.kn.one_image(aid, pairs.fa[i], pairs.fb[i], established)
+        ai, pi = ai[~same], pi[~same]
+        if ai.size == 0:
+            return {}
+        rot = reused.rot[ai, pi]
+        pos = reused.pos_m[ai, pi]
+        cov = self._double_covs(ai, pi, rot, established)
+        faces = pairs.faces[pi]
+        out = {}
+        ends = np.searchsorted(ai, np.arange(len(self._anchor_row) + 1))
+        for a, aid in enumerate(self.doubles.anchor_ids):
+            s, e = ends[a], ends[a + 1]
+            if e > s:
+                k = e - s
+                out[aid] = (
+                    pos[s:e],
+                    rot[s:e],
+                    np.full(k, 2, dtype=np.int64),
+                    np.full(k, aid, dtype=np.int64),
+                    faces[s:e],
+                    cov[s:e],
+                    np.zeros(k, dtype=bool),
+                )
+        return out
 
     def _wall_versions(self, nd: dict) -> dict[int, int]:
         """Per wall a version number that changes when its normal and offset ``nd`` move more
@@ -262,36 +248,37 @@ class CandidateImages:
         return out
 
     def _double_covs(
-        self, aid: int, pairs: Pairs, idx: np.ndarray, rot: np.ndarray, planes: dict
+        self, ai: np.ndarray, pi: np.ndarray, rot: np.ndarray, planes: dict
     ) -> np.ndarray:
-        """Tangent covariances ``[K, n, n]`` of the predicted second-order images of the pairs
-        ``idx`` (rotations ``rot [K, D, D]``): the walls' marginals carried to each
-        (``double_image_covs_2d``/``_3d``, the bits of ``MapKnowledge.double_image_cov``), no
-        looser than a predicted image's default (``_tangent_covs``); computed for a pair the
-        first time it is asked for after a refresh of the marginals, from the walls' values
-        then, and kept until the next. (A fixed 0.5 m lets the image of a near wall pair take
-        the paths of another wall.)"""
-        store = self._dcov
-        slots = pairs.slots[idx]
-        if len(store.epoch) < len(self.doubles):
+        """Tangent covariances ``[K, n, n]`` of the predicted second-order images of anchors
+        ``ai`` (rows of the anchor axis) off pairs ``pi`` (rotations ``rot [K, D, D]``): the
+        walls' marginals carried to each (``double_image_covs_2d``/``_3d``, the bits of
+        ``MapKnowledge.double_image_cov``), no looser than a predicted image's default
+        (``_tangent_covs``); computed for an image the first time it is asked for after a
+        refresh of the marginals, from the walls' values then, and kept until the next. (A
+        fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
+        store, pairs = self._dcov, self._pairs
+        slots = pairs.slots[pi]
+        if store.epoch.shape[1] < len(self.doubles):
             store.grow(len(self.doubles))
-        todo = np.flatnonzero(store.epoch[slots] != self.kn.cov_epoch)
+        todo = np.flatnonzero(store.epoch[ai, slots] != self.kn.cov_epoch)
         if todo.size:
-            apose = self._anchor_pose[aid]
-            todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in idx[todo].tolist()]
+            at, st = ai[todo], slots[todo]
+            todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in pi[todo].tolist()]
             if self.dim == 2:
+                xy = self._anchors[at]
                 images = double_image_covs_2d(
-                    (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
+                    (xy[:, 0], xy[:, 1]), planes, todo_pairs, self.kn.plane_tangent_cov,
                     DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
                 )  # fmt: skip
             else:
                 images = double_image_covs_3d(
-                    np.asarray(apose.translation(), float), planes, todo_pairs,
-                    self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
+                    self._anchors[at], planes, todo_pairs, self.kn.plane_tangent_cov,
+                    DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
                 )  # fmt: skip
-            store.cov[slots[todo]] = self._tangent_covs(images, rot[todo])
-            store.epoch[slots[todo]] = self.kn.cov_epoch
-        return store.cov[slots]
+            store.cov[at, st] = self._tangent_covs(images, rot[todo])
+            store.epoch[at, st] = self.kn.cov_epoch
+        return store.cov[ai, slots]
 
     def _tangent_covs(self, images: np.ndarray, R: np.ndarray) -> np.ndarray:
         """Predicted images' tangent covariances ``[K, n, n]`` from their world-frame position
@@ -300,10 +287,9 @@ class CandidateImages:
         base = self.kn.position_cov(self.opt.predicted_landmark_std_m)
         cov = np.repeat(base[None], len(images), axis=0)
         block = slice(0, 2) if self.dim == 2 else slice(3, 6)
-        D = self.dim
         # np.trace's sums, in its order.
         trace = images[:, 0, 0] + images[:, 1, 1]
-        if D == 3:
+        if self.dim == 3:
             trace = trace + images[:, 2, 2]
         tighter = np.flatnonzero(trace < np.trace(base[block, block]))
         for i in tighter.tolist():
@@ -313,40 +299,33 @@ class CandidateImages:
 
 
 class _Reused(NamedTuple):
-    """What :meth:`CandidateImages._second_order` keeps of an anchor's wall pairs while they
-    and the walls' versions stay: the pairs, the versions, the images ``pos_m [K, D]``,
-    ``rot [K, D, D]``, the pairs of two walls ``ok`` (indices), and ``same [K]`` the pairs one
-    image with their pending other order (None: decided per snapshot)."""
+    """What :meth:`CandidateImages._second_order` keeps of the walls' pairs while they and
+    the walls' versions stay: the pairs, the versions, every anchor's images ``pos_m [A, K,
+    D]``, ``rot [A, K, D, D]``, and ``ok [K]`` which pairs are two walls."""
 
     pairs: Pairs
     versions: bytes
     pos_m: np.ndarray
     rot: np.ndarray
     ok: np.ndarray
-    same: np.ndarray | None
 
 
 class _CovStore:
-    """The predicted second-order images' tangent covariances per :class:`DoubleImages` slot,
-    with the refresh of the marginals each was computed at (-1: none)."""
+    """The predicted second-order images' tangent covariances per anchor and
+    :class:`DoubleImages` slot, with the refresh of the marginals each was computed at (-1:
+    none)."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, anchors: int, n: int) -> None:
         self.n = n
-        self.cov = np.zeros((0, n, n))
-        self.epoch = np.zeros(0, dtype=np.int64)
+        self.cov = np.zeros((anchors, 0, n, n))
+        self.epoch = np.zeros((anchors, 0), dtype=np.int64)
 
     def grow(self, size: int) -> None:
         """Room for ``size`` slots (twice that, so growing stays rare)."""
-        more = 2 * size - len(self.epoch)
-        self.cov = np.concatenate([self.cov, np.zeros((more, self.n, self.n))])
-        self.epoch = np.concatenate([self.epoch, np.full(more, -1, dtype=np.int64)])
-
-
-def _other_pending(idx: np.ndarray, pairs: Pairs) -> np.ndarray:
-    """The pairs of ``idx`` whose other order is pending (walls at right angles: the other
-    order's landmark may be this image)."""
-    fa, fb, pending = pairs.fa, pairs.fb, pairs.pending
-    return np.array([i for i in idx.tolist() if (fb[i], fa[i]) in pending], dtype=np.int64)
+        A, n = self.epoch.shape[0], self.n
+        more = 2 * size - self.epoch.shape[1]
+        self.cov = np.concatenate([self.cov, np.zeros((A, more, n, n))], axis=1)
+        self.epoch = np.concatenate([self.epoch, np.full((A, more), -1, np.int64)], axis=1)
 
 
 def _chunk_of(one: list[tuple]) -> tuple:
@@ -418,10 +397,11 @@ def subset(cand: Candidates, idx: np.ndarray) -> Candidates:
 
 def two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m: float):
     """Per pair of walls (first ``n1 [K, D]``, ``d1 [K]``, last ``n2``, ``d2``; second-order
-    images ``images_m [K, D]``), do its paths reach every receiver ``[R, D]``: each receiver
-    across the last wall from the image (the last reflection point lies on the segment to the
-    image), and that point on the anchor's side of the first wall (the first reflection point
-    lies between it and the first wall's image of the anchor), both within ``margin_m`` (a
+    images ``images_m [K, D]`` of the anchor ``anchor_m [D]``, or of one anchor per pair
+    ``[K, D]``), do its paths reach every receiver ``[R, D]``: each receiver across the last
+    wall from the image (the last reflection point lies on the segment to the image), and
+    that point on the anchor's side of the first wall (the first reflection point lies
+    between it and the first wall's image of the anchor), both within ``margin_m`` (a
     receiver known only to within it)? Returns ``[K]`` bool."""
     x = np.asarray(receivers_m, float)[None]  # [1, R, D]
     v = np.asarray(images_m, float)[:, None]  # [K, 1, D]
@@ -433,6 +413,8 @@ def two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m:
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.clip(side_x / (side_x - side_v[:, None]), 0.0, 1.0)
     p2 = x + s[..., None] * (v - x)  # [K, R, D]
-    side_a = anchor_m @ n1.T - d1  # [K]
+    a = np.asarray(anchor_m, float)
+    # (Only its sign is used: an anchor lies well off every wall.)
+    side_a = (a @ n1.T if a.ndim == 1 else np.einsum("kd,kd->k", a, n1)) - d1  # [K]
     front = np.sign(side_a)[:, None] * (np.einsum("krd,kd->kr", p2, n1) - d1[:, None])
     return across & np.all(front > -margin_m, axis=1)

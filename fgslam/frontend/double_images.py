@@ -61,46 +61,51 @@ class Walls:
 
 
 class Pairs:
-    """Ordered pairs of walls of an anchor: ids ``fa``, ``fb`` (lists, first wall first) and
-    their indices ``ia``, ``ib`` ``[K]`` into a :class:`Walls` (one of the same ids in the same
-    order); ``slots`` is filled by :class:`DoubleImages`."""
+    """The ordered pairs of a :class:`Walls`' walls (every anchor's): ids ``fa``, ``fb``
+    (lists, first wall first, the first wall's order outer), their indices ``ia``, ``ib``
+    ``[K]`` into the walls, each pair's other order ``rev [K]``, the candidates' ``faces
+    [K, 2]`` and ``index`` (pair → position); ``slots`` is filled by :class:`DoubleImages`."""
 
-    def __init__(self, aid: int, fa: list, fb: list, walls: Walls) -> None:
-        self.aid, self.fa, self.fb = aid, fa, fb
-        self.ia = np.array([walls.index[f] for f in fa], dtype=np.int64)
-        self.ib = np.array([walls.index[f] for f in fb], dtype=np.int64)
-        #: The candidates' faces ``[K, 2]`` (first wall first).
-        self.faces = np.array([fa, fb], dtype=np.int64).T.reshape(-1, 2)
-        #: The pairs left out (``CandidateImages._pairs``: pending landmarks).
-        self.pending: frozenset = frozenset()
+    def __init__(self, walls: Walls) -> None:
+        ids = walls.ids
+        self.ids = tuple(ids)
+        ab = [(a, b) for a in ids for b in ids if a != b]
+        self.fa, self.fb = [a for a, _ in ab], [b for _, b in ab]
+        self.index = {pair: i for i, pair in enumerate(ab)}
+        self.ia = np.array([walls.index[f] for f in self.fa], dtype=np.int64)
+        self.ib = np.array([walls.index[f] for f in self.fb], dtype=np.int64)
+        self.rev = np.array([self.index[b, a] for a, b in ab], dtype=np.int64)
+        self.faces = np.array([self.fa, self.fb], dtype=np.int64).T.reshape(-1, 2)
         self.slots: np.ndarray | None = None
-        #: The other orders of some of these pairs, by their indices (``CandidateImages``).
-        self.others: dict[tuple, Pairs] = {}
 
     def __len__(self) -> int:
         return len(self.fa)
 
 
 class DoubleImages:
-    """The anchors' second-order images per (anchor, wall, wall), in growing arrays: a slot per
-    pair ever asked for, with its position ``[D]``, rotation ``[D, D]``, whether the walls are
-    two (not one wall twice), and the walls' versions it was computed at."""
+    """Every anchor's second-order images per ordered pair of walls, in growing arrays: a slot
+    per pair ever asked for, with each anchor's image position ``[A, D]`` and rotation
+    ``[A, D, D]``, whether the walls are two (not one wall twice), and the walls' versions it
+    was computed at. The anchors' images of a pair are computed together: they share the
+    walls, and a wall's new version makes every anchor's images of its pairs stale."""
 
     def __init__(self, anchor_pose: dict, dim: int, max_deg: float, max_m: float) -> None:
-        """``anchor_pose``: the anchors' poses by id; ``max_deg`` [deg], ``max_m`` [m]: the
-        thresholds under which two walls are one (:func:`degenerate_pairs`)."""
+        """``anchor_pose``: the anchors' poses by id (their order the arrays' anchor axis);
+        ``max_deg`` [deg], ``max_m`` [m]: the thresholds under which two walls are one
+        (:func:`degenerate_pairs`)."""
         self.dim = dim
         self._max_deg, self._max_m = max_deg, max_m
-        self._anchor: dict = {}
-        for aid, pose in anchor_pose.items():
-            if dim == 2:
-                self._anchor[aid] = (pose.x(), pose.y(), pose.theta())
-            else:
-                t = np.asarray(pose.translation(), float)
-                self._anchor[aid] = (t, np.asarray(pose.rotation().matrix(), float))
-        self._slot: dict[tuple[int, int, int], int] = {}
-        self._pos = np.empty((16, dim))  # [S, D]
-        self._rot = np.empty((16, dim, dim))  # [S, D, D]
+        self.anchor_ids = list(anchor_pose)
+        poses = list(anchor_pose.values())
+        if dim == 2:
+            self._xyt = np.array([(p.x(), p.y(), p.theta()) for p in poses], float).reshape(-1, 3)
+        else:
+            self._t = np.array([p.translation() for p in poses], float).reshape(-1, 3)
+            self._R = np.array([p.rotation().matrix() for p in poses], float).reshape(-1, 3, 3)
+        A = len(poses)
+        self._slot: dict[tuple[int, int], int] = {}
+        self._pos = np.empty((A, 16, dim))  # [A, S, D]
+        self._rot = np.empty((A, 16, dim, dim))  # [A, S, D, D]
         self._ok = np.zeros(16, dtype=bool)  # [S]: two walls, an image
         self._stamp = np.full((16, 2), -1, dtype=np.int64)  # [S, 2]: versions of (a, b)
 
@@ -108,12 +113,12 @@ class DoubleImages:
         return len(self._slot)
 
     def images(self, pairs: Pairs, walls: Walls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The anchor's images off ``pairs`` of ``walls``, computing those whose walls'
-        versions changed since: positions ``[K, D]``, rotations ``[K, D, D]`` and ``[K]``
-        whether the two walls are two (else the entries are meaningless)."""
+        """Every anchor's images off ``pairs`` of ``walls``, computing those whose walls'
+        versions changed since: positions ``[A, K, D]``, rotations ``[A, K, D, D]`` and
+        ``[K]`` whether the two walls are two (else the entries are meaningless)."""
         if len(pairs) == 0:
-            D = self.dim
-            return np.empty((0, D)), np.empty((0, D, D)), np.zeros(0, dtype=bool)
+            A, D = len(self.anchor_ids), self.dim
+            return np.empty((A, 0, D)), np.empty((A, 0, D, D)), np.zeros(0, dtype=bool)
         if pairs.slots is None:
             pairs.slots = self._slots_of(pairs)
         idx = pairs.slots
@@ -123,29 +128,29 @@ class DoubleImages:
         )
         if stale.size:
             self._compute(pairs, stale, walls)
-        return self._pos[idx], self._rot[idx], self._ok[idx]
+        return self._pos[:, idx], self._rot[:, idx], self._ok[idx]
 
     def _slots_of(self, pairs: Pairs) -> np.ndarray:
         """The pairs' slots, new ones made (and the arrays grown) as needed."""
-        slot, aid = self._slot, pairs.aid
+        slot = self._slot
         idx = np.empty(len(pairs), dtype=np.int64)
         for i, key in enumerate(zip(pairs.fa, pairs.fb, strict=True)):
-            s = slot.get((aid, *key))
+            s = slot.get(key)
             if s is None:
-                s = slot[(aid, *key)] = len(slot)
+                s = slot[key] = len(slot)
             idx[i] = s
         if len(slot) > len(self._ok):
             grow = 2 * len(slot) - len(self._ok)
-            D = self.dim
-            self._pos = np.concatenate([self._pos, np.empty((grow, D))])
-            self._rot = np.concatenate([self._rot, np.empty((grow, D, D))])
+            A, D = self._pos.shape[0], self.dim
+            self._pos = np.concatenate([self._pos, np.empty((A, grow, D))], axis=1)
+            self._rot = np.concatenate([self._rot, np.empty((A, grow, D, D))], axis=1)
             self._ok = np.concatenate([self._ok, np.zeros(grow, dtype=bool)])
             self._stamp = np.concatenate([self._stamp, np.full((grow, 2), -1, dtype=np.int64)])
         return idx
 
     def _compute(self, pairs: Pairs, stale: np.ndarray, walls: Walls) -> None:
-        """The images of the ``stale`` pairs, all at once, with the operations of
-        ``double_reflect_anchor`` in its order (the same bits: tested)."""
+        """Every anchor's images of the ``stale`` pairs, all at once, with the operations of
+        ``double_reflect_anchor`` in its order, elementwise (the same bits: tested)."""
         ia, ib, slots = pairs.ia[stale], pairs.ib[stale], pairs.slots[stale]
         ok = ~degenerate_pairs(
             walls.n[ia], walls.d[ia], walls.n[ib], walls.d[ib], self._max_deg, self._max_m
@@ -156,31 +161,35 @@ class DoubleImages:
         n_a, n_b = walls.n[ia], walls.n[ib]  # [K, D]
         d_a, d_b = walls.d[ia], walls.d[ib]  # [K]
         if self.dim == 2:
-            ax, ay, atheta = self._anchor[pairs.aid]
+            ax, ay, atheta = (self._xyt[:, j, None] for j in range(3))  # [A, 1]
             # mirror._reflect_2d twice (cos ψ, sin ψ are the normal's entries), elementwise in
             # its order of operations: the same bits as on floats.
             ca, sa, cb, sb = n_a[:, 0], n_a[:, 1], n_b[:, 0], n_b[:, 1]
-            t = ca * ax + sa * ay - d_a
+            t = ca * ax + sa * ay - d_a  # [A, K]
             ux, uy = ax - 2.0 * t * ca, ay - 2.0 * t * sa
             t = cb * ux + sb * uy - d_b
-            self._pos[slots, 0] = ux - 2.0 * t * cb
-            self._pos[slots, 1] = uy - 2.0 * t * sb
+            self._pos[:, slots, 0] = ux - 2.0 * t * cb
+            self._pos[:, slots, 1] = uy - 2.0 * t * sb
             psi = walls.psi
             th = (atheta + 2.0 * (psi[ib] - psi[ia]) + math.pi) % (2.0 * math.pi) - math.pi
             # math's cos and sin (Rot2's), not numpy's vectorized ones: their last bits differ.
-            cs = np.array([(math.cos(x), math.sin(x)) for x in th.tolist()]).reshape(-1, 2)
-            rot = np.empty((len(slots), 2, 2))
-            rot[:, 0, 0], rot[:, 0, 1] = cs[:, 0], -cs[:, 1]
-            rot[:, 1, 0], rot[:, 1, 1] = cs[:, 1], cs[:, 0]
-            self._rot[slots] = rot
+            flat = th.ravel().tolist()
+            c = np.array([math.cos(x) for x in flat]).reshape(th.shape)
+            s = np.array([math.sin(x) for x in flat]).reshape(th.shape)
+            rot = np.empty((*th.shape, 2, 2))
+            rot[..., 0, 0], rot[..., 0, 1] = c, -s
+            rot[..., 1, 0], rot[..., 1, 1] = s, c
+            self._rot[:, slots] = rot
             return
-        t_a, R_a = self._anchor[pairs.aid]
+        t_a = self._t[:, None, :]  # [A, 1, 3]
         # reflect_point twice: its scale ``n·x`` summed in the order of ``x @ n`` (tested).
-        dist = (t_a[0] * n_a[:, 0] + t_a[1] * n_a[:, 1]) + t_a[2] * n_a[:, 2] - d_a
-        p = t_a[None] - (2.0 * dist)[:, None] * n_a
-        dist = (p[:, 0] * n_b[:, 0] + p[:, 1] * n_b[:, 1]) + p[:, 2] * n_b[:, 2] - d_b
-        self._pos[slots] = p - (2.0 * dist)[:, None] * n_b
-        self._rot[slots] = reflection_matrix(n_b) @ reflection_matrix(n_a) @ R_a
+        dist = (t_a[..., 0] * n_a[:, 0] + t_a[..., 1] * n_a[:, 1]) + t_a[..., 2] * n_a[:, 2] - d_a
+        p = t_a - (2.0 * dist)[..., None] * n_a  # [A, K, 3]
+        dist = (p[..., 0] * n_b[:, 0] + p[..., 1] * n_b[:, 1]) + p[..., 2] * n_b[:, 2] - d_b
+        self._pos[:, slots] = p - (2.0 * dist)[..., None] * n_b
+        M = reflection_matrix(n_b) @ reflection_matrix(n_a)  # [K, 3, 3]
+        for a in range(len(self._R)):
+            self._rot[a, slots] = M @ self._R[a]
 
 
 def double_image_covs_3d(
@@ -194,12 +203,13 @@ def double_image_covs_3d(
 ) -> np.ndarray:
     """``MapKnowledge.double_image_cov`` of several 3D wall pairs at once (the same operations,
     so the same bits: tested): per pair ``(a, b)`` the covariance ``[3, 3]`` of the anchor's
-    (``anchor_m [3]``) image off ``a`` then ``b``, the walls' tangent covariances
-    (``plane_cov(fid)`` ``[3, 3]``) carried through the double reflection by forward differences
-    of ``step`` on each wall's tangent (``OrientedPlane3.retract``), plus a floor of ``floor_m``
-    [m]. ``planes``: the OrientedPlane3 by id; ``moved``: the walls' retracted normals and
-    offsets, kept by the caller across calls on the same ``planes`` (the anchors share them).
-    Returns ``[P, 3, 3]``."""
+    (``anchor_m [3]``, or one per pair ``[P, 3]``) image off ``a`` then ``b``, the walls'
+    tangent covariances (``plane_cov(fid)`` ``[3, 3]``) carried through the double
+    reflection by forward differences of ``step`` on each wall's tangent
+    (``OrientedPlane3.retract``), plus a floor of ``floor_m`` [m]. ``planes``: the
+    OrientedPlane3 by id; ``moved``: the walls' retracted normals and offsets, kept by the
+    caller across calls on the same ``planes`` (the anchors share them). Returns
+    ``[P, 3, 3]``."""
     walls = list(dict.fromkeys(f for pair in pairs for f in pair))
     # Per wall: normals [4, 3] and offsets [4] (as is, then per tangent axis).
     moved = {} if moved is None else moved
@@ -224,8 +234,9 @@ def double_image_covs_3d(
     n_a, d_a = N[ia, use_a], d[ia, use_a]  # [P, 7, 3], [P, 7]
     n_b, d_b = N[ib, use_b], d[ib, use_b]
     t = np.asarray(anchor_m, float)
+    t = t[:, None, :] if t.ndim == 2 else t  # an anchor per pair [P, 1, 3], or one [3]
     # reflect_point twice, its scale n·x summed in the order of x @ n (the bits of the scalar).
-    dist = (t[0] * n_a[..., 0] + t[1] * n_a[..., 1]) + t[2] * n_a[..., 2] - d_a
+    dist = (t[..., 0] * n_a[..., 0] + t[..., 1] * n_a[..., 1]) + t[..., 2] * n_a[..., 2] - d_a
     p = t - (2.0 * dist)[..., None] * n_a
     dist = (p[..., 0] * n_b[..., 0] + p[..., 1] * n_b[..., 1]) + p[..., 2] * n_b[..., 2] - d_b
     pos = p - (2.0 * dist)[..., None] * n_b  # [P, 7, 3]
@@ -239,7 +250,7 @@ def double_image_covs_3d(
 
 
 def double_image_covs_2d(
-    anchor_xy: tuple[float, float],
+    anchor_xy: tuple,
     planes: dict,
     pairs: list[tuple[int, int]],
     plane_cov: Callable[[int], np.ndarray],
@@ -248,9 +259,9 @@ def double_image_covs_2d(
     moved: dict | None = None,
 ) -> np.ndarray:
     """:func:`double_image_covs_3d` in 2D (lines ``[ψ, d]`` by id in ``planes``, retracted by
-    adding the step; the anchor at ``anchor_xy``): ``[P, 2, 2]``, the bits of
-    ``MapKnowledge.double_image_cov`` (``mirror._reflect_2d``'s float arithmetic elementwise,
-    math's cos and sin)."""
+    adding the step; the anchor at ``anchor_xy``, floats or one per pair ``[P]`` each):
+    ``[P, 2, 2]``, the bits of ``MapKnowledge.double_image_cov`` (``mirror._reflect_2d``'s
+    float arithmetic elementwise, math's cos and sin)."""
     walls = list(dict.fromkeys(f for pair in pairs for f in pair))
     # Per wall: (cos ψ, sin ψ, d) [3] each: as is, ψ moved, d moved.
     moved = {} if moved is None else moved
@@ -274,7 +285,8 @@ def double_image_covs_2d(
     csd = [np.stack([moved[f][k] for f in walls]) for k in range(3)]  # [W, 3] each
     ca, sa, da = (v[ia, use_a] for v in csd)  # [P, 5]
     cb, sb, db = (v[ib, use_b] for v in csd)
-    x, y = anchor_xy
+    # One anchor (floats), or one per pair (arrays [P]).
+    x, y = (np.asarray(v, float)[..., None] for v in anchor_xy)
     t = ca * x + sa * y - da
     ux, uy = x - 2.0 * t * ca, y - 2.0 * t * sa
     t = cb * ux + sb * uy - db
