@@ -193,3 +193,29 @@ def test_batched_double_image_covariances_have_the_bits_of_double_image_cov(dim:
         np.testing.assert_array_equal(
             many[i], MapKnowledge.double_image_cov(kn, anchor, a, b, planes)
         )
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_an_image_is_computed_when_asked_for_with_the_walls_of_that_call(dim: int) -> None:
+    """Rows not asked for are not computed; a row first asked for later, at the same
+    versions, gets the walls' values of that call (as a cache filled on demand per anchor and
+    pair does), while the rows computed before keep theirs."""
+    rng = np.random.default_rng(30 + dim)
+    planes = _walls(dim, rng, 3)
+    anchors = {0: _anchor(dim), 3: _other_anchor(dim)}
+    cache = DoubleImages(anchors, dim, 3.0, 0.3)
+    versions = dict.fromkeys(planes, 0)
+    walls, pairs = _setup(dim, planes, versions)
+    K = len(pairs)
+    first = cache.rows(np.zeros(K, dtype=np.int64), np.arange(K), pairs, walls)[0]
+    moved = {}
+    for f, v in planes.items():
+        n, d = plane_normal_offset(v)
+        moved[f] = line_from_normal(n, d + 1e-4) if dim == 2 else plane_from_normal(n, d + 1e-4)
+    walls, _ = _setup(dim, moved, versions)  # the same versions: nothing is stale
+    again = cache.rows(np.zeros(K, dtype=np.int64), np.arange(K), pairs, walls)[0]
+    later = cache.rows(np.ones(K, dtype=np.int64), np.arange(K), pairs, walls)[0]
+    np.testing.assert_array_equal(again, first)
+    for i in range(K):
+        va = double_reflect_anchor(anchors[3], moved[pairs.fa[i]], moved[pairs.fb[i]], dim)
+        assert later[i].tobytes() == pose_position(va).tobytes()

@@ -126,47 +126,6 @@ def test_unique_images_per_anchor_keeps_what_all_pairs_kept():
     np.testing.assert_array_equal(got.anchor, anchor[want])
 
 
-def test_the_images_kept_between_snapshots_give_the_list_made_anew():
-    """A run's candidate lists, with what ``_second_order`` keeps at the walls' versions, equal
-    to the bit those of a second ``CandidateImages`` that forgets it before every call."""
-    import fgslam.frontend.frontend as frontend
-    from fgslam.frontend.candidates import CandidateImages
-    from fgslam.graph.options import GraphOptions
-    from fgslam.pipeline import Pipeline
-    from fgslam.scenario import load_scenario
-    from fgslam.sim import simulate
-
-    made, calls = [], []
-
-    class Checked(CandidateImages):
-        def __init__(self, kn) -> None:
-            super().__init__(kn)
-            self._anew = CandidateImages(kn)
-
-        def candidates(self, backend, receiver_m=None):
-            calls.append(1)
-            kept = self._reused
-            got = super().candidates(backend, receiver_m)
-            made.append(self._reused is not kept)
-            self._anew._reused = None
-            ref = self._anew.candidates(backend, receiver_m)
-            for f in ("position_m", "rotation", "order", "anchor", "faces", "cov", "in_graph"):
-                a, b = getattr(got, f), getattr(ref, f)
-                assert a.shape == b.shape and a.tobytes() == b.tobytes(), f
-            return got
-
-    data, _ = simulate(
-        load_scenario("mosaic-room-2d", ["radio.detection.probability=0.9", "seed=1"])
-    )
-    original = frontend.CandidateImages
-    frontend.CandidateImages = Checked
-    try:
-        Pipeline(data, None, GraphOptions()).run(marginals=False)
-    finally:
-        frontend.CandidateImages = original
-    assert sum(made) < len(calls) - 10  # the kept images were used
-
-
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_the_compiled_unique_images_decide_as_the_numpy_ones(dim: int, seed: int):

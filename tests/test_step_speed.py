@@ -123,7 +123,7 @@ def test_the_candidates_second_order_pose_is_double_reflect_pose_3d_to_the_bit()
             v, R, ok = images.doubles.images(Pairs(walls), walls)
             a = images.doubles.anchor_ids.index(aid)
             ref = double_reflect_anchor(apose, pa, pb, 3)
-            assert ok[0]  # the pair (fa, fb), first of the two orders
+            assert ok[a, 0]  # the pair (fa, fb), first of the two orders
             assert v[a, 0].tobytes() == pose_position(ref).tobytes()
             assert R[a, 0].tobytes() == ref.rotation().matrix().tobytes()
 

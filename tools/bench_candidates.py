@@ -85,6 +85,8 @@ def load_old(path: Path):
     finally:
         if saved is not None:
             sys.modules[name] = saved
+        else:
+            sys.modules.pop(name, None)
     return module
 
 

@@ -9,8 +9,6 @@ are refreshed."""
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 from fgslam import jit
@@ -57,7 +55,6 @@ class CandidateImages:
         self._anchors = np.array([kn.anchor_m[aid] for aid in ids], float).reshape(-1, kn.dim)
         self._dcov = _CovStore(len(ids), kn.n)  # predicted images' covariances, per slot
         self._pairs: Pairs | None = None  # the established walls' ordered pairs
-        self._reused: _Reused | None = None  # their images at the walls' versions
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._los: dict = {}  # per anchor: its position and rotation matrix
         self._tiny = np.eye(kn.n) * 1e-8  # the LoS candidates' covariance
@@ -163,15 +160,11 @@ class CandidateImages:
         those the ``established`` walls (as arrays: ``walls``) predict that can reach
         ``receiver_m``, but each anchor's ``pending`` pairs and those whose other order is
         pending and one image with it. Every anchor's at once: the anchors share the walls'
-        pairs, and the images stay while the pairs and the walls' versions do."""
+        pairs, and an image is kept while its walls' versions stay (``DoubleImages``)."""
         ids = tuple(walls.ids)
         pairs = self._pairs
         if pairs is None or pairs.ids != ids:
             pairs = self._pairs = Pairs(walls)
-        reused = self._reused
-        if reused is None or reused.pairs is not pairs or reused.versions != walls.version_key:
-            pos_m, rot, ok = self.doubles.images(pairs, walls)
-            reused = self._reused = _Reused(pairs, walls.version_key, pos_m, rot, ok)
         pend = np.zeros((len(self._anchor_row), len(pairs)), dtype=bool)  # [A, K]
         for aid, left_out in pending.items():
             a = self._anchor_row.get(aid)
@@ -181,7 +174,9 @@ class CandidateImages:
                 i = pairs.index.get(pair)
                 if i is not None:
                     pend[a, i] = True
-        ai, pi = np.nonzero(reused.ok[None] & ~pend)  # anchor-major, pairs in order
+        ai, pi = np.nonzero(~pend)  # anchor-major, pairs in order
+        pos, rot, ok = self.doubles.rows(ai, pi, pairs, walls)
+        ai, pi, pos, rot = ai[ok], pi[ok], pos[ok], rot[ok]
         if ai.size and receiver_m is not None:
             ia, ib = pairs.ia[pi], pairs.ib[pi]
             reach = two_bounces_reach(
@@ -190,28 +185,27 @@ class CandidateImages:
                 walls.d[ia],
                 walls.n[ib],
                 walls.d[ib],
-                reused.pos_m[ai, pi],
+                pos,
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
-            ai, pi = ai[reach], pi[reach]
-        # Walls at right angles: the other order's landmark (pending) is this image.
+            ai, pi, pos, rot = ai[reach], pi[reach], pos[reach], rot[reach]
+        # Walls at right angles: the other order's landmark (pending) is this image; its image
+        # is asked for only here (computed with this snapshot's walls when stale).
         rev = pairs.rev[pi]
         same = np.zeros(ai.size, dtype=bool)
-        for j in np.flatnonzero(pend[ai, rev]).tolist():
-            a, i, r = ai[j], pi[j], rev[j]
-            if reused.ok[r]:
-                same[j] = bool(
-                    np.linalg.norm(reused.pos_m[a, i] - reused.pos_m[a, r]) < SAME_ORDER_M
-                )
-            else:
-                aid = self.doubles.anchor_ids[a]
-                same[j] = self.kn.one_image(aid, pairs.fa[i], pairs.fb[i], established)
-        ai, pi = ai[~same], pi[~same]
+        other = np.flatnonzero(pend[ai, rev])
+        if other.size:
+            back, _, back_ok = self.doubles.rows(ai[other], rev[other], pairs, walls)
+            for j, k in enumerate(other.tolist()):
+                if back_ok[j]:
+                    same[k] = bool(np.linalg.norm(pos[k] - back[j]) < SAME_ORDER_M)
+                else:
+                    aid, i = self.doubles.anchor_ids[ai[k]], pi[k]
+                    same[k] = self.kn.one_image(aid, pairs.fa[i], pairs.fb[i], established)
+        ai, pi, pos, rot = ai[~same], pi[~same], pos[~same], rot[~same]
         if ai.size == 0:
             return {}
-        rot = reused.rot[ai, pi]
-        pos = reused.pos_m[ai, pi]
         cov = self._double_covs(ai, pi, rot, established)
         faces = pairs.faces[pi]
         out = {}
@@ -296,18 +290,6 @@ class CandidateImages:
             # The candidate's covariance is in its pose's tangent (body-frame translation).
             cov[i, block, block] = R[i].T @ images[i] @ R[i]
         return cov
-
-
-class _Reused(NamedTuple):
-    """What :meth:`CandidateImages._second_order` keeps of the walls' pairs while they and
-    the walls' versions stay: the pairs, the versions, every anchor's images ``pos_m [A, K,
-    D]``, ``rot [A, K, D, D]``, and ``ok [K]`` which pairs are two walls."""
-
-    pairs: Pairs
-    versions: bytes
-    pos_m: np.ndarray
-    rot: np.ndarray
-    ok: np.ndarray
 
 
 class _CovStore:

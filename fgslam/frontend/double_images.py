@@ -84,10 +84,11 @@ class Pairs:
 
 class DoubleImages:
     """Every anchor's second-order images per ordered pair of walls, in growing arrays: a slot
-    per pair ever asked for, with each anchor's image position ``[A, D]`` and rotation
-    ``[A, D, D]``, whether the walls are two (not one wall twice), and the walls' versions it
-    was computed at. The anchors' images of a pair are computed together: they share the
-    walls, and a wall's new version makes every anchor's images of its pairs stale."""
+    per pair ever asked for, with per anchor its image position ``[D]`` and rotation
+    ``[D, D]``, whether the walls are two (not one wall twice), and the walls' versions it was
+    computed at. An image is computed when it is asked for and its walls' versions changed
+    since (so it has the wall values of that step); the rows asked for in one call, of any
+    anchors, are computed together."""
 
     def __init__(self, anchor_pose: dict, dim: int, max_deg: float, max_m: float) -> None:
         """``anchor_pose``: the anchors' poses by id (their order the arrays' anchor axis);
@@ -106,29 +107,39 @@ class DoubleImages:
         self._slot: dict[tuple[int, int], int] = {}
         self._pos = np.empty((A, 16, dim))  # [A, S, D]
         self._rot = np.empty((A, 16, dim, dim))  # [A, S, D, D]
-        self._ok = np.zeros(16, dtype=bool)  # [S]: two walls, an image
-        self._stamp = np.full((16, 2), -1, dtype=np.int64)  # [S, 2]: versions of (a, b)
+        self._ok = np.zeros((A, 16), dtype=bool)  # [A, S]: two walls, an image
+        self._stamp = np.full((A, 16, 2), -1, dtype=np.int64)  # [A, S, 2]: versions of (a, b)
 
     def __len__(self) -> int:
         return len(self._slot)
 
     def images(self, pairs: Pairs, walls: Walls) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every anchor's images off ``pairs`` of ``walls``, computing those whose walls'
-        versions changed since: positions ``[A, K, D]``, rotations ``[A, K, D, D]`` and
-        ``[K]`` whether the two walls are two (else the entries are meaningless)."""
-        if len(pairs) == 0:
-            A, D = len(self.anchor_ids), self.dim
-            return np.empty((A, 0, D)), np.empty((A, 0, D, D)), np.zeros(0, dtype=bool)
-        if pairs.slots is None:
+        """Every anchor's images off every pair of ``pairs`` of ``walls`` (:meth:`rows` of
+        them all): positions ``[A, K, D]``, rotations ``[A, K, D, D]`` and ``[A, K]`` whether
+        the two walls are two (else the entries are meaningless)."""
+        A, K = len(self.anchor_ids), len(pairs)
+        ai, pi = np.divmod(np.arange(A * K), K)
+        pos, rot, ok = self.rows(ai, pi, pairs, walls)
+        D = self.dim
+        return pos.reshape(A, K, D), rot.reshape(A, K, D, D), ok.reshape(A, K)
+
+    def rows(
+        self, ai: np.ndarray, pi: np.ndarray, pairs: Pairs, walls: Walls
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The images of anchors ``ai`` (rows of the anchor axis) off pairs ``pi`` (indices
+        into ``pairs``), ``[R]`` each, distinct rows, computing those whose walls' versions
+        changed since: positions ``[R, D]``, rotations ``[R, D, D]``, ``[R]`` two walls."""
+        if pairs.slots is None or len(pairs.slots) < len(pairs):
             pairs.slots = self._slots_of(pairs)
-        idx = pairs.slots
-        stamp = self._stamp[idx]
+        slots = pairs.slots[pi]
+        ia, ib = pairs.ia[pi], pairs.ib[pi]
+        stamp = self._stamp[ai, slots]
         stale = np.flatnonzero(
-            (stamp[:, 0] != walls.version[pairs.ia]) | (stamp[:, 1] != walls.version[pairs.ib])
+            (stamp[:, 0] != walls.version[ia]) | (stamp[:, 1] != walls.version[ib])
         )
         if stale.size:
-            self._compute(pairs, stale, walls)
-        return self._pos[:, idx], self._rot[:, idx], self._ok[idx]
+            self._compute(ai[stale], slots[stale], ia[stale], ib[stale], walls)
+        return self._pos[ai, slots], self._rot[ai, slots], self._ok[ai, slots]
 
     def _slots_of(self, pairs: Pairs) -> np.ndarray:
         """The pairs' slots, new ones made (and the arrays grown) as needed."""
@@ -139,57 +150,60 @@ class DoubleImages:
             if s is None:
                 s = slot[key] = len(slot)
             idx[i] = s
-        if len(slot) > len(self._ok):
-            grow = 2 * len(slot) - len(self._ok)
+        S = self._ok.shape[1]
+        if len(slot) > S:
+            grow = 2 * len(slot) - S
             A, D = self._pos.shape[0], self.dim
             self._pos = np.concatenate([self._pos, np.empty((A, grow, D))], axis=1)
             self._rot = np.concatenate([self._rot, np.empty((A, grow, D, D))], axis=1)
-            self._ok = np.concatenate([self._ok, np.zeros(grow, dtype=bool)])
-            self._stamp = np.concatenate([self._stamp, np.full((grow, 2), -1, dtype=np.int64)])
+            self._ok = np.concatenate([self._ok, np.zeros((A, grow), dtype=bool)], axis=1)
+            more = np.full((A, grow, 2), -1, dtype=np.int64)
+            self._stamp = np.concatenate([self._stamp, more], axis=1)
         return idx
 
-    def _compute(self, pairs: Pairs, stale: np.ndarray, walls: Walls) -> None:
-        """Every anchor's images of the ``stale`` pairs, all at once, with the operations of
-        ``double_reflect_anchor`` in its order, elementwise (the same bits: tested)."""
-        ia, ib, slots = pairs.ia[stale], pairs.ib[stale], pairs.slots[stale]
+    def _compute(
+        self, ai: np.ndarray, slots: np.ndarray, ia: np.ndarray, ib: np.ndarray, walls: Walls
+    ) -> None:
+        """The images of anchors ``ai`` off the walls ``ia``, ``ib`` (into ``slots``), all at
+        once, with the operations of ``double_reflect_anchor`` in its order, elementwise (the
+        same bits: tested)."""
         ok = ~degenerate_pairs(
             walls.n[ia], walls.d[ia], walls.n[ib], walls.d[ib], self._max_deg, self._max_m
         )
-        self._ok[slots] = ok
-        self._stamp[slots, 0] = walls.version[ia]
-        self._stamp[slots, 1] = walls.version[ib]
-        n_a, n_b = walls.n[ia], walls.n[ib]  # [K, D]
-        d_a, d_b = walls.d[ia], walls.d[ib]  # [K]
+        self._ok[ai, slots] = ok
+        self._stamp[ai, slots, 0] = walls.version[ia]
+        self._stamp[ai, slots, 1] = walls.version[ib]
+        n_a, n_b = walls.n[ia], walls.n[ib]  # [R, D]
+        d_a, d_b = walls.d[ia], walls.d[ib]  # [R]
         if self.dim == 2:
-            ax, ay, atheta = (self._xyt[:, j, None] for j in range(3))  # [A, 1]
+            ax, ay, atheta = self._xyt[ai].T  # [R] each
             # mirror._reflect_2d twice (cos ψ, sin ψ are the normal's entries), elementwise in
             # its order of operations: the same bits as on floats.
             ca, sa, cb, sb = n_a[:, 0], n_a[:, 1], n_b[:, 0], n_b[:, 1]
-            t = ca * ax + sa * ay - d_a  # [A, K]
+            t = ca * ax + sa * ay - d_a
             ux, uy = ax - 2.0 * t * ca, ay - 2.0 * t * sa
             t = cb * ux + sb * uy - d_b
-            self._pos[:, slots, 0] = ux - 2.0 * t * cb
-            self._pos[:, slots, 1] = uy - 2.0 * t * sb
+            self._pos[ai, slots, 0] = ux - 2.0 * t * cb
+            self._pos[ai, slots, 1] = uy - 2.0 * t * sb
             psi = walls.psi
             th = (atheta + 2.0 * (psi[ib] - psi[ia]) + math.pi) % (2.0 * math.pi) - math.pi
             # math's cos and sin (Rot2's), not numpy's vectorized ones: their last bits differ.
-            flat = th.ravel().tolist()
-            c = np.array([math.cos(x) for x in flat]).reshape(th.shape)
-            s = np.array([math.sin(x) for x in flat]).reshape(th.shape)
-            rot = np.empty((*th.shape, 2, 2))
-            rot[..., 0, 0], rot[..., 0, 1] = c, -s
-            rot[..., 1, 0], rot[..., 1, 1] = s, c
-            self._rot[:, slots] = rot
+            cs = np.array([(math.cos(x), math.sin(x)) for x in th.tolist()]).reshape(-1, 2)
+            rot = np.empty((len(slots), 2, 2))
+            rot[:, 0, 0], rot[:, 0, 1] = cs[:, 0], -cs[:, 1]
+            rot[:, 1, 0], rot[:, 1, 1] = cs[:, 1], cs[:, 0]
+            self._rot[ai, slots] = rot
             return
-        t_a = self._t[:, None, :]  # [A, 1, 3]
+        t_a = self._t[ai]  # [R, 3]
         # reflect_point twice: its scale ``n·x`` summed in the order of ``x @ n`` (tested).
-        dist = (t_a[..., 0] * n_a[:, 0] + t_a[..., 1] * n_a[:, 1]) + t_a[..., 2] * n_a[:, 2] - d_a
-        p = t_a - (2.0 * dist)[..., None] * n_a  # [A, K, 3]
-        dist = (p[..., 0] * n_b[:, 0] + p[..., 1] * n_b[:, 1]) + p[..., 2] * n_b[:, 2] - d_b
-        self._pos[:, slots] = p - (2.0 * dist)[..., None] * n_b
-        M = reflection_matrix(n_b) @ reflection_matrix(n_a)  # [K, 3, 3]
-        for a in range(len(self._R)):
-            self._rot[a, slots] = M @ self._R[a]
+        dist = (t_a[:, 0] * n_a[:, 0] + t_a[:, 1] * n_a[:, 1]) + t_a[:, 2] * n_a[:, 2] - d_a
+        p = t_a - (2.0 * dist)[:, None] * n_a
+        dist = (p[:, 0] * n_b[:, 0] + p[:, 1] * n_b[:, 1]) + p[:, 2] * n_b[:, 2] - d_b
+        self._pos[ai, slots] = p - (2.0 * dist)[:, None] * n_b
+        M = reflection_matrix(n_b) @ reflection_matrix(n_a)  # [R, 3, 3]
+        for a in np.unique(ai).tolist():  # each anchor's rotation as one operand, as before
+            rows = np.flatnonzero(ai == a)
+            self._rot[a, slots[rows]] = M[rows] @ self._R[a]
 
 
 def double_image_covs_3d(
