@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgslam import jit
 from fgslam.frontend.double_images import (
     DoubleImages,
     Pairs,
@@ -44,33 +45,37 @@ class CandidateImages:
         self.dim = kn.dim
         self.opt = kn.opt
         self.kn = kn
-        #: Predicted second-order images per (anchor, wall, wall), reused by the walls'
+        #: Every anchor's predicted second-order images per (wall, wall), reused by the walls'
         #: versions (_wall_versions); the thresholds are MapKnowledge.degenerate_nd's.
         self.doubles = DoubleImages(
             kn.anchor_pose, kn.dim, 3 * kn.opt.plane_match_deg, 3 * kn.opt.plane_match_m
         )
-        self._double_cov_cache: dict = {}
-        self._pairs_cache: dict = {}  # per anchor: (walls and pending pairs, Pairs)
+        ids = self.doubles.anchor_ids
+        self._anchor_row = {aid: a for a, aid in enumerate(ids)}  # the arrays' anchor axis
+        self._anchors = np.array([kn.anchor_m[aid] for aid in ids], float).reshape(-1, kn.dim)
+        self._dcov = _CovStore(len(ids), kn.n)  # predicted images' covariances, per slot
+        self._pairs: Pairs | None = None  # the established walls' ordered pairs
         self._wall_ref: dict = {}  # per wall: (normal and offset, version), _wall_versions
         self._los: dict = {}  # per anchor: its position and rotation matrix
+        self._tiny = np.eye(kn.n) * 1e-8  # the LoS candidates' covariance
+        self._moved: dict = {}  # double_image_covs_*'s moved walls, for one list
+        if jit.ENABLED:  # its kernels loaded now, not in the first step
+            jit.kernels("fgslam.frontend.kernels_candidates").warm_up()
 
     def candidates(self, backend, receiver_m: np.ndarray | None = None) -> Candidates:
         """Per anchor its LoS, its virtual anchors in the graph, and the images established
         walls predict; predicted second-order images whose two bounces cannot reach
         ``receiver_m`` (the predicted position, within ``REACH_MARGIN_M``) are left out."""
-        b, dim, n = self.builder, self.dim, self._n
-        pos, rot, order, anchor, faces, cov, in_graph = [], [], [], [], [], [], []
+        b, dim = self.builder, self.dim
+        # The list in order, as chunks of arrays: runs of single candidates (``one``), and
+        # each anchor's predicted second-order images as one block (``_second_order``).
+        chunks: list[tuple] = []
+        one: list[tuple] = []
+        self._moved = {}
 
         def add(p, r, o, aid, fs, c, ing):
-            pos.append(p)
-            rot.append(r)
-            order.append(o)
-            anchor.append(aid)
-            faces.append(fs)
-            cov.append(c)
-            in_graph.append(ing)
+            one.append((p, r, o, aid, fs, c, ing))
 
-        tiny = np.eye(n) * 1e-8
         new_cov = self.kn.position_cov(self.opt.new_landmark_std_m)
         pred_cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
         planes = {}
@@ -87,19 +92,25 @@ class CandidateImages:
         psi = {f: float(v[0]) for f, v in established.items()} if dim == 2 else None
         walls = Walls(nd, versions, psi, dim)
         landmarks = b.landmarks
-        second = [(lm, state) for lm, state in landmarks.items() if len(lm[1]) == 2]
-        pending = self._pending() if b.opt.max_order >= 2 else {}
+        landmark_cov = self.kn.landmark_cov
+        second: dict[int, list] = {}  # per anchor its second-order landmarks, in map order
+        for lm, state in landmarks.items():
+            if len(lm[1]) == 2:
+                second.setdefault(lm[0], []).append((lm, state))
+        blocks = {}
+        if b.opt.max_order >= 2:
+            blocks = self._second_order(established, walls, receiver_m, self._pending())
         for aid, apose in self._anchor_pose.items():
             los = self._los.get(aid)
             if los is None:
                 los = self._los[aid] = (pose_position(apose), pose_rotation(apose))
-            add(*los, 0, aid, (-1, -1), tiny, True)
+            add(*los, 0, aid, (-1, -1), self._tiny, True)
             for fid, plane in planes.items():
                 state = landmarks.get((aid, (fid,)))
                 if state is not None:
                     v = backend.estimate(state.key)
                     if v is not None:
-                        c = self.kn.landmark_cov.get(state.key, new_cov)
+                        c = landmark_cov.get(state.key, new_cov)
                         add(*self._arrays(v), 1, aid, (fid, -1), c, True)
                     continue
                 if fid in established:
@@ -107,25 +118,19 @@ class CandidateImages:
                     add(pose_position(va), pose_rotation(va), 1, aid, (fid, -1), pred_cov, False)
             if b.opt.max_order < 2:
                 continue
-            for lm, state in second:
-                if lm[0] != aid:
-                    continue
+            for lm, state in second.get(aid, ()):
                 v = backend.estimate(state.key)
                 if v is not None:
-                    c = self.kn.landmark_cov.get(state.key, new_cov)
+                    c = landmark_cov.get(state.key, new_cov)
                     add(*self._arrays(v), 2, aid, lm[1], c, True)
-            self._second_order(
-                aid, planes, established, walls, receiver_m, pending.get(aid, ()), add
-            )
-        cand = Candidates(
-            np.array(pos),
-            np.array(rot),
-            np.array(order),
-            np.array(anchor),
-            np.array(faces, dtype=np.int64),
-            np.array(cov),
-            np.array(in_graph),
-        )
+            block = blocks.get(aid)
+            if block is not None:
+                chunks.append(_chunk_of(one))
+                one = []
+                chunks.append(block)
+        if one:
+            chunks.append(_chunk_of(one))
+        cand = Candidates(*(np.concatenate([c[i] for c in chunks]) for i in range(7)))
         return _unique_images(cand)
 
     def _arrays(self, value) -> tuple[np.ndarray, np.ndarray]:
@@ -150,77 +155,75 @@ class CandidateImages:
                 out.setdefault(aid, set()).add(tuple(faces))
         return out
 
-    def _second_order(self, aid, planes, established, walls, receiver_m, pending, add) -> None:
-        """:meth:`candidates`' predicted second-order images of anchor ``aid``, through
-        ``add``: those the ``established`` walls (as arrays: ``walls``) predict that can reach
-        ``receiver_m``, but the ``pending`` pairs."""
-        pairs = self._pairs(aid, walls, pending)
-        pos_m, rot, ok = self.doubles.images(pairs, walls)
-        idx = np.flatnonzero(ok)
-        if idx.size and receiver_m is not None:
-            ia, ib = pairs.ia[idx], pairs.ib[idx]
+    def _second_order(self, established, walls, receiver_m, pending) -> dict[int, tuple]:
+        """:meth:`candidates`' predicted second-order images, per anchor one chunk of arrays:
+        those the ``established`` walls (as arrays: ``walls``) predict that can reach
+        ``receiver_m``, but each anchor's ``pending`` pairs and those whose other order is
+        pending and one image with it. Every anchor's at once: the anchors share the walls'
+        pairs, and an image is kept while its walls' versions stay (``DoubleImages``)."""
+        ids = tuple(walls.ids)
+        pairs = self._pairs
+        if pairs is None or pairs.ids != ids:
+            pairs = self._pairs = Pairs(walls)
+        pend = np.zeros((len(self._anchor_row), len(pairs)), dtype=bool)  # [A, K]
+        for aid, left_out in pending.items():
+            a = self._anchor_row.get(aid)
+            if a is None:
+                continue
+            for pair in left_out:
+                i = pairs.index.get(pair)
+                if i is not None:
+                    pend[a, i] = True
+        ai, pi = np.nonzero(~pend)  # anchor-major, pairs in order
+        pos, rot, ok = self.doubles.rows(ai, pi, pairs, walls)
+        ai, pi, pos, rot = ai[ok], pi[ok], pos[ok], rot[ok]
+        if ai.size and receiver_m is not None:
+            ia, ib = pairs.ia[pi], pairs.ib[pi]
             reach = two_bounces_reach(
-                self._anchor_m[aid],
+                self._anchors[ai],
                 walls.n[ia],
                 walls.d[ia],
                 walls.n[ib],
                 walls.d[ib],
-                pos_m[idx],
+                pos,
                 receiver_m[None],
                 REACH_MARGIN_M,
             )
-            idx = idx[reach]
-        fa, fb = pairs.fa, pairs.fb
-        # Walls at right angles: the other order's landmark (pending) is this image.
-        other = [i for i in idx.tolist() if (fb[i], fa[i]) in pending]
-        same = self._one_image(aid, other, pairs, pos_m, established, walls)
-        self._prefill_double_covs(
-            aid, [i for i in idx.tolist() if i not in same], pairs, rot, planes
-        )
-        for i in idx.tolist():
-            if i in same:
-                continue
-            cov = self._predicted_double_cov(aid, fa[i], fb[i], planes, rot[i])
-            add(pos_m[i], rot[i], 2, aid, (fa[i], fb[i]), cov, False)
-
-    def _pairs(self, aid: int, walls: Walls, pending) -> Pairs:
-        """The ordered pairs of ``walls`` but the ``pending`` ones, the first wall's order
-        outer (kept while the walls and the pending pairs are the same)."""
-        key = (aid, tuple(walls.ids), frozenset(pending))
-        hit = self._pairs_cache.get(aid)
-        if hit is None or hit[0] != key:
-            ids = walls.ids
-            ab = [(a, b) for a in ids for b in ids if a != b and (a, b) not in pending]
-            hit = self._pairs_cache[aid] = (
-                key,
-                Pairs(aid, [a for a, _ in ab], [b for _, b in ab], walls),
-            )
-        return hit[1]
-
-    def _one_image(
-        self, aid: int, which: list, pairs: Pairs, pos_m: np.ndarray, planes: dict, walls: Walls
-    ) -> set:
-        """Which of the pairs ``which`` (indices into ``pairs``, images ``pos_m``) give the
-        anchor one image in either order: ``MapKnowledge.one_image`` with the images
-        :attr:`doubles` reuses (the other orders' computed together)."""
-        if not which:
-            return set()
-        fa, fb = [pairs.fb[i] for i in which], [pairs.fa[i] for i in which]
-        # The other orders' Pairs, kept with the pairs (their slots then looked up once).
-        others = pairs.others
-        key = tuple(which)
-        if key not in others:
-            others[key] = Pairs(aid, fa, fb, walls)
-        back, _, ok = self.doubles.images(others[key], walls)
-        same = set()
-        for j, i in enumerate(which):
-            if ok[j]:
-                one = bool(np.linalg.norm(pos_m[i] - back[j]) < SAME_ORDER_M)
-            else:
-                one = self.kn.one_image(aid, fb[j], fa[j], planes)
-            if one:
-                same.add(i)
-        return same
+            ai, pi, pos, rot = ai[reach], pi[reach], pos[reach], rot[reach]
+        # Walls at right angles: the other order's landmark (pending) is this image; its image
+        # is asked for only here (computed with this snapshot's walls when stale).
+        rev = pairs.rev[pi]
+        same = np.zeros(ai.size, dtype=bool)
+        other = np.flatnonzero(pend[ai, rev])
+        if other.size:
+            back, _, back_ok = self.doubles.rows(ai[other], rev[other], pairs, walls)
+            for j, k in enumerate(other.tolist()):
+                if back_ok[j]:
+                    same[k] = bool(np.linalg.norm(pos[k] - back[j]) < SAME_ORDER_M)
+                else:
+                    aid, i = self.doubles.anchor_ids[ai[k]], pi[k]
+                    same[k] = self.kn.one_image(aid, pairs.fa[i], pairs.fb[i], established)
+        ai, pi, pos, rot = ai[~same], pi[~same], pos[~same], rot[~same]
+        if ai.size == 0:
+            return {}
+        cov = self._double_covs(ai, pi, rot, established)
+        faces = pairs.faces[pi]
+        out = {}
+        ends = np.searchsorted(ai, np.arange(len(self._anchor_row) + 1))
+        for a, aid in enumerate(self.doubles.anchor_ids):
+            s, e = ends[a], ends[a + 1]
+            if e > s:
+                k = e - s
+                out[aid] = (
+                    pos[s:e],
+                    rot[s:e],
+                    np.full(k, 2, dtype=np.int64),
+                    np.full(k, aid, dtype=np.int64),
+                    faces[s:e],
+                    cov[s:e],
+                    np.zeros(k, dtype=bool),
+                )
+        return out
 
     def _wall_versions(self, nd: dict) -> dict[int, int]:
         """Per wall a version number that changes when its normal and offset ``nd`` move more
@@ -238,55 +241,88 @@ class CandidateImages:
             out[f] = ref[1]
         return out
 
-    def _prefill_double_covs(self, aid: int, which: list, pairs: Pairs, rot, planes: dict) -> None:
-        """The covariances :meth:`_predicted_double_cov` would compute for the pairs ``which``
-        (indices into ``pairs``, rotations ``rot``) on this refresh of the marginals, all at
-        once (``double_image_covs_2d``/``_3d``, the same bits as ``double_image_cov``): on a
-        refresh every surviving pair needs one."""
-        epoch, cache = self.kn.cov_epoch, self._double_cov_cache
-        todo = []
-        for i in which:
-            hit = cache.get((aid, pairs.fa[i], pairs.fb[i]))
-            if hit is None or hit[0] != epoch:
-                todo.append(i)
-        if len(todo) < 2:
-            return
-        apose = self._anchor_pose[aid]
-        todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in todo]
-        if self.dim == 2:
-            images = double_image_covs_2d(
-                (apose.x(), apose.y()), planes, todo_pairs, self.kn.plane_tangent_cov,
-                DOUBLE_IMAGE_FLOOR_M,
-            )  # fmt: skip
-        else:
-            images = double_image_covs_3d(
-                np.asarray(apose.translation(), float), planes, todo_pairs,
-                self.kn.plane_tangent_cov, DOUBLE_IMAGE_FLOOR_M,
-            )  # fmt: skip
-        for i, image in zip(todo, images, strict=True):
-            cache[(aid, pairs.fa[i], pairs.fb[i])] = (epoch, self._tangent_cov(image, rot[i]))
+    def _double_covs(
+        self, ai: np.ndarray, pi: np.ndarray, rot: np.ndarray, planes: dict
+    ) -> np.ndarray:
+        """Tangent covariances ``[K, n, n]`` of the predicted second-order images of anchors
+        ``ai`` (rows of the anchor axis) off pairs ``pi`` (rotations ``rot [K, D, D]``): the
+        walls' marginals carried to each (``double_image_covs_2d``/``_3d``, the bits of
+        ``MapKnowledge.double_image_cov``), no looser than a predicted image's default
+        (``_tangent_covs``); computed for an image the first time it is asked for after a
+        refresh of the marginals, from the walls' values then, and kept until the next. (A
+        fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
+        store, pairs = self._dcov, self._pairs
+        slots = pairs.slots[pi]
+        if store.epoch.shape[1] < len(self.doubles):
+            store.grow(len(self.doubles))
+        todo = np.flatnonzero(store.epoch[ai, slots] != self.kn.cov_epoch)
+        if todo.size:
+            at, st = ai[todo], slots[todo]
+            todo_pairs = [(pairs.fa[i], pairs.fb[i]) for i in pi[todo].tolist()]
+            if self.dim == 2:
+                xy = self._anchors[at]
+                images = double_image_covs_2d(
+                    (xy[:, 0], xy[:, 1]), planes, todo_pairs, self.kn.plane_tangent_cov,
+                    DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
+                )  # fmt: skip
+            else:
+                images = double_image_covs_3d(
+                    self._anchors[at], planes, todo_pairs, self.kn.plane_tangent_cov,
+                    DOUBLE_IMAGE_FLOOR_M, moved=self._moved,
+                )  # fmt: skip
+            store.cov[at, st] = self._tangent_covs(images, rot[todo])
+            store.epoch[at, st] = self.kn.cov_epoch
+        return store.cov[ai, slots]
 
-    def _tangent_cov(self, image: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """A predicted image's tangent covariance from its world-frame position covariance
-        ``image [D, D]`` (rotation ``R``): that, no tighter than a predicted image's default."""
-        cov = self.kn.position_cov(self.opt.predicted_landmark_std_m)
+    def _tangent_covs(self, images: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """Predicted images' tangent covariances ``[K, n, n]`` from their world-frame position
+        covariances ``images [K, D, D]`` (rotations ``R [K, D, D]``): that, no tighter than a
+        predicted image's default."""
+        base = self.kn.position_cov(self.opt.predicted_landmark_std_m)
+        cov = np.repeat(base[None], len(images), axis=0)
         block = slice(0, 2) if self.dim == 2 else slice(3, 6)
-        if np.trace(image) < np.trace(cov[block, block]):
+        # np.trace's sums, in its order.
+        trace = images[:, 0, 0] + images[:, 1, 1]
+        if self.dim == 3:
+            trace = trace + images[:, 2, 2]
+        tighter = np.flatnonzero(trace < np.trace(base[block, block]))
+        for i in tighter.tolist():
             # The candidate's covariance is in its pose's tangent (body-frame translation).
-            cov[block, block] = R.T @ image @ R
+            cov[i, block, block] = R[i].T @ images[i] @ R[i]
         return cov
 
-    def _predicted_double_cov(self, aid: int, fa: int, fb: int, planes: dict, R) -> np.ndarray:
-        """Tangent covariance of a predicted second-order image: the walls' marginals carried
-        to it (once per refresh of the marginals), no looser than a predicted image's default.
-        (A fixed 0.5 m lets the image of a near wall pair take the paths of another wall.)"""
-        key = (aid, fa, fb)
-        cached = self._double_cov_cache.get(key)
-        if cached is None or cached[0] != self.kn.cov_epoch:
-            image = self.kn.double_image_cov(self._anchor_pose[aid], fa, fb, planes)
-            cov = self._tangent_cov(image, R)
-            cached = self._double_cov_cache[key] = (self.kn.cov_epoch, cov)
-        return cached[1]
+
+class _CovStore:
+    """The predicted second-order images' tangent covariances per anchor and
+    :class:`DoubleImages` slot, with the refresh of the marginals each was computed at (-1:
+    none)."""
+
+    def __init__(self, anchors: int, n: int) -> None:
+        self.n = n
+        self.cov = np.zeros((anchors, 0, n, n))
+        self.epoch = np.zeros((anchors, 0), dtype=np.int64)
+
+    def grow(self, size: int) -> None:
+        """Room for ``size`` slots (twice that, so growing stays rare)."""
+        A, n = self.epoch.shape[0], self.n
+        more = 2 * size - self.epoch.shape[1]
+        self.cov = np.concatenate([self.cov, np.zeros((A, more, n, n))], axis=1)
+        self.epoch = np.concatenate([self.epoch, np.full((A, more), -1, np.int64)], axis=1)
+
+
+def _chunk_of(one: list[tuple]) -> tuple:
+    """A run of single candidates ``(position, rotation, order, anchor, faces, cov,
+    in_graph)`` as the seven arrays of :class:`Candidates`."""
+    cols = list(zip(*one, strict=True))
+    return (
+        np.array(cols[0]),
+        np.array(cols[1]),
+        np.array(cols[2], dtype=np.int64),
+        np.array(cols[3], dtype=np.int64),
+        np.array(cols[4], dtype=np.int64),
+        np.array(cols[5]),
+        np.array(cols[6], dtype=bool),
+    )
 
 
 def _unique_images(cand: Candidates) -> Candidates:
@@ -298,6 +334,10 @@ def _unique_images(cand: Candidates) -> Candidates:
     # An in-graph candidate wins over a predicted one; otherwise the first one listed.
     rank = np.empty(n, dtype=np.int64)
     rank[np.argsort(np.where(cand.in_graph, 0, 1) * n + np.arange(n))] = np.arange(n)
+    if jit.ENABLED:  # every anchor in one compiled pass (the same decisions: tested)
+        kernels = jit.kernels("fgslam.frontend.kernels_candidates")
+        keep = kernels.unique_keep(cand.anchor, cand.position_m, rank, SAME_IMAGE_M)
+        return cand if keep.all() else subset(cand, np.flatnonzero(keep))
     if (cand.anchor == cand.anchor[0]).all():  # one anchor (no grouping to pay for)
         keep = _unique_of_one_anchor(cand.position_m, rank)
         return cand if keep.all() else subset(cand, np.flatnonzero(keep))
@@ -339,10 +379,11 @@ def subset(cand: Candidates, idx: np.ndarray) -> Candidates:
 
 def two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m: float):
     """Per pair of walls (first ``n1 [K, D]``, ``d1 [K]``, last ``n2``, ``d2``; second-order
-    images ``images_m [K, D]``), do its paths reach every receiver ``[R, D]``: each receiver
-    across the last wall from the image (the last reflection point lies on the segment to the
-    image), and that point on the anchor's side of the first wall (the first reflection point
-    lies between it and the first wall's image of the anchor), both within ``margin_m`` (a
+    images ``images_m [K, D]`` of the anchor ``anchor_m [D]``, or of one anchor per pair
+    ``[K, D]``), do its paths reach every receiver ``[R, D]``: each receiver across the last
+    wall from the image (the last reflection point lies on the segment to the image), and
+    that point on the anchor's side of the first wall (the first reflection point lies
+    between it and the first wall's image of the anchor), both within ``margin_m`` (a
     receiver known only to within it)? Returns ``[K]`` bool."""
     x = np.asarray(receivers_m, float)[None]  # [1, R, D]
     v = np.asarray(images_m, float)[:, None]  # [K, 1, D]
@@ -354,6 +395,8 @@ def two_bounces_reach(anchor_m, n1, d1, n2, d2, images_m, receivers_m, margin_m:
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.clip(side_x / (side_x - side_v[:, None]), 0.0, 1.0)
     p2 = x + s[..., None] * (v - x)  # [K, R, D]
-    side_a = anchor_m @ n1.T - d1  # [K]
+    a = np.asarray(anchor_m, float)
+    # (Only its sign is used: an anchor lies well off every wall.)
+    side_a = (a @ n1.T if a.ndim == 1 else np.einsum("kd,kd->k", a, n1)) - d1  # [K]
     front = np.sign(side_a)[:, None] * (np.einsum("krd,kd->kr", p2, n1) - d1[:, None])
     return across & np.all(front > -margin_m, axis=1)
