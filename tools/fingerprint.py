@@ -138,6 +138,27 @@ def _largest_move(before: dict, now: dict, field: str) -> float | None:
     return max((abs(x - y) for x, y in zip(a, b, strict=True)), default=0.0)
 
 
+def compare(before: dict, results: dict, tol: float, move=_largest_move) -> tuple[list, list]:
+    """The runs' fields that moved within ``tol`` and those that differ (``move(before_run,
+    run, field)``: how far a field moved, None where it cannot be told)."""
+    differ, within = [], []
+    for name, now in results.items():
+        if name not in before:
+            continue
+        for field, value in now.items():
+            if field == "seconds" or field.endswith("_numbers"):
+                continue
+            old = before[name].get(field)
+            if old == value:
+                continue
+            moved = move(before[name], now, field)
+            if moved is not None and moved <= tol:
+                within.append(f"{name}: {field} moved by at most {moved:.2e}")
+            else:
+                differ.append(f"{name}: {field} {old} -> {value}")
+    return differ, within
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
@@ -155,20 +176,7 @@ def main() -> int:
     if args.against is None:
         return 0
     before = json.loads(Path(args.against).read_text())
-    differ, within = [], []
-    for name, now in results.items():
-        if name not in before:
-            continue
-        for field, value in now.items():
-            if field == "seconds" or field.endswith("_numbers"):
-                continue
-            if before[name].get(field) == value:
-                continue
-            moved = _largest_move(before[name], now, field)
-            if moved is not None and moved <= args.tol:
-                within.append(f"{name}: {field} moved by at most {moved:.2e}")
-            else:
-                differ.append(f"{name}: {field} {before[name].get(field)} -> {value}")
+    differ, within = compare(before, results, args.tol)
     t_before = sum(before[n]["seconds"] for n in results if n in before)
     t_now = sum(r["seconds"] for n, r in results.items() if n in before)
     print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")

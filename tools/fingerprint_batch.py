@@ -30,7 +30,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from fingerprint import CONFIGS, _array, _digest, _largest_move
+from fingerprint import CONFIGS, _array, _digest, _largest_move, compare
 
 ISO = ["radio.rx_pattern.kind=isotropic"]
 #: (scenario, configuration, seed, snapshots or 0 for the scenario's own, extra overrides)
@@ -96,29 +96,14 @@ def run_one(name: str, config: str, seed: int, snapshots: int, extra: list[str])
     }
 
 
-def compare(before: dict, results: dict, tol: float) -> tuple[list[str], list[str]]:
-    """The runs' fields that moved within ``tol`` and those that differ."""
-    differ, within = [], []
-    for name, now in results.items():
-        if name not in before:
-            continue
-        for field, value in now.items():
-            if field == "seconds" or field.endswith("_numbers"):
-                continue
-            old = before[name].get(field)
-            if old == value:
-                continue
-            if field == "error":
-                moved = abs(value - old) / max(abs(old), 1e-300)
-            elif field == "iterations":
-                moved = None
-            else:
-                moved = _largest_move(before[name], now, field)
-            if moved is not None and moved <= tol:
-                within.append(f"{name}: {field} moved by at most {moved:.2e}")
-            else:
-                differ.append(f"{name}: {field} {old} -> {value}")
-    return differ, within
+def _move(before: dict, now: dict, field: str) -> float | None:
+    """How far a batch record's field moved: the graph's error relatively, the LM iteration
+    count not at all (any change differs), the numbers as ``tools/fingerprint.py``'s."""
+    if field == "error":
+        return abs(now[field] - before[field]) / max(abs(before[field]), 1e-300)
+    if field == "iterations":
+        return None
+    return _largest_move(before, now, field)
 
 
 def main() -> int:
@@ -137,7 +122,7 @@ def main() -> int:
     if args.against is None:
         return 0
     before = json.loads(Path(args.against).read_text())
-    differ, within = compare(before, results, args.tol)
+    differ, within = compare(before, results, args.tol, _move)
     t_before = sum(before[n]["seconds"] for n in results if n in before)
     t_now = sum(r["seconds"] for n, r in results.items() if n in before)
     print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")
