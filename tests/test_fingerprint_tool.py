@@ -36,3 +36,19 @@ def test_batch_fingerprint_weighs_the_error_relatively_and_the_iterations_exactl
     differ, within = fingerprint.compare(before, now, 1e-9, fingerprint_batch._move)
     assert differ == ["r: iterations 3 -> 4"]
     assert len(within) == 1 and within[0].startswith("r: error moved by at most 1.0")
+
+
+def test_fingerprint_report_says_same_within_the_tolerance_and_fails_a_change(capsys) -> None:
+    before = {"a": _run([1.0], "x")}
+    assert fingerprint.report(before, {"a": _run([1.0 + 1e-12], "x2")}, 1e-9) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == "same results on every run within 1e-09"
+    assert fingerprint.report(before, {"a": _run([1.5], "x2")}, 1e-9) == 1
+    assert "a: trajectory x -> x2" in capsys.readouterr().out
+
+
+def test_step_benches_alternate_the_two_interpreters() -> None:
+    import bench_step_times
+
+    script = "import json, sys; print('noise'); print(json.dumps({'python': sys.argv[1]}))"
+    runs = bench_step_times.alternate([sys.executable] * 2, ["-c", script, "x"], rounds=2)
+    assert runs == {"A": [{"python": "x"}] * 2, "B": [{"python": "x"}] * 2}

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 
@@ -27,6 +26,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from bench_settings import TARGET
+from bench_step_times import alternate
 
 
 def stage_times_ms(scenario: str, seeds: int, cpu: bool) -> dict[str, list[float]]:
@@ -85,12 +85,7 @@ def main() -> None:
     from tools_common import machine
 
     cmd = [__file__, "--json", "--seeds", str(args.seeds), "--scenarios", *args.scenarios]
-    cmd += ["--cpu"] if args.cpu else []
-    runs: dict[str, list[dict]] = {"A": [], "B": []}
-    for _ in range(args.rounds):
-        for name, python in zip("AB", args.compare, strict=True):
-            out = subprocess.run([python, *cmd], check=True, capture_output=True, text=True)
-            runs[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    runs = alternate(args.compare, cmd + (["--cpu"] if args.cpu else []), args.rounds)
     clock = "CPU time" if args.cpu else "wall time"
     print(f"machine: {machine()}\nA: {args.compare[0]}\nB: {args.compare[1]}")
     print(f"{args.rounds} rounds, seeds 1-{args.seeds}, {clock} per step [ms]")

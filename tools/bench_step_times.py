@@ -107,6 +107,17 @@ def _row(label: str, s: dict[str, float]) -> str:
     )
 
 
+def alternate(pythons: list[str], cmd: list[str], rounds: int) -> dict[str, list[dict]]:
+    """``cmd`` (a script printing its figures as JSON on its last line) run by the two
+    interpreters in turn, A, B, A, B … ``rounds`` times: each tree's figures per round."""
+    runs: dict[str, list[dict]] = {"A": [], "B": []}
+    for _ in range(rounds):
+        for name, python in zip("AB", pythons, strict=True):
+            out = subprocess.run([python, *cmd], check=True, capture_output=True, text=True)
+            runs[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    return runs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
@@ -132,12 +143,7 @@ def main() -> None:
             print(_row(scenario, s))
         return
     cmd = [__file__, "--json", "--seeds", str(args.seeds), "--scenarios", *args.scenarios]
-    cmd += ["--cpu"] if args.cpu else []
-    runs: dict[str, list[dict]] = {"A": [], "B": []}
-    for _ in range(args.rounds):
-        for name, python in zip("AB", args.compare, strict=True):
-            out = subprocess.run([python, *cmd], check=True, capture_output=True, text=True)
-            runs[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    runs = alternate(args.compare, cmd + (["--cpu"] if args.cpu else []), args.rounds)
     print(f"A: {args.compare[0]}\nB: {args.compare[1]}")
     print(header.format("scenario, tree, round"))
     print("| --- | --- | --- | --- | --- | --- |")

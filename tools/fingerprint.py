@@ -159,6 +159,19 @@ def compare(before: dict, results: dict, tol: float, move=_largest_move) -> tupl
     return differ, within
 
 
+def report(before: dict, results: dict, tol: float, move=_largest_move) -> int:
+    """Print :func:`compare`'s verdict and both sets' time; 1 where a run differs, else 0."""
+    differ, within = compare(before, results, tol, move)
+    t_before = sum(before[n]["seconds"] for n in results if n in before)
+    t_now = sum(r["seconds"] for n, r in results.items() if n in before)
+    print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")
+    for line in within + differ:
+        print(line)
+    if not differ:
+        print("same results on every run" + (f" within {tol:g}" if within else ""))
+    return 1 if differ else 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
@@ -175,20 +188,7 @@ def main() -> int:
     Path(args.out).write_text(json.dumps(results, indent=1, sort_keys=True))
     if args.against is None:
         return 0
-    before = json.loads(Path(args.against).read_text())
-    differ, within = compare(before, results, args.tol)
-    t_before = sum(before[n]["seconds"] for n in results if n in before)
-    t_now = sum(r["seconds"] for n, r in results.items() if n in before)
-    print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")
-    if within:
-        print("\n".join(within))
-    if differ:
-        print("\n".join(differ))
-    elif within:
-        print(f"same results on every run within {args.tol:g}")
-    else:
-        print("same results on every run")
-    return 1 if differ else 0
+    return report(json.loads(Path(args.against).read_text()), results, args.tol)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from fingerprint import CONFIGS, _array, _digest, _largest_move, compare
+from fingerprint import CONFIGS, _array, _digest, _largest_move, report
 
 ISO = ["radio.rx_pattern.kind=isotropic"]
 #: (scenario, configuration, seed, snapshots or 0 for the scenario's own, extra overrides)
@@ -121,15 +121,7 @@ def main() -> int:
     Path(args.out).write_text(json.dumps(results, indent=1, sort_keys=True))
     if args.against is None:
         return 0
-    before = json.loads(Path(args.against).read_text())
-    differ, within = compare(before, results, args.tol, _move)
-    t_before = sum(before[n]["seconds"] for n in results if n in before)
-    t_now = sum(r["seconds"] for n, r in results.items() if n in before)
-    print(f"time: {t_before:.1f} s before, {t_now:.1f} s now ({t_now / max(t_before, 1e-9):.2f}x)")
-    print("\n".join(within + differ))
-    if not differ:
-        print("same results on every run" + (f" within {args.tol:g}" if within else ""))
-    return 1 if differ else 0
+    return report(json.loads(Path(args.against).read_text()), results, args.tol, _move)
 
 
 if __name__ == "__main__":
